@@ -1,0 +1,41 @@
+"""The ``adr1`` command: one sub-command per pipeline stage.
+
+Each stage package owns its sub-commands in its own ``cli.py`` with a
+``register(subparsers)`` function; this module only gathers them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+STAGE_CLIS = (
+    "adr1.world.cli",
+    "adr1.viz.cli",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every stage's sub-commands."""
+    parser = argparse.ArgumentParser(prog="adr1", description="AD-R1: world-model-critic RL for end-to-end driving.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__import__('adr1').__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in STAGE_CLIS:
+        importlib.import_module(module).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except (ValueError, FileNotFoundError, OSError) as err:
+        print(f"adr1 {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""Shared occupancy conventions: grid, classes, ego vehicle, boxes, warps, conversion."""
+
+from adr1.occupancy.boxes import box_columns, box_voxels, box_z_range, rasterise_boxes, rectangle_corners
+from adr1.occupancy.classes import (
+    CLASS_ID,
+    CLASS_NAMES,
+    CLASSES,
+    DRIVABLE,
+    DYNAMIC,
+    FREE,
+    GROUND,
+    NON_DRIVABLE,
+    NUM_CLASSES,
+    OBSTACLE,
+    PALETTE,
+    STATIC_OBSTACLE,
+    check_class_ids,
+    class_mask,
+)
+from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO, EgoSpec, ego_columns, stamp_ego
+from adr1.occupancy.grid import GRID_PRESETS, OCC3D, TINY, GridMismatchError, GridSpec, grid_preset
+
+__all__ = [
+    "CLASS_ID", "CLASS_NAMES", "CLASSES", "DRIVABLE", "DYNAMIC", "FREE", "GROUND", "NON_DRIVABLE",
+    "NUM_CLASSES", "OBSTACLE", "PALETTE", "STATIC_OBSTACLE", "check_class_ids", "class_mask",
+    "FLAT_GROUND_TOP_Z", "NAVSIM_EGO", "EgoSpec", "ego_columns", "stamp_ego",
+    "GRID_PRESETS", "OCC3D", "TINY", "GridMismatchError", "GridSpec", "grid_preset",
+    "box_columns", "box_voxels", "box_z_range", "rasterise_boxes", "rectangle_corners",
+]

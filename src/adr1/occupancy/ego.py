@@ -1,0 +1,83 @@
+"""The ego vehicle: its size, its footprint, and the ego channel stamped from poses.
+
+Poses are ``(x, y, yaw)`` of the rear-axle centre on the ground, in metres and radians,
+in the clip's anchor frame. On flat ground the road surface occupies z index 0 of the
+Occ3D grid (z in [-1.0, -0.6] m) and the ego body stands on it, from ``FLAT_GROUND_TOP_Z``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from adr1.occupancy.boxes import box_columns, box_z_range, rectangle_corners
+from adr1.occupancy.grid import GridSpec
+
+FLAT_GROUND_TOP_Z = -0.6
+"""Height (m, anchor frame) of the top of the flat road surface: the base of every standing object."""
+
+
+@dataclass(frozen=True)
+class EgoSpec:
+    """Ego vehicle dimensions in metres (NAVSIM's vehicle by default)."""
+
+    length: float = 5.176
+    width: float = 2.297
+    height: float = 1.777
+    rear_axle_to_rear: float = 1.127
+    wheelbase: float = 3.089
+
+    @property
+    def rear_axle_to_center(self) -> float:
+        """Forward distance (m) from the rear-axle centre to the box centre."""
+        return 0.5 * self.length - self.rear_axle_to_rear
+
+    def box_centers(self, poses: np.ndarray) -> np.ndarray:
+        """Box-centre ``(x, y)`` float[..., 2] for rear-axle poses float[..., 3]."""
+        poses = np.asarray(poses, dtype=np.float64)
+        d = self.rear_axle_to_center
+        return np.stack([poses[..., 0] + d * np.cos(poses[..., 2]), poses[..., 1] + d * np.sin(poses[..., 2])], axis=-1)
+
+    def footprint_corners(self, poses: np.ndarray) -> np.ndarray:
+        """Footprint corners float[..., 4, 2] (front-left, rear-left, rear-right, front-right)."""
+        c = self.box_centers(poses)
+        return rectangle_corners(c[..., 0], c[..., 1], np.asarray(poses)[..., 2], self.length, self.width)
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON-ready form."""
+        return {k: getattr(self, k) for k in ("length", "width", "height", "rear_axle_to_rear", "wheelbase")}
+
+
+NAVSIM_EGO = EgoSpec()
+
+
+def ego_columns(grid: GridSpec, pose: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -> tuple[np.ndarray, np.ndarray]:
+    """Grid columns ``(ix, iy)`` under the ego footprint at one pose."""
+    c = spec.box_centers(pose)
+    return box_columns(grid, float(c[0]), float(c[1]), float(pose[2]), spec.length, spec.width)
+
+
+def stamp_ego(
+    grid: GridSpec,
+    poses: np.ndarray,
+    spec: EgoSpec = NAVSIM_EGO,
+    base_z: np.ndarray | None = None,
+) -> np.ndarray:
+    """The ego channel bool[T, X, Y, Z] for poses float[T, 3].
+
+    ``base_z`` float[T] is the height (m) the body stands on at each pose; by default the
+    flat road top, ``FLAT_GROUND_TOP_Z``. Poses must be finite.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise ValueError(f"ego poses must be float[T, 3], got shape {poses.shape}")
+    if not np.isfinite(poses).all():
+        raise ValueError("ego poses contain NaN or infinite values")
+    base = np.full(poses.shape[0], FLAT_GROUND_TOP_Z) if base_z is None else np.asarray(base_z, dtype=np.float64)
+    ego = np.zeros((poses.shape[0], *grid.shape), dtype=bool)
+    for t, pose in enumerate(poses):
+        ix, iy = ego_columns(grid, pose, spec)
+        k0, k1 = box_z_range(grid, float(base[t]), float(base[t]) + spec.height)
+        ego[t, ix[:, None], iy[:, None], np.arange(k0, k1)[None, :]] = True
+    return ego
