@@ -28,6 +28,25 @@ PLAN_POSES = 8
 FailureType = Literal["none", "offroad", "static", "dynamic"]
 FAILURE_TYPES: tuple[str, ...] = ("none", "offroad", "static", "dynamic")
 COMMANDS: tuple[str, ...] = ("left", "straight", "right")
+COMMAND_LATERAL_THRESHOLD_M = 2.0
+"""NAVSIM's driving-command rule: a final lateral offset beyond this (m) is a turn."""
+
+
+def driving_command(final_lateral_offset_m: float) -> str:
+    """The driving command for a route whose end lies ``final_lateral_offset_m`` to the left.
+
+    The offset is the lateral (y, metres, positive to the left) coordinate of the route's
+    final point in the anchor frame. NAVSIM rule: above +2 m is ``left``, below -2 m is
+    ``right``, anything in between (2 m included) is ``straight``.
+    """
+    offset = float(final_lateral_offset_m)
+    if offset != offset:
+        raise ValueError("driving_command: the final lateral offset is NaN")
+    if offset > COMMAND_LATERAL_THRESHOLD_M:
+        return "left"
+    if offset < -COMMAND_LATERAL_THRESHOLD_M:
+        return "right"
+    return "straight"
 
 
 @dataclass

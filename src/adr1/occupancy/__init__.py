@@ -17,8 +17,26 @@ from adr1.occupancy.classes import (
     check_class_ids,
     class_mask,
 )
+from adr1.occupancy.components import component_sizes, connected_components
+from adr1.occupancy.convert import conversion_factors, convert_instances, convert_mask, convert_semantics
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO, EgoSpec, ego_columns, stamp_ego
 from adr1.occupancy.grid import GRID_PRESETS, OCC3D, TINY, GridMismatchError, GridSpec, grid_preset
+from adr1.occupancy.warp import (
+    anchor_transforms,
+    check_rigid,
+    compose_poses,
+    invert_transform,
+    is_planar,
+    matrix_from_quaternion,
+    matrix_to_pose,
+    pose_to_matrix,
+    relative_pose,
+    se2_matrix,
+    transform_points,
+    warp_sequence,
+    warp_volume,
+    wrap_angle,
+)
 
 __all__ = [
     "CLASS_ID", "CLASS_NAMES", "CLASSES", "DRIVABLE", "DYNAMIC", "FREE", "GROUND", "NON_DRIVABLE",
@@ -26,4 +44,9 @@ __all__ = [
     "FLAT_GROUND_TOP_Z", "NAVSIM_EGO", "EgoSpec", "ego_columns", "stamp_ego",
     "GRID_PRESETS", "OCC3D", "TINY", "GridMismatchError", "GridSpec", "grid_preset",
     "box_columns", "box_voxels", "box_z_range", "rasterise_boxes", "rectangle_corners",
+    "component_sizes", "connected_components",
+    "conversion_factors", "convert_instances", "convert_mask", "convert_semantics",
+    "anchor_transforms", "check_rigid", "compose_poses", "invert_transform", "is_planar",
+    "matrix_from_quaternion", "matrix_to_pose", "pose_to_matrix", "relative_pose", "se2_matrix",
+    "transform_points", "warp_sequence", "warp_volume", "wrap_angle",
 ]

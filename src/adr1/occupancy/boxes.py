@@ -2,8 +2,9 @@
 
 A box is ``centre (x, y, z)``, ``size (length, width, height)`` and ``yaw`` (radians,
 counter-clockwise from +x), all in the grid's frame, metres. A column ``(i, j)`` belongs
-to the box when its centre lies inside the box's footprint rectangle (so two disjoint
-boxes never share a voxel). A z level belongs to it when the level's centre lies in
+to the box when its centre lies inside the box's footprint rectangle, taken half-open in
+the box's own axes (``-L/2 <= along < L/2``, likewise across), so two disjoint boxes never
+share a voxel and a box whose edges fall on column centres covers exactly its size. A z level belongs to it when the level's centre lies in
 ``(z_bottom, z_top]``; a box thinner than a voxel still covers the level containing its
 middle. With the Occ3D convention (surface voxels at z index 0, ground top at -0.6 m) an
 object standing on flat ground therefore starts on top of the surface voxel.
@@ -49,7 +50,7 @@ def box_columns(grid: GridSpec, cx: float, cy: float, yaw: float, length: float,
     c, s = np.cos(yaw), np.sin(yaw)
     along = c * px + s * py
     across = -s * px + c * py
-    inside = (np.abs(along) <= 0.5 * length + _EPS) & (np.abs(across) <= 0.5 * width + _EPS)
+    inside = (along >= -0.5 * length - _EPS) & (along < 0.5 * length - _EPS) & (across >= -0.5 * width - _EPS) & (across < 0.5 * width - _EPS)
     return ii[inside].ravel(), jj[inside].ravel()
 
 

@@ -1,0 +1,36 @@
+"""``adr1 generate``: the procedural world's command line."""
+
+from __future__ import annotations
+
+import argparse
+
+from adr1.occupancy.grid import GRID_PRESETS
+from adr1.world.generate import format_summary, generate
+from adr1.world.long_tail import FAMILIES
+from adr1.world.simulate import WorldConfig
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``generate`` sub-command."""
+    p = sub.add_parser("generate", help="simulate procedural driving logs into a dataset of Scenarios",
+                       description="Simulate procedural driving logs (10 Hz, keyframes at 2 Hz) and store every "
+                                   "window (H=4, F=6) as a Scenario. Reruns resume.")
+    p.add_argument("--preset", choices=sorted(GRID_PRESETS), default="tiny", help="voxel grid preset")
+    p.add_argument("--logs", type=int, required=True, help="number of logs to simulate")
+    p.add_argument("--seed", type=int, default=0, help="run seed; each log's seed derives from it")
+    p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--stride", type=int, default=2, help="keyframes between window anchors")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds per log")
+    p.add_argument("--long-tail-rate", type=float, default=0.5, help="share of logs with a long-tail event")
+    p.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES), help="long-tail families to draw from")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    config = WorldConfig(duration=args.duration, long_tail_rate=args.long_tail_rate, families=tuple(args.families))
+    summary = generate(args.out, args.preset, args.logs, args.seed, args.workers, args.stride, config, progress=not args.quiet)
+    print(format_summary(summary, args.out))
+    print(f"wrote {args.out}")
+    return 0
