@@ -19,6 +19,7 @@ from adr1.occupancy.classes import (
 )
 from adr1.occupancy.components import component_sizes, connected_components
 from adr1.occupancy.convert import conversion_factors, convert_instances, convert_mask, convert_semantics
+from adr1.occupancy.contact import ego_overlap, footprint_surface, offroad_fraction, surface_class, surface_index
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO, EgoSpec, ego_columns, stamp_ego
 from adr1.occupancy.grid import GRID_PRESETS, OCC3D, TINY, GridMismatchError, GridSpec, grid_preset
 from adr1.occupancy.warp import (
@@ -39,6 +40,7 @@ from adr1.occupancy.warp import (
 )
 
 __all__ = [
+    "ego_overlap", "footprint_surface", "offroad_fraction", "surface_class", "surface_index",
     "CLASS_ID", "CLASS_NAMES", "CLASSES", "DRIVABLE", "DYNAMIC", "FREE", "GROUND", "NON_DRIVABLE",
     "NUM_CLASSES", "OBSTACLE", "PALETTE", "STATIC_OBSTACLE", "check_class_ids", "class_mask",
     "FLAT_GROUND_TOP_Z", "NAVSIM_EGO", "EgoSpec", "ego_columns", "stamp_ego",

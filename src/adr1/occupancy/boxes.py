@@ -4,7 +4,9 @@ A box is ``centre (x, y, z)``, ``size (length, width, height)`` and ``yaw`` (rad
 counter-clockwise from +x), all in the grid's frame, metres. A column ``(i, j)`` belongs
 to the box when its centre lies inside the box's footprint rectangle, taken half-open in
 the box's own axes (``-L/2 <= along < L/2``, likewise across), so two disjoint boxes never
-share a voxel and a box whose edges fall on column centres covers exactly its size. A z level belongs to it when the level's centre lies in
+share a voxel and a box whose edges fall on column centres covers exactly its size. A box
+too small to hold any column centre (a pedestrian or a cone on a coarse grid) covers the
+column containing its centre, so small objects never vanish. A z level belongs to it when the level's centre lies in
 ``(z_bottom, z_top]``; a box thinner than a voxel still covers the level containing its
 middle. With the Occ3D convention (surface voxels at z index 0, ground top at -0.6 m) an
 object standing on flat ground therefore starts on top of the surface voxel.
@@ -51,7 +53,18 @@ def box_columns(grid: GridSpec, cx: float, cy: float, yaw: float, length: float,
     along = c * px + s * py
     across = -s * px + c * py
     inside = (along >= -0.5 * length - _EPS) & (along < 0.5 * length - _EPS) & (across >= -0.5 * width - _EPS) & (across < 0.5 * width - _EPS)
+    if not inside.any():
+        return _centre_column(grid, cx, cy)
     return ii[inside].ravel(), jj[inside].ravel()
+
+
+def _centre_column(grid: GridSpec, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
+    """The column containing ``(cx, cy)``, or none outside the grid: where an object too small for any column centre goes."""
+    i, j = int(grid.index_of(cx, 0)), int(grid.index_of(cy, 1))
+    if 0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]:
+        return np.array([i]), np.array([j])
+    empty = np.zeros(0, dtype=np.int64)
+    return empty, empty
 
 
 def box_z_range(grid: GridSpec, z_bottom: float, z_top: float) -> tuple[int, int]:

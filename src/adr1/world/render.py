@@ -66,17 +66,27 @@ def render_static(scenery: Scenery, grid: GridSpec, anchor: np.ndarray, tree: sh
             prism = scenery.prisms[int(k)]
             x0, y0, x1, y1 = prism.polygon.bounds
             near = cols[(wx >= x0) & (wx <= x1) & (wy >= y0) & (wy <= y1)]
+            if near.size:
+                near = near[shapely.contains_xy(prism.polygon, wx[near], wy[near])]
             if near.size == 0:
-                continue
-            near = near[shapely.contains_xy(prism.polygon, wx[near], wy[near])]
-            if near.size == 0:
-                continue
+                near = _centroid_column(prism.polygon, grid, anchor)
+                if near.size == 0:
+                    continue
             base = top[near]
             fill = (zc[None, :] > base[:, None] + prism.z_bottom + _EPS) & (zc[None, :] <= base[:, None] + prism.z_top + _EPS)
             block = sem[near]
             block[fill] = prism.cls
             sem[near] = block
     return sem.reshape(grid.shape)
+
+
+def _centroid_column(polygon: shapely.Geometry, grid: GridSpec, anchor: np.ndarray) -> np.ndarray:
+    """Flat index of the column holding a polygon's centroid (none outside the grid): small solids never vanish."""
+    c = world_to_anchor(anchor, np.array(polygon.centroid.coords[0]))
+    i, j = int(grid.index_of(c[0], 0)), int(grid.index_of(c[1], 1))
+    if 0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]:
+        return np.array([i * grid.shape[1] + j])
+    return np.zeros(0, dtype=np.int64)
 
 
 def render_agents(semantics: np.ndarray, instances: np.ndarray, grid: GridSpec, centers: np.ndarray, sizes: np.ndarray,

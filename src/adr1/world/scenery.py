@@ -24,7 +24,7 @@ CURB_HEIGHT = 0.4
 """Height (m) of sidewalks and curbed medians above the road: one Occ3D voxel."""
 
 
-TERRAIN_VERGE = (3.0, 10.0)
+TERRAIN_VERGE = (1.0, 5.0)
 """Metres of terrain kept beyond the sidewalks; farther ground is left free, as Occ3D leaves unobserved ground."""
 SHELL_THICKNESS = 1.0
 """Metres of a building's facade or a thicket's edge that occupancy ground truth observes."""
@@ -112,7 +112,7 @@ def _tree(scn: Scenery, xy: np.ndarray, rng: np.random.Generator, canopy_scale: 
     radius = float(rng.uniform(1.8, 3.2)) * canopy_scale
     scn.prisms.append(Prism(shapely.box(xy[0] - trunk / 2, xy[1] - trunk / 2, xy[0] + trunk / 2, xy[1] + trunk / 2),
                             CLASS_ID["vegetation"], 0.0, base + 0.5))
-    scn.prisms.append(Prism(Point(xy).buffer(radius, quad_segs=6), CLASS_ID["vegetation"], base, base + rng.uniform(2.5, 5.0)))
+    scn.prisms.append(Prism(Point(xy).buffer(radius, quad_segs=6), CLASS_ID["vegetation"], base, base + rng.uniform(1.5, 3.5)))
 
 
 def build_scenery(rmap: RoadMap, rng: np.random.Generator, s_range: tuple[float, float]) -> Scenery:
@@ -170,7 +170,7 @@ def _furnish_side(scn: Scenery, rmap: RoadMap, road: Road, side: int, lo: float,
                 _tree_if_clear(scn, path.point_at(x, side * (d0 + rng.uniform(2.5, 4.0))), rng, forbid_solid)
         elif kind == "forest":
             poly = _side_band(path, side, d0, d0 + float(rng.uniform(6.0, 20.0)), s, s1)
-            _add_if_clear(scn, Prism(_shell(poly), CLASS_ID["vegetation"], 0.0, float(rng.uniform(3.0, 9.0))), forbid_solid)
+            _add_if_clear(scn, Prism(_shell(poly), CLASS_ID["vegetation"], 0.0, float(rng.uniform(2.5, 7.0))), forbid_solid)
         elif kind == "hedge":
             poly = _side_band(path, side, d0, d0 + float(rng.uniform(0.8, 1.6)), s, s1)
             _add_if_clear(scn, Prism(poly, CLASS_ID["vegetation"], 0.0, float(rng.uniform(0.9, 1.8))), forbid_solid)

@@ -1,0 +1,24 @@
+"""Shared fixtures: small procedural datasets built once per test session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from adr1.data.store import DatasetStore
+from adr1.world.generate import generate
+from adr1.world.simulate import WorldConfig
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+"""The read-only reference folder beside the project (real Occ3D frame, NAVSIM anchors)."""
+OCC3D_SAMPLE = SHARED / "data" / "occ3d-nuscenes-sample" / "29796060110c4163b07f06eff4af0753" / "labels.npz"
+NAVSIM_ANCHORS = SHARED / "data" / "navsim-anchors" / "kmeans_navsim_traj_20.npy"
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> DatasetStore:
+    """Three procedural logs at the ``tiny`` preset (seed 11), every long-tail family allowed, stride 4."""
+    root = tmp_path_factory.mktemp("tiny_dataset")
+    generate(root, "tiny", logs=3, seed=11, workers=1, stride=4, config=WorldConfig(long_tail_rate=1.0), progress=False)
+    return DatasetStore.open(root)
