@@ -89,11 +89,27 @@ def concatenate(paths: list[np.ndarray], spacing: float = 1.0) -> Path:
     return Path(np.concatenate(paths, axis=0), spacing=spacing)
 
 
-def bezier_connector(p0: np.ndarray, h0: float, p1: np.ndarray, h1: float, n: int = 24) -> np.ndarray:
-    """A cubic Bezier float[n, 2] leaving ``p0`` along heading ``h0`` and arriving at ``p1`` along ``h1``."""
-    dist = float(np.linalg.norm(np.asarray(p1) - np.asarray(p0)))
-    k = 0.4 * dist
-    c0 = np.asarray(p0) + k * np.array([np.cos(h0), np.sin(h0)])
-    c1 = np.asarray(p1) - k * np.array([np.cos(h1), np.sin(h1)])
+def bezier_connector(p0: np.ndarray, h0: float, p1: np.ndarray, h1: float, n: int = 32) -> np.ndarray:
+    """A smooth curve float[n, 2] leaving ``p0`` along heading ``h0`` and arriving at ``p1`` along ``h1``.
+
+    When the two tangent lines meet ahead of ``p0`` and behind ``p1`` (a turn), the curve is
+    the quadratic Bezier through their intersection, written as a cubic: its curvature is
+    spread over the whole turn instead of peaking where equal-length arms would put it.
+    Otherwise (nearly parallel tangents, a lane shift) a cubic with arms of 0.4 x the chord.
+    """
+    p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
+    t0 = np.array([np.cos(h0), np.sin(h0)])
+    t1 = np.array([np.cos(h1), np.sin(h1)])
+    det = t0[0] * (-t1[1]) - t0[1] * (-t1[0])
+    chord = float(np.linalg.norm(p1 - p0))
+    if abs(det) > 1e-3:
+        a, b = np.linalg.solve(np.stack([t0, -t1], axis=1), p1 - p0)
+        if a > 0 and b > 0:
+            corner = p0 + a * t0
+            c0, c1 = p0 + 2.0 / 3.0 * (corner - p0), p1 + 2.0 / 3.0 * (corner - p1)
+        else:
+            c0, c1 = p0 + 0.4 * chord * t0, p1 - 0.4 * chord * t1
+    else:
+        c0, c1 = p0 + 0.4 * chord * t0, p1 - 0.4 * chord * t1
     t = np.linspace(0.0, 1.0, n)[:, None]
     return (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * c0 + 3 * (1 - t) * t**2 * c1 + t**3 * p1

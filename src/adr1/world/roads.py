@@ -18,6 +18,8 @@ from shapely.geometry.base import BaseGeometry
 
 from adr1.world.paths import Path, bezier_connector, concatenate
 
+TURN_APPROACH = 4.0
+"""Metres outside the junction box where a turning route leaves / rejoins its lanes."""
 TOPOLOGIES = ("straight", "curve", "t_junction", "intersection")
 """Road topologies the world can build; a median with greenbelt is an option of each."""
 
@@ -245,9 +247,9 @@ def turning_route(rmap: RoadMap, cw: Carriageway, lane: int, turn: str) -> Route
     s_j_in = float(cw.path.project(rmap.junction[None])[0][0])
     reach_in = half[0] if cw.road == 0 else half[1]
     reach_out = half[1] if cw.road == 0 else half[0]
-    s_in = s_j_in - reach_in - 1.0
+    s_in = s_j_in - reach_in - TURN_APPROACH
     s_j_out = float(out.path.project(rmap.junction[None])[0][0])
-    s_out = s_j_out + reach_out + 1.0
+    s_out = s_j_out + reach_out + TURN_APPROACH
     if s_in <= 5.0 or s_out >= out.path.length - 5.0:
         return lane_route(cw, lane)
     d_in, d_out = cw.lane_offset(lane), out.lane_offset(out_lane)
