@@ -174,12 +174,14 @@ def _record(n: int, ego: Actor, actors: list[Actor], ego_poses: np.ndarray, ego_
     back = NAVSIM_EGO.rear_axle_to_center
     ego_poses[n] = (x - back * np.cos(h), y - back * np.sin(h), h)
     ego_speed[n], ego_accel[n] = ego.v, ego.accel
-    for k, a in enumerate(actors):
-        if a.active:
-            ax, ay, ah = a.pose()
-            rise = float(scenery.ground_rise(np.array([[ax, ay]]))[0]) if scenery.ramps else 0.0
-            vx, vy = a.velocity()
-            states[n, k] = (ax, ay, FLAT_GROUND_TOP_Z + rise + 0.5 * a.size[2], ah, vx, vy)
+    live = [k for k, a in enumerate(actors) if a.active]
+    if not live:
+        return
+    pose = np.array([actors[k].pose() for k in live])
+    vel = np.array([actors[k].velocity() for k in live])
+    height = np.array([actors[k].size[2] for k in live])
+    rise = scenery.ground_rise(pose[:, :2]) if scenery.ramps else 0.0
+    states[n, live] = np.column_stack([pose[:, :2], FLAT_GROUND_TOP_Z + rise + 0.5 * height, pose[:, 2], vel])
 
 
 def _desired_speed(a: Actor, lookahead: float) -> float:
