@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adr1.occupancy import DRIVABLE, OBSTACLE, OCC3D, TINY, class_mask, ego_overlap, footprint_surface
+from adr1.occupancy import DRIVABLE, FREE, OCC3D, TINY, class_mask, ego_overlap, footprint_surface
 from adr1.world.clips import anchor_keyframes, cut_scenario, lane_polygons
 from adr1.world.generate import MAX_ATTEMPTS
 from adr1.world.simulate import ExpertFailure, WorldConfig, simulate_log
@@ -14,9 +14,12 @@ from adr1.world.simulate import ExpertFailure, WorldConfig, simulate_log
 DRIVABLE_TABLE = class_mask(DRIVABLE)
 
 
+WORLD = frozenset(range(FREE))
+
+
 def _check_clip(clip) -> None:
-    overlap = ego_overlap(clip.semantics, clip.ego, OBSTACLE)
-    assert overlap.sum() == 0, f"{clip.id}: ego overlaps obstacle voxels {overlap.tolist()}"
+    overlap = ego_overlap(clip.semantics, clip.ego, WORLD)
+    assert overlap.sum() == 0, f"{clip.id}: ego shares voxels with the world {overlap.tolist()}"
     for t, surface in enumerate(footprint_surface(clip.semantics, clip.grid, clip.ego_poses)):
         assert surface.size > 0
         assert DRIVABLE_TABLE[surface].all(), f"{clip.id} frame {t}: footprint surface classes {np.unique(surface).tolist()}"
@@ -45,6 +48,18 @@ def test_expert_is_safe_on_rendered_occ3d_windows() -> None:
     lanes = lane_polygons(log)
     for anchor in anchor_keyframes(log, stride=14):
         _check_clip(cut_scenario(log, "t", anchor, OCC3D, lanes).clip)
+
+
+@pytest.mark.parametrize("grid", [TINY, OCC3D], ids=["tiny", "occ3d"])
+def test_the_ego_stands_on_a_ramp_without_entering_it(grid) -> None:
+    config = WorldConfig(long_tail_rate=0.0, topology_weights=(1.0, 0.0, 0.0, 0.0))
+    log = next(lg for lg in (_first_safe_log(s, config) for s in range(40)) if lg.scenery.ramps
+               and np.ptp(lg.ego_base_z) > 0.3)
+    lanes = lane_polygons(log)
+    on_ramp = np.nonzero(log.ego_base_z > log.ego_base_z.min() + 0.3)[0]
+    anchors = sorted({min(max(int(n // 5), 3), len(log.times) // 5 - 8) for n in on_ramp[:: max(len(on_ramp) // 3, 1)]})
+    for anchor in anchors:
+        _check_clip(cut_scenario(log, "ramp", anchor, grid, lanes).clip)
 
 
 def test_fixture_dataset_is_safe(tiny_dataset) -> None:

@@ -1,6 +1,6 @@
 """Shared occupancy conventions: grid, classes, ego vehicle, boxes, warps, conversion."""
 
-from adr1.occupancy.boxes import box_columns, box_voxels, box_z_range, rasterise_boxes, rectangle_corners
+from adr1.occupancy.boxes import box_columns, box_voxels, box_z_range, rasterise_boxes, rectangle_corners, voxel_top
 from adr1.occupancy.classes import (
     CLASS_ID,
     CLASS_NAMES,
@@ -45,7 +45,7 @@ __all__ = [
     "NUM_CLASSES", "OBSTACLE", "PALETTE", "STATIC_OBSTACLE", "check_class_ids", "class_mask",
     "FLAT_GROUND_TOP_Z", "NAVSIM_EGO", "EgoSpec", "ego_columns", "stamp_ego",
     "GRID_PRESETS", "OCC3D", "TINY", "GridMismatchError", "GridSpec", "grid_preset",
-    "box_columns", "box_voxels", "box_z_range", "rasterise_boxes", "rectangle_corners",
+    "box_columns", "box_voxels", "box_z_range", "rasterise_boxes", "rectangle_corners", "voxel_top",
     "component_sizes", "connected_components",
     "conversion_factors", "convert_instances", "convert_mask", "convert_semantics",
     "anchor_transforms", "check_rigid", "compose_poses", "invert_transform", "is_planar",

@@ -83,6 +83,16 @@ def box_z_range(grid: GridSpec, z_bottom: float, z_top: float) -> tuple[int, int
     return 0, 0
 
 
+def voxel_top(grid: GridSpec, z: np.ndarray | float) -> np.ndarray:
+    """Top (m) of the z level holding a surface whose top is at height ``z``.
+
+    An object standing on that surface starts here, so it never shares a voxel with the
+    surface, whatever the surface height (flat road: -0.6 m on both presets' level 0).
+    """
+    k = grid.index_of(np.asarray(z, dtype=np.float64) - _EPS, 2)
+    return grid.range_min[2] + (k + 1) * grid.voxel[2]
+
+
 def box_voxels(grid: GridSpec, center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Voxel indices ``(ix, iy, iz)`` covered by one oriented box."""
     cx, cy, cz = (float(v) for v in center)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adr1.occupancy.boxes import box_columns, box_z_range, rectangle_corners
+from adr1.occupancy.boxes import box_columns, box_z_range, rectangle_corners, voxel_top
 from adr1.occupancy.grid import GridSpec
 
 FLAT_GROUND_TOP_Z = -0.6
@@ -66,18 +66,26 @@ def stamp_ego(
 ) -> np.ndarray:
     """The ego channel bool[T, X, Y, Z] for poses float[T, 3].
 
-    ``base_z`` float[T] is the height (m) the body stands on at each pose; by default the
-    flat road top, ``FLAT_GROUND_TOP_Z``. Poses must be finite.
+    ``base_z`` float[T] (or one float for all poses) is the height (m) of the surface the
+    body stands on; by default the flat road top, ``FLAT_GROUND_TOP_Z``. The body fills the
+    levels above the voxel holding that surface up to ``base_z + height``, so it never shares
+    a voxel with the ground it stands on. Poses and heights must be finite.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3:
         raise ValueError(f"ego poses must be float[T, 3], got shape {poses.shape}")
     if not np.isfinite(poses).all():
         raise ValueError("ego poses contain NaN or infinite values")
-    base = np.full(poses.shape[0], FLAT_GROUND_TOP_Z) if base_z is None else np.asarray(base_z, dtype=np.float64)
+    base = np.broadcast_to(np.asarray(FLAT_GROUND_TOP_Z if base_z is None else base_z, dtype=np.float64), (poses.shape[0],)) \
+        if np.ndim(base_z) == 0 else np.asarray(base_z, dtype=np.float64)
+    if base.shape != (poses.shape[0],):
+        raise ValueError(f"ego base_z must be one height or float[{poses.shape[0]}], got shape {base.shape}")
+    if not np.isfinite(base).all():
+        raise ValueError("ego base_z contains NaN or infinite values")
+    bottom = voxel_top(grid, base)
     ego = np.zeros((poses.shape[0], *grid.shape), dtype=bool)
     for t, pose in enumerate(poses):
         ix, iy = ego_columns(grid, pose, spec)
-        k0, k1 = box_z_range(grid, float(base[t]), float(base[t]) + spec.height)
+        k0, k1 = box_z_range(grid, float(bottom[t]), float(base[t]) + spec.height)
         ego[t, ix[:, None], iy[:, None], np.arange(k0, k1)[None, :]] = True
     return ego

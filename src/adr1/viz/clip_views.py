@@ -288,6 +288,7 @@ def _atomic_write(path: Path | str, write: Callable[[Path], None]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp_name, 0o644)
     tmp = Path(tmp_name)
     try:
         write(tmp)

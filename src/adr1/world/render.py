@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from adr1.occupancy.boxes import box_columns, box_z_range
+from adr1.occupancy.boxes import box_columns, box_z_range, voxel_top
 from adr1.occupancy.classes import FREE
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z
 from adr1.occupancy.grid import GridSpec
@@ -73,7 +73,8 @@ def render_static(scenery: Scenery, grid: GridSpec, anchor: np.ndarray, tree: sh
                 if near.size == 0:
                     continue
             base = top[near]
-            fill = (zc[None, :] > base[:, None] + prism.z_bottom + _EPS) & (zc[None, :] <= base[:, None] + prism.z_top + _EPS)
+            bottom = np.maximum(voxel_top(grid, base), base + prism.z_bottom)
+            fill = (zc[None, :] > bottom[:, None] + _EPS) & (zc[None, :] <= base[:, None] + prism.z_top + _EPS)
             block = sem[near]
             block[fill] = prism.cls
             sem[near] = block
@@ -91,10 +92,13 @@ def _centroid_column(polygon: shapely.Geometry, grid: GridSpec, anchor: np.ndarr
 
 def render_agents(semantics: np.ndarray, instances: np.ndarray, grid: GridSpec, centers: np.ndarray, sizes: np.ndarray,
                   yaws: np.ndarray, classes: np.ndarray, ids: np.ndarray) -> None:
-    """Write agent boxes (anchor frame, metres) into one frame's semantics and instance ids, in place."""
+    """Write agent boxes (anchor frame, metres) into one frame's semantics and instance ids, in place.
+
+    Agents stand on the ground: a box fills the levels above the voxel holding its bottom.
+    """
     for c, size, yaw, cls, aid in zip(centers, sizes, yaws, classes, ids):
         ix, iy = box_columns(grid, float(c[0]), float(c[1]), float(yaw), float(size[0]), float(size[1]))
-        k0, k1 = box_z_range(grid, float(c[2] - 0.5 * size[2]), float(c[2] + 0.5 * size[2]))
+        k0, k1 = box_z_range(grid, float(voxel_top(grid, c[2] - 0.5 * size[2])), float(c[2] + 0.5 * size[2]))
         if ix.size == 0 or k1 <= k0:
             continue
         semantics[ix[:, None], iy[:, None], np.arange(k0, k1)[None, :]] = cls
