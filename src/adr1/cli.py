@@ -13,6 +13,10 @@ import sys
 STAGE_CLIS = (
     "adr1.world.cli",
     "adr1.viz.cli",
+    "adr1.benchmark.cli",
+    "adr1.planning.cli",
+    "adr1.counterfactual.cli",
+    "adr1.data.occ3d_cli",
 )
 
 

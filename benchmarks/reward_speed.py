@@ -1,0 +1,198 @@
+"""Speed of :func:`adr1.reward.compute_rewards` against the full-grid :func:`adr1.reward.reference_rewards`.
+
+For each grid preset (OCC3D, TINY) one procedural log is generated (``adr1.world.generate``),
+its scenario with the most dynamic agents near the ego is taken, and G = 64 trajectories are
+fanned out from the expert's first F = 6 poses: 8 longitudinal scales of the expert's path
+(0.4x .. 1.6x) times 8 lateral offsets (-12 .. +12 m at 3 s, growing as (k/F)^2 like the
+counterfactual blend), headings along the new path, so that some rollouts hit cars, curbs,
+sidewalks or roadside scenery. Every rollout is scored against the scenario's true future
+semantics (G copies, as a world model would return them). The two implementations run in one
+process on the same input and must agree exactly; timings are medians of ``--repeats`` runs
+after one warm-up, the two ``compute_rewards`` variants taking turns, and of
+``--reference-repeats`` runs of the reference. Run from the repository root:
+
+    python benchmarks/reward_speed.py --out docs/benchmarks/reward.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import shlex
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import scipy
+
+from adr1.data.clip import FUTURE, Scenario
+from adr1.data.store import DatasetStore
+from adr1.occupancy.classes import DYNAMIC
+from adr1.occupancy.grid import grid_preset
+from adr1.reward import RewardBreakdown, compute_rewards, reference_rewards
+from adr1.world.generate import generate
+
+ROLLOUTS = 64
+SCALES = np.linspace(0.4, 1.6, 8)
+LATERAL_M = np.linspace(-12.0, 12.0, 8)
+NEAR_M = 25.0
+
+
+def busiest_scenario(store: DatasetStore) -> Scenario:
+    """The scenario with the most dynamic agents within ``NEAR_M`` of the ego at t (ties: first in the manifest)."""
+    best, best_count = None, -1
+    for entry in store.entries():
+        scenario = store.load(entry["id"])
+        agents = scenario.clip.agents.at_frame(scenario.clip.history - 1)
+        near = np.isin(agents.cls, list(DYNAMIC)) & (np.hypot(agents.center[:, 0], agents.center[:, 1]) < NEAR_M)
+        if int(near.sum()) > best_count:
+            best, best_count = scenario, int(near.sum())
+    assert best is not None
+    return best
+
+
+def fan_trajectories(expert: np.ndarray) -> np.ndarray:
+    """float64[64, F, 3]: the expert's poses float[F, 3] scaled along the path and shifted sideways."""
+    xy = expert[:, :2].astype(np.float64)
+    normal = np.stack([-np.sin(expert[:, 2]), np.cos(expert[:, 2])], axis=1)
+    blend = (np.arange(1, xy.shape[0] + 1) / xy.shape[0]) ** 2
+    out = []
+    for scale in SCALES:
+        for lateral in LATERAL_M:
+            p = scale * xy + lateral * blend[:, None] * normal
+            step = np.diff(np.concatenate([np.zeros((1, 2)), p]), axis=0)
+            out.append(np.concatenate([p, np.arctan2(step[:, 1], step[:, 0])[:, None]], axis=1))
+    return np.stack(out)
+
+
+def median_ms(fns: list[Callable[[], object]], repeats: int) -> list[float]:
+    """Median wall time (ms) of each function after a warm-up, the functions taking turns so that load changes hit them alike."""
+    for fn in fns:
+        fn()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, out in zip(fns, times):
+            start = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - start)
+    return [1e3 * statistics.median(t) for t in times]
+
+
+def agree(a: RewardBreakdown, b: RewardBreakdown) -> bool:
+    return all(np.array_equal(v, b.as_dict()[k]) for k, v in a.as_dict().items())
+
+
+def run(preset: str, data_root: Path, seed: int, repeats: int, reference_repeats: int) -> tuple[str, str, bool]:
+    """One table row, one description line, and whether the two implementations agreed."""
+    grid = grid_preset(preset)
+    root = data_root / preset
+    generate(root, preset, logs=1, seed=seed, workers=1, progress=False)
+    scenario = busiest_scenario(DatasetStore.open(root))
+    clip = scenario.clip
+    future = clip.semantics[clip.history:clip.history + FUTURE]
+    semantics = np.ascontiguousarray(np.broadcast_to(future, (ROLLOUTS, *future.shape)))
+    trajectories = fan_trajectories(scenario.expert_trajectory[:FUTURE])
+    args = (semantics, trajectories, grid, clip.route, clip.speed_limit)
+
+    fast = compute_rewards(*args)
+    reference_times = []
+    for _ in range(reference_repeats):
+        start = time.perf_counter()
+        reference = reference_rewards(*args)
+        reference_times.append(time.perf_counter() - start)
+    t_ref = 1e3 * statistics.median(reference_times)
+    ok = agree(fast, reference)
+    t_fast, t_fast_nocheck = median_ms([lambda: compute_rewards(*args), lambda: compute_rewards(*args, check_ids=False)], repeats)
+    contact = fast.collision_hits > 0
+    row = (
+        f"| {grid.name} {'x'.join(map(str, grid.shape))} | {ROLLOUTS}x{FUTURE} | {t_fast:.1f} | {t_fast_nocheck:.1f} | {t_ref:.0f}"
+        f" | {t_ref / t_fast:.0f}x | {t_ref / t_fast_nocheck:.0f}x | {int((fast.collision > 0).sum())} / {int(contact.sum())}"
+        f" | {int((fast.offroad > 0).sum())} | {'exact' if ok else 'DIFFER'} |"
+    )
+    desc = (f"- {preset}: scenario `{clip.id}` ({', '.join(clip.tags)}), speed limit {clip.speed_limit:.1f} m/s;"
+            f" mean total reward {fast.total.mean():.2f}, up to {int(fast.collision_hits.max())} components hit in one frame.")
+    return row, desc, ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=20, help="timed runs of compute_rewards (median reported)")
+    parser.add_argument("--reference-repeats", type=int, default=3, help="runs of reference_rewards (median reported)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the generated log")
+    parser.add_argument("--data", type=Path, default=None, help="folder for the generated logs (default: a temporary folder)")
+    parser.add_argument("--out", type=Path, default=None, help="write the table and the command to this markdown file")
+    args = parser.parse_args(argv)
+
+    if args.repeats < 1 or args.reference_repeats < 1:
+        parser.error("--repeats and --reference-repeats must be at least 1")
+    load_before = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        data_root = args.data if args.data is not None else Path(tmp)
+        results = [run(preset, data_root, args.seed, args.repeats, args.reference_repeats) for preset in ("occ3d", "tiny")]
+    load_after = os.getloadavg()[0]
+    table = "\n".join(
+        [
+            "| grid | rollouts x frames | compute_rewards (ms) | compute_rewards, check_ids=False (ms) | reference_rewards (ms)"
+            " | speed-up | speed-up, no id scan | rollouts colliding / frames labelled | rollouts off-road | agreement |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+            *(r[0] for r in results),
+        ]
+    )
+    print(table)
+    print("\n".join(r[1] for r in results))
+    ok = all(r[2] for r in results)
+    if args.out is not None:
+        command = "python " + " ".join(shlex.quote(a) for a in [sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
+        text = "\n".join(
+            [
+                "# 4D reward speed",
+                "",
+                "`compute_rewards` (the footprint columns of all G x F poses gathered at once; connected components labelled"
+                " only for frames where the ego box holds an obstacle voxel, in a crop grown until every touching"
+                " component is whole) against `reference_rewards` (the ego stamped into the full grid and every full"
+                f" frame labelled, one rollout and frame at a time). Input: {ROLLOUTS} rollouts x {FUTURE} frames of a"
+                " generated procedural scenario's true future (the one with the most dynamic agents within"
+                f" {NEAR_M:.0f} m), trajectories fanned out from the expert ({len(SCALES)} longitudinal scales"
+                f" {SCALES[0]:.1f}x..{SCALES[-1]:.1f}x times {len(LATERAL_M)} lateral offsets {LATERAL_M[0]:.0f}..{LATERAL_M[-1]:+.0f} m"
+                " at 3 s). One process; medians of"
+                f" {args.repeats} runs after a warm-up for `compute_rewards` (the two variants taking turns),"
+                f" of {args.reference_repeats} runs for `reference_rewards`. `compute_rewards` by default scans every voxel for class ids above 17 (one"
+                " `max` over the whole input); `check_ids=False` skips that scan. Agreement: every output array"
+                " bit-identical.",
+                "",
+                table,
+                "",
+                *(r[1] for r in results),
+                "",
+                f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python"
+                f" {platform.python_version()}, NumPy {np.__version__}, SciPy {scipy.__version__};"
+                f" 1-minute load average {load_before:.1f} before and {load_after:.1f} after the run (above 1, other"
+                f" processes shared the CPUs and slowed both implementations); measured {datetime.date.today().isoformat()}.",
+                "",
+                "Command (from the repository root):",
+                "",
+                "```",
+                command,
+                "```",
+                "",
+            ]
+        )
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp_out = args.out.with_name(args.out.name + ".tmp")
+        tmp_out.write_text(text)
+        os.replace(tmp_out, args.out)
+        print(f"wrote {args.out}")
+    if not ok:
+        print("FAILED: compute_rewards and reference_rewards disagree", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

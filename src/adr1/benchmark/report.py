@@ -1,0 +1,98 @@
+"""RFB results for people: a text table, a per-failure-type bar chart, and the files on disk."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from adr1.data.clip import FAILURE_TYPES
+from adr1.data.npz import atomic_write_bytes
+from adr1.viz.clip_views import save_figure_png
+
+RESULT_FILE = "rfb.json"
+CONFIG_FILE = "config.json"
+CHART_FILE = "rfb_per_failure_type.png"
+BAR_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("g_iou", "G-IoU", "#4c72b0"), ("f_iou", "f-IoU", "#dd8452"), ("daf", "DAF", "#55a868"),
+)
+
+
+def _num(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The headline numbers, the forecasting numbers, risk detection and the per-failure-type rows."""
+    ds = result["dataset"]
+    split = ds["split"] or "all splits"
+    risk = result["risk"]
+    horizons = list(result["forecast"]["miou"])
+    lines = [
+        f"RFB  model {result['model']}  on {ds['path']} ({result['clips']} clips, {split}); numbers in percent",
+        f"  G-IoU {_num(result['g_iou'])}   f-IoU {_num(result['f_iou'])}   DAF {_num(result['daf'])}"
+        f" ({result['daf_instances']} instances)",
+        "  forecast " + "   ".join(
+            f"{h}: mIoU {_num(result['forecast']['miou'][h])} / IoU {_num(result['forecast']['iou'][h])}" for h in horizons),
+        f"  risk (safety penalty > {risk['threshold']:g}): recall {_num(risk['recall'])} on {risk['failure_clips']} failure clips,"
+        f" false alarm {_num(risk['false_alarm'])} on {risk['safe_clips']} safe clips, AUROC {_num(risk['auroc'])}",
+        "",
+        f"  {'failure type':<13}{'clips':>6}{'G-IoU':>9}{'f-IoU':>9}{'DAF':>9}{'flagged':>9}",
+    ]
+    for kind in FAILURE_TYPES:
+        row = result["per_failure_type"][kind]
+        lines.append(f"  {kind:<13}{row['count']:>6}{_num(row['g_iou']):>9}{_num(row['f_iou']):>9}"
+                     f"{_num(row['daf']):>9}{_num(row['risk_flagged']):>9}")
+    return "\n".join(lines)
+
+
+def per_failure_type_figure(result: dict[str, Any]) -> Any:
+    """Grouped bars of G-IoU, f-IoU and DAF per failure type (a type with no clips is marked so)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    fig = Figure(figsize=(8.0, 4.8), dpi=100, facecolor="white")
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.09, 0.17, 0.88, 0.7))
+    width = 0.26
+    for m, (key, _, color) in enumerate(BAR_METRICS):
+        for g, kind in enumerate(FAILURE_TYPES):
+            row, x = result["per_failure_type"][kind], g + (m - 1) * width
+            if row[key] is not None:
+                ax.bar(x, row[key], width * 0.95, color=color)
+                ax.text(x, row[key] + 1.0, f"{row[key]:.1f}", ha="center", va="bottom", fontsize=8)
+            elif row["count"]:
+                ax.text(x, 1.0, "n/a", ha="center", va="bottom", fontsize=8, color=color)
+    for g, kind in enumerate(FAILURE_TYPES):
+        if result["per_failure_type"][kind]["count"] == 0:
+            ax.text(g, 50, "no clips", ha="center", va="center", fontsize=10, color="0.45")
+    ax.set_xticks(range(len(FAILURE_TYPES)))
+    counts = [result["per_failure_type"][kind]["count"] for kind in FAILURE_TYPES]
+    ax.set_xticklabels([f"{kind}\n{n} clip{'' if n == 1 else 's'}" for kind, n in zip(FAILURE_TYPES, counts)])
+    ax.set_xlim(-0.6, len(FAILURE_TYPES) - 0.4)
+    ax.set_ylim(0, 120)
+    ax.set_yticks(range(0, 101, 20))
+    ax.set_ylabel("percent")
+    ax.grid(axis="y", color="0.9")
+    ax.set_axisbelow(True)
+    ax.legend(handles=[Patch(color=color, label=label) for _, label, color in BAR_METRICS], loc="upper center", ncols=3, fontsize=9)
+    ds = result["dataset"]
+    ax.set_title(f"RFB per failure type: {result['model']} on {Path(ds['path']).name}"
+                 f" ({result['clips']} clips{', ' + ds['split'] if ds['split'] else ''})", fontsize=11)
+    return fig
+
+
+def _json_bytes(obj: Any) -> bytes:
+    return (json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n").encode("utf-8")
+
+
+def write_outputs(result: dict[str, Any], resolved_config: dict[str, Any], out: str | Path) -> dict[str, Path]:
+    """Write ``rfb.json``, ``config.json`` and the bar chart into folder ``out``, each atomically."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"result": out / RESULT_FILE, "config": out / CONFIG_FILE, "chart": out / CHART_FILE}
+    atomic_write_bytes(paths["result"], _json_bytes(result))
+    atomic_write_bytes(paths["config"], _json_bytes(resolved_config))
+    save_figure_png(per_failure_type_figure(result), paths["chart"])
+    return paths

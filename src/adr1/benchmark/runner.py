@@ -1,0 +1,65 @@
+"""Running a world model over a dataset store: the Risk Foreseeing Benchmark.
+
+For each clip of the store (optionally one split) the model sees only the clip's past
+(:class:`~adr1.world_model.protocol.History`) and the clip's own future ego poses
+``ego_poses[H:]`` as the single commanded trajectory (G = 1); its imagined world is compared
+with the clip's true future, and the reward's safety penalty on the imagination is the
+clip's risk score. On a counterfactual pool the commanded trajectory is the unsafe one and
+``clip.failure`` says how it fails; on a store of expert logs every clip is safe.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from adr1.benchmark.config import RFBConfig
+from adr1.benchmark.metrics import RFBMetrics
+from adr1.data.store import SPLITS, DatasetStore
+from adr1.reward import compute_rewards
+from adr1.world_model import History, WorldModel, check_imagination, load_world_model
+
+RESULT_UNITS = "percent"
+
+
+def open_store(store_or_path: DatasetStore | str | os.PathLike[str]) -> DatasetStore:
+    """The store itself, or the one opened at the path."""
+    return store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
+
+
+def run_rfb(model: WorldModel | str | os.PathLike[str], store_or_path: DatasetStore | str | os.PathLike[str],
+            split: str | None = None, config: RFBConfig = RFBConfig(), progress: bool = True) -> dict[str, Any]:
+    """Benchmark ``model`` (a world model, or a name / checkpoint for :func:`load_world_model`) on a store.
+
+    Returns the numbers of :meth:`RFBMetrics.result` (percent) plus ``model`` (its name),
+    ``dataset`` (path, name, split), ``units`` and ``config``. Raises ``ValueError`` for a
+    split with no clips and for a model whose imagination does not fit the clip.
+    """
+    store = open_store(store_or_path)
+    if split is not None and split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; choose one of {SPLITS}")
+    if not isinstance(model, WorldModel):
+        model = load_world_model(model, data=store)
+    entries = store.entries(split=split)
+    if not entries:
+        raise ValueError(f"dataset {store.root} holds no clips" + (f" in split {split!r}" if split else ""))
+    metrics = RFBMetrics(config)
+    for entry in tqdm(entries, desc=f"RFB {model.name}", unit="clip", disable=not progress):
+        clip = store.load_clip(entry["id"])
+        h = clip.history
+        trajectories = clip.ego_poses[h:].astype(np.float64)[None]
+        imagination = model.imagine(History.from_clip(clip), trajectories)
+        check_imagination(imagination, clip.grid, trajectories, f"world model {model.name!r} on clip {clip.id!r}")
+        reward = compute_rewards(imagination.semantics, trajectories, clip.grid, clip.route, clip.speed_limit, config.reward)
+        metrics.update(clip, imagination.semantics[0], trajectories[0], float(reward.safety_penalty[0]))
+    return {
+        "model": model.name,
+        "dataset": {"path": str(Path(store.root).resolve()), "name": store.name, "split": split},
+        "units": RESULT_UNITS,
+        **metrics.result(),
+        "config": config.to_dict(),
+    }

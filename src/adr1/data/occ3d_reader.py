@@ -1,0 +1,406 @@
+"""``adr1 import-occ3d``: Occ3D-nuScenes scenes cut into Clips in their anchor frames, stored as a DatasetStore.
+
+Each scene's samples, in ``prev`` / ``next`` order, are cut into sliding windows of
+``history + future`` keyframes (4 + 6 at 2 Hz by default), anchored at the last history frame
+and ``stride`` keyframes apart; a scene with fewer samples than one window yields nothing.
+Every frame of a window, stored by Occ3D in its own ego frame, is brought into the anchor
+frame by the rigid warp ``O'(v') = O(T v')`` with ``T = inv(world_from_ego[k]) @
+world_from_ego[anchor]`` from the full 3D ego poses, nearest label; anchor voxels that fall
+outside frame ``k``'s grid are free and ``valid`` = False there. ``valid`` is geometric
+coverage only: Occ3D's ``mask_lidar`` / ``mask_camera`` are warped the same way and stored
+beside the clip (see :func:`load_visibility`), never folded into ``valid``.
+
+Per window, in the anchor frame: ``ego_poses`` are the 3D ego poses projected to
+``(x, y, yaw)``; ``ego_speed`` is the velocity along the heading and ``ego_accel`` its time
+derivative, both by finite differences over the scene's timestamps; ``command`` follows
+NAVSIM's rule on the last future pose (t + 3 s); ``route`` is the ego's own path over the
+whole scene (past and future samples, within the grid plus 20 m, points at least 0.25 m
+apart; the straight line ahead to the grid's edge for an ego that never moves), since
+nuScenes has no route without its map expansion; ``speed_limit`` is a fixed default (Occ3D
+carries none); the ``ego`` channel is stamped at the poses, standing on the flat-ground top
+raised by the frame's height relative to the anchor. Agents and instances come from
+nuScenes annotations when a nuScenes root is given, else from
+:func:`adr1.data.occ3d_instances.decompose_instances`.
+
+Splits: scenes in ``train_split`` go to train, ``val_split`` to val (a ``test_fraction`` of
+them, chosen by a hash of the scene name, to test), ``test_split`` to test; scenes in no
+split list are skipped and counted. Reruns resume: windows already stored are skipped.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import math
+import multiprocessing as mp
+import os
+import re
+import time
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, Clip, driving_command
+from adr1.data.npz import ClipFileError, NpzReader, atomic_write_bytes, npz_bytes
+from adr1.data.occ3d import Occ3DScene, read_annotations
+from adr1.data.occ3d_frame import load_occ3d_labels
+from adr1.data.occ3d_instances import SampleBoxes, annotation_instances, decompose_instances, open_nuscenes, sample_boxes
+from adr1.data.store import DatasetStore, write_item
+from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
+from adr1.occupancy.convert import convert_mask, convert_semantics
+from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, stamp_ego
+from adr1.occupancy.grid import OCC3D, GridSpec, grid_preset
+from adr1.occupancy.warp import anchor_transforms, invert_transform, matrix_to_pose, warp_sequence
+
+SOURCE = "occ3d-nuscenes"
+"""``Clip.source`` of imported clips."""
+DEFAULT_SPEED_LIMIT = 13.9
+"""m/s (50 km/h, the urban limit in Boston and Singapore) given to every clip: Occ3D carries no speed limit."""
+ROUTE_MARGIN_M = 20.0
+"""Metres beyond the grid's x/y range kept of the ego's path as the route."""
+ROUTE_SPACING_M = 0.25
+"""Smallest distance (m) between consecutive route points; closer samples (a waiting ego) are dropped."""
+DT_TOLERANCE_S = 0.1
+"""A window whose keyframes are further than this (s) from 0.5 s apart is tagged ``irregular_frame_dt``."""
+VISIBILITY_DIR = "visibility"
+"""Folder of the store holding each imported clip's warped Occ3D masks (``<id>.npz``)."""
+_LIDAR_BIT, _CAMERA_BIT = 5, 6
+"""Semantics (0..17) use bits 0-4 of a packed voxel; the two masks ride along in bits 5 and 6 through one warp."""
+
+
+@dataclass(frozen=True)
+class ImportConfig:
+    """How scenes become clips: grid preset, window shape and stride, defaults, instance settings.
+
+    ``scenes`` restricts the import to those scene names (empty: all); ``eps_m``,
+    ``min_samples`` and ``gate_m`` are passed to :func:`decompose_instances` when no
+    nuScenes root is given.
+    """
+
+    preset: str = "occ3d"
+    stride: int = 1
+    history: int = HISTORY
+    future: int = FUTURE
+    speed_limit: float = DEFAULT_SPEED_LIMIT
+    test_fraction: float = 0.0
+    scenes: tuple[str, ...] = ()
+    eps_m: float | None = None
+    min_samples: int = 2
+    gate_m: float = 6.0
+
+    def check(self) -> None:
+        """Raise ``ValueError`` naming the setting that is out of range."""
+        grid_preset(self.preset)
+        for name in ("stride", "history", "future", "min_samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"import-occ3d: {name} must be an integer >= 1, got {value!r}")
+        if not (math.isfinite(self.speed_limit) and self.speed_limit >= 0):
+            raise ValueError(f"import-occ3d: speed_limit must be a finite number >= 0 (m/s), got {self.speed_limit!r}")
+        if not 0.0 <= self.test_fraction <= 1.0:
+            raise ValueError(f"import-occ3d: test_fraction must lie in [0, 1], got {self.test_fraction!r}")
+
+
+def window_anchors(n_samples: int, history: int, future: int, stride: int) -> list[int]:
+    """Anchor sample indices of the windows of a scene with ``n_samples`` keyframes."""
+    return list(range(history - 1, n_samples - future, stride))
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
+
+
+def clip_id_for(scene: str, anchor: int) -> str:
+    """The stored id of the window of ``scene`` anchored at sample ``anchor``: ``<scene>-k<anchor:03d>``.
+
+    Characters a file name cannot hold become ``_``.
+    """
+    safe = _UNSAFE.sub("_", scene)
+    if not safe[:1].isalnum():
+        safe = "s" + safe
+    return f"{safe}-k{anchor:03d}"
+
+
+def scene_split(scene: Occ3DScene, test_fraction: float) -> str | None:
+    """The store split of ``scene``: its Occ3D split, with a ``test_fraction`` of val scenes moved to test by name hash."""
+    if scene.split == "val" and test_fraction > 0.0:
+        u = int(hashlib.sha1(scene.name.encode("utf-8")).hexdigest()[:8], 16) / 2**32
+        return "test" if u < test_fraction else "val"
+    return scene.split
+
+
+def _pack(semantics: np.ndarray, mask_lidar: np.ndarray, mask_camera: np.ndarray) -> np.ndarray:
+    return semantics | (mask_lidar.astype(np.uint8) << _LIDAR_BIT) | (mask_camera.astype(np.uint8) << _CAMERA_BIT)
+
+
+def load_scene_frames(paths: Sequence[str | os.PathLike[str]]) -> np.ndarray:
+    """The labels files of a scene as packed uint8[N, 200, 200, 16] (semantics | lidar << 5 | camera << 6)."""
+    return np.stack([_pack(*load_occ3d_labels(p)) for p in paths])
+
+
+def ego_motion(world_from_ego: np.ndarray, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(speed, accel)`` float64[N] of a pose sequence: velocity along the heading (m/s) and its derivative (m/s^2).
+
+    Finite differences over the timestamps (central inside, one-sided at the ends); the
+    poses are ``world_from_ego`` float[N, 4, 4] with N >= 2.
+    """
+    pose = matrix_to_pose(world_from_ego)
+    velocity = np.gradient(pose[:, :2], times_s, axis=0)
+    speed = velocity[:, 0] * np.cos(pose[:, 2]) + velocity[:, 1] * np.sin(pose[:, 2])
+    return speed, np.gradient(speed, times_s)
+
+
+def _route(anchor_from_scene: np.ndarray, anchor: int, grid: GridSpec) -> np.ndarray:
+    """The ego's path through the scene in the anchor frame, float32[N, 2] (see the module docstring)."""
+    pts = anchor_from_scene[:, :2, 3]
+    lo_xy = np.array(grid.range_min[:2]) - ROUTE_MARGIN_M
+    hi_xy = np.array(grid.range_max[:2]) + ROUTE_MARGIN_M
+    inside = ((pts > lo_xy) & (pts < hi_xy)).all(axis=1)
+    lo, hi = anchor, anchor
+    while lo > 0 and inside[lo - 1]:
+        lo -= 1
+    while hi + 1 < len(pts) and inside[hi + 1]:
+        hi += 1
+    kept = [pts[lo]]
+    for p in pts[lo + 1:hi + 1]:
+        if np.hypot(*(p - kept[-1])) >= ROUTE_SPACING_M:
+            kept.append(p)
+    if len(kept) < 2:
+        return np.array([[0.0, 0.0], [grid.range_max[0], 0.0]], dtype=np.float32)
+    return np.array(kept, dtype=np.float32)
+
+
+def window_clip(
+    scene: str,
+    anchor: int,
+    frames: np.ndarray,
+    world_from_ego: np.ndarray,
+    timestamps_us: np.ndarray,
+    grid: GridSpec,
+    config: ImportConfig,
+    boxes: tuple[SampleBoxes, ...] | None = None,
+) -> tuple[Clip, np.ndarray, np.ndarray]:
+    """The clip of ``scene``'s window anchored at sample ``anchor``, with its warped Occ3D masks.
+
+    ``frames`` packed uint8[N, 200, 200, 16] (:func:`load_scene_frames`), ``world_from_ego``
+    float[N, 4, 4] and ``timestamps_us`` int[N] cover the whole scene; ``boxes`` (one entry
+    per scene sample) switches the instances from DBSCAN to nuScenes annotations. Returns
+    ``(clip, mask_lidar, mask_camera)``, the masks bool[T, X, Y, Z] in the anchor frame on
+    ``grid`` (False where not covered).
+    """
+    h, f = config.history, config.future
+    idx = np.arange(anchor - h + 1, anchor + f + 1)
+    warped, valid = warp_sequence(frames[idx], OCC3D, anchor_transforms(world_from_ego[idx], h - 1), fill=FREE)
+    semantics = warped & np.uint8((1 << _LIDAR_BIT) - 1)
+    lidar = (warped >> _LIDAR_BIT & 1).astype(bool)
+    camera = (warped >> _CAMERA_BIT & 1).astype(bool)
+    if not grid.same_as(OCC3D):
+        # One frame at a time: convert_semantics on [T, ...] at once is several times slower than T calls.
+        semantics = np.stack([convert_semantics(v, OCC3D, grid) for v in semantics])
+        valid = convert_mask(valid, OCC3D, grid, reduce="all")
+        lidar = convert_mask(lidar, OCC3D, grid, reduce="any")
+        camera = convert_mask(camera, OCC3D, grid, reduce="any")
+    anchor_from_world = invert_transform(world_from_ego[anchor])
+    anchor_from_scene = anchor_from_world @ world_from_ego
+    poses = matrix_to_pose(anchor_from_scene[idx])
+    ego = stamp_ego(grid, poses, base_z=FLAT_GROUND_TOP_Z + anchor_from_scene[idx, 2, 3])
+    if boxes is None:
+        instances, agents = decompose_instances(semantics, grid, eps_m=config.eps_m, min_samples=config.min_samples,
+                                                gate_m=config.gate_m, frame_dt=FRAME_DT)
+    else:
+        instances, agents = annotation_instances(semantics, grid, [boxes[i] for i in idx], anchor_from_world)
+    times = np.asarray(timestamps_us, dtype=np.float64) * 1e-6
+    speed, accel = ego_motion(world_from_ego, times)
+    tags = []
+    if not grid.contains_xy(poses[h:, :2]).all():
+        tags.append("future_leaves_grid")
+    if (np.abs(np.diff(times[idx]) - FRAME_DT) > DT_TOLERANCE_S).any():
+        tags.append("irregular_frame_dt")
+    clip = Clip(
+        id=clip_id_for(scene, anchor), grid=grid, semantics=semantics, ego=ego, valid=valid, instances=instances,
+        ego_poses=poses.astype(np.float32), ego_speed=speed[idx].astype(np.float32), ego_accel=accel[idx].astype(np.float32),
+        command=driving_command(float(poses[-1, 1])), agents=agents, speed_limit=float(config.speed_limit),
+        route=_route(anchor_from_scene, anchor, grid), source=SOURCE, history=h, tags=tuple(tags),
+    )
+    return clip, lidar, camera
+
+
+# -- the import ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _SceneJob:
+    store_root: str
+    grid: GridSpec
+    labels: tuple[str, ...]
+    scene: Occ3DScene
+    split: str
+    anchors: tuple[int, ...]
+    config: ImportConfig
+    boxes: tuple[SampleBoxes, ...] | None
+
+
+def _import_scene(job: _SceneJob) -> dict[str, Any]:
+    """Write every pending window of one scene (visibility file, then clip file); return their manifest entries."""
+    root = Path(job.store_root)
+    frames = load_scene_frames(job.labels)
+    world = np.stack([s.world_from_ego for s in job.scene.samples])
+    stamps = np.array([s.timestamp_us for s in job.scene.samples], dtype=np.int64)
+    entries, tags, hist = [], Counter(), np.zeros(NUM_CLASSES, dtype=np.int64)
+    h, f = job.config.history, job.config.future
+    for anchor in job.anchors:
+        clip, lidar, camera = window_clip(job.scene.name, anchor, frames, world, stamps, job.grid, job.config, job.boxes)
+        relative = f"{VISIBILITY_DIR}/{clip.id}.npz"
+        data = npz_bytes({"mask_lidar": lidar, "mask_camera": camera})
+        atomic_write_bytes(root / relative, data)
+        samples = job.scene.samples[anchor - h + 1:anchor + f + 1]
+        extra = {"log": job.scene.name, "anchor_keyframe": anchor, "tokens": [s.token for s in samples],
+                 "timestamps_us": [s.timestamp_us for s in samples], "instances_from": "dbscan" if job.boxes is None else "nuscenes",
+                 "visibility": relative, "visibility_sha256": hashlib.sha256(data).hexdigest()}
+        entries.append(write_item(root, job.grid, clip, job.split, extra))
+        tags.update(clip.tags)
+        hist += np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES)
+    return {"entries": entries, "tags": tags, "histogram": hist}
+
+
+def _pool_map(jobs: Iterator[_SceneJob], workers: int) -> Iterator[dict[str, Any]]:
+    if workers <= 1:
+        yield from map(_import_scene, jobs)
+        return
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ctx.Pool(workers) as pool:
+        yield from pool.imap(_import_scene, jobs)
+
+
+def import_occ3d(
+    root: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: ImportConfig = ImportConfig(),
+    *,
+    nuscenes_root: str | os.PathLike[str] | None = None,
+    nuscenes_version: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Import the Occ3D-nuScenes dataset at ``root`` into the dataset store ``out`` (created or resumed); returns the summary.
+
+    Everything is checked before anything is written: ``annotations.json``
+    (:func:`adr1.data.occ3d.read_annotations`), the settings, the names given in
+    ``config.scenes``, and that every labels file of the scenes to import exists (a missing
+    one raises ``FileNotFoundError`` naming the scene, the token and the file). A labels file
+    of the wrong shape, dtype or class range fails when its scene is read, naming the file
+    and field. With ``nuscenes_root`` the agents come from nuScenes annotations through
+    nuscenes-devkit (the optional ``nuscenes`` extra).
+    """
+    config.check()
+    index = read_annotations(root)
+    grid = grid_preset(config.preset)
+    unknown = [s for s in config.scenes if s not in index.scenes]
+    if unknown:
+        raise ValueError(f"import-occ3d: scenes {unknown[:5]} are not in {index.path}")
+    chosen = [index.scenes[s] for s in (config.scenes or index.scenes)]
+    window = config.history + config.future
+    plan: list[tuple[Occ3DScene, str, list[int]]] = []
+    unsplit = too_short = 0
+    for scene in chosen:
+        split = scene_split(scene, config.test_fraction)
+        if split is None:
+            unsplit += 1
+        elif len(scene.samples) < window:
+            too_short += 1
+        else:
+            plan.append((scene, split, window_anchors(len(scene.samples), config.history, config.future, config.stride)))
+    owner: dict[str, str] = {}
+    for scene, _, anchors in plan:
+        first = clip_id_for(scene.name, anchors[0])
+        if owner.setdefault(first, scene.name) != scene.name:
+            raise ValueError(f"import-occ3d: scenes {owner[first]!r} and {scene.name!r} give the same clip ids ({first}); rename one")
+        for sample in scene.samples:
+            if not index.labels_path(sample).is_file():
+                raise FileNotFoundError(errno.ENOENT, f"labels of sample {sample.token!r} of scene {scene.name!r}"
+                                        f" (listed in {index.path}) not found", str(index.labels_path(sample)))
+    run_config = {"importer": "adr1.data.occ3d_reader", "occ3d_root": str(Path(root).resolve()),
+                  "nuscenes_root": None if nuscenes_root is None else str(Path(nuscenes_root).resolve()),
+                  "nuscenes_version": nuscenes_version, **{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
+    nusc = open_nuscenes(nuscenes_root, nuscenes_version) if nuscenes_root is not None else None
+    store = DatasetStore.create(out, grid, "occ3d-nuscenes", run_config)
+    pending = [(scene, split, [a for a in anchors if not store.has(clip_id_for(scene.name, a))]) for scene, split, anchors in plan]
+    pending = [p for p in pending if p[2]]
+
+    def jobs() -> Iterator[_SceneJob]:
+        for scene, split, anchors in pending:
+            boxes = None
+            if nusc is not None:
+                boxes = tuple(sample_boxes(nusc, s.token, f"{index.path} scene {scene.name!r}") for s in scene.samples)
+            labels = tuple(str(index.labels_path(s)) for s in scene.samples)
+            yield _SceneJob(str(out), grid, labels, scene, split, tuple(anchors), config, boxes)
+
+    workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
+    start = time.perf_counter()
+    tags, hist, new = Counter(), np.zeros(NUM_CLASSES, dtype=np.int64), 0
+    bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
+    for result in _pool_map(jobs(), workers):
+        for entry in result["entries"]:
+            store.commit(entry)
+        new += len(result["entries"])
+        tags.update(result["tags"])
+        hist += result["histogram"]
+        bar.update(len(result["entries"]))
+    bar.close()
+    seconds = time.perf_counter() - start
+    summary = {
+        "scenes_in_annotations": len(index.scenes), "scenes_selected": len(chosen), "scenes_imported": len(plan),
+        "scenes_too_short": too_short, "scenes_in_no_split": unsplit, "split_scenes_missing": len(index.split_scenes_missing),
+        "windows": sum(len(p[2]) for p in plan), "clips": len(store.entries()), "new_clips": new, "splits": store.splits(),
+        "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan", "tags_new_clips": dict(tags),
+        "seconds": round(seconds, 2), "clips_per_second": round(new / seconds, 3) if new and seconds > 0 else None,
+        "class_fractions_current_frame": {CLASS_NAMES[c]: float(hist[c] / hist.sum()) for c in range(NUM_CLASSES)} if hist.sum() else {},
+    }
+    store.update_summary(summary)
+    return summary
+
+
+def format_import_summary(summary: dict[str, Any], out: str | os.PathLike[str]) -> str:
+    """A human-readable summary of an import run."""
+    lines = [
+        f"dataset {out}: {summary['clips']} clips ({summary['new_clips']} new in {summary['seconds']} s)",
+        f"scenes: {summary['scenes_imported']} imported of {summary['scenes_selected']} selected"
+        f" ({summary['scenes_in_annotations']} in annotations.json); {summary['scenes_too_short']} too short for a window,"
+        f" {summary['scenes_in_no_split']} in no split list; {summary['split_scenes_missing']} split entries name absent scenes",
+        "splits: " + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
+        f"instances from: {summary['instances_from']}",
+    ]
+    if summary["tags_new_clips"]:
+        lines.append("tags (new clips): " + ", ".join(f"{k} {v}" for k, v in sorted(summary["tags_new_clips"].items())))
+    if summary["class_fractions_current_frame"]:
+        lines.append("class histogram of current frames (new clips), % of voxels:")
+        lines.extend(f"  {name:<22s}{100 * v:8.3f}" for name, v in summary["class_fractions_current_frame"].items() if v > 0)
+    return "\n".join(lines)
+
+
+def load_visibility(store: DatasetStore, entry: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(mask_lidar, mask_camera)`` bool[T, X, Y, Z] of the clip of manifest ``entry``, or None if it has none.
+
+    Imported clips have them: Occ3D's observation masks warped like the semantics into the
+    anchor frame (False where the frame does not cover the anchor grid; on a coarser preset
+    a voxel is observed when any of its Occ3D voxels is). The file's sha256 is checked
+    against the manifest; ``entry`` is one of ``store.entries()``.
+    """
+    if "visibility" not in entry:
+        return None
+    path = store.root / entry["visibility"]
+    if not path.is_file():
+        raise FileNotFoundError(errno.ENOENT, f"visibility file of clip {entry['id']!r} is missing", str(path))
+    if hashlib.sha256(path.read_bytes()).hexdigest() != entry.get("visibility_sha256"):
+        raise ClipFileError(f"file {path}: does not match the sha256 in the manifest (altered or corrupt)")
+    with NpzReader(path) as reader:
+        masks = reader.get("mask_lidar"), reader.get("mask_camera")
+    for key, mask in zip(("mask_lidar", "mask_camera"), masks):
+        if mask.dtype != np.bool_ or mask.ndim != 4 or tuple(mask.shape[1:]) != store.grid.shape:
+            raise ClipFileError(f"file {path}: field {key!r} must be bool[T, {', '.join(map(str, store.grid.shape))}],"
+                                f" got {mask.dtype}{list(mask.shape)}")
+    return masks

@@ -1,0 +1,58 @@
+"""``adr1 evaluate`` and ``adr1 pretrain-policy``: the planning stage's command line."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from adr1.data.store import DatasetStore
+from adr1.planning.evaluate import EXPERT, RESULT_FILE, evaluate, format_table
+from adr1.planning.registry import BUILTIN_PLANNERS, TRAINERS, trainer
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``evaluate`` and ``pretrain-policy`` sub-commands."""
+    e = sub.add_parser("evaluate", help="PDM-score a planner on the held-out scenarios of a dataset",
+                       description="Plan every scenario of a split from what a perfect-perception stack knows now, score "
+                                   "the plans against the true non-reactive future (NAVSIM v1 PDM score) and write "
+                                   f"DIR/{RESULT_FILE}.")
+    e.add_argument("--planner", required=True, metavar="NAME_OR_CHECKPOINT",
+                   help=f"one of {', '.join(sorted(BUILTIN_PLANNERS))}, a checkpoint folder (ego-mlp, ...), or "
+                        f"'{EXPERT}' for the logged expert trajectory (a reference row)")
+    e.add_argument("--scenarios", required=True, metavar="DATASET", help="dataset folder of Scenarios")
+    e.add_argument("--out", required=True, metavar="DIR", help=f"output folder for {RESULT_FILE}")
+    e.add_argument("--split", default="test", choices=("train", "val", "test"),
+                   help="split to score (default: test; falls back to val when test is empty)")
+    e.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(run=_run_evaluate)
+
+    p = sub.add_parser("pretrain-policy", help="train a planner by imitation of the expert",
+                       description="Train a planner on the expert trajectories of a dataset's train split; reruns "
+                                   "with the same arguments resume from the checkpoint in DIR.")
+    p.add_argument("--planner", required=True, choices=sorted(TRAINERS), help="planner kind to train")
+    p.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
+    p.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder (created, or resumed)")
+    p.add_argument("--steps", type=int, default=2000, help="optimiser steps in total (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batch order")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_run_pretrain)
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    result = evaluate(args.planner, DatasetStore.open(args.scenarios), args.out, args.split, args.batch_size,
+                      progress=not args.quiet)
+    print(f"{result['scenarios']} scenarios of split {result['split']} of {result['dataset']}")
+    print(format_table([result]))
+    print(f"wrote {Path(args.out) / RESULT_FILE}")
+    return 0
+
+
+def _run_pretrain(args: argparse.Namespace) -> int:
+    summary = trainer(args.planner)(DatasetStore.open(args.data), args.out, steps=args.steps, seed=args.seed,
+                                    progress=not args.quiet)
+    val = "n/a" if summary["val_l1"] is None else f"{summary['val_l1']:.3f}"
+    print(f"{args.planner}: {summary['steps']} steps (resumed from {summary['resumed_from']}), "
+          f"final train L1 {summary['final_loss']:.3f}, val L1 {val}")
+    print(f"wrote checkpoint {args.out} (config.json holds the resolved settings)")
+    return 0

@@ -1,0 +1,123 @@
+"""``adr1 evaluate``: a planner's PDM score over the held-out scenarios of a dataset.
+
+Each scenario is planned from its :class:`PlannerInput` (no future), scored against its
+true, non-reactive future, and EP is normalised by the rule-based planner's masked
+progress on the same scenario. Averages are over scenarios, as in NAVSIM.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from adr1.data.npz import atomic_write_bytes
+from adr1.data.store import DatasetStore
+from adr1.planning.comfort import COMFORT_CHECKS
+from adr1.planning.interface import Planner, PlannerInput, check_trajectories
+from adr1.planning.pdm import SUB_SCORES, PDMConfig, scene_progress, score_trajectories
+from adr1.planning.registry import planner_by_name
+from adr1.planning.rule_based import RuleBasedPlanner
+from adr1.planning.scene import PDMScene
+from adr1.planning.trajectory import INTERPOLATION
+
+EXPERT = "expert"
+"""``--planner expert`` scores the logged expert trajectory: a reference row, not a planner (it sees the future)."""
+RESULT_FILE = "pdm.json"
+
+
+def scenario_split(store: DatasetStore, split: str, announce: Callable[[str], None] = print) -> str:
+    """``split``, or ``val`` (announced) when ``split`` is ``test`` and holds no scenarios."""
+    def count(name: str) -> int:
+        return sum(1 for e in store.entries(name) if e["kind"] == "scenario")
+
+    if count(split):
+        return split
+    if split == "test" and count("val"):
+        announce(f"note: dataset {store.root} has no test scenarios; evaluating on the val split instead")
+        return "val"
+    raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios (splits: {store.splits()})")
+
+
+def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.PathLike[str], split: str = "test",
+             batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print) -> dict[str, Any]:
+    """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
+
+    ``planner`` is a planner name, a checkpoint folder, ``expert`` (the logged expert
+    trajectories) or a :class:`Planner` object.
+    """
+    if batch_size < 1:
+        raise ValueError(f"--batch-size must be at least 1, got {batch_size}")
+    used = scenario_split(store, split, announce)
+    if isinstance(planner, str):
+        planner_name = planner
+        planner = None if planner == EXPERT else planner_by_name(planner)
+    else:
+        planner_name = planner.name
+    config = PDMConfig()
+    reference = RuleBasedPlanner(scorer=config)
+    same_as_reference = (isinstance(planner, RuleBasedPlanner) and planner.config == reference.config
+                         and planner.scorer == config)
+    entries = [e for e in store.entries(used) if e["kind"] == "scenario"]
+    per_scenario: dict[str, dict[str, Any]] = {}
+    start = time.perf_counter()
+    bar = tqdm(total=len(entries), desc=f"evaluate {planner_name}", unit="scenario", disable=not progress)
+    for lo in range(0, len(entries), batch_size):
+        scenarios = [store.load(e["id"]) for e in entries[lo:lo + batch_size]]
+        inputs = [PlannerInput.from_scenario(s) for s in scenarios]
+        if planner is None:
+            plans = np.stack([s.expert_trajectory for s in scenarios]).astype(np.float64)
+        else:
+            plans = check_trajectories(planner.plan_batch(inputs), f"planner {planner_name}: plan_batch output")
+            if plans.shape[0] != len(inputs):
+                raise ValueError(f"planner {planner_name}: plan_batch returned {plans.shape[0]} trajectories for {len(inputs)} inputs")
+        for scenario, inp, plan in zip(scenarios, inputs, plans):
+            scene = PDMScene.from_scenario(scenario)
+            ref_plan = plan if same_as_reference else reference.plan(inp)
+            ref = scene_progress(scene, ref_plan, config)
+            row = score_trajectories(scenario, plan, ref, config, scene).row(0)
+            row["reference_progress_m"] = ref
+            per_scenario[scenario.clip.id] = row
+            bar.update(1)
+    bar.close()
+    rows = list(per_scenario.values())
+    summary: dict[str, Any] = {k: float(np.mean([r[k] for r in rows])) for k in SUB_SCORES}
+    summary["collision_rate"] = 100.0 * float(np.mean([r["collision"] for r in rows]))
+    summary["comfort_checks"] = {c: float(np.mean([r["comfort_checks"][c] for r in rows])) for c in COMFORT_CHECKS}
+    result = {
+        "planner": planner_name,
+        "planner_class": "expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
+        "dataset": str(Path(store.root).resolve()),
+        "split": used,
+        "requested_split": split,
+        "scenarios": len(rows),
+        **summary,
+        "seconds": round(time.perf_counter() - start, 3),
+        "config": {
+            "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage",
+            "scorer": config.to_dict(),
+            "reference_planner": {"name": reference.name, **reference.config.to_dict()},
+            "interpolation": INTERPOLATION,
+            "batch_size": batch_size,
+        },
+        "per_scenario": per_scenario,
+    }
+    atomic_write_bytes(Path(out_dir) / RESULT_FILE, (json.dumps(result, indent=2, allow_nan=False) + "\n").encode("utf-8"))
+    return result
+
+
+def format_table(results: list[dict[str, Any]]) -> str:
+    """A NAVSIM-style table (×100) of one or more ``evaluate`` results."""
+    head = f"{'planner':<28s}{'NC':>7s}{'DAC':>7s}{'TTC':>7s}{'C':>7s}{'EP':>7s}{'PDMS':>7s}{'coll.%':>8s}{'n':>6s}"
+    lines = [head, "-" * len(head)]
+    for r in results:
+        name = str(r["planner"])
+        name = name if len(name) <= 27 else "…" + name[-26:]
+        scores = "".join(f"{100 * r[k]:7.1f}" for k in SUB_SCORES)
+        lines.append(f"{name:<28s}{scores}{r['collision_rate']:8.1f}{r['scenarios']:6d}")
+    return "\n".join(lines)

@@ -1,0 +1,76 @@
+"""The batched 4D reward: :func:`compute_rewards` for G rollouts of F imagined future frames.
+
+It reads only the voxels near the ego: the footprint columns of all G x F poses, gathered
+at once, give off-road, stability, clearance and the ego/obstacle contact test; only
+frames where the ego box holds an obstacle voxel are labelled, in a crop that grows until
+every component touching the ego is whole. The result equals
+:func:`adr1.reward.reference.reference_rewards`, which labels every full frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from adr1.occupancy.grid import GridSpec
+from adr1.reward.breakdown import RewardBreakdown
+from adr1.reward.collision import CROP_MARGIN_M, collision_penalty, touching_components
+from adr1.reward.config import RewardConfig
+from adr1.reward.footprint import ego_levels, footprints
+from adr1.reward.inputs import check_inputs
+from adr1.reward.membership import in_classes
+from adr1.reward.surface import clearance_terms, column_surfaces, level_span, offroad_terms, stability_terms
+from adr1.reward.task import progress_reward, velocity_reward
+
+
+def compute_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, grid: GridSpec, route: np.ndarray,
+                    speed_limit: float, config: RewardConfig = RewardConfig(), ego_base_z: float | np.ndarray | None = None,
+                    *, check_ids: bool = True, crop_margin_m: float = CROP_MARGIN_M) -> RewardBreakdown:
+    """The 4D reward of G rollouts in one call.
+
+    ``future_semantics`` uint8[G, F, X, Y, Z]: the (imagined or true) world of the F future
+    frames of each rollout in the anchor frame, ego not included. ``trajectories``
+    float[G, F, 3]: the commanded rear-axle poses (x, y, yaw; m, rad) at those frames,
+    ``config.frame_dt`` apart, the first one after the ego's pose (0, 0, 0) at t.
+    ``route`` float[N, 2]: the centreline (m, anchor frame) to progress along;
+    ``speed_limit`` m/s. ``ego_base_z``: height (m) the ego stands on, a number or an array
+    broadcastable to [G, F]; default flat ground, ``FLAT_GROUND_TOP_Z`` (-0.6 m).
+    ``check_ids=False`` skips scanning every voxel for class ids above 17 (an argmax over
+    18 classes cannot produce one). ``crop_margin_m`` only tunes speed: the first
+    labelling crop's margin around the footprint; the result does not depend on it.
+    """
+    inp = check_inputs("compute_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z, check_ids)
+    if not (math.isfinite(crop_margin_m) and crop_margin_m >= 0):
+        raise ValueError(f"compute_rewards: crop_margin_m must be a non-negative number of metres, got {crop_margin_m}")
+    G, F = inp.rollouts, inp.frames
+    poses = inp.trajectories.reshape(G * F, 3)
+    fp = footprints(grid, poses, config.ego)
+    columns = fp.gather(inp.semantics)
+    body, bubble = ego_levels(grid, inp.base_z, config.ego, config.clearance_margin)
+
+    obstacles = config.collision_classes
+    lo, hi = level_span(body)
+    contact = fp.per_pose((in_classes(columns[:, lo:hi], obstacles) & body[fp.pose, lo:hi]).any(axis=1)) > 0
+    collision = np.zeros(G * F)
+    hits = np.zeros(G * F, dtype=np.int64)
+    margin = tuple(int(math.ceil(crop_margin_m / v)) + 1 for v in grid.voxel[:2])
+    for p in np.nonzero(contact)[0]:
+        ix, iy = fp.columns(p)
+        k = np.nonzero(body[p])[0]
+        inter, sizes = touching_components(obstacles, inp.semantics[p // F, p % F], ix, iy, int(k[0]), int(k[-1]) + 1, margin)
+        collision[p] = collision_penalty(inter, sizes, ix.size * k.size, config.c_base, config.c_iou)
+        hits[p] = inter.size
+
+    surface = column_surfaces(columns)
+    frames = {
+        "collision_frames": collision.reshape(G, F),
+        "offroad_frames": offroad_terms(fp, surface, config.non_drivable).reshape(G, F),
+        "clearance_frames": clearance_terms(fp, columns, bubble, config.clearance_classes).reshape(G, F),
+        "stability_frames": stability_terms(fp, surface, grid, config.drivable).reshape(G, F),
+        "collision_hits": hits.reshape(G, F),
+        "footprint_columns": fp.counts.reshape(G, F),
+    }
+    progress = progress_reward(inp.trajectories, inp.route, inp.speed_limit, config.horizon(F))
+    velocity = velocity_reward(inp.trajectories, inp.speed_limit, config.frame_dt)
+    return RewardBreakdown.assemble(frames, progress, velocity, config)

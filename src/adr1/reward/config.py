@@ -1,0 +1,163 @@
+"""Configuration of the 4D reward: weights, collision constants, class sets, ablation switches.
+
+Every component is a non-negative magnitude; the weights carry the sign (penalties < 0,
+rewards > 0), as in the paper's Table "Reward Coefficients Configuration".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from adr1.data.clip import FRAME_DT
+from adr1.occupancy.classes import CLASS_ID, DRIVABLE, DYNAMIC, NON_DRIVABLE, NUM_CLASSES, STATIC_OBSTACLE
+from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
+
+COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "progress", "velocity")
+"""The reward components, in the order they are reported."""
+PENALTIES: tuple[str, ...] = ("collision", "offroad", "clearance", "stability")
+"""Components whose weight must be <= 0."""
+GROUPS: dict[str, tuple[str, ...]] = {
+    "safety": ("collision", "offroad", "clearance"),
+    "comfort": ("stability",),
+    "progress": ("progress", "velocity"),
+}
+"""The paper's reward-ablation groups (supplementary, "Ablation on Reward Components")."""
+PAPER_NON_DRIVABLE: frozenset[int] = frozenset({CLASS_ID["sidewalk"], CLASS_ID["vegetation"]})
+"""The paper's literal off-road classes, {13 sidewalk, 16 vegetation}."""
+MANMADE: frozenset[int] = frozenset({CLASS_ID["manmade"]})
+"""The paper's "Building": the classes that violate the clearance bubble by default."""
+
+
+def _class_set(value: Any, name: str) -> frozenset[int]:
+    try:
+        ids = frozenset(int(v) for v in value)
+    except TypeError:
+        raise ValueError(f"RewardConfig.{name} must be a set of class ids, got {value!r}") from None
+    bad = sorted(i for i in ids if not 0 <= i < NUM_CLASSES)
+    if bad:
+        raise ValueError(f"RewardConfig.{name}: class ids {bad} are out of range 0..{NUM_CLASSES - 1}")
+    return ids
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights and definitions of the 4D reward (frames: anchor frame, metres, seconds).
+
+    ``c_base`` / ``c_iou``: collision penalty per component touching the ego per frame,
+    ``c_base * 1(VC-IoU > 0) + c_iou * VC-IoU``. ``static_obstacles_collide``: obstacle
+    voxels are the dynamic classes plus the static obstacles (False: dynamic classes
+    only, the paper's literal wording). ``non_drivable``: surface classes that count as
+    off-road (default {12, 13, 14, 16}; :data:`PAPER_NON_DRIVABLE` is the paper's {13, 16};
+    add ``17`` to count empty columns as off-road too). ``drivable``: surface classes whose
+    heights enter the stability variance. ``clearance_classes`` / ``clearance_margin``:
+    what may not occupy the bubble of this height (m) above the roof. ``horizon_s``: the
+    time (s) that progress is normalised by, default ``F * frame_dt``. ``disabled``:
+    components whose weight is taken as 0 (they are still computed and reported); build it
+    with :meth:`without`.
+    """
+
+    collision_weight: float = -20.0
+    offroad_weight: float = -10.0
+    clearance_weight: float = -15.0
+    stability_weight: float = -2.0
+    progress_weight: float = 1.0
+    velocity_weight: float = 0.5
+    c_base: float = 1.0
+    c_iou: float = 1.0
+    static_obstacles_collide: bool = True
+    non_drivable: frozenset[int] = NON_DRIVABLE
+    drivable: frozenset[int] = DRIVABLE
+    clearance_classes: frozenset[int] = MANMADE
+    clearance_margin: float = 0.5
+    horizon_s: float | None = None
+    frame_dt: float = FRAME_DT
+    ego: EgoSpec = NAVSIM_EGO
+    disabled: frozenset[str] = field(default_factory=frozenset)
+
+    def __post_init__(self) -> None:
+        for name in COMPONENTS:
+            w = getattr(self, f"{name}_weight")
+            if not math.isfinite(w):
+                raise ValueError(f"RewardConfig.{name}_weight must be finite, got {w}")
+            if (w > 0) if name in PENALTIES else (w < 0):
+                sign = "<= 0 (a penalty)" if name in PENALTIES else ">= 0 (a reward)"
+                raise ValueError(f"RewardConfig.{name}_weight must be {sign}: magnitudes are non-negative, got {w}")
+        for name in ("c_base", "c_iou"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"RewardConfig.{name} must be finite and >= 0, got {v}")
+        for name in ("clearance_margin", "frame_dt"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"RewardConfig.{name} must be a positive number of {'metres' if 'margin' in name else 'seconds'}, got {v}")
+        if self.horizon_s is not None and not (math.isfinite(self.horizon_s) and self.horizon_s > 0):
+            raise ValueError(f"RewardConfig.horizon_s must be None or a positive number of seconds, got {self.horizon_s}")
+        for name in ("non_drivable", "drivable", "clearance_classes"):
+            object.__setattr__(self, name, _class_set(getattr(self, name), name))
+        disabled = frozenset(self.disabled)
+        unknown = sorted(disabled - set(COMPONENTS))
+        if unknown:
+            raise ValueError(f"RewardConfig.disabled: unknown components {unknown}; choose from {list(COMPONENTS)}")
+        object.__setattr__(self, "disabled", disabled)
+
+    @property
+    def collision_classes(self) -> frozenset[int]:
+        """Class ids of obstacle voxels for the collision term."""
+        return DYNAMIC | STATIC_OBSTACLE if self.static_obstacles_collide else DYNAMIC
+
+    @property
+    def weights(self) -> dict[str, float]:
+        """The configured weight of every component."""
+        return {name: float(getattr(self, f"{name}_weight")) for name in COMPONENTS}
+
+    @property
+    def effective_weights(self) -> dict[str, float]:
+        """The weights the total uses: 0 for a disabled component."""
+        return {name: 0.0 if name in self.disabled else w for name, w in self.weights.items()}
+
+    def horizon(self, frames: int) -> float:
+        """Seconds that progress is normalised by for ``frames`` future frames."""
+        return self.horizon_s if self.horizon_s is not None else frames * self.frame_dt
+
+    def without(self, *names: str) -> "RewardConfig":
+        """A copy with the named groups (``safety``, ``comfort``, ``progress``) or components disabled."""
+        off = set(self.disabled)
+        for name in names:
+            if name in GROUPS:
+                off.update(GROUPS[name])
+            elif name in COMPONENTS:
+                off.add(name)
+            else:
+                raise ValueError(f"RewardConfig.without: unknown group or component {name!r}; "
+                                 f"choose from {sorted(GROUPS)} or {list(COMPONENTS)}")
+        return replace(self, disabled=frozenset(off))
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> "RewardConfig":
+        """The paper's literal definitions: dynamic-only collisions, off-road = {sidewalk, vegetation}."""
+        return cls(**{"static_obstacles_collide": False, "non_drivable": PAPER_NON_DRIVABLE, **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (class sets and ``disabled`` as sorted lists); :meth:`from_dict` inverts it."""
+        d = asdict(self)
+        for name in ("non_drivable", "drivable", "clearance_classes", "disabled"):
+            d[name] = sorted(d[name])
+        d["ego"] = self.ego.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RewardConfig":
+        """Build from :meth:`to_dict` output (missing keys take their defaults); names an unknown key."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"reward config: unknown keys {unknown}; known keys are {sorted(known)}")
+        values = dict(d)
+        if "ego" in values:
+            values["ego"] = EgoSpec(**values["ego"])
+        for name in ("non_drivable", "drivable", "clearance_classes", "disabled"):
+            if name in values:
+                values[name] = frozenset(values[name])
+        return cls(**values)

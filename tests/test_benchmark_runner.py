@@ -1,0 +1,89 @@
+"""``run_rfb`` and ``adr1 rfb``: risk detection on hand-built clips, the CLI on the procedural fixture."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_benchmark_builders import ROAD_GRID, crash_clip, stop_clip
+
+from adr1.benchmark import run_rfb
+from adr1.cli import main
+from adr1.data import DatasetStore
+from adr1.world_model import CopyLastWorldModel, History, Imagination
+
+RESULT_KEYS = {"model", "dataset", "units", "g_iou", "g_iou_per_class", "f_iou", "daf", "daf_instances", "forecast",
+               "risk", "per_failure_type", "clips", "clips_leaving_grid", "config"}
+
+
+@pytest.fixture()
+def crash_store(tmp_path: Path) -> DatasetStore:
+    """A store of two hand-built clips: the ego driving into a parked car (test split), and stopping short of it (val)."""
+    store = DatasetStore.create(tmp_path / "crash", ROAD_GRID, "crash-vs-stop")
+    store.add(crash_clip(), "test")
+    store.add(stop_clip(), "val")
+    return store
+
+
+def test_oracle_flags_the_crash_and_not_the_stop(crash_store: DatasetStore) -> None:
+    result = run_rfb("oracle", crash_store, progress=False)
+    assert set(result) == RESULT_KEYS and result["model"] == "oracle" and result["clips"] == 2
+    assert result["risk"]["recall"] == 100.0 and result["risk"]["false_alarm"] == 0.0 and result["risk"]["auroc"] == 100.0
+    assert (result["risk"]["failure_clips"], result["risk"]["safe_clips"]) == (1, 1)
+    per_type = result["per_failure_type"]
+    assert (per_type["dynamic"]["count"], per_type["none"]["count"], per_type["static"]["count"]) == (1, 1, 0)
+    assert per_type["dynamic"]["risk_flagged"] == 100.0 and per_type["none"]["risk_flagged"] == 0.0
+    assert result["g_iou"] == pytest.approx(100.0) and result["daf"] == pytest.approx(100.0)
+
+
+def test_a_split_is_benchmarked_alone(crash_store: DatasetStore) -> None:
+    result = run_rfb(CopyLastWorldModel(), crash_store.root, split="test", progress=False)
+    assert result["clips"] == 1 and result["dataset"]["split"] == "test"
+    assert result["risk"]["recall"] == 100.0 and result["risk"]["false_alarm"] is None and result["risk"]["auroc"] is None
+    with pytest.raises(ValueError, match="holds no clips in split 'train'"):
+        run_rfb("copy-last", crash_store, split="train", progress=False)
+    with pytest.raises(ValueError, match="unknown split"):
+        run_rfb("copy-last", crash_store, split="dev", progress=False)
+
+
+class _TwoFutures:
+    """A broken world model: always imagines two futures."""
+
+    name = "two-futures"
+
+    def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
+        return CopyLastWorldModel().imagine(history, np.concatenate([trajectories, trajectories]))
+
+
+def test_a_model_answering_the_wrong_question_is_refused(crash_store: DatasetStore) -> None:
+    with pytest.raises(ValueError, match="world model 'two-futures' on clip 'crash': imagined 2 futures for G = 1"):
+        run_rfb(_TwoFutures(), crash_store, progress=False)
+
+
+def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "rfb-oracle"
+    assert main(["rfb", "--model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "G-IoU 100.00" in printed and f"wrote {out / 'rfb.json'}" in printed
+    result = json.loads((out / "rfb.json").read_text())
+    assert set(result) == RESULT_KEYS and result["clips"] == len(tiny_dataset.entries())
+    assert result["g_iou"] == pytest.approx(100.0) and result["f_iou"] == pytest.approx(100.0) and result["daf"] == pytest.approx(100.0)
+    assert set(result["forecast"]) == {"miou", "iou"} and set(result["forecast"]["miou"]) == {"1s", "2s", "3s"}
+    assert result["forecast"]["iou"]["3s"] == pytest.approx(100.0)
+    assert set(result["risk"]) >= {"recall", "false_alarm", "auroc", "threshold"}
+    assert result["risk"]["recall"] is None and result["risk"]["false_alarm"] == 0.0  # a store of expert logs: all safe
+    assert set(result["per_failure_type"]) == {"none", "offroad", "static", "dynamic"}
+    assert set(result["per_failure_type"]["none"]) >= {"g_iou", "f_iou", "daf", "count"}
+    assert result["per_failure_type"]["none"]["count"] == result["clips"]
+    config = json.loads((out / "config.json").read_text())
+    assert config["model"] == "oracle" and config["rfb"]["risk_threshold"] == 1.0 and config["rfb"]["crit_margin_m"] == 1.0
+    assert (out / "rfb_per_failure_type.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob(".*tmp*"))
+
+
+def test_cli_reports_an_unknown_model(tiny_dataset: DatasetStore, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["rfb", "--model", "no-such-model", "--data", str(tiny_dataset.root), "--out", str(tmp_path / "x")]) == 2
+    assert "no-such-model" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

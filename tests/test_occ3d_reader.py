@@ -1,0 +1,188 @@
+"""import-occ3d (adr1.data.occ3d_reader) on small Occ3D roots built in tmp_path from the real frame in ../shared.
+
+The roots hold a static world (the real Occ3D frame, in the world frame) seen from ego poses
+that move in whole voxels and turn in right angles, so the warp maps voxel centres onto
+voxel centres and every imported frame must equal the anchor frame wherever it is valid.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import OCC3D_SAMPLE
+
+from adr1.data import ClipFileError, DatasetStore
+from adr1.data.occ3d import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
+from adr1.data.occ3d_frame import load_occ3d_labels
+from adr1.data.occ3d_reader import (
+    ImportConfig,
+    clip_id_for,
+    ego_motion,
+    import_occ3d,
+    load_scene_frames,
+    load_visibility,
+    scene_split,
+    window_anchors,
+)
+from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, relative_pose, warp_volume
+
+pytestmark = pytest.mark.skipif(not OCC3D_SAMPLE.is_file(), reason=f"the real Occ3D sample frame is not at {OCC3D_SAMPLE}")
+
+HISTOGRAM = {0: 169, 1: 82, 3: 974, 4: 1749, 6: 83, 11: 8433, 13: 2610, 14: 1007, 15: 5286, 16: 18699, 17: 600908}
+T0_US = 1_533_151_603_547_590
+
+
+def straight_poses(n: int, anchor: int = 3, step: float = 1.2) -> list[tuple[float, float, float]]:
+    """Ego poses (x, y, yaw) in the world frame moving ``step`` metres along +x per keyframe, at the origin at ``anchor``."""
+    return [(step * (k - anchor), 0.0, 0.0) for k in range(n)]
+
+
+def static_scene(root: Path, name: str, poses: Sequence[tuple[float, float, float]], split: str | None = "train") -> Occ3DScene:
+    """Write the labels of scene ``name``: the real frame as a static world, seen from each ego pose (world frame)."""
+    world = load_occ3d_labels(OCC3D_SAMPLE)
+    tokens = [synthetic_token(name, k) for k in range(len(poses))]
+    for token, (x, y, yaw) in zip(tokens, poses):
+        ego_to_world = pose_to_matrix(x, y, yaw)
+        semantics, lidar, camera = (warp_volume(v, OCC3D, ego_to_world, fill)[0] for v, fill in zip(world, (FREE, False, False)))
+        write_labels(root / "gts" / name / token / "labels.npz", semantics, lidar, camera)
+    stamps = [T0_US + 500_000 * k for k in range(len(poses))]
+    return Occ3DScene(name, split, chain_samples(name, tokens, stamps, [((x, y, 0.0), yaw_quaternion(yaw)) for x, y, yaw in poses]))
+
+
+def occ3d_root(root: Path, scenes: dict[str, tuple[Sequence[tuple[float, float, float]], str | None]]) -> Path:
+    """An Occ3D root holding the given static scenes (name -> (poses, split)) and their annotations.json."""
+    write_annotations(root, [static_scene(root, name, poses, split) for name, (poses, split) in scenes.items()])
+    return root
+
+
+def test_real_frame_through_the_scene_loader() -> None:
+    packed = load_scene_frames([OCC3D_SAMPLE])
+    assert packed.shape == (1, 200, 200, 16) and packed.dtype == np.uint8
+    semantics, lidar, camera = packed[0] & 31, packed[0] >> 5 & 1, packed[0] >> 6 & 1
+    ids, counts = np.unique(semantics, return_counts=True)
+    assert dict(zip(ids.tolist(), counts.tolist())) == HISTOGRAM
+    real = load_occ3d_labels(OCC3D_SAMPLE)
+    assert (lidar.astype(bool) == real[1]).all() and (camera.astype(bool) == real[2]).all()
+
+
+def test_window_anchors_ids_and_splits() -> None:
+    assert window_anchors(10, 4, 6, 1) == [3]
+    assert window_anchors(9, 4, 6, 1) == []
+    assert window_anchors(40, 4, 6, 2) == list(range(3, 34, 2))
+    assert clip_id_for("scene-0061", 7) == "scene-0061-k007"
+    assert clip_id_for("night drive/1", 12) == "night_drive_1-k012"
+    val = [Occ3DScene(f"scene-{i:04d}", "val", ()) for i in range(400)]
+    moved = sum(scene_split(s, 0.25) == "test" for s in val)
+    assert 60 < moved < 140
+    assert all(scene_split(s, 0.0) == "val" for s in val) and all(scene_split(s, 1.0) == "test" for s in val)
+    assert scene_split(Occ3DScene("scene-0001", "train", ()), 1.0) == "train"
+    assert scene_split(Occ3DScene("scene-0001", None, ()), 0.5) is None
+
+
+def test_ego_motion_by_finite_differences() -> None:
+    times = np.array([0.0, 0.5, 1.0, 1.5])
+    x = np.array([0.0, 1.0, 3.0, 6.0])  # 2, 4, 6 m/s over the three steps
+    world = pose_to_matrix(x, 0.0, np.pi / 2)  # heading +y, moving along +x: no speed along the heading
+    speed, accel = ego_motion(world, times)
+    np.testing.assert_allclose(speed, 0.0, atol=1e-12)
+    speed, accel = ego_motion(pose_to_matrix(x, 0.0, 0.0), times)
+    np.testing.assert_allclose(speed, [2.0, 3.0, 5.0, 6.0])
+    np.testing.assert_allclose(accel, [2.0, 3.0, 3.0, 2.0])
+
+
+def test_import_straight_scene(tmp_path: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+    summary = import_occ3d(root, tmp_path / "store", workers=1, progress=False)
+    assert summary["clips"] == summary["new_clips"] == 1 and summary["splits"] == {"train": 1, "val": 0, "test": 0}
+    store = DatasetStore.open(tmp_path / "store")
+    entry = store.entries()[0]
+    assert entry["id"] == "scene-0001-k003" and entry["log"] == "scene-0001" and entry["anchor_keyframe"] == 3
+    assert entry["tokens"] == [s.token for s in read_annotations(root).scenes["scene-0001"].samples]
+    clip = store.load_clip(entry["id"])
+    assert clip.source == "occ3d-nuscenes" and clip.grid.same_as(OCC3D) and clip.history == 4 and clip.num_frames == 10
+    world = load_occ3d_labels(OCC3D_SAMPLE)
+    assert (clip.semantics[3] == world[0]).all() and clip.valid[3].all()
+    for k in range(10):
+        # A shift of 3|k - 3| voxels along x leaves that many columns of the anchor grid uncovered.
+        assert clip.valid[k].mean() == pytest.approx((200 - 3 * abs(k - 3)) / 200)
+        assert (clip.semantics[k][clip.valid[k]] == world[0][clip.valid[k]]).all()
+        assert (clip.semantics[k][~clip.valid[k]] == FREE).all()
+        assert (clip.semantics[k][clip.ego[k]] == FREE).all(), "Occ3D leaves the ego's own body free"
+    np.testing.assert_allclose(clip.ego_poses, [[1.2 * (k - 3), 0.0, 0.0] for k in range(10)], atol=1e-6)
+    np.testing.assert_allclose(clip.ego_speed, 2.4, atol=1e-5)
+    np.testing.assert_allclose(clip.ego_accel, 0.0, atol=1e-5)
+    assert clip.command == "straight" and clip.speed_limit == pytest.approx(13.9) and clip.tags == ()
+    np.testing.assert_allclose(clip.route, [[1.2 * (k - 3), 0.0] for k in range(10)], atol=1e-5)
+    ego_x = [np.argwhere(clip.ego[k])[:, 0].mean() for k in range(10)]
+    np.testing.assert_allclose(np.subtract(ego_x, ego_x[3]), [3 * (k - 3) for k in range(10)])  # 1.2 m = 3 voxels a frame
+    lidar, camera = load_visibility(store, entry)
+    assert (lidar[3] == world[1]).all() and (camera[3] == world[2]).all()
+    assert not (lidar & ~clip.valid).any() and not (camera & ~clip.valid).any()
+    assert clip.instances.max() > 0 and len(clip.agents) > 0
+    ids_at_anchor = set(np.unique(clip.instances[3]).tolist()) - {0}
+    assert ids_at_anchor == set(clip.agents.at_frame(3).id.tolist())
+    assert set(clip.agents.cls.tolist()) <= {3, 4, 6}  # bus, car, motorcycle: the real frame's dynamic classes
+
+
+def test_import_turning_scene_tiny_preset_and_resume(tmp_path: Path) -> None:
+    # Turning left by right angles while moving: x forward then y to the left.
+    poses = [(-2.4, 0.0, 0.0), (-1.6, 0.0, 0.0), (-0.8, 0.0, 0.0), (0.0, 0.0, 0.0), (0.8, 0.8, np.pi / 2),
+             (0.8, 1.6, np.pi / 2), (0.8, 2.4, np.pi / 2), (0.0, 3.2, np.pi), (-0.8, 3.2, np.pi), (-1.6, 3.2, np.pi)]
+    root = occ3d_root(tmp_path / "occ3d", {"scene-turn": (poses, "val"), "scene-short": (straight_poses(9), "train"),
+                                          "scene-nosplit": (straight_poses(10), None)})
+    config = ImportConfig(preset="tiny", stride=1, test_fraction=0.0)
+    summary = import_occ3d(root, tmp_path / "store", config, workers=1, progress=False)
+    assert (summary["scenes_imported"], summary["scenes_too_short"], summary["scenes_in_no_split"]) == (1, 1, 1)
+    assert summary["clips"] == 1 and summary["splits"] == {"train": 0, "val": 1, "test": 0}
+    store = DatasetStore.open(tmp_path / "store")
+    clip = store.load_clip("scene-turn-k003")
+    assert clip.grid.same_as(TINY)
+    expected = relative_pose(np.array(poses[3]), np.array(poses[:10]))
+    np.testing.assert_allclose(clip.ego_poses, expected, atol=1e-6)
+    assert clip.command == "left"  # the last future pose is 3.2 m to the left
+    for k in range(10):
+        assert (clip.semantics[k][clip.valid[k]] == clip.semantics[3][clip.valid[k]]).all()
+    again = import_occ3d(root, tmp_path / "store", config, workers=1, progress=False)
+    assert again["new_clips"] == 0 and again["clips"] == 1
+
+
+def test_missing_labels_file_is_named_before_anything_is_written(tmp_path: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+    token = read_annotations(root).scenes["scene-0001"].samples[6].token
+    (root / "gts" / "scene-0001" / token / "labels.npz").unlink()
+    with pytest.raises(FileNotFoundError, match=rf"labels of sample '{token}' of scene 'scene-0001'.*labels\.npz"):
+        import_occ3d(root, tmp_path / "store", workers=1, progress=False)
+    assert not (tmp_path / "store").exists()
+
+
+@pytest.mark.parametrize(
+    ("semantics", "message"),
+    [
+        (np.full((200, 200, 8), FREE, np.uint8), r"field 'semantics' must be uint8\[200, 200, 16\].*\[200, 200, 8\]"),
+        (np.full((200, 200, 16), FREE, np.int32), r"field 'semantics' must be uint8.*int32"),
+        (np.full((200, 200, 16), 18, np.uint8), r"field 'semantics'.*\[18\] are out of range"),
+    ],
+)
+def test_bad_labels_name_file_and_field(tmp_path: Path, semantics: np.ndarray, message: str) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+    token = read_annotations(root).scenes["scene-0001"].samples[2].token
+    path = root / "gts" / "scene-0001" / token / "labels.npz"
+    mask = np.zeros(semantics.shape, np.uint8)
+    np.savez_compressed(path, semantics=semantics, mask_lidar=mask, mask_camera=mask)
+    with pytest.raises(ClipFileError, match=rf"{token}/labels\.npz: {message}"):
+        import_occ3d(root, tmp_path / "store", workers=1, progress=False)
+
+
+def test_bad_settings_and_unknown_scenes(tmp_path: Path) -> None:
+    doc = {"train_split": [], "val_split": [], "scene_infos": {}}
+    (tmp_path / "annotations.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="stride must be an integer >= 1"):
+        import_occ3d(tmp_path, tmp_path / "store", ImportConfig(stride=0), progress=False)
+    with pytest.raises(ValueError, match="test_fraction must lie in"):
+        import_occ3d(tmp_path, tmp_path / "store", ImportConfig(test_fraction=1.5), progress=False)
+    with pytest.raises(ValueError, match=r"scenes \['scene-9'\] are not in"):
+        import_occ3d(tmp_path, tmp_path / "store", ImportConfig(scenes=("scene-9",)), progress=False)

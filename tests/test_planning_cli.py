@@ -1,0 +1,66 @@
+"""``adr1 evaluate`` and ``adr1 pretrain-policy`` on the procedural fixture."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from adr1.cli import main
+from adr1.data.store import DatasetStore
+from adr1.planning.evaluate import evaluate
+from adr1.planning.interface import SequentialPlanner
+
+KEYS = ("planner", "pdms", "nc", "dac", "ttc", "comfort", "ep", "collision_rate", "per_scenario", "config", "split", "scenarios")
+
+
+def test_evaluate_writes_pdm_json_with_every_key(tiny_dataset: DatasetStore, tmp_path, capsys):
+    assert main(["evaluate", "--planner", "constant-velocity", "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path),
+                 "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    # the fixture has no test split: the command says so and falls back to val
+    assert "no test scenarios" in printed and "PDMS" in printed and f"wrote {tmp_path / 'pdm.json'}" in printed
+    result = json.loads((tmp_path / "pdm.json").read_text())
+    for key in KEYS:
+        assert key in result, key
+    val_ids = {e["id"] for e in tiny_dataset.entries("val")}
+    assert result["split"] == "val" and set(result["per_scenario"]) == val_ids and result["scenarios"] == len(val_ids)
+    rows = list(result["per_scenario"].values())
+    for key in ("pdms", "nc", "dac", "ttc", "comfort", "ep"):
+        assert result[key] == pytest.approx(np.mean([r[key] for r in rows]))
+        assert 0.0 <= result[key] <= 1.0
+    assert result["collision_rate"] == pytest.approx(100.0 * np.mean([r["nc"] < 1.0 for r in rows]))
+    assert result["config"]["scorer"]["progress_distance_threshold"] == 5.0
+    assert all(r["reference_progress_m"] >= 0.0 for r in rows)
+
+
+def test_pretrain_policy_then_evaluate_the_checkpoint(tiny_dataset: DatasetStore, tmp_path, capsys):
+    ckpt = tmp_path / "mlp"
+    assert main(["pretrain-policy", "--planner", "ego-mlp", "--data", str(tiny_dataset.root), "--out", str(ckpt),
+                 "--steps", "3", "--seed", "1", "--quiet"]) == 0
+    assert f"wrote checkpoint {ckpt}" in capsys.readouterr().out
+    assert main(["evaluate", "--planner", str(ckpt), "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
+                 "--split", "val", "--quiet", "--batch-size", "5"]) == 0
+    result = json.loads((tmp_path / "ev" / "pdm.json").read_text())
+    assert result["planner"] == str(ckpt) and result["split"] == "val"
+    assert result["planner_class"].endswith("EgoMLPPlanner")
+    assert len(result["per_scenario"]) == len(tiny_dataset.entries("val"))
+
+
+def test_evaluate_errors(tiny_dataset: DatasetStore, tmp_path, capsys):
+    assert main(["evaluate", "--planner", "teleport", "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path)]) == 2
+    assert "unknown planner 'teleport'" in capsys.readouterr().err
+
+    class Forgetful(SequentialPlanner):
+        name = "forgetful"
+
+        def plan(self, inp):
+            return np.zeros((8, 3))
+
+        def plan_batch(self, inputs):
+            return np.zeros((len(inputs) - 1, 8, 3))
+
+    with pytest.raises(ValueError, match="plan_batch returned 7 trajectories for 8 inputs"):
+        evaluate(Forgetful(), tiny_dataset, tmp_path, split="val", progress=False)
+    assert not (tmp_path / "pdm.json").exists()

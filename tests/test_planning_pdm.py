@@ -1,0 +1,354 @@
+"""The PDM scorer on hand-built scenarios: a straight two-lane road, an agent or a cone.
+
+Geometry (anchor frame, metres): the ego's lane is y in [-1.75, 1.75], a second lane
+y in [1.75, 5.25]; the drivable area is exactly the two lanes, x in [-60, 120]; the route
+runs along y = 0. The NAVSIM ego box is 5.176 x 2.297 m with the rear axle 1.127 m from the
+rear bumper, so from the rear axle its front bumper is 4.049 m ahead and its box centre 1.461 m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import shapely
+
+from adr1.data.clip import FRAME_DT, HISTORY, PLAN_POSES, SIM_DT, AgentTable, Clip, Scenario
+from adr1.data.validation import validate_scenario
+from adr1.occupancy.classes import CLASS_ID, FREE
+from adr1.occupancy.ego import NAVSIM_EGO
+from adr1.occupancy.grid import TINY
+from adr1.planning import (
+    COMFORT_CHECKS,
+    PDMScene,
+    PlannerInput,
+    RuleBasedPlanner,
+    interpolate_trajectories,
+    score_scene,
+    score_trajectories,
+)
+from adr1.planning.interface import PLAN_TIMES
+from adr1.world.agents import idm_acceleration
+
+FRONT = NAVSIM_EGO.length - NAVSIM_EGO.rear_axle_to_rear
+"""4.049 m: rear axle to front bumper."""
+CAR = (4.5, 1.9, 1.6)
+
+
+@dataclass
+class Track:
+    """An agent moving at constant velocity from ``xy`` (box centre at t) with ``velocity``, or along ``path`` float[41, 2]."""
+
+    id: int
+    xy: tuple[float, float] = (0.0, 0.0)
+    velocity: tuple[float, float] = (0.0, 0.0)
+    cls: str = "car"
+    size: tuple[float, float, float] = CAR
+    path: np.ndarray | None = None
+
+    def at(self, step: np.ndarray) -> np.ndarray:
+        if self.path is not None:
+            return self.path[np.clip(step, 0, 40)]
+        return np.asarray(self.xy)[None] + np.asarray(step, dtype=float)[:, None] * SIM_DT * np.asarray(self.velocity)[None]
+
+    def velocity_at(self, step: np.ndarray) -> np.ndarray:
+        if self.path is not None:
+            v = np.gradient(self.path, SIM_DT, axis=0)
+            return v[np.clip(step, 0, 40)]
+        return np.broadcast_to(np.asarray(self.velocity, dtype=float), (len(step), 2))
+
+
+def _table(tracks: list[Track], steps: np.ndarray, frames: np.ndarray) -> AgentTable:
+    if not tracks:
+        return AgentTable.empty()
+    n = len(steps)
+    cols = {"frame": [], "id": [], "cls": [], "center": [], "size": [], "yaw": [], "velocity": []}
+    for t in tracks:
+        xy = t.at(steps)
+        cols["frame"].append(frames)
+        cols["id"].append(np.full(n, t.id))
+        cols["cls"].append(np.full(n, CLASS_ID[t.cls]))
+        cols["center"].append(np.concatenate([xy, np.full((n, 1), -0.6 + 0.5 * t.size[2])], axis=1))
+        cols["size"].append(np.tile(t.size, (n, 1)))
+        cols["yaw"].append(np.zeros(n))
+        cols["velocity"].append(t.velocity_at(steps))
+    dtypes = {"frame": np.int32, "id": np.int32, "cls": np.uint8, "center": np.float32, "size": np.float32, "yaw": np.float32,
+              "velocity": np.float32}
+    return AgentTable(**{k: np.concatenate(v).astype(dtypes[k]) for k, v in cols.items()})
+
+
+LANE_EGO = shapely.box(-60.0, -1.75, 120.0, 1.75)
+LANE_LEFT = shapely.box(-60.0, 1.75, 120.0, 5.25)
+
+
+def road_scenario(ego_speed: float, tracks: list[Track] = (), cones: list[tuple[float, float]] = (),
+                  lanes: list[shapely.Polygon] | None = None) -> Scenario:
+    """A two-lane straight road; the ego at the origin driving +x at ``ego_speed``; agents ``tracks``; cones at ``cones``.
+
+    ``lanes`` replaces the two lane polygons (the drivable area stays the same).
+    """
+    grid = TINY
+    t_frames = HISTORY + 6
+    frames = np.arange(t_frames)
+    steps = (frames - (HISTORY - 1)) * round(FRAME_DT / SIM_DT)
+    ego_x = ego_speed * (frames - (HISTORY - 1)) * FRAME_DT
+    poses = np.stack([ego_x, np.zeros(t_frames), np.zeros(t_frames)], axis=1).astype(np.float32)
+    clip = Clip(
+        id="hand-built", grid=grid, semantics=np.full((t_frames, *grid.shape), FREE, np.uint8),
+        ego=np.zeros((t_frames, *grid.shape), bool), valid=np.ones((t_frames, *grid.shape), bool),
+        instances=np.zeros((t_frames, *grid.shape), np.int32), ego_poses=poses,
+        ego_speed=np.full(t_frames, ego_speed, np.float32), ego_accel=np.zeros(t_frames, np.float32), command="straight",
+        agents=_table(list(tracks), steps, frames), speed_limit=10.0,
+        route=np.stack([np.arange(-50.0, 111.0), np.zeros(161)], axis=1).astype(np.float32), source="test",
+    )
+    statics = AgentTable(
+        frame=np.zeros(len(cones), np.int32), id=-np.arange(1, len(cones) + 1, dtype=np.int32),
+        cls=np.full(len(cones), CLASS_ID["traffic_cone"], np.uint8),
+        center=np.array([[x, y, -0.2] for x, y in cones], np.float32).reshape(-1, 3),
+        size=np.tile(np.float32([0.5, 0.5, 0.8]), (len(cones), 1)), yaw=np.zeros(len(cones), np.float32),
+        velocity=np.zeros((len(cones), 2), np.float32))
+    scoring = np.arange(41)
+    scenario = Scenario(
+        clip=clip, drivable=shapely.union(LANE_EGO, LANE_LEFT), lanes=[LANE_EGO, LANE_LEFT] if lanes is None else lanes,
+        lane_centerlines=[np.array([[-60.0, 0.0], [120.0, 0.0]]), np.array([[-60.0, 3.5], [120.0, 3.5]])],
+        agent_futures=_table(list(tracks), scoring, scoring), static_objects=statics,
+        expert_trajectory=constant_velocity(ego_speed).astype(np.float32))
+    validate_scenario(scenario, "hand-built scenario")
+    return scenario
+
+
+def constant_velocity(speed: float, y: np.ndarray | float = 0.0) -> np.ndarray:
+    traj = np.zeros((PLAN_POSES, 3))
+    traj[:, 0] = speed * PLAN_TIMES
+    traj[:, 1] = y
+    return traj
+
+
+def poses_from(x_of_t, y_of_t=lambda t: 0.0 * t) -> np.ndarray:
+    """Poses at the plan times with yaw along the motion."""
+    t = PLAN_TIMES
+    x, y = x_of_t(t), y_of_t(t)
+    dx, dy = x_of_t(t + 1e-4) - x, y_of_t(t + 1e-4) - y
+    return np.stack([x, y, np.arctan2(dy, np.maximum(dx, 1e-9))], axis=1)
+
+
+def score(scenario: Scenario, traj: np.ndarray, reference: float = 0.0):
+    return score_trajectories(scenario, traj, reference_progress=reference)
+
+
+def touches(scenario: Scenario, traj: np.ndarray) -> bool:
+    """Whether the ego box ever overlaps an object (at the same 10 Hz step)."""
+    states = interpolate_trajectories(traj, float(scenario.clip.ego_speed[HISTORY - 1]))
+    boxes = shapely.polygons(NAVSIM_EGO.footprint_corners(states.poses[0]))
+    objects = PDMScene.from_scenario(scenario).objects
+    return any((shapely.intersects(objects.polygons[k], boxes[k]) & objects.present[k]).any() for k in range(41))
+
+
+# --- interpolation --------------------------------------------------------------------------
+
+
+def test_interpolation_gives_41_states_through_the_poses():
+    traj = poses_from(lambda t: 6.0 * t + 0.3 * t**2, lambda t: 0.05 * t**2)
+    states = interpolate_trajectories(traj, ego_speed=6.0)
+    assert states.poses.shape == (1, 41, 3)
+    np.testing.assert_allclose(states.poses[0, 0], [0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(states.poses[0, 5::5], traj, atol=1e-9)
+    np.testing.assert_allclose(states.velocity[0, 0], [6.0, 0.0], atol=1e-9)
+
+
+def test_interpolation_reproduces_constant_acceleration_exactly():
+    traj = poses_from(lambda t: 5.0 * t + 0.5 * t**2)
+    states = interpolate_trajectories(traj, ego_speed=5.0)
+    t = np.arange(41) * 0.1
+    np.testing.assert_allclose(states.poses[0, :, 0], 5.0 * t + 0.5 * t**2, atol=1e-9)
+    np.testing.assert_allclose(states.speed[0], 5.0 + t, atol=1e-9)
+    np.testing.assert_allclose(states.lon_accel[0], 1.0, atol=1e-9)
+    np.testing.assert_allclose(states.lat_accel[0], 0.0, atol=1e-9)
+
+
+# --- NC -------------------------------------------------------------------------------------
+
+
+def test_front_collision_with_a_slower_car_is_at_fault():
+    lead = Track(1, xy=(FRONT + 5.0 + 2.25, 0.0), velocity=(2.0, 0.0))
+    r = score(road_scenario(8.0, [lead]), constant_velocity(8.0))
+    assert r.nc[0] == 0.0 and r.collision[0]
+    # the gap of 5 m closes at 6 m/s: contact during the 9th step (0.83 s)
+    assert r.collision_step[0] == 9
+    assert r.pdms[0] == 0.0
+
+
+def test_driving_into_a_stopped_car_is_at_fault():
+    parked = Track(1, xy=(FRONT + 10.0 + 2.25, 0.0))
+    r = score(road_scenario(8.0, [parked]), constant_velocity(8.0))
+    assert r.nc[0] == 0.0
+
+
+def test_rear_ended_while_stopped_is_not_at_fault():
+    follower = Track(1, xy=(-NAVSIM_EGO.rear_axle_to_rear - 2.25 - 8.0, 0.0), velocity=(6.0, 0.0))
+    scenario = road_scenario(0.0, [follower])
+    r = score(scenario, np.zeros((PLAN_POSES, 3)))
+    assert r.nc[0] == 1.0 and not r.collision[0]
+    assert r.ttc[0] == 1.0
+    assert touches(scenario, np.zeros((PLAN_POSES, 3)))
+
+
+def test_hitting_a_cone_scores_half():
+    r = score(road_scenario(8.0, cones=[(FRONT + 6.0, 0.5)]), constant_velocity(8.0))
+    assert r.nc[0] == 0.5 and r.collision[0]
+    # NC multiplies the rest: TTC fired too, so PDMS = 0.5 * (5*0 + 5*EP + 2*1) / 12
+    assert r.ttc[0] == 0.0
+    np.testing.assert_allclose(r.pdms[0], 0.5 * (5 * r.ep[0] + 2) / 12)
+
+
+def test_lateral_contact_is_at_fault_only_while_off_the_lane():
+    # the ego drifts left over the lane line into a car driving alongside in the left lane
+    alongside = Track(1, xy=(NAVSIM_EGO.rear_axle_to_center, 3.6), velocity=(8.0, 0.0))
+    drift = poses_from(lambda t: 8.0 * t, lambda t: 0.12 * t**2)
+    assert score(road_scenario(8.0, [alongside]), drift).nc[0] == 0.0
+    # the same contact on a road mapped as one wide lane: the ego is in its lane, so not at fault
+    one_lane = road_scenario(8.0, [alongside], lanes=[shapely.union(LANE_EGO, LANE_LEFT)])
+    assert touches(one_lane, drift)
+    assert score(one_lane, drift).nc[0] == 1.0
+    # a car side-swiping an ego that keeps to its own lane: lateral, not the ego's fault
+    t = np.arange(41) * SIM_DT
+    swiper = Track(2, path=np.stack([NAVSIM_EGO.rear_axle_to_center + 8.0 * t, 3.6 - 0.6 * t], axis=1))
+    swiped = road_scenario(8.0, [swiper])
+    assert touches(swiped, constant_velocity(8.0))
+    assert score(swiped, constant_velocity(8.0)).nc[0] == 1.0
+
+
+# --- DAC ------------------------------------------------------------------------------------
+
+
+def test_a_corner_over_the_curb_fails_dac():
+    scenario = road_scenario(8.0)
+    # the right edge of the road is y = -1.75; the ego's right corners start at y = -1.1485
+    r = score(scenario, poses_from(lambda t: 8.0 * t, lambda t: -0.05 * t**2))
+    assert r.dac[0] == 0.0 and r.pdms[0] == 0.0 and r.ep[0] == 0.0
+    assert score(scenario, constant_velocity(8.0)).dac[0] == 1.0
+
+
+# --- TTC ------------------------------------------------------------------------------------
+
+
+def test_ttc_fires_for_a_stopped_car_3m_ahead_at_5ms():
+    stopped = Track(1, xy=(FRONT + 3.0 + 2.25, 0.0))
+    # braking at 5 m/s² stops the ego in 2.5 m, so it never touches the car (NC 1) ...
+    braking = poses_from(lambda t: np.where(t < 1.0, 5.0 * t - 2.5 * t**2, 2.5))
+    scenario = road_scenario(5.0, [stopped])
+    r = score(scenario, braking)
+    assert not touches(scenario, braking) and r.nc[0] == 1.0
+    # ... but at 5 m/s the box moved on for 0.9 s (4.5 m) reaches it: TTC fails at once
+    assert r.ttc[0] == 0.0 and r.ttc_step[0] == 0
+
+
+def test_ttc_ignores_cars_out_of_reach_and_in_the_next_lane():
+    far = Track(1, xy=(FRONT + 40.0 + 2.25, 0.0), velocity=(8.0, 0.0))
+    beside = Track(2, xy=(FRONT + 3.0, 3.5), velocity=(5.0, 0.0))
+    r = score(road_scenario(5.0, [far, beside]), constant_velocity(5.0))
+    assert r.ttc[0] == 1.0 and r.nc[0] == 1.0
+
+
+# --- comfort --------------------------------------------------------------------------------
+
+
+def test_hard_braking_is_uncomfortable_and_smooth_driving_is_comfortable():
+    scenario = road_scenario(24.0)
+    hard = score(scenario, poses_from(lambda t: 24.0 * t - 3.0 * t**2))
+    assert hard.comfort[0] == 0.0
+    assert not hard.comfort_checks[0, COMFORT_CHECKS.index("lon_accel")]
+    smooth = score(road_scenario(8.0), poses_from(lambda t: 8.0 * t + 0.4 * t**2))
+    assert smooth.comfort[0] == 1.0 and smooth.comfort_checks.all()
+
+
+def test_a_sharp_swerve_breaks_the_yaw_rate_bound():
+    r = score(road_scenario(8.0), poses_from(lambda t: 8.0 * t, lambda t: 2.0 * (1.0 - np.cos(3.0 * t))))
+    assert not r.comfort_checks[0, COMFORT_CHECKS.index("yaw_rate")]
+    assert r.comfort[0] == 0.0
+
+
+# --- EP and the aggregate -------------------------------------------------------------------
+
+
+def test_progress_ratio_and_pdms_by_hand():
+    scenario = road_scenario(8.0)
+    traj = constant_velocity(8.0)
+    r = score(scenario, traj, reference=40.0)
+    # the box centre moves 8 m/s * 4 s = 32 m along the straight route
+    np.testing.assert_allclose(r.progress[0], 32.0, atol=1e-6)
+    np.testing.assert_allclose(r.ep[0], 32.0 / 40.0, atol=1e-6)
+    np.testing.assert_allclose(r.pdms[0], (5 * 1.0 + 5 * 0.8 + 2 * 1.0) / 12, atol=1e-6)
+    # a reference that made less progress caps EP at 1
+    assert score(scenario, traj, reference=20.0).ep[0] == pytest.approx(1.0)
+    # below NAVSIM's 5 m threshold every safe trajectory gets EP 1
+    slow = score(road_scenario(0.75), constant_velocity(0.75), reference=2.0)
+    assert slow.progress[0] == pytest.approx(3.0, abs=1e-6) and slow.ep[0] == 1.0
+
+
+def test_batched_scores_equal_one_at_a_time():
+    lead = Track(1, xy=(FRONT + 12.0, 0.0), velocity=(4.0, 0.0))
+    scenario = road_scenario(6.0, [lead], cones=[(30.0, -1.5)])
+    batch = np.stack([constant_velocity(6.0), constant_velocity(3.0), poses_from(lambda t: 6.0 * t, lambda t: 0.1 * t**2),
+                      poses_from(lambda t: 6.0 * t - 0.75 * t**2)])
+    together = score(scenario, batch, reference=15.0)
+    for i in range(len(batch)):
+        alone = score(scenario, batch[i], reference=15.0)
+        for field in ("nc", "dac", "ttc", "comfort", "ep", "pdms", "progress"):
+            assert getattr(alone, field)[0] == pytest.approx(getattr(together, field)[i]), field
+
+
+def test_batch_normalisation_uses_the_best_proposal():
+    scene = PDMScene.from_scenario(road_scenario(8.0))
+    r = score_scene(scene, np.stack([constant_velocity(8.0), constant_velocity(4.0)]))
+    np.testing.assert_allclose(r.ep, [1.0, 0.5], atol=1e-6)
+    assert np.isnan(r.reference_progress)
+
+
+# --- the rule-based planner on hand-built geometry ------------------------------------------
+
+
+def test_idm_acceleration_by_hand():
+    v, v_des = np.array([0.0, 20.0, 10.0]), np.array([20.0, 20.0, 20.0])
+    gap = np.array([[np.inf], [np.inf], [16.0]])
+    lead = np.array([[0.0], [0.0], [10.0]])
+    accel = idm_acceleration(v, v_des, gap, lead, accel_max=1.5, decel=3.0, headway=1.5, min_gap=1.0)
+    # standing on a free road: a_max; at the desired speed: 0; following at the desired gap
+    # s* = 1 + 10 * 1.5 = 16 m with equal speeds: a_max * (1 - (10/20)^4 - 1)
+    np.testing.assert_allclose(accel, [1.5, 0.0, -1.5 / 16], atol=1e-12)
+
+
+def test_rule_based_planner_stops_behind_a_stopped_car_and_reports_its_reference():
+    stopped = Track(1, xy=(25.0, 0.0))
+    scenario = road_scenario(8.0, [stopped])
+    traj = RuleBasedPlanner().plan(PlannerInput.from_scenario(scenario))
+    r = score(scenario, traj)
+    assert r.nc[0] == 1.0 and r.dac[0] == 1.0
+    # it stays behind the car (rear bumper at 22.75 m) in its lane, or passes it in the free left lane
+    front = traj[:, 0] + FRONT * np.cos(traj[:, 2])
+    assert (front.max() < 22.75) or (traj[-1, 1] > 1.0)
+
+
+def test_reference_progress_none_uses_the_rule_based_planner():
+    scenario = road_scenario(8.0)
+    r = score_trajectories(scenario, constant_velocity(8.0))
+    assert r.reference_progress > 5.0
+    assert 0.0 < r.ep[0] <= 1.0
+
+
+# --- bad input ------------------------------------------------------------------------------
+
+
+def test_bad_trajectories_are_refused_with_clear_errors():
+    scenario = road_scenario(8.0)
+    nan = constant_velocity(8.0)
+    nan[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"hand-built: trajectories: trajectory 0 pose 3 field y is NaN"):
+        score(scenario, nan)
+    with pytest.raises(ValueError, match=r"must be float\[8, 3\].*got shape \(7, 3\)"):
+        score(scenario, np.zeros((7, 3)))
+    with pytest.raises(ValueError, match=r"ego_speed must be a scalar or float\[2\].*got shape \(3,\)"):
+        interpolate_trajectories(np.zeros((2, 8, 3)), np.zeros(3))
+    with pytest.raises(ValueError, match="reference_progress must be a finite distance"):
+        score(scenario, constant_velocity(8.0), reference=float("nan"))
