@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import shapely
+from report import command_line, load_average, machine_line, report_text, write_report
 
 from adr1.data.store import write_item
 from adr1.occupancy import grid_preset
@@ -30,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stride", type=int, default=2)
     parser.add_argument("--out", default="docs/benchmarks/generate.md")
     args = parser.parse_args(argv)
+    load_before = load_average()
     logs, seed = [], 0
     t0 = time.perf_counter()
     while len(logs) < args.logs:
@@ -58,20 +60,16 @@ def main(argv: list[str] | None = None) -> int:
                 n += len(scenarios)
             total = sim_s + render_s + write_s
             rows.append((preset, n, n / total, 100 * sim_s / total, 100 * render_s / total, 100 * write_s / total))
-    command = f"python benchmarks/generate_speed.py --logs {args.logs} --stride {args.stride} --out {args.out}"
-    lines = [
-        "# Procedural generation speed", "",
-        f"Measured by `{command}` in one process (one core), on the same {args.logs} logs of 20 s for both presets;",
+    body = [
+        f"Measured in one process (one core), on the same {args.logs} logs of 20 s for both presets;",
         f"simulation ({sim_s:.1f} s for all logs) is shared by both presets and counted in each row.",
         "`adr1 generate` runs one log per worker process, so with W cores expect about W times the rate.", "",
         "| preset | windows | windows / s (one core) | simulate % | render % | write % |", "|---|---|---|---|---|---|",
         *[f"| {p} | {n} | {r:.2f} | {a:.0f} | {b:.0f} | {c:.0f} |" for p, n, r, a, b, c in rows],
     ]
-    text = "\n".join(lines) + "\n"
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    text = report_text("Procedural generation speed", body, machine_line(load_before), command_line(__file__, argv))
     print(text)
-    print(f"wrote {args.out}")
+    write_report(args.out, text)
     return 0
 
 

@@ -16,20 +16,17 @@ from the repository root:
 from __future__ import annotations
 
 import argparse
-import datetime
 import math
-import os
-import platform
-import shlex
 import shutil
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 from adr1.data.occ3d import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels
 from adr1.data.occ3d_frame import load_occ3d_labels
@@ -60,16 +57,6 @@ def write_scene(root: Path, name: str, tilt: float) -> Occ3DScene:
     return Occ3DScene(name, "train", chain_samples(name, tokens, [1_533_151_603_547_590 + 500_000 * k for k in range(SAMPLES)], poses))
 
 
-def median_s(fn: Callable[[], object], repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def run(repeats: int) -> tuple[list[str], list[str]]:
     tmp = Path(tempfile.mkdtemp(prefix="occ3d-bench-"))
     try:
@@ -77,7 +64,7 @@ def run(repeats: int) -> tuple[list[str], list[str]]:
         write_annotations(root, [write_scene(root, "scene-planar", 0.0), write_scene(root, "scene-tilted", math.radians(0.3))])
         index = read_annotations(root)
         first = index.labels_path(index.scenes["scene-planar"].samples[0])
-        load = median_s(lambda: load_occ3d_labels(first), repeats)
+        load = median_time(lambda: load_occ3d_labels(first), repeats)
         rows = [f"| read one labels.npz (baseline) | {load:.3f} | 1.0x |"]
         for name in ("scene-planar", "scene-tilted"):
             scene = index.scenes[name]
@@ -87,7 +74,7 @@ def run(repeats: int) -> tuple[list[str], list[str]]:
             planar = all(np.allclose((invert_transform(world[k]) @ world[3])[2, :3], [0, 0, 1], atol=1e-9) for k in range(10))
             for preset in ("occ3d", "tiny"):
                 config = ImportConfig(preset=preset)
-                cut = median_s(lambda: window_clip(name, 3, frames, world, stamps, grid_preset(preset), config), repeats)
+                cut = median_time(lambda: window_clip(name, 3, frames, world, stamps, grid_preset(preset), config), repeats)
                 label = f"cut one window, {'yaw-only' if planar else 'tilted'} poses, {preset} preset"
                 rows.append(f"| {label} | {cut:.3f} | {cut / load:.1f}x |")
         whole = []
@@ -118,22 +105,18 @@ def main() -> int:
     if not SAMPLE.is_file():
         print(f"the real Occ3D frame is not at {SAMPLE}", file=sys.stderr)
         return 1
+    load_before = load_average()
     rows, notes = run(args.repeats)
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    report = "\n".join([
-        "# Occ3D import speed", "",
+    body = [
         f"Per-clip cost of `adr1 import-occ3d` on synthetic {SAMPLES}-sample scenes built from the real Occ3D frame, one process,"
         f" medians of {args.repeats} runs after a warm-up; ratios are against reading one labels file in the same process.", "",
         "| step | seconds | vs reading one frame |", "|---|---|---|", *rows, "",
-        "Notes:", "", *[f"- {n}" for n in notes], "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, NumPy {np.__version__};"
-        f" 1-minute load average at the end {load:.1f}; measured {datetime.date.today().isoformat()}.", "",
-        "Command (from the repository root):", "", "```", "python " + " ".join(shlex.quote(a) for a in sys.argv), "```", "",
-    ])
+        "Notes:", "", *[f"- {n}" for n in notes],
+    ]
+    report = report_text("Occ3D import speed", body, machine_line(load_before), command_line(__file__))
     print(report)
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(report, encoding="utf-8")
+        write_report(args.out, report)
     return 0
 
 

@@ -14,19 +14,13 @@ scenarios after one warm-up pass. Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import shlex
-import statistics
 import sys
-import time
-from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import scipy
 import shapely
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 from adr1.data.store import DatasetStore
 from adr1.planning import PDMScene, PlannerInput, RuleBasedPlanner, score_scene
@@ -49,16 +43,6 @@ def candidates(expert: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def median_s(fn: Callable[[], object], repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", required=True, help="dataset folder of Scenarios")
@@ -69,6 +53,7 @@ def main() -> int:
     parser.add_argument("--out", default=None, help="write the Markdown report here")
     args = parser.parse_args()
 
+    load_before = load_average()
     store = DatasetStore.open(args.data)
     entries = [e for e in store.entries(args.split) if e["kind"] == "scenario"][: args.scenarios]
     if not entries:
@@ -91,23 +76,19 @@ def main() -> int:
             np.testing.assert_array_equal(a, b)
     pdms = np.concatenate(single)
 
-    t_scene = median_s(lambda: [PDMScene.from_scenario(s) for s in scenarios], args.repeats) / n
-    timings = {batch: median_s(lambda b=batch: scored(b), args.repeats) for batch in BATCHES}
+    t_scene = median_time(lambda: [PDMScene.from_scenario(s) for s in scenarios], args.repeats) / n
+    timings = {batch: median_time(lambda b=batch: scored(b), args.repeats) for batch in BATCHES}
     planner = RuleBasedPlanner()
     proposals = np.mean([planner.proposals(i).trajectories.shape[0] for i in inputs])
-    t_plan = median_s(lambda: [planner.plan(i) for i in inputs], args.repeats) / n
+    t_plan = median_time(lambda: [planner.plan(i) for i in inputs], args.repeats) / n
 
     base = CANDIDATES * n / timings[1]
     rows = [f"| {'1 (one at a time)' if b == 1 else b} | {CANDIDATES * n / timings[b]:.0f} | {1e3 * timings[b] / (CANDIDATES * n):.2f}"
             f" | {CANDIDATES * n / timings[b] / base:.1f}x |" for b in BATCHES]
-    when = datetime.date.today().isoformat()
     made = store.config
     origin = (f" (made by `adr1 generate --preset {made['preset']} --logs {made['logs']} --seed {made['seed']} --out {args.data}`)"
               if {"preset", "logs", "seed"} <= set(made) else "")
-    command = "python benchmarks/pdm_speed.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    report = "\n".join([
-        "# PDM scorer speed",
-        "",
+    body = [
         f"{n} scenarios of the `{args.split}` split of `{args.data}`{origin}, {CANDIDATES} candidate trajectories each (the expert's, its "
         "along-track distance scaled by U(0.4, 1.4) and a lateral drift of U(-2.5, 2.5) m by 4 s; "
         f"{100 * np.mean(pdms == 0):.0f} % of them score PDMS 0), scored against the true future with the scene built "
@@ -123,24 +104,12 @@ def main() -> int:
         f"scene, all proposals scored in one batch): {1 / t_plan:.1f} plans / s ({1e3 * t_plan:.0f} ms per plan).",
         f"- `adr1 evaluate` per scenario costs one plan of the evaluated planner, one rule-based plan (EP's reference), "
         "one scene and two single-trajectory scores.",
-        "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs (shared with other jobs while measured: load average "
-        f"{os.getloadavg()[0]:.1f}), Python "
-        f"{platform.python_version()}, NumPy {np.__version__}, SciPy {scipy.__version__}, Shapely {shapely.__version__}; "
-        f"measured {when}.",
-        "",
-        "Command (from the repository root):",
-        "",
-        "```",
-        command,
-        "```",
-        "",
-    ])
+    ]
+    libraries = {"SciPy": scipy.__version__, "Shapely": shapely.__version__}
+    report = report_text("PDM scorer speed", body, machine_line(load_before, libraries), command_line(__file__))
     print(report)
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(report, encoding="utf-8")
-        print(f"wrote {args.out}")
+        write_report(args.out, report)
     return 0
 
 

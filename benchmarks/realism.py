@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from report import command_line, write_report
 
 from adr1.data import DatasetStore, load_occ3d_labels
 from adr1.occupancy import CLASS_NAMES, FREE, GROUND, NUM_CLASSES, OCC3D, PALETTE
@@ -150,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     side_by_side_png([real_view, sim_view], ["real Occ3D-nuScenes", f"procedural {scenarios[pick].clip.id}"],
                      out / "realism" / "bev_real_vs_procedural.png")
 
-    command = f"python benchmarks/realism.py --logs {args.logs} --seed {args.seed} --out {args.out}"
+    command = command_line(__file__, argv)
     text = f"""# Realism of the procedural world
 
 Measured by `{command}`: {len(frames)} current frames from {args.logs} procedural logs at the
@@ -194,9 +195,8 @@ trajectory, the distance to the nearest anchor: median {np.median(nearest):.2f} 
 
 ![trajectories](realism/trajectories.png)
 """
-    (out / "realism.md").write_text(text)
     print(text)
-    print(f"wrote {out / 'realism.md'}")
+    write_report(out / "realism.md", text)
     return 0
 
 

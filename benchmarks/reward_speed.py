@@ -17,19 +17,16 @@ after one warm-up, the two ``compute_rewards`` variants taking turns, and of
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import shlex
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import scipy
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_times
 
 from adr1.data.clip import FUTURE, Scenario
 from adr1.data.store import DatasetStore
@@ -71,19 +68,6 @@ def fan_trajectories(expert: np.ndarray) -> np.ndarray:
     return np.stack(out)
 
 
-def median_ms(fns: list[Callable[[], object]], repeats: int) -> list[float]:
-    """Median wall time (ms) of each function after a warm-up, the functions taking turns so that load changes hit them alike."""
-    for fn in fns:
-        fn()
-    times: list[list[float]] = [[] for _ in fns]
-    for _ in range(repeats):
-        for fn, out in zip(fns, times):
-            start = time.perf_counter()
-            fn()
-            out.append(time.perf_counter() - start)
-    return [1e3 * statistics.median(t) for t in times]
-
-
 def agree(a: RewardBreakdown, b: RewardBreakdown) -> bool:
     return all(np.array_equal(v, b.as_dict()[k]) for k, v in a.as_dict().items())
 
@@ -108,7 +92,7 @@ def run(preset: str, data_root: Path, seed: int, repeats: int, reference_repeats
         reference_times.append(time.perf_counter() - start)
     t_ref = 1e3 * statistics.median(reference_times)
     ok = agree(fast, reference)
-    t_fast, t_fast_nocheck = median_ms([lambda: compute_rewards(*args), lambda: compute_rewards(*args, check_ids=False)], repeats)
+    t_fast, t_fast_nocheck = (1e3 * t for t in median_times([lambda: compute_rewards(*args), lambda: compute_rewards(*args, check_ids=False)], repeats))
     contact = fast.collision_hits > 0
     row = (
         f"| {grid.name} {'x'.join(map(str, grid.shape))} | {ROLLOUTS}x{FUTURE} | {t_fast:.1f} | {t_fast_nocheck:.1f} | {t_ref:.0f}"
@@ -131,11 +115,10 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.repeats < 1 or args.reference_repeats < 1:
         parser.error("--repeats and --reference-repeats must be at least 1")
-    load_before = os.getloadavg()[0]
+    load_before = load_average()
     with tempfile.TemporaryDirectory() as tmp:
         data_root = args.data if args.data is not None else Path(tmp)
         results = [run(preset, data_root, args.seed, args.repeats, args.reference_repeats) for preset in ("occ3d", "tiny")]
-    load_after = os.getloadavg()[0]
     table = "\n".join(
         [
             "| grid | rollouts x frames | compute_rewards (ms) | compute_rewards, check_ids=False (ms) | reference_rewards (ms)"
@@ -148,46 +131,26 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(r[1] for r in results))
     ok = all(r[2] for r in results)
     if args.out is not None:
-        command = "python " + " ".join(shlex.quote(a) for a in [sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-        text = "\n".join(
-            [
-                "# 4D reward speed",
-                "",
-                "`compute_rewards` (the footprint columns of all G x F poses gathered at once; connected components labelled"
-                " only for frames where the ego box holds an obstacle voxel, in a crop grown until every touching"
-                " component is whole) against `reference_rewards` (the ego stamped into the full grid and every full"
-                f" frame labelled, one rollout and frame at a time). Input: {ROLLOUTS} rollouts x {FUTURE} frames of a"
-                " generated procedural scenario's true future (the one with the most dynamic agents within"
-                f" {NEAR_M:.0f} m), trajectories fanned out from the expert ({len(SCALES)} longitudinal scales"
-                f" {SCALES[0]:.1f}x..{SCALES[-1]:.1f}x times {len(LATERAL_M)} lateral offsets {LATERAL_M[0]:.0f}..{LATERAL_M[-1]:+.0f} m"
-                " at 3 s). One process; medians of"
-                f" {args.repeats} runs after a warm-up for `compute_rewards` (the two variants taking turns),"
-                f" of {args.reference_repeats} runs for `reference_rewards`. `compute_rewards` by default scans every voxel for class ids above 17 (one"
-                " `max` over the whole input); `check_ids=False` skips that scan. Agreement: every output array"
-                " bit-identical.",
-                "",
-                table,
-                "",
-                *(r[1] for r in results),
-                "",
-                f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python"
-                f" {platform.python_version()}, NumPy {np.__version__}, SciPy {scipy.__version__};"
-                f" 1-minute load average {load_before:.1f} before and {load_after:.1f} after the run (above 1, other"
-                f" processes shared the CPUs and slowed both implementations); measured {datetime.date.today().isoformat()}.",
-                "",
-                "Command (from the repository root):",
-                "",
-                "```",
-                command,
-                "```",
-                "",
-            ]
-        )
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp_out = args.out.with_name(args.out.name + ".tmp")
-        tmp_out.write_text(text)
-        os.replace(tmp_out, args.out)
-        print(f"wrote {args.out}")
+        body = [
+            "`compute_rewards` (the footprint columns of all G x F poses gathered at once; connected components labelled"
+            " only for frames where the ego box holds an obstacle voxel, in a crop grown until every touching"
+            " component is whole) against `reference_rewards` (the ego stamped into the full grid and every full"
+            f" frame labelled, one rollout and frame at a time). Input: {ROLLOUTS} rollouts x {FUTURE} frames of a"
+            " generated procedural scenario's true future (the one with the most dynamic agents within"
+            f" {NEAR_M:.0f} m), trajectories fanned out from the expert ({len(SCALES)} longitudinal scales"
+            f" {SCALES[0]:.1f}x..{SCALES[-1]:.1f}x times {len(LATERAL_M)} lateral offsets {LATERAL_M[0]:.0f}..{LATERAL_M[-1]:+.0f} m"
+            " at 3 s). One process; medians of"
+            f" {args.repeats} runs after a warm-up for `compute_rewards` (the two variants taking turns),"
+            f" of {args.reference_repeats} runs for `reference_rewards`. `compute_rewards` by default scans every voxel for class ids above 17 (one"
+            " `max` over the whole input); `check_ids=False` skips that scan. Agreement: every output array"
+            " bit-identical.",
+            "",
+            table,
+            "",
+            *(r[1] for r in results),
+        ]
+        write_report(args.out, report_text("4D reward speed", body, machine_line(load_before, {"SciPy": scipy.__version__}),
+                                           command_line(__file__, argv)))
     if not ok:
         print("FAILED: compute_rewards and reference_rewards disagree", file=sys.stderr)
         return 1

@@ -13,10 +13,6 @@ median over the clips of one stage's time. Run from the repository root, on a st
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import shlex
 import statistics
 import sys
 import time
@@ -24,6 +20,7 @@ from pathlib import Path
 from typing import Callable, TypeVar
 
 import numpy as np
+from report import command_line, load_average, machine_line, report_text, write_report
 
 from adr1.benchmark import RFBConfig, RFBMetrics
 from adr1.data import DatasetStore
@@ -67,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write the table and the command to this markdown file")
     args = parser.parse_args(argv)
 
-    load_before = os.getloadavg()[0]
+    load_before = load_average()
     store = DatasetStore.open(args.data)
     ids = [e["id"] for e in store.entries()][: args.clips]
     if not ids:
@@ -83,10 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     table = "\n".join(rows)
     print(table)
     if args.out is not None:
-        command = "python " + " ".join(shlex.quote(a) for a in [sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-        text = "\n".join([
-            "# RFB speed: where the time per clip goes",
-            "",
+        body = [
             f"The RFB loop's stages timed on the first {len(ids)} clips of `{args.data}` (dataset `{store.name}`,"
             f" {', '.join(f'{k} {v}' for k, v in store.config.items() if not isinstance(v, dict))};"
             f" grid {store.grid.describe()}), G = 1, one process; each figure is the median over the clips. Ratios are against loading the clip"
@@ -94,22 +88,9 @@ def main(argv: list[str] | None = None) -> int:
             " time to read its true future.",
             "",
             table,
-            "",
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python"
-            f" {platform.python_version()}, NumPy {np.__version__}; measured {datetime.date.today().isoformat()};"
-            f" 1-minute load average {load_before:.2f} before and {os.getloadavg()[0]:.2f} after (absolute times grow"
-            " with other work on the machine, the ratios much less).",
-            "",
-            "Command (from the repository root):",
-            "",
-            "```",
-            command,
-            "```",
-            "",
-        ])
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        print(f"wrote {args.out}")
+        ]
+        write_report(args.out, report_text("RFB speed: where the time per clip goes", body, machine_line(load_before),
+                                           command_line(__file__, argv)))
     return 0
 
 

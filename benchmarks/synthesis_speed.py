@@ -15,16 +15,12 @@ verify the failure, write). Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import shlex
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+from report import command_line, load_average, machine_line, report_text, write_report
 
 from adr1.counterfactual import synthesize
 from adr1.counterfactual.synthesize import STEPS
@@ -67,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write the tables and the command to this markdown file")
     args = parser.parse_args(argv)
 
-    load_before = os.getloadavg()[0]
+    load_before = load_average()
     results = []
     with tempfile.TemporaryDirectory(prefix="adr1-synthesis-bench-") as tmp:
         for preset in PRESETS:
@@ -94,10 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(share_table)
     if args.out is not None:
-        command = "python " + " ".join(shlex.quote(a) for a in [sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-        text = "\n".join([
-            "# Counterfactual synthesis speed",
-            "",
+        body = [
             "Counterfactual clips synthesised per second by `adr1.counterfactual.synthesize` (training pool only,"
             " one process, default `SynthesisConfig`, mix 40/30/30), against a copy baseline measured in the same"
             " process on the same source store: load the same number of source clips and store them unchanged"
@@ -115,22 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             "Synthesis proper (decompose, targets, trajectory, render, verify) takes "
             + ", ".join(f"{100 * sum(r['summary']['step_share'][k] for k in STEPS[1:-1]):.1f} % ({r['preset']})" for r in results)
             + " of the time; the rest is reading and writing clips.",
-            "",
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python"
-            f" {platform.python_version()}, NumPy {np.__version__}; 1-minute load average {load_before:.1f} before"
-            f" and {os.getloadavg()[0]:.1f} after the run (other processes share the CPUs; the ratios compare"
-            f" timings taken under the same load); measured {datetime.date.today().isoformat()}.",
-            "",
-            "Command (from the repository root):",
-            "",
-            "```",
-            command,
-            "```",
-            "",
-        ])
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        print(f"wrote {args.out}")
+        ]
+        write_report(args.out, report_text("Counterfactual synthesis speed", body, machine_line(load_before),
+                                           command_line(__file__, argv)))
     return 0
 
 

@@ -11,19 +11,14 @@ least 99.9 % of voxels. Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import shlex
-import statistics
 import sys
-import time
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import scipy
+from report import command_line, load_average, machine_line, report_text, write_report
 from scipy import ndimage
+from timing import median_time
 
 from adr1.occupancy import FREE, OCC3D, TINY, GridSpec, pose_to_matrix, warp_volume
 
@@ -46,16 +41,6 @@ def map_coordinates_warp(volume: np.ndarray, grid: GridSpec, transform: np.ndarr
     return ndimage.map_coordinates(volume, source_coordinates(grid, transform), order=0, mode=mode, cval=FREE)
 
 
-def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
-
-
 def run(repeats: int, seed: int) -> tuple[list[str], list[str], bool]:
     """Table rows, notes, and whether every agreement check passed."""
     transform = pose_to_matrix(1.6, -0.9, np.deg2rad(4.0))
@@ -69,10 +54,10 @@ def run(repeats: int, seed: int) -> tuple[list[str], list[str], bool]:
         agree_planar = float((planar == reference).mean())
         agree_general = float((general == reference).mean())
         ok &= min(agree_planar, agree_general) >= MIN_AGREEMENT
-        t_planar = median_ms(lambda: warp_volume(volume, grid, transform, FREE), repeats)
-        t_general = median_ms(lambda: warp_volume(volume, grid, transform, FREE, method="general"), repeats)
-        t_scipy = median_ms(lambda: ndimage.map_coordinates(volume, coords, order=0, mode="grid-constant", cval=FREE), repeats)
-        t_scipy_all = median_ms(lambda: map_coordinates_warp(volume, grid, transform), repeats)
+        t_planar = 1e3 * median_time(lambda: warp_volume(volume, grid, transform, FREE), repeats)
+        t_general = 1e3 * median_time(lambda: warp_volume(volume, grid, transform, FREE, method="general"), repeats)
+        t_scipy = 1e3 * median_time(lambda: ndimage.map_coordinates(volume, coords, order=0, mode="grid-constant", cval=FREE), repeats)
+        t_scipy_all = 1e3 * median_time(lambda: map_coordinates_warp(volume, grid, transform), repeats)
         rows.append(
             f"| {grid.name} {'x'.join(map(str, grid.shape))} | {t_planar:.2f} | {t_general:.2f} | {t_scipy:.2f} | {t_scipy_all:.2f}"
             f" | {t_scipy_all / t_planar:.1f}x | {t_scipy_all / t_general:.1f}x"
@@ -104,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write the table and the command to this markdown file")
     args = parser.parse_args(argv)
 
+    load_before = load_average()
     rows, notes, ok = run(args.repeats, args.seed)
     table = "\n".join(
         [
@@ -116,39 +102,22 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     print("\n".join(notes))
     if args.out is not None:
-        command = "python " + " ".join(shlex.quote(a) for a in [sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-        text = "\n".join(
-            [
-                "# Rigid warp speed",
-                "",
-                "`warp_volume` (nearest-label `O'(v') = O(T v')`) against `scipy.ndimage.map_coordinates(order=0,"
-                " mode='grid-constant', cval=17)` on a random uint8 semantic volume, transform: yaw 4 deg,"
-                " translation (1.6, -0.9, 0) m. Median of"
-                f" {args.repeats} runs after one warm-up, one process. Speed-ups are against map_coordinates"
-                " including the computation of its source coordinates (what a caller has to do). Agreement is"
-                " over all voxels, fill included.",
-                "",
-                table,
-                "",
-                "Notes:",
-                "",
-                *notes,
-                "",
-                f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python"
-                f" {platform.python_version()}, NumPy {np.__version__}, SciPy {scipy.__version__};"
-                f" measured {datetime.date.today().isoformat()}.",
-                "",
-                "Command (from the repository root):",
-                "",
-                "```",
-                command,
-                "```",
-                "",
-            ]
-        )
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        print(f"wrote {args.out}")
+        body = [
+            "`warp_volume` (nearest-label `O'(v') = O(T v')`) against `scipy.ndimage.map_coordinates(order=0,"
+            " mode='grid-constant', cval=17)` on a random uint8 semantic volume, transform: yaw 4 deg,"
+            " translation (1.6, -0.9, 0) m. Median of"
+            f" {args.repeats} runs after one warm-up, one process. Speed-ups are against map_coordinates"
+            " including the computation of its source coordinates (what a caller has to do). Agreement is"
+            " over all voxels, fill included.",
+            "",
+            table,
+            "",
+            "Notes:",
+            "",
+            *notes,
+        ]
+        write_report(args.out, report_text("Rigid warp speed", body, machine_line(load_before, {"SciPy": scipy.__version__}),
+                                           command_line(__file__, argv)))
     if not ok:
         print(f"FAILED: warp_volume and map_coordinates agree on fewer than {100 * MIN_AGREEMENT} % of voxels", file=sys.stderr)
         return 1

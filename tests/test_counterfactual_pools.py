@@ -121,8 +121,12 @@ def test_clear_errors(tiny_dataset, tmp_path, capsys) -> None:
         synthesize(empty.root, tmp_path / "o1", progress=False)
     with pytest.raises(GridMismatchError, match="occ3d"):
         synthesize(tiny_dataset.root, tmp_path / "o2", train_clips=1, rfb_clips=0, preset="occ3d", progress=False)
+    train_only = tmp_path / "train_only"
+    shutil.copytree(tiny_dataset.root, train_only)
+    kept = [line for line in (train_only / "manifest.jsonl").read_text().splitlines() if json.loads(line)["split"] == "train"]
+    (train_only / "manifest.jsonl").write_text("\n".join(kept) + "\n")
     with pytest.raises(StoreError, match="no safe clips in splits"):
-        synthesize(tiny_dataset.root, tmp_path / "o3", train_clips=1, rfb_clips=1, splits={"train": ("train",), "rfb": ("test",)},
+        synthesize(train_only, tmp_path / "o3", train_clips=1, rfb_clips=1, splits={"train": ("train",), "rfb": ("test",)},
                    progress=False)
     with pytest.raises(ValueError, match="sum to 1"):
         synthesize(tiny_dataset.root, tmp_path / "o4", mix=(0.5, 0.5, 0.5), progress=False)
@@ -132,9 +136,11 @@ def test_clear_errors(tiny_dataset, tmp_path, capsys) -> None:
     mixed = tmp_path / "mixed"
     shutil.copytree(tiny_dataset.root, mixed)
     lines = (mixed / "manifest.jsonl").read_text().splitlines()
-    entry = json.loads(lines[0])
+    first_train = next(i for i, line in enumerate(lines) if json.loads(line)["split"] == "train")
+    entry = json.loads(lines[first_train])
     entry["split"] = "val"
-    (mixed / "manifest.jsonl").write_text("\n".join([json.dumps(entry), *lines[1:]]) + "\n")
+    lines[first_train] = json.dumps(entry)
+    (mixed / "manifest.jsonl").write_text("\n".join(lines) + "\n")
     with pytest.raises(StoreError, match="appear in both"):
         synthesize(mixed, tmp_path / "o6", train_clips=1, rfb_clips=1, progress=False)
 

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
 import math
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -153,14 +152,13 @@ def test_clips_without_agent_annotations_use_the_occ3d_decomposition(tiny_datase
     clip = tiny_dataset.load_clip(SOURCES["dynamic"])
     bare = type(clip)(**{**clip.__dict__, "agents": AgentTable.empty(), "instances": np.zeros_like(clip.instances)})
     table = clip.agents
-    fake = types.ModuleType("adr1.data.occ3d_instances")
-    fake.decompose_instances = lambda semantics, grid: (clip.instances, table)
-    monkeypatch.setitem(sys.modules, "adr1.data.occ3d_instances", fake)
+    module = importlib.import_module("adr1.counterfactual.decompose")  # the package re-exports a function of that name
+    monkeypatch.setattr(module, "decompose_instances", lambda semantics, grid: (clip.instances, table))
     dec = decompose(bare)
     assert dec.origin == "occ3d_instances" and len(dec.agents) == len(clip.agents.at_frame(clip.history - 1))
-    monkeypatch.setitem(sys.modules, "adr1.data.occ3d_instances", None)
-    with pytest.raises(ValueError, match="no agent table"):
-        decompose(bare)
+    monkeypatch.undo()
+    real = decompose(bare)
+    assert real.origin == "occ3d_instances" and len(real.agents) > 0 and real.instances.max() > 0
 
 
 def test_targets_lie_where_their_mode_says(tiny_dataset) -> None:

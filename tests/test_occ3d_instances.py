@@ -37,11 +37,17 @@ def test_two_moving_cars_and_a_pedestrian_keep_their_ids_and_get_their_motion() 
     moving = by_class[CAR].select(by_class[CAR].center[:, 0] > 0)
     parked = by_class[CAR].select(by_class[CAR].center[:, 0] < 0)
     assert len(set(moving.id.tolist())) == 1 and len(set(parked.id.tolist())) == 1
-    np.testing.assert_allclose(moving.velocity, [[2.0, 0.0]] * 6, atol=0.25)
+    # Backward differences: 0 at a track's first observation, then the step from the frame before.
+    np.testing.assert_allclose(moving.velocity, [[0.0, 0.0]] + [[2.0, 0.0]] * 5, atol=0.25)
     np.testing.assert_allclose(parked.velocity, 0.0, atol=1e-6)
-    np.testing.assert_allclose(by_class[PEDESTRIAN].velocity[:, 1], -1.0, atol=0.25)
+    # The pedestrian moves 0.5 m a frame on a 0.4 m grid: each step is off by up to one voxel in 0.5 s (0.8 m/s),
+    # while the steps telescope to its true displacement.
+    ped_vy = by_class[PEDESTRIAN].velocity[:, 1]
+    assert ped_vy[0] == 0.0 and np.abs(ped_vy[1:] + 1.0).max() <= 0.8 + 1e-5
+    assert ped_vy[1:].mean() == pytest.approx(-1.0, abs=0.4 / 2.5)
     yaw_error = (moving.yaw - math.radians(30) + np.pi) % (2 * np.pi) - np.pi
-    assert np.abs(yaw_error).max() < math.radians(8), "PCA heading, turned to the direction of travel"
+    assert np.abs(yaw_error[1:]).max() < math.radians(8), "PCA heading, turned to the direction of travel once it is seen moving"
+    assert abs(math.sin(yaw_error[0])) < math.sin(math.radians(8)), "first sight: PCA's axis, either way along it"
     np.testing.assert_allclose(np.sin(parked.yaw), 0.0, atol=1e-6)  # axis-aligned box: heading 0 or pi
     np.testing.assert_allclose(parked.size[0], [4.8, 2.0, 1.6], atol=0.41)
     np.testing.assert_allclose(parked.center[0], [-12.0, -6.0, 0.2], atol=0.21)
@@ -68,7 +74,7 @@ def test_gate_and_empty_sequences() -> None:
     assert len(set(agents.id.tolist())) == 3
     _, agents = decompose_instances(semantics, OCC3D, gate_m=20.0)
     assert len(set(agents.id.tolist())) == 1
-    np.testing.assert_allclose(agents.velocity[:, 0], 30.0, atol=0.5)
+    np.testing.assert_allclose(agents.velocity[:, 0], [0.0, 30.0, 30.0], atol=0.5)
     empty = np.full((4, *TINY.shape), FREE, np.uint8)
     instances, agents = decompose_instances(empty, TINY)
     assert len(agents) == 0 and not instances.any()

@@ -27,6 +27,7 @@ from adr1.data.occ3d_reader import (
     load_visibility,
     scene_split,
     window_anchors,
+    window_clip,
 )
 from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, relative_pose, warp_volume
 
@@ -72,6 +73,7 @@ def test_real_frame_through_the_scene_loader() -> None:
 def test_window_anchors_ids_and_splits() -> None:
     assert window_anchors(10, 4, 6, 1) == [3]
     assert window_anchors(9, 4, 6, 1) == []
+    assert window_anchors(8, 1, 6, 1) == [1], "never sample 0: the speed at t needs a sample before it"
     assert window_anchors(40, 4, 6, 2) == list(range(3, 34, 2))
     assert clip_id_for("scene-0061", 7) == "scene-0061-k007"
     assert clip_id_for("night drive/1", 12) == "night_drive_1-k012"
@@ -83,15 +85,28 @@ def test_window_anchors_ids_and_splits() -> None:
     assert scene_split(Occ3DScene("scene-0001", None, ()), 0.5) is None
 
 
-def test_ego_motion_by_finite_differences() -> None:
+def test_ego_motion_by_backward_differences() -> None:
     times = np.array([0.0, 0.5, 1.0, 1.5])
     x = np.array([0.0, 1.0, 3.0, 6.0])  # 2, 4, 6 m/s over the three steps
     world = pose_to_matrix(x, 0.0, np.pi / 2)  # heading +y, moving along +x: no speed along the heading
     speed, accel = ego_motion(world, times)
     np.testing.assert_allclose(speed, 0.0, atol=1e-12)
     speed, accel = ego_motion(pose_to_matrix(x, 0.0, 0.0), times)
-    np.testing.assert_allclose(speed, [2.0, 3.0, 5.0, 6.0])
-    np.testing.assert_allclose(accel, [2.0, 3.0, 3.0, 2.0])
+    np.testing.assert_allclose(speed, [2.0, 2.0, 4.0, 6.0])  # sample k from k-1 -> k; sample 0 the forward step
+    np.testing.assert_allclose(accel, [0.0, 0.0, 4.0, 4.0])
+    later = pose_to_matrix(np.array([0.0, 1.0, 3.0, 0.0]), 0.0, 0.0)  # the last sample moved
+    speed_b, accel_b = ego_motion(later, times)
+    np.testing.assert_array_equal(speed_b[:3], speed[:3])
+    np.testing.assert_array_equal(accel_b[:3], accel[:3])
+
+
+def test_window_clip_refuses_an_anchor_without_a_window(tmp_path: Path) -> None:
+    world = pose_to_matrix(np.arange(10.0), 0.0, 0.0)
+    frames = np.full((10, *OCC3D.shape), FREE, np.uint8)
+    with pytest.raises(ValueError, match="no window anchored at sample 2 .*anchors run from 3 to 3"):
+        window_clip("scene-x", 2, frames, world, np.arange(10) * 500_000, OCC3D, ImportConfig())
+    with pytest.raises(ValueError, match="no window anchored at sample 0 .*anchors run from 1 to 3"):
+        window_clip("scene-x", 0, frames, world, np.arange(10) * 500_000, OCC3D, ImportConfig(history=1))
 
 
 def test_import_straight_scene(tmp_path: Path) -> None:
@@ -115,8 +130,9 @@ def test_import_straight_scene(tmp_path: Path) -> None:
     np.testing.assert_allclose(clip.ego_poses, [[1.2 * (k - 3), 0.0, 0.0] for k in range(10)], atol=1e-6)
     np.testing.assert_allclose(clip.ego_speed, 2.4, atol=1e-5)
     np.testing.assert_allclose(clip.ego_accel, 0.0, atol=1e-5)
-    assert clip.command == "straight" and clip.speed_limit == pytest.approx(13.9) and clip.tags == ()
-    np.testing.assert_allclose(clip.route, [[1.2 * (k - 3), 0.0] for k in range(10)], atol=1e-5)
+    # Ten samples: the scene ends at t + 3 s, before the command's t + 4 s.
+    assert clip.command == "straight" and clip.speed_limit == pytest.approx(13.9) and clip.tags == ("command_short_horizon",)
+    np.testing.assert_allclose(clip.route, [[1.2 * (k - 3), 0.0] for k in range(4)] + [[60.0, 0.0]], atol=1e-5)
     ego_x = [np.argwhere(clip.ego[k])[:, 0].mean() for k in range(10)]
     np.testing.assert_allclose(np.subtract(ego_x, ego_x[3]), [3 * (k - 3) for k in range(10)])  # 1.2 m = 3 voxels a frame
     lidar, camera = load_visibility(store, entry)
@@ -143,7 +159,7 @@ def test_import_turning_scene_tiny_preset_and_resume(tmp_path: Path) -> None:
     assert clip.grid.same_as(TINY)
     expected = relative_pose(np.array(poses[3]), np.array(poses[:10]))
     np.testing.assert_allclose(clip.ego_poses, expected, atol=1e-6)
-    assert clip.command == "left"  # the last future pose is 3.2 m to the left
+    assert clip.command == "left" and "command_short_horizon" in clip.tags  # the scene's last pose is 3.2 m to the left
     for k in range(10):
         assert (clip.semantics[k][clip.valid[k]] == clip.semantics[3][clip.valid[k]]).all()
     again = import_occ3d(root, tmp_path / "store", config, workers=1, progress=False)

@@ -17,14 +17,15 @@ KEYS = ("planner", "pdms", "nc", "dac", "ttc", "comfort", "ep", "collision_rate"
 
 def test_evaluate_writes_pdm_json_with_every_key(tiny_dataset: DatasetStore, tmp_path, capsys):
     assert main(["evaluate", "--planner", "constant-velocity", "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path),
-                 "--quiet"]) == 0
+                 "--split", "val", "--quiet"]) == 0
     printed = capsys.readouterr().out
-    # the fixture has no test split: the command says so and falls back to val
-    assert "no test scenarios" in printed and "PDMS" in printed and f"wrote {tmp_path / 'pdm.json'}" in printed
+    assert "PDMS" in printed and f"wrote {tmp_path / 'pdm.json'}" in printed
+    val_ids = {e["id"] for e in tiny_dataset.entries("val")}
+    assert f"evaluated {len(val_ids)} scenarios in " in printed
     result = json.loads((tmp_path / "pdm.json").read_text())
     for key in KEYS:
         assert key in result, key
-    val_ids = {e["id"] for e in tiny_dataset.entries("val")}
+    assert "seconds" not in result
     assert result["split"] == "val" and set(result["per_scenario"]) == val_ids and result["scenarios"] == len(val_ids)
     rows = list(result["per_scenario"].values())
     for key in ("pdms", "nc", "dac", "ttc", "comfort", "ep"):
@@ -33,6 +34,26 @@ def test_evaluate_writes_pdm_json_with_every_key(tiny_dataset: DatasetStore, tmp
     assert result["collision_rate"] == pytest.approx(100.0 * np.mean([r["nc"] < 1.0 for r in rows]))
     assert result["config"]["scorer"]["progress_distance_threshold"] == 5.0
     assert all(r["reference_progress_m"] >= 0.0 for r in rows)
+
+
+def test_evaluate_falls_back_to_val_when_there_is_no_test_split(tiny_dataset: DatasetStore, tmp_path):
+    store = DatasetStore.create(tmp_path / "no_test", tiny_dataset.grid, "val-only")
+    for entry in tiny_dataset.entries("val")[:2]:
+        store.add(tiny_dataset.load(entry["id"]), "val")
+    said: list[str] = []
+    result = evaluate("constant-velocity", store, tmp_path / "ev", progress=False, announce=said.append)
+    assert result["requested_split"] == "test" and result["split"] == "val" and result["scenarios"] == 2
+    assert any("has no test scenarios; evaluating on the val split instead" in line for line in said)
+
+
+def test_pdm_json_of_the_same_evaluation_is_byte_identical(tiny_dataset: DatasetStore, tmp_path):
+    said: list[str] = []
+    for out in ("a", "b"):
+        evaluate("rule-based", tiny_dataset, tmp_path / out, split="val", batch_size=3, progress=False, announce=said.append)
+    assert (tmp_path / "a" / "pdm.json").read_bytes() == (tmp_path / "b" / "pdm.json").read_bytes()
+    # the timing is reported, not stored
+    n = len(tiny_dataset.entries("val"))
+    assert [line.split(" in ")[0] for line in said] == [f"evaluated {n} scenarios"] * 2
 
 
 def test_pretrain_policy_then_evaluate_the_checkpoint(tiny_dataset: DatasetStore, tmp_path, capsys):

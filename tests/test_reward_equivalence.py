@@ -5,13 +5,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adr1.occupancy import FREE, NAVSIM_EGO, OCC3D, TINY, GridSpec, class_mask, connected_components, ego_columns, stamp_ego
+from adr1.occupancy import (
+    FREE,
+    NAVSIM_EGO,
+    OCC3D,
+    TINY,
+    GridSpec,
+    class_mask,
+    connected_components,
+    ego_columns,
+    ego_footprints,
+    stamp_ego,
+)
 from adr1.reward import (
     PAPER_NON_DRIVABLE,
     RewardConfig,
     compute_rewards,
     ego_levels,
-    footprints,
     reference_rewards,
     touching_components,
 )
@@ -95,12 +105,12 @@ def test_footprints_match_ego_columns(grid):
     poses[:40, 2] = 0.0
     poses[40:80, 2] = np.pi / 2
     poses[80:120, :2] = np.round(poses[80:120, :2] / grid.voxel[0]) * grid.voxel[0]  # centres on column edges
-    fp = footprints(grid, poses)
+    fp = ego_footprints(grid, poses)
     for p, pose in enumerate(poses):
         want = sorted(zip(*(a.tolist() for a in ego_columns(grid, pose))))
         assert sorted(zip(*(a.tolist() for a in fp.columns(p)))) == want
     np.testing.assert_array_equal(fp.counts, [ego_columns(grid, pose)[0].size for pose in poses])
-    np.testing.assert_array_equal(fp.pose, np.repeat(np.arange(len(poses)), fp.counts))
+    np.testing.assert_array_equal(fp.box, np.repeat(np.arange(len(poses)), fp.counts))
 
 
 def test_ego_levels_match_stamp_ego():

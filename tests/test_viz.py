@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import time
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -86,18 +85,6 @@ def test_bev_ego_overlay_and_hits() -> None:
     assert not np.array_equal(inner, PALETTE[ROAD]) and int(inner[0]) > int(PALETTE[ROAD][0]) + 60
     np.testing.assert_array_equal(pixel(img, SMALL, 5, 5), EGO_HIT_COLOR)
     np.testing.assert_array_equal(pixel(img, SMALL, 7, 7), PALETTE[ROAD])  # outside untouched
-
-
-def test_bev_speed_on_occ3d_grid() -> None:
-    rng = np.random.default_rng(0)
-    sem = rng.integers(0, 18, size=OCC3D.shape, dtype=np.uint8)
-    ego = np.zeros(OCC3D.shape, dtype=bool)
-    ego[95:108, 97:103, 1:5] = True
-    bev_image(sem, OCC3D, ego=ego)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        bev_image(sem, OCC3D, ego=ego, valid=ego | (sem > 3))
-    assert (time.perf_counter() - t0) / 5 < 0.05
 
 
 def make_clip(grid: GridSpec = TINY, frames: int = 6, history: int = 3) -> Clip:

@@ -62,6 +62,8 @@ def test_manifest_integrity_and_splits_per_log(tiny_dataset: DatasetStore) -> No
     assert all(len(s) == 1 for s in by_log.values())
     info = json.loads((tiny_dataset.root / "dataset.json").read_text())
     assert info["grid"]["shape"] == [100, 100, 8] and info["summary"]["clips"] == len(entries)
+    assert info["summary"]["logs"] == 3 and sum(info["summary"]["topologies"].values()) == 3
+    assert "seconds" not in info["summary"]
 
 
 def test_clip_contents_follow_the_conventions(tiny_dataset: DatasetStore) -> None:
@@ -85,6 +87,33 @@ def test_clip_contents_follow_the_conventions(tiny_dataset: DatasetStore) -> Non
                     assert np.all(clip.semantics[t][voxels] == cls)
         assert set(np.unique(clip.instances)) - {0} <= set(clip.agents.id.tolist())
         assert sc.agent_futures.frame.max() <= 40
+
+
+def test_every_run_of_three_logs_has_all_splits_and_extending_keeps_them() -> None:
+    for seed in range(20):
+        splits = [log_split(seed, i) for i in range(30)]
+        for block in range(3):
+            part = splits[10 * block: 10 * block + 10]
+            assert part.count("train") == 8 and part.count("val") == 1 and part.count("test") == 1
+        assert {"train", "val", "test"} == set(splits[:3])
+
+
+def test_a_rerun_with_other_settings_is_refused(tmp_path: Path) -> None:
+    generate(tmp_path, "tiny", logs=1, seed=1, workers=1, config=FAST, progress=False)
+    with pytest.raises(ValueError, match="other settings.*seed"):
+        generate(tmp_path, "tiny", logs=1, seed=2, workers=1, config=FAST, progress=False)
+    with pytest.raises(ValueError, match="other settings.*world"):
+        generate(tmp_path, "tiny", logs=1, seed=1, workers=1, config=WorldConfig(duration=9.0), progress=False)
+    more = generate(tmp_path, "tiny", logs=2, seed=1, workers=1, config=FAST, progress=False)
+    assert more["new_logs"] == 1 and more["logs"] == 2
+
+
+def test_expected_ids_match_the_windows_of_any_duration(tmp_path: Path) -> None:
+    config = WorldConfig(duration=10.3)
+    first = generate(tmp_path, "tiny", logs=1, seed=3, workers=1, stride=3, config=config, progress=False)
+    assert first["clips"] == len(expected_ids(3, 0, config, 3)) > 0
+    again = generate(tmp_path, "tiny", logs=1, seed=3, workers=1, stride=3, config=config, progress=False)
+    assert again["new_logs"] == 0 and again["new_clips"] == 0
 
 
 def test_long_tail_rate_controls_the_families() -> None:

@@ -107,6 +107,7 @@ def test_agents_and_instances_from_nuscenes(tmp_path: Path) -> None:
     assert boxes.instance == ("inst-car", "inst-ped")  # the ambulance maps to 'others', not an agent class
     np.testing.assert_allclose(boxes.size[0], [4.4, 1.8, 1.6])  # length, width, height
     np.testing.assert_allclose(boxes.velocity[0], [2.0, 0.0, 0.0])
+    np.testing.assert_allclose(sample_boxes(nusc, samples[0], "test").velocity, 0.0)  # no previous annotation
 
     summary = import_occ3d(occ3d, tmp_path / "store", nuscenes_root=nusc_root, workers=1, progress=False)
     assert "instances from: nuscenes" in format_import_summary(summary, tmp_path / "store")
@@ -119,7 +120,8 @@ def test_agents_and_instances_from_nuscenes(tmp_path: Path) -> None:
     assert len(car) == len(ped) == N and set(car.id.tolist()) == {1} and set(ped.id.tolist()) == {2}
     # Anchor = sample 3, ego at global x = 606: the car at 620 + k is 14 + k ahead (its ego moves 2 m a frame).
     np.testing.assert_allclose(car.center, [[14.0 + k, 3.0, 0.2] for k in range(N)], atol=1e-4)
-    np.testing.assert_allclose(car.velocity, [[2.0, 0.0]] * N, atol=1e-6)
+    # Backward differences to the previous annotation: none before the scene's first sample.
+    np.testing.assert_allclose(car.velocity, [[0.0, 0.0]] + [[2.0, 0.0]] * (N - 1), atol=1e-6)
     np.testing.assert_allclose(car.size, [[4.4, 1.8, 1.6]] * N, atol=1e-6)
     np.testing.assert_allclose(clip.ego_speed, 4.0, atol=1e-5)
     assert ((clip.instances == 1) == (clip.semantics == 4)).all() and not (clip.instances == 2).any()

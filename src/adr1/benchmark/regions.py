@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from adr1.occupancy.boxes import box_columns, box_voxels
+from adr1.occupancy.boxes import box_columns_batch, box_voxels
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.grid import GridSpec
 from adr1.occupancy.warp import wrap_angle
@@ -52,10 +52,8 @@ def critical_columns(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray |
     start = np.zeros(3) if start is None else start
     mask = np.zeros(grid.bev_shape, dtype=bool)
     poses = sweep_poses(trajectory, start, 0.5 * min(grid.voxel[:2]))
-    centers = spec.box_centers(poses)
-    for (cx, cy), yaw in zip(centers, poses[:, 2]):
-        ix, iy = box_columns(grid, float(cx), float(cy), float(yaw), spec.length + 2 * margin, spec.width + 2 * margin)
-        mask[ix, iy] = True
+    columns = box_columns_batch(grid, spec.box_centers(poses), poses[:, 2], spec.length + 2 * margin, spec.width + 2 * margin)
+    mask[columns.ix, columns.iy] = True
     return mask
 
 

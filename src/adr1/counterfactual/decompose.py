@@ -11,13 +11,13 @@ dynamic voxels into tracked instances).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 
 import numpy as np
 
 from adr1.counterfactual.kinematics import EgoState
 from adr1.data.clip import FRAME_DT, AgentTable, Clip
+from adr1.data.occ3d_instances import decompose_instances
 from adr1.occupancy.classes import DYNAMIC, FREE, class_mask
 from adr1.occupancy.warp import wrap_angle
 
@@ -51,14 +51,7 @@ def ego_state(clip: Clip) -> EgoState:
 
 def _instances_from_voxels(clip: Clip) -> tuple[np.ndarray, AgentTable]:
     """Instances and agent table of a clip without annotations, from the Occ3D importer's decomposition."""
-    try:
-        module = importlib.import_module("adr1.data.occ3d_instances")
-    except ImportError:
-        raise ValueError(
-            f"clip {clip.id!r} has dynamic-class voxels but no agent table, and adr1.data.occ3d_instances "
-            "(the decomposition of dynamic voxels into instances) is not available"
-        ) from None
-    instances, agents = module.decompose_instances(clip.semantics, clip.grid)
+    instances, agents = decompose_instances(clip.semantics, clip.grid)
     return np.asarray(instances, dtype=np.int32), agents
 
 

@@ -24,9 +24,10 @@ import numpy as np
 
 from adr1.counterfactual.kinematics import EgoState, motion_profile
 from adr1.data.clip import FRAME_DT, Clip
+from adr1.occupancy.boxes import surface_level
 from adr1.occupancy.classes import DRIVABLE, class_mask
 from adr1.occupancy.contact import surface_class, surface_index
-from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO, EgoSpec, ego_columns, stamp_ego
+from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO, EgoSpec, ego_footprints, stamp_ego
 from adr1.occupancy.grid import GridSpec
 
 _DRIVABLE_TABLE = class_mask(DRIVABLE)
@@ -39,11 +40,12 @@ def drivable_base_z(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, st
     ``start`` is the base used until a frame has a drivable column under the footprint.
     """
     grid.check_array(semantics, "drivable_base_z semantics", leading=1)
-    flat_level = int(grid.index_of(FLAT_GROUND_TOP_Z - 1e-6, 2))
+    flat_level = int(surface_level(grid, FLAT_GROUND_TOP_Z))
     base = np.empty(len(poses))
     current = float(start)
-    for t, pose in enumerate(np.asarray(poses, dtype=np.float64)):
-        ix, iy = ego_columns(grid, pose, spec)
+    footprints = ego_footprints(grid, poses, spec)
+    for t in range(len(poses)):
+        ix, iy = footprints.columns(t)
         if ix.size:
             column = semantics[t, ix, iy, :]
             drivable = _DRIVABLE_TABLE[surface_class(column)]

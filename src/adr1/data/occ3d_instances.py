@@ -13,12 +13,17 @@ across the T frames (1, 2, ... in order of first appearance; 0 = no instance), b
   than a gate left unmatched; a track survives ``max_missed`` frames without a match. Boxes
   are oriented by PCA of the cluster's occupied columns (length along the principal axis),
   span the occupied voxels, and keep their heading continuous along a track, turned to the
-  direction of travel when the track moves. Velocities are finite differences of the box
-  centres over the frame times (zero for a track seen once).
+  direction of travel when the track moves. Velocities are backward differences of the box
+  centres over the frame times (0 at a track's first observation).
 - :func:`annotation_instances` uses nuScenes' annotated boxes (read with nuscenes-devkit, the
   optional ``nuscenes`` extra, through :func:`open_nuscenes` and :func:`sample_boxes`): boxes
   of the dynamic classes are moved from the global frame into the anchor frame, and the
-  dynamic-class voxels inside each box (grown by a margin) take its instance id.
+  dynamic-class voxels inside each box (grown by a margin) take its instance id. Velocities
+  are backward differences to the instance's previous annotation (:func:`annotation_velocity`).
+
+Both are causal: every row of frame ``k`` (its id, box, yaw and velocity) and the instance
+ids of frame ``k`` depend on frames ``0 .. k`` only, so the agents a model or planner sees at
+the current frame carry nothing of the future frames of a clip.
 
 Categories map to our class ids as nuScenes-lidarseg's 16-class challenge does (Occ3D's
 classes 0..16); categories that mapping ignores (animals, ambulances, police cars,
@@ -48,7 +53,9 @@ from adr1.occupancy.warp import matrix_from_quaternion, wrap_angle
 AGENT_REACH_M = 20.0
 """Annotated agents up to this far (m) beyond the grid's x/y range are kept in the agent table."""
 MOVING_SPEED = 0.5
-"""m/s: a track faster than this on average has its boxes turned to face the direction of travel."""
+"""m/s: a track faster than this on average so far has its boxes turned to face the direction of travel."""
+MAX_VELOCITY_GAP_S = 1.5
+"""An annotation whose previous one is older than this (s) gets velocity 0, as nuscenes-devkit's ``box_velocity`` refuses it."""
 _FORBIDDEN = 1e9
 _DYNAMIC_TABLE = class_mask(DYNAMIC)
 
@@ -179,16 +186,20 @@ def _oriented_box(grid: GridSpec, voxels: tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _continuous_yaws(yaws: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-    """Box yaws of one track made continuous (each within 90° of the last), facing the motion if it moves."""
+    """Box yaws of one track made continuous (each within 90° of the last), facing the motion seen so far.
+
+    Causal: yaw ``i`` reads observations ``0 .. i`` only. It is turned by 180° when the
+    track's mean speed over observations ``1 .. i`` (the first has no velocity) exceeds
+    :data:`MOVING_SPEED` and its velocities so far point, summed, against the box heading.
+    """
     out = yaws.astype(np.float64).copy()
     for i in range(1, out.size):
         if abs(float(wrap_angle(out[i] - out[i - 1]))) > 0.5 * math.pi:
             out[i] += math.pi
-    speed = np.linalg.norm(velocity, axis=1)
-    if speed.size and speed.mean() > MOVING_SPEED:
-        heading = np.stack([np.cos(out), np.sin(out)], axis=1)
-        if float((heading * velocity).sum()) < 0.0:
-            out += math.pi
+    seen = np.arange(out.size)
+    mean_speed = np.cumsum(np.linalg.norm(velocity, axis=1)) / np.maximum(seen, 1)
+    along = np.cumsum(np.cos(out) * velocity[:, 0] + np.sin(out) * velocity[:, 1])
+    out[(seen >= 1) & (mean_speed > MOVING_SPEED) & (along < 0.0)] += math.pi
     return wrap_angle(out)
 
 
@@ -209,7 +220,9 @@ def decompose_instances(
     (default 2: an isolated single voxel is noise), ``gate_m`` the largest xy distance (m)
     between a track's predicted position and a cluster it may take, ``max_missed`` how many
     frames a track may go unseen and still be continued, ``frame_dt`` the seconds between
-    frames (for velocities). See the module docstring for the method. Returns
+    frames (for velocities: backward differences, 0 at a track's first observation). See the
+    module docstring for the method; frame ``k``'s instances and rows depend on frames
+    ``0 .. k`` only. Returns
     ``(instances int32[T, X, Y, Z], agents)`` with the agent rows sorted by frame, then id.
     """
     grid.check_array(semantics, "decompose_instances semantics", leading=1)
@@ -233,8 +246,8 @@ def decompose_instances(
     for ident, obs in observed.items():
         frames = np.array([o[0] for o in obs])
         centres = np.array([o[1] for o in obs])
-        velocity = (np.gradient(centres[:, :2], frames * frame_dt, axis=0) if frames.size >= 2
-                    else np.zeros((1, 2)))
+        velocity = np.zeros((frames.size, 2))
+        velocity[1:] = np.diff(centres[:, :2], axis=0) / (np.diff(frames) * frame_dt)[:, None]
         yaws = _continuous_yaws(np.array([o[3] for o in obs]), velocity)
         rows.extend((int(f), ident, cls_of[ident], c, o[2], float(y), v) for f, c, o, y, v in zip(frames, centres, obs, yaws, velocity))
     return instances, _table(rows)
@@ -267,8 +280,8 @@ class SampleBoxes:
     ``instance`` holds nuScenes instance tokens; ``cls`` uint8[N] our class ids; ``center``
     float64[N, 3] (m); ``size`` float64[N, 3] as (length, width, height) in metres (nuScenes
     stores width, length, height); ``rotation`` float64[N, 4] quaternions (w, x, y, z), box to
-    global; ``velocity`` float64[N, 3] in m/s from the devkit's ``box_velocity``, 0 where it
-    cannot estimate one (an instance annotated in a single sample).
+    global; ``velocity`` float64[N, 3] in m/s, global frame, from :func:`annotation_velocity`
+    (the previous annotation only; 0 at an instance's first annotation).
     """
 
     instance: tuple[str, ...]
@@ -307,6 +320,24 @@ def open_nuscenes(root: str | os.PathLike[str], version: str | None = None) -> A
         raise ValueError(f"nuScenes {version} at {root} could not be loaded by nuscenes-devkit: {type(err).__name__}: {err}") from None
 
 
+def annotation_velocity(nusc: Any, annotation: dict[str, Any]) -> np.ndarray:
+    """Velocity float64[3] (m/s, global frame) of nuScenes ``annotation`` (a ``sample_annotation`` record).
+
+    The backward difference to the instance's previous annotation: displacement over the
+    time between the two samples. Unlike nuscenes-devkit's ``box_velocity``, which takes the
+    central difference over the previous and next annotations, it never reads a later
+    sample. 0 at an instance's first annotation, and where the previous one is more than
+    :data:`MAX_VELOCITY_GAP_S` older (the devkit's limit) or not older at all.
+    """
+    if not annotation["prev"]:
+        return np.zeros(3)
+    prev = nusc.get("sample_annotation", annotation["prev"])
+    dt = 1e-6 * (nusc.get("sample", annotation["sample_token"])["timestamp"] - nusc.get("sample", prev["sample_token"])["timestamp"])
+    if not 0.0 < dt <= MAX_VELOCITY_GAP_S:
+        return np.zeros(3)
+    return (np.asarray(annotation["translation"], np.float64) - np.asarray(prev["translation"], np.float64)) / dt
+
+
 def sample_boxes(nusc: Any, sample_token: str, where: str) -> SampleBoxes:
     """The boxes of dynamic classes annotated in nuScenes sample ``sample_token`` (``where`` names it in errors)."""
     try:
@@ -320,10 +351,9 @@ def sample_boxes(nusc: Any, sample_token: str, where: str) -> SampleBoxes:
         cls = NUSCENES_CATEGORY_CLASS.get(ann["category_name"], CLASS_ID["others"])
         if cls not in DYNAMIC:
             continue
-        velocity = np.asarray(nusc.box_velocity(ann_token), dtype=np.float64)
         width, length, height = (float(v) for v in ann["size"])
         rows.append((ann["instance_token"], cls, ann["translation"], (length, width, height), ann["rotation"],
-                     np.where(np.isfinite(velocity), velocity, 0.0)))
+                     annotation_velocity(nusc, ann)))
     if not rows:
         return SampleBoxes((), np.zeros(0, np.uint8), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 3)))
     inst, cls, center, size, rotation, velocity = zip(*rows)

@@ -12,15 +12,18 @@ beside the clip (see :func:`load_visibility`), never folded into ``valid``.
 
 Per window, in the anchor frame: ``ego_poses`` are the 3D ego poses projected to
 ``(x, y, yaw)``; ``ego_speed`` is the velocity along the heading and ``ego_accel`` its time
-derivative, both by finite differences over the scene's timestamps; ``command`` follows
-NAVSIM's rule on the last future pose (t + 3 s); ``route`` is the ego's own path over the
-whole scene (past and future samples, within the grid plus 20 m, points at least 0.25 m
-apart; the straight line ahead to the grid's edge for an ego that never moves), since
-nuScenes has no route without its map expansion; ``speed_limit`` is a fixed default (Occ3D
-carries none); the ``ego`` channel is stamped at the poses, standing on the flat-ground top
-raised by the frame's height relative to the anchor. Agents and instances come from
-nuScenes annotations when a nuScenes root is given, else from
-:func:`adr1.data.occ3d_instances.decompose_instances`.
+derivative, both by backward differences over the scene's timestamps, so no value at a frame
+depends on a later one (:func:`ego_motion`); ``command`` follows NAVSIM's rule on the scene's
+pose :data:`COMMAND_KEYFRAMES` keyframes after the anchor (t + 4 s, the procedural expert's
+rule), or on its last pose, tagged ``command_short_horizon``, when the scene ends sooner;
+``route`` is the ego's past path up to the anchor extended straight ahead to the grid's edge
+(:func:`past_route`), never the future path, since nuScenes has no map route without its map
+expansion; ``speed_limit`` is a fixed default (Occ3D carries none); the ``ego`` channel is
+stamped at the poses, standing on the flat-ground top raised by the frame's height relative
+to the anchor. Agents and instances come from nuScenes annotations when a nuScenes root is
+given, else from :func:`adr1.data.occ3d_instances.decompose_instances`; their velocities
+are backward differences too. The command is the one field of the history's view that is
+taken from the future, on purpose: it is the intention signal a planner is given.
 
 Splits: scenes in ``train_split`` go to train, ``val_split`` to val (a ``test_fraction`` of
 them, chosen by a hash of the scene name, to test), ``test_split`` to test; scenes in no
@@ -45,7 +48,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, Clip, driving_command
+from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
 from adr1.data.npz import ClipFileError, NpzReader, atomic_write_bytes, npz_bytes
 from adr1.data.occ3d import Occ3DScene, read_annotations
 from adr1.data.occ3d_frame import load_occ3d_labels
@@ -62,9 +65,13 @@ SOURCE = "occ3d-nuscenes"
 DEFAULT_SPEED_LIMIT = 13.9
 """m/s (50 km/h, the urban limit in Boston and Singapore) given to every clip: Occ3D carries no speed limit."""
 ROUTE_MARGIN_M = 20.0
-"""Metres beyond the grid's x/y range kept of the ego's path as the route."""
+"""Metres beyond the grid's x/y range: how far back the past path is kept and how far ahead the route runs."""
 ROUTE_SPACING_M = 0.25
 """Smallest distance (m) between consecutive route points; closer samples (a waiting ego) are dropped."""
+COMMAND_KEYFRAMES = PLAN_POSES
+"""Keyframes after the anchor of the pose the command is read from: 8 at 2 Hz, t + 4 s (NAVSIM's final plan pose)."""
+SHORT_COMMAND_TAG = "command_short_horizon"
+"""Tag of a clip whose scene ends before t + 4 s, so that its command was read from the scene's last pose."""
 DT_TOLERANCE_S = 0.1
 """A window whose keyframes are further than this (s) from 0.5 s apart is tagged ``irregular_frame_dt``."""
 VISIBILITY_DIR = "visibility"
@@ -107,8 +114,13 @@ class ImportConfig:
 
 
 def window_anchors(n_samples: int, history: int, future: int, stride: int) -> list[int]:
-    """Anchor sample indices of the windows of a scene with ``n_samples`` keyframes."""
-    return list(range(history - 1, n_samples - future, stride))
+    """Anchor sample indices of the windows of a scene with ``n_samples`` keyframes.
+
+    The first anchor is sample ``history - 1``, but never sample 0: the ego speed at t is a
+    backward difference and needs a sample before the anchor (this matters for
+    ``history = 1`` only).
+    """
+    return list(range(max(history - 1, 1), n_samples - future, stride))
 
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
@@ -145,33 +157,57 @@ def load_scene_frames(paths: Sequence[str | os.PathLike[str]]) -> np.ndarray:
 def ego_motion(world_from_ego: np.ndarray, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(speed, accel)`` float64[N] of a pose sequence: velocity along the heading (m/s) and its derivative (m/s^2).
 
-    Finite differences over the timestamps (central inside, one-sided at the ends); the
-    poses are ``world_from_ego`` float[N, 4, 4] with N >= 2.
+    Backward differences over the timestamps ``times_s`` float[N] (s), so that sample ``k``
+    reads samples ``k - 1`` and ``k`` only: ``speed[k]`` is the displacement from ``k - 1`` to
+    ``k`` over their time gap, projected on the heading at ``k``; ``accel[k] = (speed[k] -
+    speed[k - 1]) / (t[k] - t[k - 1])``. The first sample has no predecessor: its speed is the
+    forward difference to sample 1 (projected on its own heading) and its acceleration 0,
+    which makes ``accel[1]`` about 0 too. The poses are ``world_from_ego`` float[N, 4, 4]
+    with N >= 2.
     """
     pose = matrix_to_pose(world_from_ego)
-    velocity = np.gradient(pose[:, :2], times_s, axis=0)
+    dt = np.diff(times_s)
+    velocity = np.diff(pose[:, :2], axis=0) / dt[:, None]
+    velocity = np.concatenate([velocity[:1], velocity])
     speed = velocity[:, 0] * np.cos(pose[:, 2]) + velocity[:, 1] * np.sin(pose[:, 2])
-    return speed, np.gradient(speed, times_s)
+    accel = np.concatenate([[0.0], np.diff(speed) / dt])
+    return speed, accel
 
 
-def _route(anchor_from_scene: np.ndarray, anchor: int, grid: GridSpec) -> np.ndarray:
-    """The ego's path through the scene in the anchor frame, float32[N, 2] (see the module docstring)."""
-    pts = anchor_from_scene[:, :2, 3]
+def past_route(anchor_from_scene: np.ndarray, anchor: int, grid: GridSpec) -> np.ndarray:
+    """The route of the window anchored at ``anchor``: float32[N, 2] (m, anchor frame), from the past only.
+
+    The ego's positions ``anchor_from_scene[:anchor, :2, 3]`` (the scene's poses in the anchor
+    frame) walked back from the anchor, skipping those within :data:`ROUTE_SPACING_M` of the
+    last point kept (a waiting ego) and stopping at the first that is not behind the anchor
+    (x >= 0) or not inside the grid's x/y range plus :data:`ROUTE_MARGIN_M`; then the anchor
+    (the origin) and the point straight ahead along the anchor heading at the grid's front
+    edge plus the margin. Leaving out a stretch of the past that lies ahead of the anchor (an
+    ego that reversed, or turned round) keeps the route running forward through the origin.
+    No sample after the anchor is read.
+    """
     lo_xy = np.array(grid.range_min[:2]) - ROUTE_MARGIN_M
     hi_xy = np.array(grid.range_max[:2]) + ROUTE_MARGIN_M
-    inside = ((pts > lo_xy) & (pts < hi_xy)).all(axis=1)
-    lo, hi = anchor, anchor
-    while lo > 0 and inside[lo - 1]:
-        lo -= 1
-    while hi + 1 < len(pts) and inside[hi + 1]:
-        hi += 1
-    kept = [pts[lo]]
-    for p in pts[lo + 1:hi + 1]:
-        if np.hypot(*(p - kept[-1])) >= ROUTE_SPACING_M:
-            kept.append(p)
-    if len(kept) < 2:
-        return np.array([[0.0, 0.0], [grid.range_max[0], 0.0]], dtype=np.float32)
-    return np.array(kept, dtype=np.float32)
+    kept = [np.zeros(2)]
+    for p in anchor_from_scene[:anchor, :2, 3][::-1]:
+        if np.hypot(*(p - kept[-1])) < ROUTE_SPACING_M:
+            continue
+        if not (p[0] < 0.0 and (p > lo_xy).all() and (p < hi_xy).all()):
+            break
+        kept.append(p)
+    ahead = np.array([grid.range_max[0] + ROUTE_MARGIN_M, 0.0])
+    return np.array([*kept[::-1], ahead], dtype=np.float32)
+
+
+def command_pose(anchor_from_scene: np.ndarray, anchor: int) -> tuple[np.ndarray, bool]:
+    """``((x, y, yaw), short)``: the scene pose the command of the window at ``anchor`` is read from (anchor frame).
+
+    The pose :data:`COMMAND_KEYFRAMES` samples after the anchor (t + 4 s) when the scene has
+    it, else the scene's last pose with ``short`` = True.
+    """
+    k = anchor + COMMAND_KEYFRAMES
+    short = k >= len(anchor_from_scene)
+    return matrix_to_pose(anchor_from_scene[min(k, len(anchor_from_scene) - 1)]), short
 
 
 def window_clip(
@@ -193,6 +229,10 @@ def window_clip(
     ``grid`` (False where not covered).
     """
     h, f = config.history, config.future
+    first, last = max(h - 1, 1), len(world_from_ego) - f - 1
+    if not first <= anchor <= last:
+        raise ValueError(f"window_clip: scene {scene!r} has no window anchored at sample {anchor}"
+                         f" (with history {h} and future {f}, anchors run from {first} to {last})")
     idx = np.arange(anchor - h + 1, anchor + f + 1)
     warped, valid = warp_sequence(frames[idx], OCC3D, anchor_transforms(world_from_ego[idx], h - 1), fill=FREE)
     semantics = warped & np.uint8((1 << _LIDAR_BIT) - 1)
@@ -215,7 +255,8 @@ def window_clip(
         instances, agents = annotation_instances(semantics, grid, [boxes[i] for i in idx], anchor_from_world)
     times = np.asarray(timestamps_us, dtype=np.float64) * 1e-6
     speed, accel = ego_motion(world_from_ego, times)
-    tags = []
+    target, short = command_pose(anchor_from_scene, anchor)
+    tags = [SHORT_COMMAND_TAG] if short else []
     if not grid.contains_xy(poses[h:, :2]).all():
         tags.append("future_leaves_grid")
     if (np.abs(np.diff(times[idx]) - FRAME_DT) > DT_TOLERANCE_S).any():
@@ -223,8 +264,8 @@ def window_clip(
     clip = Clip(
         id=clip_id_for(scene, anchor), grid=grid, semantics=semantics, ego=ego, valid=valid, instances=instances,
         ego_poses=poses.astype(np.float32), ego_speed=speed[idx].astype(np.float32), ego_accel=accel[idx].astype(np.float32),
-        command=driving_command(float(poses[-1, 1])), agents=agents, speed_limit=float(config.speed_limit),
-        route=_route(anchor_from_scene, anchor, grid), source=SOURCE, history=h, tags=tuple(tags),
+        command=driving_command(float(target[1])), agents=agents, speed_limit=float(config.speed_limit),
+        route=past_route(anchor_from_scene, anchor, grid), source=SOURCE, history=h, tags=tuple(tags),
     )
     return clip, lidar, camera
 

@@ -306,7 +306,7 @@ class DatasetStore:
     def path_of(self, item_id: str) -> Path:
         """The file of a stored item."""
         if not self.has(item_id):
-            raise KeyError(f"store {self.root} has no item {item_id!r}")
+            raise StoreError(f"store {self.root} has no item {item_id!r}")
         return self.root / self._entries[self._index[item_id]]["file"]
 
     def load(self, item_id: str) -> Clip | Scenario:

@@ -159,6 +159,10 @@ def validate_clip(clip: Any, where: str) -> None:
     if clip.command not in COMMANDS:
         raise _fail(where, "command", f"must be one of {COMMANDS}, got {clip.command!r}")
     _check_number(where, "speed_limit", clip.speed_limit, low=0.0)
+    if not clip.speed_limit > 0:
+        raise _fail(where, "speed_limit", f"must be positive (m/s), got {clip.speed_limit!r}")
+    if clip.route.shape[0] < 2 or not np.any(np.abs(np.diff(clip.route, axis=0)) > 0):
+        raise _fail(where, "route", f"needs at least two distinct points, got {clip.route.shape[0]} point(s)")
     if clip.failure is not None:
         failure = clip.failure
         if not isinstance(failure, Failure):

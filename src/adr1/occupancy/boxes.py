@@ -14,6 +14,8 @@ object standing on flat ground therefore starts on top of the surface voxel.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from adr1.occupancy.grid import GridSpec
@@ -33,8 +35,88 @@ def rectangle_corners(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, length: n
     return np.stack([x, y], axis=-1)
 
 
+@dataclass(frozen=True)
+class BoxColumns:
+    """The grid columns of N boxes, flattened and grouped by box.
+
+    Column ``n`` is ``(ix[n], iy[n])`` (grid indices, inside the grid) of box ``box[n]``;
+    box ``b`` owns columns ``starts[b] <= n < starts[b + 1]``, ordered by ``ix`` then ``iy``.
+    """
+
+    box: np.ndarray
+    ix: np.ndarray
+    iy: np.ndarray
+    starts: np.ndarray
+
+    @property
+    def counts(self) -> np.ndarray:
+        """int64[N]: columns inside the grid per box."""
+        return np.diff(self.starts)
+
+    def columns(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Grid indices ``(ix, iy)`` of box ``b``'s columns, as :func:`box_columns` gives them."""
+        sl = slice(int(self.starts[b]), int(self.starts[b + 1]))
+        return self.ix[sl], self.iy[sl]
+
+    def gather(self, volumes: np.ndarray) -> np.ndarray:
+        """The columns [M, Z] of volumes [..., X, Y, Z] whose leading axes hold the N boxes' frames in C order.
+
+        Only those columns are read, so a broadcast (stride-0) array is never expanded.
+        """
+        lead = np.unravel_index(self.box, volumes.shape[:-3])
+        return volumes[(*lead, self.ix, self.iy)]
+
+    def per_box(self, values: np.ndarray) -> np.ndarray:
+        """float64[N]: the sum of per-column ``values`` float[M] over each box's columns."""
+        return np.bincount(self.box, weights=values, minlength=self.starts.size - 1)
+
+
+def box_columns_batch(grid: GridSpec, centers: np.ndarray, yaws: np.ndarray, lengths: np.ndarray | float,
+                      widths: np.ndarray | float) -> BoxColumns:
+    """The grid columns of N rectangles at once, each exactly as :func:`box_columns` gives them.
+
+    ``centers`` float[N, 2] (m), ``yaws`` float[N] (rad), ``lengths`` and ``widths`` float[N]
+    or one number each (m), all in the grid's frame and finite. Each box is tested over a
+    window of columns as wide as the largest box's diagonal, so a batch of similar boxes (ego
+    poses) is cheap; a single box is faster through :func:`box_columns`.
+    """
+    centers = np.asarray(centers, dtype=np.float64).reshape(-1, 2)
+    n = centers.shape[0]
+    box = np.empty((n, 5))
+    box[:, :2] = centers
+    for k, (name, values) in enumerate((("yaws", yaws), ("lengths", lengths), ("widths", widths)), start=2):
+        values = np.asarray(values, dtype=np.float64)
+        if values.ndim and values.shape != (n,):
+            raise ValueError(f"box {name} must be one number or float[{n}], got shape {values.shape}")
+        box[:, k] = values
+    if not np.isfinite(box).all():
+        raise ValueError("box centres, yaws and sizes must be finite")
+    half = 0.5 * np.hypot(box[:, 3], box[:, 4])
+    diameter = 2.0 * float(half.max()) if n else 0.0
+    lo, offset = [], []
+    for axis in (0, 1):
+        lo.append(np.floor((box[:, axis] - half - grid.range_min[axis]) / grid.voxel[axis]).astype(np.int64))
+        idx = lo[axis][:, None] + np.arange(int(np.ceil(diameter / grid.voxel[axis])) + 2)
+        centre = grid.range_min[axis] + (idx + 0.5) * grid.voxel[axis] - box[:, axis, None]
+        offset.append(np.where((idx >= 0) & (idx < grid.shape[axis]), centre, np.nan))  # NaN: outside the grid, never inside
+    inside = _inside(offset[0][:, :, None], offset[1][:, None, :], *(box[:, k, None, None] for k in (2, 3, 4)))
+    owner, rest = np.divmod(np.flatnonzero(inside), inside.shape[1] * inside.shape[2])
+    a, b = np.divmod(rest, inside.shape[2])
+    ix, iy = lo[0][owner] + a, lo[1][owner] + b
+    counts = np.bincount(owner, minlength=n)
+    small = np.nonzero(counts == 0)[0]
+    if small.size:
+        keep, ci, cj = point_columns(grid, box[small, 0], box[small, 1])
+        if keep.any():
+            owner, ix, iy = (np.concatenate([v, w[keep]]) for v, w in ((owner, small), (ix, ci), (iy, cj)))
+            order = np.argsort(owner, kind="stable")
+            owner, ix, iy = owner[order], ix[order], iy[order]
+            counts[small[keep]] = 1
+    return BoxColumns(box=owner, ix=ix, iy=iy, starts=np.concatenate([[0], np.cumsum(counts)]))
+
+
 def box_columns(grid: GridSpec, cx: float, cy: float, yaw: float, length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """Indices ``(ix, iy)`` of the grid columns whose centres lie inside the rectangle.
+    """Indices ``(ix, iy)`` of the grid columns of one rectangle, ordered by ``ix`` then ``iy``.
 
     Columns outside the grid are dropped. Only the rectangle's bounding window is tested.
     """
@@ -49,22 +131,35 @@ def box_columns(grid: GridSpec, cx: float, cy: float, yaw: float, length: float,
     ii, jj = np.meshgrid(np.arange(lo_i, hi_i + 1), np.arange(lo_j, hi_j + 1), indexing="ij")
     px = grid.range_min[0] + (ii + 0.5) * grid.voxel[0] - cx
     py = grid.range_min[1] + (jj + 0.5) * grid.voxel[1] - cy
-    c, s = np.cos(yaw), np.sin(yaw)
-    along = c * px + s * py
-    across = -s * px + c * py
-    inside = (along >= -0.5 * length - _EPS) & (along < 0.5 * length - _EPS) & (across >= -0.5 * width - _EPS) & (across < 0.5 * width - _EPS)
+    inside = _inside(px, py, yaw, length, width)
     if not inside.any():
-        return _centre_column(grid, cx, cy)
+        keep, ci, cj = point_columns(grid, np.array([cx]), np.array([cy]))
+        return ci[keep], cj[keep]
     return ii[inside].ravel(), jj[inside].ravel()
 
 
-def _centre_column(grid: GridSpec, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
-    """The column containing ``(cx, cy)``, or none outside the grid: where an object too small for any column centre goes."""
-    i, j = int(grid.index_of(cx, 0)), int(grid.index_of(cy, 1))
-    if 0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]:
-        return np.array([i]), np.array([j])
-    empty = np.zeros(0, dtype=np.int64)
-    return empty, empty
+def _inside(px: np.ndarray, py: np.ndarray, yaw: np.ndarray | float, length: np.ndarray | float,
+            width: np.ndarray | float) -> np.ndarray:
+    """Whether column centres at offsets ``(px, py)`` (m) from a box centre lie in its half-open rectangle (broadcast)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    along = c * px + s * py
+    across = -s * px + c * py
+    return (along >= -0.5 * length - _EPS) & (along < 0.5 * length - _EPS) & (across >= -0.5 * width - _EPS) & (across < 0.5 * width - _EPS)
+
+
+def point_columns(grid: GridSpec, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(in_grid, i, j)``: the columns holding the points ``(x, y)`` (m) and whether each lies in the grid.
+
+    Where an object too small to hold any column centre goes, so that it never vanishes.
+    """
+    i, j = grid.index_of(x, 0), grid.index_of(y, 1)
+    return (i >= 0) & (i < grid.shape[0]) & (j >= 0) & (j < grid.shape[1]), i, j
+
+
+def level_mask(grid: GridSpec, z_bottom: np.ndarray | float, z_top: np.ndarray | float) -> np.ndarray:
+    """bool[..., Z]: the z levels whose centres lie in ``(z_bottom, z_top]`` (m; ``z_bottom``, ``z_top`` float[...])."""
+    zc = grid.centers(2)
+    return (zc > np.asarray(z_bottom)[..., None] + _EPS) & (zc <= np.asarray(z_top)[..., None] + _EPS)
 
 
 def box_z_range(grid: GridSpec, z_bottom: float, z_top: float) -> tuple[int, int]:
@@ -73,8 +168,7 @@ def box_z_range(grid: GridSpec, z_bottom: float, z_top: float) -> tuple[int, int
     A box thinner than the gap between two centres covers the level containing its middle.
     The result is clipped to the grid and may be empty (``k0 == k1``) above or below it.
     """
-    zc = grid.centers(2)
-    inside = np.nonzero((zc > z_bottom + _EPS) & (zc <= z_top + _EPS))[0]
+    inside = np.nonzero(level_mask(grid, z_bottom, z_top))[0]
     if inside.size:
         return int(inside[0]), int(inside[-1]) + 1
     k = int(grid.index_of(0.5 * (z_bottom + z_top), 2))
@@ -89,8 +183,15 @@ def voxel_top(grid: GridSpec, z: np.ndarray | float) -> np.ndarray:
     An object standing on that surface starts here, so it never shares a voxel with the
     surface, whatever the surface height (flat road: -0.6 m on both presets' level 0).
     """
-    k = grid.index_of(np.asarray(z, dtype=np.float64) - _EPS, 2)
-    return grid.range_min[2] + (k + 1) * grid.voxel[2]
+    return grid.range_min[2] + (surface_level(grid, z) + 1) * grid.voxel[2]
+
+
+def surface_level(grid: GridSpec, z: np.ndarray | float) -> np.ndarray:
+    """z index (int64, may lie outside the grid) of the level holding a surface whose top is at height ``z`` (m).
+
+    A top on a voxel edge belongs to the level below the edge (flat road, -0.6 m: level 0).
+    """
+    return grid.index_of(np.asarray(z, dtype=np.float64) - _EPS, 2)
 
 
 def box_voxels(grid: GridSpec, center: np.ndarray, size: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

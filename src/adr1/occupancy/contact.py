@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from adr1.occupancy.classes import FREE, NON_DRIVABLE, OBSTACLE, class_mask
-from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec, ego_columns
+from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec, ego_footprints
 from adr1.occupancy.grid import GridSpec
 
 
@@ -40,11 +40,12 @@ def ego_overlap(semantics: np.ndarray, ego: np.ndarray, classes: frozenset[int] 
 def footprint_surface(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -> list[np.ndarray]:
     """Per frame, the surface classes uint8[n] of the columns under the ego footprint at ``poses[t]``."""
     grid.check_array(semantics, "footprint_surface semantics", leading=1)
-    out = []
-    for t, pose in enumerate(np.asarray(poses, dtype=np.float64)):
-        ix, iy = ego_columns(grid, pose, spec)
-        out.append(surface_class(semantics[t, ix, iy, :]))
-    return out
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    if poses.shape[0] > semantics.shape[0]:
+        raise IndexError(f"footprint_surface: {poses.shape[0]} poses for {semantics.shape[0]} frames")
+    fp = ego_footprints(grid, poses, spec)
+    surface = surface_class(fp.gather(semantics[: poses.shape[0]]))
+    return [surface[a:b] for a, b in zip(fp.starts[:-1], fp.starts[1:])]
 
 
 def offroad_fraction(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, spec: EgoSpec = NAVSIM_EGO,

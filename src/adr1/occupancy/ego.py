@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adr1.occupancy.boxes import box_columns, box_z_range, rectangle_corners, voxel_top
+from adr1.occupancy.boxes import BoxColumns, box_columns_batch, box_z_range, rectangle_corners, voxel_top
 from adr1.occupancy.grid import GridSpec
 
 FLAT_GROUND_TOP_Z = -0.6
@@ -52,10 +52,31 @@ class EgoSpec:
 NAVSIM_EGO = EgoSpec()
 
 
+def ego_footprints(grid: GridSpec, poses: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -> BoxColumns:
+    """Grid columns under the ego footprint at each of the rear-axle poses float[P, 3] (finite), box ``p`` = pose ``p``."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    return box_columns_batch(grid, spec.box_centers(poses), poses[:, 2], spec.length, spec.width)
+
+
 def ego_columns(grid: GridSpec, pose: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -> tuple[np.ndarray, np.ndarray]:
     """Grid columns ``(ix, iy)`` under the ego footprint at one pose."""
-    c = spec.box_centers(pose)
-    return box_columns(grid, float(c[0]), float(c[1]), float(pose[2]), spec.length, spec.width)
+    return ego_footprints(grid, pose, spec).columns(0)
+
+
+def ego_body_levels(grid: GridSpec, base_z: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -> np.ndarray:
+    """z levels bool[P, Z] of the ego body standing on surfaces at heights ``base_z`` float[P] (m).
+
+    The body fills the levels whose centres lie in ``(voxel_top(base), base + height]``: from
+    the top of the voxel holding the surface, so it never shares a voxel with the ground.
+    """
+    base_z = np.asarray(base_z, dtype=np.float64).reshape(-1)
+    levels = np.arange(grid.shape[2])
+    body = np.zeros((base_z.size, grid.shape[2]), dtype=bool)
+    values, where = np.unique(base_z, return_inverse=True)
+    for n, base in enumerate(values):
+        k0, k1 = box_z_range(grid, float(voxel_top(grid, float(base))), float(base) + spec.height)
+        body[where == n] = (levels >= k0) & (levels < k1)
+    return body
 
 
 def stamp_ego(
@@ -68,8 +89,8 @@ def stamp_ego(
 
     ``base_z`` float[T] (or one float for all poses) is the height (m) of the surface the
     body stands on; by default the flat road top, ``FLAT_GROUND_TOP_Z``. The body fills the
-    levels above the voxel holding that surface up to ``base_z + height``, so it never shares
-    a voxel with the ground it stands on. Poses and heights must be finite.
+    footprint columns at the levels of :func:`ego_body_levels`, so it never shares a voxel
+    with the ground it stands on. Poses and heights must be finite.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3:
@@ -82,10 +103,7 @@ def stamp_ego(
         raise ValueError(f"ego base_z must be one height or float[{poses.shape[0]}], got shape {base.shape}")
     if not np.isfinite(base).all():
         raise ValueError("ego base_z contains NaN or infinite values")
-    bottom = voxel_top(grid, base)
+    fp = ego_footprints(grid, poses, spec)
     ego = np.zeros((poses.shape[0], *grid.shape), dtype=bool)
-    for t, pose in enumerate(poses):
-        ix, iy = ego_columns(grid, pose, spec)
-        k0, k1 = box_z_range(grid, float(bottom[t]), float(base[t]) + spec.height)
-        ego[t, ix[:, None], iy[:, None], np.arange(k0, k1)[None, :]] = True
+    ego[fp.box, fp.ix, fp.iy, :] = ego_body_levels(grid, base, spec)[fp.box]
     return ego

@@ -1,37 +1,58 @@
 """Planner checkpoints: a folder of safetensors weights plus a JSON config, never a pickle.
 
-Layout::
+Layout (step N written as six digits or more)::
 
-    config.json              {"planner": kind, "format": 1, "step": N, ...planner-specific keys}
-    model.safetensors        the weights (metadata: {"step": N})
-    train_state.safetensors  optimiser moments, RNG states, loss history (metadata: {"step": N})
+    config.json                     {"planner": kind, "format": 2, "step": N,
+                                     "files": {"model": "model-00000N.safetensors",
+                                               "train_state": "train_state-00000N.safetensors"},
+                                     ...planner-specific keys}
+    model-00000N.safetensors        the weights (metadata: {"step": "N"})
+    train_state-00000N.safetensors  optimiser moments, RNG states, loss history (same metadata)
 
-Every file is written atomically; ``config.json`` last. A reader checks that the step in
-the config matches the step recorded inside each safetensors file, so a run interrupted
-between two writes is reported instead of silently mixing two steps.
+A save is all-or-nothing: the step-named tensor files are written first (each atomically),
+then ``config.json`` is atomically replaced by one that names them; only after that are the
+files of earlier steps deleted. ``config.json`` is the single commit point: a reader follows
+the names in it and ignores every other file, so a run killed at any moment leaves the
+previous complete checkpoint readable and resumable, and the next save removes the leftovers.
+Equal tensors give equal bytes (the safetensors metadata has a single key, as it writes
+metadata in no fixed order), so a resumed run can be compared to an uninterrupted one file
+by file.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
 from adr1.data.npz import atomic_write_bytes
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
 CONFIG_FILE = "config.json"
-MODEL_FILE = "model.safetensors"
-TRAIN_STATE_FILE = "train_state.safetensors"
+MODEL = "model"
+TRAIN_STATE = "train_state"
+PARTS = (MODEL, TRAIN_STATE)
+"""The tensor files a checkpoint may hold; ``model`` is required."""
+_STEP_FILE = re.compile(rf"^({'|'.join(PARTS)})-(\d{{6,}})\.safetensors$")
+_TEMP_FILE = re.compile(rf"^\.(?:(?:{'|'.join(PARTS)})-\d{{6,}}\.safetensors|{re.escape(CONFIG_FILE)})\..+\.tmp$")
+"""Temporary files ``atomic_write_bytes`` leaves behind when a process is killed mid-write."""
 
 
 class CheckpointError(ValueError):
     """A checkpoint folder is missing a file, malformed or inconsistent; the message names the file."""
 
 
+def step_file(part: str, step: int) -> str:
+    """The file name of tensor file ``part`` (one of :data:`PARTS`) at ``step``."""
+    if part not in PARTS:
+        raise ValueError(f"checkpoint part must be one of {PARTS}, got {part!r}")
+    return f"{part}-{int(step):06d}.safetensors"
+
+
 def read_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
-    """The checkpoint's ``config.json`` (checked for ``planner``, ``format`` and ``step``)."""
+    """The checkpoint's ``config.json``, checked for ``planner``, ``format``, ``step`` and ``files``."""
     path = Path(folder) / CONFIG_FILE
     if not path.is_file():
         raise FileNotFoundError(2, "not a planner checkpoint (no config.json)", str(path))
@@ -41,44 +62,81 @@ def read_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not valid JSON: {err}") from None
     if not isinstance(config, dict):
         raise CheckpointError(f"{path}: expected a JSON object")
-    for key, kind in (("planner", str), ("format", int), ("step", int)):
+    for key, kind in (("planner", str), ("format", int), ("step", int), ("files", dict)):
         if not isinstance(config.get(key), kind):
             raise CheckpointError(f"{path}: key {key!r} must be a {kind.__name__}, got {config.get(key)!r}")
     if config["format"] != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: unknown checkpoint format {config['format']} (this adr1 reads {CHECKPOINT_FORMAT})")
+    files = config["files"]
+    if MODEL not in files or not set(files) <= set(PARTS):
+        raise CheckpointError(f"{path}: key 'files' must name {MODEL!r} and optionally {TRAIN_STATE!r}, got {sorted(files)}")
+    for part, name in files.items():
+        if name != step_file(part, config["step"]):
+            raise CheckpointError(f"{path}: key 'files'.{part!r} must be {step_file(part, config['step'])!r} "
+                                  f"(step {config['step']}), got {name!r}")
     return config
 
 
 def save_checkpoint(folder: str | os.PathLike[str], config: dict[str, Any], weights: dict[str, Any],
                     train_state: dict[str, Any] | None = None) -> Path:
-    """Write a checkpoint of ``config`` (must hold ``planner`` and ``step``) and torch tensors; returns the folder."""
+    """Write a checkpoint of ``config`` (must hold ``planner`` and ``step``) and torch tensors; returns the folder.
+
+    The folder's previous checkpoint stays readable until ``config.json`` is replaced; its
+    tensor files (and any leftovers of interrupted saves) are deleted afterwards.
+    """
     from safetensors.torch import save
 
     folder = Path(folder)
     step = int(config["step"])
-    meta = {"step": str(step), "planner": str(config["planner"])}
-    atomic_write_bytes(folder / MODEL_FILE, save({k: v.contiguous() for k, v in weights.items()}, metadata=meta))
-    if train_state is not None:
-        atomic_write_bytes(folder / TRAIN_STATE_FILE, save({k: v.contiguous() for k, v in train_state.items()}, metadata=meta))
-    body = {**config, "format": CHECKPOINT_FORMAT}
+    meta = {"step": str(step)}
+    parts = {MODEL: weights} if train_state is None else {MODEL: weights, TRAIN_STATE: train_state}
+    previous = _referenced_files(folder)
+    files = {}
+    for part, tensors in parts.items():
+        name = step_file(part, step)
+        data = save({k: v.contiguous() for k, v in tensors.items()}, metadata=meta)
+        if name in previous and (folder / name).is_file():
+            # Re-saving the step the folder already holds: the committed file must not change under its config.
+            if (folder / name).read_bytes() != data:
+                raise CheckpointError(f"{folder / name}: step {step} is already checkpointed with other {part} tensors; "
+                                      "a step must name one training state")
+        else:
+            atomic_write_bytes(folder / name, data)
+        files[part] = name
+    body = {**config, "format": CHECKPOINT_FORMAT, "files": files}
     atomic_write_bytes(folder / CONFIG_FILE, (json.dumps(body, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8"))
+    keep = set(files.values())
+    for path in folder.iterdir():
+        if (_STEP_FILE.match(path.name) and path.name not in keep) or _TEMP_FILE.match(path.name):
+            path.unlink(missing_ok=True)
     return folder
 
 
-def load_tensors(folder: str | os.PathLike[str], name: str, step: int) -> dict[str, Any]:
-    """The tensors of ``name`` (``MODEL_FILE`` or ``TRAIN_STATE_FILE``), checked to be from ``step``."""
+def _referenced_files(folder: Path) -> set[str]:
+    """The tensor files the folder's current ``config.json`` names (none when there is no readable one)."""
+    try:
+        return set(read_config(folder)["files"].values())
+    except (FileNotFoundError, CheckpointError):
+        return set()
+
+
+def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: str) -> dict[str, Any]:
+    """The tensors of ``part`` (``MODEL`` or ``TRAIN_STATE``) of the checkpoint ``config`` (from :func:`read_config`)."""
     from safetensors import SafetensorError, safe_open
 
-    path = Path(folder) / name
+    where = Path(folder) / CONFIG_FILE
+    if part not in config["files"]:
+        raise CheckpointError(f"{where}: key 'files' names no {part!r} file (this checkpoint holds {sorted(config['files'])})")
+    path = Path(folder) / config["files"][part]
     if not path.is_file():
-        raise FileNotFoundError(2, "checkpoint file missing", str(path))
+        raise FileNotFoundError(2, f"checkpoint file named in {where} is missing", str(path))
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
             tensors = {k: f.get_tensor(k) for k in f.keys()}
     except (SafetensorError, OSError, ValueError) as err:
         raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from None
-    if meta.get("step") != str(step):
-        raise CheckpointError(f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {step}; "
-                              "the checkpoint was interrupted mid-write — rerun training to rewrite it")
+    if meta.get("step") != str(config["step"]):
+        raise CheckpointError(f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {config['step']}; "
+                              "the file does not belong to this checkpoint")
     return tensors

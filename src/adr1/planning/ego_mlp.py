@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from adr1.data.clip import COMMANDS, HISTORY, PLAN_POSES
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import MODEL_FILE, TRAIN_STATE_FILE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.planning.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.planning.interface import PlannerInput
 
 KIND = "ego-mlp"
@@ -112,13 +112,13 @@ class EgoMLPPlanner:
         """Load the weights and config written by :func:`train_ego_mlp`."""
         meta = read_config(folder)
         if meta["planner"] != KIND:
-            raise CheckpointError(f"{Path(folder) / 'config.json'}: key 'planner' is {meta['planner']!r}, not {KIND!r}")
-        config = EgoMLPConfig.from_dict(meta.get("model"), str(Path(folder) / "config.json"))
+            raise CheckpointError(f"{Path(folder) / CONFIG_FILE}: key 'planner' is {meta['planner']!r}, not {KIND!r}")
+        config = EgoMLPConfig.from_dict(meta.get("model"), str(Path(folder) / CONFIG_FILE))
         model = EgoMLP(config)
         try:
-            model.load_state_dict(load_tensors(folder, MODEL_FILE, meta["step"]))
+            model.load_state_dict(load_tensors(folder, meta, MODEL))
         except RuntimeError as err:
-            raise CheckpointError(f"{Path(folder) / MODEL_FILE}: weights do not fit the config: {err}") from None
+            raise CheckpointError(f"{Path(folder) / meta['files'][MODEL]}: weights do not fit the config: {err}") from None
         return cls(model, config)
 
     @torch.no_grad()
@@ -173,7 +173,9 @@ def train_ego_mlp(store: DatasetStore, out_dir: str | os.PathLike[str], steps: i
 
     ``out_dir`` receives the checkpoint (see :mod:`adr1.planning.checkpoint`) every
     ``config.save_every`` steps and at the end. A folder that already holds a checkpoint of
-    the same data, seed and model continues from its step; one of other settings is an error.
+    the same data, seed and model continues from its step (after a crash: from the last
+    checkpoint that was written completely) and ends bit-identical to an uninterrupted run;
+    one of other settings is an error.
     """
     if steps < 1:
         raise ValueError(f"--steps must be at least 1, got {steps}")
@@ -189,15 +191,15 @@ def train_ego_mlp(store: DatasetStore, out_dir: str | os.PathLike[str], steps: i
     generator = torch.Generator().manual_seed(seed)
     losses: list[float] = []
     start = 0
-    if (out / "config.json").is_file():
+    if (out / CONFIG_FILE).is_file():
         meta = read_config(out)
         stored = {k: meta.get(k) for k in settings}
         if meta["planner"] != KIND or stored != settings:
-            raise CheckpointError(f"{out / 'config.json'}: holds a checkpoint of other settings ({stored}); "
+            raise CheckpointError(f"{out / CONFIG_FILE}: holds a checkpoint of other settings ({stored}); "
                                   f"use another --out or the same data, seed and model")
         start = meta["step"]
-        model.load_state_dict(load_tensors(out, MODEL_FILE, start))
-        state = load_tensors(out, TRAIN_STATE_FILE, start)
+        model.load_state_dict(load_tensors(out, meta, MODEL))
+        state = load_tensors(out, meta, TRAIN_STATE)
         _restore_optimizer(optimizer, state)
         generator.set_state(state["rng.batches"])
         losses = state["losses"].tolist()

@@ -49,7 +49,9 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
 
     ``planner`` is a planner name, a checkpoint folder, ``expert`` (the logged expert
-    trajectories) or a :class:`Planner` object.
+    trajectories) or a :class:`Planner` object. ``pdm.json`` holds only what the inputs
+    determine (no timing), so the same evaluation gives the same bytes; the wall-clock time
+    is passed to ``announce``.
     """
     if batch_size < 1:
         raise ValueError(f"--batch-size must be at least 1, got {batch_size}")
@@ -85,6 +87,8 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
             per_scenario[scenario.clip.id] = row
             bar.update(1)
     bar.close()
+    seconds = time.perf_counter() - start
+    announce(f"evaluated {len(entries)} scenarios in {seconds:.1f} s ({len(entries) / max(seconds, 1e-9):.1f} scenarios/s)")
     rows = list(per_scenario.values())
     summary: dict[str, Any] = {k: float(np.mean([r[k] for r in rows])) for k in SUB_SCORES}
     summary["collision_rate"] = 100.0 * float(np.mean([r["collision"] for r in rows]))
@@ -97,7 +101,6 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
         "requested_split": split,
         "scenarios": len(rows),
         **summary,
-        "seconds": round(time.perf_counter() - start, 3),
         "config": {
             "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage",
             "scorer": config.to_dict(),

@@ -9,6 +9,7 @@ from +x). Nothing after t enters a :class:`PlannerInput`.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
@@ -89,13 +90,14 @@ class Planner(Protocol):
     def plan_batch(self, inputs: Sequence[PlannerInput]) -> np.ndarray: ...
 
 
-class SequentialPlanner:
-    """Base for planners that plan one input at a time: ``plan_batch`` stacks ``plan``."""
+class SequentialPlanner(ABC):
+    """Base for planners that plan one input at a time: subclasses define ``plan``; ``plan_batch`` stacks it."""
 
     name = "planner"
 
+    @abstractmethod
     def plan(self, inp: PlannerInput) -> np.ndarray:
-        raise NotImplementedError
+        """float[8, 3]: the trajectory for ``inp`` (anchor frame, see the module docstring)."""
 
     def plan_batch(self, inputs: Sequence[PlannerInput]) -> np.ndarray:
         """float[B, 8, 3]: one trajectory per input."""

@@ -10,7 +10,7 @@ from adr1.reward.breakdown import FRAME_DETAIL, RewardBreakdown
 from adr1.reward.collision import CROP_MARGIN_M, collision_penalty, touching_components
 from adr1.reward.compute import compute_rewards
 from adr1.reward.config import COMPONENTS, GROUPS, MANMADE, PAPER_NON_DRIVABLE, PENALTIES, RewardConfig
-from adr1.reward.footprint import Footprints, ego_levels, footprints
+from adr1.reward.levels import ego_levels
 from adr1.reward.reference import reference_rewards
 from adr1.reward.task import pose_speeds, progress_reward, route_arclength, velocity_reward
 
@@ -18,6 +18,6 @@ __all__ = [
     "RewardBreakdown", "FRAME_DETAIL", "RewardConfig", "COMPONENTS", "GROUPS", "MANMADE", "PAPER_NON_DRIVABLE", "PENALTIES",
     "compute_rewards", "reference_rewards",
     "CROP_MARGIN_M", "collision_penalty", "touching_components",
-    "Footprints", "ego_levels", "footprints",
+    "ego_levels",
     "pose_speeds", "progress_reward", "route_arclength", "velocity_reward",
 ]

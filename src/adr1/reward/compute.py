@@ -13,12 +13,13 @@ import math
 
 import numpy as np
 
+from adr1.occupancy.ego import ego_footprints
 from adr1.occupancy.grid import GridSpec
 from adr1.reward.breakdown import RewardBreakdown
 from adr1.reward.collision import CROP_MARGIN_M, collision_penalty, touching_components
 from adr1.reward.config import RewardConfig
-from adr1.reward.footprint import ego_levels, footprints
 from adr1.reward.inputs import check_inputs
+from adr1.reward.levels import ego_levels
 from adr1.reward.membership import in_classes
 from adr1.reward.surface import clearance_terms, column_surfaces, level_span, offroad_terms, stability_terms
 from adr1.reward.task import progress_reward, velocity_reward
@@ -45,13 +46,13 @@ def compute_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, grid
         raise ValueError(f"compute_rewards: crop_margin_m must be a non-negative number of metres, got {crop_margin_m}")
     G, F = inp.rollouts, inp.frames
     poses = inp.trajectories.reshape(G * F, 3)
-    fp = footprints(grid, poses, config.ego)
+    fp = ego_footprints(grid, poses, config.ego)
     columns = fp.gather(inp.semantics)
     body, bubble = ego_levels(grid, inp.base_z, config.ego, config.clearance_margin)
 
     obstacles = config.collision_classes
     lo, hi = level_span(body)
-    contact = fp.per_pose((in_classes(columns[:, lo:hi], obstacles) & body[fp.pose, lo:hi]).any(axis=1)) > 0
+    contact = fp.per_box((in_classes(columns[:, lo:hi], obstacles) & body[fp.box, lo:hi]).any(axis=1)) > 0
     collision = np.zeros(G * F)
     hits = np.zeros(G * F, dtype=np.int64)
     margin = tuple(int(math.ceil(crop_margin_m / v)) + 1 for v in grid.voxel[:2])

@@ -19,8 +19,8 @@ from adr1.occupancy.grid import GridSpec
 from adr1.reward.breakdown import RewardBreakdown
 from adr1.reward.collision import collision_penalty
 from adr1.reward.config import RewardConfig
-from adr1.reward.footprint import ego_levels
 from adr1.reward.inputs import check_inputs
+from adr1.reward.levels import ego_levels
 from adr1.reward.task import progress_reward, velocity_reward
 
 

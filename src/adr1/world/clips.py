@@ -17,7 +17,7 @@ from adr1.occupancy.ego import stamp_ego
 from adr1.occupancy.grid import GridSpec
 from adr1.world.render import render_agents, render_static, world_to_anchor
 from adr1.world.roads import band
-from adr1.world.simulate import SIM_DT, Log
+from adr1.world.simulate import Log
 
 KEYFRAME_STEPS = 5
 """10 Hz steps per keyframe (0.5 s)."""
@@ -27,10 +27,15 @@ MAP_MARGIN = 20.0
 """Metres beyond the grid kept of the map, routes and agents."""
 
 
-def anchor_keyframes(log: Log, stride: int) -> list[int]:
-    """Keyframe indices usable as anchors, every ``stride`` keyframes."""
-    last = (log.times.size - 1) // KEYFRAME_STEPS
+def anchors_for(n_states: int, stride: int) -> list[int]:
+    """Keyframe indices usable as anchors in a log of ``n_states`` 10 Hz states, every ``stride`` keyframes."""
+    last = (n_states - 1) // KEYFRAME_STEPS
     return list(range(HISTORY - 1, last - PLAN_POSES + 1, stride))
+
+
+def anchor_keyframes(log: Log, stride: int) -> list[int]:
+    """Keyframe indices of ``log`` usable as anchors, every ``stride`` keyframes."""
+    return anchors_for(log.times.size, stride)
 
 
 def clip_id(log_name: str, anchor: int) -> str:
@@ -147,8 +152,3 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
     return Scenario(clip=clip, drivable=_anchor_geometry(log.road_map.drivable, anchor, box), lanes=lane_polys,
                     lane_centerlines=centerlines, agent_futures=futures, static_objects=static_table,
                     expert_trajectory=expert.astype(np.float32))
-
-
-def log_duration_steps(duration_s: float) -> int:
-    """Number of 10 Hz states in a log of ``duration_s`` seconds."""
-    return int(round(duration_s / SIM_DT)) + 1

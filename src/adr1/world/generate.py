@@ -23,12 +23,13 @@ from tqdm import tqdm
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec, grid_preset
-from adr1.world.clips import anchor_keyframes, clip_id, cut_scenario, lane_polygons
-from adr1.world.simulate import ExpertFailure, WorldConfig, simulate_log
+from adr1.world.clips import anchor_keyframes, anchors_for, clip_id, cut_scenario, lane_polygons
+from adr1.world.simulate import ExpertFailure, WorldConfig, log_duration_steps, simulate_log
 
 MAX_ATTEMPTS = 8
 """Draws per log before giving up (a draw is discarded when the expert's drive is unsafe)."""
-SPLIT_FRACTIONS = (("train", 0.8), ("val", 0.1), ("test", 0.1))
+SPLIT_BLOCK = 10
+"""Logs are split in blocks of ten consecutive indices: eight train, one val, one test."""
 
 
 def log_name(seed: int, index: int) -> str:
@@ -37,21 +38,21 @@ def log_name(seed: int, index: int) -> str:
 
 
 def log_split(seed: int, index: int) -> str:
-    """The split of a log, a deterministic function of ``(seed, index)``."""
-    u = np.random.default_rng([seed, index, 7]).random()
-    edge = 0.0
-    for name, frac in SPLIT_FRACTIONS:
-        edge += frac
-        if u < edge:
-            return name
-    return SPLIT_FRACTIONS[-1][0]
+    """The split of a log: 80 / 10 / 10 % exactly over every block of ten logs.
+
+    In each block of ``SPLIT_BLOCK`` consecutive log indices, a draw seeded by ``(seed,
+    block)`` puts one val and one test log among the block's first three, so any run of three
+    or more logs has all three splits; a log's split never depends on how many logs are asked
+    for, so extending a dataset keeps the splits of the logs it already has.
+    """
+    block, offset = divmod(index, SPLIT_BLOCK)
+    val, test = np.random.default_rng([seed, block, 7]).permutation(3)[:2]
+    return "val" if offset == val else "test" if offset == test else "train"
 
 
 def expected_ids(seed: int, index: int, config: WorldConfig, stride: int) -> list[str]:
     """Ids of every window a log yields (known without simulating it)."""
-    n_kf = int(round(config.duration / 0.5))
-    anchors = range(3, n_kf - 8 + 1, stride)
-    return [clip_id(log_name(seed, index), a) for a in anchors]
+    return [clip_id(log_name(seed, index), a) for a in anchors_for(log_duration_steps(config.duration), stride)]
 
 
 def _one_log(job: tuple[str, GridSpec, int, int, WorldConfig, int]) -> dict[str, Any]:
@@ -71,14 +72,15 @@ def _one_log(job: tuple[str, GridSpec, int, int, WorldConfig, int]) -> dict[str,
     split = log_split(seed, index)
     lanes = lane_polygons(log)
     tree = shapely.STRtree([p.polygon for p in log.scenery.prisms]) if log.scenery.prisms else None
-    entries, hist = [], np.zeros(NUM_CLASSES, dtype=np.int64)
+    extra = {"log": name, "log_seed": log_seed, "topology": log.topology, "long_tail": log.families[0] if log.families else "none",
+             "rejected_draws": attempts - 1}
+    entries, histograms = [], []
     for a in anchor_keyframes(log, stride):
         scenario = cut_scenario(log, name, a, grid, lanes, tree)
         clip = scenario.clip
-        hist += np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES)
-        entries.append(write_item(root, grid, scenario, split, {"log": name, "log_seed": log_seed}))
-    return {"entries": entries, "rejected_draws": attempts - 1, "topology": log.topology, "families": log.families,
-            "histogram": hist, "actors": int(log.actor_ids.size)}
+        histograms.append(np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES))
+        entries.append(write_item(root, grid, scenario, split, extra))
+    return {"entries": entries, "histograms": histograms}
 
 
 def _pool_map(jobs: list, workers: int) -> Iterator[dict[str, Any]]:
@@ -98,52 +100,67 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
     if stride < 1:
         raise ValueError(f"--stride must be at least 1, got {stride}")
     grid = grid_preset(preset)
-    run_config = {"generator": "adr1.world", "preset": preset, "logs": logs, "seed": seed, "stride": stride,
+    run_config = {"generator": "adr1.world", "preset": preset, "seed": seed, "stride": stride,
                   "world": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
     root = Path(out)
-    store = DatasetStore.open(root) if (root / "dataset.json").exists() else DatasetStore.create(root, grid, f"procedural-{preset}", run_config)
-    grid.require_same(store.grid, f"dataset {root}")
+    if (root / "dataset.json").exists():
+        store = DatasetStore.open(root)
+        grid.require_same(store.grid, f"dataset {root}")
+        _require_same_run(store.config, run_config, root / "dataset.json")
+    else:
+        store = DatasetStore.create(root, grid, f"procedural-{preset}", run_config)
     pending = [i for i in range(logs) if not all(store.has(x) for x in expected_ids(seed, i, config, stride))]
     workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
     jobs = [(str(root), grid, seed, i, config, stride) for i in pending]
     start = time.perf_counter()
-    topologies, families = Counter(), Counter()
-    hist = np.zeros(NUM_CLASSES, dtype=np.int64)
-    rejected, new_clips = 0, 0
+    hist = np.asarray(store.summary.get("class_counts_current_frame", np.zeros(NUM_CLASSES)), dtype=np.int64)
+    new_clips = 0
     bar = tqdm(total=len(jobs), desc=f"generate {preset}", unit="log", disable=not progress)
     for result in _pool_map(jobs, workers):
-        for entry in result["entries"]:
+        for entry, counts in zip(result["entries"], result["histograms"]):
+            if not store.has(entry["id"]):
+                new_clips += 1
+                hist += counts
             store.commit(entry)
-        new_clips += len(result["entries"])
-        rejected += result["rejected_draws"]
-        topologies[result["topology"]] += 1
-        families.update(result["families"] or ["none"])
-        hist += result["histogram"]
         bar.update(1)
         bar.set_postfix(clips=len(store.entries()))
     bar.close()
     seconds = time.perf_counter() - start
-    summary = {
-        "logs": logs, "clips": len(store.entries()), "splits": store.splits(), "new_logs": len(jobs), "new_clips": new_clips,
-        "seconds": round(seconds, 2), "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None,
-        "rejected_expert_draws": rejected, "topologies": dict(topologies), "long_tail": dict(families),
+    per_log = {e["log"]: e for e in store.entries()}.values()
+    stored = {
+        "logs": len(per_log), "clips": len(store.entries()), "splits": store.splits(),
+        "rejected_expert_draws": sum(e["rejected_draws"] for e in per_log),
+        "topologies": dict(sorted(Counter(e["topology"] for e in per_log).items())),
+        "long_tail": dict(sorted(Counter(e["long_tail"] for e in per_log).items())),
+        "class_counts_current_frame": hist.tolist(),
         "class_fractions_current_frame": {CLASS_NAMES[c]: float(hist[c] / hist.sum()) for c in range(NUM_CLASSES)} if hist.sum() else {},
     }
-    store.update_summary(summary)
-    return summary
+    store.update_summary(stored)
+    return {**stored, "new_logs": len(jobs), "new_clips": new_clips, "seconds": round(seconds, 2),
+            "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None}
+
+
+def _require_same_run(stored: dict[str, Any], wanted: dict[str, Any], where: Path) -> None:
+    """Refuse to resume into a dataset made with other settings (the number of logs may grow)."""
+    stored = {k: v for k, v in stored.items() if k != "logs"}
+    differ = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
+    if differ:
+        raise ValueError(f"{where}: this dataset was generated with other settings ({', '.join(differ)}: "
+                         f"{ {k: stored.get(k) for k in differ} } vs { {k: wanted.get(k) for k in differ} }); "
+                         "use a new --out folder or the same settings")
 
 
 def format_summary(summary: dict[str, Any], root: str | os.PathLike[str]) -> str:
     """A human-readable summary of a generation run."""
-    lines = [f"dataset {root}: {summary['clips']} windows ({summary['new_clips']} new from {summary['new_logs']} logs"
-             f" in {summary['seconds']} s)",
+    lines = [f"dataset {root}: {summary['clips']} windows from {summary['logs']} logs ({summary['new_clips']} new from"
+             f" {summary['new_logs']} logs simulated in {summary['seconds']} s)",
              "splits: " + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
              f"expert draws rejected: {summary['rejected_expert_draws']}"]
     if summary["topologies"]:
-        lines.append("topologies (new logs): " + ", ".join(f"{k} {v}" for k, v in sorted(summary["topologies"].items())))
-        lines.append("long-tail (new logs): " + ", ".join(f"{k} {v}" for k, v in sorted(summary["long_tail"].items())))
+        lines.append("topologies (logs): " + ", ".join(f"{k} {v}" for k, v in summary["topologies"].items()))
+        lines.append("long-tail events (logs): " + ", ".join(f"{k} {v}" for k, v in summary["long_tail"].items()))
     if summary["class_fractions_current_frame"]:
-        lines.append("class histogram of current frames (new logs), % of voxels:")
+        lines.append("class histogram of current frames, % of voxels:")
         fr = summary["class_fractions_current_frame"]
         lines.extend(f"  {name:<22s}{100 * v:8.3f}" for name, v in fr.items() if v > 0)
     return "\n".join(lines)

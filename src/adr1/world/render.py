@@ -12,13 +12,11 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from adr1.occupancy.boxes import box_columns, box_z_range, voxel_top
+from adr1.occupancy.boxes import box_columns, box_z_range, level_mask, point_columns, surface_level, voxel_top
 from adr1.occupancy.classes import FREE
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z
 from adr1.occupancy.grid import GridSpec
 from adr1.world.scenery import Scenery
-
-_EPS = 1e-6
 
 
 def anchor_to_world(pose: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -49,9 +47,8 @@ def render_static(scenery: Scenery, grid: GridSpec, anchor: np.ndarray, tree: sh
     rise = scenery.ground_rise(world) if scenery.ramps else np.zeros(n_cols)
     road_top = FLAT_GROUND_TOP_Z + rise
     top = road_top + raise_m
-    zc = grid.centers(2)
-    k_lo = grid.index_of(road_top - _EPS, 2)
-    k_hi = grid.index_of(top - _EPS, 2)
+    k_lo = surface_level(grid, road_top)
+    k_hi = surface_level(grid, top)
     levels = np.arange(grid.shape[2])
     surface = (levels[None, :] >= k_lo[:, None]) & (levels[None, :] <= k_hi[:, None]) & (ground_cls[:, None] != FREE)
     sem = np.where(surface, ground_cls[:, None], FREE).astype(np.uint8)
@@ -74,7 +71,7 @@ def render_static(scenery: Scenery, grid: GridSpec, anchor: np.ndarray, tree: sh
                     continue
             base = top[near]
             bottom = np.maximum(voxel_top(grid, base), base + prism.z_bottom)
-            fill = (zc[None, :] > bottom[:, None] + _EPS) & (zc[None, :] <= base[:, None] + prism.z_top + _EPS)
+            fill = level_mask(grid, bottom, base + prism.z_top)
             block = sem[near]
             block[fill] = prism.cls
             sem[near] = block
@@ -83,11 +80,9 @@ def render_static(scenery: Scenery, grid: GridSpec, anchor: np.ndarray, tree: sh
 
 def _centroid_column(polygon: shapely.Geometry, grid: GridSpec, anchor: np.ndarray) -> np.ndarray:
     """Flat index of the column holding a polygon's centroid (none outside the grid): small solids never vanish."""
-    c = world_to_anchor(anchor, np.array(polygon.centroid.coords[0]))
-    i, j = int(grid.index_of(c[0], 0)), int(grid.index_of(c[1], 1))
-    if 0 <= i < grid.shape[0] and 0 <= j < grid.shape[1]:
-        return np.array([i * grid.shape[1] + j])
-    return np.zeros(0, dtype=np.int64)
+    c = world_to_anchor(anchor, np.array(polygon.centroid.coords[:1]))
+    inside, i, j = point_columns(grid, c[:, 0], c[:, 1])
+    return (i * grid.shape[1] + j)[inside]
 
 
 def render_agents(semantics: np.ndarray, instances: np.ndarray, grid: GridSpec, centers: np.ndarray, sizes: np.ndarray,

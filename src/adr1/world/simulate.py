@@ -83,6 +83,11 @@ class Log:
     stats: dict = field(default_factory=dict)
 
 
+def log_duration_steps(duration_s: float) -> int:
+    """Number of 10 Hz states in a log of ``duration_s`` seconds."""
+    return int(round(duration_s / SIM_DT)) + 1
+
+
 def _ego_actor(route: Route, s: float, rng: np.random.Generator) -> Actor:
     spec = NAVSIM_EGO
     lane = route.lane
@@ -132,7 +137,7 @@ def build_log(seed: int, config: WorldConfig) -> tuple[RoadMap, Scenery, Route, 
 def simulate_log(seed: int, config: WorldConfig = WorldConfig()) -> Log:
     """Simulate one log; raises :class:`ExpertFailure` if the expert's drive is unsafe."""
     rmap, scenery, route, ego, actors, families = build_log(seed, config)
-    n_steps = int(round(config.duration / SIM_DT)) + 1
+    n_steps = log_duration_steps(config.duration)
     by_id = {a.id: a for a in actors}
     blockers = [(b.center, b.size, b.yaw) for b in scenery.blockers]
     junction_yielders = _junction_yielders(rmap, actors)
