@@ -102,7 +102,7 @@ def main() -> int:
         f"- Building a `PDMScene` from a scenario (50 steps of object footprints, prepared map): {1e3 * t_scene:.1f} ms.",
         f"- Rule-based planner (`RuleBasedPlanner.plan`: {proposals:.1f} IDM proposals on average, simulated at 10 Hz, a constant-velocity "
         f"scene, all proposals scored in one batch): {1 / t_plan:.1f} plans / s ({1e3 * t_plan:.0f} ms per plan).",
-        f"- `adr1 evaluate` per scenario costs one plan of the evaluated planner, one rule-based plan (EP's reference), "
+        "- `adr1 evaluate` per scenario costs one plan of the evaluated planner, one rule-based plan (EP's reference), "
         "one scene and two single-trajectory scores.",
     ]
     libraries = {"SciPy": scipy.__version__, "Shapely": shapely.__version__}

@@ -56,7 +56,7 @@ def run_preset(preset: str, logs: int, clips: int, seed: int, work: Path) -> dic
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tiny-logs", type=int, default=3, help="procedural logs of the tiny source store")
-    parser.add_argument("--occ3d-logs", type=int, default=1, help="procedural logs of the occ3d source store")
+    parser.add_argument("--occ3d-logs", type=int, default=3, help="procedural logs of the occ3d source store")
     parser.add_argument("--tiny-clips", type=int, default=36, help="counterfactual clips synthesised at tiny")
     parser.add_argument("--occ3d-clips", type=int, default=12, help="counterfactual clips synthesised at occ3d")
     parser.add_argument("--seed", type=int, default=21, help="seed of the source logs and of synthesis (21: its first logs are train)")

@@ -24,7 +24,6 @@ example ``scene_infos['scene-0001']['ca9a28...']['ego_pose']['rotation']``.
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
 import math
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from adr1.data.json_file import read_json_object
 from adr1.data.npz import atomic_write_bytes, npz_bytes
 from adr1.occupancy.classes import check_class_ids
 from adr1.occupancy.grid import OCC3D
@@ -219,14 +219,8 @@ def read_annotations(root: PathLike) -> Occ3DIndex:
     """
     root = Path(root)
     path = root / ANNOTATIONS_FILE
-    if not path.is_file():
-        raise FileNotFoundError(errno.ENOENT, f"no {ANNOTATIONS_FILE} (an Occ3D-nuScenes root holds {ANNOTATIONS_FILE} beside {GTS_DIR}/)", str(path))
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as err:
-        raise Occ3DFormatError(f"{path}: not valid JSON: {err}") from None
-    if not isinstance(doc, dict):
-        raise Occ3DFormatError(f"{path}: expected a JSON object at the top level, got {type(doc).__name__}")
+    doc = read_json_object(path, Occ3DFormatError,
+                           f"no {ANNOTATIONS_FILE} (an Occ3D-nuScenes root holds {ANNOTATIONS_FILE} beside {GTS_DIR}/)")
     if "scene_infos" not in doc:
         raise Occ3DFormatError(f"{path}: missing field 'scene_infos'")
     infos = doc["scene_infos"]

@@ -35,7 +35,6 @@ from __future__ import annotations
 import errno
 import hashlib
 import math
-import multiprocessing as mp
 import os
 import re
 import time
@@ -53,6 +52,7 @@ from adr1.data.npz import ClipFileError, NpzReader, atomic_write_bytes, npz_byte
 from adr1.data.occ3d import Occ3DScene, read_annotations
 from adr1.data.occ3d_frame import load_occ3d_labels
 from adr1.data.occ3d_instances import SampleBoxes, annotation_instances, decompose_instances, open_nuscenes, sample_boxes
+from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
 from adr1.occupancy.convert import convert_mask, convert_semantics
@@ -308,15 +308,6 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
     return {"entries": entries, "tags": tags, "histogram": hist}
 
 
-def _pool_map(jobs: Iterator[_SceneJob], workers: int) -> Iterator[dict[str, Any]]:
-    if workers <= 1:
-        yield from map(_import_scene, jobs)
-        return
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ctx.Pool(workers) as pool:
-        yield from pool.imap(_import_scene, jobs)
-
-
 def import_occ3d(
     root: str | os.PathLike[str],
     out: str | os.PathLike[str],
@@ -384,10 +375,10 @@ def import_occ3d(
     start = time.perf_counter()
     tags, hist, new = Counter(), np.zeros(NUM_CLASSES, dtype=np.int64), 0
     bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
-    for result in _pool_map(jobs(), workers):
+    for result in ordered_map(_import_scene, jobs(), workers):
         for entry in result["entries"]:
+            new += not store.has(entry["id"])
             store.commit(entry)
-        new += len(result["entries"])
         tags.update(result["tags"])
         hist += result["histogram"]
         bar.update(len(result["entries"]))

@@ -33,6 +33,7 @@ from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
+from adr1.data.json_file import read_json_object
 from adr1.data.npz import atomic_write_bytes
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 
@@ -170,12 +171,7 @@ class DatasetStore:
         info_path, manifest_path = root / DATASET_FILE, root / MANIFEST_FILE
         if not info_path.is_file():
             raise FileNotFoundError(2, f"not a dataset store (no {DATASET_FILE})", str(root))
-        try:
-            info = json.loads(info_path.read_text(encoding="utf-8"))
-        except (ValueError, UnicodeDecodeError) as err:
-            raise StoreError(f"{info_path}: not valid JSON: {err}") from None
-        if not isinstance(info, dict):
-            raise StoreError(f"{info_path}: expected a JSON object")
+        info = read_json_object(info_path, StoreError, f"not a dataset store (no {DATASET_FILE})")
         if info.get("schema_version") != STORE_SCHEMA_VERSION:
             raise StoreError(f"{info_path}: unknown schema_version {info.get('schema_version')!r} (this adr1 reads {STORE_SCHEMA_VERSION})")
         for key in ("name", "grid", "config", "summary"):

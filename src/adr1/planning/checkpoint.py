@@ -27,6 +27,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from adr1.data.json_file import read_json_object
 from adr1.data.npz import atomic_write_bytes
 
 CHECKPOINT_FORMAT = 2
@@ -54,14 +55,7 @@ def step_file(part: str, step: int) -> str:
 def read_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
     """The checkpoint's ``config.json``, checked for ``planner``, ``format``, ``step`` and ``files``."""
     path = Path(folder) / CONFIG_FILE
-    if not path.is_file():
-        raise FileNotFoundError(2, "not a planner checkpoint (no config.json)", str(path))
-    try:
-        config = json.loads(path.read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as err:
-        raise CheckpointError(f"{path}: not valid JSON: {err}") from None
-    if not isinstance(config, dict):
-        raise CheckpointError(f"{path}: expected a JSON object")
+    config = read_json_object(path, CheckpointError, "not a planner checkpoint (no config.json)")
     for key, kind in (("planner", str), ("format", int), ("step", int), ("files", dict)):
         if not isinstance(config.get(key), kind):
             raise CheckpointError(f"{path}: key {key!r} must be a {kind.__name__}, got {config.get(key)!r}")

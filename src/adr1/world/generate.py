@@ -8,18 +8,18 @@ same bytes for the rest. Splits are assigned per log (never per window), 80/10/1
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import time
 from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import shapely
 from tqdm import tqdm
 
+from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec, grid_preset
@@ -83,15 +83,6 @@ def _one_log(job: tuple[str, GridSpec, int, int, WorldConfig, int]) -> dict[str,
     return {"entries": entries, "histograms": histograms}
 
 
-def _pool_map(jobs: list, workers: int) -> Iterator[dict[str, Any]]:
-    if workers <= 1:
-        yield from map(_one_log, jobs)
-        return
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ctx.Pool(workers) as pool:
-        yield from pool.imap(_one_log, jobs)
-
-
 def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, workers: int | None = None, stride: int = 2,
              config: WorldConfig = WorldConfig(), progress: bool = True) -> dict[str, Any]:
     """Generate (or resume) a procedural dataset at ``out``; returns the run summary."""
@@ -116,7 +107,7 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
     hist = np.asarray(store.summary.get("class_counts_current_frame", np.zeros(NUM_CLASSES)), dtype=np.int64)
     new_clips = 0
     bar = tqdm(total=len(jobs), desc=f"generate {preset}", unit="log", disable=not progress)
-    for result in _pool_map(jobs, workers):
+    for result in ordered_map(_one_log, jobs, workers):
         for entry, counts in zip(result["entries"], result["histograms"]):
             if not store.has(entry["id"]):
                 new_clips += 1

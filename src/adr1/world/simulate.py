@@ -17,7 +17,6 @@ import shapely
 from shapely.geometry import Polygon
 
 from adr1.occupancy.boxes import rectangle_corners
-from adr1.occupancy.classes import CLASS_ID
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
 from adr1.world.agents import Actor, constraints, gipps_safe_speed, idm_accel, smoothstep, snapshot
 from adr1.world.long_tail import FAMILIES, add_family
