@@ -17,6 +17,7 @@ STAGE_CLIS = (
     "adr1.planning.cli",
     "adr1.counterfactual.cli",
     "adr1.data.occ3d_cli",
+    "adr1.world_model.cli",
 )
 
 

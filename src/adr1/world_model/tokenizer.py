@@ -1,0 +1,159 @@
+"""The scene tokenizer: a VQ-VAE over one occupancy frame (DESIGN.md §4, paper supp. A.1).
+
+Every array indexes ``[x, y, z]`` of the anchor-frame grid (:class:`~adr1.occupancy.grid.GridSpec`).
+A frame's class ids ``semantics[B, X, Y, Z]`` and ego body ``ego[B, X, Y, Z]`` become a
+per-voxel feature (a learnt class embedding of E channels and the ego flag), height is folded
+into channels (``[B, (E+1)*Z, X, Y]``, channel ``e*Z + z``), a 2D conv encoder halves X and Y
+per stage, ``VectorQuantize`` snaps every latent cell to one of the codebook's codes, and the
+decoder upsamples back to ``(C+1)*Z`` channels: class logits ``[B, C, X, Y, Z]`` and ego logits
+``[B, X, Y, Z]``, with C = :data:`~adr1.occupancy.classes.NUM_CLASSES` = 18.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from vector_quantize_pytorch import VectorQuantize
+
+from adr1.occupancy.classes import NUM_CLASSES
+from adr1.world_model.presets import TokenizerConfig
+
+
+class ResBlock(nn.Module):
+    """``x + conv(act(norm(conv(act(norm(x))))))`` at constant width and resolution."""
+
+    def __init__(self, width: int, groups: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.GroupNorm(groups, width), nn.SiLU(), nn.Conv2d(width, width, 3, padding=1),
+            nn.GroupNorm(groups, width), nn.SiLU(), nn.Conv2d(width, width, 3, padding=1),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.body(x)
+
+
+def _encoder(in_channels: int, config: TokenizerConfig) -> nn.Sequential:
+    """``[B, in, X, Y] -> [B, latent_dim, X / 2**S, Y / 2**S]`` for S = ``len(widths)`` stages."""
+    widths, groups = config.widths, config.norm_groups
+    layers: list[nn.Module] = [nn.Conv2d(in_channels, widths[0], 3, padding=1)]
+    previous = widths[0]
+    for width in widths:
+        layers += [ResBlock(previous, groups), nn.Conv2d(previous, width, 3, stride=2, padding=1)]
+        previous = width
+    layers += [ResBlock(previous, groups), nn.GroupNorm(groups, previous), nn.SiLU(), nn.Conv2d(previous, config.latent_dim, 1)]
+    return nn.Sequential(*layers)
+
+
+def _decoder(out_channels: int, config: TokenizerConfig) -> nn.Sequential:
+    """``[B, latent_dim, h, w] -> [B, out, h * 2**S, w * 2**S]``, the encoder's mirror (nearest upsampling + conv)."""
+    widths, groups = config.widths[::-1], config.norm_groups
+    layers: list[nn.Module] = [nn.Conv2d(config.latent_dim, widths[0], 3, padding=1), ResBlock(widths[0], groups)]
+    previous = widths[0]
+    for width in (*widths[1:], widths[-1]):
+        layers += [nn.Upsample(scale_factor=2, mode="nearest"), nn.Conv2d(previous, width, 3, padding=1), ResBlock(width, groups)]
+        previous = width
+    layers += [nn.GroupNorm(groups, previous), nn.SiLU(), nn.Conv2d(previous, out_channels, 1)]
+    return nn.Sequential(*layers)
+
+
+class SceneTokenizer(nn.Module):
+    """VQ-VAE tokenizer of one occupancy frame; ``config`` fixes grid, widths and codebook.
+
+    A frame of X x Y x Z voxels becomes ``config.latent_shape`` = ``(X/4, Y/4)`` tokens at the
+    presets' two stages; each token is one of ``config.codebook_size`` codes of
+    ``config.latent_dim`` channels.
+    """
+
+    def __init__(self, config: TokenizerConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.num_classes = NUM_CLASSES
+        z = config.grid.shape[2]
+        self.class_embedding = nn.Embedding(NUM_CLASSES, config.class_embed_dim)
+        self.encoder = _encoder((config.class_embed_dim + 1) * z, config)
+        # Every VectorQuantize default this model depends on is spelt out, so a library
+        # upgrade that changes a default cannot silently change the model.
+        self.quantizer = VectorQuantize(
+            dim=config.latent_dim,
+            codebook_size=config.codebook_size,
+            codebook_dim=None,
+            heads=1,
+            separate_codebook_per_head=False,
+            decay=config.vq_decay,
+            eps=1e-5,
+            freeze_codebook=False,
+            kmeans_init=config.vq_kmeans_init,
+            kmeans_iters=config.vq_kmeans_iters,
+            sync_kmeans=True,
+            use_cosine_sim=config.vq_cosine_sim,
+            layernorm_after_project_in=False,
+            dead_code_threshold_ratio=config.vq_dead_code_ratio,
+            threshold_ema_dead_code=None,
+            reset_cluster_size=None,
+            channel_last=False,
+            accept_image_fmap=True,
+            accept_3d_fmap=False,
+            commitment_weight=config.commitment_weight,
+            commitment_use_cross_entropy_loss=False,
+            orthogonal_reg_weight=0.0,
+            codebook_diversity_loss_weight=0.0,
+            stochastic_sample_codes=False,
+            sample_codebook_temp=1.0,
+            straight_through=False,
+            rotation_trick=True,
+            directional_reparam=False,
+            sync_codebook=False,
+            ema_update=True,
+            learnable_codebook=False,
+            manual_ema_update=False,
+            affine_param=False,
+            sync_update_v=0.0,
+            return_zeros_for_masked_padding=True,
+            route_gradients_to_input=True,
+        )
+        self.decoder = _decoder((NUM_CLASSES + 1) * z, config)
+
+    def _check_frame(self, name: str, tensor: torch.Tensor) -> None:
+        expected = self.config.grid.shape
+        if tensor.ndim != 4 or tuple(tensor.shape[1:]) != expected:
+            raise ValueError(f"SceneTokenizer: {name} must be [B, X, Y, Z] = [B, {', '.join(map(str, expected))}], got {list(tensor.shape)}")
+
+    def encode(self, semantics: torch.Tensor, ego: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Quantise frames into tokens.
+
+        ``semantics`` int[B, X, Y, Z] class ids 0..17, ``ego`` bool/float[B, X, Y, Z] ego body.
+        Returns ``(latents float[B, D, h, w], indices int64[B, h, w], vq_loss float[])``: the
+        quantised latents (straight-through gradients to the encoder), each cell's code index, and
+        the commitment loss (the codebook itself follows an EMA, not the gradient). In training
+        mode the call updates the codebook.
+        """
+        self._check_frame("semantics", semantics)
+        self._check_frame("ego", ego)
+        b, x, y, z = semantics.shape
+        voxels = torch.cat([self.class_embedding(semantics.long()), ego.to(self.class_embedding.weight.dtype).unsqueeze(-1)], dim=-1)
+        bev = voxels.permute(0, 4, 3, 1, 2).reshape(b, -1, x, y)
+        quantised, indices, vq_loss = self.quantizer(self.encoder(bev))
+        return quantised, indices, vq_loss
+
+    def decode(self, latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Decode latents float[B, D, h, w] into ``(class_logits float[B, C, X, Y, Z], ego_logits float[B, X, Y, Z])``."""
+        x, y, z = self.config.grid.shape
+        out = self.decoder(latents)
+        out = out.reshape(out.shape[0], NUM_CLASSES + 1, z, x, y).permute(0, 1, 3, 4, 2)
+        return out[:, :NUM_CLASSES], out[:, NUM_CLASSES]
+
+    def lookup(self, indices: torch.Tensor) -> torch.Tensor:
+        """The codes int64[B, h, w] as latents float[B, D, h, w] (what :meth:`decode` reads)."""
+        return self.quantizer.get_output_from_indices(indices)
+
+    def forward(self, semantics: torch.Tensor, ego: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Encode and decode: ``(class_logits [B, C, X, Y, Z], ego_logits [B, X, Y, Z], indices [B, h, w], vq_loss [])``."""
+        latents, indices, vq_loss = self.encode(semantics, ego)
+        class_logits, ego_logits = self.decode(latents)
+        return class_logits, ego_logits, indices, vq_loss
+
+
+def parameter_count(module: nn.Module) -> int:
+    """Trainable parameters of ``module`` (the EMA codebook is a buffer, not counted)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

@@ -1,0 +1,223 @@
+"""Scene tokenizer: shapes, gradients, losses, codebook statistics, training, checkpoints, CLI."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import replace
+
+import pytest
+import torch
+
+from adr1.cli import main
+from adr1.occupancy.classes import FREE, NUM_CLASSES
+from adr1.occupancy.grid import GridSpec
+from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
+from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
+from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.world_model.train_tokenizer import (
+    CONFIG_FILE, CURVE_FILE, METRICS_FILE, TokenizerCheckpointError, load_checkpoint, save_checkpoint, train_tokenizer,
+)
+
+SMALL_GRID = GridSpec(shape=(16, 16, 4), voxel=(1.0, 1.0, 1.0), range_min=(-8.0, -8.0, -1.0), name="small")
+
+
+def small_config(grid: GridSpec = SMALL_GRID, **overrides) -> TokenizerConfig:
+    base = TokenizerConfig(name="small", grid=grid, class_embed_dim=4, widths=(16, 16), latent_dim=16, codebook_size=32)
+    return replace(base, **overrides)
+
+
+def frame(grid: GridSpec = SMALL_GRID, batch: int = 2, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A structured frame: ground at z=0, free above, a few boxes of other classes, an ego box."""
+    g = torch.Generator().manual_seed(seed)
+    x, y, z = grid.shape
+    sem = torch.full((batch, x, y, z), FREE, dtype=torch.long)
+    sem[..., 0] = 11
+    for b in range(batch):
+        for _ in range(4):
+            cls = int(torch.randint(1, 17, (1,), generator=g))
+            i, j = (int(v) for v in torch.randint(0, x - 4, (2,), generator=g))
+            sem[b, i:i + 4, j:j + 4, 1:3] = cls
+    ego = torch.zeros_like(sem, dtype=torch.bool)
+    ego[:, x // 2 - 2:x // 2 + 2, y // 2 - 1:y // 2 + 1, 1:2] = True
+    valid = torch.ones_like(ego)
+    return sem, ego, valid
+
+
+def test_shapes_and_every_parameter_gets_a_gradient():
+    config = small_config()
+    model = SceneTokenizer(config)
+    sem, ego, valid = frame()
+    latents, indices, vq_loss = model.encode(sem, ego)
+    assert latents.shape == (2, 16, 4, 4) and indices.shape == (2, 4, 4) and vq_loss.shape == ()
+    class_logits, ego_logits = model.decode(latents)
+    assert class_logits.shape == (2, NUM_CLASSES, 16, 16, 4) and ego_logits.shape == (2, 16, 16, 4)
+    # a second step, after k-means initialisation, so the commitment loss is non-zero too
+    class_logits, ego_logits, indices, vq_loss = model(sem, ego)
+    parts = tokenizer_loss(class_logits, ego_logits, vq_loss, sem, ego, valid, config)
+    assert set(parts) == {"total", "class", "lovasz", "ego", "vq"} and float(parts["vq"].detach()) > 0
+    parts["total"].backward()
+    missing = [n for n, p in model.named_parameters() if p.grad is None or not bool(p.grad.abs().sum() > 0)]
+    assert missing == []
+    model.eval()
+    latents, indices, _ = model.encode(sem, ego)
+    assert torch.equal(model.lookup(indices), latents)
+
+
+def test_wrong_frame_shape_is_refused():
+    model = SceneTokenizer(small_config())
+    sem, ego, _ = frame(GridSpec(shape=(8, 8, 4), voxel=(1, 1, 1), range_min=(0, 0, 0)))
+    with pytest.raises(ValueError, match=r"semantics must be \[B, X, Y, Z\] = \[B, 16, 16, 4\]"):
+        model.encode(sem, ego)
+
+
+def test_presets_round_trip_and_build():
+    for name in ("tiny", "paper"):
+        config = tokenizer_preset(name)
+        assert TokenizerConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    assert tokenizer_preset("tiny").latent_shape == (25, 25)
+    assert tokenizer_preset("paper").latent_shape == (50, 50)
+    with pytest.raises(ValueError, match="divisible"):
+        small_config(grid=GridSpec(shape=(18, 16, 4), voxel=(1, 1, 1), range_min=(0, 0, 0)))
+    with pytest.raises(ValueError, match="unknown fields"):
+        TokenizerConfig.from_dict({**small_config().to_dict(), "depth": 3})
+
+
+def _jaccard_loss(gt: set[int], predicted: set[int]) -> float:
+    union = gt | predicted
+    return 1.0 - len(gt & predicted) / len(union) if union else 0.0
+
+
+def _lovasz_brute_force(probs: torch.Tensor, labels: torch.Tensor) -> float:
+    """Lovász extension as the Choquet integral ∫_0^1 Δ({i : m_i >= t}) dt, with Δ the class's
+    Jaccard loss when the voxels of the level set are mispredicted; mean over present classes."""
+    losses = []
+    n = labels.numel()
+    for c in sorted(set(labels.tolist())):
+        gt = {i for i in range(n) if labels[i] == c}
+        errors = [abs(float(i in gt) - float(probs[i, c])) for i in range(n)]
+        levels = sorted(set(errors) | {0.0})
+        total = 0.0
+        for low, high in itertools.pairwise(levels):
+            wrong = {i for i in range(n) if errors[i] >= high}
+            predicted = (gt - wrong) | (wrong - gt)
+            total += (high - low) * _jaccard_loss(gt, predicted)
+        losses.append(total)
+    return sum(losses) / len(losses)
+
+
+def test_lovasz_softmax_matches_brute_force():
+    g = torch.Generator().manual_seed(3)
+    logits = torch.randn(1, 3, 7, 1, 1, generator=g)
+    labels = torch.tensor([0, 0, 1, 2, 2, 2, 0]).reshape(1, 7, 1, 1)
+    probs = logits.softmax(1).reshape(3, 7).T
+    expected = _lovasz_brute_force(probs, labels.reshape(-1))
+    assert float(lovasz_softmax(logits, labels)) == pytest.approx(expected, rel=1e-5)
+
+
+def test_lovasz_on_hard_predictions_is_the_jaccard_loss():
+    # one-hot-like probabilities: class 0 gt {0, 1}, predicted {0, 2}: Jaccard loss 1 - 1/3;
+    # class 1 gt {2}, predicted {1}: loss 1. Mean over present classes = (2/3 + 1) / 2.
+    labels = torch.tensor([0, 0, 1]).reshape(1, 3, 1, 1)
+    predicted = torch.tensor([0, 1, 0])
+    logits = (torch.nn.functional.one_hot(predicted, 2).T.float() * 60.0).reshape(1, 2, 3, 1, 1)
+    assert float(lovasz_softmax(logits, labels)) == pytest.approx((2 / 3 + 1) / 2, abs=1e-6)
+
+
+def test_valid_mask_excludes_voxels():
+    config = small_config()
+    g = torch.Generator().manual_seed(1)
+    logits = torch.randn(2, NUM_CLASSES, 16, 16, 4, generator=g)
+    ego_logits = torch.randn(2, 16, 16, 4, generator=g)
+    sem, ego, valid = frame()
+    valid[:, :8] = False
+    vq = torch.tensor(0.5)
+    before = tokenizer_loss(logits, ego_logits, vq, sem, ego, valid, config)
+    sem2, ego2, logits2, ego_logits2 = sem.clone(), ego.clone(), logits.clone(), ego_logits.clone()
+    sem2[:, :8] = 3
+    ego2[:, :8] = True
+    logits2[:, :, :8] = 10.0 * torch.randn(2, NUM_CLASSES, 8, 16, 4, generator=g)
+    ego_logits2[:, :8] = -7.0
+    after = tokenizer_loss(logits2, ego_logits2, vq, sem2, ego2, valid, config)
+    for key in before:
+        assert float(after[key]) == pytest.approx(float(before[key]), rel=1e-6), key
+    everything = tokenizer_loss(logits2, ego_logits2, vq, sem2, ego2, torch.ones_like(valid), config)
+    assert float(everything["class"]) != pytest.approx(float(before["class"]))
+
+
+def test_focal_gamma_zero_is_cross_entropy_and_weights_apply():
+    g = torch.Generator().manual_seed(2)
+    logits = torch.randn(1, 4, 5, 1, 1, generator=g)
+    labels = torch.tensor([0, 1, 1, 3, 2]).reshape(1, 5, 1, 1)
+    rows, target = logits.reshape(4, 5).T, labels.reshape(-1)
+    weights = torch.tensor([1.0, 2.0, 0.5, 3.0])
+    assert float(focal_loss(logits, labels, gamma=0.0)) == pytest.approx(float(torch.nn.functional.cross_entropy(rows, target)))
+    assert float(focal_loss(logits, labels, gamma=0.0, class_weights=weights)) == pytest.approx(
+        float(torch.nn.functional.cross_entropy(rows, target, weight=weights)))
+    assert float(focal_loss(logits, labels, gamma=2.0)) < float(focal_loss(logits, labels, gamma=0.0))
+
+
+def test_codebook_usage_hand_case():
+    used, perplexity = codebook_usage(torch.tensor([[0, 0], [1, 1]]), codebook_size=4)
+    assert used == 0.5 and perplexity == pytest.approx(2.0)
+    used, perplexity = codebook_usage(torch.tensor([3, 3, 3]), codebook_size=8)
+    assert used == 0.125 and perplexity == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="outside a codebook of 4"):
+        codebook_usage(torch.tensor([4]), 4)
+
+
+def test_tiny_model_overfits_one_frame():
+    torch.manual_seed(0)
+    config = small_config(widths=(32, 32), latent_dim=32, codebook_size=16)
+    model = SceneTokenizer(config)
+    sem, ego, valid = frame(batch=1, seed=5)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    for _ in range(150):
+        class_logits, ego_logits, _, vq_loss = model(sem, ego)
+        loss = tokenizer_loss(class_logits, ego_logits, vq_loss, sem, ego, valid, config)["total"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    model.eval()
+    with torch.no_grad():
+        class_logits, ego_logits, _, _ = model(sem, ego)
+    assert float((class_logits.argmax(1) == sem).float().mean()) > 0.95
+    assert torch.equal(ego_logits > 0, ego)
+
+
+def _tiny_grid_config(tiny_dataset) -> TokenizerConfig:
+    return small_config(grid=tiny_dataset.grid, widths=(8, 8), latent_dim=8, codebook_size=16)
+
+
+def test_resume_gives_the_same_next_loss(tiny_dataset, tmp_path):
+    config = _tiny_grid_config(tiny_dataset)
+    straight = train_tokenizer(tiny_dataset, tmp_path / "a", config, steps=3, batch_size=2, seed=4, progress=False)
+    train_tokenizer(tiny_dataset, tmp_path / "b", config, steps=2, batch_size=2, seed=4, progress=False)
+    resumed = train_tokenizer(tiny_dataset, tmp_path / "b", config, steps=3, batch_size=2, seed=4, progress=False)
+    assert resumed["last"] == straight["last"]
+    lines = [json.loads(l) for l in (tmp_path / "b" / METRICS_FILE).read_text().splitlines()]
+    assert [r["step"] for r in lines] == [1, 2, 3]
+    assert (tmp_path / "b" / CURVE_FILE).stat().st_size > 0
+
+
+def test_checkpoint_of_another_grid_or_preset_is_refused(tiny_dataset, tmp_path):
+    model = SceneTokenizer(small_config())
+    save_checkpoint(tmp_path, model, torch.optim.AdamW(model.parameters()), step=0)
+    with pytest.raises(TokenizerCheckpointError, match=rf"{CONFIG_FILE}: field 'config.grid' is \(16, 16, 4\)"):
+        load_checkpoint(tmp_path, expected=tokenizer_preset("tiny"))
+    out = tmp_path / "run"
+    train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=1, batch_size=1, progress=False)
+    with pytest.raises(TokenizerCheckpointError, match=r"preset 'small'\) differs from this run's \(preset 'tiny'\)"):
+        train_tokenizer(tiny_dataset, out, "tiny", steps=2, batch_size=1, progress=False)
+    with pytest.raises(TokenizerCheckpointError, match=r"differs in \['seed'\]"):
+        train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=2, batch_size=1, seed=1, progress=False)
+
+
+def test_cli_trains_and_says_where(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "tok"
+    assert main(["train-tokenizer", "--data", str(tiny_dataset.root), "--out", str(out), "--steps", "1",
+                 "--batch-size", "1", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert f"wrote {out}" in printed and "step 1: loss" in printed
+    info = json.loads((out / CONFIG_FILE).read_text())
+    assert info["step"] == 1 and info["config"]["name"] == "tiny"
