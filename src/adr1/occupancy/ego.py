@@ -97,8 +97,9 @@ def stamp_ego(
         raise ValueError(f"ego poses must be float[T, 3], got shape {poses.shape}")
     if not np.isfinite(poses).all():
         raise ValueError("ego poses contain NaN or infinite values")
-    base = np.broadcast_to(np.asarray(FLAT_GROUND_TOP_Z if base_z is None else base_z, dtype=np.float64), (poses.shape[0],)) \
-        if np.ndim(base_z) == 0 else np.asarray(base_z, dtype=np.float64)
+    base = np.asarray(FLAT_GROUND_TOP_Z if base_z is None else base_z, dtype=np.float64)
+    if base.ndim == 0:
+        base = np.full(poses.shape[0], float(base))
     if base.shape != (poses.shape[0],):
         raise ValueError(f"ego base_z must be one height or float[{poses.shape[0]}], got shape {base.shape}")
     if not np.isfinite(base).all():
