@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 
 from adr1.data.store import DatasetStore
 from adr1.world.generate import generate
@@ -14,6 +15,10 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 """The read-only reference folder beside the project (real Occ3D frame, NAVSIM anchors)."""
 OCC3D_SAMPLE = SHARED / "data" / "occ3d-nuscenes-sample" / "29796060110c4163b07f06eff4af0753" / "labels.npz"
 NAVSIM_ANCHORS = SHARED / "data" / "navsim-anchors" / "kmeans_navsim_traj_20.npy"
+
+# One intra-op thread per test process: the suite runs one process per core (pytest -n auto), and
+# more threads than cores make small torch ops wait on each other (40x slower, measured here).
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

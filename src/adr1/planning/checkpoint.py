@@ -1,5 +1,7 @@
-"""Planner checkpoints: a folder of safetensors weights plus a JSON config, never a pickle.
+"""Model checkpoints: a folder of safetensors weights plus a JSON config, never a pickle.
 
+Planners and the learned world model use this format; ``config.json`` names the model's kind
+under a key of its own (``planner`` for planners, ``world_model`` for world models).
 Layout (step N written as six digits or more)::
 
     config.json                     {"planner": kind, "format": 2, "step": N,
@@ -52,11 +54,11 @@ def step_file(part: str, step: int) -> str:
     return f"{part}-{int(step):06d}.safetensors"
 
 
-def read_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
-    """The checkpoint's ``config.json``, checked for ``planner``, ``format``, ``step`` and ``files``."""
+def read_config(folder: str | os.PathLike[str], kind_key: str = "planner") -> dict[str, Any]:
+    """The checkpoint's ``config.json``, checked for ``kind_key``, ``format``, ``step`` and ``files``."""
     path = Path(folder) / CONFIG_FILE
-    config = read_json_object(path, CheckpointError, "not a planner checkpoint (no config.json)")
-    for key, kind in (("planner", str), ("format", int), ("step", int), ("files", dict)):
+    config = read_json_object(path, CheckpointError, f"not a {kind_key.replace('_', ' ')} checkpoint (no config.json)")
+    for key, kind in ((kind_key, str), ("format", int), ("step", int), ("files", dict)):
         if not isinstance(config.get(key), kind):
             raise CheckpointError(f"{path}: key {key!r} must be a {kind.__name__}, got {config.get(key)!r}")
     if config["format"] != CHECKPOINT_FORMAT:
@@ -72,8 +74,8 @@ def read_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def save_checkpoint(folder: str | os.PathLike[str], config: dict[str, Any], weights: dict[str, Any],
-                    train_state: dict[str, Any] | None = None) -> Path:
-    """Write a checkpoint of ``config`` (must hold ``planner`` and ``step``) and torch tensors; returns the folder.
+                    train_state: dict[str, Any] | None = None, kind_key: str = "planner") -> Path:
+    """Write a checkpoint of ``config`` (must hold ``kind_key`` and ``step``) and torch tensors; returns the folder.
 
     The folder's previous checkpoint stays readable until ``config.json`` is replaced; its
     tensor files (and any leftovers of interrupted saves) are deleted afterwards.
@@ -84,7 +86,7 @@ def save_checkpoint(folder: str | os.PathLike[str], config: dict[str, Any], weig
     step = int(config["step"])
     meta = {"step": str(step)}
     parts = {MODEL: weights} if train_state is None else {MODEL: weights, TRAIN_STATE: train_state}
-    previous = _referenced_files(folder)
+    previous = _referenced_files(folder, kind_key)
     files = {}
     for part, tensors in parts.items():
         name = step_file(part, step)
@@ -106,10 +108,10 @@ def save_checkpoint(folder: str | os.PathLike[str], config: dict[str, Any], weig
     return folder
 
 
-def _referenced_files(folder: Path) -> set[str]:
+def _referenced_files(folder: Path, kind_key: str) -> set[str]:
     """The tensor files the folder's current ``config.json`` names (none when there is no readable one)."""
     try:
-        return set(read_config(folder)["files"].values())
+        return set(read_config(folder, kind_key)["files"].values())
     except (FileNotFoundError, CheckpointError):
         return set()
 

@@ -1,10 +1,13 @@
-"""World models: the protocol every one follows, and the non-learned baselines.
+"""World models: the protocol every one follows, the non-learned baselines and the Impartial World Model.
 
 ``imagine(history, trajectories[G, F, 3]) -> Imagination`` is what the Risk Foreseeing
 Benchmark and the RL critic call (see :mod:`adr1.world_model.protocol`). Importing this
 package registers the baselines ``copy-last``, ``constant-velocity`` and ``oracle`` for
-:func:`world_model_by_name` / :func:`load_world_model`.
+:func:`world_model_by_name` / :func:`load_world_model`, and a checkpoint loader that makes
+any ``adr1 train-world-model`` output folder loadable by path (torch is imported only then).
 """
+
+from pathlib import Path
 
 from adr1.world_model.baselines import (
     ConstantVelocityWorldModel,
@@ -25,6 +28,16 @@ from adr1.world_model.protocol import (
     world_model_by_name,
     world_model_names,
 )
+
+
+
+def _load_iwm_checkpoint(path: Path) -> "WorldModel | None":
+    from adr1.world_model.checkpoint import checkpoint_loader
+
+    return checkpoint_loader(path)
+
+
+register_checkpoint_loader(_load_iwm_checkpoint)
 
 __all__ = [
     "ConstantVelocityWorldModel", "CopyLastWorldModel", "OracleWorldModel", "agent_velocities", "stamp_rollouts",

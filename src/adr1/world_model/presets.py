@@ -1,18 +1,25 @@
-"""Configurations of the scene tokenizer (DESIGN.md §4 "World model", §8 "The CPU budget").
+"""Configurations of the scene tokenizer and the forecaster (DESIGN.md §4 "World model", §8 "The CPU budget").
 
-Two presets:
+Two presets of each:
 
 - ``tiny``: the :data:`~adr1.occupancy.grid.TINY` grid (100x100x8 at 0.8 m) on a 2-core CPU.
   Class embedding 8, encoder widths 32 → 64, two stride-2 stages (4x: a 25x25 latent),
   codebook 512 x 128 as in the paper (supplementary A.1).
 - ``paper``: the :data:`~adr1.occupancy.grid.OCC3D` grid (200x200x16 at 0.4 m), I²-World-like
   widths 128 → 256, the same 4x downsampling (a 50x50 latent) and codebook 512 x 128.
+
+The forecaster presets (:class:`ForecasterConfig`) merge 2x2 latent cells into one transformer
+token (``tiny``: 13x13 tokens per frame, ``paper``: 25x25) and factorise attention into space
+(within a frame) and time (across frames at one token position), which is what makes the
+``tiny`` preset trainable on two CPU cores (§8). ``paper`` has the paper's 24 layers (12 encoder
++ 12 decoder), 16 heads and d = 1024.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, TypeVar
 
 from adr1.occupancy.grid import OCC3D, TINY, GridSpec
 
@@ -105,23 +112,34 @@ class TokenizerConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "tokenizer config") -> "TokenizerConfig":
         """Build from :meth:`to_dict` output; raises ``ValueError`` naming ``where`` and the bad field."""
-        if not isinstance(d, dict):
-            raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{where}: unknown fields {unknown}")
-        for key in ("name", "grid"):
-            if key not in d:
-                raise ValueError(f"{where}: missing field {key!r}")
+        _check_fields(cls, d, where, required=("name", "grid"))
         try:
             grid = GridSpec.from_dict(d["grid"])
         except (TypeError, ValueError) as err:
             raise ValueError(f"{where}: field 'grid': {err}") from None
-        try:
-            return cls(**{**d, "grid": grid})
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"{where}: {err}") from None
+        return _build(cls, {**d, "grid": grid}, where)
+
+
+_Config = TypeVar("_Config")
+
+
+def _check_fields(cls: type, d: Any, where: str, required: tuple[str, ...]) -> None:
+    """Raise ``ValueError`` naming ``where`` unless ``d`` is a JSON object of ``cls``'s fields holding ``required``."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
+    unknown = sorted(set(d) - {f.name for f in fields(cls)})
+    if unknown:
+        raise ValueError(f"{where}: unknown fields {unknown}")
+    for key in required:
+        if key not in d:
+            raise ValueError(f"{where}: missing field {key!r}")
+
+
+def _build(cls: type[_Config], d: dict[str, Any], where: str) -> _Config:
+    try:
+        return cls(**d)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{where}: {err}") from None
 
 
 TOKENIZER_PRESETS: dict[str, TokenizerConfig] = {
@@ -136,4 +154,91 @@ def tokenizer_preset(name: str, **overrides: Any) -> TokenizerConfig:
         config = TOKENIZER_PRESETS[name]
     except KeyError:
         raise ValueError(f"unknown tokenizer preset {name!r}; choose one of {sorted(TOKENIZER_PRESETS)}") from None
+    return replace(config, **overrides) if overrides else config
+
+
+@dataclass(frozen=True)
+class ForecasterConfig:
+    """Architecture of the trajectory-conditioned forecaster and the switches of the IWM.
+
+    Tokens: ``patch`` x ``patch`` latent cells of the tokenizer become one transformer token of
+    width ``d_model``; ``heads`` attention heads; ``encoder_layers`` blocks read the H history
+    frames (with the F commanded poses as extra tokens), ``decoder_layers`` blocks produce the F
+    future frames; ``mlp_ratio`` widens each block's MLP. Poses enter divided by ``pose_scale``
+    metres. ``tag`` switches Trajectory-Aware Gating on (``tag_channels`` in its CNN);
+    ``fidelity_weight`` is λ of the ego-trajectory fidelity loss (0 switches it off) and
+    ``fidelity_frames`` how many of each sample's F future frames are decoded for it per step
+    (0 = all F; the tokenizer decoder is the costly part on a CPU). Scheduled sampling feeds a
+    future frame the model's own prediction of the previous one with a probability that grows
+    linearly from 0 to ``scheduled_sampling_max`` over the first ``scheduled_sampling_ramp``
+    share of training.
+    """
+
+    name: str
+    history: int = 4
+    future: int = 6
+    patch: int = 2
+    d_model: int = 128
+    heads: int = 4
+    encoder_layers: int = 2
+    decoder_layers: int = 2
+    mlp_ratio: int = 4
+    pose_scale: float = 20.0
+    tag: bool = True
+    tag_channels: int = 16
+    fidelity_weight: float = 0.05
+    fidelity_frames: int = 1
+    scheduled_sampling_max: float = 0.5
+    scheduled_sampling_ramp: float = 0.5
+
+    def __post_init__(self) -> None:
+        for field in ("history", "future", "patch", "d_model", "heads", "encoder_layers", "decoder_layers", "mlp_ratio",
+                      "tag_channels"):
+            if int(getattr(self, field)) <= 0:
+                raise ValueError(f"ForecasterConfig.{field} must be positive, got {getattr(self, field)}")
+        if self.d_model % self.heads:
+            raise ValueError(f"ForecasterConfig.d_model={self.d_model} must be divisible by heads={self.heads}")
+        if not (math.isfinite(self.pose_scale) and self.pose_scale > 0):
+            raise ValueError(f"ForecasterConfig.pose_scale must be a positive number of metres, got {self.pose_scale}")
+        if not (math.isfinite(self.fidelity_weight) and self.fidelity_weight >= 0):
+            raise ValueError(f"ForecasterConfig.fidelity_weight must be >= 0, got {self.fidelity_weight}")
+        if not 0 <= self.fidelity_frames <= self.future:
+            raise ValueError(f"ForecasterConfig.fidelity_frames must be in 0..future={self.future}, got {self.fidelity_frames}")
+        if not 0.0 <= self.scheduled_sampling_max <= 1.0 or not 0.0 < self.scheduled_sampling_ramp <= 1.0:
+            raise ValueError("ForecasterConfig: scheduled_sampling_max must be in [0, 1] and scheduled_sampling_ramp in (0, 1], "
+                             f"got {self.scheduled_sampling_max}, {self.scheduled_sampling_ramp}")
+
+    @property
+    def fidelity(self) -> bool:
+        """Whether the fidelity loss is on."""
+        return self.fidelity_weight > 0
+
+    def token_shape(self, latent_shape: tuple[int, int]) -> tuple[int, int]:
+        """Token grid ``(h', w')`` of one frame for a tokenizer latent of ``latent_shape`` (ceil division by ``patch``)."""
+        return tuple(-(-s // self.patch) for s in latent_shape)  # type: ignore[return-value]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form; :meth:`from_dict` inverts it."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "forecaster config") -> "ForecasterConfig":
+        """Build from :meth:`to_dict` output; raises ``ValueError`` naming ``where`` and the bad field."""
+        _check_fields(cls, d, where, required=("name",))
+        return _build(cls, d, where)
+
+
+FORECASTER_PRESETS: dict[str, ForecasterConfig] = {
+    "tiny": ForecasterConfig(name="tiny"),
+    "paper": ForecasterConfig(name="paper", d_model=1024, heads=16, encoder_layers=12, decoder_layers=12,
+                              tag_channels=64, fidelity_frames=0),
+}
+
+
+def forecaster_preset(name: str, **overrides: Any) -> ForecasterConfig:
+    """The forecaster preset ``name`` (``tiny`` or ``paper``), with any field replaced by ``overrides``."""
+    try:
+        config = FORECASTER_PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown forecaster preset {name!r}; choose one of {sorted(FORECASTER_PRESETS)}") from None
     return replace(config, **overrides) if overrides else config

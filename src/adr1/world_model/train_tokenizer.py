@@ -178,34 +178,12 @@ def _read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
 
 
 def plot_loss_curve(records: list[dict[str, Any]], path: Path) -> Path:
-    """Loss parts (log scale) and codebook usage per step, as a PNG at ``path``."""
-    import matplotlib
+    """Loss parts (log scale), codebook usage and perplexity per step, as a PNG at ``path``."""
+    from adr1.viz.curves import plot_training_curves
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from adr1.viz import save_figure_png
-
-    steps = [r["step"] for r in records]
-    fig, (ax_loss, ax_code) = plt.subplots(1, 2, figsize=(11, 4))
-    for key in ("total", "class", "lovasz", "ego", "vq"):
-        ax_loss.plot(steps, [max(r[key], 1e-6) for r in records], label=key)
-    ax_loss.set_yscale("log")
-    ax_loss.set_xlabel("step")
-    ax_loss.set_ylabel("loss")
-    ax_loss.set_title("tokenizer losses")
-    ax_loss.legend()
-    ax_code.plot(steps, [r["codebook_usage"] for r in records], color="tab:green", label="codes used (fraction)")
-    ax_code.set_xlabel("step")
-    ax_code.set_ylabel("fraction of codebook used", color="tab:green")
-    ax_perp = ax_code.twinx()
-    ax_perp.plot(steps, [r["perplexity"] for r in records], color="tab:purple", label="perplexity")
-    ax_perp.set_ylabel("perplexity", color="tab:purple")
-    ax_code.set_title("codebook")
-    fig.tight_layout()
-    save_figure_png(fig, path)
-    plt.close(fig)
-    return path
+    return plot_training_curves(records, {"tokenizer losses": ("total", "class", "lovasz", "ego", "vq"),
+                                          "codebook used (fraction)": ("codebook_usage",), "codebook perplexity": ("perplexity",)},
+                                path, log_scale=("tokenizer losses",))
 
 
 def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_dir: str | os.PathLike[str],

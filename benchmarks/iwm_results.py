@@ -1,0 +1,159 @@
+"""Risk Foreseeing Benchmark of the learned world models, the data-ratio ablation and the qualitative figure.
+
+    python benchmarks/iwm_results.py --runs runs/iwm --rfb runs/main/counterfactual/rfb \
+        --baselines runs/main/rfb --out docs/world_model_results.md
+
+``--runs`` holds one ``adr1 train-world-model`` output per row (folder names below); each is
+benchmarked once and its ``rfb.json`` kept beside its checkpoint (rerun when the checkpoint's
+step changes). ``--baselines`` holds the non-learned models' ``<name>/rfb.json`` from the main
+job. The figure shows, for one RFB clip per failure type, the true counterfactual future at
+the failure frame beside the optimistic model's and the IWM's imagination of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from report import command_line, write_report
+
+from adr1.benchmark import run_rfb
+from adr1.data.store import DatasetStore
+from adr1.viz import FrameSequence, side_by_side_png
+from adr1.world_model import History, load_world_model
+
+ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
+        "counterfactual": "+ counterfactual data (80:20)",
+        "iwm": "+ TAG + fidelity loss = IWM"}
+RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
+BASELINES = ("copy-last", "constant-velocity", "oracle")
+FAILURES = ("offroad", "static", "dynamic")
+
+
+def benchmark(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
+    """The RFB result of the checkpoint in ``folder`` (cached in ``folder/rfb.json``), or ``None`` without one."""
+    config = folder / "config.json"
+    if not config.is_file():
+        return None
+    step = json.loads(config.read_text())["step"]
+    cached = folder / "rfb.json"
+    if cached.is_file():
+        result = json.loads(cached.read_text())
+        if result.get("checkpoint_step") == step:
+            return result
+    result = {**run_rfb(str(folder), rfb), "checkpoint_step": step}
+    cached.write_text(json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def _f(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def table_row(label: str, r: dict[str, Any]) -> str:
+    f, k = r["forecast"], r["risk"]
+    return (f"| {label} | {r['g_iou']:.2f} | {r['f_iou']:.2f} | {r['daf']:.2f} | {_f(k['recall'])} | {_f(k['false_alarm'])} | "
+            f"{_f(k['auroc'])} | " + " / ".join(_f(f["miou"][h]) for h in ("1s", "2s", "3s")) + " | "
+            + " / ".join(_f(f["iou"][h]) for h in ("1s", "2s", "3s")) + " |")
+
+
+HEADER = ["| world model | G-IoU | f-IoU | DAF | risk recall | false alarm | AUROC | mIoU 1/2/3 s | IoU 1/2/3 s |",
+          "|---|---|---|---|---|---|---|---|---|"]
+
+
+def bars(optimistic: dict[str, Any], iwm: dict[str, Any]) -> list[str]:
+    """The issue's bars, each with the measured value and whether it is met."""
+    def ratio(key: str) -> float:
+        return iwm[key] / optimistic[key] if optimistic[key] > 0 else float("inf")
+
+    recall, false_alarm = iwm["risk"]["recall"], iwm["risk"]["false_alarm"]
+    checks = [(f"f-IoU ≥ 2× the optimistic baseline's: {ratio('f_iou'):.2f}×", ratio("f_iou") >= 2.0),
+              (f"DAF ≥ 1.5×: {ratio('daf'):.2f}×", ratio("daf") >= 1.5),
+              (f"G-IoU not below the optimistic baseline's: {iwm['g_iou']:.2f} vs {optimistic['g_iou']:.2f}",
+               iwm["g_iou"] >= optimistic["g_iou"]),
+              (f"risk recall ≥ 80 % at ≤ 10 % false alarms: {_f(recall)} % at {_f(false_alarm)} %",
+               recall is not None and false_alarm is not None and recall >= 80 and false_alarm <= 10)]
+    return [f"- {'met' if ok else '**missed**'}: {text}" for text, ok in checks]
+
+
+def qualitative_figure(rfb: DatasetStore, models: dict[str, Path], out: Path) -> Path | None:
+    """True future vs each model's imagination at the failure frame, one row of panels per failure type."""
+    loaded = {label: load_world_model(str(path)) for label, path in models.items() if (path / "config.json").is_file()}
+    if len(loaded) < len(models):
+        return None
+    paths = []
+    for mode in FAILURES:
+        entries = rfb.entries(failure=mode)
+        if not entries:
+            continue
+        clip = rfb.load_clip(entries[0]["id"])
+        frame = clip.failure.frame
+        trajectory = clip.ego_poses[clip.history:].astype(np.float64)[None]
+        panels: list[Any] = [(FrameSequence.from_clip(clip), frame)]
+        titles = [f"true future ({mode}, {clip.id})"]
+        for label, model in loaded.items():
+            imagined = model.imagine(History.from_clip(clip), trajectory)
+            seq = FrameSequence(semantics=imagined.semantics[0], grid=clip.grid, ego=imagined.ego[0],
+                                ego_poses=clip.ego_poses[clip.history:], route=clip.route, start=clip.history,
+                                history=clip.history, name=label)
+            panels.append((seq, frame))
+            titles.append(f"{label} imagines")
+        paths.append(side_by_side_png(panels, titles, out.parent / f"{out.stem}_{mode}.png"))
+    return paths[0].parent if paths else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=Path, default=Path("runs/iwm"))
+    parser.add_argument("--rfb", type=Path, default=Path("runs/main/counterfactual/rfb"))
+    parser.add_argument("--baselines", type=Path, default=Path("runs/main/rfb"))
+    parser.add_argument("--out", type=Path, default=Path("docs/world_model_results.md"))
+    parser.add_argument("--figures", type=Path, default=Path("docs/world_model"))
+    args = parser.parse_args(argv)
+    rfb = DatasetStore.open(args.rfb)
+    results = {name: benchmark(args.runs / name, rfb) for name in {**ROWS, **RATIOS}}
+    lines = ["# The learned world models on the Risk Foreseeing Benchmark", "",
+             f"Measured by `{command_line(__file__, argv)}` on the RFB pool `{args.rfb}` "
+             f"({next((r['clips'] for r in results.values() if r), 0)} clips from held-out logs: failure clips and their safe "
+             "originals), percent. Every learned row has the same budget: the tiny presets, the same tokenizer, "
+             "the same steps, batch and seed; only the switches differ (see each run's `config.json`).", "",
+             "## RFB", "", *HEADER]
+    for name in BASELINES:
+        path = args.baselines / name / "rfb.json"
+        if path.is_file():
+            lines.append(table_row(f"{name} (non-learned)", json.loads(path.read_text())))
+    for name, label in ROWS.items():
+        if results[name]:
+            lines.append(table_row(label, results[name]))
+    if results["optimistic"] and results["iwm"]:
+        lines += ["", "### Bars of the issue (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
+    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "", *HEADER]
+    for name, label in RATIOS.items():
+        if results[name]:
+            lines.append(table_row(label, results[name]))
+    lines += ["", "## Per failure type (f-IoU / DAF)", "", "| world model | " + " | ".join(("none",) + FAILURES) + " |",
+              "|---|" + "---|" * (len(FAILURES) + 1)]
+    for name, label in ROWS.items():
+        r = results[name]
+        if r:
+            cells = [f"{_f(r['per_failure_type'].get(m, {}).get('f_iou'))} / {_f(r['per_failure_type'].get(m, {}).get('daf'))}"
+                     for m in ("none",) + FAILURES]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    figures = qualitative_figure(rfb, {"optimistic": args.runs / "optimistic", "IWM": args.runs / "iwm"}, args.figures / "qualitative")
+    if figures:
+        lines += ["", "## What each model imagines for the same unsafe trajectory", "",
+                  "At the failure frame: the true counterfactual future (the world as logged, the ego re-stamped along the "
+                  "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory.", ""]
+        lines += [f"![{m}]({Path(figures.name) / f'qualitative_{m}.png'})" for m in FAILURES
+                  if (figures / f"qualitative_{m}.png").is_file()]
+    write_report(args.out, "\n".join(lines) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

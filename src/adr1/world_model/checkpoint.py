@@ -1,0 +1,102 @@
+"""Checkpoints of the Impartial World Model (safetensors + JSON, the format of :mod:`adr1.planning.checkpoint`).
+
+``config.json`` holds ``world_model: "iwm"``, the step, the forecaster and tokenizer configs, the
+training settings and the data it was trained on. The ``model`` file holds every weight of
+tokenizer and forecaster (``tokenizer.*``, ``forecaster.*``), so the folder alone is a usable
+world model; the ``train_state`` file holds the AdamW moments and the torch RNG state.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from adr1.planning.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.world_model.iwm import ImpartialWorldModel
+from adr1.world_model.presets import ForecasterConfig, TokenizerConfig
+from adr1.world_model.tokenizer import SceneTokenizer
+
+KIND_KEY = "world_model"
+KIND = "iwm"
+
+
+class WorldModelCheckpointError(CheckpointError):
+    """A world-model checkpoint is unreadable, of another kind, or belongs to other settings."""
+
+
+def save_iwm(folder: str | os.PathLike[str], model: ImpartialWorldModel, optimizer: torch.optim.Optimizer, step: int,
+             meta: dict[str, Any]) -> None:
+    """Write the checkpoint of ``step``; ``meta`` holds ``forecaster``, ``tokenizer``, ``training`` and ``data``."""
+    train_state = {"rng.torch": torch.get_rng_state()}
+    for index, slots in optimizer.state_dict()["state"].items():
+        for key, value in slots.items():
+            train_state[f"optim.{index}.{key}"] = value.detach().cpu()
+    weights = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    config = {KIND_KEY: KIND, "step": int(step), **meta}
+    save_checkpoint(folder, config, weights, train_state, kind_key=KIND_KEY)
+
+
+def read_iwm_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
+    """The checkpoint's ``config.json``, checked to be an IWM checkpoint."""
+    try:
+        config = read_config(folder, kind_key=KIND_KEY)
+    except CheckpointError as err:
+        raise WorldModelCheckpointError(str(err)) from None
+    if config[KIND_KEY] != KIND:
+        raise WorldModelCheckpointError(f"{Path(folder) / CONFIG_FILE}: key {KIND_KEY!r} is {config[KIND_KEY]!r}, expected {KIND!r}")
+    for key in ("forecaster", "tokenizer"):
+        if not isinstance(config.get(key), dict):
+            raise WorldModelCheckpointError(f"{Path(folder) / CONFIG_FILE}: missing object field {key!r}")
+    return config
+
+
+def load_weights(folder: str | os.PathLike[str], config: dict[str, Any], model: ImpartialWorldModel) -> None:
+    """Copy the checkpoint's weights into ``model`` (which must have its architecture)."""
+    tensors = load_tensors(folder, config, MODEL)
+    try:
+        model.load_state_dict(tensors, strict=True)
+    except RuntimeError as err:
+        raise WorldModelCheckpointError(f"{Path(folder) / config['files'][MODEL]}: weights do not fit the configs in "
+                                        f"{Path(folder) / CONFIG_FILE}: {err}") from None
+
+
+def load_train_state(folder: str | os.PathLike[str], config: dict[str, Any], optimizer: torch.optim.Optimizer) -> None:
+    """Restore the AdamW moments into ``optimizer`` and the torch RNG state."""
+    tensors = load_tensors(folder, config, TRAIN_STATE)
+    state = optimizer.state_dict()
+    slots: dict[int, dict[str, torch.Tensor]] = {}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, index, name = key.split(".", 2)
+            slots.setdefault(int(index), {})[name] = value
+    optimizer.load_state_dict({"state": slots, "param_groups": state["param_groups"]})
+    torch.set_rng_state(tensors["rng.torch"])
+
+
+def load_iwm(folder: str | os.PathLike[str], device: str | torch.device = "cpu", name: str | None = None) -> ImpartialWorldModel:
+    """The world model saved in ``folder``, in eval mode on ``device``; ``name`` defaults to the folder's name."""
+    folder = Path(folder)
+    config = read_iwm_config(folder)
+    where = folder / CONFIG_FILE
+    try:
+        tokenizer_config = TokenizerConfig.from_dict(config["tokenizer"], where=f"{where}: field 'tokenizer'")
+        forecaster_config = ForecasterConfig.from_dict(config["forecaster"], where=f"{where}: field 'forecaster'")
+    except ValueError as err:
+        raise WorldModelCheckpointError(str(err)) from None
+    model = ImpartialWorldModel(SceneTokenizer(tokenizer_config), forecaster_config, name=name or folder.resolve().name)
+    load_weights(folder, config, model)
+    return model.to(device).eval()
+
+
+def checkpoint_loader(path: Path) -> ImpartialWorldModel | None:
+    """:func:`load_iwm` for a folder whose ``config.json`` says ``world_model: "iwm"``; ``None`` for anything else."""
+    if not (path.is_dir() and (path / CONFIG_FILE).is_file()):
+        return None
+    try:
+        kind = read_config(path, kind_key=KIND_KEY)[KIND_KEY]
+    except CheckpointError:
+        return None
+    return load_iwm(path) if kind == KIND else None

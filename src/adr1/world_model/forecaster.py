@@ -1,0 +1,199 @@
+"""The trajectory-conditioned forecaster: an encoder–decoder transformer over scene tokens.
+
+Inputs are tokenizer latents (codebook vectors) ``float[B, T, D, h, w]`` on the latent grid of
+the anchor frame and commanded rear-axle poses ``float[B, F, 3]`` ``(x, y, yaw)`` (m, rad) at
+future frames 1..F. ``patch`` x ``patch`` latent cells merge into one token, so a frame is
+``S = h' * w'`` tokens (``ForecasterConfig.token_shape``).
+
+* The **encoder** reads the H history frames plus F trajectory tokens (one pose embedding per
+  future step, appended to every frame's tokens). Attention is factorised: within a frame over
+  its S + F tokens, then over time at each token position.
+* **TAG** multiplies the encoded history features by the trajectory gate (``tag.py``).
+* The **decoder** produces future frame k from the tokens of frame k - 1 (the last history
+  frame for k = 1): spatial self-attention within the frame, causal temporal self-attention
+  over the future frames, cross-attention to the encoded history at the same token position.
+  Each decoder token also gets an embedding of the commanded pose of step k as seen from that
+  token (its offset to the ego in the ego's frame at step k), so the command is spatial.
+* The head gives logits over the codebook for every latent cell of every future frame,
+  ``float[B, F, h, w, K]``.
+
+Teacher forcing runs all F frames in one pass (causal in time); inference calls
+:meth:`Forecaster.decode` once per future frame.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from adr1.occupancy.grid import GridSpec
+from adr1.world_model.presets import ForecasterConfig
+from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
+
+
+class Attention(nn.Module):
+    """Multi-head attention of queries ``[N, L, d]`` over a context ``[N, Lc, d]`` (itself by default)."""
+
+    def __init__(self, d_model: int, heads: int) -> None:
+        super().__init__()
+        self.heads = heads
+        self.query = nn.Linear(d_model, d_model)
+        self.key_value = nn.Linear(d_model, 2 * d_model)
+        self.out = nn.Linear(d_model, d_model)
+
+    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None, causal: bool = False) -> torch.Tensor:
+        n, length, d = x.shape
+        context = x if context is None else context
+        head_dim = d // self.heads
+        q = self.query(x).view(n, length, self.heads, head_dim).transpose(1, 2)
+        k, v = self.key_value(context).view(n, context.shape[1], 2, self.heads, head_dim).permute(2, 0, 3, 1, 4)
+        o = F.scaled_dot_product_attention(q, k, v, is_causal=causal)
+        return self.out(o.transpose(1, 2).reshape(n, length, d))
+
+
+class FactorisedBlock(nn.Module):
+    """Pre-norm block over ``x [B, T, S, d]``: attention within each frame, then over time per position.
+
+    ``causal`` makes the temporal attention causal; ``cross`` adds cross-attention from each
+    position to the same position of ``memory [B, Tm, S', d]`` (its first S positions).
+    """
+
+    def __init__(self, d_model: int, heads: int, mlp_ratio: int, causal: bool, cross: bool) -> None:
+        super().__init__()
+        self.causal = causal
+        self.spatial_norm, self.spatial = nn.LayerNorm(d_model), Attention(d_model, heads)
+        self.temporal_norm, self.temporal = nn.LayerNorm(d_model), Attention(d_model, heads)
+        self.cross_norm = nn.LayerNorm(d_model) if cross else None
+        self.cross = Attention(d_model, heads) if cross else None
+        self.mlp_norm = nn.LayerNorm(d_model)
+        self.mlp = nn.Sequential(nn.Linear(d_model, mlp_ratio * d_model), nn.GELU(), nn.Linear(mlp_ratio * d_model, d_model))
+
+    @staticmethod
+    def _per_position(x: torch.Tensor) -> torch.Tensor:
+        b, t, s, d = x.shape
+        return x.transpose(1, 2).reshape(b * s, t, d)
+
+    def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
+        b, t, s, d = x.shape
+        x = x + self.spatial(self.spatial_norm(x).reshape(b * t, s, d)).view(b, t, s, d)
+        x = x + self.temporal(self._per_position(self.temporal_norm(x)), causal=self.causal).view(b, s, t, d).transpose(1, 2)
+        if self.cross is not None:
+            context = self._per_position(memory[:, :, :s])
+            x = x + self.cross(self._per_position(self.cross_norm(x)), context).view(b, s, t, d).transpose(1, 2)
+        return x + self.mlp(self.mlp_norm(x))
+
+
+def _pose_features(poses: torch.Tensor, scale: float) -> torch.Tensor:
+    """``(x / scale, y / scale, cos yaw, sin yaw)`` float[..., 4] of poses float[..., 3]."""
+    return torch.stack([poses[..., 0] / scale, poses[..., 1] / scale, torch.cos(poses[..., 2]), torch.sin(poses[..., 2])], dim=-1)
+
+
+def _mlp(d_in: int, d_model: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_model), nn.GELU(), nn.Linear(d_model, d_model))
+
+
+class Forecaster(nn.Module):
+    """Future codebook logits ``[B, F', h, w, K]`` from history latents, decoder inputs and commanded poses.
+
+    ``latent_dim`` (D), ``latent_shape`` (h, w) and ``codebook_size`` (K) are the tokenizer's;
+    ``grid`` is the anchor-frame grid the latents cover (for the token positions in metres).
+    """
+
+    def __init__(self, config: ForecasterConfig, latent_dim: int, latent_shape: tuple[int, int], codebook_size: int,
+                 grid: GridSpec) -> None:
+        super().__init__()
+        self.config, self.grid = config, grid
+        self.latent_dim, self.latent_shape, self.codebook_size = latent_dim, tuple(latent_shape), codebook_size
+        p, d = config.patch, config.d_model
+        self.token_shape = config.token_shape(self.latent_shape)
+        tokens = self.token_shape[0] * self.token_shape[1]
+        self.patch_in = nn.Linear(p * p * latent_dim, d)
+        self.spatial_position = nn.Parameter(0.02 * torch.randn(tokens, d))
+        self.history_time = nn.Parameter(0.02 * torch.randn(config.history, d))
+        self.future_time = nn.Parameter(0.02 * torch.randn(config.future, d))
+        self.step_embedding = nn.Parameter(0.02 * torch.randn(config.future, d))
+        self.trajectory_embedding = _mlp(4, d)
+        self.relative_pose_embedding = _mlp(4, d)
+        self.encoder = nn.ModuleList(FactorisedBlock(d, config.heads, config.mlp_ratio, causal=False, cross=False)
+                                     for _ in range(config.encoder_layers))
+        self.decoder = nn.ModuleList(FactorisedBlock(d, config.heads, config.mlp_ratio, causal=True, cross=True)
+                                     for _ in range(config.decoder_layers))
+        self.gate = TrajectoryAwareGate(config.tag_channels, p) if config.tag else None
+        self.head_norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, p * p * codebook_size)
+        self.register_buffer("token_centres", self._token_centres(), persistent=False)
+
+    def _token_centres(self) -> torch.Tensor:
+        """float32[S, 2]: centre (m, anchor frame) of each token's p x p block of latent cells (padding cells extend the grid)."""
+        p, axes = self.config.patch, []
+        for axis, (cells, tokens) in enumerate(zip(self.latent_shape, self.token_shape)):
+            size = self.grid.shape[axis] * self.grid.voxel[axis] / cells
+            axes.append(self.grid.range_min[axis] + (torch.arange(tokens, dtype=torch.float32) + 0.5) * p * size)
+        cx, cy = torch.meshgrid(axes[0], axes[1], indexing="ij")
+        return torch.stack([cx, cy], dim=-1).reshape(-1, 2)
+
+    def _check(self, name: str, latents: torch.Tensor) -> None:
+        want = (self.latent_dim, *self.latent_shape)
+        if latents.ndim != 5 or tuple(latents.shape[2:]) != want:
+            raise ValueError(f"Forecaster: {name} must be [B, T, {', '.join(map(str, want))}] latents, got {list(latents.shape)}")
+
+    def _tokens(self, latents: torch.Tensor) -> torch.Tensor:
+        """Latents ``[B, T, D, h, w]`` → tokens ``[B, T, S, d]`` (zero-padded to whole patches)."""
+        b, t, dim, h, w = latents.shape
+        p = self.config.patch
+        th, tw = self.token_shape
+        x = F.pad(latents.reshape(b * t, dim, h, w), (0, tw * p - w, 0, th * p - h))
+        x = x.view(b * t, dim, th, p, tw, p).permute(0, 2, 4, 3, 5, 1).reshape(b, t, th * tw, p * p * dim)
+        return self.patch_in(x)
+
+    def _relative_pose(self, poses: torch.Tensor) -> torch.Tensor:
+        """``[B, F', S, d]``: each token's offset to the commanded pose of each step, in that pose's frame, embedded."""
+        x, y, yaw = (poses[..., i, None] for i in range(3))
+        dx, dy = self.token_centres[:, 0] - x, self.token_centres[:, 1] - y
+        cos, sin = torch.cos(yaw), torch.sin(yaw)
+        s = self.config.pose_scale
+        feats = torch.stack([(cos * dx + sin * dy) / s, (cos * dy - sin * dx) / s, cos.expand_as(dx), sin.expand_as(dx)], dim=-1)
+        return self.relative_pose_embedding(feats)
+
+    def encode(self, history: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Encoded (and gated) history ``[B, H, S, d]`` from latents ``[B, H, D, h, w]`` and poses ``[B, F, 3]``."""
+        self._check("history", history)
+        c = self.config
+        if history.shape[1] != c.history or poses.shape[1:] != (c.future, 3) or poses.shape[0] != history.shape[0]:
+            raise ValueError(f"Forecaster.encode: expected {c.history} history frames and poses [B, {c.future}, 3], "
+                             f"got history {list(history.shape)} and poses {list(poses.shape)}")
+        b, h = history.shape[:2]
+        scene = self._tokens(history) + self.spatial_position + self.history_time[:, None]
+        trajectory = self.trajectory_embedding(_pose_features(poses, c.pose_scale)) + self.step_embedding
+        x = torch.cat([scene, trajectory[:, None].expand(b, h, -1, -1)], dim=2)
+        for block in self.encoder:
+            x = block(x)
+        memory = x[:, :, : scene.shape[2]]
+        if self.gate is not None:
+            gate = self.gate(trajectory_mask(poses, self.grid, self.latent_shape))
+            memory = memory * gate.reshape(b, 1, -1, 1)
+        return memory
+
+    def decode(self, memory: torch.Tensor, inputs: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Logits ``[B, F', h, w, K]`` of future frames 1..F' from the latents of frames 0..F'-1 ``[B, F', D, h, w]``.
+
+        ``inputs[:, 0]`` is the last history frame; ``inputs[:, k]`` future frame k (true in
+        teacher forcing, predicted in a rollout). Output frame k depends on inputs ``0..k`` only.
+        """
+        self._check("decoder inputs", inputs)
+        frames = inputs.shape[1]
+        if not 1 <= frames <= self.config.future:
+            raise ValueError(f"Forecaster.decode: 1..{self.config.future} input frames, got {frames}")
+        x = self._tokens(inputs) + self.spatial_position + self.future_time[:frames, None] + self._relative_pose(poses[:, :frames])
+        for block in self.decoder:
+            x = block(x, memory)
+        b = x.shape[0]
+        p, (th, tw), (h, w) = self.config.patch, self.token_shape, self.latent_shape
+        logits = self.head(self.head_norm(x)).view(b, frames, th, tw, p, p, self.codebook_size)
+        logits = logits.permute(0, 1, 2, 4, 3, 5, 6).reshape(b, frames, th * p, tw * p, self.codebook_size)
+        return logits[:, :, :h, :w]
+
+    def forward(self, history: torch.Tensor, inputs: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Teacher-forced logits ``[B, F', h, w, K]``: :meth:`encode` then :meth:`decode` in one call (what DDP wraps)."""
+        return self.decode(self.encode(history, poses), inputs, poses)

@@ -1,0 +1,159 @@
+"""The Impartial World Model: a frozen scene tokenizer plus the trajectory-conditioned forecaster.
+
+:class:`ImpartialWorldModel` is a :class:`~adr1.world_model.protocol.WorldModel`: ``imagine``
+tokenizes the H history frames, rolls the forecaster out frame by frame for each of the G
+commanded trajectories (anchor-frame rear-axle poses at future frames 1..F) and decodes the
+predicted tokens into class ids and the ego channel. :meth:`ImpartialWorldModel.training_losses`
+is the training objective: cross-entropy on the future tokens (the baseline objective of
+I²-World) plus λ times the ego-trajectory fidelity loss, with scheduled sampling.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from adr1.data.clip import FUTURE
+from adr1.world_model.fidelity import fidelity_loss
+from adr1.world_model.forecaster import Forecaster
+from adr1.world_model.presets import ForecasterConfig
+from adr1.world_model.protocol import History, Imagination, check_trajectories
+from adr1.world_model.tokenizer import SceneTokenizer
+
+
+class ImpartialWorldModel(nn.Module):
+    """Tokenizer (frozen, eval mode) + :class:`Forecaster`; ``name`` labels it in benchmark tables.
+
+    ``rollout_batch`` bounds how many rollouts are forecast at once and ``decode_batch`` how
+    many frames the tokenizer decodes at once in :meth:`imagine` (memory, not results).
+    """
+
+    def __init__(self, tokenizer: SceneTokenizer, config: ForecasterConfig, name: str = "iwm",
+                 rollout_batch: int = 16, decode_batch: int = 16) -> None:
+        super().__init__()
+        if config.future != FUTURE:
+            raise ValueError(f"ForecasterConfig.future is {config.future}; clips hold F = {FUTURE} future frames")
+        self.name, self.config = name, config
+        self.rollout_batch, self.decode_batch = rollout_batch, decode_batch
+        self.tokenizer = tokenizer.eval().requires_grad_(False)
+        tc = tokenizer.config
+        self.grid = tc.grid
+        self.forecaster = Forecaster(config, tc.latent_dim, tc.latent_shape, tc.codebook_size, tc.grid)
+
+    def train(self, mode: bool = True) -> "ImpartialWorldModel":
+        """Train the forecaster only: the tokenizer stays in eval mode (its EMA codebook must not move)."""
+        self.training = mode
+        self.forecaster.train(mode)
+        return self
+
+    def latents(self, indices: torch.Tensor) -> torch.Tensor:
+        """Codebook vectors ``float[..., D, h, w]`` of code indices ``int[..., h, w]``."""
+        lead, (h, w) = indices.shape[:-2], indices.shape[-2:]
+        flat = self.tokenizer.lookup(indices.reshape(-1, h, w).long())
+        return flat.reshape(*lead, *flat.shape[1:])
+
+    def soft_latents(self, logits: torch.Tensor) -> torch.Tensor:
+        """The expected codebook vector ``float[N, D, h, w]`` under ``softmax(logits [N, h, w, K])`` (differentiable)."""
+        return torch.einsum("nhwk,kd->ndhw", logits.softmax(dim=-1), self.tokenizer.quantizer.codebook.to(logits.dtype))
+
+    def training_losses(self, tokens: torch.Tensor, poses: torch.Tensor, scheduled_sampling: float,
+                        generators: list[torch.Generator], forecaster: nn.Module | None = None) -> dict[str, torch.Tensor]:
+        """The loss of one batch and its parts.
+
+        ``tokens`` int64[B, H + F, h, w]: the code indices of every frame of B clips;
+        ``poses`` float[B, F, 3]: the ego poses of the future frames (the trajectory the clip's
+        ego drove — logged or counterfactual); ``scheduled_sampling``: the probability that a
+        future frame's decoder input is the model's own prediction of it rather than the truth;
+        ``generators``: one per sample, for the scheduled-sampling draws and the frames decoded
+        for the fidelity loss (so a sample's draws do not depend on how the batch is sharded);
+        ``forecaster``: the module to call (a DDP wrapper of ``self.forecaster``; default itself).
+        Returns ``total``, ``tokens`` (cross-entropy), ``fidelity`` (m², 0 when off) and
+        ``accuracy`` (share of future tokens predicted exactly, detached).
+        """
+        forecaster = self.forecaster if forecaster is None else forecaster
+        c = self.config
+        h = c.history
+        if tokens.ndim != 4 or tokens.shape[1] != h + c.future or poses.shape != (tokens.shape[0], c.future, 3):
+            raise ValueError(f"training_losses: tokens must be [B, {h + c.future}, h, w] and poses [B, {c.future}, 3], "
+                             f"got {list(tokens.shape)} and {list(poses.shape)}")
+        history, future = self.latents(tokens[:, :h]), tokens[:, h:]
+        inputs = self.latents(tokens[:, h - 1: h - 1 + c.future])
+        if scheduled_sampling > 0 and c.future > 1:
+            with torch.no_grad():
+                predicted = self.forecaster(history, inputs, poses).argmax(dim=-1)
+            swap = torch.stack([torch.rand(c.future - 1, generator=g) < scheduled_sampling for g in generators]).to(tokens.device)
+            inputs = inputs.clone()
+            inputs[:, 1:][swap] = self.latents(predicted[:, :-1][swap])
+        logits = forecaster(history, inputs, poses)
+        ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), future.reshape(-1))
+        parts = {"tokens": ce, "accuracy": (logits.detach().argmax(-1) == future).float().mean()}
+        if c.fidelity:
+            count = c.fidelity_frames or c.future
+            frames = torch.stack([torch.randperm(c.future, generator=g)[:count] for g in generators]).to(tokens.device)
+            rows = torch.arange(tokens.shape[0], device=tokens.device)[:, None].expand_as(frames)
+            _, ego_logits = self.tokenizer.decode(self.soft_latents(logits[rows, frames].flatten(0, 1)))
+            parts["fidelity"] = fidelity_loss(ego_logits.float(), poses[rows, frames].flatten(0, 1), self.grid)
+            parts["total"] = ce + c.fidelity_weight * parts["fidelity"]
+        else:
+            parts["fidelity"] = torch.zeros((), device=tokens.device)
+            parts["total"] = ce
+        return parts
+
+    @torch.no_grad()
+    def rollout(self, history: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """Predicted code indices int64[G, F, h, w] for history indices int[G, H, h, w] and poses float[G, F, 3].
+
+        Frame k is the argmax of the forecast made from the predictions of frames 1..k-1.
+        """
+        latents = self.latents(history)
+        memory = self.forecaster.encode(latents, poses)
+        inputs = latents[:, -1:]
+        predicted = []
+        for k in range(self.config.future):
+            step = self.forecaster.decode(memory, inputs, poses)[:, -1].argmax(dim=-1)
+            predicted.append(step)
+            inputs = torch.cat([inputs, self.latents(step)[:, None]], dim=1)
+        return torch.stack(predicted, dim=1)
+
+    @torch.no_grad()
+    def decode(self, indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Class ids uint8[N, X, Y, Z] and ego bool[N, X, Y, Z] decoded from code indices int[N, h, w]."""
+        semantics, ego = [], []
+        for chunk in indices.split(self.decode_batch):
+            class_logits, ego_logits = self.tokenizer.decode(self.latents(chunk))
+            semantics.append(class_logits.argmax(dim=1).to(torch.uint8))
+            ego.append(ego_logits > 0)
+        return torch.cat(semantics), torch.cat(ego)
+
+    @torch.no_grad()
+    def encode_history(self, history: History) -> torch.Tensor:
+        """Code indices int64[H, h, w] of the history frames (the tokenizer in eval mode: the codebook does not move)."""
+        self.grid.require_same(history.grid, f"world model {self.name!r} against clip {history.clip_id!r}")
+        if history.num_frames != self.config.history:
+            raise ValueError(f"world model {self.name!r} reads {self.config.history} history frames; clip {history.clip_id!r} "
+                             f"has {history.num_frames}")
+        device = self.forecaster.head.weight.device
+        semantics = torch.from_numpy(np.array(history.semantics)).to(device)
+        ego = torch.from_numpy(np.array(history.ego)).to(device)
+        return self.tokenizer.encode(semantics, ego)[1]
+
+    def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
+        """G imagined futures (class ids and ego) for trajectories float[G, F, 3]; see the module docstring."""
+        poses_np = check_trajectories(trajectories, self.config.future, f"world model {self.name!r} trajectories")
+        was_training = self.training
+        self.eval()
+        try:
+            tokens = self.encode_history(history)
+            device = tokens.device
+            poses = torch.from_numpy(poses_np).float().to(device)
+            semantics, ego = [], []
+            for chunk in poses.split(self.rollout_batch):
+                predicted = self.rollout(tokens[None].expand(len(chunk), -1, -1, -1), chunk)
+                sem, eg = self.decode(predicted.flatten(0, 1))
+                semantics.append(sem.view(*predicted.shape[:2], *sem.shape[1:]))
+                ego.append(eg.view(*predicted.shape[:2], *eg.shape[1:]))
+        finally:
+            self.train(was_training)
+        return Imagination(torch.cat(semantics).cpu().numpy(), torch.cat(ego).cpu().numpy())
