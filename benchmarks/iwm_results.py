@@ -6,8 +6,8 @@
 ``--runs`` holds one ``adr1 train-world-model`` output per row (folder names below); each is
 benchmarked once and its ``rfb.json`` kept beside its checkpoint (rerun when the checkpoint's
 step changes). ``--baselines`` holds the non-learned models' ``<name>/rfb.json`` from the main
-job. The figure shows, for one RFB clip per failure type, the true counterfactual future at
-the failure frame beside the optimistic model's and the IWM's imagination of it.
+job. The figures (``adr1.benchmark.qualitative``) show, for one RFB clip per failure type, the true
+counterfactual future at the failure frame beside the optimistic model's and the IWM's imagination of it.
 """
 
 from __future__ import annotations
@@ -17,21 +17,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from report import command_line, write_report
 
 from adr1.benchmark import run_rfb
+from adr1.benchmark.qualitative import FAILURES, imagination_figures
 from adr1.data.store import DatasetStore
-from adr1.viz import FrameSequence, side_by_side_png
-from adr1.world_model import History, load_world_model
+from adr1.world_model import load_world_model
 
 ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
         "counterfactual": "+ counterfactual data (80:20)",
         "iwm": "+ TAG + fidelity loss = IWM"}
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
-FAILURES = ("offroad", "static", "dynamic")
 
 
 def benchmark(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
@@ -80,32 +77,6 @@ def bars(optimistic: dict[str, Any], iwm: dict[str, Any]) -> list[str]:
     return [f"- {'met' if ok else '**missed**'}: {text}" for text, ok in checks]
 
 
-def qualitative_figure(rfb: DatasetStore, models: dict[str, Path], out: Path) -> Path | None:
-    """True future vs each model's imagination at the failure frame, one row of panels per failure type."""
-    loaded = {label: load_world_model(str(path)) for label, path in models.items() if (path / "config.json").is_file()}
-    if len(loaded) < len(models):
-        return None
-    paths = []
-    for mode in FAILURES:
-        entries = rfb.entries(failure=mode)
-        if not entries:
-            continue
-        clip = rfb.load_clip(entries[0]["id"])
-        frame = clip.failure.frame
-        trajectory = clip.ego_poses[clip.history:].astype(np.float64)[None]
-        panels: list[Any] = [(FrameSequence.from_clip(clip), frame)]
-        titles = [f"true future ({mode}, {clip.id})"]
-        for label, model in loaded.items():
-            imagined = model.imagine(History.from_clip(clip), trajectory)
-            seq = FrameSequence(semantics=imagined.semantics[0], grid=clip.grid, ego=imagined.ego[0],
-                                ego_poses=clip.ego_poses[clip.history:], route=clip.route, start=clip.history,
-                                history=clip.history, name=label)
-            panels.append((seq, frame))
-            titles.append(f"{label} imagines")
-        paths.append(side_by_side_png(panels, titles, out.parent / f"{out.stem}_{mode}.png"))
-    return paths[0].parent if paths else None
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=Path, default=Path("runs/iwm"))
@@ -143,13 +114,14 @@ def main(argv: list[str] | None = None) -> int:
             cells = [f"{_f(r['per_failure_type'].get(m, {}).get('f_iou'))} / {_f(r['per_failure_type'].get(m, {}).get('daf'))}"
                      for m in ("none",) + FAILURES]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    figures = qualitative_figure(rfb, {"optimistic": args.runs / "optimistic", "IWM": args.runs / "iwm"}, args.figures / "qualitative")
-    if figures:
+    if all((args.runs / name / "config.json").is_file() for name in ("optimistic", "iwm")):
+        models = {"optimistic": load_world_model(str(args.runs / "optimistic")), "IWM": load_world_model(str(args.runs / "iwm"))}
+        figures = imagination_figures(rfb, models, args.figures)
         lines += ["", "## What each model imagines for the same unsafe trajectory", "",
                   "At the failure frame: the true counterfactual future (the world as logged, the ego re-stamped along the "
-                  "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory.", ""]
-        lines += [f"![{m}]({Path(figures.name) / f'qualitative_{m}.png'})" for m in FAILURES
-                  if (figures / f"qualitative_{m}.png").is_file()]
+                  "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory "
+                  "(GIFs of all six future frames beside each PNG).", ""]
+        lines += [f"![{f.stem}]({f.relative_to(args.out.parent).as_posix()})" for f in figures if f.suffix == ".png"]
     write_report(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")
     return 0

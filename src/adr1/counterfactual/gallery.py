@@ -26,7 +26,8 @@ from adr1.data.clip import FRAME_DT, Clip
 from adr1.data.store import DatasetStore
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES, PALETTE
-from adr1.viz import FrameSequence, classes_in_view, draw_frame, figure_to_array, save_figure_png, views_figure, write_gif
+from adr1.viz import (FrameSequence, classes_in_view, draw_frame, figure_to_array, save_figure_png, views_figure,
+                       write_gif, zoom_to_points)
 
 CF_COLOR = (0.85, 0.1, 0.1)
 ORIGINAL_COLOR = (0.3, 0.3, 0.3)
@@ -39,11 +40,7 @@ def _zoom(ax, cf: Clip, original: Clip, margin: float = 6.0, min_half: float = 1
     t = cf.history - 1
     pts = np.concatenate([cf.ego_poses[t:, :2], original.ego_poses[t:, :2]]
                          + ([np.asarray([cf.failure.target])] if cf.failure is not None else []))
-    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    half = max(min_half, 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0))) + margin)
-    lo, hi = cf.grid.range_min, cf.grid.range_max
-    ax.set_xlim(min(centre[1] + half, hi[1]), max(centre[1] - half, lo[1]))
-    ax.set_ylim(max(centre[0] - half, lo[0]), min(centre[0] + half, hi[0]))
+    zoom_to_points(ax, pts, cf.grid, margin, min_half)
 
 
 def _panel(ax, cf: Clip, original: Clip) -> list[int]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 from pathlib import Path
 
 from adr1.data.store import DatasetStore
@@ -35,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder (created, or resumed)")
     p.add_argument("--steps", type=int, default=2000, help="optimiser steps in total (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batch order")
+    p.add_argument("--preset", default=None, choices=("tiny", "paper"),
+                   help="model preset of the diffusion planners (default tiny; paper is for a GPU)")
+    p.add_argument("--device", default=None, help="torch device of the diffusion planners (default cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_run_pretrain)
 
@@ -49,10 +53,14 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _run_pretrain(args: argparse.Namespace) -> int:
-    summary = trainer(args.planner)(DatasetStore.open(args.data), args.out, steps=args.steps, seed=args.seed,
-                                    progress=not args.quiet)
+    train = trainer(args.planner)
+    options = {k: v for k, v in (("preset", args.preset), ("device", args.device)) if v is not None}
+    unknown = sorted(set(options) - set(inspect.signature(train).parameters))
+    if unknown:
+        raise ValueError(f"planner {args.planner} takes no {', '.join('--' + k for k in unknown)}")
+    summary = train(DatasetStore.open(args.data), args.out, steps=args.steps, seed=args.seed, progress=not args.quiet, **options)
     val = "n/a" if summary["val_l1"] is None else f"{summary['val_l1']:.3f}"
     print(f"{args.planner}: {summary['steps']} steps (resumed from {summary['resumed_from']}), "
-          f"final train L1 {summary['final_loss']:.3f}, val L1 {val}")
+          f"final train loss {summary['final_loss']:.3f}, val L1 {val}")
     print(f"wrote checkpoint {args.out} (config.json holds the resolved settings)")
     return 0

@@ -24,10 +24,14 @@ BUILTIN_PLANNERS: dict[str, str] = {
 """Planners built without weights: name -> class."""
 CHECKPOINT_PLANNERS: dict[str, str] = {
     "ego-mlp": "adr1.planning.ego_mlp:EgoMLPPlanner",
+    "diffusion-drive": "adr1.planning.diffusion.diffusion_drive:DiffusionDrivePlanner",
+    "dit-ddim": "adr1.planning.diffusion.dit:DiTPlanner",
 }
 """Trained planner kinds: ``config.json`` ``planner`` value -> class with ``from_checkpoint(folder)``."""
 TRAINERS: dict[str, str] = {
     "ego-mlp": "adr1.planning.ego_mlp:train_ego_mlp",
+    "diffusion-drive": "adr1.planning.diffusion.train:train_diffusion_drive",
+    "dit-ddim": "adr1.planning.diffusion.train:train_dit_ddim",
 }
 """``pretrain-policy --planner`` choices -> ``train(store, out_dir, steps, seed, progress=...) -> summary dict``."""
 

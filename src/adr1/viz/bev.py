@@ -167,6 +167,23 @@ def bev_extent(grid: GridSpec) -> tuple[float, float, float, float]:
     return (hi[1], lo[1], lo[0], hi[0])
 
 
+def zoom_to_points(ax: Any, points: np.ndarray, grid: GridSpec, margin: float = 6.0, min_half: float = 12.0) -> None:
+    """Limit a :func:`draw_frame` axis (x up, y left) to the square around ``points``.
+
+    ``points`` float[N, 2] ``(x, y)`` in metres of the grid's frame; the square is centred
+    on their bounding box, its half side the larger of ``min_half`` and half the box's
+    longer side plus ``margin`` (m), and it is clipped to the grid's range.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0 or not np.isfinite(pts).all():
+        raise ValueError(f"zoom_to_points: need finite (x, y) points, got {pts.shape[0]} points")
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    half = max(min_half, 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0))) + margin)
+    lo, hi = grid.range_min, grid.range_max
+    ax.set_xlim(min(centre[1] + half, hi[1]), max(centre[1] - half, lo[1]))
+    ax.set_ylim(max(centre[0] - half, lo[0]), min(centre[0] + half, hi[0]))
+
+
 def _rgb01(c: np.ndarray, scale: float = 1.0) -> tuple[float, float, float]:
     return tuple(float(v) for v in np.clip(np.asarray(c, dtype=np.float64) * scale / 255.0, 0.0, 1.0))  # type: ignore[return-value]
 

@@ -14,25 +14,20 @@ import torch
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.grid import GridSpec
 
-_EPS = 1e-6
-
-
 def ego_centroid(ego_logits: torch.Tensor, grid: GridSpec) -> torch.Tensor:
-    """float[N, 2]: probability-weighted centroid ``(x, y)`` (m, anchor frame) of decoded ego logits float[N, X, Y, Z].
+    """float[N, 2]: the soft centroid ``(x, y)`` (m, anchor frame) of decoded ego logits float[N, X, Y, Z].
 
-    Each column weighs ``sigmoid(max_z logit)``, the probability that the ego occupies it; taking
-    the column maximum keeps the faint probability of the many empty voxels from pulling the
-    centroid toward the grid centre. An all-empty frame gives the grid centre.
+    Each BEV column is weighted by the softmax over all columns of its highest ego logit
+    (a spatial soft-argmax), so the centroid is that of the columns the decoder calls ego and
+    the thousands of confidently empty columns do not pull it toward the grid centre, as a
+    sigmoid-weighted mean would; every column still gets a gradient.
     """
     if ego_logits.ndim != 4 or tuple(ego_logits.shape[1:]) != grid.shape:
         raise ValueError(f"ego_centroid: ego logits must be [N, {', '.join(map(str, grid.shape))}], got {list(ego_logits.shape)}")
-    p = torch.sigmoid(ego_logits.amax(dim=-1))
-    cx = torch.as_tensor(grid.centers(0), dtype=p.dtype, device=p.device)
-    cy = torch.as_tensor(grid.centers(1), dtype=p.dtype, device=p.device)
-    mass = p.sum(dim=(1, 2)) + _EPS
-    x = (p.sum(dim=2) * cx).sum(dim=1) / mass
-    y = (p.sum(dim=1) * cy).sum(dim=1) / mass
-    return torch.stack([x, y], dim=-1)
+    weights = torch.softmax(ego_logits.amax(dim=-1).flatten(1), dim=1).view(ego_logits.shape[:3])
+    cx = torch.as_tensor(grid.centers(0), dtype=weights.dtype, device=weights.device)
+    cy = torch.as_tensor(grid.centers(1), dtype=weights.dtype, device=weights.device)
+    return torch.stack([(weights.sum(dim=2) * cx).sum(dim=1), (weights.sum(dim=1) * cy).sum(dim=1)], dim=-1)
 
 
 def commanded_centers(poses: torch.Tensor, spec: EgoSpec = NAVSIM_EGO) -> torch.Tensor:

@@ -80,9 +80,15 @@ def lovasz_softmax(class_logits: torch.Tensor, labels: torch.Tensor, valid: torc
     return (errors_sorted * lovasz_grad(foreground.gather(1, order))).sum(1).mean()
 
 
-def ego_loss(ego_logits: torch.Tensor, ego: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
-    """Binary cross-entropy of ego logits float[B, X, Y, Z] against the ego body, mean over valid voxels."""
-    loss = F.binary_cross_entropy_with_logits(ego_logits, ego.to(ego_logits.dtype), reduction="none")
+def ego_loss(ego_logits: torch.Tensor, ego: torch.Tensor, valid: torch.Tensor | None = None,
+             pos_weight: float = 1.0) -> torch.Tensor:
+    """Binary cross-entropy of ego logits float[B, X, Y, Z] against the ego body, mean over valid voxels.
+
+    ``pos_weight`` multiplies the term of ego voxels: the ego is a few dozen of a frame's tens of
+    thousands of voxels, and without it the decoder learns to leave the ego out.
+    """
+    weight = torch.tensor(float(pos_weight), dtype=ego_logits.dtype, device=ego_logits.device)
+    loss = F.binary_cross_entropy_with_logits(ego_logits, ego.to(ego_logits.dtype), reduction="none", pos_weight=weight)
     if valid is None:
         return loss.mean()
     keep = valid.bool()
@@ -103,7 +109,7 @@ def tokenizer_loss(class_logits: torch.Tensor, ego_logits: torch.Tensor, vq_loss
     parts = {
         "class": focal_loss(class_logits, semantics, valid, gamma, weights),
         "lovasz": lovasz_softmax(class_logits, semantics, valid),
-        "ego": ego_loss(ego_logits, ego, valid),
+        "ego": ego_loss(ego_logits, ego, valid, config.ego_pos_weight),
         "vq": vq_loss.reshape(()),
     }
     parts["total"] = parts["class"] + config.lovasz_weight * parts["lovasz"] + config.ego_weight * parts["ego"] + config.vq_weight * parts["vq"]

@@ -45,7 +45,8 @@ class TokenizerConfig:
     Loss (:func:`~adr1.world_model.losses.tokenizer_loss`): ``class_loss`` is ``"focal"``
     (with ``focal_gamma``) or ``"cross_entropy"``; ``class_weights`` (one per class, or
     ``None`` for uniform) weights either; the total is
-    ``class + lovasz_weight * lovasz + ego_weight * ego_bce + vq_weight * vq``.
+    ``class + lovasz_weight * lovasz + ego_weight * ego_bce + vq_weight * vq``, the ego BCE weighing
+    ego voxels ``ego_pos_weight`` times (the ego is a tiny share of a frame's voxels).
     """
 
     name: str
@@ -66,6 +67,7 @@ class TokenizerConfig:
     class_weights: tuple[float, ...] | None = None
     lovasz_weight: float = 1.0
     ego_weight: float = 1.0
+    ego_pos_weight: float = 20.0
     vq_weight: float = 1.0
 
     def __post_init__(self) -> None:
@@ -86,7 +88,7 @@ class TokenizerConfig:
             raise ValueError(f"TokenizerConfig.vq_dead_code_ratio must be in [0, 1), got {self.vq_dead_code_ratio}")
         if self.class_loss not in CLASS_LOSSES:
             raise ValueError(f"TokenizerConfig.class_loss must be one of {CLASS_LOSSES}, got {self.class_loss!r}")
-        for field in ("commitment_weight", "focal_gamma", "lovasz_weight", "ego_weight", "vq_weight"):
+        for field in ("commitment_weight", "focal_gamma", "lovasz_weight", "ego_weight", "ego_pos_weight", "vq_weight"):
             if not float(getattr(self, field)) >= 0.0:
                 raise ValueError(f"TokenizerConfig.{field} must be non-negative, got {getattr(self, field)}")
 
@@ -186,7 +188,7 @@ class ForecasterConfig:
     pose_scale: float = 20.0
     tag: bool = True
     tag_channels: int = 16
-    fidelity_weight: float = 0.05
+    fidelity_weight: float = 0.02
     fidelity_frames: int = 1
     scheduled_sampling_max: float = 0.5
     scheduled_sampling_ramp: float = 0.5

@@ -1,0 +1,242 @@
+"""The base of both diffusion planners: sampling, the chain log-probability, planning, checkpoints.
+
+A planner is a stochastic policy whose action is a whole denoising chain (DESIGN.md §4
+"GRPO", after ReCogDrive / DPPO): from a start state x_S (a subclass's :meth:`start`: a
+noised anchor, or pure noise), S DDIM steps of the shared
+:class:`~adr1.planning.diffusion.scheduler.DDIMScheduler` lead to x_0, each a Gaussian
+``N(μ_θ(x_s, t_s, obs), σ_s² I)`` with σ_s floored at ``config.min_std``. So
+
+    log π_θ(chain | obs) = Σ_{s=0}^{S-1} log N(states[s+1]; μ_θ(states[s], t_s, obs), σ_s² I)
+                           + log p_θ(choice | obs)     (DiffusionDrive's anchor choice only)
+
+summed over the 8·D coordinates of every step. :meth:`log_prob` recomputes every μ_θ of a
+chain in one batched pass with the same code the sampler used, so a freshly sampled chain
+gets exactly the density it was drawn from. Subclasses give the network (:meth:`denoise`),
+the start (:meth:`start`), the categorical choice if any, and the imitation loss.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, ClassVar, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from adr1.data.clip import PLAN_POSES
+from adr1.planning.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.planning.diffusion.chains import Chains
+from adr1.planning.diffusion.config import DiffusionConfig
+from adr1.planning.diffusion.encoder import Context, ContextEncoder
+from adr1.planning.diffusion.normalization import STATE_DIM, TrajectoryNormalizer
+from adr1.planning.diffusion.scheduler import DDIMScheduler
+from adr1.planning.interface import PlannerInput
+from adr1.planning.observation import EGO_STATUS_SIZE, Observation, observations
+
+RESERVED_KEYS = ("planner", "step", "model", "format", "files")
+"""``config.json`` keys :meth:`DiffusionPlanner.save` writes itself; ``extra`` may not set them."""
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+
+def gaussian(shape: Sequence[int], generator: torch.Generator | None, device: torch.device) -> torch.Tensor:
+    """Standard normal float32 noise of ``shape`` on ``device``, drawn from ``generator`` (on its own device) or the global RNG."""
+    if generator is None:
+        return torch.randn(tuple(shape), device=device)
+    return torch.randn(tuple(shape), generator=generator, device=generator.device).to(device)
+
+
+def random_steps(high: int, shape: Sequence[int], generator: torch.Generator | None, device: torch.device) -> torch.Tensor:
+    """int64 diffusion steps uniform in ``0 .. high-1`` of ``shape`` on ``device``, drawn like :func:`gaussian`."""
+    if generator is None:
+        return torch.randint(0, high, tuple(shape), device=device)
+    return torch.randint(0, high, tuple(shape), generator=generator, device=generator.device).to(device)
+
+
+class DiffusionPlanner(nn.Module, ABC):
+    """A diffusion planner over the 8-pose trajectory; also a :class:`~adr1.planning.interface.Planner`.
+
+    Subclasses set ``kind`` (the checkpoint's ``planner`` value), ``config_class``,
+    ``prediction`` (``"epsilon"`` or ``"sample"``), ``has_choices`` (whether chains start with
+    a categorical choice) and ``start_step`` (the first DDIM step).
+    """
+
+    kind: ClassVar[str]
+    config_class: ClassVar[type[DiffusionConfig]]
+    prediction: ClassVar[str]
+    has_choices: ClassVar[bool] = False
+
+    def __init__(self, config: DiffusionConfig) -> None:
+        super().__init__()
+        if not isinstance(config, self.config_class):
+            raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, got {type(config).__name__}")
+        self.config = config
+        self.name = self.kind
+        self.context_encoder = ContextEncoder(config)
+        self.normalizer = TrajectoryNormalizer()
+        self.scheduler = DDIMScheduler(config.train_steps, config.beta_schedule, self.prediction, config.eta,
+                                       config.min_std, config.clip_sample)
+        t, t_prev = self.scheduler.timesteps(config.inference_steps, self.start_step)
+        self.register_buffer("step_t", t, persistent=False)
+        self.register_buffer("step_t_prev", t_prev, persistent=False)
+
+    # -- what a subclass provides ---------------------------------------------------------
+
+    @property
+    @abstractmethod
+    def start_step(self) -> int:
+        """The diffusion step of the chain's start x_S."""
+
+    @abstractmethod
+    def denoise(self, ctx: Context, states: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The network output (ε̂ or x̂_0, per ``prediction``) float[B, R, 8, D] for states [B, R, 8, D] at steps int[B, R]."""
+
+    @abstractmethod
+    def start(self, ctx: Context, group: int, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(x_S float[B, G, 8, D], choices int64[B, G] or None)``; ``generator=None`` is the deterministic start."""
+
+    @abstractmethod
+    def imitation_loss(self, obs: Observation, expert: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The pre-training loss float[] on expert trajectories float[B, 8, 3] (noise from ``generator`` or the global RNG)."""
+
+    def choice_log_prob(self, ctx: Context, choices: torch.Tensor) -> torch.Tensor:
+        """``log p_θ(choices | obs)`` float[B, G] (planners with ``has_choices`` only)."""
+        raise NotImplementedError(f"{self.kind} makes no categorical choice")
+
+    # -- shared machinery -----------------------------------------------------------------
+
+    @property
+    def device(self) -> torch.device:
+        """The device of the parameters."""
+        return next(self.parameters()).device
+
+    @property
+    def num_steps(self) -> int:
+        """S: DDIM steps per chain."""
+        return int(self.step_t.numel())
+
+    def encode(self, obs: Observation) -> Context:
+        """The :class:`Context` of ``obs`` (moved to the planner's device); the grid must be the planner's."""
+        self.config.grid.require_same(obs.grid, f"{self.kind}: observation")
+        if obs.ego_status.shape[1] != EGO_STATUS_SIZE:
+            raise ValueError(f"{self.kind}: ego_status must have {EGO_STATUS_SIZE} values per row, got {obs.ego_status.shape[1]}")
+        return self.context_encoder(obs.to(self.device))
+
+    def checked_expert(self, expert: torch.Tensor, batch: int) -> torch.Tensor:
+        """Expert trajectories as float32[B, 8, 3] on the planner's device; wrong shapes and NaN are errors."""
+        if tuple(expert.shape) != (batch, PLAN_POSES, 3):
+            raise ValueError(f"{self.kind}: expert must be float[{batch}, {PLAN_POSES}, 3] poses, got {list(expert.shape)}")
+        bad = ~torch.isfinite(expert)
+        if bool(bad.any()):
+            b, k, c = (int(i) for i in bad.nonzero()[0])
+            raise ValueError(f"{self.kind}: expert trajectory {b} pose {k} field {'xy'[c] if c < 2 else 'yaw'} is NaN or infinite")
+        return expert.to(device=self.device, dtype=torch.float32)
+
+    @torch.no_grad()
+    def sample(self, obs: Observation, group: int, generator: torch.Generator | None = None,
+               stochastic: bool = True) -> Chains:
+        """G = ``group`` chains per observation; ``stochastic=False`` is the deterministic plan (η = 0, no noise, G copies).
+
+        Stochastic sampling draws every random number from ``generator`` (required), so the
+        same generator state gives the same chains.
+        """
+        if group < 1:
+            raise ValueError(f"{self.kind}: group must be at least 1, got {group}")
+        if stochastic and generator is None:
+            raise ValueError(f"{self.kind}: stochastic sampling needs a torch.Generator")
+        ctx = self.encode(obs)
+        chains = group if stochastic else 1
+        x, choices = self.start(ctx, chains, generator if stochastic else None)
+        states = [x]
+        shape = (len(obs), chains)
+        for t, t_prev in zip(self.step_t.tolist(), self.step_t_prev.tolist()):
+            tt, tt_prev = torch.full(shape, t, device=x.device), torch.full(shape, t_prev, device=x.device)
+            noise = gaussian(x.shape, generator, x.device) if stochastic else None
+            x = self.scheduler.step(self.denoise(ctx, x, tt), x, tt, tt_prev, noise)
+            states.append(x)
+        stacked = torch.stack(states, 2)
+        if not stochastic:
+            stacked = stacked.expand(-1, group, -1, -1, -1)
+            choices = None if choices is None else choices.expand(-1, group)
+        stacked = stacked.contiguous()
+        return Chains(stacked, None if choices is None else choices.contiguous(), self.normalizer.decode(stacked[:, :, -1]))
+
+    def log_prob(self, obs: Observation, chains: Chains) -> torch.Tensor:
+        """float[B, G]: ``log π_θ`` of each chain (module docstring), differentiable in the parameters."""
+        b, g, s = chains.batch, chains.group, chains.steps
+        if b != len(obs):
+            raise ValueError(f"{self.kind}: chains hold {b} observations, obs has {len(obs)}")
+        if s != self.num_steps or chains.states.shape[-1] != STATE_DIM:
+            raise ValueError(f"{self.kind}: chains must have {self.num_steps} steps of {STATE_DIM} values per pose, "
+                             f"got states {list(chains.states.shape)}")
+        if (chains.choices is not None) != self.has_choices:
+            raise ValueError(f"{self.kind}: chains of this planner must carry their choices" if self.has_choices else
+                             f"{self.kind}: this planner makes no categorical choice, so chains must have choices=None")
+        ctx = self.encode(obs)
+        states = chains.states.to(self.device)
+        x_in = states[:, :, :-1].reshape(b, g * s, PLAN_POSES, STATE_DIM)
+        x_out = states[:, :, 1:].reshape(b, g * s, PLAN_POSES, STATE_DIM)
+        t, t_prev = self.step_t.repeat(g).expand(b, -1), self.step_t_prev.repeat(g).expand(b, -1)
+        mean, std = self.scheduler.transition(self.denoise(ctx, x_in, t), x_in, t, t_prev, stochastic=True)
+        std = std[..., None, None]
+        density = -0.5 * ((x_out - mean) / std) ** 2 - std.log() - _HALF_LOG_2PI
+        total = density.sum((-2, -1)).view(b, g, s).sum(-1)
+        if chains.choices is not None:
+            total = total + self.choice_log_prob(ctx, chains.choices.to(self.device))
+        return total
+
+    @torch.no_grad()
+    def plan_batch(self, inputs: Sequence[PlannerInput]) -> np.ndarray:
+        """float64[B, 8, 3]: the deterministic plans (anchor frame, m, rad)."""
+        if not inputs:
+            return np.zeros((0, PLAN_POSES, 3))
+        chains = self.sample(observations(inputs, self.device), 1, stochastic=False)
+        return chains.trajectories[:, 0].double().cpu().numpy()
+
+    def plan(self, inp: PlannerInput) -> np.ndarray:
+        """float64[8, 3]: the deterministic plan of one input."""
+        return self.plan_batch([inp])[0]
+
+    # -- checkpoints ----------------------------------------------------------------------
+
+    def save(self, folder: str | os.PathLike[str], step: int, train_state: dict[str, torch.Tensor] | None = None,
+             extra: dict[str, Any] | None = None) -> None:
+        """Write a planner checkpoint (:mod:`adr1.planning.checkpoint`): config.json holds ``planner``, ``step``,
+        ``model`` (the config) and the ``extra`` keys; the weights include the normaliser (and anchors)."""
+        extra = dict(extra or {})
+        clash = sorted(set(extra) & set(RESERVED_KEYS))
+        if clash:
+            raise ValueError(f"{self.kind}.save: extra may not set the keys {clash}")
+        weights = {k: v.detach().cpu() for k, v in self.state_dict().items()}
+        state = None if train_state is None else {k: torch.as_tensor(v).detach().cpu() for k, v in train_state.items()}
+        save_checkpoint(folder, {**extra, "planner": self.kind, "step": int(step), "model": self.config.to_dict()}, weights, state)
+
+    @classmethod
+    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> "DiffusionPlanner":
+        """The planner saved in ``folder`` (on the CPU, eval mode); on the base class, of whichever kind it holds."""
+        meta = read_config(folder)
+        where = Path(folder) / CONFIG_FILE
+        if cls is DiffusionPlanner:
+            from adr1.planning.registry import planner_by_name
+
+            planner = planner_by_name(str(Path(folder)))
+            if not isinstance(planner, DiffusionPlanner):
+                raise CheckpointError(f"{where}: key 'planner' is {meta['planner']!r}, not a diffusion planner")
+            return planner
+        if meta["planner"] != cls.kind:
+            raise CheckpointError(f"{where}: key 'planner' is {meta['planner']!r}, not {cls.kind!r}")
+        planner = cls(cls.config_class.from_dict(meta.get("model"), str(where)))
+        try:
+            planner.load_state_dict(load_tensors(folder, meta, MODEL))
+        except RuntimeError as err:
+            raise CheckpointError(f"{Path(folder) / meta['files'][MODEL]}: weights do not fit the config: {err}") from None
+        return planner.eval()
+
+    @staticmethod
+    def load_train_state(folder: str | os.PathLike[str]) -> dict[str, torch.Tensor] | None:
+        """The ``train_state`` tensors saved with the checkpoint in ``folder`` (``None`` if it holds none)."""
+        meta = read_config(folder)
+        return load_tensors(folder, meta, TRAIN_STATE) if TRAIN_STATE in meta["files"] else None

@@ -1,0 +1,378 @@
+"""A small, dependency-free HTML report: sections of text, tables and figures in one ``index.html``.
+
+The report is one self-contained file (inline CSS, no scripts, no external fonts) with a
+header (title and ``meta`` such as seed, command, date, elapsed time), a table of contents
+and nested sections. Figures (PNG, GIF, JPEG) are *linked*, not embedded: each is referred
+to by its path relative to the report's folder, so the folder can be copied or zipped and
+still opens anywhere; a figure outside that folder is refused. Every piece of text is
+HTML-escaped (:func:`html.escape`), so captions and cell values are shown literally.
+
+Build a report from :class:`Section` objects holding :class:`Table` and :class:`Figure`
+objects and write it with :func:`write_html_report`; :func:`rows_from_results` turns
+result dictionaries (for example ``pdm.json`` files keyed by planner) into table rows.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import os
+import re
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
+
+from adr1.data.npz import atomic_write_bytes
+
+Cell = str | float | int | None
+"""A table cell: text, a number, or ``None`` (shown as ``n/a``)."""
+NOT_AVAILABLE = "n/a"
+"""What a ``None`` (or NaN) cell shows."""
+DIRECTIONS = ("higher", "lower")
+"""How a highlighted column's best value is chosen: ``higher`` or ``lower`` is better."""
+IMAGE_SUFFIXES = (".png", ".gif", ".jpg", ".jpeg")
+FIGURE_MAX_WIDTH_PX = 760
+"""The widest a figure is shown (it shrinks with the page; click it for full size)."""
+_RESERVED_IDS = frozenset({"top", "contents"})
+
+
+@dataclass
+class Table:
+    """A table: ``columns`` names, ``rows`` of cells (one per column), an optional ``caption``.
+
+    Floats are shown with ``digits`` decimals, ints as they are, ``None`` and NaN as
+    :data:`NOT_AVAILABLE`, bools as ``yes`` / ``no``, strings verbatim (escaped).
+    ``highlight`` maps column names to ``"higher"`` or ``"lower"``: the best number of that
+    column (compared as shown, so equal-looking values tie) is bold in every row holding it;
+    non-numeric cells are ignored.
+    """
+
+    columns: list[str]
+    rows: list[list[Cell]]
+    caption: str = ""
+    highlight: dict[str, str] | None = None
+    digits: int = 2
+
+    def __post_init__(self) -> None:
+        if not self.columns:
+            raise ValueError(f"table {self.caption!r}: needs at least one column")
+        if isinstance(self.digits, bool) or not isinstance(self.digits, int) or self.digits < 0:
+            raise ValueError(f"table {self.caption!r}: digits must be an int >= 0, got {self.digits!r}")
+        for n, row in enumerate(self.rows):
+            if len(row) != len(self.columns):
+                raise ValueError(f"table {self.caption!r}: row {n} has {len(row)} cells for {len(self.columns)} columns")
+            for c, cell in enumerate(row):
+                if cell is not None and not isinstance(cell, (str, int, float)):
+                    raise ValueError(f"table {self.caption!r}: row {n} column {self.columns[c]!r} holds a "
+                                     f"{type(cell).__name__}; cells are str, int, float or None")
+        for name, direction in (self.highlight or {}).items():
+            if name not in self.columns:
+                raise ValueError(f"table {self.caption!r}: highlight column {name!r} is not one of {self.columns}")
+            if direction not in DIRECTIONS:
+                raise ValueError(f"table {self.caption!r}: highlight direction of {name!r} must be one of {DIRECTIONS}, "
+                                 f"got {direction!r}")
+
+    def format_cell(self, cell: Cell) -> str:
+        """The text a cell shows (not yet escaped)."""
+        if cell is None:
+            return NOT_AVAILABLE
+        if isinstance(cell, bool):
+            return "yes" if cell else "no"
+        if isinstance(cell, float):
+            return NOT_AVAILABLE if math.isnan(cell) else f"{cell:.{self.digits}f}"
+        return str(cell)
+
+    def _shown_value(self, cell: Cell) -> float | None:
+        """The number a cell shows, for highlighting (``None`` for text, bools, None, NaN)."""
+        if isinstance(cell, bool) or not isinstance(cell, (int, float)) or math.isnan(cell):
+            return None
+        return float(cell) if isinstance(cell, int) else round(float(cell), self.digits)
+
+    def best_rows(self, column: str) -> set[int]:
+        """Indices of the rows holding ``column``'s best shown value (its ``highlight`` direction)."""
+        direction = (self.highlight or {})[column]
+        c = self.columns.index(column)
+        values = {n: v for n, row in enumerate(self.rows) if (v := self._shown_value(row[c])) is not None}
+        if not values:
+            return set()
+        best = max(values.values()) if direction == "higher" else min(values.values())
+        return {n for n, v in values.items() if v == best}
+
+
+@dataclass
+class Figure:
+    """A picture file (PNG, GIF or JPEG) and its caption.
+
+    ``path`` is absolute or relative to the report's folder, and must lie inside that folder.
+    """
+
+    path: Path
+    caption: str
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+        if self.path.suffix.lower() not in IMAGE_SUFFIXES:
+            raise ValueError(f"figure {self.path}: the report shows {', '.join(IMAGE_SUFFIXES)} files, "
+                             f"not {self.path.suffix or 'files without a suffix'}")
+
+
+@dataclass
+class Section:
+    """A titled part of a report: ``text`` (plain text; blank lines separate paragraphs, a
+    single newline breaks a line), then its ``tables``, its ``figures`` (in a grid) and its
+    ``subsections``."""
+
+    title: str
+    text: str = ""
+    tables: list[Table] = field(default_factory=list)
+    figures: list[Figure] = field(default_factory=list)
+    subsections: list[Section] = field(default_factory=list)
+
+
+def _lookup(result: Mapping[str, Any], key: str, where: str) -> Cell:
+    """The value at the dotted ``key`` path (``"risk.recall"``; integers index lists); ``None`` if absent."""
+    value: Any = result
+    for part in key.split("."):
+        if isinstance(value, Mapping):
+            if part not in value:
+                return None
+            value = value[part]
+        elif isinstance(value, (list, tuple)) and re.fullmatch(r"-?\d+", part):
+            if not -len(value) <= int(part) < len(value):
+                return None
+            value = value[int(part)]
+        else:
+            return None
+    if value is not None and not isinstance(value, (str, int, float)):
+        raise ValueError(f"{where}: key {key!r} holds a {type(value).__name__}, not a single value")
+    return value
+
+
+def rows_from_results(results: Mapping[str, Mapping[str, Any]], keys: Sequence[tuple[str, str]],
+                      scale: float = 1.0) -> list[list[Cell]]:
+    """Table rows from named result dictionaries: ``[name, value per key, ...]`` per result.
+
+    ``keys`` are ``(column name, key path)`` pairs; the column names are for the caller's
+    ``Table(columns=["name", *names])``; a key path is dotted (``"pdms"``, ``"risk.recall"``,
+    ``"per_class.3"``). A missing key gives ``None`` (shown as ``n/a``); a key holding a dict
+    or list is an error. Numbers (not bools) are multiplied by ``scale`` (for example 100 for
+    percentages). Rows keep the order of ``results``.
+    """
+    rows: list[list[Cell]] = []
+    for name, result in results.items():
+        row: list[Cell] = [name]
+        for _, key in keys:
+            value = _lookup(result, key, f"results[{name!r}]")
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and scale != 1.0:
+                value = value * scale
+            row.append(value)
+        rows.append(row)
+    return rows
+
+
+# --------------------------------------------------------------------------- rendering
+
+def _image_size(path: Path) -> tuple[int, int] | None:
+    """``(width, height)`` in pixels from a PNG or GIF header (``None`` for JPEG); errors name the file."""
+    with path.open("rb") as f:
+        head = f.read(26)
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+            raise ValueError(f"figure {path}: not a PNG file")
+        return struct.unpack(">II", head[16:24])
+    if suffix == ".gif":
+        if head[:6] not in (b"GIF87a", b"GIF89a"):
+            raise ValueError(f"figure {path}: not a GIF file")
+        return struct.unpack("<HH", head[6:10])
+    if head[:3] != b"\xff\xd8\xff":
+        raise ValueError(f"figure {path}: not a JPEG file")
+    return None
+
+
+def _figure_source(figure: Figure, folder: Path) -> tuple[str, tuple[int, int] | None]:
+    """The URL of a figure relative to the report folder and its pixel size; checks that it is there."""
+    path = figure.path if figure.path.is_absolute() else folder / figure.path
+    resolved = path.resolve()
+    try:
+        relative = resolved.relative_to(folder.resolve())
+    except ValueError:
+        raise ValueError(f"figure {figure.path}: lies outside the report folder {folder}; "
+                         "copy or write it into that folder so the report stays self-contained") from None
+    if not resolved.is_file():
+        raise FileNotFoundError(f"figure {figure.path}: no such file ({resolved}) for the report in {folder}")
+    return quote(relative.as_posix()), _image_size(resolved)
+
+
+class _Anchors:
+    """Unique ``id`` values from titles: ``results``, ``results-2``, ..."""
+
+    def __init__(self) -> None:
+        self.used: set[str] = set(_RESERVED_IDS)
+
+    def make(self, title: str) -> str:
+        base = re.sub(r"[^a-z0-9]+", "-", title.lower()).strip("-") or "section"
+        anchor, n = base, 1
+        while anchor in self.used:
+            n += 1
+            anchor = f"{base}-{n}"
+        self.used.add(anchor)
+        return anchor
+
+
+def _esc(text: object) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _paragraphs(text: str) -> str:
+    blocks = [b.strip() for b in re.split(r"\n\s*\n", text.strip())] if text.strip() else []
+    return "".join("<p>" + "<br>\n".join(_esc(line) for line in b.splitlines()) + "</p>\n" for b in blocks)
+
+
+def _table_html(table: Table) -> str:
+    best = {table.columns.index(c): table.best_rows(c) for c in table.highlight or {}}
+    parts = ['<div class="table-wrap"><table>\n']
+    if table.caption:
+        parts.append(f"<caption>{_esc(table.caption)}</caption>\n")
+    head = []
+    for c, name in enumerate(table.columns):
+        mark = ""
+        if c in best:
+            mark = ' <span class="dir">' + ("↑" if table.highlight[name] == "higher" else "↓") + "</span>"  # type: ignore[index]
+        head.append(f"<th>{_esc(name)}{mark}</th>")
+    parts.append("<thead><tr>" + "".join(head) + "</tr></thead>\n<tbody>\n")
+    for n, row in enumerate(table.rows):
+        cells = []
+        for c, cell in enumerate(row):
+            text = _esc(table.format_cell(cell))
+            numeric = isinstance(cell, (int, float)) and not isinstance(cell, bool)
+            if n in best.get(c, ()):
+                text = f"<strong>{text}</strong>"
+            cells.append(f'<td class="num">{text}</td>' if numeric or cell is None else f"<td>{text}</td>")
+        parts.append("<tr>" + "".join(cells) + "</tr>\n")
+    parts.append("</tbody></table></div>\n")
+    if best:
+        parts.append('<p class="note">Bold: the best value of a column (↑ higher is better, ↓ lower is better).</p>\n')
+    return "".join(parts)
+
+
+def _figure_html(figure: Figure, folder: Path) -> str:
+    src, size = _figure_source(figure, folder)
+    dims = f' width="{size[0]}" height="{size[1]}"' if size else ""
+    caption = _esc(figure.caption)
+    return (f'<figure><a href="{src}"><img src="{src}" alt="{caption}"{dims} loading="lazy"></a>'
+            f"<figcaption>{caption}</figcaption></figure>\n")
+
+
+def _section_html(section: Section, level: int, anchor: str, anchors: dict[int, str], folder: Path) -> str:
+    h = min(level, 6)
+    parts = [f'<section id="{anchor}">\n<h{h}>{_esc(section.title)} <a class="anchor" href="#{anchor}">#</a></h{h}>\n',
+             _paragraphs(section.text)]
+    parts.extend(_table_html(t) for t in section.tables)
+    if section.figures:
+        parts.append('<div class="figures">\n' + "".join(_figure_html(f, folder) for f in section.figures) + "</div>\n")
+    for sub in section.subsections:
+        parts.append(_section_html(sub, level + 1, anchors[id(sub)], anchors, folder))
+    parts.append("</section>\n")
+    return "".join(parts)
+
+
+def _assign_anchors(sections: Sequence[Section], maker: _Anchors, out: dict[int, str]) -> None:
+    for s in sections:
+        if not isinstance(s, Section):
+            raise TypeError(f"report sections must be Section objects, got {type(s).__name__}")
+        for items, kind in ((s.tables, Table), (s.figures, Figure)):
+            bad = [type(i).__name__ for i in items if not isinstance(i, kind)]
+            if bad:
+                raise TypeError(f"section {s.title!r}: {kind.__name__.lower()}s must be {kind.__name__} objects, got {bad}")
+        if id(s) in out:
+            raise ValueError(f"section {s.title!r} appears twice in the report")
+        out[id(s)] = maker.make(s.title)
+        _assign_anchors(s.subsections, maker, out)
+
+
+def _toc_html(sections: Sequence[Section], anchors: dict[int, str]) -> str:
+    if not sections:
+        return ""
+    items = []
+    for s in sections:
+        items.append(f'<li><a href="#{anchors[id(s)]}">{_esc(s.title)}</a>{_toc_html(s.subsections, anchors)}</li>')
+    return "<ol>" + "".join(items) + "</ol>"
+
+
+_CSS = f"""
+:root {{ --fg: #1f2328; --muted: #59636e; --line: #d1d9e0; --stripe: #f6f8fa; --accent: #0b5cad; }}
+* {{ box-sizing: border-box; }}
+body {{ margin: 0; color: var(--fg); background: #fff; font: 16px/1.55 system-ui, -apple-system, "Segoe UI",
+  Roboto, "Helvetica Neue", Arial, sans-serif; }}
+main {{ max-width: 1180px; margin: 0 auto; padding: 24px 28px 64px; }}
+header {{ border-bottom: 2px solid var(--line); margin-bottom: 20px; padding-bottom: 12px; }}
+h1 {{ font-size: 1.9rem; margin: 0 0 10px; }}
+h2 {{ font-size: 1.45rem; margin: 40px 0 10px; padding-bottom: 4px; border-bottom: 1px solid var(--line); }}
+h3 {{ font-size: 1.2rem; margin: 28px 0 8px; }}
+h4, h5, h6 {{ font-size: 1.05rem; margin: 22px 0 6px; }}
+a {{ color: var(--accent); text-decoration: none; }}
+a:hover {{ text-decoration: underline; }}
+a.anchor {{ color: var(--line); font-weight: normal; margin-left: 4px; }}
+dl.meta {{ display: grid; grid-template-columns: max-content 1fr; gap: 2px 16px; margin: 0; font-size: 0.92rem; }}
+dl.meta dt {{ color: var(--muted); }}
+dl.meta dd {{ margin: 0; font-family: ui-monospace, SFMono-Regular, Menlo, Consolas, monospace; word-break: break-word; }}
+nav.toc {{ background: var(--stripe); border: 1px solid var(--line); border-radius: 6px; padding: 10px 18px;
+  margin-bottom: 8px; font-size: 0.95rem; }}
+nav.toc h2 {{ font-size: 1rem; margin: 0 0 4px; border: 0; padding: 0; }}
+nav.toc ol {{ margin: 0; padding-left: 22px; }}
+.table-wrap {{ overflow-x: auto; margin: 12px 0; }}
+table {{ border-collapse: collapse; font-size: 0.93rem; font-variant-numeric: tabular-nums; }}
+caption {{ caption-side: top; text-align: left; color: var(--muted); padding: 0 0 6px; }}
+th, td {{ border: 1px solid var(--line); padding: 5px 11px; text-align: left; white-space: nowrap; }}
+th {{ background: #eef1f4; font-weight: 600; }}
+td.num {{ text-align: right; }}
+tbody tr:nth-child(even) {{ background: var(--stripe); }}
+tbody tr:hover {{ background: #e8f0fb; }}
+.dir {{ color: var(--muted); font-weight: normal; }}
+p.note {{ color: var(--muted); font-size: 0.85rem; margin-top: -4px; }}
+.figures {{ display: grid; grid-template-columns: repeat(auto-fill, minmax(min(100%, 420px), 1fr)); gap: 18px;
+  align-items: start; margin: 14px 0; }}
+figure {{ margin: 0; border: 1px solid var(--line); border-radius: 6px; padding: 8px; background: #fff; }}
+figure img {{ display: block; width: 100%; max-width: {FIGURE_MAX_WIDTH_PX}px; height: auto; margin: 0 auto; }}
+figcaption {{ color: var(--muted); font-size: 0.88rem; margin-top: 6px; }}
+footer {{ margin-top: 48px; color: var(--muted); font-size: 0.85rem; }}
+"""
+
+
+def render_html(title: str, sections: Sequence[Section], folder: Path, meta: Mapping[str, str] | None = None) -> str:
+    """The report's HTML text; figures are checked and linked relative to ``folder`` (the report's)."""
+    anchors: dict[int, str] = {}
+    _assign_anchors(sections, _Anchors(), anchors)
+    body = "".join(_section_html(s, 2, anchors[id(s)], anchors, folder) for s in sections)
+    meta_html = ""
+    if meta:
+        meta_html = '<dl class="meta">' + "".join(f"<dt>{_esc(k)}</dt><dd>{_esc(v)}</dd>" for k, v in meta.items()) + "</dl>\n"
+    toc = f'<nav class="toc" id="contents"><h2>Contents</h2>{_toc_html(sections, anchors)}</nav>\n' if sections else ""
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
+        f"<title>{_esc(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n<main id=\"top\">\n"
+        f"<header><h1>{_esc(title)}</h1>\n{meta_html}</header>\n{toc}{body}"
+        "<footer>Written by adr1 · <a href=\"#top\">back to top</a></footer>\n</main>\n</body>\n</html>\n"
+    )
+
+
+def write_html_report(path: str | os.PathLike[str], title: str, sections: Sequence[Section],
+                      meta: Mapping[str, str] | None = None) -> Path:
+    """Write the report to ``path`` (an ``.html`` file, usually ``<folder>/index.html``) atomically; returns it.
+
+    Every figure must already exist inside ``path``'s folder (errors name the file);
+    nothing is written if one does not.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"report {path}: the file name must end in .html")
+    if path.is_dir():
+        raise ValueError(f"report {path}: is a folder; give the file, for example {path / 'index.html'}")
+    text = render_html(title, sections, path.parent, meta)
+    atomic_write_bytes(path, text.encode("utf-8"))
+    return path
