@@ -17,18 +17,52 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from report import command_line, write_report
+
+import torch
 
 from adr1.benchmark import run_rfb
 from adr1.benchmark.qualitative import FAILURES, imagination_figures
 from adr1.data.store import DatasetStore
-from adr1.world_model import load_world_model
+from adr1.world_model import History, Imagination, OracleWorldModel, load_world_model
+from adr1.world_model.checkpoint import load_iwm
+from adr1.world_model.iwm import ImpartialWorldModel
 
 ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
         "counterfactual": "+ counterfactual data (80:20)",
-        "iwm": "+ TAG + fidelity loss = IWM"}
+        "iwm": "+ TAG (fidelity off, see below) = IWM"}
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
+
+
+class TokenizerCeiling:
+    """The true future passed through a model's tokenizer (encode, decode): what a perfect forecaster of its tokens scores."""
+
+    name = "tokenizer ceiling"
+
+    def __init__(self, model: ImpartialWorldModel, rfb: DatasetStore) -> None:
+        self.model, self.oracle = model, OracleWorldModel(rfb)
+
+    @torch.no_grad()
+    def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
+        truth = self.oracle.imagine(history, trajectories)
+        shape = truth.semantics.shape
+        flat = (torch.from_numpy(a.reshape(-1, *shape[2:])) for a in (truth.semantics, truth.ego))
+        semantics, ego = self.model.decode(self.model.tokenizer.encode(*flat)[1])
+        return Imagination(semantics.reshape(shape).numpy(), ego.reshape(shape).numpy())
+
+
+def ceiling(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
+    """RFB of the tokenizer ceiling of the model in ``folder`` (cached in ``folder/rfb_tokenizer_ceiling.json``)."""
+    cached = folder / "rfb_tokenizer_ceiling.json"
+    if cached.is_file():
+        return json.loads(cached.read_text())
+    if not (folder / "config.json").is_file():
+        return None
+    result = run_rfb(TokenizerCeiling(load_iwm(folder), rfb), rfb)
+    cached.write_text(json.dumps(result, indent=1) + "\n")
+    return result
 
 
 def benchmark(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
@@ -100,9 +134,12 @@ def main(argv: list[str] | None = None) -> int:
     for name, label in ROWS.items():
         if results[name]:
             lines.append(table_row(label, results[name]))
+    roof = ceiling(args.runs / "optimistic", rfb)
+    if roof:
+        lines.append(table_row("tokenizer ceiling (true future, encoded and decoded)", roof))
     if results["optimistic"] and results["iwm"]:
         lines += ["", "### Bars of the issue (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
-    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "", *HEADER]
+    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG on, fidelity off)", "", *HEADER]
     for name, label in RATIOS.items():
         if results[name]:
             lines.append(table_row(label, results[name]))

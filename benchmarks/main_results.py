@@ -1,62 +1,58 @@
-"""Tabulate the outputs of the main job (``bash scripts/main.sh``) into ``docs/results.md``.
+"""Tabulate the main job's ``results.json`` (``bash scripts/main.sh``, i.e. ``adr1 demo``) into ``docs/results.md``.
 
-    bash scripts/main.sh && python benchmarks/main_results.py --run runs/main --out docs/results.md
+    bash scripts/main.sh && python benchmarks/main_results.py --run runs/demo --out docs/results.md
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from report import command_line, write_report
 
-WORLD_MODELS = ("copy-last", "constant-velocity", "oracle")
-PLANNERS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
 
-
-def _fmt(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.2f}"
+def _f(v: float | None, scale: float = 1.0, digits: int = 1) -> str:
+    return "n/a" if v is None else f"{scale * v:.{digits}f}"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--run", type=Path, default=Path("runs/main"))
+    parser.add_argument("--run", type=Path, default=Path("runs/demo"))
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"))
     args = parser.parse_args(argv)
+    results = json.loads((args.run / "results.json").read_text())
+    c = results["config"]
+    minutes = sum(results["stages"].values()) / 60
     lines = ["# Results of the main job", "",
-             f"Measured by `bash scripts/main.sh` (defaults: `SEED=0`, `LOGS=40`, tiny preset), tabulated by `{command_line(__file__, argv)}`.",
-             "The learned world models and the refined planners join these tables with their issues.", "",
-             "## Risk Foreseeing Benchmark, non-learned world models", "",
-             f"RFB pool `{args.run}/counterfactual/rfb`: failure clips from held-out logs and their safe originals. Percent.", "",
-             "| world model | G-IoU | f-IoU | DAF | mIoU 1 s / 2 s / 3 s | IoU 1 s / 2 s / 3 s | risk recall | false alarm | AUROC |",
+             f"`bash scripts/main.sh` = `adr1 demo --out {args.run} --seed {results['seed']}` ({c['logs']} procedural logs, tiny "
+             f"presets, {minutes:.0f} min on this 2-core CPU), tabulated by `{command_line(__file__, argv)}`. "
+             "The demo's own report is `index.html` in the same folder.", "",
+             "Stage times (s): " + ", ".join(f"{k} {v:.0f}" for k, v in results["stages"].items()) + ".", "",
+             "## Risk Foreseeing Benchmark", "",
+             f"Held-out RFB pool ({next(iter(results['rfb'].values()))['clips']} clips). Percent. Learned models: tokenizer "
+             f"{c['tokenizer_steps']} steps, each world model {c['world_model_steps']} steps of {c['world_model_batch']} clips.", "",
+             "| world model | G-IoU | f-IoU | DAF | risk recall | false alarm | AUROC | mIoU 1 s / 3 s | IoU 1 s / 3 s |",
              "|---|---|---|---|---|---|---|---|---|"]
-    clips = 0
-    for name in WORLD_MODELS:
-        r = json.loads((args.run / "rfb" / name / "rfb.json").read_text())
+    for name, r in results["rfb"].items():
         f, k = r["forecast"], r["risk"]
-        clips = r["clips"]
-        lines.append(f"| {name} | {r['g_iou']:.2f} | {r['f_iou']:.2f} | {r['daf']:.2f} | "
-                     + " / ".join(_fmt(f["miou"][h]) for h in ("1s", "2s", "3s")) + " | "
-                     + " / ".join(_fmt(f["iou"][h]) for h in ("1s", "2s", "3s"))
-                     + f" | {_fmt(k['recall'])} | {_fmt(k['false_alarm'])} | {_fmt(k['auroc'])} |")
-    lines += ["", f"{clips} clips; the per-failure-type rows are in each `rfb.json`. The non-learned models stamp the ego",
-              "along the commanded trajectory into a world that does not react, so they are impartial by construction;",
-              "the learned optimistic model is the one expected to miss failures.", "",
-              "## PDM score, baseline planners", "",
-              f"Held-out split `test` of `{args.run}/data`. ×100 like NAVSIM tables; collision rate in percent.", "",
-              "| planner | NC | DAC | TTC | C | EP | PDMS | collision % | scenarios |", "|---|---|---|---|---|---|---|---|---|"]
-    for name in PLANNERS:
-        r = json.loads((args.run / "pdm" / name / "pdm.json").read_text())
-        lines.append(f"| {name} | " + " | ".join(f"{100 * r[k]:.1f}" for k in ("nc", "dac", "ttc", "comfort", "ep", "pdms"))
-                     + f" | {r['collision_rate']:.1f} | {len(r['per_scenario'])} |")
-    lines += ["", "`expert` scores the logged expert trajectory (a reference row, not a planner). The rule-based planner",
-              "is also EP's reference, so its EP is 1 whenever its plan is safe; it plans on a constant-velocity",
-              "forecast, so cut-ins and hard-braking leaders still catch it.", ""]
+        lines.append(f"| {name} | {r['g_iou']:.2f} | {r['f_iou']:.2f} | {r['daf']:.2f} | {_f(k['recall'])} | {_f(k['false_alarm'])} | "
+                     f"{_f(k['auroc'])} | {_f(f['miou']['1s'])} / {_f(f['miou']['3s'])} | {_f(f['iou']['1s'])} / {_f(f['iou']['3s'])} |")
+    lines += ["", "## PDM score", "",
+              f"Held-out test scenarios. ×100 as in NAVSIM tables; collision rate in percent. Diffusion planners pre-trained "
+              f"{c['policy_steps']} steps; GRPO {c['refine_steps']} steps of {c['refine_batch']} scenarios × G = {c['refine_group']}.", "",
+              "| planner | NC | DAC | TTC | C | EP | PDMS | collision % |", "|---|---|---|---|---|---|---|---|"]
+    for name, r in results["pdm"].items():
+        lines.append(f"| {name} | " + " | ".join(_f(r[k], 100) for k in ("nc", "dac", "ttc", "comfort", "ep", "pdms"))
+                     + f" | {r['collision_rate']:.1f} |")
+    lines += ["", "## The issues' bars", "", "| check | value | met |", "|---|---|---|"]
+    for bar in results["bars"]:
+        lines.append(f"| {bar['check']} | {_f(bar['value'], digits=2)} | {'yes' if bar['met'] else '**no**'} |")
+    lines += ["", "RFB bars are ratios (IWM / optimistic) or differences in points; planner bars are PDMS points.",
+              "Why each missed bar is missed: [world_model_results.md](world_model_results.md) and the closing notes.", ""]
     write_report(args.out, "\n".join(lines))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

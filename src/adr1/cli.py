@@ -18,6 +18,8 @@ STAGE_CLIS = (
     "adr1.counterfactual.cli",
     "adr1.data.occ3d_cli",
     "adr1.world_model.cli",
+    "adr1.rl.cli",
+    "adr1.demo.cli",
 )
 
 

@@ -1,0 +1,85 @@
+"""Which train scenarios a GRPO step sees, and the seeds of its random draws.
+
+Everything random in a step is a function of ``(seed, step)`` alone: the scenario order is
+an epoch-wise permutation seeded by ``(seed, epoch)``, and each observation's chains are
+drawn from a generator seeded by ``(seed, step, position in the batch, stream)``. So a
+resumed run repeats an uninterrupted one exactly, and a step's samples do not depend on how
+the batch is split over ranks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from adr1.data.store import DatasetStore
+from adr1.planning.interface import PlannerInput
+from adr1.world_model.protocol import History
+
+POLICY_STREAM = 0
+"""Stream of the chains sampled from the policy being refined."""
+BC_STREAM = 1
+"""Stream of the BC term: chains of the frozen reference, or the noise of the expert-denoising loss."""
+
+
+def stream_seed(seed: int, step: int, index: int, stream: int) -> int:
+    """A 63-bit seed for draw ``stream`` of item ``index`` at ``step`` of a run seeded ``seed``."""
+    state = np.random.SeedSequence([seed, step, index, stream]).generate_state(2, dtype=np.uint32)
+    return int(state[0]) << 31 | int(state[1]) >> 1
+
+
+@dataclass(frozen=True, eq=False)
+class TrainItem:
+    """One train scenario as GRPO reads it: the planner's view, the world model's past and the expert.
+
+    ``input`` is what the policy sees at t, ``history`` what the world model sees (frames
+    0 .. H-1 of the clip), ``expert`` float32[8, 3] the logged expert trajectory (anchor frame,
+    m, m, rad), used only by the ``expert-denoising`` BC term.
+    """
+
+    id: str
+    input: PlannerInput
+    history: History
+    expert: np.ndarray
+
+
+class ScenarioSampler:
+    """The scenarios of one split of a dataset, in a seeded order that depends only on ``(seed, step)``.
+
+    ``batch(step, size)`` is positions ``step * size .. (step + 1) * size - 1`` of the
+    concatenated epoch permutations (epoch ``e`` permuted by a generator seeded ``(seed, e)``),
+    so every scenario is seen once per epoch. Prepared items are cached (``cache`` most recent).
+    """
+
+    def __init__(self, store: DatasetStore, split: str = "train", seed: int = 0, cache: int = 64) -> None:
+        self.store = store
+        self.split = split
+        self.seed = int(seed)
+        self.ids = [e["id"] for e in store.entries(split) if e["kind"] == "scenario"]
+        if not self.ids:
+            raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios to refine on "
+                             f"(items per split: {store.splits()})")
+        self.item = lru_cache(maxsize=cache)(self._prepare)
+        self._order = lru_cache(maxsize=2)(self._epoch_order)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def _epoch_order(self, epoch: int) -> np.ndarray:
+        return np.random.default_rng([self.seed, epoch]).permutation(len(self.ids))
+
+    def _prepare(self, item_id: str) -> TrainItem:
+        scenario = self.store.load(item_id)
+        return TrainItem(id=item_id, input=PlannerInput.from_scenario(scenario), history=History.from_clip(scenario.clip),
+                         expert=np.asarray(scenario.expert_trajectory, dtype=np.float32))
+
+    def batch_ids(self, step: int, size: int) -> list[str]:
+        """The scenario ids of step ``step`` (0-based) for batches of ``size``."""
+        n = len(self.ids)
+        return [self.ids[int(self._order(p // n)[p % n])] for p in range(step * size, (step + 1) * size)]
+
+    def batch(self, step: int, size: int) -> list[TrainItem]:
+        """The prepared items of step ``step``."""
+        return [self.item(i) for i in self.batch_ids(step, size)]

@@ -1,0 +1,119 @@
+"""What a GRPO run logs per step (``metrics.jsonl``) and its picture (``refine_curves.png``).
+
+A record is computed from the whole step's batch (all ranks' rows), so it is the same
+whatever the number of ranks. Keys:
+
+- ``step`` (1-based: the record after the ``step``-th optimiser update), ``lr``;
+- ``loss`` = ``l_rl`` + λ ``l_bc`` (``l_bc`` is ``null`` when λ = 0), ``grad_norm`` (global L2 norm
+  before clipping);
+- ``reward_mean``, ``reward_std`` (over all B·G candidates), ``reward_min``, ``reward_max``,
+  ``reward_group_std`` (mean over groups of the within-group std: what GRPO learns from);
+- ``collision``, ``offroad``, ``clearance``, ``stability``, ``progress``, ``velocity``,
+  ``safety_penalty``: means over candidates of the reward components (non-negative
+  magnitudes, see :mod:`adr1.reward`), switched-off components included;
+- ``collision_share`` / ``offroad_share``: share of candidates with a collision (offroad) term > 0;
+- ``advantage_range``: mean over groups of max A − min A; ``flat_groups``: share of groups
+  whose rewards are all equal (their advantages are zero, they teach nothing);
+- ``log_prob_mean``: mean log π_θ of the sampled chains (before the update).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+import torch
+
+from adr1.data.npz import atomic_write_bytes
+from adr1.reward import COMPONENTS
+
+METRICS_FILE = "metrics.jsonl"
+CURVES_FILE = "refine_curves.png"
+LOGGED_COMPONENTS: tuple[str, ...] = (*COMPONENTS, "safety_penalty")
+"""Reward breakdown fields logged per step, in this order (the columns of ``components`` in :func:`step_record`)."""
+
+
+def step_record(step: int, lr: float, loss: float, l_rl: float, l_bc: float | None, grad_norm: float, rewards: torch.Tensor,
+                components: torch.Tensor, advantages: torch.Tensor, log_probs: torch.Tensor) -> dict[str, Any]:
+    """The metrics record of one step from the full batch.
+
+    ``rewards``, ``advantages``, ``log_probs`` float[B, G]; ``components`` float[B, G, C] with the
+    C = len(:data:`LOGGED_COMPONENTS`) breakdown fields in that order.
+    """
+    r = rewards.double()
+    record: dict[str, Any] = {
+        "step": int(step), "lr": float(lr), "loss": float(loss), "l_rl": float(l_rl),
+        "l_bc": None if l_bc is None else float(l_bc), "grad_norm": float(grad_norm),
+        "reward_mean": float(r.mean()), "reward_std": float(r.std(unbiased=False)),
+        "reward_min": float(r.min()), "reward_max": float(r.max()),
+        "reward_group_std": float(r.std(dim=1, unbiased=False).mean()),
+    }
+    for k, name in enumerate(LOGGED_COMPONENTS):
+        record[name] = float(components[..., k].double().mean())
+    record["collision_share"] = float((components[..., LOGGED_COMPONENTS.index("collision")] > 0).double().mean())
+    record["offroad_share"] = float((components[..., LOGGED_COMPONENTS.index("offroad")] > 0).double().mean())
+    a = advantages.double()
+    record["advantage_range"] = float((a.amax(dim=1) - a.amin(dim=1)).mean())
+    record["flat_groups"] = float((r.amax(dim=1) == r.amin(dim=1)).double().mean())
+    record["log_prob_mean"] = float(log_probs.double().mean())
+    return record
+
+
+def read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
+    """The records of ``out_dir/metrics.jsonl`` with ``step <= up_to_step``.
+
+    Records after a checkpoint were written by a run that stopped before its next checkpoint;
+    the resumed run writes them again. A torn last line (a run killed mid-write) is dropped;
+    any other unreadable line is an error naming the file and line.
+    """
+    path = Path(out_dir) / METRICS_FILE
+    if not path.is_file():
+        return []
+    lines = path.read_text(encoding="utf-8").splitlines()
+    records = []
+    for n, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as err:
+            if n == len(lines):
+                break
+            raise ValueError(f"{path}: line {n} is not JSON: {err}") from None
+        if not isinstance(record, dict) or not isinstance(record.get("step"), int):
+            raise ValueError(f"{path}: line {n} is not a metrics record with an integer 'step'")
+        if record["step"] <= up_to_step:
+            records.append(record)
+    return records
+
+
+def write_metrics(out_dir: Path, records: Sequence[dict[str, Any]]) -> None:
+    """Replace ``out_dir/metrics.jsonl`` by ``records``, atomically."""
+    atomic_write_bytes(Path(out_dir) / METRICS_FILE, "".join(json.dumps(r) + "\n" for r in records).encode("utf-8"))
+
+
+def append_metrics(out_dir: Path, record: dict[str, Any]) -> None:
+    """Append one record to ``out_dir/metrics.jsonl`` (flushed, so a running job can be watched)."""
+    with open(Path(out_dir) / METRICS_FILE, "a", encoding="utf-8") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
+
+
+SMOOTHING = 10
+"""Steps of the trailing mean drawn over the per-step reward (batches differ, so the raw mean is noisy)."""
+CURVE_PANELS: dict[str, tuple[str, ...]] = {
+    "GRPO loss L_RL": ("l_rl",),
+    "BC loss L_BC (before λ)": ("l_bc",),
+    "critic reward of the sampled candidates": ("reward_mean", f"reward_mean, mean of last {SMOOTHING} steps", "reward_group_std"),
+    "share of candidates / groups": ("collision_share", "offroad_share", "flat_groups"),
+}
+"""The panels of ``refine_curves.png``: title -> metrics keys."""
+
+
+def plot_curves(records: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
+    """Losses, reward (raw and trailing mean) and collision / off-road / flat-group shares per step, as a PNG at ``path``."""
+    from adr1.viz.curves import plot_training_curves
+
+    smooth = f"reward_mean, mean of last {SMOOTHING} steps"
+    rewards = [r["reward_mean"] for r in records]
+    shown = [{**r, smooth: sum(rewards[max(0, n + 1 - SMOOTHING):n + 1]) / min(n + 1, SMOOTHING)} for n, r in enumerate(records)]
+    return plot_training_curves(shown, CURVE_PANELS, path, suptitle=title)

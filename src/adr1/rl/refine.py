@@ -1,0 +1,274 @@
+"""GRPO refinement of a diffusion planner with a world model as critic (paper §3.3; docs/refine.md).
+
+One step (:func:`grpo_step`): take the step's batch of B train scenarios, sample G stochastic
+denoising chains per observation from the policy, let the critic imagine and reward each
+chain's trajectory, standardise the rewards per group into advantages, and take one AdamW
+step on ``L = L_RL + λ L_BC`` (gradients clipped to a global norm). The BC term reads a
+frozen copy of the pre-trained policy. :func:`refine` runs the steps, logs, checkpoints and
+resumes.
+
+``out_dir`` is a planner checkpoint (``config.json`` + safetensors, written by the policy's
+``save``; ``adr1 evaluate --planner out_dir`` scores it) whose ``config.json`` key ``refine``
+holds what the run was made of, plus ``refine.json`` (the resolved settings),
+``metrics.jsonl`` and ``refine_curves.png``. The train state holds the AdamW moments; no RNG
+stream needs saving, since every draw is seeded by ``(seed, step)`` (:mod:`adr1.rl.batches`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from adr1.data.npz import atomic_write_bytes
+from adr1.data.store import DatasetStore
+from adr1.planning.checkpoint import CONFIG_FILE, MODEL, read_config
+from adr1.planning.diffusion.base import DiffusionPlanner
+from adr1.planning.diffusion.chains import Chains
+from adr1.planning.ego_mlp import _optimizer_tensors, _restore_optimizer
+from adr1.planning.interface import check_trajectories
+from adr1.planning.observation import Observation, observations
+from adr1.planning.registry import planner_by_name
+from adr1.rl.advantages import group_advantages
+from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
+from adr1.rl.config import RefineConfig
+from adr1.rl.critics import WorldModelCritic, load_critic
+from adr1.rl.distributed import Ranks
+from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
+from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, append_metrics, plot_curves, read_metrics, step_record, write_metrics
+from adr1.world_model.protocol import world_model_names
+
+REFINE_FILE = "refine.json"
+
+
+@dataclass
+class RefineResult:
+    """What :func:`refine` leaves: the refined ``policy`` (on every rank), its ``step``, the
+    step it ``resumed_from`` (0 for a fresh run), the ``out`` folder and the metrics ``records``."""
+
+    policy: DiffusionPlanner
+    out: Path
+    step: int
+    resumed_from: int
+    records: list[dict[str, Any]]
+
+    @property
+    def last(self) -> dict[str, Any] | None:
+        """The last metrics record, or ``None`` when no step was logged."""
+        return self.records[-1] if self.records else None
+
+
+def load_policy(checkpoint: str | os.PathLike[str]) -> DiffusionPlanner:
+    """The planner of a checkpoint folder, refused unless it is a :class:`DiffusionPlanner` (a stochastic policy)."""
+    planner = planner_by_name(os.fspath(checkpoint))
+    if not isinstance(planner, DiffusionPlanner):
+        raise ValueError(f"{checkpoint}: planner {planner.name!r} cannot be refined by GRPO: it needs a diffusion planner "
+                         "with a stochastic sampler and log_prob (kinds diffusion-drive, dit-ddim)")
+    return planner
+
+
+def checkpoint_fingerprint(folder: str | os.PathLike[str]) -> dict[str, Any]:
+    """``path`` (resolved), ``kind``, ``step`` and ``model_sha256`` of a planner checkpoint folder."""
+    meta = read_config(folder)
+    weights = Path(folder) / meta["files"][MODEL]
+    return {"path": str(Path(folder).resolve()), "kind": meta["planner"], "step": meta["step"],
+            "model_sha256": hashlib.sha256(weights.read_bytes()).hexdigest()}
+
+
+def concat_chains(parts: Sequence[Chains]) -> Chains:
+    """Chains of several observations stacked along B."""
+    choices = None if parts[0].choices is None else torch.cat([c.choices for c in parts])
+    return Chains(states=torch.cat([c.states for c in parts]), choices=choices,
+                  trajectories=torch.cat([c.trajectories for c in parts]))
+
+
+def sample_groups(policy: DiffusionPlanner, obs: Observation, group: int, seeds: Sequence[int], where: str) -> Chains:
+    """G stochastic chains for each of the B observations, observation ``i`` drawn from a generator seeded ``seeds[i]``.
+
+    One ``sample`` call per observation, so its draws do not depend on which other
+    observations share the batch (or the rank). Raises ``ValueError`` naming ``where`` for
+    chains of the wrong shape or with a non-finite trajectory.
+    """
+    parts = []
+    for i, seed in enumerate(seeds):
+        generator = torch.Generator(device=obs.device).manual_seed(seed)
+        parts.append(policy.sample(obs.index(slice(i, i + 1)), group, generator, stochastic=True))
+    chains = concat_chains(parts)
+    want = (len(obs), group, 8, 3)
+    if tuple(chains.trajectories.shape) != want:
+        raise ValueError(f"{where}: sample() returned trajectories of shape {list(chains.trajectories.shape)}, expected {list(want)}")
+    for i in range(len(obs)):
+        check_trajectories(chains.trajectories[i].detach().double().cpu().numpy(), where=f"{where}, observation {i}")
+    return chains
+
+
+def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, reference: DiffusionPlanner,
+              critic: WorldModelCritic, optimizer: torch.optim.Optimizer, config: RefineConfig, ranks: Ranks,
+              device: torch.device) -> dict[str, Any]:
+    """One GRPO update on the step's whole batch ``items`` (this rank takes its shard); returns the metrics record."""
+    rows = ranks.shard(len(items))
+    mine, share = items[rows.start:rows.stop], len(rows) / len(items)
+    where = f"refine step {step + 1}: policy {policy.name} sampling scenarios {[it.id for it in mine]}"
+    obs = observations([it.input for it in mine], device)
+    chains = sample_groups(policy, obs, config.group, [stream_seed(config.seed, step, i, POLICY_STREAM) for i in rows], where)
+    scores = [critic.score(it.history, chains.trajectories[j].double().cpu().numpy()) for j, it in enumerate(mine)]
+    rewards = torch.from_numpy(np.stack([s.total for s in scores]))                            # [b, G]
+    advantages = group_advantages(rewards, config.advantage_eps)                               # [b, G]
+    log_probs = policy.log_prob(obs, chains)                                                   # [b, G], differentiable
+    if tuple(log_probs.shape) != tuple(rewards.shape) or not bool(torch.isfinite(log_probs).all()):
+        raise ValueError(f"{where}: log_prob() returned {list(log_probs.shape)} values, not finite float[{len(mine)}, {config.group}]")
+    l_rl = rl_loss(log_probs, advantages)
+    l_bc = None
+    if config.bc_weight > 0:
+        seeds = [stream_seed(config.seed, step, i, BC_STREAM) for i in rows]
+        if config.bc == "reference-chains":
+            l_bc = bc_loss(policy, obs, config.bc, reference_chains=sample_groups(reference, obs, config.bc_group, seeds,
+                                                                                  where + " (reference policy)"))
+        else:
+            l_bc = bc_loss(policy, obs, config.bc, expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
+                           generators=[torch.Generator(device=device).manual_seed(s) for s in seeds])
+    loss = grpo_loss(l_rl, l_bc, config.bc_weight)
+    optimizer.zero_grad(set_to_none=True)
+    (loss * share).backward()                                  # shard mean x share, summed over ranks = full-batch mean
+    params = [p for p in policy.parameters() if p.requires_grad]
+    ranks.sum_gradients(params)
+    grad_norm = torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
+    optimizer.step()
+
+    components = torch.from_numpy(np.stack([np.stack([getattr(s, c) for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
+    total = len(items)
+    parts = [loss, l_rl, torch.zeros(()) if l_bc is None else l_bc]
+    sums = ranks.sum(torch.stack([p.detach().double().cpu() for p in parts]) * share)
+    return step_record(step + 1, optimizer.param_groups[0]["lr"], float(sums[0]), float(sums[1]),
+                       None if l_bc is None else float(sums[2]), float(grad_norm),
+                       ranks.gather_rows(rewards, rows, total), ranks.gather_rows(components, rows, total),
+                       ranks.gather_rows(advantages, rows, total), ranks.gather_rows(log_probs.detach().double().cpu(), rows, total))
+
+
+def run_settings(policy: str | os.PathLike[str], world_model: str | os.PathLike[str], store: DatasetStore,
+                 config: RefineConfig) -> dict[str, Any]:
+    """What a run is made of; a resumed run must match it exactly (``config.json`` key ``refine``)."""
+    return {"policy": checkpoint_fingerprint(policy), "world_model": world_model_fingerprint(world_model),
+            "data": str(Path(store.root).resolve()), "split": "train", "config": config.identity()}
+
+
+def world_model_fingerprint(world_model: str | os.PathLike[str]) -> str | dict[str, str]:
+    """A registered name as it is; a checkpoint as its resolved ``path`` and the ``sha256`` of its file (a folder: of
+    its ``config.json``, which names the step and weight files)."""
+    text = os.fspath(world_model)
+    if text in world_model_names():
+        return text
+    path = Path(text)
+    identity = path / CONFIG_FILE if path.is_dir() else path
+    digest = hashlib.sha256(identity.read_bytes()).hexdigest() if identity.is_file() else ""
+    return {"path": str(path.resolve()), "sha256": digest}
+
+
+def _check_resume(out: Path, settings: dict[str, Any]) -> int:
+    """The step of the refine checkpoint in ``out``, or an error naming every field that differs from ``settings``."""
+    meta = read_config(out)
+    stored = meta.get("refine")
+    if not isinstance(stored, dict):
+        raise ValueError(f"{out / CONFIG_FILE}: holds a planner checkpoint that is not a refine run (no key 'refine'); "
+                         "use another --out")
+
+    def differ(old: Any, new: Any, prefix: str) -> list[str]:
+        if isinstance(old, dict) and isinstance(new, dict):
+            return [d for k in sorted(set(old) | set(new)) for d in differ(old.get(k), new.get(k), f"{prefix}.{k}")]
+        return [] if old == new else [f"{prefix} is {old!r} there, {new!r} now"]
+
+    diffs = differ(stored, settings, "refine")
+    if diffs:
+        raise ValueError(f"{out / CONFIG_FILE}: holds a refine run of other settings: field {'; field '.join(diffs)}; "
+                         "use another --out or the same settings")
+    return int(meta["step"])
+
+
+def _device(name: str, ranks: Ranks) -> torch.device:
+    device = torch.device(name)
+    if device.type == "cuda" and device.index is None and ranks.world > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", ranks.rank)))
+    return device
+
+
+def refine(policy: str | os.PathLike[str], world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore,
+           out_dir: str | os.PathLike[str], config: RefineConfig = RefineConfig(), progress: bool = True) -> RefineResult:
+    """Refine the pre-trained planner checkpoint ``policy`` with GRPO to ``config.steps`` steps.
+
+    ``world_model`` is a registered world-model name (``oracle``, ``constant-velocity``,
+    ``copy-last``) or a checkpoint path (:func:`~adr1.world_model.load_world_model`);
+    ``data`` a dataset of Scenarios whose ``train`` split is refined on. A checkpoint of the
+    same settings already in ``out_dir`` is resumed and continues exactly as an uninterrupted
+    run; one of other settings is an error naming the field. Under torchrun (``WORLD_SIZE`` >
+    1) every rank runs this with the same arguments; rank 0 writes.
+    """
+    ranks = Ranks.setup()
+    try:
+        return _refine(Path(policy), world_model, data, Path(out_dir), config, progress, ranks)
+    finally:
+        ranks.close()
+
+
+def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore, out: Path,
+            config: RefineConfig, progress: bool, ranks: Ranks) -> RefineResult:
+    if out.resolve() == pretrained.resolve():
+        raise ValueError(f"--out {out} is the --policy checkpoint: refining would overwrite the pre-trained policy")
+    if config.batch < ranks.world:
+        raise ValueError(f"--batch {config.batch} is smaller than the {ranks.world} ranks: every rank needs an observation")
+    store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
+    sampler = ScenarioSampler(store, "train", config.seed)
+    critic = load_critic(world_model, store, config.without, config.no_4d, config.frames)
+    settings = run_settings(pretrained, world_model, store, config)
+    device = _device(config.device, ranks)
+    reference = load_policy(pretrained).to(device).eval().requires_grad_(False)
+    resume = (out / CONFIG_FILE).is_file()
+    start = _check_resume(out, settings) if resume else 0
+    policy = load_policy(out if resume else pretrained).to(device).eval()   # eval: log_prob is the density the sampler drew from
+    ranks.broadcast_parameters(policy)
+    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=config.lr,
+                                  weight_decay=config.weight_decay)
+    if resume:
+        state = type(policy).load_train_state(out)
+        if not state:
+            raise ValueError(f"{out / CONFIG_FILE}: the refine checkpoint holds no train state (AdamW moments) to resume from")
+        _restore_optimizer(optimizer, state)
+    records = read_metrics(out, start)
+    if ranks.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        resolved = {**settings, "reward": critic.reward.to_dict(), "critic": critic.name, "steps": config.steps,
+                    "checkpoint_every": config.checkpoint_every, "device": str(device), "world_size": ranks.world}
+        atomic_write_bytes(out / REFINE_FILE, (json.dumps(resolved, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+        write_metrics(out, records)
+
+    def save(step: int) -> None:
+        if ranks.is_main:
+            policy.save(out, step, train_state=_optimizer_tensors(optimizer), extra={"refine": settings})
+        ranks.barrier()
+
+    bar = tqdm(total=config.steps, initial=min(start, config.steps), desc=f"refine ({critic.name})", unit="step",
+               disable=not (progress and ranks.is_main))
+    for step in range(start, config.steps):
+        record = grpo_step(step, sampler.batch(step, config.batch), policy, reference, critic, optimizer, config, ranks, device)
+        records.append(record)
+        if ranks.is_main:
+            append_metrics(out, record)
+        bar.update(1)
+        bar.set_postfix(reward=f"{record['reward_mean']:.2f}", coll=f"{record['collision_share']:.2f}", l_rl=f"{record['l_rl']:.3f}")
+        if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
+            save(step + 1)
+    bar.close()
+    if ranks.is_main and records:
+        plot_curves(records, out / CURVES_FILE, f"GRPO refinement of {settings['policy']['kind']}, critic {critic.name} "
+                                                f"(G={config.group}, B={config.batch}, λ={config.bc_weight}, {config.bc})")
+    return RefineResult(policy=policy, out=out, step=max(start, config.steps), resumed_from=start, records=records)
+
+
+__all__ = ["REFINE_FILE", "RefineResult", "checkpoint_fingerprint", "concat_chains", "grpo_step", "load_policy", "refine",
+           "run_settings", "sample_groups", "world_model_fingerprint"]

@@ -1,0 +1,57 @@
+"""``adr1 demo`` end to end at its minimal configuration, its resume and its refusals."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from adr1.cli import main
+from adr1.demo.config import DemoConfig
+from adr1.demo.pipeline import STAGES, DemoError, run_demo
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--minimal", "--seed", "3", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_every_stage_runs_and_the_report_links_existing_files(demo_dir):
+    state = json.loads((demo_dir / "demo.json").read_text())
+    assert list(state["stages"]) == list(STAGES)
+    html = (demo_dir / "index.html").read_text()
+    for needle in ("Risk Foreseeing Benchmark", "PDM score", "diffusion-drive+iwm", "dit-ddim+oracle"):
+        assert needle in html
+    for src in (part.split('"', 1)[0] for part in html.split('src="')[1:]):
+        assert (demo_dir / src).is_file(), src
+
+
+def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
+    results = json.loads((demo_dir / "results.json").read_text())
+    assert set(results["rfb"]) == {"copy-last", "constant-velocity", "oracle", "optimistic", "iwm"}
+    assert set(results["pdm"]) == {"constant-velocity", "rule-based", "expert", "ego-mlp", "diffusion-drive", "dit-ddim",
+                                   "diffusion-drive+iwm", "dit-ddim+oracle"}
+    assert results["rfb"]["oracle"]["f_iou"] == pytest.approx(100.0)
+    assert all(0.0 <= row["pdms"] <= 1.0 for row in results["pdm"].values())
+    assert results["seed"] == 3 and results["config"] == DemoConfig.minimal().to_dict()
+    assert {b["check"] for b in results["bars"]} >= {"IWM f-IoU >= 2x optimistic", "diffusion-drive+iwm: PDMS +1 over IL and fewer collisions"}
+
+
+def test_a_rerun_skips_finished_stages_and_other_settings_are_refused(demo_dir):
+    said: list[str] = []
+    run_demo(demo_dir, seed=3, config=DemoConfig.minimal(), progress=False, say=said.append)
+    assert all("done in an earlier run" in line for line in said)
+    with pytest.raises(DemoError, match="'seed'"):
+        run_demo(demo_dir, seed=4, config=DemoConfig.minimal(), progress=False, say=said.append)
+    with pytest.raises(DemoError, match=r"\['refine'\].*refine_steps"):
+        run_demo(demo_dir, seed=3, config=replace(DemoConfig.minimal(), refine_steps=2), progress=False, say=said.append)
+
+
+def test_config_checks_its_refinements():
+    with pytest.raises(ValueError, match="not pre-trained"):
+        DemoConfig(planners=("dit-ddim",), refinements=(("diffusion-drive", "iwm"),))
+    with pytest.raises(ValueError, match="unknown variant"):
+        DemoConfig(refinements=(("dit-ddim", "critic-of-my-own"),))

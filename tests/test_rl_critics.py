@@ -1,0 +1,84 @@
+"""The GRPO critic: a world model imagines the first F poses, the 4D reward scores them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adr1.data import DatasetStore, Scenario
+from adr1.data.clip import FUTURE
+from adr1.reward import RewardConfig, compute_rewards
+from adr1.rl import NO_4D_COMPONENTS, WorldModelCritic, critic_reward_config, load_critic
+from adr1.world_model import History
+
+
+def _scenario(store: DatasetStore) -> Scenario:
+    scenario = store.load(store.entries("train")[0]["id"])
+    assert isinstance(scenario, Scenario)
+    return scenario
+
+
+def _candidates(scenario: Scenario) -> np.ndarray:
+    """float[5, 8, 3]: the expert's plan, shifted sideways by -6 .. +6 m (some leave the road)."""
+    expert = np.asarray(scenario.expert_trajectory, dtype=np.float64)
+    out = np.repeat(expert[None], 5, axis=0)
+    out[:, :, 1] += np.linspace(-6.0, 6.0, 5)[:, None]
+    return out
+
+
+def test_oracle_critic_scores_the_true_future_of_the_first_f_poses(tiny_dataset: DatasetStore) -> None:
+    scenario = _scenario(tiny_dataset)
+    clip = scenario.clip
+    plans = _candidates(scenario)
+    critic = load_critic("oracle", tiny_dataset)
+    got = critic.score(History.from_clip(clip), plans)
+    future = np.broadcast_to(clip.semantics[clip.history:clip.history + FUTURE], (5, FUTURE, *clip.grid.shape))
+    want = compute_rewards(future, plans[:, :FUTURE], clip.grid, clip.route, clip.speed_limit, RewardConfig())
+    for name, value in want.as_dict().items():
+        np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)
+    assert len(np.unique(got.total)) > 1  # the shifted plans are told apart
+    # Poses 7 and 8 (3.5 s, 4 s) are not imagined and do not enter the reward.
+    moved = plans.copy()
+    moved[:, FUTURE:] += 30.0
+    np.testing.assert_array_equal(critic.score(History.from_clip(clip), moved).total, got.total)
+
+
+def test_copy_last_critic_scores_the_world_at_t_held_still(tiny_dataset: DatasetStore) -> None:
+    scenario = _scenario(tiny_dataset)
+    clip = scenario.clip
+    plans = _candidates(scenario)
+    got = load_critic("copy-last", tiny_dataset).score(History.from_clip(clip), plans)
+    still = np.broadcast_to(clip.semantics[clip.history - 1], (5, FUTURE, *clip.grid.shape))
+    want = compute_rewards(still, plans[:, :FUTURE], clip.grid, clip.route, clip.speed_limit)
+    np.testing.assert_array_equal(got.total, want.total)
+    cv = load_critic("constant-velocity", tiny_dataset).score(History.from_clip(clip), plans)
+    assert cv.total.shape == (5,) and np.isfinite(cv.total).all()
+
+
+def test_switches_zero_exactly_the_named_weights(tiny_dataset: DatasetStore) -> None:
+    no_4d = critic_reward_config(no_4d=True)
+    assert set(NO_4D_COMPONENTS) == {"clearance", "stability"} == set(no_4d.disabled)
+    weights = no_4d.effective_weights
+    assert weights == {"collision": -20.0, "offroad": -10.0, "clearance": 0.0, "stability": 0.0, "progress": 1.0, "velocity": 0.5}
+    assert critic_reward_config(["safety", "progress"]).disabled == {"collision", "offroad", "clearance", "progress", "velocity"}
+    assert critic_reward_config(["comfort"], no_4d=True).disabled == {"clearance", "stability"}
+    with pytest.raises(ValueError, match="unknown reward group"):
+        critic_reward_config(["speed"])
+
+    scenario = _scenario(tiny_dataset)
+    plans = _candidates(scenario)
+    r = load_critic("oracle", tiny_dataset, no_4d=True).score(History.from_clip(scenario.clip), plans)
+    np.testing.assert_allclose(r.total, -20 * r.collision - 10 * r.offroad + r.progress + 0.5 * r.velocity, rtol=0, atol=1e-12)
+
+
+def test_critic_refuses_bad_input(tiny_dataset: DatasetStore, tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="not a registered world model name"):
+        load_critic("no-such-model", tiny_dataset)
+    scenario = _scenario(tiny_dataset)
+    plans = _candidates(scenario)
+    plans[2, 4, 0] = np.nan
+    critic = load_critic("oracle", tiny_dataset)
+    with pytest.raises(ValueError, match=r"critic oracle: clip '.*': candidate trajectories: trajectory 2 pose 4 field x is NaN"):
+        critic.score(History.from_clip(scenario.clip), plans)
+    with pytest.raises(ValueError, match="frames must lie in 1..8"):
+        WorldModelCritic(critic.world_model, frames=9)

@@ -1,0 +1,222 @@
+"""GRPO refinement: one step on a hand-made reward, the loss's log π, exact resume, DDP, bad input.
+
+Every test uses a real ``diffusion-drive`` planner, made small (one decoder layer, d = 32) and
+pre-trained for two steps on the session's tiny dataset, so that a GRPO step takes well under
+a second here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from adr1.data import DatasetStore
+from adr1.data.clip import FUTURE
+from adr1.planning.checkpoint import read_config
+from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
+from adr1.planning.diffusion.train import train_diffusion_drive
+from adr1.planning.ego_mlp import EgoMLPConfig, train_ego_mlp
+from adr1.planning.observation import observations
+from adr1.planning.registry import planner_by_name
+from adr1.reward import RewardBreakdown, RewardConfig
+from adr1.rl import RefineConfig, group_advantages, grpo_step, load_critic, load_policy, rl_loss, sample_groups
+from adr1.rl.batches import POLICY_STREAM, ScenarioSampler, stream_seed
+from adr1.rl.distributed import Ranks
+from adr1.rl.metrics import CURVES_FILE, METRICS_FILE
+from adr1.rl.refine import REFINE_FILE, refine
+
+SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}
+"""A diffusion-drive small enough for a test: the tiny preset's schedule and sampler, fewer and narrower layers."""
+QUICK = RefineConfig(group=3, batch=2, steps=2, lr=1e-3, bc_group=2, checkpoint_every=1)
+"""Two steps of two observations with three rollouts each."""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One intra-op thread: these networks are too small to gain from more, and on a shared machine more cost much."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def pretrained(tiny_dataset: DatasetStore, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small diffusion-drive checkpoint, pre-trained for two imitation steps."""
+    out = tmp_path_factory.mktemp("rl_policy") / "dd"
+    config = replace(DiffusionDriveConfig.preset("tiny", grid=tiny_dataset.grid), **SMALL)
+    train_diffusion_drive(tiny_dataset, out, steps=2, seed=0, progress=False, config=config)
+    return out
+
+
+class HandReward:
+    """A critic whose reward is the final lateral position y (m) of the candidate: further left is better."""
+
+    name = "hand-made"
+
+    def score(self, history: object, trajectories: np.ndarray) -> RewardBreakdown:
+        g = trajectories.shape[0]
+        zeros = np.zeros((g, FUTURE))
+        frames = {"collision_frames": zeros, "offroad_frames": zeros, "clearance_frames": zeros, "stability_frames": zeros,
+                  "collision_hits": zeros.astype(np.int64), "footprint_columns": zeros.astype(np.int64)}
+        # Every penalty term is 0 and velocity weighs 0, so the total is the "progress" given: the final y.
+        return RewardBreakdown.assemble(frames, trajectories[:, -1, 1], np.zeros(g), RewardConfig(velocity_weight=0.0))
+
+
+def _step_inputs(store: DatasetStore, pretrained: Path, config: RefineConfig) -> tuple:
+    """Policy, frozen reference, optimiser, step 0's items, their observation and the seeds grpo_step samples them with."""
+    policy = load_policy(pretrained).eval()
+    reference = load_policy(pretrained).eval().requires_grad_(False)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    items = ScenarioSampler(store, "train", config.seed).batch(0, config.batch)
+    obs = observations([it.input for it in items])
+    seeds = [stream_seed(config.seed, 0, i, POLICY_STREAM) for i in range(len(items))]
+    return policy, reference, optimizer, items, obs, seeds
+
+
+def test_one_grpo_step_moves_probability_toward_the_better_candidate(tiny_dataset: DatasetStore, pretrained: Path) -> None:
+    # The paper's learning rate: AdamW's first step moves every weight by about lr, and a chain's density is sharp
+    # (σ = 0.04 per coordinate), so at 1e-4 both chains' log π already fall.
+    config = replace(QUICK, group=2, batch=1, bc_weight=0.0, lr=1e-5)
+    policy, reference, optimizer, items, obs, seeds = _step_inputs(tiny_dataset, pretrained, config)
+    chains = sample_groups(policy, obs, config.group, seeds, "test")
+    final_y = chains.trajectories[0, :, -1, 1]
+    assert final_y[0] != final_y[1]
+    better, worse = int(final_y.argmax()), int(final_y.argmin())
+    with torch.no_grad():
+        before = policy.log_prob(obs, chains)[0]
+    grpo_step(0, items, policy, reference, HandReward(), optimizer, config, Ranks(), torch.device("cpu"))
+    with torch.no_grad():
+        after = policy.log_prob(obs, chains)[0]
+    assert after[better] > before[better]
+    assert after[worse] < before[worse]
+
+
+def test_the_loss_reads_the_policys_log_prob(tiny_dataset: DatasetStore, pretrained: Path) -> None:
+    config = replace(QUICK, bc_weight=0.0)
+    policy, reference, optimizer, items, obs, seeds = _step_inputs(tiny_dataset, pretrained, config)
+    critic = load_critic("oracle", tiny_dataset)
+    chains = sample_groups(policy, obs, config.group, seeds, "test")
+    with torch.no_grad():
+        log_probs = policy.log_prob(obs, chains).double()
+    rewards = np.stack([critic.score(it.history, chains.trajectories[i].double().numpy()).total for i, it in enumerate(items)])
+    record = grpo_step(0, items, policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
+    assert record["log_prob_mean"] == pytest.approx(float(log_probs.mean()), rel=1e-6)
+    assert record["reward_mean"] == pytest.approx(float(rewards.mean()), rel=1e-12)
+    assert record["l_rl"] == pytest.approx(float(rl_loss(log_probs, group_advantages(rewards))), rel=1e-5, abs=1e-6)
+    assert record["loss"] == record["l_rl"] and record["l_bc"] is None
+
+
+def test_refine_writes_an_evaluable_checkpoint_and_resumes_exactly(tiny_dataset: DatasetStore, pretrained: Path,
+                                                                   tmp_path: Path) -> None:
+    whole = refine(pretrained, "constant-velocity", tiny_dataset, tmp_path / "whole", QUICK, progress=False)
+    assert whole.step == 2 and whole.resumed_from == 0 and [r["step"] for r in whole.records] == [1, 2]
+    for name in (REFINE_FILE, METRICS_FILE, CURVES_FILE):
+        assert (tmp_path / "whole" / name).is_file(), name
+    planner = planner_by_name(str(tmp_path / "whole"))
+    assert isinstance(planner, DiffusionDrivePlanner)
+    inputs = [it.input for it in ScenarioSampler(tiny_dataset, "train").batch(0, 2)]
+    assert np.isfinite(planner.plan_batch(inputs)).all()
+    assert read_config(tmp_path / "whole")["refine"]["policy"]["path"] == str(pretrained.resolve())
+    assert not torch.equal(planner.state_dict()["trajectory_head.weight"],
+                           load_policy(pretrained).state_dict()["trajectory_head.weight"])
+
+    half = refine(pretrained, "constant-velocity", tiny_dataset, tmp_path / "resumed", replace(QUICK, steps=1), progress=False)
+    assert half.step == 1
+    resumed = refine(pretrained, "constant-velocity", tiny_dataset, tmp_path / "resumed", QUICK, progress=False)
+    assert resumed.resumed_from == 1
+    assert resumed.records == whole.records
+    meta = read_config(tmp_path / "whole")
+    model = meta["files"]["model"]
+    assert (tmp_path / "resumed" / model).read_bytes() == (tmp_path / "whole" / model).read_bytes()
+    lines = (tmp_path / "resumed" / METRICS_FILE).read_text().splitlines()
+    assert [json.loads(line) for line in lines] == whole.records
+
+    with pytest.raises(ValueError, match=r"field refine\.config\.lr is 0\.001 there, 0\.01 now"):
+        refine(pretrained, "constant-velocity", tiny_dataset, tmp_path / "resumed", replace(QUICK, lr=1e-2), progress=False)
+    with pytest.raises(ValueError, match=r"field refine\.world_model is 'constant-velocity' there, 'copy-last' now"):
+        refine(pretrained, "copy-last", tiny_dataset, tmp_path / "resumed", QUICK, progress=False)
+
+
+BC_MODES = ("reference-chains", "expert-denoising")
+
+
+def _ddp_worker(rank: int, world: int, port: int, pretrained: str, data: str, out: str, config: dict) -> None:
+    """One rank as torchrun starts it (its environment variables), refining once per BC mode; saves its final parameters."""
+    import torch.distributed as dist
+
+    torch.set_num_threads(1)
+    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    dist.init_process_group("gloo")
+    try:
+        for bc in BC_MODES:
+            result = refine(pretrained, "oracle", data, Path(out) / bc, RefineConfig.from_dict({**config, "bc": bc}), progress=False)
+            torch.save({k: v.detach().clone() for k, v in result.policy.state_dict().items()}, Path(out) / bc / f"rank{rank}.pt")
+    finally:
+        dist.destroy_process_group()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_dataset: DatasetStore, pretrained: Path,
+                                                                      tmp_path: Path) -> None:
+    # An odd batch, so the ranks hold 1 and 2 observations; the paper's learning rate.
+    config = replace(QUICK, batch=3, lr=1e-5, checkpoint_every=2)
+    out = tmp_path / "ddp"
+    mp.spawn(_ddp_worker, args=(2, _free_port(), str(pretrained), str(tiny_dataset.root), str(out), config.to_dict()), nprocs=2)
+    for bc in BC_MODES:
+        single = refine(pretrained, "oracle", tiny_dataset, tmp_path / f"single-{bc}", replace(config, bc=bc), progress=False)
+        ranks = [torch.load(out / bc / f"rank{r}.pt") for r in range(2)]
+        for name, value in single.policy.state_dict().items():
+            assert torch.equal(ranks[0][name], ranks[1][name]), (bc, name)
+            # Sums over shards round differently from one batched sum; AdamW divides a gradient by its own size, so
+            # a weight whose exact gradient is 0 (an attention key bias) moves by up to about lr x rounding noise.
+            # 1e-6 is 5 % of the most any weight can move in two steps (2 lr).
+            torch.testing.assert_close(ranks[0][name], value, rtol=0, atol=1e-6, msg=f"{bc}: {name}")
+        ddp_records = [json.loads(line) for line in (out / bc / METRICS_FILE).read_text().splitlines()]
+        assert len(ddp_records) == len(single.records) == 2
+        for a, b in zip(ddp_records, single.records):
+            assert a.keys() == b.keys()
+            for key in a:
+                # Losses are sums of float32 log-densities of order 100: they agree to about 1e-5 of that.
+                assert a[key] == pytest.approx(b[key], rel=1e-5, abs=1e-4), (bc, key)
+
+
+def test_bad_input_is_refused_with_a_clear_error(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with pytest.raises(FileNotFoundError, match="not a registered world model name"):
+        refine(pretrained, "no-such-model", tiny_dataset, out, QUICK, progress=False)
+    assert not out.exists()
+    with pytest.raises(ValueError, match="is the --policy checkpoint"):
+        refine(pretrained, "oracle", tiny_dataset, pretrained, QUICK, progress=False)
+
+    ego_mlp = tmp_path / "ego_mlp"
+    train_ego_mlp(tiny_dataset, ego_mlp, steps=1, seed=0, config=EgoMLPConfig(hidden=8, depth=1), progress=False)
+    with pytest.raises(ValueError, match=r"planner .ego-mlp. cannot be refined by GRPO: it needs a diffusion planner"):
+        refine(ego_mlp, "oracle", tiny_dataset, out, QUICK, progress=False)
+
+    val_only = DatasetStore.create(tmp_path / "val_only", tiny_dataset.grid, "val-only")
+    val_only.add(tiny_dataset.load(tiny_dataset.entries("val")[0]["id"]), "val")
+    with pytest.raises(ValueError, match=r"split 'train' holds no scenarios to refine on"):
+        refine(pretrained, "oracle", val_only, out, QUICK, progress=False)
+
+    broken = load_policy(pretrained).eval()
+    with torch.no_grad():
+        broken.trajectory_head.bias.fill_(float("nan"))
+    items = ScenarioSampler(tiny_dataset, "train").batch(0, 1)
+    with pytest.raises(ValueError, match=r"policy diffusion-drive sampling scenarios \['.*'\], observation 0: "
+                                         r"trajectory 0 pose 0 field x is NaN or infinite"):
+        grpo_step(0, items, broken, broken, load_critic("oracle", tiny_dataset), torch.optim.AdamW(broken.parameters()),
+                  QUICK, Ranks(), torch.device("cpu"))
