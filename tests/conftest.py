@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import importlib.util
+
 import pytest
-import torch
 
 from adr1.data.store import DatasetStore
 from adr1.world.generate import generate
@@ -18,7 +19,11 @@ NAVSIM_ANCHORS = SHARED / "data" / "navsim-anchors" / "kmeans_navsim_traj_20.npy
 
 # One intra-op thread per test process: the suite runs one process per core (pytest -n auto), and
 # more threads than cores make small torch ops wait on each other (40x slower, measured here).
-torch.set_num_threads(1)
+# The nuscenes-devkit extra's environment has no torch.
+if importlib.util.find_spec("torch") is not None:
+    import torch
+
+    torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

@@ -30,7 +30,8 @@ from adr1.reward import RewardBreakdown, RewardConfig
 from adr1.rl import RefineConfig, group_advantages, grpo_step, load_critic, load_policy, rl_loss, sample_groups
 from adr1.rl.batches import POLICY_STREAM, ScenarioSampler, stream_seed
 from adr1.rl.distributed import Ranks
-from adr1.rl.metrics import CURVES_FILE, METRICS_FILE
+from adr1.data.metrics_log import METRICS_FILE
+from adr1.rl.metrics import CURVES_FILE
 from adr1.rl.refine import REFINE_FILE, refine
 
 SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}

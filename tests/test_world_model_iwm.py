@@ -22,7 +22,6 @@ from adr1.occupancy.grid import GridMismatchError, GridSpec
 from adr1.world_model import History, load_world_model
 from adr1.world_model.checkpoint import WorldModelCheckpointError, load_iwm
 from adr1.world_model.fidelity import ego_centroid, fidelity_loss
-from adr1.world_model.forecaster import Forecaster
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig, forecaster_preset, tokenizer_preset
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask

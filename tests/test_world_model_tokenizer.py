@@ -10,13 +10,14 @@ import pytest
 import torch
 
 from adr1.cli import main
+from adr1.data.metrics_log import METRICS_FILE
 from adr1.occupancy.classes import FREE, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec
 from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import (
-    CONFIG_FILE, CURVE_FILE, METRICS_FILE, TokenizerCheckpointError, load_checkpoint, save_checkpoint, train_tokenizer,
+    CONFIG_FILE, CURVE_FILE, TokenizerCheckpointError, load_checkpoint, save_checkpoint, train_tokenizer,
 )
 
 SMALL_GRID = GridSpec(shape=(16, 16, 4), voxel=(1.0, 1.0, 1.0), range_min=(-8.0, -8.0, -1.0), name="small")

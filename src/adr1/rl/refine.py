@@ -42,7 +42,8 @@ from adr1.rl.config import RefineConfig
 from adr1.rl.critics import WorldModelCritic, load_critic
 from adr1.rl.distributed import Ranks
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
-from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, append_metrics, plot_curves, read_metrics, step_record, write_metrics
+from adr1.data.metrics_log import append_metrics, read_metrics, write_metrics
+from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, plot_curves, step_record
 from adr1.world_model.protocol import world_model_names
 
 REFINE_FILE = "refine.json"

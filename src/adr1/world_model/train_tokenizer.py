@@ -22,6 +22,7 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 from tqdm import tqdm
 
+from adr1.data.metrics_log import read_metrics, write_metrics
 from adr1.data.npz import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.world_model.losses import codebook_usage, tokenizer_loss
@@ -30,7 +31,6 @@ from adr1.world_model.tokenizer import SceneTokenizer
 
 WEIGHTS_FILE = "tokenizer.safetensors"
 CONFIG_FILE = "tokenizer.json"
-METRICS_FILE = "metrics.jsonl"
 CURVE_FILE = "loss_curve.png"
 CHECKPOINT_VERSION = 1
 
@@ -158,25 +158,6 @@ def load_checkpoint(out_dir: str | os.PathLike[str], expected: TokenizerConfig |
     return model, optimizer, int(info["step"])
 
 
-def _write_metrics(out_dir: Path, records: list[dict[str, Any]]) -> None:
-    atomic_write_bytes(out_dir / METRICS_FILE, "".join(json.dumps(r) + "\n" for r in records).encode())
-
-
-def _read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
-    path = out_dir / METRICS_FILE
-    if not path.is_file():
-        return []
-    records = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: line {n} is not JSON: {err}") from None
-        if record["step"] <= up_to_step:
-            records.append(record)
-    return records
-
-
 def plot_loss_curve(records: list[dict[str, Any]], path: Path) -> Path:
     """Loss parts (log scale), codebook usage and perplexity per step, as a PNG at ``path``."""
     from adr1.viz.curves import plot_training_curves
@@ -216,7 +197,7 @@ def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_di
         torch.manual_seed(seed)
         model, start = SceneTokenizer(config), 0
         optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
-    records = _read_metrics(out, start)
+    records = read_metrics(out, start)
     model.train()
     bar = tqdm(range(start, steps), desc="train-tokenizer", disable=not progress, initial=start, total=steps)
     for step in bar:
@@ -236,7 +217,7 @@ def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_di
         bar.set_postfix(loss=f"{record['total']:.3f}", acc=f"{accuracy:.3f}", codes=f"{usage:.2f}")
         if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
             save_checkpoint(out, model, optimizer, step + 1, training)
-            _write_metrics(out, records)
+            write_metrics(out, records)
     if records:
         plot_loss_curve(records, out / CURVE_FILE)
     return {"step": max(steps, start), "last": records[-1] if records else None, "out": str(out)}

@@ -18,7 +18,6 @@ resumes exactly; other settings are refused naming the differing field.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -32,7 +31,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from adr1.counterfactual.sampler import DEFAULT_REAL_RATIO, MixedSampler
-from adr1.data.npz import atomic_write_bytes
+from adr1.data.metrics_log import read_metrics, write_metrics
 from adr1.data.store import DatasetStore
 from adr1.world_model.checkpoint import CONFIG_FILE, WorldModelCheckpointError, read_iwm_config, save_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
@@ -40,7 +39,6 @@ from adr1.world_model.presets import ForecasterConfig, forecaster_preset
 from adr1.world_model.tokens import TokenTable, tokenize_store
 from adr1.world_model.train_tokenizer import load_checkpoint as load_tokenizer
 
-METRICS_FILE = "metrics.jsonl"
 CURVE_FILE = "loss_curve.png"
 
 
@@ -150,25 +148,10 @@ def _generators(seed: int, step: int, draws: range) -> list[torch.Generator]:
     return [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, j]).generate_state(1)[0])) for j in draws]
 
 
-def _read_metrics(out: Path, up_to_step: int) -> list[dict[str, Any]]:
-    path = out / METRICS_FILE
-    if not path.is_file():
-        return []
-    records = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: line {n} is not JSON: {err}") from None
-        if record["step"] <= up_to_step:
-            records.append(record)
-    return records
-
-
 def _write_outputs(out: Path, records: list[dict[str, Any]], title: str) -> None:
     from adr1.viz.curves import plot_training_curves
 
-    atomic_write_bytes(out / METRICS_FILE, "".join(json.dumps(r) + "\n" for r in records).encode())
+    write_metrics(out, records)
     if records:
         plot_training_curves(records, {"losses": ("total", "tokens", "fidelity"), "future-token accuracy": ("accuracy",),
                                        "schedule": ("lr", "scheduled_sampling")}, out / CURVE_FILE, log_scale=("losses",),
@@ -237,7 +220,7 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
     forecaster = model.forecaster
     if ctx.world > 1:
         forecaster = torch.nn.parallel.DistributedDataParallel(forecaster, device_ids=[ctx.device.index] if ctx.device.type == "cuda" else None)
-    records = _read_metrics(out, start) if ctx.is_main else []
+    records = read_metrics(out, start) if ctx.is_main else []
     share = settings.batch_size // ctx.world
     mine = range(ctx.rank * share, (ctx.rank + 1) * share)
     model.train()

@@ -1,0 +1,54 @@
+"""The per-step metrics log of a training run: ``metrics.jsonl``, one JSON record per line with an integer ``step``.
+
+The tokenizer, world-model and GRPO trainers all keep one beside their checkpoints. A resumed
+run reads back the records up to its checkpoint's step and rewrites the file with them, so the
+log always agrees with the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+from adr1.data.npz import atomic_write_bytes
+
+METRICS_FILE = "metrics.jsonl"
+
+
+def read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
+    """The records of ``out_dir/metrics.jsonl`` with ``step <= up_to_step``.
+
+    Records after a checkpoint were written by a run that stopped before its next checkpoint;
+    the resumed run writes them again. A torn last line (a run killed mid-write) is dropped;
+    any other unreadable line is an error naming the file and line.
+    """
+    path = Path(out_dir) / METRICS_FILE
+    if not path.is_file():
+        return []
+    lines = path.read_text(encoding="utf-8").splitlines()
+    records = []
+    for n, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as err:
+            if n == len(lines):
+                break
+            raise ValueError(f"{path}: line {n} is not JSON: {err}") from None
+        if not isinstance(record, dict) or not isinstance(record.get("step"), int):
+            raise ValueError(f"{path}: line {n} is not a metrics record with an integer 'step'")
+        if record["step"] <= up_to_step:
+            records.append(record)
+    return records
+
+
+def write_metrics(out_dir: Path, records: Sequence[dict[str, Any]]) -> None:
+    """Replace ``out_dir/metrics.jsonl`` by ``records``, atomically."""
+    atomic_write_bytes(Path(out_dir) / METRICS_FILE, "".join(json.dumps(r) + "\n" for r in records).encode("utf-8"))
+
+
+def append_metrics(out_dir: Path, record: dict[str, Any]) -> None:
+    """Append one record to ``out_dir/metrics.jsonl`` (flushed, so a running job can be watched)."""
+    with open(Path(out_dir) / METRICS_FILE, "a", encoding="utf-8") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
