@@ -98,12 +98,15 @@ HEADER = ["| world model | G-IoU | f-IoU | DAF | risk recall | false alarm | AUR
 
 def bars(optimistic: dict[str, Any], iwm: dict[str, Any]) -> list[str]:
     """The issue's bars, each with the measured value and whether it is met."""
-    def ratio(key: str) -> float:
-        return iwm[key] / optimistic[key] if optimistic[key] > 0 else float("inf")
+    def ratio(key: str, bar: float) -> tuple[str, bool]:
+        if optimistic[key] <= 0:
+            return f"undefined (optimistic {optimistic[key]:.2f}, IWM {iwm[key]:.2f})", False
+        value = iwm[key] / optimistic[key]
+        return f"{value:.2f}×", value >= bar
 
     recall, false_alarm = iwm["risk"]["recall"], iwm["risk"]["false_alarm"]
-    checks = [(f"f-IoU ≥ 2× the optimistic baseline's: {ratio('f_iou'):.2f}×", ratio("f_iou") >= 2.0),
-              (f"DAF ≥ 1.5×: {ratio('daf'):.2f}×", ratio("daf") >= 1.5),
+    (f_text, f_ok), (d_text, d_ok) = ratio("f_iou", 2.0), ratio("daf", 1.5)
+    checks = [(f"f-IoU ≥ 2× the optimistic baseline's: {f_text}", f_ok), (f"DAF ≥ 1.5×: {d_text}", d_ok),
               (f"G-IoU not below the optimistic baseline's: {iwm['g_iou']:.2f} vs {optimistic['g_iou']:.2f}",
                iwm["g_iou"] >= optimistic["g_iou"]),
               (f"risk recall ≥ 80 % at ≤ 10 % false alarms: {_f(recall)} % at {_f(false_alarm)} %",
@@ -159,8 +162,13 @@ def main(argv: list[str] | None = None) -> int:
                   "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory "
                   "(GIFs of all six future frames beside each PNG).", ""]
         lines += [f"![{f.stem}]({f.relative_to(args.out.parent).as_posix()})" for f in figures if f.suffix == ".png"]
+    if roof:
+        lines += ["", "## Reading these numbers", "",
+                  f"The tokenizer ceiling bounds every learned row: a perfect forecaster of these tokens would score f-IoU "
+                  f"{roof['f_iou']:.2f} and DAF {roof['daf']:.2f}. When the ceiling itself is near zero, the tokenizer does not "
+                  "reconstruct obstacles and agents, the learned rows cannot differ on f-IoU and DAF, and the bars measure "
+                  "the tokenizer, not the optimistic bias. See docs/world_model.md, \"Known gaps\"."]
     write_report(args.out, "\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
     return 0
 
 

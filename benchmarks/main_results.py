@@ -48,8 +48,19 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", "## The issues' bars", "", "| check | value | met |", "|---|---|---|"]
     for bar in results["bars"]:
         lines.append(f"| {bar['check']} | {_f(bar['value'], digits=2)} | {'yes' if bar['met'] else '**no**'} |")
-    lines += ["", "RFB bars are ratios (IWM / optimistic) or differences in points; planner bars are PDMS points.",
-              "Why each missed bar is missed: [world_model_results.md](world_model_results.md) and the closing notes.", ""]
+    lines += ["", "RFB bars are ratios (IWM / optimistic) or differences in points; planner bars are PDMS points.", "",
+              "## Why the bars are missed at this budget", "",
+              "- The learned world models are bounded by their tokenizer. After this tokenizer budget it reconstructs ground "
+              "and vegetation but no objects and no ego (measured as the \"tokenizer ceiling\" in "
+              "[world_model_results.md](world_model_results.md)). Both learned models therefore score f-IoU and DAF 0. With "
+              "the fidelity loss on, the IWM chases an ego its decoder never draws: its token accuracy falls, and it "
+              "imagines every clip as unsafe (risk false alarms 100 %).",
+              "- GRPO sees little signal. A critic that imagines no obstacles gives flat safety terms, so the reward "
+              "differences among candidates come from progress and velocity. The oracle critic has the true obstacles, "
+              "but few sampled candidates collide in these few steps (see docs/refine.md). PDMS moves by less than "
+              "one test scenario; one scenario is 2.2 points of a rate here.",
+              "- So the table shows the machinery end to end. The comparison the issues ask for needs a tokenizer "
+              "trained for thousands of steps (a GPU job) before the world models and the refinement are rerun.", ""]
     write_report(args.out, "\n".join(lines))
     return 0
 

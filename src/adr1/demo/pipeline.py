@@ -219,7 +219,7 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
 def run_demo(out: str | os.PathLike[str], seed: int = 0, config: DemoConfig = DemoConfig(), progress: bool = True,
              say: Callable[[str], None] = print) -> Path:
     """Run (or resume) every stage into ``out``; returns the path of the HTML report."""
-    demo = Demo(Path(out), config, seed, progress, say)
+    demo = Demo(Path(out).resolve(), config, seed, progress, say)
     demo.out.mkdir(parents=True, exist_ok=True)
     state = _read_state(demo.out, config, seed)
     for number, (name, stage) in enumerate(STAGES.items(), 1):
