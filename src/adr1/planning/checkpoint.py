@@ -136,3 +136,21 @@ def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: s
         raise CheckpointError(f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {config['step']}; "
                               "the file does not belong to this checkpoint")
     return tensors
+
+
+def optimizer_tensors(optimizer: Any, prefix: str = "adam") -> dict[str, Any]:
+    """The optimiser's per-parameter state as flat tensors ``<prefix>.<index>.<slot>`` (on the CPU), for a train-state file."""
+    import torch
+
+    return {f"{prefix}.{index}.{key}": torch.as_tensor(value).detach().cpu()
+            for index, slots in optimizer.state_dict()["state"].items() for key, value in slots.items()}
+
+
+def restore_optimizer(optimizer: Any, tensors: dict[str, Any], prefix: str = "adam") -> None:
+    """Load the ``<prefix>.*`` tensors of :func:`optimizer_tensors` back into ``optimizer`` (its own hyper-parameters kept)."""
+    state: dict[int, dict[str, Any]] = {}
+    for name, value in tensors.items():
+        if name.startswith(prefix + "."):
+            _, index, key = name.split(".", 2)
+            state.setdefault(int(index), {})[key] = value
+    optimizer.load_state_dict({"state": state, "param_groups": optimizer.state_dict()["param_groups"]})

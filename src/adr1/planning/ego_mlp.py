@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from adr1.data.clip import COMMANDS, HISTORY, PLAN_POSES
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.planning.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
+                                     restore_optimizer, save_checkpoint)
 from adr1.planning.interface import PlannerInput
 
 KIND = "ego-mlp"
@@ -146,23 +147,6 @@ def expert_examples(store: DatasetStore, split: str, config: EgoMLPConfig, progr
     return np.stack(feats), np.stack(targets)
 
 
-def _optimizer_tensors(optimizer: torch.optim.Optimizer) -> dict[str, torch.Tensor]:
-    out = {}
-    for index, state in optimizer.state_dict()["state"].items():
-        for key, value in state.items():
-            out[f"adam.{index}.{key}"] = torch.as_tensor(value)
-    return out
-
-
-def _restore_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor]) -> None:
-    state: dict[int, dict[str, torch.Tensor]] = {}
-    for name, value in tensors.items():
-        if name.startswith("adam."):
-            _, index, key = name.split(".", 2)
-            state.setdefault(int(index), {})[key] = value
-    optimizer.load_state_dict({"state": state, "param_groups": optimizer.state_dict()["param_groups"]})
-
-
 def _run_settings(store: DatasetStore, seed: int, config: EgoMLPConfig) -> dict[str, Any]:
     return {"data": str(Path(store.root).resolve()), "split": "train", "seed": int(seed), "model": config.to_dict()}
 
@@ -200,14 +184,14 @@ def train_ego_mlp(store: DatasetStore, out_dir: str | os.PathLike[str], steps: i
         start = meta["step"]
         model.load_state_dict(load_tensors(out, meta, MODEL))
         state = load_tensors(out, meta, TRAIN_STATE)
-        _restore_optimizer(optimizer, state)
+        restore_optimizer(optimizer, state)
         generator.set_state(state["rng.batches"])
         losses = state["losses"].tolist()
 
     def save(step: int, val_l1: float | None = None) -> None:
         meta = {"planner": KIND, "step": step, **settings, "target_steps": int(steps), "train_examples": int(x.shape[0]),
                 "final_loss": losses[-1] if losses else None, "val_l1": val_l1}
-        train_state = {**_optimizer_tensors(optimizer), "rng.batches": generator.get_state(),
+        train_state = {**optimizer_tensors(optimizer), "rng.batches": generator.get_state(),
                        "losses": torch.tensor(losses, dtype=torch.float64)}
         save_checkpoint(out, meta, model.state_dict(), train_state)
 

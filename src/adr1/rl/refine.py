@@ -29,10 +29,9 @@ from tqdm import tqdm
 
 from adr1.data.npz import atomic_write_bytes
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import CONFIG_FILE, MODEL, read_config
+from adr1.planning.checkpoint import CONFIG_FILE, MODEL, optimizer_tensors, read_config, restore_optimizer
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.chains import Chains
-from adr1.planning.ego_mlp import _optimizer_tensors, _restore_optimizer
 from adr1.planning.interface import check_trajectories
 from adr1.planning.observation import Observation, observations
 from adr1.planning.registry import planner_by_name
@@ -239,7 +238,7 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
         state = type(policy).load_train_state(out)
         if not state:
             raise ValueError(f"{out / CONFIG_FILE}: the refine checkpoint holds no train state (AdamW moments) to resume from")
-        _restore_optimizer(optimizer, state)
+        restore_optimizer(optimizer, state)
     records = read_metrics(out, start)
     if ranks.is_main:
         out.mkdir(parents=True, exist_ok=True)
@@ -250,7 +249,7 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
 
     def save(step: int) -> None:
         if ranks.is_main:
-            policy.save(out, step, train_state=_optimizer_tensors(optimizer), extra={"refine": settings})
+            policy.save(out, step, train_state=optimizer_tensors(optimizer), extra={"refine": settings})
         ranks.barrier()
 
     bar = tqdm(total=config.steps, initial=min(start, config.steps), desc=f"refine ({critic.name})", unit="step",

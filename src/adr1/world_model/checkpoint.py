@@ -14,7 +14,8 @@ from typing import Any
 
 import torch
 
-from adr1.planning.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.planning.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
+                                     restore_optimizer, save_checkpoint)
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig
 from adr1.world_model.tokenizer import SceneTokenizer
@@ -30,10 +31,7 @@ class WorldModelCheckpointError(CheckpointError):
 def save_iwm(folder: str | os.PathLike[str], model: ImpartialWorldModel, optimizer: torch.optim.Optimizer, step: int,
              meta: dict[str, Any]) -> None:
     """Write the checkpoint of ``step``; ``meta`` holds ``forecaster``, ``tokenizer``, ``training`` and ``data``."""
-    train_state = {"rng.torch": torch.get_rng_state()}
-    for index, slots in optimizer.state_dict()["state"].items():
-        for key, value in slots.items():
-            train_state[f"optim.{index}.{key}"] = value.detach().cpu()
+    train_state = {"rng.torch": torch.get_rng_state(), **optimizer_tensors(optimizer, prefix="optim")}
     weights = {k: v.detach().cpu() for k, v in model.state_dict().items()}
     config = {KIND_KEY: KIND, "step": int(step), **meta}
     save_checkpoint(folder, config, weights, train_state, kind_key=KIND_KEY)
@@ -66,13 +64,7 @@ def load_weights(folder: str | os.PathLike[str], config: dict[str, Any], model: 
 def load_train_state(folder: str | os.PathLike[str], config: dict[str, Any], optimizer: torch.optim.Optimizer) -> None:
     """Restore the AdamW moments into ``optimizer`` and the torch RNG state."""
     tensors = load_tensors(folder, config, TRAIN_STATE)
-    state = optimizer.state_dict()
-    slots: dict[int, dict[str, torch.Tensor]] = {}
-    for key, value in tensors.items():
-        if key.startswith("optim."):
-            _, index, name = key.split(".", 2)
-            slots.setdefault(int(index), {})[name] = value
-    optimizer.load_state_dict({"state": slots, "param_groups": state["param_groups"]})
+    restore_optimizer(optimizer, tensors, prefix="optim")
     torch.set_rng_state(tensors["rng.torch"])
 
 

@@ -22,14 +22,13 @@ import torch
 from tqdm import tqdm
 
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import CONFIG_FILE, CheckpointError, read_config
+from adr1.planning.checkpoint import CONFIG_FILE, CheckpointError, optimizer_tensors, read_config, restore_optimizer
 from adr1.planning.diffusion.anchors import distinct_trajectories, fit_anchors
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.dit import DiTPlanner
-from adr1.planning.ego_mlp import _optimizer_tensors, _restore_optimizer
 
 PLANNERS: dict[str, type[DiffusionPlanner]] = {DiffusionDrivePlanner.kind: DiffusionDrivePlanner, DiTPlanner.kind: DiTPlanner}
 """The diffusion planner kinds this trainer knows."""
@@ -112,7 +111,7 @@ def train_diffusion_planner(kind: str, store: DatasetStore, out_dir: str | os.Pa
         state = cls.load_train_state(out)
         if state is None:
             raise CheckpointError(f"{out / CONFIG_FILE}: names no train_state file to resume from")
-        _restore_optimizer(optimizer, {k: v.to(device) for k, v in state.items() if k.startswith("adam.")})
+        restore_optimizer(optimizer, {k: v.to(device) for k, v in state.items() if k.startswith("adam.")})
         batches.set_state(state["rng.batches"])
         noise.set_state(state["rng.noise"])
         losses = state["losses"].tolist()
@@ -122,7 +121,7 @@ def train_diffusion_planner(kind: str, store: DatasetStore, out_dir: str | os.Pa
         extra = {k: v for k, v in settings.items() if k != "model"}
         extra.update(target_steps=int(steps), train_examples=len(train), parameters=count,
                      final_loss=losses[-1] if losses else None, val_l1=val_l1)
-        state = {**_optimizer_tensors(optimizer), "rng.batches": batches.get_state(), "rng.noise": noise.get_state(),
+        state = {**optimizer_tensors(optimizer), "rng.batches": batches.get_state(), "rng.noise": noise.get_state(),
                  "losses": torch.tensor(losses, dtype=torch.float64)}
         planner.save(out, step, state, extra)
 
