@@ -1,11 +1,12 @@
 """Risk Foreseeing Benchmark of the learned world models, the data-ratio ablation and the qualitative figure.
 
-    python benchmarks/iwm_results.py --runs runs/iwm --rfb runs/main/counterfactual/rfb \
+    python benchmarks/iwm_results.py --runs runs/iwm2 --rfb runs/main/counterfactual/rfb \
         --baselines runs/main/rfb --out docs/world_model_results.md
 
-``--runs`` holds one ``adr1 train-world-model`` output per row (folder names below); each is
-benchmarked once and its ``rfb.json`` kept beside its checkpoint (rerun when the checkpoint's
-step changes). ``--baselines`` holds the non-learned models' ``<name>/rfb.json`` from the main
+``--runs`` holds the tokenizer (``tokenizer/``, an ``adr1 train-tokenizer`` output whose
+``quality.json`` gives the reconstruction table) and one ``adr1 train-world-model`` output per
+row (folder names below); each is benchmarked once and its ``rfb.json`` kept beside its
+checkpoint (rerun when the checkpoint's step changes). ``--baselines`` holds the non-learned models' ``<name>/rfb.json`` from the main
 job. The figures (``adr1.benchmark.qualitative``) show, for one RFB clip per failure type, the true
 counterfactual future at the failure frame beside the optimistic model's and the IWM's imagination of it.
 """
@@ -31,7 +32,7 @@ from adr1.world_model.iwm import ImpartialWorldModel
 
 ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
         "counterfactual": "+ counterfactual data (80:20)",
-        "iwm": "+ TAG (fidelity off, see below) = IWM"}
+        "iwm": "+ TAG + fidelity = IWM (80:20)"}
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
 
@@ -54,15 +55,48 @@ class TokenizerCeiling:
 
 
 def ceiling(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
-    """RFB of the tokenizer ceiling of the model in ``folder`` (cached in ``folder/rfb_tokenizer_ceiling.json``)."""
+    """RFB of the tokenizer ceiling of the model in ``folder`` (cached in ``folder/rfb_tokenizer_ceiling.json``
+    and measured again when the model's tokenizer weights differ from the cached result's)."""
+    config = folder / "config.json"
+    if not config.is_file():
+        return None
+    weights = json.loads(config.read_text())["data"].get("tokenizer_weights_sha256")
     cached = folder / "rfb_tokenizer_ceiling.json"
     if cached.is_file():
-        return json.loads(cached.read_text())
-    if not (folder / "config.json").is_file():
-        return None
-    result = run_rfb(TokenizerCeiling(load_iwm(folder), rfb), rfb)
+        result = json.loads(cached.read_text())
+        if weights is not None and result.get("tokenizer_weights_sha256") == weights:
+            return result
+    result = {**run_rfb(TokenizerCeiling(load_iwm(folder), rfb), rfb), "tokenizer_weights_sha256": weights}
     cached.write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+def tokenizer_table(folder: Path) -> list[str]:
+    """The tokenizer's reconstruction of validation frames (its ``quality.json``), per class and overall."""
+    path = folder / "quality.json"
+    if not path.is_file():
+        return []
+    q = json.loads(path.read_text())
+    present = {name: v for name, v in q["per_class"].items() if v is not None}
+    return ["", "## What the tokenizer can reconstruct", "",
+            f"`{path}`: {q['frames']} validation frames encoded and decoded after {q['step']} training steps, IoU in percent. "
+            "This bounds every learned row: a forecaster can only imagine what the decoder can draw.", "",
+            "| mIoU | obstacles (f-IoU's classes) | dynamic (DAF's classes) | ego body | ego centroid error (m) |",
+            "|---|---|---|---|---|",
+            f"| {_f(q['miou'])} | {_f(q['obstacle_iou'])} | {_f(q['dynamic_iou'])} | {_f(q['ego_iou'])} | {_f(q['ego_centroid_m'])} |",
+            "", "| " + " | ".join(present) + " |", "|" + "---|" * len(present),
+            "| " + " | ".join(_f(v) for v in present.values()) + " |"]
+
+
+def training_table(runs: Path, names: list[str]) -> list[str]:
+    """Each row's last training record: future-token accuracy and the fidelity term (m²)."""
+    lines = ["", "## Training (last step of each row)", "", "| run | steps | future-token accuracy | fidelity (m²) |", "|---|---|---|---|"]
+    for name in names:
+        path = runs / name / "metrics.jsonl"
+        if path.is_file():
+            last = json.loads(path.read_text().splitlines()[-1])
+            lines.append(f"| {name} | {last['step']} | {last['accuracy']:.3f} | {last['fidelity']:.2f} |")
+    return lines
 
 
 def benchmark(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
@@ -116,7 +150,7 @@ def bars(optimistic: dict[str, Any], iwm: dict[str, Any]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", type=Path, default=Path("runs/iwm"))
+    parser.add_argument("--runs", type=Path, default=Path("runs/iwm2"))
     parser.add_argument("--rfb", type=Path, default=Path("runs/main/counterfactual/rfb"))
     parser.add_argument("--baselines", type=Path, default=Path("runs/main/rfb"))
     parser.add_argument("--out", type=Path, default=Path("docs/world_model_results.md"))
@@ -142,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(table_row("tokenizer ceiling (true future, encoded and decoded)", roof))
     if results["optimistic"] and results["iwm"]:
         lines += ["", "### Bars of the issue (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
-    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG on, fidelity off)", "", *HEADER]
+    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "", *HEADER]
     for name, label in RATIOS.items():
         if results[name]:
             lines.append(table_row(label, results[name]))
@@ -162,12 +196,12 @@ def main(argv: list[str] | None = None) -> int:
                   "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory "
                   "(GIFs of all six future frames beside each PNG).", ""]
         lines += [f"![{f.stem}]({f.relative_to(args.out.parent).as_posix()})" for f in figures if f.suffix == ".png"]
+    lines += tokenizer_table(args.runs / "tokenizer")
+    lines += training_table(args.runs, list({**ROWS, **RATIOS}))
     if roof:
-        lines += ["", "## Reading these numbers", "",
-                  f"The tokenizer ceiling bounds every learned row: a perfect forecaster of these tokens would score f-IoU "
-                  f"{roof['f_iou']:.2f} and DAF {roof['daf']:.2f}. When the ceiling itself is near zero, the tokenizer does not "
-                  "reconstruct obstacles and agents, the learned rows cannot differ on f-IoU and DAF, and the bars measure "
-                  "the tokenizer, not the optimistic bias. See docs/world_model.md, \"Known gaps\"."]
+        lines += ["", f"The tokenizer ceiling row is the true future encoded and decoded: a perfect forecaster of these tokens "
+                  f"would score f-IoU {roof['f_iou']:.2f} and DAF {roof['daf']:.2f}. What the numbers mean is discussed in "
+                  "docs/world_model.md."]
     write_report(args.out, "\n".join(lines) + "\n")
     return 0
 

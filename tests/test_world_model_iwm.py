@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -27,7 +29,7 @@ from adr1.world_model.presets import ForecasterConfig, TokenizerConfig, forecast
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import save_checkpoint as save_tokenizer
-from adr1.world_model.train_tokenizer import train_tokenizer
+from adr1.world_model.train_tokenizer import QUALITY_FILE, train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, train_world_model
 
 GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.0, -1.0), name="micro")
@@ -291,6 +293,34 @@ def test_a_checkpoint_of_other_settings_is_refused(tiny_dataset, tokenizer_dir, 
     with pytest.raises(WorldModelCheckpointError, match="'training'.*lr"):
         train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1),
                           progress=False)
+
+
+def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
+    tokenizer = tmp_path / "tokenizer"
+    shutil.copytree(tokenizer_dir, tokenizer)
+    train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), until=1,
+                      progress=False)
+    config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
+    train_tokenizer(tiny_dataset, tokenizer, config, steps=2, batch_size=2, progress=False)
+    with pytest.raises(WorldModelCheckpointError, match="'data'.*tokenizer_weights_sha256"):
+        train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2),
+                          progress=False)
+
+
+@pytest.mark.parametrize("ego_error, fidelity, warns", [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
+def test_fidelity_warns_about_a_tokenizer_that_draws_no_ego(tiny_dataset, tokenizer_dir, tmp_path, ego_error, fidelity, warns):
+    tokenizer = tmp_path / "tokenizer"
+    shutil.copytree(tokenizer_dir, tokenizer)
+    (tokenizer / QUALITY_FILE).write_text(json.dumps({"step": 1, "ego_centroid_m": ego_error}))
+    config = micro_config(fidelity_weight=0.02 if fidelity else 0.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=config, settings=_settings(steps=1), progress=False)
+    said = [str(w.message) for w in caught if "ego-centroid error" in str(w.message)]
+    assert said == ([f"{tokenizer / QUALITY_FILE}: the tokenizer's ego-centroid error is {ego_error:.1f} m (limit 2.0 m); "
+                     "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)"]
+                    if warns else [])
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["tokenizer_quality"]["ego_centroid_m"] == ego_error
 
 
 def test_a_tokenizer_of_another_grid_is_refused(tiny_dataset, tmp_path):

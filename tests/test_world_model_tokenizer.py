@@ -17,8 +17,9 @@ from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, 
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import (
-    CONFIG_FILE, CURVE_FILE, TokenizerCheckpointError, load_checkpoint, save_checkpoint, train_tokenizer,
+    CONFIG_FILE, CURVE_FILE, QUALITY_FILE, TokenizerCheckpointError, load_checkpoint, save_checkpoint, train_tokenizer,
 )
+from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 
 SMALL_GRID = GridSpec(shape=(16, 16, 4), voxel=(1.0, 1.0, 1.0), range_min=(-8.0, -8.0, -1.0), name="small")
 
@@ -222,3 +223,67 @@ def test_cli_trains_and_says_where(tiny_dataset, tmp_path, capsys):
     assert f"wrote {out}" in printed and "step 1: loss" in printed
     info = json.loads((out / CONFIG_FILE).read_text())
     assert info["step"] == 1 and info["config"]["name"] == "tiny"
+
+
+def test_output_bias_starts_the_decoder_at_the_prior():
+    config = small_config()
+    model = SceneTokenizer(config)
+    z = config.grid.shape[2]
+    share = torch.full((NUM_CLASSES, z), 0.01)
+    share[FREE] = 1.0 - 0.01 * (NUM_CLASSES - 1)
+    ego_share = torch.tensor([0.0, 0.02, 0.0, 0.0])
+    model.init_output_bias(share, ego_share)
+    with torch.no_grad():
+        model.decoder[-1].weight.zero_()
+        class_logits, ego_logits = model.decode(torch.randn(1, config.latent_dim, *config.latent_shape))
+    assert torch.allclose(class_logits.softmax(1)[0, :, 3, 5], share, atol=1e-6)
+    assert torch.allclose(torch.sigmoid(ego_logits[0, 3, 5]), ego_share.clamp(1e-6), atol=1e-6)
+    with pytest.raises(ValueError, match=r"class_frequency \[18, 4\]"):
+        model.init_output_bias(share[:, :2], ego_share)
+
+
+def test_class_frequencies_count_valid_voxels_per_height():
+    sem = torch.full((1, 2, 2, 2), FREE, dtype=torch.uint8)
+    sem[0, :, :, 0] = 11
+    sem[0, 0, 0, 0] = 4
+    ego = torch.zeros(1, 2, 2, 2, dtype=torch.bool)
+    ego[0, 1, 1, 1] = True
+    valid = torch.ones_like(ego)
+    valid[0, 1, 0, 0] = False
+    share, ego_share = class_frequencies([{"semantics": sem, "ego": ego, "valid": valid}], NUM_CLASSES, 2)
+    assert share[4, 0] == pytest.approx(1 / 3) and share[11, 0] == pytest.approx(2 / 3) and share[FREE, 1] == 1.0
+    assert torch.allclose(share.sum(0), torch.ones(2)) and ego_share.tolist() == [0.0, 0.25]
+
+
+class _Oracle(torch.nn.Module):
+    """A tokenizer stand-in that decodes every frame exactly, the ego moved ``shift`` cells along x."""
+
+    def __init__(self, config: TokenizerConfig, shift: int = 0) -> None:
+        super().__init__()
+        self.config, self.shift = config, shift
+
+    def forward(self, semantics, ego):
+        class_logits = torch.nn.functional.one_hot(semantics, NUM_CLASSES).movedim(-1, 1).float() * 60.0 - 30.0
+        ego_logits = torch.where(torch.roll(ego, self.shift, dims=1), 30.0, -30.0)
+        return class_logits, ego_logits, None, None
+
+
+def test_reconstruction_quality_of_an_exact_and_a_shifted_decoder():
+    sem, ego, valid = frame()
+    batch = {"semantics": sem, "ego": ego, "valid": valid}
+    exact = reconstruction_quality(_Oracle(small_config()), [batch])
+    assert exact["miou"] == 100.0 and exact["obstacle_iou"] == 100.0 and exact["ego_iou"] == 100.0
+    assert exact["ego_centroid_m"] == pytest.approx(0.0, abs=1e-5) and exact["frames"] == 2
+    shifted = reconstruction_quality(_Oracle(small_config(), shift=2), [batch])
+    # the 4-cell-long ego box moved by 2 cells of 1 m: IoU 2/6, centroid 2 m away
+    assert shifted["ego_iou"] == pytest.approx(100 * 2 / 6) and shifted["ego_centroid_m"] == pytest.approx(2.0, abs=1e-4)
+
+
+def test_training_measures_reconstruction_at_each_checkpoint(tiny_dataset, tmp_path):
+    out = tmp_path / "tok"
+    summary = train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=2, batch_size=2, checkpoint_every=1,
+                              progress=False, validation_frames=3, validation_split="train")
+    quality = json.loads((out / QUALITY_FILE).read_text())
+    assert quality["step"] == 2 and quality["frames"] == 3 and summary["quality"] == quality
+    records = [json.loads(l) for l in (out / METRICS_FILE).read_text().splitlines()]
+    assert all(0.0 <= r["val_miou"] <= 100.0 for r in records) and records[-1]["val_miou"] == quality["miou"]

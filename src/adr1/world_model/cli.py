@@ -20,6 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate")
     p.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the frame order")
     p.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
+    p.add_argument("--validation-frames", type=int, default=16,
+                   help="val-split frames whose reconstruction is measured at every checkpoint (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_run)
 
@@ -68,10 +70,15 @@ def _run(args: argparse.Namespace) -> int:
     from adr1.world_model.train_tokenizer import train_tokenizer
 
     summary = train_tokenizer(args.data, args.out, args.preset, args.steps, args.batch_size, args.lr, args.seed,
-                              progress=not args.quiet, checkpoint_every=args.checkpoint_every)
+                              progress=not args.quiet, checkpoint_every=args.checkpoint_every,
+                              validation_frames=args.validation_frames)
     last = summary["last"]
     if last is not None:
         print(f"step {last['step']}: loss {last['total']:.4f}, accuracy {last['accuracy']:.4f}, "
               f"codebook used {last['codebook_usage']:.3f}, perplexity {last['perplexity']:.1f}")
+    quality = summary["quality"]
+    if quality is not None:
+        print(f"validation reconstruction: mIoU {quality['miou']:.1f}, obstacle IoU {quality['obstacle_iou']:.1f}, "
+              f"dynamic IoU {quality['dynamic_iou'] or 0:.1f}, ego IoU {quality['ego_iou'] or 0:.1f} %")
     print(f"wrote {summary['out']}")
     return 0

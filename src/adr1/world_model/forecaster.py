@@ -27,29 +27,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from adr1.attention import Attention, feed_forward
 from adr1.occupancy.grid import GridSpec
 from adr1.world_model.presets import ForecasterConfig
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
-
-
-class Attention(nn.Module):
-    """Multi-head attention of queries ``[N, L, d]`` over a context ``[N, Lc, d]`` (itself by default)."""
-
-    def __init__(self, d_model: int, heads: int) -> None:
-        super().__init__()
-        self.heads = heads
-        self.query = nn.Linear(d_model, d_model)
-        self.key_value = nn.Linear(d_model, 2 * d_model)
-        self.out = nn.Linear(d_model, d_model)
-
-    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None, causal: bool = False) -> torch.Tensor:
-        n, length, d = x.shape
-        context = x if context is None else context
-        head_dim = d // self.heads
-        q = self.query(x).view(n, length, self.heads, head_dim).transpose(1, 2)
-        k, v = self.key_value(context).view(n, context.shape[1], 2, self.heads, head_dim).permute(2, 0, 3, 1, 4)
-        o = F.scaled_dot_product_attention(q, k, v, is_causal=causal)
-        return self.out(o.transpose(1, 2).reshape(n, length, d))
 
 
 class FactorisedBlock(nn.Module):
@@ -67,7 +48,7 @@ class FactorisedBlock(nn.Module):
         self.cross_norm = nn.LayerNorm(d_model) if cross else None
         self.cross = Attention(d_model, heads) if cross else None
         self.mlp_norm = nn.LayerNorm(d_model)
-        self.mlp = nn.Sequential(nn.Linear(d_model, mlp_ratio * d_model), nn.GELU(), nn.Linear(mlp_ratio * d_model, d_model))
+        self.mlp = feed_forward(d_model, mlp_ratio)
 
     @staticmethod
     def _per_position(x: torch.Tensor) -> torch.Tensor:

@@ -46,7 +46,8 @@ class TokenizerConfig:
     (with ``focal_gamma``) or ``"cross_entropy"``; ``class_weights`` (one per class, or
     ``None`` for uniform) weights either; the total is
     ``class + lovasz_weight * lovasz + ego_weight * ego_bce + vq_weight * vq``, the ego BCE weighing
-    ego voxels ``ego_pos_weight`` times (the ego is a tiny share of a frame's voxels).
+    ego voxels ``ego_pos_weight`` times (the ego is about 40 of a ``tiny`` frame's 80,000 voxels;
+    at 20 the decoder still drew no ego after 150 steps).
     """
 
     name: str
@@ -67,7 +68,7 @@ class TokenizerConfig:
     class_weights: tuple[float, ...] | None = None
     lovasz_weight: float = 1.0
     ego_weight: float = 1.0
-    ego_pos_weight: float = 20.0
+    ego_pos_weight: float = 100.0
     vq_weight: float = 1.0
 
     def __post_init__(self) -> None:

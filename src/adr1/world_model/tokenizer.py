@@ -114,6 +114,25 @@ class SceneTokenizer(nn.Module):
         )
         self.decoder = _decoder((NUM_CLASSES + 1) * z, config)
 
+    def init_output_bias(self, class_frequency: torch.Tensor, ego_frequency: torch.Tensor) -> None:
+        """Start the decoder at the data's prior, as Lin et al. (2017, §4.1) start focal-loss detectors.
+
+        ``class_frequency`` float[C, Z]: the share of each class among the voxels at each height
+        (columns sum to 1); ``ego_frequency`` float[Z]: the share of ego voxels at each height.
+        The final convolution's bias becomes ``log p(c | z)`` for the class logits and
+        ``logit p(ego | z)`` for the ego logits, so the untrained decoder already predicts the
+        prior (mostly free) instead of a uniform guess, and the first steps learn structure
+        rather than class frequencies. Shares are clamped to [1e-6, 1 - 1e-6].
+        """
+        z = self.config.grid.shape[2]
+        if tuple(class_frequency.shape) != (NUM_CLASSES, z) or tuple(ego_frequency.shape) != (z,):
+            raise ValueError(f"init_output_bias: expected class_frequency [{NUM_CLASSES}, {z}] and ego_frequency [{z}], "
+                             f"got {list(class_frequency.shape)} and {list(ego_frequency.shape)}")
+        head = self.decoder[-1]
+        with torch.no_grad():
+            bias = torch.cat([class_frequency.clamp(1e-6, 1.0).log().reshape(-1), torch.logit(ego_frequency.clamp(1e-6, 1.0 - 1e-6))])
+            head.bias.copy_(bias.to(head.bias.dtype))
+
     def _check_frame(self, name: str, tensor: torch.Tensor) -> None:
         expected = self.config.grid.shape
         if tensor.ndim != 4 or tuple(tensor.shape[1:]) != expected:

@@ -2,9 +2,12 @@
 
 ``out_dir`` holds ``tokenizer.safetensors`` (model, AdamW state, torch RNG state),
 ``tokenizer.json`` (config, step, optimiser hyper-parameters, sha256 of the weights file),
-``metrics.jsonl`` (one record per step: step, losses, codebook usage, perplexity) and
-``loss_curve.png``. A rerun with the same ``out_dir`` resumes from the checkpoint; the batch
-order depends only on ``(seed, step)``, so a resumed run continues exactly as an uninterrupted one.
+``metrics.jsonl`` (one record per step: step, losses, codebook usage, perplexity; at every
+checkpoint also the reconstruction quality on validation frames, keys ``val_*``),
+``quality.json`` (the last such measurement, per class: :mod:`~adr1.world_model.tokenizer_quality`) and
+``loss_curve.png``. A fresh run starts the decoder at the class prior of its first batches
+(:meth:`~adr1.world_model.tokenizer.SceneTokenizer.init_output_bias`). A rerun with the same
+``out_dir`` resumes from the checkpoint; the batch order depends only on ``(seed, step)``, so a resumed run continues exactly as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -28,10 +31,14 @@ from adr1.data.store import DatasetStore
 from adr1.world_model.losses import codebook_usage, tokenizer_loss
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 
 WEIGHTS_FILE = "tokenizer.safetensors"
 CONFIG_FILE = "tokenizer.json"
 CURVE_FILE = "loss_curve.png"
+QUALITY_FILE = "quality.json"
+PRIOR_BATCHES = 4
+"""Training batches whose class shares start the decoder's output bias."""
 CHECKPOINT_VERSION = 1
 
 
@@ -163,19 +170,36 @@ def plot_loss_curve(records: list[dict[str, Any]], path: Path) -> Path:
     from adr1.viz.curves import plot_training_curves
 
     return plot_training_curves(records, {"tokenizer losses": ("total", "class", "lovasz", "ego", "vq"),
-                                          "codebook used (fraction)": ("codebook_usage",), "codebook perplexity": ("perplexity",)},
+                                          "codebook used (fraction)": ("codebook_usage",), "codebook perplexity": ("perplexity",),
+                                          "validation reconstruction IoU (%)": ("val_miou", "val_obstacle_iou", "val_dynamic_iou", "val_ego_iou")},
                                 path, log_scale=("tokenizer losses",))
+
+
+def _validation_batches(store: DatasetStore, split: str, frames: int, batch_size: int, seed: int) -> list[dict[str, torch.Tensor]]:
+    """The first ``frames`` frames (in the seeded order) of the store's ``split``, or none without that split."""
+    if frames <= 0 or split not in store.splits():
+        return []
+    sampler = FrameSampler(store, split, seed)
+    size = min(batch_size, frames)
+    batches = [sampler.batch(step, size) for step in range(-(-frames // size))]
+    left = frames - size * (len(batches) - 1)
+    batches[-1] = {key: value[:left] for key, value in batches[-1].items()}
+    return batches
 
 
 def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_dir: str | os.PathLike[str],
                     preset: str | TokenizerConfig = "tiny", steps: int = 1000, batch_size: int = 8, lr: float = 1e-3,
-                    seed: int = 0, progress: bool = True, checkpoint_every: int = 100, split: str = "train") -> dict[str, Any]:
+                    seed: int = 0, progress: bool = True, checkpoint_every: int = 100, split: str = "train",
+                    validation_frames: int = 16, validation_split: str = "val") -> dict[str, Any]:
     """Train (or resume training) a tokenizer to ``steps`` total steps; returns a summary dict.
 
     ``preset`` is a preset name or a :class:`TokenizerConfig`; its grid must be the store's.
     A checkpoint already in ``out_dir`` is resumed (its config must equal this run's, else
     :class:`TokenizerCheckpointError`). A checkpoint is written every ``checkpoint_every``
-    steps and at the end. Summary keys: ``step``, ``last`` (the final metrics record), ``out``.
+    steps and at the end, each with the reconstruction quality on ``validation_frames`` frames
+    of ``validation_split`` (skipped when 0 or the store has no such split). Summary keys:
+    ``step``, ``last`` (the final metrics record), ``quality`` (the last measurement or
+    ``None``), ``out``.
     """
     store = store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
     config = tokenizer_preset(preset) if isinstance(preset, str) else preset
@@ -196,8 +220,12 @@ def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_di
     else:
         torch.manual_seed(seed)
         model, start = SceneTokenizer(config), 0
+        model.init_output_bias(*class_frequencies((sampler.batch(step, batch_size) for step in range(PRIOR_BATCHES)),
+                                                  model.num_classes, config.grid.shape[2]))
         optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
     records = read_metrics(out, start)
+    validation = _validation_batches(store, validation_split, validation_frames, batch_size, seed)
+    quality = None
     model.train()
     bar = tqdm(range(start, steps), desc="train-tokenizer", disable=not progress, initial=start, total=steps)
     for step in bar:
@@ -216,8 +244,12 @@ def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_di
         records.append(record)
         bar.set_postfix(loss=f"{record['total']:.3f}", acc=f"{accuracy:.3f}", codes=f"{usage:.2f}")
         if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
+            if validation:
+                quality = {"step": step + 1, **reconstruction_quality(model, validation)}
+                record.update({f"val_{key}": quality[key] for key in ("miou", "obstacle_iou", "dynamic_iou", "ego_iou", "ego_centroid_m")})
+                atomic_write_bytes(out / QUALITY_FILE, (json.dumps(quality, indent=1) + "\n").encode())
             save_checkpoint(out, model, optimizer, step + 1, training)
             write_metrics(out, records)
     if records:
         plot_loss_curve(records, out / CURVE_FILE)
-    return {"step": max(steps, start), "last": records[-1] if records else None, "out": str(out)}
+    return {"step": max(steps, start), "last": records[-1] if records else None, "quality": quality, "out": str(out)}

@@ -13,13 +13,21 @@ full batch's; rank 0 writes. On a GPU the forward runs under bfloat16 autocast.
 ``out_dir`` holds a checkpoint in the format of :mod:`adr1.planning.checkpoint` (``config.json``
 with ``world_model: "iwm"``, the weights of tokenizer and forecaster, and a train state of AdamW
 moments and RNG), ``metrics.jsonl`` and ``loss_curve.png``. A rerun with the same settings
-resumes exactly; other settings are refused naming the differing field.
+and tokenizer weights resumes exactly; other settings are refused naming the differing field.
+
+The fidelity loss can only steer the imagined ego if the tokenizer's decoder draws one: with the
+loss on, a tokenizer whose measured reconstruction (``quality.json`` of
+:mod:`~adr1.world_model.train_tokenizer`) puts the ego centroid more than
+:data:`FIDELITY_TOKENIZER_LIMIT_M` from the truth, or that has no measurement, draws a warning,
+and the measurement is kept in ``config.json`` under ``tokenizer_quality``.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -37,9 +45,12 @@ from adr1.world_model.checkpoint import CONFIG_FILE, WorldModelCheckpointError, 
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, forecaster_preset
 from adr1.world_model.tokens import TokenTable, tokenize_store
+from adr1.world_model.train_tokenizer import QUALITY_FILE, read_checkpoint_info
 from adr1.world_model.train_tokenizer import load_checkpoint as load_tokenizer
 
 CURVE_FILE = "loss_curve.png"
+FIDELITY_TOKENIZER_LIMIT_M = 2.0
+"""Ego-centroid error (m) of the tokenizer's own reconstruction above which the fidelity loss is noise."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +169,26 @@ def _write_outputs(out: Path, records: list[dict[str, Any]], title: str) -> None
                              suptitle=title)
 
 
+def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> dict[str, Any] | None:
+    """The tokenizer's last reconstruction measurement (``None`` without one); warns when the fidelity
+    loss is on and the tokenizer cannot place the ego within :data:`FIDELITY_TOKENIZER_LIMIT_M`."""
+    path = tokenizer_dir / QUALITY_FILE
+    quality = None
+    if path.is_file():
+        try:
+            quality = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: not JSON: {err}") from None
+    if fidelity_on:
+        error = None if quality is None else quality.get("ego_centroid_m")
+        if error is None or error > FIDELITY_TOKENIZER_LIMIT_M:
+            measured = "is not measured" if error is None else f"is {error:.1f} m"
+            warnings.warn(f"{path}: the tokenizer's ego-centroid error {measured} (limit {FIDELITY_TOKENIZER_LIMIT_M} m); "
+                          "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)",
+                          stacklevel=3)
+    return quality
+
+
 def _mean_over_ranks(values: dict[str, float], ctx: DistributedContext) -> dict[str, float]:
     if ctx.world == 1:
         return values
@@ -209,7 +240,9 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
         "forecaster": config.to_dict(), "tokenizer": tokenizer.config.to_dict(), "training": asdict(settings),
         "data": {"real": str(Path(store.root).resolve()), "real_clips": len(tables["real"]),
                  "counterfactual": None if cf_store is None else str(Path(cf_store.root).resolve()),
-                 "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"])},
+                 "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"]),
+                 "tokenizer_weights_sha256": read_checkpoint_info(Path(tokenizer_dir))["weights_sha256"]},
+        "tokenizer_quality": tokenizer_quality_for_fidelity(Path(tokenizer_dir), config.fidelity and ctx.is_main),
     }
     torch.manual_seed(settings.seed)
     model = ImpartialWorldModel(tokenizer, config, name=out.name).to(ctx.device)

@@ -14,11 +14,14 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
+from adr1.attention import Attention, feed_forward
 from adr1.data.clip import PLAN_POSES
 from adr1.planning.diffusion.normalization import STATE_DIM
+
+__all__ = ["Attention", "StateTokens", "TimestepEmbedding", "cross_attend", "feed_forward", "modulate", "self_attend",
+           "timestep_embedding"]
 
 
 def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10_000.0) -> torch.Tensor:
@@ -39,24 +42,6 @@ class TimestepEmbedding(nn.Module):
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
         return self.mlp(timestep_embedding(t, self.d))
-
-
-class Attention(nn.Module):
-    """Multi-head attention of queries ``x`` [N, Lq, d] over ``context`` [N, Lk, d] (``context=None``: self-attention)."""
-
-    def __init__(self, d: int, heads: int) -> None:
-        super().__init__()
-        self.heads = heads
-        self.query = nn.Linear(d, d)
-        self.key_value = nn.Linear(d, 2 * d)
-        self.out = nn.Linear(d, d)
-
-    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None) -> torch.Tensor:
-        n, lq, d = x.shape
-        context = x if context is None else context
-        q = self.query(x).view(n, lq, self.heads, -1).transpose(1, 2)
-        k, v = self.key_value(context).view(n, context.shape[1], 2, self.heads, -1).permute(2, 0, 3, 1, 4)
-        return self.out(F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(n, lq, d))
 
 
 class StateTokens(nn.Module):
@@ -81,11 +66,6 @@ def cross_attend(attention: Attention, tokens: torch.Tensor, context: torch.Tens
     """``attention`` of every token [B, ..., d] over its observation's context [B, N, d]."""
     b, d = tokens.shape[0], tokens.shape[-1]
     return attention(tokens.reshape(b, -1, d), context).view(tokens.shape)
-
-
-def feed_forward(d: int, ratio: int = 4) -> nn.Sequential:
-    """The transformer MLP ``d → ratio·d → d`` with GELU."""
-    return nn.Sequential(nn.Linear(d, ratio * d), nn.GELU(), nn.Linear(ratio * d, d))
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
