@@ -30,7 +30,7 @@ from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import save_checkpoint as save_tokenizer
 from adr1.world_model.train_tokenizer import QUALITY_FILE, train_tokenizer
-from adr1.world_model.train_world_model import TrainingSettings, train_world_model
+from adr1.world_model.train_world_model import TrainingSettings, fidelity_weight_at, train_world_model
 
 GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.0, -1.0), name="micro")
 """The same ±40 m extent as the real grids, coarse enough for tests."""
@@ -193,6 +193,22 @@ def test_no_fidelity_gives_a_zero_fidelity_term():
 
 
 # --- learning --------------------------------------------------------------------------------------
+
+def test_the_fidelity_weight_ramps_up_over_its_share_of_training():
+    config = micro_config(fidelity_weight=0.02, fidelity_ramp=0.5)
+    assert [fidelity_weight_at(config, step, 100) for step in (0, 25, 50, 99)] == [0.0, pytest.approx(0.01), 0.02, 0.02]
+    assert fidelity_weight_at(micro_config(fidelity_weight=0.0), 25, 100) == 0.0
+    with pytest.raises(ValueError, match="fidelity_ramp"):
+        micro_config(fidelity_ramp=0.0)
+
+
+def test_a_zero_fidelity_weight_leaves_the_token_loss_alone():
+    model = micro_model()
+    tokens = torch.randint(0, model.tokenizer.config.codebook_size, (2, 10, *model.tokenizer.config.latent_shape))
+    poses = straight_poses(2)
+    parts = model.training_losses(tokens, poses, 0.0, [torch.Generator().manual_seed(i) for i in range(2)], fidelity_weight=0.0)
+    assert float(parts["fidelity"]) > 0 and torch.equal(parts["total"], parts["tokens"])
+
 
 def test_a_micro_model_overfits_one_clip():
     model = micro_model(fidelity_weight=0.0, scheduled_sampling_max=0.0)

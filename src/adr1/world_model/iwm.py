@@ -59,7 +59,8 @@ class ImpartialWorldModel(nn.Module):
         return torch.einsum("nhwk,kd->ndhw", logits.softmax(dim=-1), self.tokenizer.quantizer.codebook.to(logits.dtype))
 
     def training_losses(self, tokens: torch.Tensor, poses: torch.Tensor, scheduled_sampling: float,
-                        generators: list[torch.Generator], forecaster: nn.Module | None = None) -> dict[str, torch.Tensor]:
+                        generators: list[torch.Generator], forecaster: nn.Module | None = None,
+                        fidelity_weight: float | None = None) -> dict[str, torch.Tensor]:
         """The loss of one batch and its parts.
 
         ``tokens`` int64[B, H + F, h, w]: the code indices of every frame of B clips;
@@ -68,7 +69,8 @@ class ImpartialWorldModel(nn.Module):
         future frame's decoder input is the model's own prediction of it rather than the truth;
         ``generators``: one per sample, for the scheduled-sampling draws and the frames decoded
         for the fidelity loss (so a sample's draws do not depend on how the batch is sharded);
-        ``forecaster``: the module to call (a DDP wrapper of ``self.forecaster``; default itself).
+        ``forecaster``: the module to call (a DDP wrapper of ``self.forecaster``; default itself);
+        ``fidelity_weight``: λ of this step (default ``config.fidelity_weight``; the trainer ramps it).
         Returns ``total``, ``tokens`` (cross-entropy), ``fidelity`` (m², 0 when off) and
         ``accuracy`` (share of future tokens predicted exactly, detached).
         """
@@ -95,7 +97,7 @@ class ImpartialWorldModel(nn.Module):
             rows = torch.arange(tokens.shape[0], device=tokens.device)[:, None].expand_as(frames)
             _, ego_logits = self.tokenizer.decode(self.soft_latents(logits[rows, frames].flatten(0, 1)))
             parts["fidelity"] = fidelity_loss(ego_logits.float(), poses[rows, frames].flatten(0, 1), self.grid)
-            parts["total"] = ce + c.fidelity_weight * parts["fidelity"]
+            parts["total"] = ce + (c.fidelity_weight if fidelity_weight is None else fidelity_weight) * parts["fidelity"]
         else:
             parts["fidelity"] = torch.zeros((), device=tokens.device)
             parts["total"] = ce

@@ -169,9 +169,12 @@ class ForecasterConfig:
     frames (with the F commanded poses as extra tokens), ``decoder_layers`` blocks produce the F
     future frames; ``mlp_ratio`` widens each block's MLP. Poses enter divided by ``pose_scale``
     metres. ``tag`` switches Trajectory-Aware Gating on (``tag_channels`` in its CNN);
-    ``fidelity_weight`` is λ of the ego-trajectory fidelity loss (0 switches it off) and
-    ``fidelity_frames`` how many of each sample's F future frames are decoded for it per step
-    (0 = all F; the tokenizer decoder is the costly part on a CPU). Scheduled sampling feeds a
+    ``fidelity_weight`` is λ of the ego-trajectory fidelity loss (0 switches it off), reached by a
+    linear ramp from 0 over the first ``fidelity_ramp`` share of training (the untrained
+    forecaster's expected codes decode to no ego at all, and its first fidelity terms of about
+    1,000 m² would otherwise swamp the token loss), and ``fidelity_frames`` how many of each
+    sample's F future frames are decoded for it per step (0 = all F; the tokenizer decoder is
+    the costly part on a CPU). Scheduled sampling feeds a
     future frame the model's own prediction of the previous one with a probability that grows
     linearly from 0 to ``scheduled_sampling_max`` over the first ``scheduled_sampling_ramp``
     share of training.
@@ -191,6 +194,7 @@ class ForecasterConfig:
     tag_channels: int = 16
     fidelity_weight: float = 0.02
     fidelity_frames: int = 1
+    fidelity_ramp: float = 0.5
     scheduled_sampling_max: float = 0.5
     scheduled_sampling_ramp: float = 0.5
 
@@ -207,6 +211,8 @@ class ForecasterConfig:
             raise ValueError(f"ForecasterConfig.fidelity_weight must be >= 0, got {self.fidelity_weight}")
         if not 0 <= self.fidelity_frames <= self.future:
             raise ValueError(f"ForecasterConfig.fidelity_frames must be in 0..future={self.future}, got {self.fidelity_frames}")
+        if not 0.0 < self.fidelity_ramp <= 1.0:
+            raise ValueError(f"ForecasterConfig.fidelity_ramp must be in (0, 1], got {self.fidelity_ramp}")
         if not 0.0 <= self.scheduled_sampling_max <= 1.0 or not 0.0 < self.scheduled_sampling_ramp <= 1.0:
             raise ValueError("ForecasterConfig: scheduled_sampling_max must be in [0, 1] and scheduled_sampling_ramp in (0, 1], "
                              f"got {self.scheduled_sampling_max}, {self.scheduled_sampling_ramp}")

@@ -149,10 +149,19 @@ class TrainingData:
         return torch.from_numpy(np.stack(tokens).astype(np.int64)), torch.from_numpy(np.stack(poses))
 
 
+def _ramp(share: float, step: int, steps: int) -> float:
+    """0 at 0-based ``step`` 0, rising linearly to 1 at ``share`` of ``steps``, then 1."""
+    return min(step / max(share * steps, 1.0), 1.0)
+
+
 def scheduled_sampling_probability(config: ForecasterConfig, step: int, steps: int) -> float:
     """Probability of feeding a predicted frame at 0-based ``step``: a linear ramp to its maximum."""
-    ramp = max(config.scheduled_sampling_ramp * steps, 1.0)
-    return config.scheduled_sampling_max * min(step / ramp, 1.0)
+    return config.scheduled_sampling_max * _ramp(config.scheduled_sampling_ramp, step, steps)
+
+
+def fidelity_weight_at(config: ForecasterConfig, step: int, steps: int) -> float:
+    """λ of the fidelity loss at 0-based ``step``: a linear ramp from 0 to ``config.fidelity_weight``."""
+    return config.fidelity_weight * _ramp(config.fidelity_ramp, step, steps)
 
 
 def _generators(seed: int, step: int, draws: range) -> list[torch.Generator]:
@@ -165,7 +174,7 @@ def _write_outputs(out: Path, records: list[dict[str, Any]], title: str) -> None
     write_metrics(out, records)
     if records:
         plot_training_curves(records, {"losses": ("total", "tokens", "fidelity"), "future-token accuracy": ("accuracy",),
-                                       "schedule": ("lr", "scheduled_sampling")}, out / CURVE_FILE, log_scale=("losses",),
+                                       "schedule": ("lr", "scheduled_sampling", "fidelity_weight")}, out / CURVE_FILE, log_scale=("losses",),
                              suptitle=title)
 
 
@@ -267,14 +276,15 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
         for group in optimizer.param_groups:
             group["lr"] = lr
         ss = scheduled_sampling_probability(config, step, settings.steps)
+        fidelity_weight = fidelity_weight_at(config, step, settings.steps)
         with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=ctx.device.type == "cuda"):
-            parts = model.training_losses(tokens, poses, ss, _generators(settings.seed, step, mine), forecaster)
+            parts = model.training_losses(tokens, poses, ss, _generators(settings.seed, step, mine), forecaster, fidelity_weight)
         optimizer.zero_grad(set_to_none=True)
         parts["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.forecaster.parameters(), settings.grad_clip)
         optimizer.step()
         logged = _mean_over_ranks({k: float(v.detach()) for k, v in parts.items()}, ctx)
-        record = {"step": step + 1, **logged, "lr": lr, "scheduled_sampling": ss,
+        record = {"step": step + 1, **logged, "lr": lr, "scheduled_sampling": ss, "fidelity_weight": fidelity_weight,
                   "real_share": float(np.mean(draws < len(training.real)))}
         if ctx.is_main:
             records.append(record)
