@@ -24,6 +24,7 @@ from report import command_line, write_report
 import torch
 
 from adr1.benchmark import run_rfb
+from adr1.benchmark.optimism import failure_pairs, path_clearing
 from adr1.benchmark.qualitative import FAILURES, imagination_figures
 from adr1.data.store import DatasetStore
 from adr1.world_model import History, Imagination, OracleWorldModel, load_world_model
@@ -69,6 +70,41 @@ def ceiling(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
     result = {**run_rfb(TokenizerCeiling(load_iwm(folder), rfb), rfb), "tokenizer_weights_sha256": weights}
     cached.write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+def clearing(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
+    """Path clearing of the checkpoint in ``folder`` on the pool's failure/original pairs (cached in ``folder/path_clearing.json``)."""
+    config = folder / "config.json"
+    if not config.is_file():
+        return None
+    step = json.loads(config.read_text())["step"]
+    cached = folder / "path_clearing.json"
+    if cached.is_file():
+        result = json.loads(cached.read_text())
+        if result.get("checkpoint_step") == step:
+            return result
+    result = {**path_clearing(load_world_model(str(folder)), failure_pairs(rfb)), "checkpoint_step": step}
+    cached.write_text(json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def clearing_table(results: dict[str, dict[str, Any] | None]) -> list[str]:
+    """The path-clearing measurement (adr1.benchmark.optimism) of each model, overall and per failure type."""
+    lines = ["", "## Does the model clear the path it is told to drive? (path clearing)", "",
+             "Each failure clip is imagined twice from its history: under its unsafe trajectory and under its safe original's "
+             "logged one. Counted inside the unsafe path's V_crit: `path clearing = 1 − obstacles(unsafe) / obstacles(logged)`, "
+             "the share of the obstacles the model puts in that path that vanish once it is told to drive there "
+             "(0: the command does not move obstacles; 1: every commanded path is emptied). Recall: share of the true "
+             "obstacle voxels there that each imagination holds.", "",
+             "| world model | pairs | path clearing | recall, unsafe command | recall, logged command | "
+             + " | ".join(f"clearing, {m}" for m in FAILURES) + " |", "|---|---|---|---|---|" + "---|" * len(FAILURES)]
+    for label, r in results.items():
+        if r:
+            share = lambda v: "n/a" if v is None else f"{100 * v:.1f} %"
+            kinds = [share(r["per_failure_type"].get(m, {}).get("path_clearing")) for m in FAILURES]
+            lines.append(f"| {label} | {r['pairs']} | {share(r['path_clearing'])} | {share(r['recall_unsafe'])} | "
+                         f"{share(r['recall_logged'])} | " + " | ".join(kinds) + " |")
+    return lines
 
 
 def tokenizer_table(folder: Path) -> list[str]:
@@ -196,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
                   "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory "
                   "(GIFs of all six future frames beside each PNG).", ""]
         lines += [f"![{f.stem}]({f.relative_to(args.out.parent).as_posix()})" for f in figures if f.suffix == ".png"]
+    lines += clearing_table({label: clearing(args.runs / name, rfb) for name, label in ROWS.items()})
     lines += tokenizer_table(args.runs / "tokenizer")
     lines += training_table(args.runs, list({**ROWS, **RATIOS}))
     if roof:
