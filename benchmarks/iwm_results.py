@@ -35,6 +35,7 @@ ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
         "counterfactual": "+ counterfactual data (80:20)",
         "iwm": "+ TAG + fidelity = IWM (80:20)"}
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
+DIAGNOSTICS = {"iwm-fidelity-0.02": "TAG + fidelity at λ = 0.02, 80:20 (superseded: the fidelity gradient swamped the token loss)"}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
 
 
@@ -212,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(table_row("tokenizer ceiling (true future, encoded and decoded)", roof))
     if results["optimistic"] and results["iwm"]:
         lines += ["", "### Bars of the issue (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
+    diagnostics = {label: benchmark(args.runs / name, rfb) for name, label in DIAGNOSTICS.items()}
+    if any(diagnostics.values()):
+        lines += ["", "### Diagnostic rows (same budget, not part of the comparison)", "", *HEADER]
+        lines += [table_row(label, r) for label, r in diagnostics.items() if r]
     lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "", *HEADER]
     for name, label in RATIOS.items():
         if results[name]:
@@ -234,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += [f"![{f.stem}]({f.relative_to(args.out.parent).as_posix()})" for f in figures if f.suffix == ".png"]
     lines += clearing_table({label: clearing(args.runs / name, rfb) for name, label in ROWS.items()})
     lines += tokenizer_table(args.runs / "tokenizer")
-    lines += training_table(args.runs, list({**ROWS, **RATIOS}))
+    lines += training_table(args.runs, list({**ROWS, **RATIOS, **DIAGNOSTICS}))
     if roof:
         lines += ["", f"The tokenizer ceiling row is the true future encoded and decoded: a perfect forecaster of these tokens "
                   f"would score f-IoU {roof['f_iou']:.2f} and DAF {roof['daf']:.2f}. What the numbers mean is discussed in "

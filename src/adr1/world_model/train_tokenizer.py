@@ -7,7 +7,8 @@ checkpoint also the reconstruction quality on validation frames, keys ``val_*``)
 ``quality.json`` (the last such measurement, per class: :mod:`~adr1.world_model.tokenizer_quality`) and
 ``loss_curve.png``. A fresh run starts the decoder at the class prior of its first batches
 (:meth:`~adr1.world_model.tokenizer.SceneTokenizer.init_output_bias`). A rerun with the same
-``out_dir`` resumes from the checkpoint; the batch order depends only on ``(seed, step)``, so a resumed run continues exactly as an uninterrupted one.
+``out_dir`` resumes from the checkpoint; the batch order depends only on ``(seed, step)``, so a
+resumed run continues exactly as an uninterrupted one.
 """
 
 from __future__ import annotations
