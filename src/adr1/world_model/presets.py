@@ -174,7 +174,7 @@ class ForecasterConfig:
     forecaster's expected codes decode to no ego at all, and its first fidelity terms of about
     1,000 m² would otherwise swamp the token loss), and ``fidelity_frames`` how many of each
     sample's F future frames are decoded for it per step (0 = all F; the tokenizer decoder is
-    the costly part on a CPU). λ = 0.001 because the fidelity gradient is 10 to 5,000 times the
+    the costly part on a CPU). λ = 0.001 because the fidelity gradient is 10 to 8,000 times the
     token loss's per unit λ (measured at ``tiny``): at 0.02 it set the direction of every clipped
     step and the token accuracy fell from 0.63 to 0.34 after 300 steps. Scheduled sampling feeds a
     future frame the model's own prediction of the previous one with a probability that grows
