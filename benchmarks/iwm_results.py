@@ -90,6 +90,10 @@ def clearing(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
     return result
 
 
+def _share(value: float | None) -> str:
+    return "n/a" if value is None else f"{100 * value:.2f} %"
+
+
 def clearing_table(results: dict[str, dict[str, Any] | None]) -> list[str]:
     """The path-clearing measurement (adr1.benchmark.optimism) of each model, overall and per failure type."""
     lines = ["", "## Does the model clear the path it is told to drive? (path clearing)", "",
@@ -102,10 +106,9 @@ def clearing_table(results: dict[str, dict[str, Any] | None]) -> list[str]:
              + " | ".join(f"clearing, {m}" for m in FAILURES) + " |", "|---|---|---|---|---|" + "---|" * len(FAILURES)]
     for label, r in results.items():
         if r:
-            share = lambda v: "n/a" if v is None else f"{100 * v:.1f} %"
-            kinds = [share(r["per_failure_type"].get(m, {}).get("path_clearing")) for m in FAILURES]
-            lines.append(f"| {label} | {r['pairs']} | {share(r['path_clearing'])} | {share(r['recall_unsafe'])} | "
-                         f"{share(r['recall_logged'])} | " + " | ".join(kinds) + " |")
+            kinds = [_share(r["per_failure_type"].get(m, {}).get("path_clearing")) for m in FAILURES]
+            lines.append(f"| {label} | {r['pairs']} | {_share(r['path_clearing'])} | {_share(r['recall_unsafe'])} | "
+                         f"{_share(r['recall_logged'])} | " + " | ".join(kinds) + " |")
     return lines
 
 

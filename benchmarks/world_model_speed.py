@@ -82,8 +82,9 @@ def training_steps(store: DatasetStore, repeats: int) -> list[str]:
 
 def paper_presets(step: bool) -> list[str]:
     tokenizer = SceneTokenizer(tokenizer_preset("paper"))
+    tokenizer_parameters = parameter_count(tokenizer)  # counted before the IWM freezes the tokenizer
     model = ImpartialWorldModel(tokenizer, forecaster_preset("paper"))
-    lines = [f"- paper tokenizer: {parameter_count(tokenizer):,} parameters (latent {tokenizer.config.latent_shape})",
+    lines = [f"- paper tokenizer: {tokenizer_parameters:,} parameters (latent {tokenizer.config.latent_shape})",
              f"- paper forecaster: {parameter_count(model.forecaster):,} parameters "
              f"({model.forecaster.token_shape[0]}×{model.forecaster.token_shape[1]} tokens per frame)"]
     if step:
