@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from report import command_line, write_report
@@ -76,18 +76,7 @@ def ceiling(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
 
 def clearing(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
     """Path clearing of the checkpoint in ``folder`` on the pool's failure/original pairs (cached in ``folder/path_clearing.json``)."""
-    config = folder / "config.json"
-    if not config.is_file():
-        return None
-    step = json.loads(config.read_text())["step"]
-    cached = folder / "path_clearing.json"
-    if cached.is_file():
-        result = json.loads(cached.read_text())
-        if result.get("checkpoint_step") == step:
-            return result
-    result = {**path_clearing(load_world_model(str(folder)), failure_pairs(rfb)), "checkpoint_step": step}
-    cached.write_text(json.dumps(result, indent=1) + "\n")
-    return result
+    return _cached_by_step(folder, "path_clearing.json", lambda: path_clearing(load_world_model(str(folder)), failure_pairs(rfb)))
 
 
 def _share(value: float | None) -> str:
@@ -140,20 +129,26 @@ def training_table(runs: Path, names: list[str]) -> list[str]:
     return lines
 
 
-def benchmark(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
-    """The RFB result of the checkpoint in ``folder`` (cached in ``folder/rfb.json``), or ``None`` without one."""
+def _cached_by_step(folder: Path, name: str, measure: Callable[[], dict[str, Any]]) -> dict[str, Any] | None:
+    """``measure()`` for the checkpoint in ``folder``, cached in ``folder/name`` until the checkpoint's step changes;
+    ``None`` without a checkpoint."""
     config = folder / "config.json"
     if not config.is_file():
         return None
     step = json.loads(config.read_text())["step"]
-    cached = folder / "rfb.json"
+    cached = folder / name
     if cached.is_file():
         result = json.loads(cached.read_text())
         if result.get("checkpoint_step") == step:
             return result
-    result = {**run_rfb(str(folder), rfb), "checkpoint_step": step}
+    result = {**measure(), "checkpoint_step": step}
     cached.write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+def benchmark(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
+    """The RFB result of the checkpoint in ``folder`` (cached in ``folder/rfb.json``), or ``None`` without one."""
+    return _cached_by_step(folder, "rfb.json", lambda: run_rfb(str(folder), rfb))
 
 
 def _f(v: float | None) -> str:
