@@ -35,7 +35,8 @@ ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
         "counterfactual": "+ counterfactual data (80:20)",
         "iwm": "+ TAG + fidelity = IWM (80:20)"}
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
-DIAGNOSTICS = {"iwm-no-fidelity": "+ counterfactual data + TAG, fidelity off (80:20)",
+DIAGNOSTICS = {"optimistic-seed1": "optimistic baseline, seed 1", "iwm-seed1": "IWM, seed 1",
+               "iwm-no-fidelity": "+ counterfactual data + TAG, fidelity off (80:20)",
                "iwm-fidelity-0.02": "TAG + fidelity at λ = 0.02, 80:20 (superseded: the fidelity gradient swamped the token loss)"}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
 
