@@ -25,15 +25,6 @@ GRID = GridSpec(shape=(16, 16, 4), voxel=(5.0, 5.0, 1.6), range_min=(-40.0, -40.
 SMALL = dict(grid=GRID, patch_size=2, encoder_widths=(8, 16), d_model=16, heads=2, layers=1, batch_size=4)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """These models are far too small to gain from threads; one thread keeps them quick on a loaded machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def straight(speeds: list[float]) -> torch.Tensor:
     """float[N, 8, 3]: straight constant-speed trajectories (x = v·t, y = 0, yaw = 0)."""
     t = 0.5 * torch.arange(1, 9, dtype=torch.float32)

@@ -28,15 +28,6 @@ CONFIGS = {"diffusion-drive": DiffusionDriveConfig(**SMALL, num_anchors=4),
 KINDS = sorted(CONFIGS)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """These models are far too small to gain from threads; one thread keeps them quick on a loaded machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def train(kind: str, store: DatasetStore, out, steps: int, seed: int = 0) -> dict:
     return train_diffusion_planner(kind, store, out, steps, seed, config=CONFIGS[kind], progress=False, announce=lambda _: None)
 

@@ -40,15 +40,6 @@ QUICK = RefineConfig(group=3, batch=2, steps=2, lr=1e-3, bc_group=2, checkpoint_
 """Two steps of two observations with three rollouts each."""
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One intra-op thread: these networks are too small to gain from more, and on a shared machine more cost much."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def pretrained(tiny_dataset: DatasetStore, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small diffusion-drive checkpoint, pre-trained for two imitation steps."""

@@ -146,11 +146,14 @@ def optimizer_tensors(optimizer: Any, prefix: str = "adam") -> dict[str, Any]:
             for index, slots in optimizer.state_dict()["state"].items() for key, value in slots.items()}
 
 
-def restore_optimizer(optimizer: Any, tensors: dict[str, Any], prefix: str = "adam") -> None:
-    """Load the ``<prefix>.*`` tensors of :func:`optimizer_tensors` back into ``optimizer`` (its own hyper-parameters kept)."""
+def restore_optimizer(optimizer: Any, tensors: dict[str, Any], prefix: str = "adam",
+                      param_groups: list[dict[str, Any]] | None = None) -> None:
+    """Load the ``<prefix>.*`` tensors of :func:`optimizer_tensors` back into ``optimizer``, with ``param_groups``
+    (hyper-parameters as ``optimizer.state_dict()`` lists them) or, by default, its own."""
     state: dict[int, dict[str, Any]] = {}
     for name, value in tensors.items():
         if name.startswith(prefix + "."):
             _, index, key = name.split(".", 2)
             state.setdefault(int(index), {})[key] = value
-    optimizer.load_state_dict({"state": state, "param_groups": optimizer.state_dict()["param_groups"]})
+    groups = optimizer.state_dict()["param_groups"] if param_groups is None else param_groups
+    optimizer.load_state_dict({"state": state, "param_groups": groups})

@@ -25,10 +25,6 @@ _OBSTACLE = torch.from_numpy(class_mask(OBSTACLE))
 _DYNAMIC = torch.from_numpy(class_mask(DYNAMIC))
 
 
-def _percent_or_none(value: float | None) -> float | None:
-    return None if value is None else float(value)
-
-
 @torch.no_grad()
 def reconstruction_quality(model: SceneTokenizer, batches: Iterable[dict[str, torch.Tensor]]) -> dict[str, object]:
     """Encode and decode every frame of ``batches`` (``semantics``, ``ego``, ``valid`` as
@@ -63,11 +59,11 @@ def reconstruction_quality(model: SceneTokenizer, batches: Iterable[dict[str, to
     finally:
         model.train(was_training)
     return {
-        "miou": _percent_or_none(semantic.result()),
+        "miou": semantic.result(),
         "per_class": semantic.per_class(),
-        "obstacle_iou": _percent_or_none(obstacle.result()),
-        "dynamic_iou": _percent_or_none(dynamic.result()),
-        "ego_iou": _percent_or_none(ego_iou.result()),
+        "obstacle_iou": obstacle.result(),
+        "dynamic_iou": dynamic.result(),
+        "ego_iou": ego_iou.result(),
         "ego_centroid_m": float(torch.cat(distances).mean()) if distances else None,
         "frames": frames,
     }

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from adr1.data.metrics_log import read_metrics, write_metrics
 from adr1.data.npz import atomic_write_bytes
 from adr1.data.store import DatasetStore
+from adr1.planning.checkpoint import optimizer_tensors, restore_optimizer
 from adr1.world_model.losses import codebook_usage, tokenizer_loss
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
@@ -38,6 +39,7 @@ WEIGHTS_FILE = "tokenizer.safetensors"
 CONFIG_FILE = "tokenizer.json"
 CURVE_FILE = "loss_curve.png"
 QUALITY_FILE = "quality.json"
+OPTIMIZER_PREFIX = "optim"
 PRIOR_BATCHES = 4
 """Training batches whose class shares start the decoder's output bias."""
 CHECKPOINT_VERSION = 1
@@ -97,14 +99,11 @@ def save_checkpoint(out_dir: Path, model: SceneTokenizer, optimizer: torch.optim
     ``training`` (JSON-ready: batch size, seed, split) is kept so a resumed run can refuse other settings.
     """
     tensors = {f"model.{k}": v.detach().contiguous() for k, v in model.state_dict().items()}
-    state = optimizer.state_dict()
-    for index, slots in state["state"].items():
-        for key, value in slots.items():
-            tensors[f"optim.{index}.{key}"] = value.detach().contiguous()
+    tensors.update(optimizer_tensors(optimizer, OPTIMIZER_PREFIX))
     tensors["rng.torch"] = torch.get_rng_state()
     atomic_write_bytes(out_dir / WEIGHTS_FILE, save_safetensors(tensors))
     info = {"version": CHECKPOINT_VERSION, "config": model.config.to_dict(), "step": step,
-            "optimizer": {"param_groups": state["param_groups"]}, "training": training or {}, "weights_sha256": _sha256(out_dir / WEIGHTS_FILE)}
+            "optimizer": {"param_groups": optimizer.state_dict()["param_groups"]}, "training": training or {}, "weights_sha256": _sha256(out_dir / WEIGHTS_FILE)}
     atomic_write_bytes(out_dir / CONFIG_FILE, (json.dumps(info, indent=1) + "\n").encode())
 
 
@@ -156,12 +155,7 @@ def load_checkpoint(out_dir: str | os.PathLike[str], expected: TokenizerConfig |
     except RuntimeError as err:
         raise TokenizerCheckpointError(f"{weights_path}: weights do not fit the config in {json_path}: {err}") from None
     optimizer = torch.optim.AdamW(model.parameters())
-    slots: dict[int, dict[str, torch.Tensor]] = {}
-    for key, value in tensors.items():
-        if key.startswith("optim."):
-            _, index, name = key.split(".", 2)
-            slots.setdefault(int(index), {})[name] = value
-    optimizer.load_state_dict({"state": slots, "param_groups": info["optimizer"]["param_groups"]})
+    restore_optimizer(optimizer, tensors, OPTIMIZER_PREFIX, info["optimizer"]["param_groups"])
     torch.set_rng_state(tensors["rng.torch"])
     return model, optimizer, int(info["step"])
 
