@@ -20,6 +20,7 @@ STAGE_CLIS = (
     "adr1.world_model.cli",
     "adr1.rl.cli",
     "adr1.demo.cli",
+    "adr1.compare.cli",
 )
 
 

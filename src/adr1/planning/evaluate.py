@@ -18,9 +18,9 @@ from tqdm import tqdm
 
 from adr1.data.npz import atomic_write_bytes
 from adr1.data.store import DatasetStore
-from adr1.planning.comfort import COMFORT_CHECKS
 from adr1.planning.interface import Planner, PlannerInput, check_trajectories
 from adr1.planning.pdm import SUB_SCORES, PDMConfig, scene_progress, score_trajectories
+from adr1.planning.pdm_summary import summarise
 from adr1.planning.registry import planner_by_name
 from adr1.planning.rule_based import RuleBasedPlanner
 from adr1.planning.scene import PDMScene
@@ -66,6 +66,7 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     same_as_reference = (isinstance(planner, RuleBasedPlanner) and planner.config == reference.config
                          and planner.scorer == config)
     entries = [e for e in store.entries(used) if e["kind"] == "scenario"]
+    log_of = {e["id"]: str(e.get("log", e["id"])) for e in entries}
     per_scenario: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
     bar = tqdm(total=len(entries), desc=f"evaluate {planner_name}", unit="scenario", disable=not progress)
@@ -84,25 +85,24 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
             ref = scene_progress(scene, ref_plan, config)
             row = score_trajectories(scenario, plan, ref, config, scene).row(0)
             row["reference_progress_m"] = ref
+            row["log"] = log_of[scenario.clip.id]
             per_scenario[scenario.clip.id] = row
             bar.update(1)
     bar.close()
     seconds = time.perf_counter() - start
     announce(f"evaluated {len(entries)} scenarios in {seconds:.1f} s ({len(entries) / max(seconds, 1e-9):.1f} scenarios/s)")
-    rows = list(per_scenario.values())
-    summary: dict[str, Any] = {k: float(np.mean([r[k] for r in rows])) for k in SUB_SCORES}
-    summary["collision_rate"] = 100.0 * float(np.mean([r["collision"] for r in rows]))
-    summary["comfort_checks"] = {c: float(np.mean([r["comfort_checks"][c] for r in rows])) for c in COMFORT_CHECKS}
+    summary = summarise(list(per_scenario.values()), f"evaluation of {planner_name} on {store.root}")
     result = {
         "planner": planner_name,
         "planner_class": "expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
         "dataset": str(Path(store.root).resolve()),
         "split": used,
         "requested_split": split,
-        "scenarios": len(rows),
+        "scenarios": len(per_scenario),
         **summary,
         "config": {
-            "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage",
+            "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage; "
+                      "intervals are 95 % bootstrap intervals resampled by log (collision as a share in [0, 1])",
             "scorer": config.to_dict(),
             "reference_planner": {"name": reference.name, **reference.config.to_dict()},
             "interpolation": INTERPOLATION,
@@ -115,12 +115,15 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
 
 
 def format_table(results: list[dict[str, Any]]) -> str:
-    """A NAVSIM-style table (×100) of one or more ``evaluate`` results."""
-    head = f"{'planner':<28s}{'NC':>7s}{'DAC':>7s}{'TTC':>7s}{'C':>7s}{'EP':>7s}{'PDMS':>7s}{'coll.%':>8s}{'n':>6s}"
+    """A NAVSIM-style table (×100) of one or more ``evaluate`` results, PDMS with its 95 % log-bootstrap interval."""
+    head = (f"{'planner':<28s}{'NC':>7s}{'DAC':>7s}{'TTC':>7s}{'C':>7s}{'EP':>7s}{'PDMS':>7s}{'95% CI':>14s}"
+            f"{'coll.%':>8s}{'n':>6s}{'logs':>6s}")
     lines = [head, "-" * len(head)]
     for r in results:
         name = str(r["planner"])
         name = name if len(name) <= 27 else "…" + name[-26:]
         scores = "".join(f"{100 * r[k]:7.1f}" for k in SUB_SCORES)
-        lines.append(f"{name:<28s}{scores}{r['collision_rate']:8.1f}{r['scenarios']:6d}")
+        iv = r["intervals"]["pdms"]
+        ci = f"[{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
+        lines.append(f"{name:<28s}{scores}{ci:>14s}{r['collision_rate']:8.1f}{r['scenarios']:6d}{r['logs']:6d}")
     return "\n".join(lines)

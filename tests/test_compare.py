@@ -1,0 +1,88 @@
+"""Paired comparisons of pdm.json files: pairing by scenario, intervals by log, refusals."""
+
+import json
+
+import pytest
+
+from adr1.cli import main
+from adr1.compare import compare_files, verdict
+from adr1.planning.comfort import COMFORT_CHECKS
+from adr1.planning.pdm_summary import compare_pdm, summarise
+
+
+def _row(pdms: float, log: str, collision: bool = False) -> dict:
+    return {"nc": 1.0, "dac": 1.0, "ttc": 1.0, "comfort": 1.0, "ep": pdms, "pdms": pdms, "collision": collision,
+            "comfort_checks": dict.fromkeys(COMFORT_CHECKS, True), "log": log}
+
+
+def _pdm(planner: str, rows: dict[str, dict]) -> dict:
+    return {"planner": planner, "per_scenario": rows, "config": {"scorer": {"tracker": "lqr"}}, **summarise(list(rows.values()))}
+
+
+def test_summary_means_and_intervals_by_log():
+    rows = [_row(0.5, "a"), _row(0.5, "a"), _row(1.0, "b", collision=True)]
+    s = summarise(rows)
+    assert s["pdms"] == pytest.approx(2.0 / 3.0)
+    assert s["collision_rate"] == pytest.approx(100.0 / 3.0)
+    assert s["logs"] == 2
+    # Resampled logs {a, a}, {a, b}, {b, b}: means 0.5, 2/3, 1.0, so the 95 % interval is [0.5, 1.0].
+    assert (s["intervals"]["pdms"]["low"], s["intervals"]["pdms"]["high"]) == (0.5, 1.0)
+
+
+def test_summary_refuses_rows_without_a_log():
+    row = _row(1.0, "a")
+    del row["log"]
+    with pytest.raises(ValueError, match="no 'log' field"):
+        summarise([row])
+
+
+def test_paired_difference_uses_common_scenarios_only():
+    a = _pdm("a", {f"s{i}": _row(0.9, f"log{i % 4}") for i in range(12)})
+    b = _pdm("b", {f"s{i}": _row(0.7, f"log{i % 4}") for i in range(4, 16)})
+    c = compare_pdm(a, b)
+    assert c["scenarios"] == 8 and c["only_in_a"] == 4 and c["only_in_b"] == 4 and c["logs"] == 4
+    d = c["difference"]["pdms"]
+    assert d["value"] == pytest.approx(0.2) and d["low"] == pytest.approx(0.2) and d["high"] == pytest.approx(0.2)
+    assert verdict(d) == "A better"
+    assert verdict(c["difference"]["collision"], higher_is_better=False) == "noise"
+
+
+def test_comparison_refuses_files_with_no_common_scenarios(tmp_path):
+    a = _pdm("a", {"s1": _row(0.9, "log1")})
+    b = _pdm("b", {"s2": _row(0.7, "log2")})
+    (tmp_path / "a.json").write_text(json.dumps(a))
+    (tmp_path / "b.json").write_text(json.dumps(b))
+    with pytest.raises(ValueError, match="no scenario in common"):
+        compare_files(tmp_path / "a.json", tmp_path / "b.json")
+
+
+def test_comparison_refuses_other_scorer_settings_and_other_logs():
+    a = _pdm("a", {"s1": _row(0.9, "log1")})
+    b = _pdm("b", {"s1": _row(0.7, "log1")})
+    b["config"]["scorer"] = {"tracker": "spline"}
+    with pytest.raises(ValueError, match="different PDM scorer settings"):
+        compare_pdm(a, b)
+    c = _pdm("c", {"s1": _row(0.7, "log9")})
+    with pytest.raises(ValueError, match="disagree on the log of scenario 's1'"):
+        compare_pdm(a, c)
+
+
+def test_cli_prints_the_table_and_writes_json(tmp_path, capsys):
+    a = _pdm("better", {f"s{i}": _row(0.9 if i % 2 else 0.8, f"log{i % 5}") for i in range(20)})
+    b = _pdm("worse", {f"s{i}": _row(0.6, f"log{i % 5}") for i in range(20)})
+    for name, r in (("a", a), ("b", b)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(r))
+    out = tmp_path / "cmp.json"
+    assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "20 common scenarios from 5 logs" in printed
+    assert "pdms" in printed and "A better" in printed
+    assert json.loads(out.read_text())["difference"]["pdms"]["value"] == pytest.approx(0.25)
+
+
+def test_cli_refuses_mixed_kinds_in_one_line(tmp_path, capsys):
+    (tmp_path / "a.json").write_text(json.dumps(_pdm("a", {"s1": _row(0.9, "l")})))
+    (tmp_path / "b.json").write_text(json.dumps({"model": "copy-last", "g_iou": 30.0}))
+    assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "b.json")]) == 2
+    err = capsys.readouterr().err
+    assert "is a pdm result" in err and "rfb result" in err and "Traceback" not in err
