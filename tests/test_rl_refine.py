@@ -212,3 +212,16 @@ def test_bad_input_is_refused_with_a_clear_error(tiny_dataset: DatasetStore, pre
                                          r"trajectory 0 pose 0 field x is NaN or infinite"):
         grpo_step(0, items, broken, broken, load_critic("oracle", tiny_dataset), torch.optim.AdamW(broken.parameters()),
                   QUICK, Ranks(), torch.device("cpu"))
+
+
+def test_refine_runs_from_the_command_line(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    from adr1.cli import main
+
+    out = tmp_path / "cli"
+    code = main(["refine", "--policy", str(pretrained), "--world-model", "constant-velocity", "--data", str(tiny_dataset.root),
+                 "--out", str(out), "--steps", "1", "--group", "2", "--batch", "1", "--quiet"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert f"wrote refined planner checkpoint {out}" in printed and str(out / METRICS_FILE) in printed
+    assert [json.loads(line)["step"] for line in (out / METRICS_FILE).read_text().splitlines()] == [1]
