@@ -37,7 +37,15 @@ def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
     assert results["rfb"]["oracle"]["f_iou"] == pytest.approx(100.0)
     assert all(0.0 <= row["pdms"] <= 1.0 for row in results["pdm"].values())
     assert results["seed"] == 3 and results["config"] == DemoConfig.minimal().to_dict()
-    assert {b["check"] for b in results["bars"]} >= {"IWM f-IoU >= 2x optimistic", "diffusion-drive+iwm: PDMS +1 over IL and fewer collisions"}
+    assert {b["check"] for b in results["bars"]} >= {
+        "IWM f-IoU >= 2x optimistic",
+        "diffusion-drive+iwm beats its IL start diffusion-drive (paired PDMS interval above 0) with fewer collisions"}
+    paired = {(c["a"], c["b"]): c for c in results["pdm_comparisons"]}
+    assert set(paired) == {("diffusion-drive+iwm", "diffusion-drive"), ("dit-ddim+oracle", "dit-ddim")}
+    for c in paired.values():
+        d = c["difference"]["pdms"]
+        assert d["low"] <= d["value"] <= d["high"] and c["scenarios"] == results["pdm"][c["b"]]["scenarios"]
+    assert all("intervals" in row and row["logs"] >= 1 for row in results["pdm"].values())
 
 
 def test_a_rerun_skips_finished_stages_and_other_settings_are_refused(demo_dir):

@@ -2,8 +2,10 @@
 
 ``results.json`` holds ``seed``, ``config``, ``stages`` (seconds per stage), ``rfb`` (every
 ``rfb.json``, keyed by world model) and ``pdm`` (every ``pdm.json`` without its per-scenario
-rows, keyed by planner; refined planners are ``<planner>+<variant>``), and ``bars``: the issue's
-checks, each with the numbers it compares.
+rows, keyed by planner; refined planners are ``<planner>+<variant>``), ``pdm_comparisons`` (paired
+differences on the same test scenarios, with intervals resampled by log: each refined planner
+against its IL start, the critics against each other) and ``bars``: the checks the report states,
+each with the numbers it compares.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 from adr1.benchmark.report import CHART_FILE
 from adr1.data.npz import atomic_write_bytes
 from adr1.demo.pipeline import RFB_MODELS, Demo
+from adr1.planning.pdm_summary import compare_pdm
 from adr1.viz.report import Figure, Section, Table, rows_from_results, write_html_report
 
 RFB_COLUMNS = [("G-IoU", "g_iou"), ("f-IoU", "f_iou"), ("DAF", "daf"), ("risk recall", "risk.recall"),
@@ -28,38 +31,58 @@ def collect(demo: Demo) -> dict[str, Any]:
     """The contents of ``results.json`` (see the module docstring)."""
     state = json.loads((demo.out / "demo.json").read_text())
     rfb = {name: json.loads((demo.rfb(name) / "rfb.json").read_text()) for name in RFB_MODELS}
-    pdm = {}
-    for name in demo.evaluated_planners():
-        result = json.loads((demo.pdm(name) / "pdm.json").read_text())
-        result.pop("per_scenario")
-        pdm[name] = result
+    full = {name: json.loads((demo.pdm(name) / "pdm.json").read_text()) for name in demo.evaluated_planners()}
+    pdm = {name: {k: v for k, v in result.items() if k != "per_scenario"} for name, result in full.items()}
     return {"seed": demo.seed, "config": demo.config.to_dict(), "stages": state["stages"], "rfb": rfb, "pdm": pdm,
-            "bars": bars(rfb, pdm, demo)}
+            "pdm_comparisons": pdm_comparisons(full, demo), "bars": bars(rfb, full, demo)}
+
+
+def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
+    """``(A, B)`` rows of the paired PDM table: each refined planner against its IL start, and the critics against each other."""
+    pairs = [(f"{p}+{v}", p) for p, v in demo.config.refinements]
+    for planner in demo.config.planners:
+        variants = {v for p, v in demo.config.refinements if p == planner}
+        pairs += [(f"{planner}+{a}", f"{planner}+{b}") for a, b in (("iwm", "optimistic"), ("oracle", "iwm"))
+                  if {a, b} <= variants]
+    return pairs
+
+
+def pdm_comparisons(full: dict[str, Any], demo: Demo) -> list[dict[str, Any]]:
+    """The paired comparison (:func:`adr1.planning.pdm_summary.compare_pdm`) of every pair of :func:`planner_pairs`."""
+    return [compare_pdm(full[a], full[b], a, b) for a, b in planner_pairs(demo)]
 
 
 def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str, Any]]:
-    """The issues' bars: the IWM against the optimistic model on the RFB, and refined planners against their IL planner."""
+    """The checks the report states: the IWM against the optimistic model on the RFB, refined planners against their start.
+
+    ``pdm`` holds full ``pdm.json`` contents (per-scenario rows included): a planner check is met only when
+    the paired PDMS difference's 95 % interval lies above 0 (and, against the IL planner, collisions fall).
+    """
     out = []
     opt, iwm = rfb["optimistic"], rfb["iwm"]
     ratio = {k: (iwm[k] / opt[k] if opt[k] else None) for k in ("f_iou", "daf")}
     out.append({"check": "IWM f-IoU >= 2x optimistic", "value": ratio["f_iou"], "met": bool(ratio["f_iou"] and ratio["f_iou"] >= 2)})
     out.append({"check": "IWM DAF >= 1.5x optimistic", "value": ratio["daf"], "met": bool(ratio["daf"] and ratio["daf"] >= 1.5)})
     out.append({"check": "IWM G-IoU not below optimistic", "value": iwm["g_iou"] - opt["g_iou"], "met": iwm["g_iou"] >= opt["g_iou"]})
-    for planner, variant in demo.config.refinements:
-        il, refined = pdm[planner], pdm[f"{planner}+{variant}"]
-        gain = 100 * (refined["pdms"] - il["pdms"])
-        fewer = refined["collision_rate"] < il["collision_rate"]
-        out.append({"check": f"{planner}+{variant}: PDMS +1 over IL and fewer collisions", "value": gain,
-                    "collisions": [il["collision_rate"], refined["collision_rate"]], "met": gain >= 1 and fewer})
-    for planner in demo.config.planners:
-        names = {v: f"{planner}+{v}" for p, v in demo.config.refinements if p == planner}
-        if {"iwm", "optimistic"} <= set(names):
-            gain = 100 * (pdm[names["iwm"]]["pdms"] - pdm[names["optimistic"]]["pdms"])
-            out.append({"check": f"{planner}: IWM critic beats the optimistic critic", "value": gain, "met": gain > 0})
-        if {"iwm", "oracle"} <= set(names):
-            gap = 100 * (pdm[names["oracle"]]["pdms"] - pdm[names["iwm"]]["pdms"])
-            out.append({"check": f"{planner}: the oracle critic bounds the IWM from above", "value": gap, "met": gap >= 0})
+    for a, b in planner_pairs(demo):
+        d = compare_pdm(pdm[a], pdm[b], a, b)["difference"]["pdms"]
+        check = {"value": 100 * d["value"], "interval": [100 * d["low"], 100 * d["high"]], "met": d["low"] > 0}
+        if b in demo.config.planners:
+            fewer = pdm[a]["collision_rate"] < pdm[b]["collision_rate"]
+            check.update(check=f"{a} beats its IL start {b} (paired PDMS interval above 0) with fewer collisions",
+                         collisions=[pdm[b]["collision_rate"], pdm[a]["collision_rate"]], met=check["met"] and fewer)
+        else:
+            check["check"] = f"{a} beats {b} (paired PDMS interval above 0)"
+        out.append(check)
     return out
+
+
+def interval_text(interval: dict[str, Any] | list[float] | None, scale: float = 1.0) -> str:
+    """``[low, high]`` of an interval dict (``low``/``high``) or pair, times ``scale``; ``n/a`` for none."""
+    if interval is None:
+        return "n/a"
+    low, high = (interval["low"], interval["high"]) if isinstance(interval, dict) else interval
+    return f"[{scale * low:.1f}, {scale * high:.1f}]"
 
 
 def _figures(folder: Path, pattern: str, caption: str) -> list[Figure]:
@@ -105,13 +128,21 @@ def write_results(demo: Demo) -> Path:
                       caption="Risk Foreseeing Benchmark on held-out logs (percent)",
                       highlight={"f-IoU": "higher", "DAF": "higher", "G-IoU": "higher"})
     pdm_rows = rows_from_results(results["pdm"], PDM_COLUMNS, scale=100.0)
-    for row, name in zip(pdm_rows, results["pdm"]):
-        row.append(results["pdm"][name]["collision_rate"])
-    pdm_table = Table(["planner", *(c for c, _ in PDM_COLUMNS), "collision %"], pdm_rows, digits=1,
-                      caption="PDM score (×100) on the held-out test scenarios, against the true future",
+    for row, result in zip(pdm_rows, results["pdm"].values()):
+        row += [interval_text(result["intervals"]["pdms"], 100.0), result["collision_rate"], result["scenarios"], result["logs"]]
+    pdm_table = Table(["planner", *(c for c, _ in PDM_COLUMNS), "PDMS 95 % CI", "collision %", "scenarios", "logs"], pdm_rows,
+                      digits=1, caption="PDM score (×100) on the held-out test scenarios, against the true future; "
+                                        "intervals resampled by log",
                       highlight={"PDMS": "higher", "collision %": "lower"})
-    bar_table = Table(["check", "value", "met"], [[b["check"], b["value"], b["met"]] for b in results["bars"]],
-                      caption="The issues' bars (ratios for the RFB, PDMS points for the planners)")
+    paired_table = Table(["A", "B", "scenarios", "A − B PDMS", "95 % CI", "A − B collisions (pp)", "95 % CI "],
+                         [[c["a"], c["b"], c["scenarios"], 100 * c["difference"]["pdms"]["value"],
+                           interval_text(c["difference"]["pdms"], 100.0), 100 * c["difference"]["collision"]["value"],
+                           interval_text(c["difference"]["collision"], 100.0)] for c in results["pdm_comparisons"]],
+                         digits=1, caption="Paired differences on the same test scenarios (×100): an interval that holds 0 "
+                                           "is noise, not a result")
+    bar_table = Table(["check", "value", "interval", "met"],
+                      [[b["check"], b["value"], interval_text(b.get("interval")), b["met"]] for b in results["bars"]],
+                      caption="Checks (ratios for the RFB, paired PDMS points for the planners)")
     curves = [Figure(demo.tokenizer / "loss_curve.png", "tokenizer"),
               *(Figure(demo.world_model(n) / "loss_curve.png", f"world model {n}") for n in ("optimistic", "iwm"))]
     refine_curves = [Figure(demo.refined(p, v) / "refine_curves.png", f"GRPO {p} with {v}") for p, v in demo.config.refinements]
@@ -129,7 +160,7 @@ def write_results(demo: Demo) -> Path:
                 figures=[Figure(p, f"imagined vs true future: {p.stem}") for p in imagined]
                 + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS] + curves),
         Section("Planning", "IL planners, and the same planners refined by GRPO with each critic, scored against the true "
-                "future.", tables=[pdm_table, bar_table],
+                "future.", tables=[pdm_table, paired_table, bar_table],
                 figures=failure_case_pictures(demo, results) + refine_curves),
     ]
     elapsed = sum(results["stages"].values())

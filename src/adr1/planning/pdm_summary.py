@@ -76,6 +76,6 @@ def compare_pdm(a: dict[str, Any], b: dict[str, Any], a_name: str = "A", b_name:
         raise ValueError(f"{pair} disagree on the log of scenario {clash!r}: not the same dataset")
     diffs = {k: paired_mean_difference(_values(rows_a, k), _values(rows_b, k), logs, resamples, seed=seed).to_dict()
              for k in SUMMARY_SCORES}
-    return {"kind": "pdm", "a": a.get("planner", a_name), "b": b.get("planner", b_name), "scenarios": len(common),
+    return {"kind": "pdm", "a": a_name, "b": b_name, "planners": [a.get("planner"), b.get("planner")], "scenarios": len(common),
             "logs": len(set(logs)), "only_in_a": len(a["per_scenario"]) - len(common),
             "only_in_b": len(b["per_scenario"]) - len(common), "confidence": DEFAULT_CONFIDENCE, "difference": diffs}
