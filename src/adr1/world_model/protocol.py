@@ -2,10 +2,14 @@
 
 A world model answers one question: given the past of a clip (:class:`History`) and G
 candidate ego trajectories, what will the next F frames look like under each of them
-(:class:`Imagination`)? Everything is in the clip's anchor frame (the ego frame at the
+(:class:`Imagination`)? Each model declares the frame it imagines in (``frame``, see
+:mod:`adr1.occupancy.frames`): ``"anchor"``, the clip's storage frame (the ego frame at the
 current time t, the last history frame; x forward, y left, z up, metres; yaw radians
-counter-clockwise from +x). Trajectories are float[G, F, 3] rear-axle poses ``(x, y, yaw)``
-of the ego at future frames 1..F (t + 0.5 s .. t + F * 0.5 s).
+counter-clockwise from +x), or ``"ego"``, each frame in the ego frame at its own pose (history:
+the logged poses; future frame k: the commanded pose k). Its history is given in that frame
+and its imagination is read in it. Trajectories are always float[G, F, 3] anchor-frame
+rear-axle poses ``(x, y, yaw)`` of the ego at future frames 1..F (t + 0.5 s .. t + F * 0.5 s);
+the anchor frame is the ego frame at t, so they are also the poses relative to the ego at t.
 
 :class:`History` is built from a clip by copying its history frames only, so a model handed
 one has no path to the future. Models are found by name (or, once learned models register a
@@ -15,14 +19,17 @@ loader, by checkpoint path) with :func:`world_model_by_name` / :func:`load_world
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
 from adr1.data.clip import AgentTable, Clip
+from adr1.data.frames import FrameWindow
 from adr1.occupancy.classes import NUM_CLASSES, check_class_ids
+from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
+from adr1.occupancy.frames import check_frame
 from adr1.occupancy.grid import GridSpec
 
 if TYPE_CHECKING:
@@ -46,7 +53,9 @@ class History:
     float32[H] (m/s^2), ``agents`` the agent rows of frames ``0 .. H-1`` (``frame`` = clip frame
     index). ``command`` (left / straight / right), ``route`` float32[N, 2] (the centreline the
     ego follows, m) and ``speed_limit`` (m/s) are what a planner is told. ``clip_id`` names the
-    clip (an oracle uses it to find its true future). Every array is a read-only copy.
+    clip (an oracle uses it to find its true future). ``frame`` is the convention of the
+    volumes and agent rows (``"anchor"`` or ``"ego"``, :mod:`adr1.data.frames`); ``ego_poses``
+    are anchor-frame poses in both. Every array is a read-only copy.
     """
 
     clip_id: str
@@ -63,23 +72,46 @@ class History:
     route: np.ndarray
     speed_limit: float
     source: str
+    frame: str = "anchor"
 
     @classmethod
-    def from_clip(cls, clip: Clip) -> "History":
-        """The history frames ``0 .. clip.history - 1`` of ``clip``, copied and made read-only."""
+    def from_clip(cls, clip: Clip, frame: str = "anchor", spec: EgoSpec = NAVSIM_EGO) -> "History":
+        """The history frames ``0 .. clip.history - 1`` of ``clip`` in convention ``frame``, copied and made read-only.
+
+        ``spec`` is the ego body re-stamped at the origin in the ego-centred convention.
+        """
         h = int(clip.history)
         if not 1 <= h < clip.num_frames:
             raise ValueError(f"clip {clip.id!r}: history {h} must lie in 1..{clip.num_frames - 1} (T = {clip.num_frames})")
-        past = clip.agents.select(clip.agents.frame < h)
-        agents = AgentTable(**{f: _frozen_copy(getattr(past, f)) for f in AgentTable.FIELDS})
+        window = FrameWindow.of_clip(clip, 0, h).in_frame(check_frame(frame, f"clip {clip.id!r}: history frame"), spec)
         return cls(
-            clip_id=clip.id, grid=clip.grid,
-            semantics=_frozen_copy(clip.semantics[:h]), ego=_frozen_copy(clip.ego[:h]), valid=_frozen_copy(clip.valid[:h]),
-            instances=_frozen_copy(clip.instances[:h]), ego_poses=_frozen_copy(clip.ego_poses[:h]),
+            clip_id=clip.id, grid=clip.grid, ego_poses=_frozen_copy(clip.ego_poses[:h]),
             ego_speed=_frozen_copy(clip.ego_speed[:h]), ego_accel=_frozen_copy(clip.ego_accel[:h]),
-            agents=agents, command=clip.command, route=_frozen_copy(clip.route), speed_limit=float(clip.speed_limit),
-            source=clip.source,
+            command=clip.command, route=_frozen_copy(clip.route), speed_limit=float(clip.speed_limit),
+            source=clip.source, **cls._window_fields(window),
         )
+
+    @staticmethod
+    def _window_fields(window: FrameWindow) -> dict[str, object]:
+        agents = AgentTable(**{f: _frozen_copy(getattr(window.agents, f)) for f in AgentTable.FIELDS})
+        return {"semantics": _frozen_copy(window.semantics), "ego": _frozen_copy(window.ego),
+                "valid": _frozen_copy(window.valid), "instances": _frozen_copy(window.instances), "agents": agents,
+                "frame": window.frame}
+
+    def window(self) -> FrameWindow:
+        """The history frames as a :class:`~adr1.data.frames.FrameWindow` (read-only views)."""
+        return FrameWindow(self.grid, self.frame, 0, self.ego_poses.astype(np.float64), self.semantics, self.ego,
+                           self.valid, self.instances, self.agents)
+
+    def in_frame(self, frame: str, spec: EgoSpec = NAVSIM_EGO) -> "History":
+        """This history in convention ``frame`` (itself if already in it); see :mod:`adr1.data.frames`.
+
+        Anchor to ego re-stamps the ego at the origin; ego to anchor warps it. A round trip loses the
+        voxels the warp does not cover (``valid`` False there).
+        """
+        if check_frame(frame, f"history of clip {self.clip_id!r}") == self.frame:
+            return self
+        return replace(self, **self._window_fields(self.window().in_frame(frame, spec)))
 
     @property
     def num_frames(self) -> int:
@@ -129,13 +161,17 @@ class Imagination:
 
 @runtime_checkable
 class WorldModel(Protocol):
-    """Anything with a ``name`` and an ``imagine(history, trajectories)`` that returns an :class:`Imagination`.
+    """Anything with a ``name``, a ``frame`` and an ``imagine(history, trajectories)`` that returns an :class:`Imagination`.
 
+    ``frame`` (``"ego"`` or ``"anchor"``) is the convention the model reads its history in and
+    imagines in: the caller hands it a :class:`History` in that frame and reads future frame k
+    of the answer in it (ego-centred: the ego frame at the commanded pose k).
     ``trajectories`` is float[G, F, 3] (anchor-frame rear-axle poses at future frames 1..F);
     the result holds G futures of F frames on ``history.grid``.
     """
 
     name: str
+    frame: str
 
     def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
         """The G imagined futures, one per trajectory."""
@@ -179,8 +215,10 @@ def check_imagination(imagination: Imagination, grid: GridSpec, trajectories: np
         raise ValueError(f"{where}: imagined {imagination.horizon} frames for trajectories of F = {f} poses")
 
 
-WorldModelFactory = Callable[["DatasetStore | None"], WorldModel]
-"""Builds a named world model; it is handed the benchmark's dataset (``None`` when there is none)."""
+WorldModelFactory = Callable[["DatasetStore | None", str], WorldModel]
+"""Builds a named world model from the benchmark's dataset (``None`` when there is none) and the frame
+the caller works in (a model that can imagine in either frame, like copy-last, imagines in it; one
+with a native frame keeps its own and is converted by the caller)."""
 CheckpointLoader = Callable[[Path], "WorldModel | None"]
 """Loads a world model from a checkpoint path, or returns ``None`` if the path is not its kind."""
 
@@ -205,24 +243,30 @@ def world_model_names() -> list[str]:
     return sorted(_FACTORIES)
 
 
-def world_model_by_name(name: str, data: "DatasetStore | None" = None) -> WorldModel:
-    """The registered world model ``name``; ``data`` is the dataset it will be run on (the oracle needs it)."""
+def world_model_by_name(name: str, data: "DatasetStore | None" = None, frame: str = "anchor") -> WorldModel:
+    """The registered world model ``name``; ``data`` is the dataset it will be run on (the oracle needs it).
+
+    ``frame`` is the convention the caller works in (see :data:`WorldModelFactory`); the
+    model's own ``frame`` says which one it imagines in.
+    """
     try:
         factory = _FACTORIES[name]
     except KeyError:
         raise ValueError(f"unknown world model {name!r}; registered names are {world_model_names()}") from None
-    return factory(data)
+    return factory(data, check_frame(frame, f"world model {name!r}"))
 
 
-def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: "DatasetStore | None" = None) -> WorldModel:
+def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: "DatasetStore | None" = None,
+                     frame: str = "anchor") -> WorldModel:
     """A world model by registered name, else from a checkpoint file or folder.
 
-    A name wins over a path of the same spelling. A path that does not exist, or that no
+    A name wins over a path of the same spelling; ``frame`` goes to a named model's factory
+    (checkpoints imagine in the frame they were trained in). A path that does not exist, or that no
     registered checkpoint loader recognises, is a clear error naming it.
     """
     text = os.fspath(name_or_checkpoint)
     if text in _FACTORIES:
-        return world_model_by_name(text, data)
+        return world_model_by_name(text, data, frame)
     path = Path(text)
     if not path.exists():
         raise FileNotFoundError(2, f"not a registered world model name ({', '.join(world_model_names())}) and no checkpoint at that path", text)
