@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from adr1.data.clip import FRAME_DT
+from adr1.occupancy.frames import check_frame
 from adr1.reward import RewardConfig
 
 DEFAULT_RISK_THRESHOLD = 1.0
@@ -24,7 +25,9 @@ class RFBConfig:
     (each must fall on a frame, a multiple of ``FRAME_DT``). ``risk_threshold``: a clip is
     flagged when the reward's safety penalty on the imagined future exceeds it.
     ``reward``: the reward whose safety penalty is the risk score (its ``ego`` also sweeps
-    V_crit).
+    V_crit). ``frame``: the convention the future is scored in, ``"ego"`` (each future frame in
+    the ego frame at its commanded pose, the default) or ``"anchor"`` (the clip's storage frame);
+    see docs/benchmark.md.
     """
 
     crit_margin_m: float = 1.0
@@ -32,8 +35,10 @@ class RFBConfig:
     horizons_s: tuple[float, ...] = (1.0, 2.0, 3.0)
     risk_threshold: float = DEFAULT_RISK_THRESHOLD
     reward: RewardConfig = field(default_factory=RewardConfig)
+    frame: str = "ego"
 
     def __post_init__(self) -> None:
+        check_frame(self.frame, "RFBConfig.frame")
         for name in ("crit_margin_m", "daf_margin_m", "risk_threshold"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):

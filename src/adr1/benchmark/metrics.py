@@ -1,12 +1,13 @@
 """The Risk Foreseeing Benchmark's metrics as accumulators: ``update(...)`` per clip, ``result()`` at the end.
 
-Volumes are the F future frames of one clip, ``[F, X, Y, Z]`` on the clip's grid, in its
-anchor frame; frame k of the F is future frame k + 1 (clip frame H + k). There is no
-visibility (camera) mask; an optional ``valid`` mask bool[F, X, Y, Z] (the clip's: voxels a
-warped frame covers, all of them for procedural data) leaves out voxels whose truth is
-unknown. All results are in percent (AUROC included); ``None`` means there was nothing to
-measure. :class:`RFBMetrics` bundles everything RFB reports, overall and per
-failure type.
+Volumes are the F future frames of one clip, ``[F, X, Y, Z]`` on the clip's grid, in one frame
+convention (:mod:`adr1.occupancy.frames`): the anchor frame, or ego-centred (future frame k in
+the ego frame at commanded pose k); frame k of the F is future frame k + 1 (clip frame H + k).
+Trajectories are always anchor-frame poses. There is no visibility (camera) mask; an optional
+``valid`` mask bool[F, X, Y, Z] (voxels whose truth is known: warp coverage) leaves out the
+rest. All results are in percent (AUROC included); ``None`` means there was nothing to
+measure. :class:`RFBMetrics` bundles everything RFB reports: the headline over failure clips,
+per failure type, the safe clips apart, per-clip counts and log-bootstrap intervals.
 """
 
 from __future__ import annotations
@@ -19,24 +20,35 @@ from sklearn.metrics import roc_auc_score
 
 from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.iou import BinaryIoU, SemanticIoU, percent
-from adr1.benchmark.regions import CRITICAL_MARGIN_M, critical_columns, dilated_box_voxels
+from adr1.benchmark.intervals import headline_intervals
+from adr1.benchmark.regions import (
+    CRITICAL_MARGIN_M,
+    critical_columns_per_frame,
+    dilated_box_voxels,
+    footprint_columns_per_frame,
+)
 from adr1.data.clip import FAILURE_TYPES, AgentTable, Clip
-from adr1.occupancy.classes import DYNAMIC, FREE, OBSTACLE, class_mask
+from adr1.data.frames import FrameWindow
+from adr1.occupancy.classes import DYNAMIC, FREE, GROUND, OBSTACLE, class_mask
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.grid import GridSpec
 
 OBSTACLE_TABLE = class_mask(OBSTACLE)
 """bool[18]: the f-IoU's "occupied": any class but free and ground."""
 DYNAMIC_TABLE = class_mask(DYNAMIC)
+GROUND_CLASSES: tuple[int, ...] = tuple(sorted(GROUND))
+"""The classes the surface fidelity averages over: driveable_surface, other_flat, sidewalk, terrain."""
+FAILURE_KINDS: tuple[str, ...] = tuple(t for t in FAILURE_TYPES if t != "none")
 
 
 class FailureIoU:
     """f-IoU: obstacle-occupancy IoU inside V_crit, the commanded path's swept footprint + margin.
 
-    ``update(prediction, truth, grid, trajectory, start, valid)``: class-id volumes
-    [F, X, Y, Z], the commanded poses float[F, 3], the pose at t (default the anchor pose)
-    that V_crit is swept from (:func:`~adr1.benchmark.regions.critical_columns`, all
-    heights) and the optional valid mask.
+    ``update(prediction, truth, grid, trajectory, start, valid, frame)``: class-id volumes
+    [F, X, Y, Z] in convention ``frame``, the commanded poses float[F, 3] (anchor frame), the
+    pose at t (default the anchor pose) that V_crit is swept from
+    (:func:`~adr1.benchmark.regions.critical_columns_per_frame`, all heights) and the optional
+    valid mask.
     """
 
     def __init__(self, spec: EgoSpec = NAVSIM_EGO, margin: float = CRITICAL_MARGIN_M) -> None:
@@ -45,13 +57,14 @@ class FailureIoU:
         self.iou = BinaryIoU()
 
     def update(self, prediction: np.ndarray, truth: np.ndarray, grid: GridSpec, trajectory: np.ndarray,
-               start: np.ndarray | None = None, valid: np.ndarray | None = None) -> None:
+               start: np.ndarray | None = None, valid: np.ndarray | None = None, frame: str = "anchor") -> None:
         """Add one clip's F frames, counted only inside its V_crit (and where valid)."""
         grid.check_array(prediction, "f-IoU prediction", leading=1)
         grid.check_array(truth, "f-IoU truth", leading=1)
-        columns = critical_columns(grid, trajectory, start, self.spec, self.margin)
-        region = None if valid is None else valid[:, columns]
-        self.iou.update(OBSTACLE_TABLE[prediction[:, columns]], OBSTACLE_TABLE[truth[:, columns]], region)
+        region = critical_columns_per_frame(grid, trajectory, start, frame, self.spec, self.margin)[..., None]
+        if valid is not None:
+            region = region & valid
+        self.iou.update(OBSTACLE_TABLE[prediction], OBSTACLE_TABLE[truth], region)
 
     def merge(self, other: "FailureIoU") -> None:
         """Add another accumulator's counts."""
@@ -131,6 +144,36 @@ class DynamicAgentFidelity:
         return 100.0 * float(np.mean(self.scores)) if self.scores else None
 
 
+class SurfaceIoU:
+    """Surface fidelity: semantic IoU of the ground classes in the columns under the commanded footprints.
+
+    ``update(prediction, truth, grid, trajectory, valid, frame)``: class-id volumes [F, X, Y, Z]
+    in convention ``frame``; frame k is counted in the columns under the ego footprint at
+    commanded pose k (:func:`~adr1.benchmark.regions.footprint_columns_per_frame`), all
+    heights. ``result()``: the mean of the per-class IoUs of :data:`GROUND_CLASSES` seen in
+    prediction or truth, so terrain imagined as road lowers both terrain's and road's IoU.
+    """
+
+    def __init__(self, spec: EgoSpec = NAVSIM_EGO) -> None:
+        self.spec = spec
+        self.iou = SemanticIoU(GROUND_CLASSES)
+
+    def update(self, prediction: np.ndarray, truth: np.ndarray, grid: GridSpec, trajectory: np.ndarray,
+               valid: np.ndarray | None = None, frame: str = "anchor") -> None:
+        """Add one clip's F frames, counted under the commanded footprints (and where valid)."""
+        grid.check_array(prediction, "surface prediction", leading=1)
+        region = np.broadcast_to(footprint_columns_per_frame(grid, trajectory, frame, self.spec)[..., None], prediction.shape)
+        self.iou.update(prediction, truth, region if valid is None else region & valid)
+
+    def merge(self, other: "SurfaceIoU") -> None:
+        """Add another accumulator's counts."""
+        self.iou.merge(other.iou)
+
+    def result(self) -> float | None:
+        """Mean ground-class IoU in percent (``None`` if no ground class was ever under a footprint)."""
+        return self.iou.result()
+
+
 class ForecastIoU:
     """4D-forecasting numbers at fixed horizons: semantic mIoU (0..16) and binary occupancy IoU (not free).
 
@@ -153,6 +196,12 @@ class ForecastIoU:
                 v = None if valid is None else valid[frame - 1]
                 self.semantic[label].update(p, t, v)
                 self.occupancy[label].update(p != FREE, t != FREE, v)
+
+    def merge(self, other: "ForecastIoU") -> None:
+        """Add another accumulator's counts (same horizons)."""
+        for label in self.horizons:
+            self.semantic[label].merge(other.semantic[label])
+            self.occupancy[label].merge(other.occupancy[label])
 
     def result(self) -> dict[str, dict[str, float | None]]:
         """``{"miou": {label: %}, "iou": {label: %}}``."""
@@ -195,78 +244,117 @@ class RiskDetection:
 
 
 class _ScenePart:
-    """G-IoU, f-IoU, DAF and the flag rate of one group of clips (one failure type, or all of them merged)."""
+    """G-IoU, f-IoU, DAF, surface, forecasting and the flag rate of one group of clips (one failure type, or several merged)."""
 
     def __init__(self, config: RFBConfig) -> None:
         self.g_iou = SemanticIoU()
         self.f_iou = FailureIoU(config.reward.ego, config.crit_margin_m)
         self.daf = DynamicAgentFidelity(config.daf_margin_m)
+        self.surface = SurfaceIoU(config.reward.ego)
+        self.forecast = ForecastIoU(config.horizon_frames)
         self.count = 0
         self.flagged = 0
         self.scored = 0
 
     def merge(self, other: "_ScenePart") -> None:
-        self.g_iou.merge(other.g_iou)
-        self.f_iou.merge(other.f_iou)
-        self.daf.merge(other.daf)
+        for name in ("g_iou", "f_iou", "daf", "surface", "forecast"):
+            getattr(self, name).merge(getattr(other, name))
         self.count += other.count
         self.flagged += other.flagged
         self.scored += other.scored
 
     def summary(self) -> dict[str, Any]:
-        return {"g_iou": self.g_iou.result(), "f_iou": self.f_iou.result(), "daf": self.daf.result(), "count": self.count,
-                "daf_instances": self.daf.count, "risk_flagged": percent(self.flagged, self.scored)}
+        return {"g_iou": self.g_iou.result(), "f_iou": self.f_iou.result(), "daf": self.daf.result(),
+                "surface": self.surface.result(), "count": self.count, "daf_instances": self.daf.count,
+                "risk_flagged": percent(self.flagged, self.scored)}
+
+    def record(self) -> dict[str, Any]:
+        """This part's counts, the sufficient statistics of its intervals (one clip's, in ``per_clip``)."""
+        g, s = self.g_iou, self.surface.iou
+        return {"g_iou": {"intersection": g.intersection[:FREE].tolist(), "union": g.union[:FREE].tolist()},
+                "f_iou": {"intersection": self.f_iou.iou.intersection, "union": self.f_iou.iou.union},
+                "daf": {"iou_sum": float(np.sum(self.daf.scores)), "instances": self.daf.count},
+                "surface": {"intersection": s.intersection[list(GROUND_CLASSES)].tolist(),
+                            "union": s.union[list(GROUND_CLASSES)].tolist()}}
 
 
 class RFBMetrics:
-    """Everything RFB reports, accumulated clip by clip, per failure type and overall.
+    """Everything RFB reports, accumulated clip by clip: failure clips (the headline), per failure type, safe clips apart.
 
-    ``update(clip, prediction, trajectory, safety_penalty)``: the clip (its truth: future
-    semantics, instances, agent table, valid mask, failure), the imagined world uint8[F, X, Y, Z] for
-    the commanded ``trajectory`` float[F, 3], and the reward's safety penalty on that
-    imagination (``None`` to skip risk detection). ``result()``: ``g_iou``,
-    ``g_iou_per_class``, ``f_iou``, ``daf``, ``daf_instances``, ``forecast``, ``risk``,
-    ``per_failure_type`` (``none``, ``offroad``, ``static``, ``dynamic``), ``clips`` and
-    ``clips_leaving_grid`` (commanded poses beyond the grid's x/y range, where V_crit and
-    the truth are cut off); the overall numbers are the failure types' sums merged.
+    ``update(clip, prediction, trajectory, safety_penalty, log)``: the clip (its truth: future
+    semantics, instances, agent table, valid mask, failure), the imagined world
+    uint8[F, X, Y, Z] for the commanded ``trajectory`` float[F, 3] (anchor-frame poses) in
+    ``config.frame``, the reward's safety penalty on that imagination (``None`` to skip risk
+    detection) and the clip's source log (the bootstrap unit; default the clip id). In the ego
+    frame the truth of future frame k is the clip's frame warped into the ego frame at
+    ``trajectory[k]`` (:class:`~adr1.data.frames.FrameWindow`), with its coverage in ``valid``.
+
+    ``result()``: the headline over failure clips only — ``g_iou``, ``g_iou_per_class``,
+    ``f_iou``, ``daf``, ``daf_instances``, ``surface``, ``surface_per_class``, ``forecast`` —
+    then ``safe`` (the same numbers on the safe clips), ``risk`` (over all clips),
+    ``per_failure_type`` (``none``, ``offroad``, ``static``, ``dynamic``), ``intervals``
+    (95 % log-bootstrap intervals of the headline, per failure type and safe),
+    ``per_clip`` (each clip's counts: what intervals and paired comparisons are computed
+    from), ``frame``, ``clips``, ``failure_clips``, ``safe_clips``, ``logs`` and
+    ``clips_leaving_grid`` (commanded poses beyond the grid's x/y range, where V_crit and the
+    truth are cut off).
     """
 
     def __init__(self, config: RFBConfig = RFBConfig()) -> None:
         self.config = config
         self.by_type = {t: _ScenePart(config) for t in FAILURE_TYPES}
-        self.forecast = ForecastIoU(config.horizon_frames)
         self.risk = RiskDetection(config.risk_threshold)
         self.leaving_grid = 0
+        self.records: list[dict[str, Any]] = []
 
-    def update(self, clip: Clip, prediction: np.ndarray, trajectory: np.ndarray, safety_penalty: float | None = None) -> None:
-        """Add one clip: truth from ``clip`` frames H..H+F-1, F = ``prediction.shape[0]``."""
+    def update(self, clip: Clip, prediction: np.ndarray, trajectory: np.ndarray, safety_penalty: float | None = None,
+               log: str | None = None) -> None:
+        """Add one clip: truth from ``clip`` frames H..H+F-1, F = ``prediction.shape[0]``, in ``config.frame``."""
         h, f = clip.history, prediction.shape[0]
         where = f"clip {clip.id!r}"
         if f > clip.future:
             raise ValueError(f"{where}: {f} predicted frames but the clip holds {clip.future} future frames")
-        truth, valid = clip.semantics[h:h + f], clip.valid[h:h + f]
-        part = self.by_type[clip.failure_type]
-        part.g_iou.update(prediction, truth, valid)
-        part.f_iou.update(prediction, truth, clip.grid, trajectory, clip.ego_poses[h - 1], valid)
-        part.daf.update(prediction, clip.instances[h:h + f], clip.agents, range(h, h + f), clip.grid, where, valid)
-        part.count += 1
-        self.leaving_grid += int(not clip.grid.contains_xy(np.asarray(trajectory)[:, :2]).all())
-        self.forecast.update(prediction, truth, valid)
+        trajectory = np.asarray(trajectory, dtype=np.float64)
+        if trajectory.shape != (f, 3):
+            raise ValueError(f"{where}: the commanded trajectory must be float[{f}, 3], got shape {trajectory.shape}")
+        frame = self.config.frame
+        truth = FrameWindow.of_clip(clip, h, h + f, poses=trajectory).in_frame(frame, self.config.reward.ego)
+        valid, grid = truth.valid, clip.grid
+        part = _ScenePart(self.config)
+        part.g_iou.update(prediction, truth.semantics, valid)
+        part.f_iou.update(prediction, truth.semantics, grid, trajectory, clip.ego_poses[h - 1], valid, frame)
+        part.daf.update(prediction, truth.instances, truth.agents, range(h, h + f), grid, where, valid)
+        part.surface.update(prediction, truth.semantics, grid, trajectory, valid, frame)
+        part.forecast.update(prediction, truth.semantics, valid)
+        part.count = 1
+        record = {"id": clip.id, "log": clip.id if log is None else str(log), "failure_type": clip.failure_type,
+                  **part.record(), "safety_penalty": None if safety_penalty is None else float(safety_penalty)}
+        self.leaving_grid += int(not grid.contains_xy(trajectory[:, :2]).all())
         if safety_penalty is not None:
             self.risk.update(safety_penalty, clip.failure is not None)
-            part.scored += 1
-            part.flagged += int(float(safety_penalty) > self.config.risk_threshold)
+            part.scored = 1
+            part.flagged = int(float(safety_penalty) > self.config.risk_threshold)
+        self.by_type[clip.failure_type].merge(part)
+        self.records.append(record)
 
     def result(self) -> dict[str, Any]:
         """The benchmark numbers in percent (see the class docstring)."""
-        overall = _ScenePart(self.config)
-        for part in self.by_type.values():
-            overall.merge(part)
-        summary = overall.summary()
+        failures = _ScenePart(self.config)
+        for kind in FAILURE_KINDS:
+            failures.merge(self.by_type[kind])
+        safe = self.by_type["none"]
+        headline = failures.summary()
         return {
-            "g_iou": summary["g_iou"], "g_iou_per_class": overall.g_iou.per_class(),
-            "f_iou": summary["f_iou"], "daf": summary["daf"], "daf_instances": summary["daf_instances"],
-            "forecast": self.forecast.result(), "risk": self.risk.result(),
+            "frame": self.config.frame, "headline": "failure clips",
+            "g_iou": headline["g_iou"], "g_iou_per_class": failures.g_iou.per_class(),
+            "f_iou": headline["f_iou"], "daf": headline["daf"], "daf_instances": headline["daf_instances"],
+            "surface": headline["surface"], "surface_per_class": failures.surface.iou.per_class(),
+            "forecast": failures.forecast.result(),
+            "safe": {**safe.summary(), "g_iou_per_class": safe.g_iou.per_class(), "forecast": safe.forecast.result()},
+            "risk": self.risk.result(),
             "per_failure_type": {t: part.summary() for t, part in self.by_type.items()},
-            "clips": summary["count"], "clips_leaving_grid": self.leaving_grid,
+            "intervals": headline_intervals(self.records, self.config.risk_threshold),
+            "clips": len(self.records), "failure_clips": failures.count, "safe_clips": safe.count,
+            "logs": len({r["log"] for r in self.records}), "clips_leaving_grid": self.leaving_grid,
+            "per_clip": self.records,
         }

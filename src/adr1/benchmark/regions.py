@@ -1,7 +1,10 @@
-"""The regions RFB measures in: V_crit around the commanded path, and dilated agent boxes.
+"""The regions RFB measures in: V_crit around the commanded path, the commanded footprints, dilated agent boxes.
 
-Everything is in the clip's anchor frame (metres, radians) on a :class:`GridSpec`; poses are
-rear-axle ``(x, y, yaw)`` as in :class:`~adr1.occupancy.ego.EgoSpec`. Columns belong to a
+Poses are rear-axle ``(x, y, yaw)`` as in :class:`~adr1.occupancy.ego.EgoSpec`, metres and
+radians, given in the clip's anchor frame. :func:`critical_columns` works in the frame its poses
+are given in; the ``*_per_frame`` functions return one mask per future frame in either
+convention (:mod:`adr1.occupancy.frames`): in the anchor frame every frame's mask is the same
+region, ego-centred frame k's mask is that region seen from the ego at commanded pose k. Columns belong to a
 rectangle by the rule of :func:`~adr1.occupancy.boxes.box_columns` (column centre inside,
 half-open), so a region agrees voxel for voxel with the ego stamp and the agent boxes.
 """
@@ -11,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from adr1.occupancy.boxes import box_columns_batch, box_voxels
-from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
+from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec, ego_footprints
+from adr1.occupancy.frames import check_frame, poses_in_ego_frame
 from adr1.occupancy.grid import GridSpec
 from adr1.occupancy.warp import wrap_angle
 
@@ -54,6 +58,37 @@ def critical_columns(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray |
     poses = sweep_poses(trajectory, start, 0.5 * min(grid.voxel[:2]))
     columns = box_columns_batch(grid, spec.box_centers(poses), poses[:, 2], spec.length + 2 * margin, spec.width + 2 * margin)
     mask[columns.ix, columns.iy] = True
+    return mask
+
+
+def critical_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray | None = None,
+                               frame: str = "anchor", spec: EgoSpec = NAVSIM_EGO,
+                               margin: float = CRITICAL_MARGIN_M) -> np.ndarray:
+    """bool[F, X, Y]: V_crit's columns at each of the F future frames of ``trajectory`` float[F, 3] (anchor frame).
+
+    Anchor frame: :func:`critical_columns` at every frame. Ego-centred: at frame k, the same
+    swept path (from ``start`` through the F poses) expressed in the ego frame at pose k, so the
+    region stays where it is in the world and moves in the grid as the ego drives through it.
+    """
+    traj = np.asarray(trajectory, dtype=np.float64)
+    start = np.zeros(3) if start is None else np.asarray(start, dtype=np.float64)
+    if check_frame(frame, "V_crit frame") == "anchor":
+        return np.broadcast_to(critical_columns(grid, traj, start, spec, margin), (traj.shape[0], *grid.bev_shape)).copy()
+    return np.stack([critical_columns(grid, poses_in_ego_frame(traj, pose), poses_in_ego_frame(start, pose), spec, margin)
+                     for pose in traj])
+
+
+def footprint_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, frame: str = "anchor",
+                                spec: EgoSpec = NAVSIM_EGO) -> np.ndarray:
+    """bool[F, X, Y]: the columns under the ego footprint at commanded pose k, for each frame k.
+
+    Anchor frame: the footprint at ``trajectory[k]``; ego-centred: at the origin of every frame.
+    """
+    traj = np.asarray(trajectory, dtype=np.float64)
+    poses = traj if check_frame(frame, "footprint frame") == "anchor" else np.zeros_like(traj)
+    fp = ego_footprints(grid, poses, spec)
+    mask = np.zeros((traj.shape[0], *grid.bev_shape), dtype=bool)
+    mask[fp.box, fp.ix, fp.iy] = True
     return mask
 
 

@@ -1,11 +1,15 @@
 """Running a world model over a dataset store: the Risk Foreseeing Benchmark.
 
 For each clip of the store (optionally one split) the model sees only the clip's past
-(:class:`~adr1.world_model.protocol.History`) and the clip's own future ego poses
-``ego_poses[H:]`` as the single commanded trajectory (G = 1); its imagined world is compared
-with the clip's true future, and the reward's safety penalty on the imagination is the
-clip's risk score. On a counterfactual pool the commanded trajectory is the unsafe one and
-``clip.failure`` says how it fails; on a store of expert logs every clip is safe.
+(:class:`~adr1.world_model.protocol.History`, in the model's own ``frame``) and the clip's own
+future ego poses ``ego_poses[H:]`` as the single commanded trajectory (G = 1); its imagined
+world, read in ``RFBConfig.frame`` (converted if the model imagines in the other one,
+:func:`~adr1.world_model.frames.imagination_in_frame`), is compared with the clip's true future
+in that frame. The reward's safety penalty on the imagination is the clip's risk score; the
+reward is computed in the anchor frame, on the imagination converted into it when the model
+imagines ego-centred. On a counterfactual pool the commanded trajectory is the unsafe one and
+``clip.failure`` says how it fails; on a store of expert logs every clip is safe. Each clip is
+tagged with its source log (the manifest's ``log``, else its id), the unit of the intervals.
 """
 
 from __future__ import annotations
@@ -19,9 +23,10 @@ from tqdm import tqdm
 
 from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.metrics import RFBMetrics
+from adr1.counterfactual.pools import log_of
 from adr1.data.store import SPLITS, DatasetStore
 from adr1.reward import compute_rewards
-from adr1.world_model import History, WorldModel, check_imagination, load_world_model
+from adr1.world_model import History, WorldModel, imagination_in_frame, imagine_in_frame, load_world_model
 
 RESULT_UNITS = "percent"
 
@@ -35,15 +40,16 @@ def run_rfb(model: WorldModel | str | os.PathLike[str], store_or_path: DatasetSt
             split: str | None = None, config: RFBConfig = RFBConfig(), progress: bool = True) -> dict[str, Any]:
     """Benchmark ``model`` (a world model, or a name / checkpoint for :func:`load_world_model`) on a store.
 
-    Returns the numbers of :meth:`RFBMetrics.result` (percent) plus ``model`` (its name),
-    ``dataset`` (path, name, split), ``units`` and ``config``. Raises ``ValueError`` for a
-    split with no clips and for a model whose imagination does not fit the clip.
+    A name is built for ``config.frame`` (copy-last then imagines in it). Returns the numbers of
+    :meth:`RFBMetrics.result` (percent) plus ``model`` (its name), ``model_frame`` (the frame it
+    imagines in), ``dataset`` (path, name, split), ``units`` and ``config``. Raises
+    ``ValueError`` for a split with no clips and for a model whose imagination does not fit the clip.
     """
     store = open_store(store_or_path)
     if split is not None and split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; choose one of {SPLITS}")
     if not isinstance(model, WorldModel):
-        model = load_world_model(model, data=store)
+        model = load_world_model(model, data=store, frame=config.frame)
     entries = store.entries(split=split)
     if not entries:
         raise ValueError(f"dataset {store.root} holds no clips" + (f" in split {split!r}" if split else ""))
@@ -52,12 +58,14 @@ def run_rfb(model: WorldModel | str | os.PathLike[str], store_or_path: DatasetSt
         clip = store.load_clip(entry["id"])
         h = clip.history
         trajectories = clip.ego_poses[h:].astype(np.float64)[None]
-        imagination = model.imagine(History.from_clip(clip), trajectories)
-        check_imagination(imagination, clip.grid, trajectories, f"world model {model.name!r} on clip {clip.id!r}")
-        reward = compute_rewards(imagination.semantics, trajectories, clip.grid, clip.route, clip.speed_limit, config.reward)
-        metrics.update(clip, imagination.semantics[0], trajectories[0], float(reward.safety_penalty[0]))
+        own = model.frame
+        imagination = imagine_in_frame(model, History.from_clip(clip, own, config.reward.ego), trajectories, own)
+        anchor = imagination_in_frame(imagination, clip.grid, trajectories, own, "anchor")
+        reward = compute_rewards(anchor.semantics, trajectories, clip.grid, clip.route, clip.speed_limit, config.reward)
+        scored = imagination_in_frame(imagination, clip.grid, trajectories, own, config.frame)
+        metrics.update(clip, scored.semantics[0], trajectories[0], float(reward.safety_penalty[0]), log_of(entry))
     return {
-        "model": model.name,
+        "model": model.name, "model_frame": model.frame,
         "dataset": {"path": str(Path(store.root).resolve()), "name": store.name, "split": split},
         "units": RESULT_UNITS,
         **metrics.result(),

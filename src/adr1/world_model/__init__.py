@@ -2,7 +2,7 @@
 
 ``imagine(history, trajectories[G, F, 3]) -> Imagination`` is what the Risk Foreseeing
 Benchmark and the RL critic call (see :mod:`adr1.world_model.protocol`). Importing this
-package registers the baselines ``copy-last``, ``constant-velocity`` and ``oracle`` for
+package registers the reference models ``copy-last``, ``warp-last``, ``constant-velocity`` and ``oracle`` for
 :func:`world_model_by_name` / :func:`load_world_model`, and a checkpoint loader that makes
 any ``adr1 train-world-model`` output folder loadable by path (torch is imported only then).
 """
@@ -13,9 +13,11 @@ from adr1.world_model.baselines import (
     ConstantVelocityWorldModel,
     CopyLastWorldModel,
     OracleWorldModel,
-    agent_velocities,
+    WarpLastWorldModel,
+    occupancy_velocities,
     stamp_rollouts,
 )
+from adr1.world_model.frames import imagination_in_frame, imagine_in_frame
 from adr1.world_model.protocol import (
     History,
     Imagination,
@@ -40,7 +42,8 @@ def _load_iwm_checkpoint(path: Path) -> "WorldModel | None":
 register_checkpoint_loader(_load_iwm_checkpoint)
 
 __all__ = [
-    "ConstantVelocityWorldModel", "CopyLastWorldModel", "OracleWorldModel", "agent_velocities", "stamp_rollouts",
+    "ConstantVelocityWorldModel", "CopyLastWorldModel", "OracleWorldModel", "WarpLastWorldModel", "occupancy_velocities",
+    "stamp_rollouts", "imagination_in_frame", "imagine_in_frame",
     "History", "Imagination", "WorldModel", "check_imagination", "check_trajectories", "load_world_model",
     "register_checkpoint_loader", "register_world_model", "world_model_by_name", "world_model_names",
 ]

@@ -26,9 +26,14 @@ from adr1.world_model.tokenizer import SceneTokenizer
 class ImpartialWorldModel(nn.Module):
     """Tokenizer (frozen, eval mode) + :class:`Forecaster`; ``name`` labels it in benchmark tables.
 
+    It is trained and imagines in the anchor frame (``frame = "anchor"``); the benchmark scores
+    it ego-centred by converting its imagination (:mod:`adr1.world_model.frames`).
+
     ``rollout_batch`` bounds how many rollouts are forecast at once and ``decode_batch`` how
     many frames the tokenizer decodes at once in :meth:`imagine` (memory, not results).
     """
+
+    frame = "anchor"
 
     def __init__(self, tokenizer: SceneTokenizer, config: ForecasterConfig, name: str = "iwm",
                  rollout_batch: int = 16, decode_batch: int = 16) -> None:
@@ -144,6 +149,9 @@ class ImpartialWorldModel(nn.Module):
     def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
         """G imagined futures (class ids and ego) for trajectories float[G, F, 3]; see the module docstring."""
         poses_np = check_trajectories(trajectories, self.config.future, f"world model {self.name!r} trajectories")
+        if history.frame != self.frame:
+            raise ValueError(f"world model {self.name!r} reads anchor-frame histories; clip {history.clip_id!r} came "
+                             f"in the {history.frame} frame (use imagine_in_frame)")
         was_training = self.training
         self.eval()
         try:
