@@ -45,6 +45,7 @@ class TokenizerCeiling:
     """The true future passed through a model's tokenizer (encode, decode): what a perfect forecaster of its tokens scores."""
 
     name = "tokenizer ceiling"
+    frame = "anchor"
 
     def __init__(self, model: ImpartialWorldModel, rfb: DatasetStore) -> None:
         self.model, self.oracle = model, OracleWorldModel(rfb)

@@ -10,9 +10,12 @@ from test_benchmark_builders import HISTORY, ROAD_GRID, T, Actor, car_track, cra
 
 from adr1.benchmark import DynamicAgentFidelity, FailureIoU, ForecastIoU, RFBConfig, RFBMetrics, RiskDetection
 from adr1.data import AgentTable, Clip
+from adr1.data.frames import FrameWindow
 from adr1.occupancy import FREE
 
 FUTURE_FRAMES = list(range(HISTORY, T))
+ANCHOR = RFBConfig(frame="anchor")
+"""The tests below hand the metrics anchor-frame volumes."""
 
 
 def _truth(clip: Clip) -> np.ndarray:
@@ -118,24 +121,31 @@ def test_risk_detection_rates_and_auroc() -> None:
 
 def test_rfb_metrics_break_down_by_failure_type() -> None:
     crash, stop = crash_clip(), stop_clip()
-    metrics = RFBMetrics()
+    metrics = RFBMetrics(ANCHOR)
     metrics.update(crash, _truth(crash), crash.ego_poses[HISTORY:], safety_penalty=40.0)
     ghost = _truth(stop)
     ghost[ghost == 4] = FREE
     metrics.update(stop, ghost, stop.ego_poses[HISTORY:], safety_penalty=0.0)
     result = metrics.result()
-    assert result["clips"] == 2 and result["daf_instances"] == 2
-    assert result["daf"] == pytest.approx(50.0)
+    # the headline is the failure clip alone; the safe clip is reported apart
+    assert result["clips"] == 2 and (result["failure_clips"], result["safe_clips"]) == (1, 1)
+    assert result["daf_instances"] == 1 and result["daf"] == pytest.approx(100.0)
+    assert result["safe"]["daf"] == 0.0 and result["safe"]["count"] == 1 and result["safe"]["g_iou_per_class"]["car"] == 0.0
     dynamic, none = result["per_failure_type"]["dynamic"], result["per_failure_type"]["none"]
     assert (dynamic["count"], dynamic["daf"], dynamic["f_iou"], dynamic["risk_flagged"]) == (1, 100.0, 100.0, 100.0)
     assert (none["count"], none["daf"], none["risk_flagged"]) == (1, 0.0, 0.0)
-    assert result["per_failure_type"]["offroad"] == {"g_iou": None, "f_iou": None, "daf": None, "count": 0,
-                                                     "daf_instances": 0, "risk_flagged": None}
+    assert result["per_failure_type"]["offroad"] == {"g_iou": None, "f_iou": None, "daf": None, "surface": None,
+                                                     "count": 0, "daf_instances": 0, "risk_flagged": None}
     assert result["risk"]["recall"] == 100.0 and result["risk"]["false_alarm"] == 0.0 and result["risk"]["auroc"] == 100.0
-    assert result["g_iou_per_class"]["car"] == pytest.approx(50.0)  # 96 of 192 car voxel-frames predicted
+    assert result["g_iou_per_class"]["car"] == pytest.approx(100.0)
+    assert result["frame"] == "anchor" and result["logs"] == 2 and [r["id"] for r in result["per_clip"]] == ["crash", "stop"]
+    assert result["intervals"]["failure"]["daf"]["value"] == pytest.approx(100.0)
+    assert result["intervals"]["offroad"]["g_iou"] is None and result["intervals"]["safe"]["clips"] == 1
     with pytest.raises(ValueError, match="7 predicted frames"):
-        metrics.update(crash, np.concatenate([_truth(crash), _truth(crash)[:1]]), crash.ego_poses[HISTORY:])
-    flagged = RFBMetrics(replace(RFBConfig(), risk_threshold=50.0))
+        metrics.update(replace(crash, id="crash-2"), np.concatenate([_truth(crash), _truth(crash)[:1]]), crash.ego_poses[HISTORY:])
+    with pytest.raises(ValueError, match="already counted"):
+        metrics.update(crash, _truth(crash), crash.ego_poses[HISTORY:])
+    flagged = RFBMetrics(replace(ANCHOR, risk_threshold=50.0))
     flagged.update(crash, _truth(crash), crash.ego_poses[HISTORY:], safety_penalty=40.0)
     assert flagged.result()["risk"]["recall"] == 0.0
 
@@ -150,21 +160,62 @@ def test_voxels_outside_the_valid_mask_are_not_counted() -> None:
     pred = _truth(clip)
     pred[:, :, :, 3] = 15  # manmade everywhere in the unknown level
     pred[0][car] = FREE  # and the car missing where it is unknown
-    metrics = RFBMetrics()
+    metrics = RFBMetrics(ANCHOR)
     metrics.update(masked, pred, clip.ego_poses[HISTORY:])
     result = metrics.result()
     assert result["g_iou"] == pytest.approx(100.0) and result["f_iou"] == pytest.approx(100.0)
     assert result["daf"] == pytest.approx(100.0)
     assert result["forecast"]["miou"]["1s"] == pytest.approx(100.0) and result["forecast"]["iou"]["3s"] == pytest.approx(100.0)
-    unmasked = RFBMetrics()
+    unmasked = RFBMetrics(ANCHOR)
     unmasked.update(clip, pred, clip.ego_poses[HISTORY:])
     assert unmasked.result()["g_iou"] < 100.0 and unmasked.result()["daf"] < 100.0
 
 
 def test_clips_whose_commanded_path_leaves_the_grid_are_counted() -> None:
     clip = crash_clip()
-    metrics = RFBMetrics()
+    metrics = RFBMetrics(ANCHOR)
     metrics.update(clip, _truth(clip), clip.ego_poses[HISTORY:])
     far = clip.ego_poses[HISTORY:] + np.array([5.0, 0.0, 0.0], np.float32)  # the last pose at x = 17 m, beyond 16
-    metrics.update(clip, _truth(clip), far)
+    metrics.update(replace(clip, id="far"), _truth(clip), far)
     assert metrics.result()["clips_leaving_grid"] == 1
+
+
+def test_ego_centred_scoring_moves_the_truth_with_the_commanded_poses() -> None:
+    clip = crash_clip()  # the ego drives 2 m per frame towards a car parked at x 9..13 m
+    truth = FrameWindow.of_clip(clip, HISTORY, T).in_frame("ego")
+    perfect = RFBMetrics()  # ego-centred by default
+    perfect.update(clip, truth.semantics, clip.ego_poses[HISTORY:])
+    result = perfect.result()
+    assert result["frame"] == "ego"
+    assert result["g_iou"] == result["f_iou"] == result["daf"] == result["surface"] == pytest.approx(100.0)
+    # the anchor-frame truth, read as ego-centred, leaves the car where it was at t: no motion compensation
+    unmoved = RFBMetrics()
+    unmoved.update(clip, _truth(clip), clip.ego_poses[HISTORY:])
+    # Ego-centred the car truly sits 2, 4, .. 12 m closer (x 7..11 m at frame 1, 5..9 at frame 2, ..; 16 voxels
+    # a frame, 96 in all). Its box grown by 1 m holds 3 of the 4 columns of the unmoved car at frame 1 (12 voxels,
+    # 8 of them true) and 1 column at frame 2 (4 voxels, none true), then none: DAF = 8 / (96 + 4 + 4).
+    assert unmoved.result()["daf"] == pytest.approx(100.0 * 8 / 104)
+    assert unmoved.result()["f_iou"] < 100.0
+
+
+def test_surface_fidelity_sees_terrain_turned_into_road() -> None:
+    clip = crash_clip()
+    clip.semantics[HISTORY:, :, :, 0] = 14  # the ground of the future is terrain (an off-road excursion)
+    truth = _truth(clip)
+    road = truth.copy()
+    road[:, :, :, 0] = 11
+    half = truth.copy()
+    half[3:, :, :, 0] = 11
+    results = []
+    for prediction in (truth, road, half):
+        metrics = RFBMetrics(ANCHOR)
+        metrics.update(clip, prediction, clip.ego_poses[HISTORY:])
+        results.append(metrics.result())
+    assert results[0]["surface"] == pytest.approx(100.0)
+    assert results[1]["surface"] == 0.0  # terrain never predicted, road never true: both IoUs 0
+    # terrain right in 3 of 6 frames (IoU 50), road never right (IoU 0): mean 25
+    assert results[2]["surface"] == pytest.approx(25.0)
+    assert results[2]["surface_per_class"] == {"driveable_surface": 0.0, "other_flat": None, "sidewalk": None,
+                                               "terrain": pytest.approx(50.0)}
+    # obstacles are untouched, so the f-IoU cannot see it
+    assert results[1]["f_iou"] == pytest.approx(100.0)

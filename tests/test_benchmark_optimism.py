@@ -16,6 +16,7 @@ class PathEmptyingModel:
     """Copies the last history frame, then frees every obstacle voxel inside each commanded trajectory's V_crit."""
 
     name = "path-emptying"
+    frame = "anchor"
 
     def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
         worlds = np.repeat(history.semantics[-1][None, None], trajectories.shape[0], 0).repeat(trajectories.shape[1], 1)

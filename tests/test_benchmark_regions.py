@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from test_benchmark_builders import ROAD_GRID
 
-from adr1.benchmark import critical_columns, critical_volume, dilated_box_voxels, sweep_poses
+from adr1.benchmark import (
+    critical_columns,
+    critical_columns_per_frame,
+    critical_volume,
+    dilated_box_voxels,
+    footprint_columns_per_frame,
+    sweep_poses,
+)
 from adr1.occupancy import EgoSpec, GridSpec, ego_columns
 
 GRID = GridSpec(shape=(12, 8, 4), voxel=(1.0, 1.0, 1.0), range_min=(-4.0, -4.0, -1.0), name="test12")
@@ -61,3 +68,24 @@ def test_dilated_box_voxels() -> None:
     ix, iy, iz = dilated_box_voxels(GRID, np.zeros(3), np.array([2.0, 2.0, 1.0]), 0.0, margin=1.0)
     assert ix.size == 4 * 4 * 3
     assert (sorted(set(ix.tolist())), sorted(set(iy.tolist())), sorted(set(iz.tolist()))) == ([2, 3, 4, 5], [2, 3, 4, 5], [0, 1, 2])
+
+
+def test_v_crit_and_footprints_per_frame_move_with_the_ego_frame() -> None:
+    anchor = critical_columns_per_frame(GRID, STRAIGHT, spec=SMALL_EGO, margin=1.0)
+    assert anchor.shape == (3, *GRID.bev_shape) and (anchor == critical_columns(GRID, STRAIGHT, spec=SMALL_EGO)).all()
+    ego = critical_columns_per_frame(GRID, STRAIGHT, frame="ego", spec=SMALL_EGO, margin=1.0)
+    # frame k (ego at x = k + 1 m) sees the same region k + 1 columns further back: x indices 2..9 become 1..8, ..
+    for k in range(3):
+        expected = np.zeros(GRID.bev_shape, bool)
+        expected[max(2 - (k + 1), 0):10 - (k + 1), 2:6] = True
+        np.testing.assert_array_equal(ego[k], expected)
+    # the footprint at the commanded pose, and ego-centred always at the origin
+    feet = footprint_columns_per_frame(GRID, STRAIGHT, spec=SMALL_EGO)
+    for k in range(3):
+        ix, iy = ego_columns(GRID, STRAIGHT[k], SMALL_EGO)
+        expected = np.zeros(GRID.bev_shape, bool)
+        expected[ix, iy] = True
+        np.testing.assert_array_equal(feet[k], expected)
+    origin = footprint_columns_per_frame(GRID, STRAIGHT, frame="ego", spec=SMALL_EGO)
+    ix, iy = ego_columns(GRID, np.zeros(3), SMALL_EGO)
+    assert all(origin[k, ix, iy].all() and origin[k].sum() == ix.size for k in range(3))

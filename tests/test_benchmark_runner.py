@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from test_benchmark_builders import ROAD_GRID, crash_clip, stop_clip
 
-from adr1.benchmark import run_rfb
+from adr1.benchmark import RFBConfig, run_rfb
 from adr1.cli import main
 from adr1.data import DatasetStore
 from adr1.world_model import CopyLastWorldModel, History, Imagination
 
-RESULT_KEYS = {"model", "dataset", "units", "g_iou", "g_iou_per_class", "f_iou", "daf", "daf_instances", "forecast",
-               "risk", "per_failure_type", "clips", "clips_leaving_grid", "config"}
+RESULT_KEYS = {"model", "model_frame", "dataset", "units", "frame", "headline", "g_iou", "g_iou_per_class", "f_iou", "daf",
+               "daf_instances", "surface", "surface_per_class", "forecast", "safe", "risk", "per_failure_type", "intervals",
+               "clips", "failure_clips", "safe_clips", "logs", "clips_leaving_grid", "per_clip", "config"}
 
 
 @pytest.fixture()
@@ -36,6 +37,24 @@ def test_oracle_flags_the_crash_and_not_the_stop(crash_store: DatasetStore) -> N
     assert (per_type["dynamic"]["count"], per_type["none"]["count"], per_type["static"]["count"]) == (1, 1, 0)
     assert per_type["dynamic"]["risk_flagged"] == 100.0 and per_type["none"]["risk_flagged"] == 0.0
     assert result["g_iou"] == pytest.approx(100.0) and result["daf"] == pytest.approx(100.0)
+    assert result["frame"] == "ego" and result["model_frame"] == "anchor" and result["config"]["frame"] == "ego"
+
+
+def test_copy_last_is_built_for_the_frame_it_is_scored_in(crash_store: DatasetStore) -> None:
+    ego = run_rfb("copy-last", crash_store, progress=False)
+    anchor = run_rfb("copy-last", crash_store, config=RFBConfig(frame="anchor"), progress=False)
+    assert (ego["model_frame"], anchor["model_frame"]) == ("ego", "anchor")
+    # the parked car and the road never move in the anchor frame: copy-last is the truth there
+    assert anchor["g_iou"] == pytest.approx(100.0) and anchor["risk"]["recall"] == 100.0
+    # ego-centred it leaves the car where it was at t while the ego drives 12 m towards it: of its 32 car voxels
+    # still in view (4, 3 and 1 columns at frames 1..3) 8 are true, of 96 true ones; the uniform road stays right
+    assert ego["g_iou_per_class"]["car"] == pytest.approx(100.0 * 8 / 120)
+    assert ego["g_iou"] == pytest.approx((100.0 + 100.0 * 8 / 120) / 2) and ego["daf"] == pytest.approx(100.0 * 8 / 104)
+    # its reward is computed on the anchor-frame conversion: there the world drives away with the ego
+    assert ego["risk"]["recall"] == 0.0
+    # warp-last (ego-centred by construction) moves the static world: right on a parked car, in both frames
+    warp = run_rfb("warp-last", crash_store, progress=False)
+    assert warp["model_frame"] == "ego" and warp["g_iou"] == pytest.approx(100.0) and warp["risk"]["recall"] == 100.0
 
 
 def test_a_split_is_benchmarked_alone(crash_store: DatasetStore) -> None:
@@ -52,6 +71,7 @@ class _TwoFutures:
     """A broken world model: always imagines two futures."""
 
     name = "two-futures"
+    frame = "anchor"
 
     def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
         return CopyLastWorldModel().imagine(history, np.concatenate([trajectories, trajectories]))
@@ -66,12 +86,18 @@ def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_pa
     out = tmp_path / "rfb-oracle"
     assert main(["rfb", "--model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
-    assert "G-IoU 100.00" in printed and f"wrote {out / 'rfb.json'}" in printed
+    assert "safe (none)" in printed and "ego frame" in printed and f"wrote {out / 'rfb.json'}" in printed
     result = json.loads((out / "rfb.json").read_text())
     assert set(result) == RESULT_KEYS and result["clips"] == len(tiny_dataset.entries())
-    assert result["g_iou"] == pytest.approx(100.0) and result["f_iou"] == pytest.approx(100.0) and result["daf"] == pytest.approx(100.0)
-    assert set(result["forecast"]) == {"miou", "iou"} and set(result["forecast"]["miou"]) == {"1s", "2s", "3s"}
-    assert result["forecast"]["iou"]["3s"] == pytest.approx(100.0)
+    # a store of expert logs has no failure clip: no headline, the safe clips apart
+    assert result["failure_clips"] == 0 and result["g_iou"] is None and result["intervals"]["failure"]["g_iou"] is None
+    safe = result["safe"]
+    assert safe["g_iou"] == pytest.approx(100.0) and safe["f_iou"] == pytest.approx(100.0) and safe["daf"] == pytest.approx(100.0)
+    assert set(safe["forecast"]) == {"miou", "iou"} and set(safe["forecast"]["miou"]) == {"1s", "2s", "3s"}
+    assert safe["forecast"]["iou"]["3s"] == pytest.approx(100.0)
+    interval = result["intervals"]["safe"]["g_iou"]
+    assert interval["value"] == interval["low"] == interval["high"] == pytest.approx(100.0)
+    assert result["intervals"]["safe"]["logs"] == result["logs"] == len({e["log"] for e in tiny_dataset.entries()})
     assert set(result["risk"]) >= {"recall", "false_alarm", "auroc", "threshold"}
     assert result["risk"]["recall"] is None and result["risk"]["false_alarm"] == 0.0  # a store of expert logs: all safe
     assert set(result["per_failure_type"]) == {"none", "offroad", "static", "dynamic"}
@@ -79,6 +105,7 @@ def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_pa
     assert result["per_failure_type"]["none"]["count"] == result["clips"]
     config = json.loads((out / "config.json").read_text())
     assert config["model"] == "oracle" and config["rfb"]["risk_threshold"] == 1.0 and config["rfb"]["crit_margin_m"] == 1.0
+    assert config["rfb"]["frame"] == "ego" and config["model_frame"] == "anchor"
     assert (out / "rfb_per_failure_type.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.glob(".*tmp*"))
 

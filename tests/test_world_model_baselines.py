@@ -1,4 +1,4 @@
-"""The world-model protocol (History, Imagination, validation, registry) and the three baselines."""
+"""The world-model protocol (History, Imagination, validation, registry, frames) and the reference models."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_benchmark_builders import HISTORY, ROAD_GRID, T, Actor, car_track, make_road_clip, passing_clip, stop_clip
+from test_benchmark_builders import HISTORY, ROAD_GRID, T, Actor, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
 
 from adr1.benchmark import DynamicAgentFidelity, FailureIoU, SemanticIoU, critical_columns
 from adr1.data import AgentTable, Clip, DatasetStore
@@ -18,11 +18,14 @@ from adr1.world_model import (
     History,
     Imagination,
     OracleWorldModel,
+    WarpLastWorldModel,
     WorldModel,
-    agent_velocities,
     check_imagination,
     check_trajectories,
+    imagination_in_frame,
+    imagine_in_frame,
     load_world_model,
+    occupancy_velocities,
     world_model_by_name,
     world_model_names,
 )
@@ -97,9 +100,17 @@ def test_models_refuse_nan_trajectories() -> None:
     history = History.from_clip(clip)
     traj = _future(clip)
     traj[0, 2, 0] = np.nan
-    for model in (CopyLastWorldModel(), ConstantVelocityWorldModel(), OracleWorldModel({clip.id: clip})):
+    for model in (CopyLastWorldModel(), WarpLastWorldModel(), ConstantVelocityWorldModel(), OracleWorldModel({clip.id: clip})):
         with pytest.raises(ValueError, match="NaN"):
-            model.imagine(history, traj)
+            model.imagine(history.in_frame(model.frame), traj)
+
+
+def test_models_refuse_a_history_in_the_other_frame() -> None:
+    clip = passing_clip()
+    with pytest.raises(ValueError, match="history is in the anchor frame but this model imagines in the ego frame"):
+        WarpLastWorldModel().imagine(History.from_clip(clip), _future(clip))
+    with pytest.raises(ValueError, match="history is in the ego frame"):
+        CopyLastWorldModel().imagine(History.from_clip(clip, frame="ego"), _future(clip))
 
 
 def test_imagination_and_its_check_refuse_mismatches() -> None:
@@ -157,14 +168,49 @@ def test_constant_velocity_moves_agents_rigidly_and_keeps_the_scene() -> None:
     np.testing.assert_array_equal(out.ego[0], stamp_ego(ROAD_GRID, _future(clip)[0]))
 
 
-def test_constant_velocity_falls_back_to_the_centroid_displacement() -> None:
+def test_constant_velocity_estimates_velocities_on_the_occupancy_not_the_table() -> None:
     clip = passing_clip()
     stripped = replace(clip, agents=AgentTable.empty())
     history = History.from_clip(stripped)
-    np.testing.assert_allclose(agent_velocities(history, np.array([7])), [[2.0, 0.0]])
-    with_table = ConstantVelocityWorldModel().imagine(History.from_clip(clip), _future(clip))
+    # centroids -6, -5, -4, -3 m at 0.5 s steps: 2 m/s
+    np.testing.assert_allclose(occupancy_velocities(history, np.array([7])), [[2.0, 0.0]])
+    wrong = replace(clip, agents=replace(clip.agents, velocity=np.zeros_like(clip.agents.velocity)))
+    with_table = ConstantVelocityWorldModel().imagine(History.from_clip(wrong), _future(clip))
     without = ConstantVelocityWorldModel().imagine(history, _future(clip))
     np.testing.assert_array_equal(with_table.semantics, without.semantics)
+    np.testing.assert_array_equal(without.semantics[0], clip.semantics[HISTORY:])
+    parked = History.from_clip(crash_clip())
+    np.testing.assert_allclose(occupancy_velocities(parked, np.array([1, 99])), np.zeros((2, 2)))
+
+
+def test_copy_last_ego_centred_does_not_compensate_the_ego_motion() -> None:
+    clip = crash_clip()  # the ego drives 2 m per frame towards a parked car
+    out = CopyLastWorldModel(frame="ego").imagine(History.from_clip(clip, frame="ego"), _future(clip))
+    at_origin = stamp_ego(ROAD_GRID, np.zeros((1, 3)))[0]
+    for k in range(6):
+        np.testing.assert_array_equal(out.semantics[0, k], clip.semantics[HISTORY - 1])
+        np.testing.assert_array_equal(out.ego[0, k], at_origin)
+
+
+def test_warp_last_moves_the_static_world_by_the_commanded_motion() -> None:
+    clip = crash_clip()
+    traj = _future(clip)
+    out = WarpLastWorldModel().imagine(History.from_clip(clip, frame="ego"), traj)
+    last = clip.semantics[HISTORY - 1]
+    for k, x in enumerate(traj[0, :, 0]):
+        shift = int(x)  # 2, 4, .. 12 m = voxels
+        np.testing.assert_array_equal(out.semantics[0, k, :24 - shift], last[shift:])
+        assert (out.semantics[0, k, 24 - shift:] == FREE).all()  # beyond the grid at t: not imagined
+    # for a parked car and a static road, warp-last seen ego-centred is the truth seen ego-centred
+    truth = imagination_in_frame(OracleWorldModel({clip.id: clip}).imagine(History.from_clip(clip), traj), ROAD_GRID, traj,
+                                 "anchor", "ego")
+    np.testing.assert_array_equal(out.semantics, truth.semantics)
+    # read in the anchor frame it is the last frame again, but for the strip behind the commanded pose
+    anchor = imagine_in_frame(WarpLastWorldModel(), History.from_clip(clip), traj, "anchor")
+    for k in range(6):
+        shift = int(traj[0, k, 0])
+        np.testing.assert_array_equal(anchor.semantics[0, k, shift:], last[shift:])
+        assert (anchor.semantics[0, k, :shift] == FREE).all()
 
 
 def test_constant_velocity_drops_voxels_leaving_the_grid() -> None:
@@ -237,10 +283,15 @@ def test_oracle_refuses_what_it_cannot_answer() -> None:
 
 
 def test_registry_names_and_errors(tmp_path: Path, tiny_dataset: DatasetStore) -> None:
-    assert {"copy-last", "constant-velocity", "oracle"} <= set(world_model_names())
-    for name in ("copy-last", "constant-velocity"):
+    assert {"copy-last", "warp-last", "constant-velocity", "oracle"} <= set(world_model_names())
+    for name in ("copy-last", "warp-last", "constant-velocity"):
         model = world_model_by_name(name)
         assert isinstance(model, WorldModel) and model.name == name
+    assert world_model_by_name("copy-last").frame == "anchor" and world_model_by_name("copy-last", frame="ego").frame == "ego"
+    assert world_model_by_name("warp-last", frame="anchor").frame == "ego"
+    assert load_world_model("constant-velocity", frame="ego").frame == "anchor"
+    with pytest.raises(ValueError, match="unknown frame 'world'"):
+        world_model_by_name("copy-last", frame="world")
     oracle = load_world_model("oracle", data=tiny_dataset)
     assert isinstance(oracle, OracleWorldModel) and oracle.source is tiny_dataset
     with pytest.raises(ValueError, match="give it the dataset"):

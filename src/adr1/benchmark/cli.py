@@ -1,11 +1,13 @@
 """``adr1 rfb``: run the Risk Foreseeing Benchmark for one world model on a dataset store.
 
-``adr1 rfb --model NAME_OR_CHECKPOINT --data RFB_DIR --out DIR [--split S] [--risk-threshold X] [--quiet]``
+``adr1 rfb --model NAME_OR_CHECKPOINT --data RFB_DIR --out DIR [--frame ego|anchor] [--split S] [--risk-threshold X] [--quiet]``
 
-NAME_OR_CHECKPOINT is a registered world model (copy-last, constant-velocity, oracle) or a
-checkpoint a registered loader reads. Writes DIR/rfb.json (the numbers, in percent),
-DIR/config.json (the resolved configuration) and DIR/rfb_per_failure_type.png, and prints
-the table.
+NAME_OR_CHECKPOINT is a registered world model (copy-last, warp-last, constant-velocity, oracle)
+or a checkpoint a registered loader reads. --frame is the frame the future is scored in: ego
+(default; each future frame in the ego frame at its commanded pose) or anchor (the clip's
+storage frame). Writes DIR/rfb.json (the numbers in percent, with 95 % log-bootstrap intervals
+and per-clip counts), DIR/config.json (the resolved configuration) and
+DIR/rfb_per_failure_type.png, and prints the table.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from adr1.benchmark.config import DEFAULT_RISK_THRESHOLD, RFBConfig
 from adr1.benchmark.report import format_table, write_outputs
 from adr1.benchmark.runner import open_store, run_rfb
 from adr1.data.store import SPLITS
+from adr1.occupancy.frames import FRAMES
 from adr1.world_model import load_world_model
 
 
@@ -29,9 +32,12 @@ def register(subparsers: Any) -> None:
         "rfb", help="score a world model on the Risk Foreseeing Benchmark (G-IoU, f-IoU, DAF, forecasting, risk)",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--model", required=True, help="world model name (copy-last, constant-velocity, oracle) or checkpoint path")
+    p.add_argument("--model", required=True,
+                   help="world model name (copy-last, warp-last, constant-velocity, oracle) or checkpoint path")
     p.add_argument("--data", type=Path, required=True, help="dataset store folder (an RFB pool, or any store: then every clip is safe)")
     p.add_argument("--out", type=Path, required=True, help="output folder for rfb.json, config.json and the chart")
+    p.add_argument("--frame", choices=FRAMES, default="ego",
+                   help="frame the future is scored in: ego (per-frame ego-centred, default) or anchor")
     p.add_argument("--split", choices=SPLITS, default=None, help="only this split (default: every clip)")
     p.add_argument("--risk-threshold", type=float, default=DEFAULT_RISK_THRESHOLD,
                    help=f"safety penalty above which a clip is flagged (default {DEFAULT_RISK_THRESHOLD:g})")
@@ -41,12 +47,12 @@ def register(subparsers: Any) -> None:
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run RFB, write the outputs, print the table and where they went."""
-    config = replace(RFBConfig(), risk_threshold=args.risk_threshold)
+    config = replace(RFBConfig(), risk_threshold=args.risk_threshold, frame=args.frame)
     store = open_store(args.data)
-    model = load_world_model(args.model, data=store)
+    model = load_world_model(args.model, data=store, frame=config.frame)
     result = run_rfb(model, store, split=args.split, config=config, progress=not args.quiet)
     resolved = {
-        "command": "rfb", "adr1_version": adr1.__version__, "model": args.model, "model_name": model.name,
+        "command": "rfb", "adr1_version": adr1.__version__, "model": args.model, "model_name": model.name, "model_frame": model.frame,
         "data": str(Path(args.data).resolve()), "split": args.split, "rfb": config.to_dict(),
     }
     paths = write_outputs(result, resolved, args.out)

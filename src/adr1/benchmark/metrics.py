@@ -306,12 +306,15 @@ class RFBMetrics:
         self.risk = RiskDetection(config.risk_threshold)
         self.leaving_grid = 0
         self.records: list[dict[str, Any]] = []
+        self._ids: set[str] = set()
 
     def update(self, clip: Clip, prediction: np.ndarray, trajectory: np.ndarray, safety_penalty: float | None = None,
                log: str | None = None) -> None:
         """Add one clip: truth from ``clip`` frames H..H+F-1, F = ``prediction.shape[0]``, in ``config.frame``."""
         h, f = clip.history, prediction.shape[0]
         where = f"clip {clip.id!r}"
+        if clip.id in self._ids:
+            raise ValueError(f"{where} is already counted: clip ids must be unique within a benchmark")
         if f > clip.future:
             raise ValueError(f"{where}: {f} predicted frames but the clip holds {clip.future} future frames")
         trajectory = np.asarray(trajectory, dtype=np.float64)
@@ -336,6 +339,7 @@ class RFBMetrics:
             part.flagged = int(float(safety_penalty) > self.config.risk_threshold)
         self.by_type[clip.failure_type].merge(part)
         self.records.append(record)
+        self._ids.add(clip.id)
 
     def result(self) -> dict[str, Any]:
         """The benchmark numbers in percent (see the class docstring)."""

@@ -6,7 +6,7 @@ failure clip of an RFB pool whose safe original is in the pool too (the same his
 imagines the future twice from the failure clip's history, in one call: under the failure's
 unsafe trajectory and under the original's logged one. Inside the unsafe trajectory's V_crit
 (the f-IoU region: the ego footprint swept along it, dilated by 1 m, all heights; future frames
-1..F, anchor frame) it counts the obstacle voxels (any class but free and ground) each
+1..F, anchor frame: an ego-centred model's imagination is converted into it) it counts the obstacle voxels (any class but free and ground) each
 imagination holds, and the true ones.
 
 ``path_clearing = 1 - Σ obstacles(unsafe command) / Σ obstacles(logged command)``: the share of the
@@ -28,6 +28,7 @@ from adr1.benchmark.regions import CRITICAL_MARGIN_M, critical_columns
 from adr1.data.clip import Clip
 from adr1.data.store import DatasetStore
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
+from adr1.world_model.frames import imagine_in_frame
 from adr1.world_model.protocol import History, WorldModel
 
 
@@ -60,7 +61,7 @@ def path_clearing(model: WorldModel, pairs: Iterable[tuple[Clip, Clip]], spec: E
         if original.ego_poses.shape != failure.ego_poses.shape:
             raise ValueError(f"path clearing: clip {failure.id!r} and its original {original.id!r} differ in length")
         trajectories = np.stack([failure.ego_poses[h:], original.ego_poses[h:]]).astype(np.float64)
-        imagined = model.imagine(History.from_clip(failure), trajectories).semantics
+        imagined = imagine_in_frame(model, History.from_clip(failure), trajectories, "anchor").semantics
         columns = critical_columns(failure.grid, trajectories[0], None, spec, margin)
         unsafe, logged = (OBSTACLE_TABLE[imagined[g][:, columns]] for g in (0, 1))
         truth = OBSTACLE_TABLE[failure.semantics[h:][:, columns]]

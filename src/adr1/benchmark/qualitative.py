@@ -17,15 +17,16 @@ import numpy as np
 from adr1.data.clip import Clip
 from adr1.data.store import DatasetStore
 from adr1.viz import FrameSequence, side_by_side_gif, side_by_side_png
+from adr1.world_model.frames import imagine_in_frame
 from adr1.world_model.protocol import History, WorldModel
 
 FAILURES = ("offroad", "static", "dynamic")
 
 
 def imagined_sequence(model: WorldModel, clip: Clip, label: str) -> FrameSequence:
-    """``model``'s imagined future frames of ``clip`` under the clip's own future ego trajectory."""
+    """``model``'s imagined future frames of ``clip`` under the clip's own future ego trajectory, in the anchor frame."""
     trajectory = clip.ego_poses[clip.history:].astype(np.float64)[None]
-    imagined = model.imagine(History.from_clip(clip), trajectory)
+    imagined = imagine_in_frame(model, History.from_clip(clip), trajectory, "anchor")
     return FrameSequence(semantics=imagined.semantics[0], grid=clip.grid, ego=imagined.ego[0],
                          ego_poses=clip.ego_poses[clip.history:], route=clip.route, start=clip.history,
                          history=clip.history, name=label)

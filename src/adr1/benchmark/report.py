@@ -14,7 +14,7 @@ RESULT_FILE = "rfb.json"
 CONFIG_FILE = "config.json"
 CHART_FILE = "rfb_per_failure_type.png"
 BAR_METRICS: tuple[tuple[str, str, str], ...] = (
-    ("g_iou", "G-IoU", "#4c72b0"), ("f_iou", "f-IoU", "#dd8452"), ("daf", "DAF", "#55a868"),
+    ("g_iou", "G-IoU", "#4c72b0"), ("f_iou", "f-IoU", "#dd8452"), ("daf", "DAF", "#55a868"), ("surface", "surface", "#8172b3"),
 )
 
 
@@ -22,32 +22,44 @@ def _num(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.2f}"
 
 
+def _ci(interval: dict[str, Any] | None) -> str:
+    """``[low, high]`` of an interval dict, or nothing."""
+    if not interval or interval.get("low") is None or interval.get("high") is None:
+        return ""
+    return f" [{interval['low']:.1f}, {interval['high']:.1f}]"
+
+
 def format_table(result: dict[str, Any]) -> str:
-    """The headline numbers, the forecasting numbers, risk detection and the per-failure-type rows."""
+    """The headline (failure clips, with 95 % intervals), forecasting, risk detection, the per-failure-type and safe rows."""
     ds = result["dataset"]
     split = ds["split"] or "all splits"
     risk = result["risk"]
+    ci = result["intervals"]["failure"]
     horizons = list(result["forecast"]["miou"])
     lines = [
-        f"RFB  model {result['model']}  on {ds['path']} ({result['clips']} clips, {split}); numbers in percent",
-        f"  G-IoU {_num(result['g_iou'])}   f-IoU {_num(result['f_iou'])}   DAF {_num(result['daf'])}"
-        f" ({result['daf_instances']} instances)",
-        "  forecast " + "   ".join(
+        f"RFB  model {result['model']} (imagines in the {result['model_frame']} frame)  on {ds['path']} "
+        f"({result['clips']} clips from {result['logs']} logs, {split}); scored in the {result['frame']} frame; percent",
+        f"  failure clips ({result['failure_clips']}; 95 % log-bootstrap intervals):"
+        f"  G-IoU {_num(result['g_iou'])}{_ci(ci['g_iou'])}   f-IoU {_num(result['f_iou'])}{_ci(ci['f_iou'])}"
+        f"   DAF {_num(result['daf'])}{_ci(ci['daf'])} ({result['daf_instances']} instances)"
+        f"   surface {_num(result['surface'])}{_ci(ci['surface'])}",
+        "  forecast (failure clips) " + "   ".join(
             f"{h}: mIoU {_num(result['forecast']['miou'][h])} / IoU {_num(result['forecast']['iou'][h])}" for h in horizons),
         f"  risk (safety penalty > {risk['threshold']:g}): recall {_num(risk['recall'])} on {risk['failure_clips']} failure clips,"
         f" false alarm {_num(risk['false_alarm'])} on {risk['safe_clips']} safe clips, AUROC {_num(risk['auroc'])}",
         "",
-        f"  {'failure type':<13}{'clips':>6}{'G-IoU':>9}{'f-IoU':>9}{'DAF':>9}{'flagged':>9}",
+        f"  {'clips':<13}{'count':>6}{'G-IoU':>9}{'f-IoU':>9}{'DAF':>9}{'surface':>9}{'flagged':>9}",
     ]
     for kind in FAILURE_TYPES:
         row = result["per_failure_type"][kind]
-        lines.append(f"  {kind:<13}{row['count']:>6}{_num(row['g_iou']):>9}{_num(row['f_iou']):>9}"
-                     f"{_num(row['daf']):>9}{_num(row['risk_flagged']):>9}")
+        label = "safe (none)" if kind == "none" else kind
+        lines.append(f"  {label:<13}{row['count']:>6}{_num(row['g_iou']):>9}{_num(row['f_iou']):>9}"
+                     f"{_num(row['daf']):>9}{_num(row['surface']):>9}{_num(row['risk_flagged']):>9}")
     return "\n".join(lines)
 
 
 def per_failure_type_figure(result: dict[str, Any]) -> Any:
-    """Grouped bars of G-IoU, f-IoU and DAF per failure type (a type with no clips is marked so)."""
+    """Grouped bars of G-IoU, f-IoU, DAF and surface fidelity per failure type (a type with no clips is marked so)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
@@ -55,10 +67,10 @@ def per_failure_type_figure(result: dict[str, Any]) -> Any:
     fig = Figure(figsize=(8.0, 4.8), dpi=100, facecolor="white")
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.09, 0.17, 0.88, 0.7))
-    width = 0.26
+    width = 0.2
     for m, (key, _, color) in enumerate(BAR_METRICS):
         for g, kind in enumerate(FAILURE_TYPES):
-            row, x = result["per_failure_type"][kind], g + (m - 1) * width
+            row, x = result["per_failure_type"][kind], g + (m - 1.5) * width
             if row[key] is not None:
                 ax.bar(x, row[key], width * 0.95, color=color)
                 ax.text(x, row[key] + 1.0, f"{row[key]:.1f}", ha="center", va="bottom", fontsize=8)
@@ -76,10 +88,10 @@ def per_failure_type_figure(result: dict[str, Any]) -> Any:
     ax.set_ylabel("percent")
     ax.grid(axis="y", color="0.9")
     ax.set_axisbelow(True)
-    ax.legend(handles=[Patch(color=color, label=label) for _, label, color in BAR_METRICS], loc="upper center", ncols=3, fontsize=9)
+    ax.legend(handles=[Patch(color=color, label=label) for _, label, color in BAR_METRICS], loc="upper center", ncols=4, fontsize=9)
     ds = result["dataset"]
     ax.set_title(f"RFB per failure type: {result['model']} on {Path(ds['path']).name}"
-                 f" ({result['clips']} clips{', ' + ds['split'] if ds['split'] else ''})", fontsize=11)
+                 f" ({result['clips']} clips{', ' + ds['split'] if ds['split'] else ''}, {result['frame']} frame)", fontsize=11)
     return fig
 
 

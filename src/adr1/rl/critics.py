@@ -20,7 +20,8 @@ import numpy as np
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.planning.interface import check_trajectories
 from adr1.reward import GROUPS, RewardBreakdown, RewardConfig, compute_rewards
-from adr1.world_model.protocol import History, WorldModel, check_imagination, load_world_model
+from adr1.world_model.frames import imagine_in_frame
+from adr1.world_model.protocol import History, WorldModel, load_world_model
 
 if TYPE_CHECKING:
     from adr1.data.store import DatasetStore
@@ -51,7 +52,9 @@ class WorldModelCritic:
     """Rewards G candidate trajectories of one observation by imagining their futures.
 
     ``world_model`` answers ``imagine(history, trajectories[G, F, 3])``; ``reward`` weights the
-    components; ``frames`` is F, the poses imagined and scored (1 .. 8).
+    components; ``frames`` is F, the poses imagined and scored (1 .. 8). The reward works in the
+    anchor frame: a model that imagines ego-centred gets its history converted and its
+    imagination converted back (:func:`~adr1.world_model.frames.imagine_in_frame`).
     """
 
     world_model: WorldModel
@@ -76,8 +79,7 @@ class WorldModelCritic:
         where = f"critic {self.name}: clip {history.clip_id!r}"
         plans = check_trajectories(trajectories, where=f"{where}: candidate trajectories")
         scored = np.ascontiguousarray(plans[:, :self.frames])
-        imagination = self.world_model.imagine(history, scored)
-        check_imagination(imagination, history.grid, scored, where)
+        imagination = imagine_in_frame(self.world_model, history, scored, "anchor", where)
         # Imagination validated every class id when it was built, so compute_rewards need not scan them again.
         return compute_rewards(imagination.semantics, scored, history.grid, history.route, history.speed_limit,
                                self.reward, check_ids=False)
@@ -88,5 +90,6 @@ def load_critic(world_model: str | os.PathLike[str], data: "DatasetStore", witho
     """A critic from a world-model name (``oracle``, ``constant-velocity``, ``copy-last``) or checkpoint path.
 
     ``data`` is the dataset the critic will score (the oracle answers with its true futures).
+    Named models are built for the anchor frame, the reward's (copy-last then imagines in it).
     """
-    return WorldModelCritic(load_world_model(world_model, data=data), critic_reward_config(without, no_4d), frames)
+    return WorldModelCritic(load_world_model(world_model, data=data, frame="anchor"), critic_reward_config(without, no_4d), frames)

@@ -52,7 +52,9 @@ def imagine_in_frame(model: WorldModel, history: History, trajectories: np.ndarr
     checked (:func:`~adr1.world_model.protocol.check_imagination`) and converted into ``frame``.
     """
     where = where or f"world model {model.name!r} on clip {history.clip_id!r}"
-    own = check_frame(getattr(model, "frame", None), f"{where}: the model's declared frame")
+    if not hasattr(model, "frame"):
+        raise ValueError(f"{where}: the model declares no frame; give it frame = 'ego' or 'anchor' (the frame it imagines in)")
+    own = check_frame(model.frame, f"{where}: the model's declared frame")
     imagination = model.imagine(history.in_frame(own), trajectories)
     check_imagination(imagination, history.grid, np.asarray(trajectories), where)
     return imagination_in_frame(imagination, history.grid, trajectories, own, frame)
