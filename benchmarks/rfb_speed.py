@@ -35,7 +35,7 @@ Result = TypeVar("Result")
 def time_stages(store: DatasetStore, model_name: str, ids: list[str]) -> dict[str, float]:
     """Median milliseconds per clip of each stage of the RFB loop."""
     model = world_model_by_name(model_name, data=store)
-    config = RFBConfig()
+    config = RFBConfig(frame="anchor")  # the loop below times the anchor-frame path: no frame conversion
     metrics = RFBMetrics(config)
     times: dict[str, list[float]] = {s: [] for s in STAGES}
 

@@ -1,0 +1,134 @@
+"""The RFB reference rows in both frames: copy-last, warp-last, constant velocity and the oracle.
+
+Scores every reference model on an RFB pool (``adr1 synthesize ... --out CF``, then ``CF/rfb``)
+ego-centred and in the anchor frame with :func:`adr1.benchmark.run_rfb`, keeps each ``rfb.json``
+under ``--runs``, and writes the tables (headline over failure clips with 95 % log-bootstrap
+intervals, per failure type, the safe originals, risk detection, and paired differences from
+:func:`adr1.benchmark.compare_rfb`) into the block between the ``rfb-reference`` markers of
+``--doc``. Run from the repository root:
+
+    python benchmarks/rfb_reference.py --data /tmp/rfb_cf2/rfb --runs /tmp/rfb_reference --doc docs/benchmark.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from report import command_line, load_average, machine_line, write_report
+
+from adr1.benchmark import RFBConfig, compare_rfb, run_rfb, write_outputs
+from adr1.data import DatasetStore
+
+MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle")
+FRAMES = ("ego", "anchor")
+KINDS = ("offroad", "static", "dynamic")
+PAIRS = (("warp-last", "copy-last"), ("constant-velocity", "warp-last"))
+START, END = "<!-- rfb-reference:start -->", "<!-- rfb-reference:end -->"
+
+
+def _v(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
+
+
+def _ci(interval: dict[str, Any] | None) -> str:
+    if interval is None:
+        return "n/a"
+    if interval["low"] is None:
+        return f"{interval['value']:.1f}"
+    return f"{interval['value']:.1f} [{interval['low']:.1f}, {interval['high']:.1f}]"
+
+
+def _diff(interval: dict[str, Any] | None) -> str:
+    if interval is None:
+        return "n/a"
+    mark = "" if interval["low"] <= 0.0 <= interval["high"] else " *"
+    return f"{interval['value']:+.1f} [{interval['low']:+.1f}, {interval['high']:+.1f}]{mark}"
+
+
+def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: str, machine: str, seconds: float) -> list[str]:
+    """The Markdown block."""
+    first = results[(FRAMES[0], MODELS[0])]
+    per_type = {k: first["per_failure_type"][k]["count"] for k in KINDS}
+    lines = [
+        f"Pool `{pool}`: {first['clips']} clips from {first['logs']} logs — {first['failure_clips']} failure clips "
+        f"({', '.join(f'{n} {k}' for k, n in per_type.items())}) and {first['safe_clips']} safe originals. Percent; "
+        "brackets: 95 % log-bootstrap interval (2000 resamples of the logs). Headline = failure clips only.",
+        "",
+        "| model | frame | G-IoU | f-IoU | DAF | surface |",
+        "|---|---|---|---|---|---|",
+    ]
+    for frame in FRAMES:
+        for model in MODELS:
+            ci = results[(frame, model)]["intervals"]["failure"]
+            lines.append(f"| {model} | {frame} | {_ci(ci['g_iou'])} | {_ci(ci['f_iou'])} | {_ci(ci['daf'])} | {_ci(ci['surface'])} |")
+    lines += ["", "Per failure type (G-IoU / f-IoU / DAF / surface), and the safe originals reported apart:", "",
+              "| model | frame | " + " | ".join(KINDS) + " | safe |", "|---|---|" + "---|" * (len(KINDS) + 1)]
+    for frame in FRAMES:
+        for model in MODELS:
+            r = results[(frame, model)]
+            rows = [r["per_failure_type"][k] for k in KINDS] + [r["safe"]]
+            cells = [" / ".join(_v(row[m]) for m in ("g_iou", "f_iou", "daf", "surface")) for row in rows]
+            lines.append(f"| {model} | {frame} | " + " | ".join(cells) + " |")
+    lines += ["", "Risk detection (the reward on the anchor-frame imagination; all clips):", "",
+              "| model | frame | recall | false alarm | AUROC | flagged, failure clips |", "|---|---|---|---|---|---|"]
+    for frame in FRAMES:
+        for model in MODELS:
+            r = results[(frame, model)]
+            k = r["risk"]
+            lines.append(f"| {model} | {frame} | {_v(k['recall'])} | {_v(k['false_alarm'])} | {_v(k['auroc'])} | "
+                         f"{_ci(r['intervals']['failure']['risk_flagged'])} |")
+    lines += ["", "Paired differences A − B on the same clips (`compare_rfb`; percentage points, failure clips; "
+              "* = the interval excludes 0):", "",
+              "| A − B | frame | G-IoU | f-IoU | DAF | surface |", "|---|---|---|---|---|---|"]
+    for frame in FRAMES:
+        for a, b in PAIRS:
+            d = compare_rfb(results[(frame, a)], results[(frame, b)], labels=(a, b))["groups"]["failure"]
+            lines.append(f"| {a} − {b} | {frame} | " + " | ".join(_diff(d[m]) for m in ("g_iou", "f_iou", "daf", "surface")) + " |")
+    lines += ["", f"{machine} The {len(results)} runs took {seconds:.0f} s.", "", "Command (from the repository root):", "",
+              "```", command, "```"]
+    return lines
+
+
+def replace_block(doc: Path, block: list[str]) -> str:
+    """``doc``'s text with the lines between the markers replaced by ``block`` (a clear error without markers)."""
+    text = doc.read_text(encoding="utf-8")
+    pattern = re.compile(re.escape(START) + r".*?" + re.escape(END), re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"{doc}: no {START} ... {END} block to fill")
+    return pattern.sub(lambda _: "\n".join([START, *block, END]), text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, required=True, help="RFB pool (a dataset store with failure clips)")
+    parser.add_argument("--runs", type=Path, required=True, help="folder for each <frame>/<model>/rfb.json")
+    parser.add_argument("--doc", type=Path, required=True, help="Markdown file with the rfb-reference markers")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    load = load_average()
+    store = DatasetStore.open(args.data)
+    counts = Counter(e.get("failure", "none") for e in store.entries())
+    print(f"pool {args.data}: {dict(counts)}")
+    start = time.perf_counter()
+    results = {}
+    for frame in FRAMES:
+        for model in MODELS:
+            result = run_rfb(model, store, config=RFBConfig(frame=frame), progress=not args.quiet)
+            write_outputs(result, {"model": model, "data": str(args.data), "rfb": result["config"]}, args.runs / frame / model)
+            results[(frame, model)] = json.loads((args.runs / frame / model / "rfb.json").read_text())
+            print(f"{frame:>6} {model:<18} G-IoU {_ci(result['intervals']['failure']['g_iou'])}")
+    seconds = time.perf_counter() - start
+    block = tables(results, str(args.data), command_line(__file__, argv), machine_line(load), seconds)
+    write_report(args.doc, replace_block(args.doc, block))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
