@@ -10,7 +10,7 @@ from adr1.data import AgentTable
 from adr1.data.frames import FrameWindow, agents_in_frame
 from adr1.occupancy import FREE, GridSpec, stamp_ego
 from adr1.occupancy.frames import check_frame, ego_at_origin, to_anchor_frame, to_ego_frames
-from adr1.world_model import History
+from adr1.world_model import History, Imagination, imagination_in_frame
 
 # 10 x 10 x 4 voxels of 1 m centred on the origin: index i has centre -4.5 + i along x and y.
 SMALL = GridSpec(shape=(10, 10, 4), voxel=(1.0, 1.0, 1.0), range_min=(-5.0, -5.0, -1.0), name="small")
@@ -113,3 +113,19 @@ def test_history_in_either_frame() -> None:
         History.from_clip(clip, frame="world")
     with pytest.raises(ValueError, match="unknown frame"):
         check_frame("bev")
+
+
+def test_an_imagination_converts_labels_ego_and_probabilities_along_its_trajectory() -> None:
+    sem = _marked()[None]  # G = 1, F = 1
+    prob = np.zeros((1, 1, 18, *SMALL.shape), np.float32)
+    np.put_along_axis(prob, sem[:, :, None].astype(np.int64), 1.0, axis=2)
+    ego = np.zeros(sem.shape, bool)
+    ego[0, 0, 7, 5, 2] = True
+    imagined = Imagination(sem, ego, prob)
+    out = imagination_in_frame(imagined, SMALL, SHIFT[None], "anchor", "ego")
+    np.testing.assert_array_equal(out.semantics[0], to_ego_frames(sem[0], SMALL, SHIFT, FREE)[0])
+    assert out.ego[0, 0, 5, 5, 2] and np.count_nonzero(out.ego) == 1  # the imagined ego is warped, not re-stamped
+    assert out.probabilities is not None and out.probabilities[0, 0, 4, 6, 5, 1] == 1.0
+    np.testing.assert_array_equal(out.probabilities.sum(axis=2), 1.0)  # uncovered voxels: certainly free
+    assert (out.probabilities[0, 0, FREE, 8:] == 1.0).all()
+    assert imagination_in_frame(imagined, SMALL, SHIFT[None], "ego", "ego") is imagined

@@ -30,7 +30,7 @@ from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec, stamp_ego
 from adr1.occupancy.frames import ORIGIN, check_frame
 from adr1.occupancy.grid import GridSpec
 from adr1.occupancy.warp import pose_to_matrix, relative_pose, warp_volume
-from adr1.world_model.protocol import History, Imagination, check_trajectories, register_world_model
+from adr1.world_model.protocol import History, Imagination, WorldModel, check_trajectories, register_world_model
 
 
 def stamp_rollouts(grid: GridSpec, trajectories: np.ndarray, spec: EgoSpec = NAVSIM_EGO, frame: str = "anchor") -> np.ndarray:
@@ -51,8 +51,8 @@ def _rollouts(world: np.ndarray, trajectories: np.ndarray, grid: GridSpec, spec:
     return Imagination(semantics=semantics, ego=stamp_rollouts(grid, trajectories, spec, frame))
 
 
-def _checked(model: "CopyLastWorldModel | WarpLastWorldModel | ConstantVelocityWorldModel | OracleWorldModel",
-             history: History, trajectories: np.ndarray) -> np.ndarray:
+def _checked(model: WorldModel, history: History, trajectories: np.ndarray) -> np.ndarray:
+    """The trajectories as float64[G, F, 3], after checking the history is in the model's frame."""
     where = f"{model.name}: clip {history.clip_id!r}"
     if history.frame != model.frame:
         raise ValueError(f"{where}: the history is in the {history.frame} frame but this model imagines in the "

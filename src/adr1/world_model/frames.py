@@ -12,6 +12,9 @@ free, and the benchmark's ``valid`` mask (coverage of the truth) is what leaves 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 
 from adr1.occupancy.classes import FREE
@@ -20,7 +23,10 @@ from adr1.occupancy.grid import GridSpec
 from adr1.world_model.protocol import History, Imagination, WorldModel, check_imagination, check_trajectories
 
 
-def _probabilities(prob: np.ndarray, grid: GridSpec, poses: np.ndarray, warp) -> np.ndarray:  # type: ignore[no-untyped-def]
+Warp = Callable[[np.ndarray, GridSpec, np.ndarray, Any], tuple[np.ndarray, np.ndarray]]
+
+
+def _probabilities(prob: np.ndarray, grid: GridSpec, poses: np.ndarray, warp: Warp) -> np.ndarray:
     """float[F, C, X, Y, Z] warped class by class; uncovered voxels become certainly free."""
     out = np.empty_like(prob)
     covered = None
@@ -35,7 +41,7 @@ def imagination_in_frame(imagination: Imagination, grid: GridSpec, trajectories:
     if check_frame(src, "imagination frame") == check_frame(dst, "target frame"):
         return imagination
     traj = check_trajectories(trajectories, imagination.horizon, "imagination_in_frame trajectories")
-    warp = to_ego_frames if dst == "ego" else to_anchor_frame
+    warp: Warp = to_ego_frames if dst == "ego" else to_anchor_frame
     sem = np.stack([warp(imagination.semantics[g], grid, traj[g], FREE)[0] for g in range(traj.shape[0])])
     ego = np.stack([warp(imagination.ego[g], grid, traj[g], False)[0] for g in range(traj.shape[0])])
     prob = None
