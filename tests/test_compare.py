@@ -86,3 +86,27 @@ def test_cli_refuses_mixed_kinds_in_one_line(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "b.json")]) == 2
     err = capsys.readouterr().err
     assert "is a pdm result" in err and "rfb result" in err and "Traceback" not in err
+
+
+def _rfb(model: str, f_iou_hits: list[int]) -> dict:
+    """An rfb.json of three clips from three logs (two static failures, one safe original): only f-IoU counts differ."""
+    clips = [("f1", "log-a", "static"), ("f2", "log-b", "static"), ("s1", "log-c", "none")]
+    per_clip = [{"id": cid, "log": log, "failure_type": kind, "g_iou": {"intersection": [0] * 17, "union": [0] * 17},
+                 "f_iou": {"intersection": hits, "union": 10}, "daf": {"iou_sum": 0.0, "instances": 0},
+                 "surface": {"intersection": [0] * 4, "union": [0] * 4}, "safety_penalty": 0.0}
+                for (cid, log, kind), hits in zip(clips, f_iou_hits)]
+    return {"model": model, "g_iou": None, "frame": "ego", "config": {"frame": "ego", "risk_threshold": 1.0},
+            "per_clip": per_clip}
+
+
+def test_cli_compares_two_rfb_files_on_their_common_clips(tmp_path, capsys):
+    (tmp_path / "a.json").write_text(json.dumps(_rfb("warp-last", [8, 6, 0])))
+    (tmp_path / "b.json").write_text(json.dumps(_rfb("copy-last", [2, 2, 0])))
+    out = tmp_path / "cmp.json"
+    assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "3 common clips (ego-centred frames) from 3 logs" in printed
+    assert "failure.f_iou" in printed and "A better" in printed and "safe.risk_flagged" in printed
+    # f-IoU on the failure clips: A 14/20, B 4/20 → +50 points; every resample of logs a and b gives 40 .. 60.
+    d = json.loads(out.read_text())["difference"]["failure.f_iou"]
+    assert d["value"] == pytest.approx(50.0) and 40.0 <= d["low"] <= d["high"] <= 60.0

@@ -6,8 +6,10 @@ import os
 from pathlib import Path
 from typing import Any
 
+from adr1.benchmark import HEADLINE_METRICS, compare_rfb
 from adr1.data.json_file import read_json_object
 from adr1.planning.pdm_summary import compare_pdm
+from adr1.stats import DEFAULT_CONFIDENCE
 
 
 def result_kind(result: dict[str, Any], where: str) -> str:
@@ -27,9 +29,18 @@ def compare_files(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> dict[
         raise ValueError(f"{a} is a {kinds[0]} result and {b} a {kinds[1]} result; compare files of one kind")
     if kinds[0] == "pdm":
         return compare_pdm(results[0], results[1], str(a), str(b))
-    from adr1.benchmark.compare import compare_rfb
+    return _rfb_comparison(results[0], results[1], str(a), str(b))
 
-    return compare_rfb(results[0], results[1], str(a), str(b))
+
+def _rfb_comparison(a: dict[str, Any], b: dict[str, Any], a_name: str, b_name: str) -> dict[str, Any]:
+    """:func:`adr1.benchmark.compare_rfb` in the layout of a PDM comparison: ``difference`` keyed ``group.metric``."""
+    c = compare_rfb(a, b, (a_name, b_name))
+    difference = {f"{group}.{metric}": entry[metric] for group, entry in c["groups"].items() if entry["clips"]
+                  for metric in HEADLINE_METRICS}
+    return {"kind": "rfb", "a": a_name, "b": b_name, "models": [a.get("model"), b.get("model")], "frame": c["frame"],
+            "clips": c["clips"], "logs": c["logs"], "only_in_a": len(a["per_clip"]) - c["clips"],
+            "only_in_b": len(b["per_clip"]) - c["clips"], "confidence": DEFAULT_CONFIDENCE, "difference": difference,
+            "groups": c["groups"]}
 
 
 def verdict(difference: dict[str, Any], higher_is_better: bool = True) -> str:
@@ -42,8 +53,8 @@ def verdict(difference: dict[str, Any], higher_is_better: bool = True) -> str:
     return "noise"
 
 
-LOWER_IS_BETTER = frozenset({"collision"})
-"""Scores where a smaller value is the better one."""
+LOWER_IS_BETTER = frozenset({"collision", "safe.risk_flagged"})
+"""Scores where a smaller value is the better one (a safe clip flagged as risky is a false alarm)."""
 
 
 def format_comparison(comparison: dict[str, Any]) -> str:
@@ -51,16 +62,18 @@ def format_comparison(comparison: dict[str, Any]) -> str:
     scale = 100.0 if comparison["kind"] == "pdm" else 1.0
     unit = "×100" if comparison["kind"] == "pdm" else "percentage points"
     items = "scenarios" if comparison["kind"] == "pdm" else "clips"
+    frame = f" ({comparison['frame']}-centred frames)" if comparison.get("frame") == "ego" else (
+        f" ({comparison['frame']} frame)" if comparison.get("frame") else "")
     lines = [f"A = {comparison['a']}", f"B = {comparison['b']}",
-             f"{comparison[items]} common {items} from {comparison['logs']} logs "
+             f"{comparison[items]} common {items}{frame} from {comparison['logs']} logs "
              f"(only in A: {comparison['only_in_a']}, only in B: {comparison['only_in_b']}); "
              f"A − B in {unit}, {100 * comparison['confidence']:.0f} % interval resampled by log", ""]
-    head = f"{'score':<16s}{'A − B':>9s}{'interval':>20s}  verdict"
+    head = f"{'score':<22s}{'A − B':>9s}{'interval':>20s}  verdict"
     lines += [head, "-" * len(head)]
     for name, d in comparison["difference"].items():
         if d is None:
-            lines.append(f"{name:<16s}{'n/a':>9s}")
+            lines.append(f"{name:<22s}{'n/a':>9s}")
             continue
         ci = f"[{scale * d['low']:+.2f}, {scale * d['high']:+.2f}]"
-        lines.append(f"{name:<16s}{scale * d['value']:+9.2f}{ci:>20s}  {verdict(d, name not in LOWER_IS_BETTER)}")
+        lines.append(f"{name:<22s}{scale * d['value']:+9.2f}{ci:>20s}  {verdict(d, name not in LOWER_IS_BETTER)}")
     return "\n".join(lines)
