@@ -7,7 +7,7 @@ generate        ``data/``: procedural logs cut into Scenarios (train / val / tes
 synthesize      ``counterfactual/{train,rfb}``: failure clips; ``pictures/counterfactual``
 tokenizer       ``world_models/tokenizer``: the VQ scene tokenizer
 world-models    ``world_models/{optimistic,iwm}``: the optimistic baseline and the IWM
-rfb             ``rfb/<world model>/rfb.json`` for the non-learned and the learned models
+rfb             ``rfb/<world model>/rfb.json`` for the reference rows and the learned models, ego-centred
 pretrain        ``policies/<kind>``: the ego-MLP and the diffusion planners by imitation
 refine          ``refined/<planner>-<variant>``: GRPO with each critic of the config
 evaluate        ``pdm/<planner>/pdm.json`` on the held-out test scenarios
@@ -32,7 +32,9 @@ from adr1.data.npz import atomic_write_bytes
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
 
 STATE_FILE = "demo.json"
-RFB_MODELS = ("copy-last", "constant-velocity", "oracle", "optimistic", "iwm")
+RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
+RFB_FRAME = "ego"
+"""The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
 BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")
 
 
@@ -123,16 +125,19 @@ def world_models_stage(demo: Demo) -> None:
 
 
 def rfb_stage(demo: Demo) -> None:
+    from adr1.benchmark.config import RFBConfig
     from adr1.benchmark.report import write_outputs
     from adr1.benchmark.runner import run_rfb
 
+    config = RFBConfig(frame=RFB_FRAME)
     for name in RFB_MODELS:
         if (demo.rfb(name) / "rfb.json").is_file():
             continue
         model = str(demo.world_model(name)) if name in ("optimistic", "iwm") else name
-        result = run_rfb(model, demo.counterfactual / "rfb", progress=demo.progress)
+        result = run_rfb(model, demo.counterfactual / "rfb", config=config, progress=demo.progress)
         result["model"] = name
-        write_outputs(result, {"model": model, "data": str(demo.counterfactual / "rfb")}, demo.rfb(name))
+        write_outputs(result, {"model": model, "data": str(demo.counterfactual / "rfb"), "rfb": result["config"]},
+                      demo.rfb(name))
 
 
 def pretrain_stage(demo: Demo) -> None:

@@ -1,11 +1,12 @@
 """The demo's last stage: ``results.json``, the pictures, and the HTML report ``index.html``.
 
 ``results.json`` holds ``seed``, ``config``, ``stages`` (seconds per stage), ``rfb`` (every
-``rfb.json``, keyed by world model) and ``pdm`` (every ``pdm.json`` without its per-scenario
-rows, keyed by planner; refined planners are ``<planner>+<variant>``), ``pdm_comparisons`` (paired
-differences on the same test scenarios, with intervals resampled by log: each refined planner
-against its IL start, the critics against each other) and ``bars``: the checks the report states,
-each with the numbers it compares.
+``rfb.json`` without its per-clip counts, keyed by world model; ego-centred, headline on failure
+clips), ``pdm`` (every ``pdm.json`` without its per-scenario rows, keyed by planner; refined
+planners are ``<planner>+<variant>``), ``rfb_comparisons`` (paired RFB differences on the same
+clips, :data:`RFB_PAIRS`), ``pdm_comparisons`` (paired differences on the same test scenarios:
+each refined planner against its IL start, the critics against each other), all with intervals
+resampled by log, and ``bars``: the checks the report states, each with the numbers it compares.
 """
 
 from __future__ import annotations
@@ -15,25 +16,33 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from adr1.benchmark import compare_rfb
 from adr1.benchmark.report import CHART_FILE
 from adr1.data.npz import atomic_write_bytes
 from adr1.demo.pipeline import RFB_MODELS, Demo
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.viz.report import Figure, Section, Table, rows_from_results, write_html_report
 
-RFB_COLUMNS = [("G-IoU", "g_iou"), ("f-IoU", "f_iou"), ("DAF", "daf"), ("risk recall", "risk.recall"),
-               ("false alarm", "risk.false_alarm"), ("AUROC", "risk.auroc"), ("mIoU 1 s", "forecast.miou.1s"),
-               ("mIoU 3 s", "forecast.miou.3s"), ("IoU 1 s", "forecast.iou.1s"), ("IoU 3 s", "forecast.iou.3s")]
+RFB_HEADLINE = [("G-IoU", "g_iou"), ("f-IoU", "f_iou"), ("DAF", "daf"), ("surface", "surface")]
+"""The RFB's headline metrics on failure clips, each shown with its interval."""
+RFB_COLUMNS = [("risk recall", "risk.recall"), ("false alarm", "risk.false_alarm"), ("AUROC", "risk.auroc"),
+               ("mIoU 1 s", "forecast.miou.1s"), ("mIoU 3 s", "forecast.miou.3s"), ("IoU 1 s", "forecast.iou.1s"),
+               ("IoU 3 s", "forecast.iou.3s")]
+RFB_PAIRS = (("iwm", "optimistic"), ("iwm", "copy-last"), ("iwm", "warp-last"), ("optimistic", "copy-last"),
+             ("warp-last", "copy-last"))
+"""``(A, B)`` rows of the paired RFB table."""
 PDM_COLUMNS = [("NC", "nc"), ("DAC", "dac"), ("TTC", "ttc"), ("C", "comfort"), ("EP", "ep"), ("PDMS", "pdms")]
 
 
 def collect(demo: Demo) -> dict[str, Any]:
     """The contents of ``results.json`` (see the module docstring)."""
     state = json.loads((demo.out / "demo.json").read_text())
-    rfb = {name: json.loads((demo.rfb(name) / "rfb.json").read_text()) for name in RFB_MODELS}
+    full_rfb = {name: json.loads((demo.rfb(name) / "rfb.json").read_text()) for name in RFB_MODELS}
+    rfb = {name: {k: v for k, v in result.items() if k != "per_clip"} for name, result in full_rfb.items()}
     full = {name: json.loads((demo.pdm(name) / "pdm.json").read_text()) for name in demo.evaluated_planners()}
     pdm = {name: {k: v for k, v in result.items() if k != "per_scenario"} for name, result in full.items()}
     return {"seed": demo.seed, "config": demo.config.to_dict(), "stages": state["stages"], "rfb": rfb, "pdm": pdm,
+            "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
             "pdm_comparisons": pdm_comparisons(full, demo), "bars": bars(rfb, full, demo)}
 
 
@@ -60,10 +69,11 @@ def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str,
     """
     out = []
     opt, iwm = rfb["optimistic"], rfb["iwm"]
-    ratio = {k: (iwm[k] / opt[k] if opt[k] else None) for k in ("f_iou", "daf")}
+    ratio = {k: (iwm[k] / opt[k] if iwm[k] is not None and opt[k] else None) for k in ("f_iou", "daf")}
     out.append({"check": "IWM f-IoU >= 2x optimistic", "value": ratio["f_iou"], "met": bool(ratio["f_iou"] and ratio["f_iou"] >= 2)})
     out.append({"check": "IWM DAF >= 1.5x optimistic", "value": ratio["daf"], "met": bool(ratio["daf"] and ratio["daf"] >= 1.5)})
-    out.append({"check": "IWM G-IoU not below optimistic", "value": iwm["g_iou"] - opt["g_iou"], "met": iwm["g_iou"] >= opt["g_iou"]})
+    g = None if iwm["g_iou"] is None or opt["g_iou"] is None else iwm["g_iou"] - opt["g_iou"]
+    out.append({"check": "IWM G-IoU not below optimistic", "value": g, "met": g is not None and g >= 0})
     for a, b in planner_pairs(demo):
         d = compare_pdm(pdm[a], pdm[b], a, b)["difference"]["pdms"]
         check = {"value": 100 * d["value"], "interval": [100 * d["low"], 100 * d["high"]], "met": d["low"] > 0}
@@ -75,6 +85,36 @@ def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str,
             check["check"] = f"{a} beats {b} (paired PDMS interval above 0)"
         out.append(check)
     return out
+
+
+def rfb_result_tables(results: dict[str, Any]) -> list[Table]:
+    """The RFB headline (failure clips, with intervals), the safe originals apart, and the paired differences."""
+    headline_rows, safe_rows = [], []
+    for name, r in results["rfb"].items():
+        ci = r["intervals"]["failure"]
+        headline_rows.append([name, *(x for _, key in RFB_HEADLINE for x in (r[key], interval_text(ci[key])))])
+        safe = r["safe"]
+        safe_rows.append([name, safe["count"], *(safe[key] for _, key in RFB_HEADLINE), r["risk"]["false_alarm"]])
+    headline_rows = [row + extra[1:] for row, extra in zip(headline_rows, rows_from_results(results["rfb"], RFB_COLUMNS))]
+    frame = next(iter(results["rfb"].values()))["frame"]
+    columns = [x for c, _ in RFB_HEADLINE for x in (c, f"{c} 95 % CI")]
+    headline = Table(["world model", *columns, *(c for c, _ in RFB_COLUMNS)], headline_rows, digits=1,
+                     caption=f"Risk Foreseeing Benchmark on the failure clips of held-out logs ({frame}-centred frames, "
+                             "percent); intervals resampled by log; risk detection uses the safe originals too",
+                     highlight={c: "higher" for c, _ in RFB_HEADLINE})
+    safe = Table(["world model", "safe clips", *(c for c, _ in RFB_HEADLINE), "false alarm"], safe_rows, digits=1,
+                 caption="The same models on the safe originals of the failure clips (reported apart from the headline)")
+    paired = Table(["A", "B", "clips", *columns],
+                   [[c["a"], c["b"], c["groups"]["failure"]["clips"],
+                     *(x for _, key in RFB_HEADLINE for x in _difference_cells(c["groups"]["failure"][key]))]
+                    for c in results["rfb_comparisons"]],
+                   digits=1, caption="Paired differences A − B on the same failure clips (percentage points): an interval "
+                                     "that holds 0 is noise")
+    return [headline, safe, paired]
+
+
+def _difference_cells(interval: dict[str, Any] | None) -> tuple[float | None, str]:
+    return (None, "n/a") if interval is None else (interval["value"], interval_text(interval))
 
 
 def interval_text(interval: dict[str, Any] | list[float] | None, scale: float = 1.0) -> str:
@@ -124,9 +164,7 @@ def write_results(demo: Demo) -> Path:
     atomic_write_bytes(demo.out / "results.json", (json.dumps(results, indent=1, allow_nan=False) + "\n").encode())
     models = {name: load_world_model(str(demo.world_model(name))) for name in ("optimistic", "iwm")}
     imagined = imagination_figures(DatasetStore.open(demo.counterfactual / "rfb"), models, demo.pictures / "imagination")
-    rfb_table = Table(["world model", *(c for c, _ in RFB_COLUMNS)], rows_from_results(results["rfb"], RFB_COLUMNS),
-                      caption="Risk Foreseeing Benchmark on held-out logs (percent)",
-                      highlight={"f-IoU": "higher", "DAF": "higher", "G-IoU": "higher"})
+    rfb_tables = rfb_result_tables(results)
     pdm_rows = rows_from_results(results["pdm"], PDM_COLUMNS, scale=100.0)
     for row, result in zip(pdm_rows, results["pdm"].values()):
         row += [interval_text(result["intervals"]["pdms"], 100.0), result["collision_rate"], result["scenarios"], result["logs"]]
@@ -156,7 +194,7 @@ def write_results(demo: Demo) -> Path:
                 + _figures(demo.pictures / "counterfactual", "*.gif", "future")),
         Section("World models", "The optimistic baseline is the same model trained on real data only, without TAG and the "
                 "fidelity loss; the IWM adds counterfactual data (80:20), TAG and the fidelity loss.",
-                tables=[rfb_table],
+                tables=rfb_tables,
                 figures=[Figure(p, f"imagined vs true future: {p.stem}") for p in imagined]
                 + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS] + curves),
         Section("Planning", "IL planners, and the same planners refined by GRPO with each critic, scored against the true "
