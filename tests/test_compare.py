@@ -47,6 +47,13 @@ def test_paired_difference_uses_common_scenarios_only():
     assert verdict(c["difference"]["collision"], higher_is_better=False) == "noise"
 
 
+def test_one_common_log_gives_no_verdict():
+    a = _pdm("a", {"s1": _row(0.9, "log1"), "s2": _row(0.8, "log1")})
+    b = _pdm("b", {"s1": _row(0.7, "log1"), "s2": _row(0.7, "log1")})
+    d = compare_pdm(a, b)["difference"]["pdms"]
+    assert d["value"] == pytest.approx(0.15) and d["low"] is None and verdict(d) == "too few logs"
+
+
 def test_comparison_refuses_files_with_no_common_scenarios(tmp_path):
     a = _pdm("a", {"s1": _row(0.9, "log1")})
     b = _pdm("b", {"s2": _row(0.7, "log2")})

@@ -73,3 +73,12 @@ def test_unit_index_is_order_free_and_bad_input_is_refused():
         mean_interval([float("nan")], ["a"])
     with pytest.raises(ValueError, match="at least one unit"):
         unit_weights(0)
+
+
+def test_one_log_gives_no_bounds():
+    # Every resample of one log is that log again: no statement about another log can be made.
+    iv = mean_interval([0.2, 0.4], ["only", "only"])
+    assert iv.value == pytest.approx(0.3) and np.isnan(iv.low) and np.isnan(iv.high) and not iv.excludes_zero()
+    d = iv.to_dict()
+    assert d["low"] is None and d["high"] is None
+    assert np.isnan(Interval.from_dict(d).high)

@@ -116,13 +116,7 @@ def metric_statistic(counts: ClipCounts, metric: str, rows: np.ndarray, units: l
 
 
 def _as_dict(interval: Interval) -> dict[str, Any] | None:
-    if not np.isfinite(interval.value):
-        return None
-    d = interval.to_dict()
-    for key in ("low", "high"):
-        if not np.isfinite(d[key]):
-            d[key] = None
-    return d
+    return interval.to_dict() if np.isfinite(interval.value) else None
 
 
 def _interval(statistic: Callable[[np.ndarray], np.ndarray], n_units: int) -> dict[str, Any] | None:

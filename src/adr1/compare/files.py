@@ -44,7 +44,12 @@ def _rfb_comparison(a: dict[str, Any], b: dict[str, Any], a_name: str, b_name: s
 
 
 def verdict(difference: dict[str, Any], higher_is_better: bool = True) -> str:
-    """``A better``, ``B better`` or ``noise`` for one difference interval (``low``/``high`` of A − B)."""
+    """``A better``, ``B better`` or ``noise`` for one difference interval (``low``/``high`` of A − B).
+
+    Without bounds (a single log) there is no verdict: ``too few logs``.
+    """
+    if difference["low"] is None or difference["high"] is None:
+        return "too few logs"
     low, high = float(difference["low"]), float(difference["high"])
     if low > 0.0:
         return "A better" if higher_is_better else "B better"
@@ -74,6 +79,6 @@ def format_comparison(comparison: dict[str, Any]) -> str:
         if d is None:
             lines.append(f"{name:<22s}{'n/a':>9s}")
             continue
-        ci = f"[{scale * d['low']:+.2f}, {scale * d['high']:+.2f}]"
+        ci = "n/a" if d["low"] is None else f"[{scale * d['low']:+.2f}, {scale * d['high']:+.2f}]"
         lines.append(f"{name:<22s}{scale * d['value']:+9.2f}{ci:>20s}  {verdict(d, name not in LOWER_IS_BETTER)}")
     return "\n".join(lines)

@@ -76,7 +76,9 @@ def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str,
     out.append({"check": "IWM G-IoU not below optimistic", "value": g, "met": g is not None and g >= 0})
     for a, b in planner_pairs(demo):
         d = compare_pdm(pdm[a], pdm[b], a, b)["difference"]["pdms"]
-        check = {"value": 100 * d["value"], "interval": [100 * d["low"], 100 * d["high"]], "met": d["low"] > 0}
+        bounded = d["low"] is not None
+        check = {"value": 100 * d["value"], "interval": [100 * d["low"], 100 * d["high"]] if bounded else None,
+                 "met": bounded and d["low"] > 0}
         if b in demo.config.planners:
             fewer = pdm[a]["collision_rate"] < pdm[b]["collision_rate"]
             check.update(check=f"{a} beats its IL start {b} (paired PDMS interval above 0) with fewer collisions",
@@ -118,10 +120,12 @@ def _difference_cells(interval: dict[str, Any] | None) -> tuple[float | None, st
 
 
 def interval_text(interval: dict[str, Any] | list[float] | None, scale: float = 1.0) -> str:
-    """``[low, high]`` of an interval dict (``low``/``high``) or pair, times ``scale``; ``n/a`` for none."""
+    """``[low, high]`` of an interval dict (``low``/``high``) or pair, times ``scale``; ``n/a`` without bounds."""
     if interval is None:
         return "n/a"
     low, high = (interval["low"], interval["high"]) if isinstance(interval, dict) else interval
+    if low is None or high is None:
+        return "n/a"
     return f"[{scale * low:.1f}, {scale * high:.1f}]"
 
 

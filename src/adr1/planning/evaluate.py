@@ -124,6 +124,6 @@ def format_table(results: list[dict[str, Any]]) -> str:
         name = name if len(name) <= 27 else "…" + name[-26:]
         scores = "".join(f"{100 * r[k]:7.1f}" for k in SUB_SCORES)
         iv = r["intervals"]["pdms"]
-        ci = f"[{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
+        ci = "n/a" if iv["low"] is None else f"[{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
         lines.append(f"{name:<28s}{scores}{ci:>14s}{r['collision_rate']:8.1f}{r['scenarios']:6d}{r['logs']:6d}")
     return "\n".join(lines)

@@ -37,19 +37,23 @@ class Interval:
                         self.resamples)
 
     def excludes_zero(self) -> bool:
-        """Whether the whole interval lies on one side of 0 (a paired difference that is not noise)."""
+        """Whether the whole interval lies on one side of 0 (a paired difference that is not noise); never without bounds."""
         return self.low > 0.0 or self.high < 0.0
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form: ``value``, ``low``, ``high``, ``units``, ``confidence``, ``resamples``."""
-        return {"value": self.value, "low": self.low, "high": self.high, "units": self.units,
-                "confidence": self.confidence, "resamples": self.resamples}
+        """JSON-ready form: ``value``, ``low``, ``high`` (``None`` without bounds), ``units``, ``confidence``, ``resamples``."""
+        bound = {k: (v if np.isfinite(v) else None) for k, v in (("low", self.low), ("high", self.high))}
+        return {"value": self.value, **bound, "units": self.units, "confidence": self.confidence,
+                "resamples": self.resamples}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "interval") -> "Interval":
         """The inverse of :meth:`to_dict`; a missing or non-numeric field is a ``ValueError`` naming it."""
+        def bound(key: str) -> float:
+            return float("nan") if d[key] is None else float(d[key])
+
         try:
-            return cls(float(d["value"]), float(d["low"]), float(d["high"]), int(d["units"]),
+            return cls(float(d["value"]), bound("low"), bound("high"), int(d["units"]),
                        float(d.get("confidence", DEFAULT_CONFIDENCE)), int(d.get("resamples", DEFAULT_RESAMPLES)))
         except (KeyError, TypeError, ValueError) as err:
             raise ValueError(f"{where}: not an interval ({err!r}); expected value, low, high, units") from None
@@ -79,7 +83,8 @@ def bootstrap_interval(statistic: Callable[[np.ndarray], np.ndarray], n_units: i
 
     The point value is the statistic at weight 1 for every unit (the data as observed).
     Resamples where the statistic is undefined (NaN: say, no instance drawn) are left out; if
-    all of them are, the interval is NaN.
+    all of them are, or there is only one unit (its resamples are all the same data, which says
+    nothing about another log), the bounds are NaN.
     """
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
@@ -87,7 +92,7 @@ def bootstrap_interval(statistic: Callable[[np.ndarray], np.ndarray], n_units: i
     stats = np.asarray(statistic(unit_weights(n_units, resamples, seed)), dtype=np.float64).reshape(-1)
     stats = stats[np.isfinite(stats)]
     alpha = 1.0 - confidence
-    if stats.size == 0:
+    if stats.size == 0 or n_units < 2:
         return Interval(value, float("nan"), float("nan"), n_units, confidence, resamples)
     low, high = np.quantile(stats, [alpha / 2.0, 1.0 - alpha / 2.0])
     return Interval(value, float(low), float(high), n_units, confidence, resamples)
