@@ -24,9 +24,9 @@ from adr1.planning import (
     PDMScene,
     PlannerInput,
     RuleBasedPlanner,
-    interpolate_trajectories,
     score_scene,
     score_trajectories,
+    track_trajectories,
 )
 from adr1.planning.interface import PLAN_TIMES
 from adr1.world.agents import idm_acceleration
@@ -138,33 +138,11 @@ def score(scenario: Scenario, traj: np.ndarray, reference: float = 0.0):
 
 
 def touches(scenario: Scenario, traj: np.ndarray) -> bool:
-    """Whether the ego box ever overlaps an object (at the same 10 Hz step)."""
-    states = interpolate_trajectories(traj, float(scenario.clip.ego_speed[HISTORY - 1]))
+    """Whether the tracked ego box ever overlaps an object (at the same 10 Hz step)."""
+    states = track_trajectories(traj, float(scenario.clip.ego_speed[HISTORY - 1]))
     boxes = shapely.polygons(NAVSIM_EGO.footprint_corners(states.poses[0]))
     objects = PDMScene.from_scenario(scenario).objects
     return any((shapely.intersects(objects.polygons[k], boxes[k]) & objects.present[k]).any() for k in range(41))
-
-
-# --- interpolation --------------------------------------------------------------------------
-
-
-def test_interpolation_gives_41_states_through_the_poses():
-    traj = poses_from(lambda t: 6.0 * t + 0.3 * t**2, lambda t: 0.05 * t**2)
-    states = interpolate_trajectories(traj, ego_speed=6.0)
-    assert states.poses.shape == (1, 41, 3)
-    np.testing.assert_allclose(states.poses[0, 0], [0.0, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(states.poses[0, 5::5], traj, atol=1e-9)
-    np.testing.assert_allclose(states.velocity[0, 0], [6.0, 0.0], atol=1e-9)
-
-
-def test_interpolation_reproduces_constant_acceleration_exactly():
-    traj = poses_from(lambda t: 5.0 * t + 0.5 * t**2)
-    states = interpolate_trajectories(traj, ego_speed=5.0)
-    t = np.arange(41) * 0.1
-    np.testing.assert_allclose(states.poses[0, :, 0], 5.0 * t + 0.5 * t**2, atol=1e-9)
-    np.testing.assert_allclose(states.speed[0], 5.0 + t, atol=1e-9)
-    np.testing.assert_allclose(states.lon_accel[0], 1.0, atol=1e-9)
-    np.testing.assert_allclose(states.lat_accel[0], 0.0, atol=1e-9)
 
 
 # --- NC -------------------------------------------------------------------------------------
@@ -192,6 +170,26 @@ def test_rear_ended_while_stopped_is_not_at_fault():
     assert r.nc[0] == 1.0 and not r.collision[0]
     assert r.ttc[0] == 1.0
     assert touches(scenario, np.zeros((PLAN_POSES, 3)))
+
+
+def test_a_track_is_stopped_by_its_state_when_first_seen():
+    # a car 1 m behind the ego, standing still at t (steps 0 and 1), then driving at 12 m/s
+    # into the back of the ego (8 m/s): NAVSIM types the collision by the track as first
+    # seen — a stopped track, the ego's fault — not as a rear-end by a moving car
+    t = np.arange(41) * SIM_DT
+    start = -NAVSIM_EGO.rear_axle_to_rear - 2.25 - 1.0
+    x = start + 12.0 * np.maximum(t - 0.1, 0.0)
+    waiting = Track(1, path=np.stack([x, np.zeros(41)], axis=1))
+    scenario = road_scenario(8.0, [waiting])
+    assert touches(scenario, constant_velocity(8.0))
+    objects = PDMScene.from_scenario(scenario).objects
+    assert objects.stopped.tolist() == [True]
+    assert score(scenario, constant_velocity(8.0)).nc[0] == 0.0
+    # the same car already moving when first seen: a rear-end, not the ego's fault
+    moving = Track(1, path=np.stack([start - 1.2 + 12.0 * t, np.zeros(41)], axis=1))
+    scenario = road_scenario(8.0, [moving])
+    assert touches(scenario, constant_velocity(8.0))
+    assert score(scenario, constant_velocity(8.0)).nc[0] == 1.0
 
 
 def test_hitting_a_cone_scores_half():
@@ -233,15 +231,20 @@ def test_a_corner_over_the_curb_fails_dac():
 # --- TTC ------------------------------------------------------------------------------------
 
 
-def test_ttc_fires_for_a_stopped_car_3m_ahead_at_5ms():
-    stopped = Track(1, xy=(FRONT + 3.0 + 2.25, 0.0))
-    # braking at 5 m/s² stops the ego in 2.5 m, so it never touches the car (NC 1) ...
+def test_ttc_fires_for_a_stopped_car_the_braking_ego_stops_short_of():
+    # a plan braking at 5 m/s² from 5 m/s; the tracked ego (lagging, as in NAVSIM) stops later
     braking = poses_from(lambda t: np.where(t < 1.0, 5.0 * t - 2.5 * t**2, 2.5))
-    scenario = road_scenario(5.0, [stopped])
+    tracked = track_trajectories(braking, 5.0)
+    stop = tracked.poses[0, -1, 0]
+    reach = tracked.poses[0, :, 0] + 0.9 * tracked.speed[0]
+    assert reach.max() - stop > 0.1
+    # a stopped car whose rear is between where the front bumper stops and where the box
+    # moved on at its speed for 0.9 s reaches: never touched (NC 1), but TTC fails
+    gap = 0.5 * (stop + reach.max())
+    scenario = road_scenario(5.0, [Track(1, xy=(FRONT + gap + 2.25, 0.0))])
     r = score(scenario, braking)
     assert not touches(scenario, braking) and r.nc[0] == 1.0
-    # ... but at 5 m/s the box moved on for 0.9 s (4.5 m) reaches it: TTC fails at once
-    assert r.ttc[0] == 0.0 and r.ttc_step[0] == 0
+    assert r.ttc[0] == 0.0 and r.ttc_step[0] == int(np.argmax(reach > gap))
 
 
 def test_ttc_ignores_cars_out_of_reach_and_in_the_next_lane():
@@ -263,10 +266,18 @@ def test_hard_braking_is_uncomfortable_and_smooth_driving_is_comfortable():
     assert smooth.comfort[0] == 1.0 and smooth.comfort_checks.all()
 
 
-def test_a_sharp_swerve_breaks_the_yaw_rate_bound():
-    r = score(road_scenario(8.0), poses_from(lambda t: 8.0 * t, lambda t: 2.0 * (1.0 - np.cos(3.0 * t))))
-    assert not r.comfort_checks[0, COMFORT_CHECKS.index("yaw_rate")]
-    assert r.comfort[0] == 0.0
+def circle(speed: float, yaw_rate: float) -> np.ndarray:
+    """Poses along a left circle entered at the origin, heading +x, at ``speed`` and ``yaw_rate``."""
+    radius, yaw = speed / yaw_rate, yaw_rate * PLAN_TIMES
+    return np.stack([radius * np.sin(yaw), radius * (1.0 - np.cos(yaw)), yaw], axis=1)
+
+
+def test_a_tight_turn_breaks_the_yaw_rate_bound():
+    # a circle at 1.2 rad/s (over the 0.95 bound) fails; at 0.4 rad/s it passes
+    tight = score(road_scenario(8.0), circle(8.0, 1.2))
+    assert not tight.comfort_checks[0, COMFORT_CHECKS.index("yaw_rate")]
+    assert tight.comfort[0] == 0.0
+    assert score(road_scenario(8.0), circle(8.0, 0.4)).comfort_checks[0, COMFORT_CHECKS.index("yaw_rate")]
 
 
 # --- EP and the aggregate -------------------------------------------------------------------
@@ -302,7 +313,10 @@ def test_batched_scores_equal_one_at_a_time():
 def test_batch_normalisation_uses_the_best_proposal():
     scene = PDMScene.from_scenario(road_scenario(8.0))
     r = score_scene(scene, np.stack([constant_velocity(8.0), constant_velocity(4.0)]))
-    np.testing.assert_allclose(r.ep, [1.0, 0.5], atol=1e-6)
+    # the plan at the current speed is tracked exactly (32 m); the slower one is normalised by it
+    np.testing.assert_allclose(r.progress[0], 32.0, atol=1e-6)
+    np.testing.assert_allclose(r.ep, [1.0, r.progress[1] / 32.0], atol=1e-9)
+    assert r.progress[1] < 32.0
     assert np.isnan(r.reference_progress)
 
 
@@ -349,6 +363,6 @@ def test_bad_trajectories_are_refused_with_clear_errors():
     with pytest.raises(ValueError, match=r"must be float\[8, 3\].*got shape \(7, 3\)"):
         score(scenario, np.zeros((7, 3)))
     with pytest.raises(ValueError, match=r"ego_speed must be a scalar or float\[2\].*got shape \(3,\)"):
-        interpolate_trajectories(np.zeros((2, 8, 3)), np.zeros(3))
+        track_trajectories(np.zeros((2, 8, 3)), np.zeros(3))
     with pytest.raises(ValueError, match="reference_progress must be a finite distance"):
         score(scenario, constant_velocity(8.0), reference=float("nan"))

@@ -17,7 +17,7 @@ from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_ID
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.occupancy.grid import TINY
-from adr1.planning.trajectory import interpolate_trajectories
+from adr1.planning.tracking import track_trajectories
 from adr1.viz import (
     plan_comparison_gif,
     plan_comparison_png,
@@ -99,8 +99,8 @@ def test_failures_offroad_and_collision(scenario: Scenario) -> None:
     assert found["expert"] is None  # the world's expert is safe by construction
     off = found["far left"]
     assert off is not None and off.kind == "off-road"
-    # 30 m to the left at pose 1 (0.5 s = state 5) is off any road of the tiny world
-    assert 0 < off.step <= 5
+    # the tracked ego swings towards a plan 30 m to the left and leaves the road of the tiny world
+    assert 0 < off.step < 41
     corners = NAVSIM_EGO.footprint_corners(off.pose)
     assert not shapely.contains_xy(scenario.drivable, corners[:, 0], corners[:, 1]).all()
 
@@ -108,7 +108,8 @@ def test_failures_offroad_and_collision(scenario: Scenario) -> None:
     hit = plan_failure(blocked, {"expert": expert})["expert"]
     assert hit is not None and hit.kind == "collision"
     # first contact: the footprint at that 10 Hz state meets the barrier, the one before does not
-    states = interpolate_trajectories(expert, float(scenario.clip.ego_speed[scenario.clip.history - 1])).poses[0]
+    now = scenario.clip.history - 1
+    states = track_trajectories(expert, float(scenario.clip.ego_speed[now]), float(scenario.clip.ego_accel[now])).poses[0]
     box = shapely.Polygon(rectangle_corners(centre[0], centre[1], 0.0, 1.0, 1.0))
     touches = [shapely.Polygon(NAVSIM_EGO.footprint_corners(p)).intersects(box) for p in states]
     assert hit.step == touches.index(True) and hit.step <= 20

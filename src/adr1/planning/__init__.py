@@ -3,8 +3,9 @@
 * :mod:`~adr1.planning.interface` — :class:`PlannerInput` (what a planner sees at t) and
   the :class:`Planner` protocol (8 poses at 0.5 s, anchor frame).
 * :mod:`~adr1.planning.pdm` — the batched PDM scorer (NC, DAC, TTC, EP, C, PDMS) over a
-  :class:`~adr1.planning.scene.PDMScene`, with the 10 Hz interpolation of
-  :mod:`~adr1.planning.trajectory` and the comfort checks of :mod:`~adr1.planning.comfort`.
+  :class:`~adr1.planning.scene.PDMScene`, judging what NAVSIM's LQR tracker and kinematic
+  bicycle (:mod:`~adr1.planning.tracking`) make of a plan's 10 Hz reference
+  (:mod:`~adr1.planning.trajectory`), with the comfort checks of :mod:`~adr1.planning.comfort`.
 * Planners: :mod:`~adr1.planning.constant_velocity`, :mod:`~adr1.planning.rule_based`
   (PDM-Closed style, also EP's reference) and :mod:`~adr1.planning.ego_mlp` (torch,
   imported on first use); :func:`planner_by_name` finds one by name or checkpoint.
@@ -21,7 +22,8 @@ from adr1.planning.pdm import SUB_SCORES, PDMConfig, PDMResult, scene_progress, 
 from adr1.planning.registry import planner_by_name, trainer
 from adr1.planning.rule_based import RuleBasedConfig, RuleBasedPlanner, reference_progress
 from adr1.planning.scene import PDMScene
-from adr1.planning.trajectory import NUM_STATES, STATE_TIMES, EgoStates, interpolate_trajectories
+from adr1.planning.tracking import TrackerConfig, track_trajectories
+from adr1.planning.trajectory import NUM_STATES, STATE_TIMES, EgoStates, reference_poses
 
 _TORCH_NAMES = ("EgoMLP", "EgoMLPConfig", "EgoMLPPlanner", "train_ego_mlp")
 
@@ -38,6 +40,6 @@ __all__ = [
     "PLAN_TIMES", "Planner", "PlannerInput", "SequentialPlanner", "check_trajectories",
     "SUB_SCORES", "PDMConfig", "PDMResult", "scene_progress", "score_scene", "score_trajectories",
     "planner_by_name", "trainer", "RuleBasedConfig", "RuleBasedPlanner", "reference_progress", "PDMScene",
-    "NUM_STATES", "STATE_TIMES", "EgoStates", "interpolate_trajectories",
+    "TrackerConfig", "track_trajectories", "NUM_STATES", "STATE_TIMES", "EgoStates", "reference_poses",
     "EgoMLP", "EgoMLPConfig", "EgoMLPPlanner", "train_ego_mlp",
 ]

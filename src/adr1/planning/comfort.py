@@ -1,6 +1,10 @@
-"""The comfort (C) sub-score: six bounds on the ego's 10 Hz motion, as in NAVSIM v1.
+"""The comfort (C) sub-score: six bounds on the ego's tracked 10 Hz motion, as in NAVSIM v1.
 
-Derivatives are Savitzky–Golay estimates (``scipy.signal.savgol_filter``, default
+The signals are those of :class:`~adr1.planning.trajectory.EgoStates` from the tracker
+(:mod:`adr1.planning.tracking`): longitudinal acceleration is the bicycle model's lagged
+acceleration (state 0: the ego's acceleration at t), lateral acceleration is 0 (a kinematic
+bicycle has none; NAVSIM's state 0 carries the logged one, our clips hold none), yaw is the
+tracked heading. Derivatives are Savitzky–Golay estimates (``scipy.signal.savgol_filter``, default
 ``interp`` edge mode; the filter is linear, so it is applied as its matrix, computed once
 by filtering the identity) over the 41 states, with NAVSIM's windows and orders:
 
@@ -20,7 +24,9 @@ yaw acceleration       d²/dt² of unwrapped yaw, window 5, order 3      abs < 1
 A window of 41 over 41 states is a single least-squares polynomial over the whole 4 s, so
 the acceleration checks see the trend of the manoeuvre, not a momentary spike; the yaw
 windows of 5 (0.5 s) are NAVSIM's too (its yaw helpers do not forward the window they are
-given). A trajectory is comfortable when every check holds at every state.
+given). Every filtered signal is rounded to 8 decimals where NAVSIM rounds it (each
+smoothed acceleration, the jerks, the yaw rate and acceleration), so a value on a bound is
+judged as there. A trajectory is comfortable when every check holds at every state.
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ COMFORT_CHECKS: tuple[str, ...] = ("lon_accel", "lat_accel", "jerk", "lon_jerk",
 
 _ACCEL_SMOOTH_WINDOW = 8
 _YAW_WINDOW = 5
+_DECIMALS = 8
 
 
 @lru_cache(maxsize=32)
@@ -57,8 +64,8 @@ def _savgol_operator(n: int, window: int, order: int, deriv: int) -> np.ndarray:
 
 
 def _smooth(signal: np.ndarray, window: int, order: int, deriv: int = 0) -> np.ndarray:
-    """``scipy.signal.savgol_filter`` along the last axis (``interp`` edges), applied as its matrix."""
-    return signal @ _savgol_operator(signal.shape[-1], window, order, deriv).T
+    """``scipy.signal.savgol_filter`` along the last axis (``interp`` edges), applied as its matrix, rounded as NAVSIM rounds."""
+    return np.round(signal @ _savgol_operator(signal.shape[-1], window, order, deriv).T, _DECIMALS)
 
 
 def comfort_signals(states: EgoStates) -> dict[str, np.ndarray]:

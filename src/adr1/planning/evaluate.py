@@ -24,7 +24,7 @@ from adr1.planning.pdm_summary import summarise
 from adr1.planning.registry import planner_by_name
 from adr1.planning.rule_based import RuleBasedPlanner
 from adr1.planning.scene import PDMScene
-from adr1.planning.trajectory import INTERPOLATION
+from adr1.planning.tracking import TRACKER
 
 EXPERT = "expert"
 """``--planner expert`` scores the logged expert trajectory: a reference row, not a planner (it sees the future)."""
@@ -105,7 +105,7 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
                       "intervals are 95 % bootstrap intervals resampled by log (collision as a share in [0, 1])",
             "scorer": config.to_dict(),
             "reference_planner": {"name": reference.name, **reference.config.to_dict()},
-            "interpolation": INTERPOLATION,
+            "tracking": TRACKER,
             "batch_size": batch_size,
         },
         "per_scenario": per_scenario,

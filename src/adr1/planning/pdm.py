@@ -1,17 +1,22 @@
 """The PDM score (NAVSIM v1) of planner trajectories against a scene.
 
-For each trajectory (8 poses at 0.5 s, anchor frame) interpolated to 41 states at 10 Hz
-(:mod:`adr1.planning.trajectory`), with the ego box of :data:`~adr1.occupancy.NAVSIM_EGO`:
+As in NAVSIM, a trajectory (8 poses at 0.5 s, anchor frame) is not scored as given: its
+poses, interpolated linearly to a 10 Hz reference (:func:`~adr1.planning.trajectory.
+reference_poses`), are tracked from the ego's current speed and acceleration by nuPlan
+v1.2's LQR controller on a kinematic bicycle model (:mod:`adr1.planning.tracking`), and the
+41 tracked states (t = 0 .. 4 s) are scored, with the ego box of
+:data:`~adr1.occupancy.NAVSIM_EGO`:
 
 * **NC** (no at-fault collision): 1, or 0 at the first at-fault contact with a vehicle,
   pedestrian or bicycle class, 0.5 with anything else (barrier, cone, other static
   object). A contact is typed as nuPlan does: the ego at or below 0.05 m/s → *stopped
-  ego* (not at fault); the object at or below 0.05 m/s, or static → *stopped track* (at
-  fault); the object's centre more than 150° off the ego heading, seen from the rear
-  axle → *rear* (not at fault); the ego's front edge touching the object → *front* (at
-  fault); otherwise *lateral*, at fault only while the ego is off its lane (corners in
-  more than one lane polygon and no lane holding all four, or a corner off the drivable
-  area). An object once touched without fault is ignored for the rest of that trajectory.
+  ego* (not at fault); the object at or below 0.05 m/s when it was first seen (NAVSIM
+  keeps each track as first seen), or static → *stopped track* (at fault); the object's
+  centre more than 150° off the ego heading, seen from the rear axle → *rear* (not at
+  fault); the ego's front edge touching the object → *front* (at fault); otherwise
+  *lateral*, at fault only while the ego is off its lane (corners in more than one lane
+  polygon and no lane holding all four, or a corner off the drivable area). An object
+  once touched without fault is ignored for the rest of that trajectory.
 * **DAC** (drivable-area compliance): 0 if any ego corner is ever outside ``drivable``.
 * **TTC** (time to collision within bound): 0 if, at any state where the ego moves faster
   than 5e-3 m/s, the ego box moved on at constant speed along its heading for 0.3, 0.6
@@ -22,7 +27,8 @@ For each trajectory (8 poses at 0.5 s, anchor frame) interpolated to 41 states a
   centreline (projection at 4 s minus at 0 s, at least 0), times NC·DAC, over the larger
   of this and the reference progress; 1 when that larger value is at most 5 m (0 for a
   trajectory with NC·DAC = 0).
-* **C** (comfort): :func:`adr1.planning.comfort.comfort_checks`, all six.
+* **C** (comfort): :func:`adr1.planning.comfort.comfort_checks`, all six, on the tracked
+  acceleration and heading, rounded as NAVSIM rounds.
 
 ``PDMS = NC · DAC · (5·TTC + 5·EP + 2·C) / 12``.
 """
@@ -40,7 +46,8 @@ from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.planning.comfort import COMFORT_CHECKS, comfort_checks
 from adr1.planning.interface import check_trajectories
 from adr1.planning.scene import STOPPED_SPEED, TTC_LOOKAHEAD_STEPS, PDMScene, SceneObjects
-from adr1.planning.trajectory import NUM_STATES, EgoStates, interpolate_trajectories
+from adr1.planning.tracking import TrackerConfig, track_trajectories
+from adr1.planning.trajectory import NUM_STATES, EgoStates
 
 SUB_SCORES: tuple[str, ...] = ("nc", "dac", "ttc", "comfort", "ep", "pdms")
 """The per-trajectory scores of a :class:`PDMResult`, in NAVSIM's table order."""
@@ -61,13 +68,14 @@ class PDMConfig:
     ahead_angle_deg: float = 30.0
     behind_angle_deg: float = 150.0
     ego: EgoSpec = field(default=NAVSIM_EGO)
+    tracker: TrackerConfig = field(default=TrackerConfig())
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return {"progress_weight": self.progress_weight, "ttc_weight": self.ttc_weight, "comfort_weight": self.comfort_weight,
                 "progress_distance_threshold": self.progress_distance_threshold, "ttc_stopped_speed": self.ttc_stopped_speed,
                 "collision_stopped_speed": self.collision_stopped_speed, "ahead_angle_deg": self.ahead_angle_deg,
-                "behind_angle_deg": self.behind_angle_deg, "ego": self.ego.to_dict()}
+                "behind_angle_deg": self.behind_angle_deg, "ego": self.ego.to_dict(), "tracker": self.tracker.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -172,7 +180,7 @@ def _no_collision(scene: PDMScene, states: EgoStates, corners: np.ndarray, off_l
             continue
         if states.speed[i, k] <= config.collision_stopped_speed:
             at_fault = False
-        elif objs.stopped[k, j]:
+        elif objs.stopped[j]:
             at_fault = True
         elif _relative_angle(states.poses[i, k], objs.centers[k, j]) > behind:
             at_fault = False
@@ -219,7 +227,7 @@ def _time_to_collision(scene: PDMScene, states: EgoStates, corners: np.ndarray, 
 
 
 def _metrics(scene: PDMScene, trajectories: np.ndarray, config: PDMConfig) -> _Metrics:
-    states = interpolate_trajectories(trajectories, scene.ego_speed)
+    states = track_trajectories(trajectories, scene.ego_speed, scene.ego_accel, config.ego.wheelbase, config.tracker)
     corners = config.ego.footprint_corners(states.poses)
     off_drivable, off_lane = _off_lane(scene, corners)
     nc, collision_step = _no_collision(scene, states, corners, off_lane, config)

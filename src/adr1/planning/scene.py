@@ -41,7 +41,9 @@ class SceneObjects:
     ``tokens`` int64[M] (agent id; static objects have negative ids); ``agent`` bool[M] (a
     vehicle, pedestrian or bicycle class: an at-fault hit scores NC 0, else 0.5);
     ``radius`` float[M] (half the box diagonal, m); ``present`` bool[S, M];
-    ``centers`` float[S, M, 2] (m); ``stopped`` bool[S, M]; ``polygons`` shapely
+    ``centers`` float[S, M, 2] (m); ``stopped`` bool[M], whether the object is stopped
+    (speed at most :data:`STOPPED_SPEED`) at the first step it is present — NAVSIM types a
+    collision by the track as first seen, not by its state at contact; ``polygons`` shapely
     Polygon[S, M] (footprints; meaningless where not present).
     """
 
@@ -56,23 +58,29 @@ class SceneObjects:
     @classmethod
     def from_tracks(cls, tokens: np.ndarray, cls_ids: np.ndarray, size: np.ndarray, present: np.ndarray, centers: np.ndarray,
                     yaw: np.ndarray, speed: np.ndarray) -> "SceneObjects":
-        """Build from per-object ``tokens``, class ids, sizes float[M, 3] and per-step arrays [S, M] (centres [S, M, 2])."""
+        """Build from per-object ``tokens``, class ids, sizes float[M, 3] and per-step arrays [S, M] (centres [S, M, 2]).
+
+        ``speed`` (m/s) matters only at each object's first present step.
+        """
         corners = rectangle_corners(centers[..., 0], centers[..., 1], yaw, size[None, :, 0], size[None, :, 1])
+        first_seen = np.argmax(present, axis=0)
         return cls(tokens=tokens.astype(np.int64), agent=np.isin(cls_ids, list(DYNAMIC)),
                    radius=0.5 * np.hypot(size[:, 0], size[:, 1]), present=present, centers=centers,
-                   stopped=speed <= STOPPED_SPEED, polygons=shapely.polygons(corners))
+                   stopped=speed[first_seen, np.arange(speed.shape[1])] <= STOPPED_SPEED,
+                   polygons=shapely.polygons(corners))
 
 
 class PDMScene:
     """The objects (:class:`SceneObjects`), the map and the ego's route.
 
     ``drivable`` and ``lanes`` are prepared shapely geometries; ``route`` a
-    :class:`~adr1.world.paths.Path` along the route centreline; ``ego_speed`` (m/s) the
-    speed at t the scored trajectories start from; ``where`` names the scene in errors.
+    :class:`~adr1.world.paths.Path` along the route centreline; ``ego_speed`` (m/s) and
+    ``ego_accel`` (m/s²) the speed and acceleration along the heading at t that the tracked
+    trajectories start from; ``where`` names the scene in errors.
     """
 
     def __init__(self, objects: SceneObjects, drivable: object, lanes: list, route: np.ndarray, ego_speed: float,
-                 where: str) -> None:
+                 ego_accel: float, where: str) -> None:
         if objects.present.shape[0] != SCENE_STEPS:
             raise ValueError(f"{where}: a scene needs {SCENE_STEPS} object steps, got {objects.present.shape[0]}")
         route = np.asarray(route, dtype=np.float64)
@@ -80,8 +88,9 @@ class PDMScene:
             raise ValueError(f"{where}: field 'route' must be a finite float[N >= 2, 2] polyline, got shape {route.shape}")
         if not isinstance(drivable, shapely.Geometry):
             raise ValueError(f"{where}: field 'drivable' must be a shapely geometry, got {type(drivable).__name__}")
-        if not np.isfinite(ego_speed):
-            raise ValueError(f"{where}: field 'ego_speed' is NaN or infinite")
+        for name, value in (("ego_speed", ego_speed), ("ego_accel", ego_accel)):
+            if not np.isfinite(value):
+                raise ValueError(f"{where}: field '{name}' is NaN or infinite")
         self.where = where
         self.objects = objects
         self.drivable = drivable
@@ -90,6 +99,7 @@ class PDMScene:
             shapely.prepare(geom)
         self.route = Path(route)
         self.ego_speed = float(ego_speed)
+        self.ego_accel = float(ego_accel)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> "PDMScene":
@@ -114,7 +124,8 @@ class PDMScene:
         yaw[last + 1:], velocity[last + 1:] = yaw[last], velocity[last]
         clip = scenario.clip
         return cls(_with_statics(ids, cls_ids, size, present, centers, yaw, velocity, statics), scenario.drivable,
-                   list(scenario.lanes), clip.route, float(clip.ego_speed[clip.history - 1]), f"scenario {clip.id}")
+                   list(scenario.lanes), clip.route, float(clip.ego_speed[clip.history - 1]),
+                   float(clip.ego_accel[clip.history - 1]), f"scenario {clip.id}")
 
     @classmethod
     def from_planner_input(cls, inp: PlannerInput) -> "PDMScene":
@@ -125,7 +136,7 @@ class PDMScene:
         objects = _with_statics(a.id, a.cls, a.size.astype(np.float64), np.ones((SCENE_STEPS, m), bool),
                                 a.center[None, :, :2] + steps * a.velocity[None], np.broadcast_to(a.yaw, (SCENE_STEPS, m)),
                                 np.broadcast_to(a.velocity, (SCENE_STEPS, m, 2)), inp.static_objects)
-        return cls(objects, inp.drivable, list(inp.lanes), inp.route, inp.ego_speed, f"planner input {inp.id}")
+        return cls(objects, inp.drivable, list(inp.lanes), inp.route, inp.ego_speed, inp.ego_accel, f"planner input {inp.id}")
 
 
 def _with_statics(ids: np.ndarray, cls_ids: np.ndarray, size: np.ndarray, present: np.ndarray, centers: np.ndarray,

@@ -101,14 +101,14 @@ def plan_failure(scenario: Scenario, plans: Mapping[str, Any]) -> dict[str, Plan
 
     from adr1.planning.pdm import score_scene
     from adr1.planning.scene import PDMScene
-    from adr1.planning.trajectory import interpolate_trajectories
+    from adr1.planning.tracking import track_trajectories
 
     checked = check_plans(plans)
     batch = np.stack(list(checked.values()))
     scene = PDMScene.from_scenario(scenario)
     # EP is not used here, so any reference progress will do.
     collision_step = score_scene(scene, batch, reference_progress=0.0).collision_step
-    states = interpolate_trajectories(batch, scene.ego_speed)
+    states = track_trajectories(batch, scene.ego_speed, scene.ego_accel)
     corners = NAVSIM_EGO.footprint_corners(states.poses)
     off = ~shapely.contains_xy(scene.drivable, corners[..., 0], corners[..., 1]).all(axis=-1)
     out: dict[str, PlanFailure | None] = {}
