@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -85,3 +86,56 @@ def test_evaluate_errors(tiny_dataset: DatasetStore, tmp_path, capsys):
     with pytest.raises(ValueError, match="plan_batch returned 7 trajectories for 8 inputs"):
         evaluate(Forgetful(), tiny_dataset, tmp_path, split="val", progress=False)
     assert not (tmp_path / "pdm.json").exists()
+
+
+def _expert_trajectories(store: DatasetStore, split: str) -> dict[str, np.ndarray]:
+    return {e["id"]: np.asarray(store.load(e["id"]).expert_trajectory, dtype=np.float64) for e in store.entries(split)}
+
+
+def test_evaluate_scores_trajectories_from_a_json_or_npz_file(tiny_dataset: DatasetStore, tmp_path, capsys):
+    expert = _expert_trajectories(tiny_dataset, "val")
+    # the file may hold the dataset's other splits too; only the evaluated split is scored
+    extra = _expert_trajectories(tiny_dataset, "train")
+    extra_id = next(iter(extra))
+    (tmp_path / "plans.json").write_text(json.dumps({k: v.tolist() for k, v in {**expert, extra_id: extra[extra_id]}.items()}))
+    ids = np.array(list(expert))
+    np.savez(tmp_path / "plans.npz", ids=ids, trajectories=np.stack([expert[i] for i in ids]))
+    common = ["--scenarios", str(tiny_dataset.root), "--split", "val", "--quiet"]
+    assert main(["evaluate", "--planner", "expert", "--out", str(tmp_path / "expert"), *common]) == 0
+    for name in ("plans.json", "plans.npz"):
+        assert main(["evaluate", "--trajectories", str(tmp_path / name), "--out", str(tmp_path / name[-4:]), *common]) == 0
+    capsys.readouterr()
+    reference = json.loads((tmp_path / "expert" / "pdm.json").read_text())
+    for out in ("json", ".npz"):
+        result = json.loads((tmp_path / out / "pdm.json").read_text())
+        assert result["planner"].endswith("plans." + out.lstrip("."))
+        assert set(result["per_scenario"]) == set(expert)
+        for sid, row in result["per_scenario"].items():
+            assert row["pdms"] == reference["per_scenario"][sid]["pdms"]
+            assert row["reference_progress_m"] == reference["per_scenario"][sid]["reference_progress_m"]
+
+
+def test_evaluate_refuses_bad_trajectory_files_naming_the_file_and_id(tiny_dataset: DatasetStore, tmp_path, capsys):
+    expert = {k: v.tolist() for k, v in _expert_trajectories(tiny_dataset, "val").items()}
+    first = next(iter(expert))
+    nan = json.loads(json.dumps(expert))
+    nan[first][2][1] = None
+    cases = {
+        "missing.json": ({k: v for k, v in expert.items() if k != first}, f"no trajectory for scenario '{first}'"),
+        "unknown.json": ({**expert, "no-such-clip": expert[first]}, "id 'no-such-clip' is not a scenario of the dataset"),
+        "short.json": ({**expert, first: expert[first][:7]}, rf"id '{first}': must be float\[8, 3\].*got shape \(7, 3\)"),
+        "nan.json": (nan, f"id '{first}'"),
+        "list.json": ([expert[first]], "must be a non-empty JSON object"),
+    }
+    for name, (content, message) in cases.items():
+        (tmp_path / name).write_text(json.dumps(content))
+        code = main(["evaluate", "--trajectories", str(tmp_path / name), "--scenarios", str(tiny_dataset.root),
+                     "--out", str(tmp_path / "out"), "--split", "val", "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1, (name, err)
+        assert str(tmp_path / name) in err and re.search(message, err), (name, err)
+    np.savez(tmp_path / "bad.npz", ids=np.array([first]), trajectories=np.zeros((2, 8, 3)))
+    assert main(["evaluate", "--trajectories", str(tmp_path / "bad.npz"), "--scenarios", str(tiny_dataset.root),
+                 "--out", str(tmp_path / "out"), "--split", "val", "--quiet"]) == 2
+    assert r"field 'trajectories' must be float[1, 8, 3]" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -9,17 +9,23 @@ from pathlib import Path
 from adr1.data.store import DatasetStore
 from adr1.planning.evaluate import EXPERT, RESULT_FILE, evaluate, format_table
 from adr1.planning.registry import BUILTIN_PLANNERS, TRAINERS, trainer
+from adr1.planning.submission import TrajectoryFile
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``evaluate`` and ``pretrain-policy`` sub-commands."""
     e = sub.add_parser("evaluate", help="PDM-score a planner on the held-out scenarios of a dataset",
-                       description="Plan every scenario of a split from what a perfect-perception stack knows now, score "
-                                   "the plans against the true non-reactive future (NAVSIM v1 PDM score) and write "
-                                   f"DIR/{RESULT_FILE}.")
-    e.add_argument("--planner", required=True, metavar="NAME_OR_CHECKPOINT",
-                   help=f"one of {', '.join(sorted(BUILTIN_PLANNERS))}, a checkpoint folder (ego-mlp, ...), or "
-                        f"'{EXPERT}' for the logged expert trajectory (a reference row)")
+                       description="Plan every scenario of a split from what a perfect-perception stack knows now (or "
+                                   "take its trajectory from --trajectories FILE), score the plans against the true "
+                                   f"non-reactive future (NAVSIM v1 PDM score) and write DIR/{RESULT_FILE}.")
+    which = e.add_mutually_exclusive_group(required=True)
+    which.add_argument("--planner", metavar="NAME_OR_CHECKPOINT",
+                       help=f"one of {', '.join(sorted(BUILTIN_PLANNERS))}, a checkpoint folder (ego-mlp, ...), or "
+                            f"'{EXPERT}' for the logged expert trajectory (a reference row)")
+    which.add_argument("--trajectories", metavar="FILE",
+                       help="score the trajectories of FILE instead of a planner: .json {scenario id: [[x, y, yaw] x 8]} "
+                            "or .npz with 'ids' str[N] and 'trajectories' float[N, 8, 3] (anchor frame, t + 0.5 .. 4 s); "
+                            "every scenario of the split needs one")
     e.add_argument("--scenarios", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     e.add_argument("--out", required=True, metavar="DIR", help=f"output folder for {RESULT_FILE}")
     e.add_argument("--split", default="test", choices=("train", "val", "test"),
@@ -44,7 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    result = evaluate(args.planner, DatasetStore.open(args.scenarios), args.out, args.split, args.batch_size,
+    planner = TrajectoryFile(args.trajectories) if args.trajectories is not None else args.planner
+    result = evaluate(planner, DatasetStore.open(args.scenarios), args.out, args.split, args.batch_size,
                       progress=not args.quiet)
     print(f"{result['scenarios']} scenarios of split {result['split']} of {result['dataset']}")
     print(format_table([result]))

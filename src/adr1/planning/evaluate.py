@@ -1,7 +1,8 @@
 """``adr1 evaluate``: a planner's PDM score over the held-out scenarios of a dataset.
 
-Each scenario is planned from its :class:`PlannerInput` (no future), scored against its
-true, non-reactive future, and EP is normalised by the rule-based planner's masked
+Each scenario is planned from its :class:`PlannerInput` (no future) — or its trajectory is
+read from a file (:mod:`adr1.planning.submission`) — then scored against its true,
+non-reactive future, and EP is normalised by the rule-based planner's masked
 progress on the same scenario. Averages are over scenarios, as in NAVSIM.
 """
 
@@ -24,6 +25,7 @@ from adr1.planning.pdm_summary import summarise
 from adr1.planning.registry import planner_by_name
 from adr1.planning.rule_based import RuleBasedPlanner
 from adr1.planning.scene import PDMScene
+from adr1.planning.submission import TrajectoryFile
 from adr1.planning.tracking import TRACKER
 
 EXPERT = "expert"
@@ -49,7 +51,8 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
 
     ``planner`` is a planner name, a checkpoint folder, ``expert`` (the logged expert
-    trajectories) or a :class:`Planner` object. ``pdm.json`` holds only what the inputs
+    trajectories) or a :class:`Planner` object — a :class:`~adr1.planning.submission.
+    TrajectoryFile` for trajectories from a file, which must cover every scenario of the split. ``pdm.json`` holds only what the inputs
     determine (no timing), so the same evaluation gives the same bytes; the wall-clock time
     is passed to ``announce``.
     """
@@ -66,6 +69,8 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     same_as_reference = (isinstance(planner, RuleBasedPlanner) and planner.config == reference.config
                          and planner.scorer == config)
     entries = [e for e in store.entries(used) if e["kind"] == "scenario"]
+    if isinstance(planner, TrajectoryFile):
+        planner.check_ids([e["id"] for e in entries], [e["id"] for e in store.entries() if e["kind"] == "scenario"])
     log_of = {e["id"]: str(e.get("log", e["id"])) for e in entries}
     per_scenario: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
