@@ -26,10 +26,10 @@ def test_reference_is_linear_between_the_poses_and_turns_the_short_way():
     np.testing.assert_allclose(ref[0, 22, 2], -0.2 * 2 / 5, atol=1e-12)  # 2/5 of the way from pose 4 to pose 5
 
 
-def test_speed_and_curvature_fit_a_circle_exactly():
-    # constant speed 5 m/s on a circle of radius 10 m: the reference chords are fitted by the
-    # chord speed and curvature (yaw step / chord length)
-    speed, yaw_rate = 5.0, 0.5
+def test_speed_and_curvature_fit_a_circle_by_hand():
+    # 5 m/s on a circle of radius 10 m, sampled every 0.1 s: equal chords, so the fit has zero
+    # acceleration and curvature rate, and each chord is matched exactly
+    yaw_rate = 0.5
     t = STATE_TIMES
     poses = np.stack([10.0 * np.sin(yaw_rate * t), 10.0 * (1 - np.cos(yaw_rate * t)), yaw_rate * t], axis=1)[None]
     v, kappa = fit_speed_and_curvature(poses)
@@ -37,7 +37,6 @@ def test_speed_and_curvature_fit_a_circle_exactly():
     # a chord is not along the yaw at its start (half a step's turn off), so v is the chord's projection
     np.testing.assert_allclose(v, chord * np.cos(0.5 * yaw_rate * 0.1) / 0.1, rtol=1e-6)
     np.testing.assert_allclose(kappa * v * 0.1, yaw_rate * 0.1, rtol=1e-6)
-    assert speed == pytest.approx(chord / 0.1, rel=1e-3)
 
 
 def test_a_straight_constant_speed_plan_from_that_speed_is_tracked_exactly():
