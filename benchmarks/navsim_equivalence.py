@@ -36,9 +36,7 @@ Usage (from the repository root, adr1's Python)::
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -46,6 +44,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import command_line, load_average, machine_line, report_text, write_report
 
 STATE_NAMES = ("x", "y", "heading", "speed", "accel", "steering")
 NAVSIM_COMFORT_ORDER = ("lon_accel", "lat_accel", "jerk", "lon_jerk", "yaw_accel", "yaw_rate")
@@ -148,7 +147,7 @@ def export_scene(scene, scenario, plans: np.ndarray, reference: np.ndarray, path
     steps, m = objs.present.shape
     corners = shapely.get_coordinates(objs.polygons.ravel()).reshape(steps, m, 5, 2)[:, :, :4] if m else np.zeros((steps, 0, 4, 2))
     np.savez(path, plans=plans, reference=reference, v0=scene.ego_speed, a0=scene.ego_accel, tokens=objs.tokens,
-             agent=objs.agent, stopped=objs.stopped, present=objs.present, corners=corners,
+             agent=objs.agent, speed=objs.speed, present=objs.present, corners=corners,
              drivable=np.array([g.wkt for g in shapely.get_parts(scenario.drivable)]),
              lanes=np.array([lane.wkt for lane in scene.lanes], dtype=np.str_),
              route=np.asarray(scenario.clip.route, dtype=np.float64))
@@ -222,8 +221,7 @@ def _navsim_score_scene(data: dict) -> dict[str, np.ndarray]:
             token = str(int(data["tokens"][j]))
             meta = SceneObjectMetadata(timestamp_us=TIME_US + k * 100_000, token=token, track_id=None, track_token=token)
             if data["agent"][j]:
-                speed = 0.0 if data["stopped"][j] else 1.0
-                objects.append(Agent(TrackedObjectType.VEHICLE, box, StateVector2D(speed, 0.0), meta))
+                objects.append(Agent(TrackedObjectType.VEHICLE, box, StateVector2D(float(data["speed"][step, j]), 0.0), meta))
             else:
                 objects.append(StaticObject(TrackedObjectType.GENERIC_OBJECT, box, meta))
         tracks.append(DetectionsTracks(TrackedObjects(objects)))
@@ -297,12 +295,16 @@ def main() -> None:
         if getattr(args, name) is None:
             parser.error(f"--{name.replace('_', '-')} is required")
 
+    import scipy
+    import shapely
+
     from adr1.data.store import DatasetStore
     from adr1.planning.comfort import COMFORT_CHECKS
     from adr1.planning import PDMConfig, PDMScene, PlannerInput, RuleBasedPlanner, scene_progress, score_trajectories
     from adr1.planning.comfort import comfort_checks
     from adr1.planning.tracking import track_trajectories
 
+    load_before = load_average()
     rng = np.random.default_rng(args.seed)
     store = DatasetStore.open(args.data)
     entries = [e for e in store.entries() if e["kind"] == "scenario"]
@@ -361,6 +363,8 @@ def main() -> None:
     all_ours_c = np.concatenate([sweep_comfort, scene_comfort])
     all_nav_c = np.concatenate([nav_sweep["comfort"], nav_comfort])[:, [NAVSIM_COMFORT_ORDER.index(c) for c in COMFORT_CHECKS]]
     families = family + scene_family
+    n_logs = len({e.get("log", e["id"]) for e in store.entries()})
+    used_logs = len({e.get("log", e["id"]) for e in entries})
 
     lines = ["# adr1's PDM pipeline against NAVSIM v1.1's own code", "",
              "Produced by `benchmarks/navsim_equivalence.py` (command below): the same plans and initial ego states go "
@@ -368,12 +372,14 @@ def main() -> None:
              "nuplan-devkit v1.2 run unmodified from their sources in a separate venv (`PDMSimulator`, "
              "`ego_is_comfortable`, `PDMScorer` on [reference, plan], as `navsim.evaluate.pdm_score` scores). "
              "NAVSIM's scene is built from the same `PDMScene`: every object's footprint at every 10 Hz step "
-             "(vehicles as `Agent`s with their stopped-when-first-seen speed, statics as `StaticObject`s), the "
+             "(vehicles as `Agent`s with their speed at that step — NAVSIM applies its own stopped-when-first-seen rule — "
+             "statics as `StaticObject`s), the "
              "drivable area as ROADBLOCK polygons, the lanes as LANE polygons, the route as the centreline; the "
              f"initial ego state at t = {TIME_US} µs (a log-like timestamp) with the clip's speed and acceleration, "
              "wheels straight.", "",
              f"{len(all_err)} tracked plans ({len(family)} scene-free, {len(scene_family)} on {len(ours)} scenarios of "
-             f"`{args.data}`).", "", "## Tracker: largest difference of any state at any of the 41 steps", "",
+             f"`{args.data}`: {store.config.get('generator', '?')}, preset {store.config.get('preset', '?')}, seed "
+             f"{store.config.get('seed', '?')}; {used_logs} of its {n_logs} logs, every split).", "", "## Tracker: largest difference of any state at any of the 41 steps", "",
              "| state | max | 99.9th percentile of per-plan max |", "|---|---|---|"]
     units = {"x": "m", "y": "m", "heading": "rad", "speed": "m/s", "accel": "m/s²", "steering": "rad"}
     for i, name in enumerate(STATE_NAMES):
@@ -400,15 +406,20 @@ def main() -> None:
               f"{len(rows)} plans: |PDMS(adr1) − PDMS(NAVSIM)| ≤ {PDMS_TOLERANCE:g} for "
               f"{(diff <= PDMS_TOLERANCE).sum()} ({100 * (diff <= PDMS_TOLERANCE).mean():.2f} %); largest difference {diff.max():.2e}; "
               f"mean PDMS adr1 {np.mean([r['pdms'][0] for r in rows]):.4f}, NAVSIM {np.mean([r['pdms'][1] for r in rows]):.4f}.", "",
-              "| family | plans | PDMS within 1e-3 | NC | DAC | TTC | C | EP within 1e-3 | mean PDMS adr1 / NAVSIM |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "Per family: plans whose PDMS agrees within 1e-3, whose NC, DAC, TTC and C are equal, whose EP agrees within "
+              "1e-3; how often NAVSIM itself found an at-fault collision (NC < 1), left the road (DAC 0), failed TTC or "
+              "comfort (so the rules were exercised); the mean PDMS.", "",
+              "| family | plans | PDMS within 1e-3 | NC | DAC | TTC | C | EP within 1e-3 | NAVSIM NC<1 / DAC 0 / TTC 0 / C 0 "
+              "| mean PDMS adr1 / NAVSIM |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for fam in dict.fromkeys(r["family"] for r in rows):
         sel = [r for r in rows if r["family"] == fam]
         same = {k: sum(r[k][0] == r[k][1] for r in sel) for k in ("nc", "dac", "ttc", "comfort")}
         ep = sum(abs(r["ep"][0] - r["ep"][1]) <= PDMS_TOLERANCE for r in sel)
         pd = sum(abs(r["pdms"][0] - r["pdms"][1]) <= PDMS_TOLERANCE for r in sel)
+        fired = " / ".join(str(sum(r[k][1] < 1.0 for r in sel)) for k in ("nc", "dac", "ttc", "comfort"))
         lines.append(f"| {fam} | {len(sel)} | {pd} | {same['nc']} | {same['dac']} | {same['ttc']} | {same['comfort']} | {ep} | "
-                     f"{np.mean([r['pdms'][0] for r in sel]):.3f} / {np.mean([r['pdms'][1] for r in sel]):.3f} |")
+                     f"{fired} | {np.mean([r['pdms'][0] for r in sel]):.3f} / {np.mean([r['pdms'][1] for r in sel]):.3f} |")
     bad = [r for r in rows if abs(r["pdms"][0] - r["pdms"][1]) > PDMS_TOLERANCE]
     if bad:
         lines += ["", f"The {len(bad)} plans outside {PDMS_TOLERANCE:g} (adr1 / NAVSIM):", "",
@@ -419,19 +430,17 @@ def main() -> None:
         if len(bad) > 40:
             lines.append(f"| … {len(bad) - 40} more | | | | | | | |")
     lines += ["", f"adr1 scored the {len(rows)} scenario plans (plus one reference each) in {seconds:.1f} s; NAVSIM's worker "
-              f"(simulation of every plan, one `PDMScorer` call per plan) took {navsim_seconds:.1f} s.", "",
-              f"Machine: {platform.machine()}, {os.cpu_count()} CPUs (shared), adr1 Python {platform.python_version()} with NumPy "
-              f"{np.__version__}; NAVSIM's venv NumPy / SciPy / Shapely {' / '.join(navsim_version)}; measured "
-              f"{time.strftime('%Y-%m-%d')}.", "", "Command (from the repository root):", "", "```",
-              "git -C <navsim mirror> archive v1.1 navsim | tar -x -C /tmp/navsim-src/navsim",
-              "git -C <nuplan-devkit mirror> archive nuplan-devkit-v1.2 nuplan | tar -x -C /tmp/navsim-src/nuplan",
-              "python -m venv /tmp/navsim-venv && /tmp/navsim-venv/bin/pip install numpy scipy shapely pyquaternion geopandas "
-              "aiofiles aioboto3 retry opencv-python-headless pillow matplotlib rasterio requests tqdm pytest hydra-core",
-              f"python benchmarks/navsim_equivalence.py --data {args.data} --navsim-root {args.navsim_root} --nuplan-root "
-              f"{args.nuplan_root} --navsim-python {args.navsim_python} --random {args.random} --seed {args.seed}"
-              + (f" --scenarios {args.scenarios}" if args.scenarios else "") + f" --out {args.out}", "```", ""]
-    Path(args.out).write_text("\n".join(lines), encoding="utf-8")
-    print("\n".join(lines))
+              f"(simulation of every plan, one `PDMScorer` call per plan) took {navsim_seconds:.1f} s."]
+    setup = [*([f"adr1 generate --preset {store.config['preset']} --logs {n_logs} --seed {store.config['seed']} "
+                f"--stride {store.config.get('stride', 2)} --out {args.data}"] if store.config.get("generator") == "adr1.world" else []),
+             "git -C <navsim mirror> archive v1.1 navsim | tar -x -C /tmp/navsim-src/navsim",
+             "git -C <nuplan-devkit mirror> archive nuplan-devkit-v1.2 nuplan | tar -x -C /tmp/navsim-src/nuplan",
+             "python -m venv /tmp/navsim-venv && /tmp/navsim-venv/bin/pip install numpy scipy shapely pyquaternion geopandas "
+             "aiofiles aioboto3 retry opencv-python-headless pillow matplotlib rasterio requests tqdm pytest hydra-core"]
+    machine = machine_line(load_before, {"SciPy": scipy.__version__, "Shapely": shapely.__version__,
+                                         "NAVSIM's venv NumPy / SciPy / Shapely": " / ".join(navsim_version)})
+    write_report(args.out, report_text(lines[0].removeprefix("# "), lines[2:], machine,
+                                       "\n".join([*setup, command_line(__file__)])))
 
 
 if __name__ == "__main__":

@@ -41,10 +41,10 @@ class SceneObjects:
     ``tokens`` int64[M] (agent id; static objects have negative ids); ``agent`` bool[M] (a
     vehicle, pedestrian or bicycle class: an at-fault hit scores NC 0, else 0.5);
     ``radius`` float[M] (half the box diagonal, m); ``present`` bool[S, M];
-    ``centers`` float[S, M, 2] (m); ``stopped`` bool[M], whether the object is stopped
-    (speed at most :data:`STOPPED_SPEED`) at the first step it is present — NAVSIM types a
-    collision by the track as first seen, not by its state at contact; ``polygons`` shapely
-    Polygon[S, M] (footprints; meaningless where not present).
+    ``centers`` float[S, M, 2] (m); ``speed`` float[S, M] (m/s); ``stopped`` bool[M],
+    whether the object is stopped (speed at most :data:`STOPPED_SPEED`) at the first step
+    it is present — NAVSIM types a collision by the track as first seen, not by its state
+    at contact; ``polygons`` shapely Polygon[S, M] (footprints; meaningless where not present).
     """
 
     tokens: np.ndarray
@@ -52,20 +52,18 @@ class SceneObjects:
     radius: np.ndarray
     present: np.ndarray
     centers: np.ndarray
+    speed: np.ndarray
     stopped: np.ndarray
     polygons: np.ndarray
 
     @classmethod
     def from_tracks(cls, tokens: np.ndarray, cls_ids: np.ndarray, size: np.ndarray, present: np.ndarray, centers: np.ndarray,
                     yaw: np.ndarray, speed: np.ndarray) -> "SceneObjects":
-        """Build from per-object ``tokens``, class ids, sizes float[M, 3] and per-step arrays [S, M] (centres [S, M, 2]).
-
-        ``speed`` (m/s) matters only at each object's first present step.
-        """
+        """Build from per-object ``tokens``, class ids, sizes float[M, 3] and per-step arrays [S, M] (centres [S, M, 2])."""
         corners = rectangle_corners(centers[..., 0], centers[..., 1], yaw, size[None, :, 0], size[None, :, 1])
         first_seen = np.argmax(present, axis=0)
         return cls(tokens=tokens.astype(np.int64), agent=np.isin(cls_ids, list(DYNAMIC)),
-                   radius=0.5 * np.hypot(size[:, 0], size[:, 1]), present=present, centers=centers,
+                   radius=0.5 * np.hypot(size[:, 0], size[:, 1]), present=present, centers=centers, speed=speed,
                    stopped=speed[first_seen, np.arange(speed.shape[1])] <= STOPPED_SPEED,
                    polygons=shapely.polygons(corners))
 
