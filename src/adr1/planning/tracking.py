@@ -144,9 +144,11 @@ def fit_speed_and_curvature(poses: np.ndarray, config: TrackerConfig = TrackerCo
 
 
 def _lateral_steering_rate(lateral: np.ndarray, heading: np.ndarray, steering: np.ndarray, speeds: np.ndarray,
-                           curvatures: np.ndarray, wheelbase: float, config: TrackerConfig, dt: float) -> np.ndarray:
+                           curvatures: np.ndarray, wheelbase: float, config: TrackerConfig, dt: float,
+                           later: np.ndarray) -> np.ndarray:
     """float[B]: the lateral LQR's steering rate (rad/s) for the error state (m, rad, rad; float[B] each) along
-    the horizon's speeds and curvatures float[B, N].
+    the horizon's speeds and curvatures float[B, N]; ``later`` float[N, N] sums what follows a
+    step (``(v @ later)_j = Σ_{i>j} v_i``).
 
     Step ``i`` maps ``e`` to ``M_i e + (0, 0, dt) δ_rate + (0, −v_i κ_i dt, 0)`` with
     ``M_i = [[1, α_i, 0], [0, 1, β_i], [0, 0, 1]]``, ``α_i = v_i dt``, ``β_i = v_i dt / L``.
@@ -155,13 +157,13 @@ def _lateral_steering_rate(lateral: np.ndarray, heading: np.ndarray, steering: n
     ``B = dt (Σ_j j β_j dt w_j, Σ_j j β_j, N)`` and ``g = −dt Σ_j v_j κ_j (dt w_j, 1, 0)``.
     """
     n = speeds.shape[1]
-    later = speeds @ np.tril(np.ones((n, n)), k=-1)
+    after = speeds @ later
     beta_scale = dt / wheelbase
-    coupled = speeds * later
+    coupled = speeds * after
     turning = speeds * curvatures
     steps = np.arange(n, dtype=np.float64)
     lat = lateral + dt * speeds.sum(axis=1) * heading + beta_scale * dt * coupled.sum(axis=1) * steering \
-        - dt * dt * (turning * later).sum(axis=1)
+        - dt * dt * (turning * after).sum(axis=1)
     head = _wrap(heading + beta_scale * speeds.sum(axis=1) * steering - dt * turning.sum(axis=1))
     steer = _wrap(steering)
     b_lat = dt * beta_scale * dt * (coupled @ steps)
@@ -199,6 +201,7 @@ def track_trajectories(trajectories: np.ndarray, ego_speed: float | np.ndarray, 
     curvatures = ref_curvature[:, np.minimum(steps[:, None] + np.arange(horizon)[None], last)]
     ref_x, ref_y, ref_cos, ref_sin, ref_yaw = ref[..., 0], ref[..., 1], np.cos(ref[..., 2]), np.sin(ref[..., 2]), ref[..., 2]
     offsets = dt * np.arange(horizon)[None]
+    later = np.tril(np.ones((horizon, horizon)), k=-1)
     lon_gain = config.q_longitudinal * horizon * dt / (config.q_longitudinal * (horizon * dt) ** 2 + config.r_longitudinal)
     accel_gain = dt / (dt + config.accel_time_constant)
     steer_gain = dt / (dt + config.steering_time_constant)
@@ -211,7 +214,7 @@ def track_trajectories(trajectories: np.ndarray, ego_speed: float | np.ndarray, 
         accel_cmd = np.where(stopping, -config.stopping_gain * speed_error, lqr)
         dx, dy = x - ref_x[:, k], y - ref_y[:, k]
         rate_cmd = _lateral_steering_rate(-dx * ref_sin[:, k] + dy * ref_cos[:, k], _wrap(yaw - ref_yaw[:, k]), steer,
-                                          v[:, None] + offsets * lqr[:, None], curvatures[:, k], wheelbase, config, dt)
+                                          v[:, None] + offsets * lqr[:, None], curvatures[:, k], wheelbase, config, dt, later)
         a = a + accel_gain * (accel_cmd - a)
         rate = np.where(stopping, 0.0, steer_gain * rate_cmd)
         x, y, yaw = x + v * np.cos(yaw) * dt, y + v * np.sin(yaw) * dt, yaw + v * np.tan(steer) / wheelbase * dt
