@@ -47,7 +47,9 @@ def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
     assert set(paired) == {("diffusion-drive+iwm", "diffusion-drive"), ("dit-ddim+oracle", "dit-ddim")}
     for c in paired.values():
         d = c["difference"]["pdms"]
-        assert d["low"] <= d["value"] <= d["high"] and c["scenarios"] == results["pdm"][c["b"]]["scenarios"]
+        assert c["scenarios"] == results["pdm"][c["b"]]["scenarios"]
+        assert (d["low"] is None) == (c["logs"] < 2)  # one test log: no interval, so no check can be met
+        assert d["low"] is None or d["low"] <= d["value"] <= d["high"]
     assert all("intervals" in row and row["logs"] >= 1 for row in results["pdm"].values())
 
 
