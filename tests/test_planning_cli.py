@@ -49,7 +49,7 @@ def test_evaluate_falls_back_to_val_when_there_is_no_test_split(tiny_dataset: Da
 def test_pdm_json_of_the_same_evaluation_is_byte_identical(tiny_dataset: DatasetStore, tmp_path):
     said: list[str] = []
     for out in ("a", "b"):
-        evaluate("rule-based", tiny_dataset, tmp_path / out, split="val", batch_size=3, progress=False, announce=said.append)
+        evaluate("rule-based", tiny_dataset, tmp_path / out, split="val-uncurated", batch_size=3, progress=False, announce=said.append)
     assert (tmp_path / "a" / "pdm.json").read_bytes() == (tmp_path / "b" / "pdm.json").read_bytes()
     # the timing is reported, not stored
     n = len(tiny_dataset.entries("val"))

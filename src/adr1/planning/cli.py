@@ -1,4 +1,4 @@
-"""``adr1 evaluate`` and ``adr1 pretrain-policy``: the planning stage's command line."""
+"""``adr1 evaluate``, ``adr1 curate`` and ``adr1 pretrain-policy``: the planning stage's command line."""
 
 from __future__ import annotations
 
@@ -7,12 +7,14 @@ import inspect
 from pathlib import Path
 
 from adr1.data.store import DatasetStore
+from adr1.planning.curate import DEFAULT_SPLITS, curate, format_curation
+from adr1.planning.curation import CURATION_FILE, EVALUATION_SPLITS
 from adr1.planning.evaluate import EXPERT, RESULT_FILE, evaluate, format_table
 from adr1.planning.registry import BUILTIN_PLANNERS, TRAINERS, trainer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``evaluate`` and ``pretrain-policy`` sub-commands."""
+    """Add the ``evaluate``, ``curate`` and ``pretrain-policy`` sub-commands."""
     e = sub.add_parser("evaluate", help="PDM-score a planner on the held-out scenarios of a dataset",
                        description="Plan every scenario of a split from what a perfect-perception stack knows now, score "
                                    "the plans against the true non-reactive future (NAVSIM v1 PDM score) and write "
@@ -22,11 +24,25 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"'{EXPERT}' for the logged expert trajectory (a reference row)")
     e.add_argument("--scenarios", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     e.add_argument("--out", required=True, metavar="DIR", help=f"output folder for {RESULT_FILE}")
-    e.add_argument("--split", default="test", choices=("train", "val", "test"),
-                   help="split to score (default: test; falls back to val when test is empty)")
+    e.add_argument("--split", default="test", choices=EVALUATION_SPLITS,
+                   help=f"split to score (default: test, curated by NAVSIM's rule in DATASET/{CURATION_FILE}; "
+                        "test-uncurated: every test window; falls back to val when test is empty, and to the "
+                        "uncurated split, announced, when the dataset has no curation or it keeps nothing)")
     e.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(run=_run_evaluate)
+
+    c = sub.add_parser("curate", help="curate a dataset's held-out splits by NAVSIM's rule",
+                       description="PDM-score constant velocity and the logged expert on every window of the held-out "
+                                   "splits and keep a window when constant velocity scores < 0.8 and the expert >= 0.8 "
+                                   f"(NAVSIM's navtest rule); writes DATASET/{CURATION_FILE} with the kept ids and why "
+                                   "the rest were dropped. adr1 evaluate then scores the curated split by default.")
+    c.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
+    c.add_argument("--splits", nargs="+", default=list(DEFAULT_SPLITS), choices=("train", "val", "test"),
+                   help=f"splits to curate (default: {' '.join(DEFAULT_SPLITS)})")
+    c.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(run=_run_curate)
 
     p = sub.add_parser("pretrain-policy", help="train a planner by imitation of the expert",
                        description="Train a planner on the expert trajectories of a dataset's train split; reruns "
@@ -46,9 +62,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run_evaluate(args: argparse.Namespace) -> int:
     result = evaluate(args.planner, DatasetStore.open(args.scenarios), args.out, args.split, args.batch_size,
                       progress=not args.quiet)
-    print(f"{result['scenarios']} scenarios of split {result['split']} of {result['dataset']}")
+    kind = "curated" if result["curated"] else "uncurated"
+    print(f"{result['scenarios']} scenarios of the {kind} split {result['split']} of {result['dataset']}")
     print(format_table([result]))
     print(f"wrote {Path(args.out) / RESULT_FILE}")
+    return 0
+
+
+def _run_curate(args: argparse.Namespace) -> int:
+    store = DatasetStore.open(args.data)
+    document = curate(store, args.splits, batch_size=args.batch_size, progress=not args.quiet)
+    print(format_curation(document))
+    print(f"curation: {store.root / CURATION_FILE}")
     return 0
 
 

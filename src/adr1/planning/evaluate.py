@@ -2,7 +2,9 @@
 
 Each scenario is planned from its :class:`PlannerInput` (no future), scored against its
 true, non-reactive future, and EP is normalised by the rule-based planner's masked
-progress on the same scenario. Averages are over scenarios, as in NAVSIM.
+progress on the same scenario. Averages are over scenarios, as in NAVSIM. A split name
+without suffix is the split curated by NAVSIM's rule (:mod:`adr1.planning.curation`);
+``test-uncurated`` (and so on) is every window of the split.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from tqdm import tqdm
 from adr1.data.npz import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.planning.comfort import COMFORT_CHECKS
+from adr1.planning.curation import parse_split, split_entries
 from adr1.planning.interface import Planner, PlannerInput, check_trajectories
 from adr1.planning.pdm import SUB_SCORES, PDMConfig, scene_progress, score_trajectories
 from adr1.planning.registry import planner_by_name
@@ -44,28 +47,36 @@ def scenario_split(store: DatasetStore, split: str, announce: Callable[[str], No
     raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios (splits: {store.splits()})")
 
 
+def scoring_setup() -> tuple[PDMConfig, RuleBasedPlanner, dict[str, Any]]:
+    """The scorer settings, EP's reference planner, and both as JSON (what ``pdm.json`` and ``curation.json`` record)."""
+    config = PDMConfig()
+    reference = RuleBasedPlanner(scorer=config)
+    return config, reference, {"scorer": config.to_dict(), "reference_planner": {"name": reference.name, **reference.config.to_dict()}}
+
+
 def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.PathLike[str], split: str = "test",
              batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print) -> dict[str, Any]:
     """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
 
     ``planner`` is a planner name, a checkpoint folder, ``expert`` (the logged expert
-    trajectories) or a :class:`Planner` object. ``pdm.json`` holds only what the inputs
-    determine (no timing), so the same evaluation gives the same bytes; the wall-clock time
-    is passed to ``announce``.
+    trajectories) or a :class:`Planner` object; ``split`` one of
+    :data:`~adr1.planning.curation.EVALUATION_SPLITS` (``test``: the curated test split).
+    ``pdm.json`` holds only what the inputs determine (no timing), so the same evaluation gives
+    the same bytes; the wall-clock time is passed to ``announce``.
     """
     if batch_size < 1:
         raise ValueError(f"--batch-size must be at least 1, got {batch_size}")
-    used = scenario_split(store, split, announce)
+    store_split, curated = parse_split(split)
+    used = scenario_split(store, store_split, announce)
     if isinstance(planner, str):
         planner_name = planner
         planner = None if planner == EXPERT else planner_by_name(planner)
     else:
         planner_name = planner.name
-    config = PDMConfig()
-    reference = RuleBasedPlanner(scorer=config)
+    config, reference, scoring = scoring_setup()
     same_as_reference = (isinstance(planner, RuleBasedPlanner) and planner.config == reference.config
                          and planner.scorer == config)
-    entries = [e for e in store.entries(used) if e["kind"] == "scenario"]
+    entries, curation = split_entries(store, used, curated, scoring, announce)
     per_scenario: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
     bar = tqdm(total=len(entries), desc=f"evaluate {planner_name}", unit="scenario", disable=not progress)
@@ -99,12 +110,13 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
         "dataset": str(Path(store.root).resolve()),
         "split": used,
         "requested_split": split,
+        "curated": curation["curated"],
+        "curation": curation,
         "scenarios": len(rows),
         **summary,
         "config": {
             "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage",
-            "scorer": config.to_dict(),
-            "reference_planner": {"name": reference.name, **reference.config.to_dict()},
+            **scoring,
             "interpolation": INTERPOLATION,
             "batch_size": batch_size,
         },
