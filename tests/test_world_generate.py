@@ -13,7 +13,7 @@ from adr1.cli import main
 from adr1.data.clip import FUTURE, HISTORY
 from adr1.data.store import DatasetStore
 from adr1.occupancy import DYNAMIC, TINY
-from adr1.world.generate import expected_ids, generate, log_split
+from adr1.world.generate import TEST_STRIDE, expected_ids, generate, log_name, log_split
 from adr1.world.long_tail import FAMILIES
 from adr1.world.simulate import WorldConfig, build_log
 
@@ -51,7 +51,9 @@ def test_interrupted_run_resumes_to_the_same_dataset(tmp_path: Path) -> None:
 def test_manifest_integrity_and_splits_per_log(tiny_dataset: DatasetStore) -> None:
     assert tiny_dataset.verify() == []
     entries = tiny_dataset.entries()
-    assert len(entries) == 3 * len(expected_ids(11, 0, WorldConfig(long_tail_rate=1.0), 4))
+    config = WorldConfig(long_tail_rate=1.0)
+    assert [e["id"] for e in entries] == [x for i in range(3) for x in expected_ids(
+        log_name(11, i), config, TEST_STRIDE if log_split(11, i) == "test" else 4)]
     for e in entries:
         assert {"id", "split", "source", "failure", "file", "sha256", "log"} <= set(e)
         assert e["failure"] == "none" and e["source"] == "procedural" and e["kind"] == "scenario"
@@ -111,9 +113,22 @@ def test_a_rerun_with_other_settings_is_refused(tmp_path: Path) -> None:
 def test_expected_ids_match_the_windows_of_any_duration(tmp_path: Path) -> None:
     config = WorldConfig(duration=10.3)
     first = generate(tmp_path, "tiny", logs=1, seed=3, workers=1, stride=3, config=config, progress=False)
-    assert first["clips"] == len(expected_ids(3, 0, config, 3)) > 0
+    assert first["clips"] == len(expected_ids(log_name(3, 0), config, TEST_STRIDE if log_split(3, 0) == "test" else 3)) > 0
     again = generate(tmp_path, "tiny", logs=1, seed=3, workers=1, stride=3, config=config, progress=False)
     assert again["new_logs"] == 0 and again["new_clips"] == 0
+
+
+def test_held_out_test_logs_have_windows_that_share_no_keyframe(tmp_path: Path) -> None:
+    config = WorldConfig(duration=14.5)  # keyframes 0..29: test anchors 3 and 15 (windows 0..11 and 12..23)
+    generate(tmp_path, "tiny", logs=1, seed=4, workers=1, config=config, progress=False, test_logs=1)
+    more = generate(tmp_path, "tiny", logs=1, seed=4, workers=1, config=config, progress=False, test_logs=2)
+    assert more["new_logs"] == 1 and more["logs"] == 3
+    store = DatasetStore.open(tmp_path)
+    held_out = [e for e in store.entries("test") if "-test" in e["log"]]
+    assert [e["id"] for e in held_out] == ["s4-test00000-k003", "s4-test00000-k015", "s4-test00001-k003", "s4-test00001-k015"]
+    assert more["logs_per_split"]["test"] == 2 + (log_split(4, 0) == "test")
+    with pytest.raises(ValueError, match="--test-logs must be at least 0"):
+        generate(tmp_path, "tiny", logs=1, seed=4, config=config, progress=False, test_logs=-1)
 
 
 def test_long_tail_rate_controls_the_families() -> None:

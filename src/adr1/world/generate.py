@@ -3,7 +3,10 @@
 Each log ``i`` of a run with seed ``S`` is drawn from ``SeedSequence([S, i, attempt])`` and
 is therefore independent of every other log, of the number of worker processes and of
 interruptions: a rerun with the same arguments skips logs already stored and writes the
-same bytes for the rest. Splits are assigned per log (never per window), 80/10/10.
+same bytes for the rest. Splits are assigned per log (never per window), 80/10/10; on top of
+those, ``test_logs`` held-out logs (drawn from ``SeedSequence([S, HELD_OUT, j, attempt])``)
+go to the test split. Every test log is cut at ``test_stride`` keyframes (default 12, 6 s), so
+that its windows share no keyframe; train and val logs at ``stride``.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 import shapely
 from tqdm import tqdm
 
+from adr1.data.clip import HISTORY, PLAN_POSES
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, NUM_CLASSES
@@ -30,11 +34,26 @@ MAX_ATTEMPTS = 8
 """Draws per log before giving up (a draw is discarded when the expert's drive is unsafe)."""
 SPLIT_BLOCK = 10
 """Logs are split in blocks of ten consecutive indices: eight train, one val, one test."""
+TEST_STRIDE = HISTORY + PLAN_POSES
+"""Keyframes between test-window anchors: a window spans keyframes a-3 .. a+8, so at 12 (6 s) no two share a keyframe."""
+HELD_OUT = 0x7E57
+"""Entropy word that sets the held-out test logs' seeds apart from the block logs' ones."""
 
 
 def log_name(seed: int, index: int) -> str:
     """Stored name of log ``index`` of a run with ``seed``."""
     return f"s{seed}-log{index:05d}"
+
+
+def held_out_name(seed: int, index: int) -> str:
+    """Stored name of held-out test log ``index`` of a run with ``seed``."""
+    return f"s{seed}-test{index:05d}"
+
+
+def planned_logs(seed: int, logs: int, test_logs: int) -> list[tuple[str, str, tuple[int, ...]]]:
+    """``(name, split, entropy)`` of every log of a run: ``logs`` block logs, then ``test_logs`` held-out test logs."""
+    return ([(log_name(seed, i), log_split(seed, i), (seed, i)) for i in range(logs)]
+            + [(held_out_name(seed, j), "test", (seed, HELD_OUT, j)) for j in range(test_logs)])
 
 
 def log_split(seed: int, index: int) -> str:
@@ -50,26 +69,24 @@ def log_split(seed: int, index: int) -> str:
     return "val" if offset == val else "test" if offset == test else "train"
 
 
-def expected_ids(seed: int, index: int, config: WorldConfig, stride: int) -> list[str]:
-    """Ids of every window a log yields (known without simulating it)."""
-    return [clip_id(log_name(seed, index), a) for a in anchors_for(log_duration_steps(config.duration), stride)]
+def expected_ids(name: str, config: WorldConfig, stride: int) -> list[str]:
+    """Ids of every window log ``name`` yields when cut every ``stride`` keyframes (known without simulating it)."""
+    return [clip_id(name, a) for a in anchors_for(log_duration_steps(config.duration), stride)]
 
 
-def _one_log(job: tuple[str, GridSpec, int, int, WorldConfig, int]) -> dict[str, Any]:
-    root, grid, seed, index, config, stride = job
+def _one_log(job: tuple[str, GridSpec, str, str, tuple[int, ...], WorldConfig, int]) -> dict[str, Any]:
+    root, grid, name, split, entropy, config, stride = job
     attempts = 0
     for attempt in range(MAX_ATTEMPTS):
         attempts += 1
-        log_seed = int(np.random.SeedSequence([seed, index, attempt]).generate_state(1)[0])
+        log_seed = int(np.random.SeedSequence([*entropy, attempt]).generate_state(1)[0])
         try:
             log = simulate_log(log_seed, config)
             break
         except ExpertFailure:
             continue
     else:
-        raise RuntimeError(f"log {index}: the expert failed in {MAX_ATTEMPTS} draws; this is a bug in the world")
-    name = log_name(seed, index)
-    split = log_split(seed, index)
+        raise RuntimeError(f"log {name}: the expert failed in {MAX_ATTEMPTS} draws; this is a bug in the world")
     lanes = lane_polygons(log)
     tree = shapely.STRtree([p.polygon for p in log.scenery.prisms]) if log.scenery.prisms else None
     extra = {"log": name, "log_seed": log_seed, "topology": log.topology, "long_tail": log.families[0] if log.families else "none",
@@ -84,14 +101,23 @@ def _one_log(job: tuple[str, GridSpec, int, int, WorldConfig, int]) -> dict[str,
 
 
 def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, workers: int | None = None, stride: int = 2,
-             config: WorldConfig = WorldConfig(), progress: bool = True) -> dict[str, Any]:
-    """Generate (or resume) a procedural dataset at ``out``; returns the run summary."""
+             config: WorldConfig = WorldConfig(), progress: bool = True, test_logs: int = 0,
+             test_stride: int = TEST_STRIDE) -> dict[str, Any]:
+    """Generate (or resume) a procedural dataset at ``out``; returns the run summary.
+
+    ``logs`` block logs are split 8 / 1 / 1 (train / val / test) per block of ten and
+    ``test_logs`` more go to the test split; test logs are cut every ``test_stride``
+    keyframes, the others every ``stride``.
+    """
     if logs < 1:
         raise ValueError(f"--logs must be at least 1, got {logs}")
-    if stride < 1:
-        raise ValueError(f"--stride must be at least 1, got {stride}")
+    if test_logs < 0:
+        raise ValueError(f"--test-logs must be at least 0, got {test_logs}")
+    for flag, value in (("--stride", stride), ("--test-stride", test_stride)):
+        if value < 1:
+            raise ValueError(f"{flag} must be at least 1, got {value}")
     grid = grid_preset(preset)
-    run_config = {"generator": "adr1.world", "preset": preset, "seed": seed, "stride": stride,
+    run_config = {"generator": "adr1.world", "preset": preset, "seed": seed, "stride": stride, "test_stride": test_stride,
                   "world": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
     root = Path(out)
     if (root / "dataset.json").exists():
@@ -100,9 +126,12 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
         _require_same_run(store.config, run_config, root / "dataset.json")
     else:
         store = DatasetStore.create(root, grid, f"procedural-{preset}", run_config)
-    pending = [i for i in range(logs) if not all(store.has(x) for x in expected_ids(seed, i, config, stride))]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
-    jobs = [(str(root), grid, seed, i, config, stride) for i in pending]
+    jobs = []
+    for name, split, entropy in planned_logs(seed, logs, test_logs):
+        log_stride = test_stride if split == "test" else stride
+        if not all(store.has(x) for x in expected_ids(name, config, log_stride)):
+            jobs.append((str(root), grid, name, split, entropy, config, log_stride))
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
     start = time.perf_counter()
     hist = np.asarray(store.summary.get("class_counts_current_frame", np.zeros(NUM_CLASSES)), dtype=np.int64)
     new_clips = 0
@@ -120,6 +149,7 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
     per_log = {e["log"]: e for e in store.entries()}.values()
     stored = {
         "logs": len(per_log), "clips": len(store.entries()), "splits": store.splits(),
+        "logs_per_split": dict(Counter(e["split"] for e in per_log)),
         "rejected_expert_draws": sum(e["rejected_draws"] for e in per_log),
         "topologies": dict(sorted(Counter(e["topology"] for e in per_log).items())),
         "long_tail": dict(sorted(Counter(e["long_tail"] for e in per_log).items())),
@@ -146,6 +176,7 @@ def format_summary(summary: dict[str, Any], root: str | os.PathLike[str]) -> str
     lines = [f"dataset {root}: {summary['clips']} windows from {summary['logs']} logs ({summary['new_clips']} new from"
              f" {summary['new_logs']} logs simulated in {summary['seconds']} s)",
              "splits: " + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
+             "logs per split: " + ", ".join(f"{k} {summary['logs_per_split'].get(k, 0)}" for k in summary["splits"]),
              f"expert draws rejected: {summary['rejected_expert_draws']}"]
     if summary["topologies"]:
         lines.append("topologies (logs): " + ", ".join(f"{k} {v}" for k, v in summary["topologies"].items()))
