@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--test-stride", type=int, default=TEST_STRIDE,
                    help=f"keyframes between window anchors of test logs (default {TEST_STRIDE}: windows share no keyframe)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds per log")
-    p.add_argument("--long-tail-rate", type=float, default=0.5, help="share of logs with a long-tail event")
+    p.add_argument("--long-tail-rate", type=float, default=WorldConfig.long_tail_rate, help="share of logs with a long-tail event")
     p.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES), help="long-tail families to draw from")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_run)

@@ -2,6 +2,12 @@
 
 Each family places props and scripted actors relative to the ego's route (world frame,
 metres). ``d`` offsets below are relative to the ego's lane centre, positive to the left.
+
+Scripted onsets (a leader's braking, a cut-in) are drawn 0.2–1.5 s after an anchor of the
+test-window grid (anchors at 1.5 s + 6 s·k: keyframe 3 and every 12 keyframes, ``adr1
+generate``'s default ``--test-stride``), so that an event begins inside a held-out window's 4 s
+future, early enough for its consequence to land there too, while its history cannot announce
+it; train windows, every 1 s, hold every phase of the event anyway.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from itertools import count
 import numpy as np
 from shapely.geometry import Polygon
 
+from adr1.data.clip import FRAME_DT, HISTORY, PLAN_POSES
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_ID
 from adr1.occupancy.ego import NAVSIM_EGO
@@ -20,7 +27,18 @@ from adr1.world.roads import RoadMap, Route, lane_route
 from adr1.world.scenery import Prism, Scenery, StaticBox
 from adr1.world.traffic import footprint, parked_vehicle, vehicle_on_route
 
-FAMILIES = ("cut_in", "lead_brake", "ped_step_out", "construction", "narrow_gap", "low_clearance")
+FAMILIES = ("cut_in", "lead_brake", "stop_and_go", "ped_step_out", "construction", "narrow_gap", "low_clearance")
+FIRST_ANCHOR = (HISTORY - 1) * FRAME_DT
+"""s: the first window anchor of a log."""
+WINDOW_PERIOD = (HISTORY + PLAN_POSES) * FRAME_DT
+"""s between anchors of non-overlapping windows (6 s)."""
+
+
+def onset_times(rng: np.random.Generator, lo: float, hi: float) -> list[float]:
+    """One event onset 0.2–1.5 s after each window anchor (``FIRST_ANCHOR + k·WINDOW_PERIOD``), those in [lo, hi] s."""
+    anchors = FIRST_ANCHOR + WINDOW_PERIOD * np.arange(int(hi // WINDOW_PERIOD) + 1)
+    onsets = anchors + rng.uniform(0.2, 1.5, anchors.size)
+    return [float(t) for t in onsets if lo <= t <= hi]
 
 
 def _ahead(route: Route, ego: Actor, rng: np.random.Generator, lo_s: float, hi_s: float, length: float) -> float | None:
@@ -69,7 +87,7 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         car = vehicle_on_route(ids, "car", other, s_other, rng, lane)
         car.v = ego.v
         car.v_desired = min(ego.v_desired, route.speed_limit) * float(rng.uniform(0.9, 1.0))
-        car.script["cut_in"] = {"t_min": float(rng.uniform(2.0, 8.0)), "to_d": -side * lw, "duration": float(rng.uniform(1.8, 2.6)),
+        car.script["cut_in"] = {"t_min": float(rng.choice(onset_times(rng, 2.0, 10.0))), "to_d": -side * lw, "duration": float(rng.uniform(1.8, 2.6)),
                                 "brake_after": bool(rng.random() < 0.5)}
         car.lane_change_zone = (0.0, 0.0)
         taken.append(footprint(car))
@@ -79,8 +97,22 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         car = vehicle_on_route(ids, "car", route, ego.s + 0.5 * NAVSIM_EGO.length + gap, rng)
         car.v, car.v_desired = ego.v, min(ego.v_desired, route.speed_limit)
         car.lane_change_zone = (0.0, 0.0)
-        car.script["hard_brake"] = {"t": float(rng.uniform(4.0, 11.0)), "decel": float(rng.uniform(5.0, 7.0)),
+        car.script["hard_brake"] = {"t": float(rng.choice(onset_times(rng, 3.0, 12.0))), "decel": float(rng.uniform(5.0, 7.0)),
                                     "hold": float(rng.uniform(1.5, 3.0))}
+        taken.append(footprint(car))
+        return [car]
+    if family == "stop_and_go":
+        # brake to a stop just after every other anchor; pull away 1.0-2.5 s before the next one
+        gap = ego.v * ego.headway + ego.s0  # the ego's IDM equilibrium gap, bumper to bumper: no transient before the first stop
+        car = vehicle_on_route(ids, str(rng.choice(["car", "car", "truck"])), route, ego.s, rng)
+        car.s += 0.5 * NAVSIM_EGO.length + gap + 0.5 * car.size[0]
+        car.moved()
+        car.v = car.v_desired = ego.v
+        car.a_max = float(rng.uniform(2.0, 2.5))
+        car.lane_change_zone = (0.0, 0.0)
+        car.script["brake_schedule"] = [
+            {"t": t, "decel": float(rng.uniform(3.5, 5.0)), "release": t + WINDOW_PERIOD - float(rng.uniform(1.0, 2.5))}
+            for t in onset_times(rng, 1.0, 60.0)[::2]]
         taken.append(footprint(car))
         return [car]
     if family == "ped_step_out":

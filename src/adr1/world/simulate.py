@@ -39,9 +39,9 @@ class WorldConfig:
     """Knobs of the procedural world. ``long_tail_rate`` is the share of logs with a long-tail event."""
 
     duration: float = 20.0
-    long_tail_rate: float = 0.5
+    long_tail_rate: float = 0.7
     density: tuple[float, float] = (0.5, 1.8)
-    topology_weights: tuple[float, ...] = (0.3, 0.2, 0.25, 0.25)
+    topology_weights: tuple[float, ...] = (0.1, 0.3, 0.3, 0.3)
     families: tuple[str, ...] = FAMILIES
 
     def __post_init__(self) -> None:
@@ -258,6 +258,10 @@ def _vehicle_step(a: Actor, obs, t: float, yield_info: tuple[float, np.ndarray] 
         leads = np.append(leads, 0.0)
         static = np.append(static, True)
     v_des = _desired_speed(a, max(a.v * 3.0, 15.0))
+    schedule = a.script.get("brake_schedule")
+    if schedule and schedule[0]["t"] <= t:
+        stop = schedule.pop(0)
+        a.script["hard_brake"] = {"t": t, "decel": stop["decel"], "hold": max(0.5, stop["release"] - t - a.v / stop["decel"])}
     brake = a.script.get("hard_brake")
     accel = idm_accel(a.v, v_des, gaps, leads, a.a_max, a.b_comfort, a.headway, a.s0)
     accel = min(accel, (gipps_safe_speed(gaps - 0.5, leads, 0.3, 6.0, 8.0) - a.v) / SIM_DT)
