@@ -3,9 +3,11 @@
 Generates ``--logs`` procedural logs at the ``occ3d`` preset and compares their current
 frames with the one real Occ3D-nuScenes frame in ``../shared/data`` (class fractions, the
 z levels each ground class sits at, obstacle heights) and the expert's 4 s trajectories
-with the 20 NAVSIM k-means anchors. Writes ``docs/realism.md`` and its pictures.
+with the 20 NAVSIM k-means anchors, and measures the driving-command mix (NAVSIM's rule) of
+the expert over ``--command-logs`` more logs (simulated only, windows every 1 s). Writes
+``docs/realism.md`` and its pictures.
 
-    python benchmarks/realism.py --logs 12 --seed 0 --out docs
+    python benchmarks/realism.py --logs 12 --seed 0 --command-logs 60 --out docs
 """
 
 from __future__ import annotations
@@ -23,9 +25,12 @@ import numpy as np
 from report import command_line, write_report
 
 from adr1.data import DatasetStore, load_occ3d_labels
+from adr1.data.clip import COMMAND_LATERAL_THRESHOLD_M
 from adr1.occupancy import CLASS_NAMES, FREE, GROUND, NUM_CLASSES, OCC3D, PALETTE
 from adr1.viz import FrameView, side_by_side_png
-from adr1.world.generate import generate
+from adr1.world.clips import anchor_keyframes, expert_trajectory
+from adr1.world.generate import generate, planned_logs, simulate_drawn_log
+from adr1.world.simulate import WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -67,7 +72,26 @@ def trajectory_stats(traj: np.ndarray) -> dict[str, float]:
     speed = np.linalg.norm(steps, axis=-1) / 0.5
     return {"final x median (m)": float(np.median(traj[:, -1, 0])), "final x max (m)": float(traj[:, -1, 0].max()),
             "final |y| median (m)": float(np.median(np.abs(traj[:, -1, 1]))), "final |y| max (m)": float(np.abs(traj[:, -1, 1]).max()),
-            "mean speed median (m/s)": float(np.median(speed.mean(axis=1))), "share turning (|y_final| > 2 m)": float(np.mean(np.abs(traj[:, -1, 1]) > 2.0))}
+            "mean speed median (m/s)": float(np.median(speed.mean(axis=1))), **command_mix(traj)}
+
+
+def command_mix(traj: np.ndarray) -> dict[str, float]:
+    """Shares of 4 s trajectories [N, 8, 2] by NAVSIM's command rule (final lateral offset beyond ±2 m, left positive)."""
+    y = traj[:, -1, 1]
+    t = COMMAND_LATERAL_THRESHOLD_M
+    return {"share left (y_final > 2 m)": float(np.mean(y > t)), "share straight": float(np.mean(np.abs(y) <= t)),
+            "share right (y_final < -2 m)": float(np.mean(y < -t)), "share turning (|y_final| > 2 m)": float(np.mean(np.abs(y) > t))}
+
+
+def simulated_expert(logs: int, seed: int, config: WorldConfig, stride: int = 2) -> tuple[np.ndarray, list[str]]:
+    """The expert's 4 s trajectories [N, 8, 2] of ``logs`` logs drawn as ``adr1 generate`` draws them, every ``stride`` keyframes, and each window's topology."""
+    trajs, topologies = [], []
+    for name, _, entropy in planned_logs(seed, logs, 0):
+        log, _, _ = simulate_drawn_log(name, entropy, config)
+        for a in anchor_keyframes(log, stride):
+            trajs.append(expert_trajectory(log, a)[:, :2])
+            topologies.append(log.topology)
+    return np.stack(trajs), topologies
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -82,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(ROOT / "docs"))
     parser.add_argument("--data", default=None, help="an existing occ3d-preset dataset to use instead of generating one")
+    parser.add_argument("--command-logs", type=int, default=60, help="logs simulated (not rendered) for the command mix")
     args = parser.parse_args(argv)
     out = Path(args.out)
     (out / "realism").mkdir(parents=True, exist_ok=True)
@@ -89,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(args.data) if args.data else Path(tmp) / "realism"
         if not args.data:
-            generate(data, "occ3d", logs=args.logs, seed=args.seed, stride=4)
+            generate(data, "occ3d", logs=args.logs, seed=args.seed, stride=4, test_stride=4)
         store = DatasetStore.open(data)
         scenarios = [store.load(e["id"]) for e in store.entries()]
     frames = [s.clip.semantics[s.clip.history - 1] for s in scenarios]
@@ -119,6 +144,15 @@ def main(argv: list[str] | None = None) -> int:
     coverage = d.min(axis=1)
     nearest = d.min(axis=0)
     traj_rows = [[k, f"{v:.2f}", f"{trajectory_stats(expert)[k]:.2f}"] for k, v in trajectory_stats(anchors).items()]
+    many, topologies = simulated_expert(args.command_logs, args.seed, WorldConfig())
+    mixes = {"NAVSIM k-means anchors (20 cluster centres, each counted once)": command_mix(anchors),
+             f"procedural expert, the {len(expert)} windows above": command_mix(expert),
+             f"procedural expert, {len(many)} windows (every 1 s) of {args.command_logs} more logs": command_mix(many)}
+    for topology in sorted(set(topologies)):
+        pick = np.array([t == topology for t in topologies])
+        mixes[f"  of which {topology} ({int(pick.sum())} windows)"] = command_mix(many[pick])
+    mix_keys = list(command_mix(anchors))
+    mix_rows = [[name, *(f"{m[k]:.2f}" for k in mix_keys)] for name, m in mixes.items()]
 
     fig, ax = plt.subplots(1, 2, figsize=(12, 5.5))
     for a, (name, tr) in zip(ax, (("NAVSIM k-means anchors (20)", anchors), (f"procedural expert ({len(expert)})", expert))):
@@ -194,6 +228,17 @@ trajectory, the distance to the nearest anchor: median {np.median(nearest):.2f} 
 {np.percentile(nearest, 90):.2f} m.
 
 ![trajectories](realism/trajectories.png)
+
+## Driving-command mix
+
+NAVSIM's rule (DESIGN.md, `adr1.data.clip.driving_command`): the expert's final lateral offset
+beyond ±2 m is a left or right command. The anchors are k-means cluster centres, each counted
+once, so their mix shows which manoeuvres NAVSIM's expert trajectories span, not how often each
+occurs; the procedural rows count windows. The world's defaults (`WorldConfig`: topology
+weights straight / curve / T-junction / intersection, junction turns, long-tail rate) set the
+procedural mix.
+
+{_table(["windows", "left", "straight", "right", "turning"], mix_rows)}
 """
     print(text)
     write_report(out / "realism.md", text)

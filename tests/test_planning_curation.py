@@ -116,8 +116,14 @@ def test_without_a_curation_or_with_nothing_kept_evaluate_says_so_and_scores_eve
     assert any("keeps none of the 1 test scenarios; evaluating the uncurated test split instead" in line for line in said)
 
 
-def test_a_curation_older_than_its_split_is_refused(store: DatasetStore, tmp_path, capsys):
-    curate(store, ("test",), progress=False, announce=lambda _: None)
+def test_a_curation_older_than_its_split_or_its_scorer_is_refused(store: DatasetStore, tmp_path, capsys):
+    doc = curate(store, ("test",), progress=False, announce=lambda _: None)
+    other = json.loads(json.dumps(doc))
+    other["scoring"]["scorer"]["ttc_weight"] = 4.0
+    (store.root / CURATION_FILE).write_text(json.dumps(other))
+    with pytest.raises(CurationError, match="scored with other scorer or reference-planner settings; rerun: adr1 curate"):
+        evaluate("constant-velocity", store, tmp_path / "ev", progress=False, announce=lambda _: None)
+    (store.root / CURATION_FILE).write_text(json.dumps(doc))
     store.add(_named(road_scenario(10.0), "added-later", constant_velocity(10.0)), "test", {"log": "log9"})
     with pytest.raises(CurationError, match=r"cannot be used for split 'test': split 'test' changed since \(1 scenarios not curated"):
         evaluate("constant-velocity", store, tmp_path / "ev", progress=False, announce=lambda _: None)

@@ -141,7 +141,7 @@ def stale_reason(doc: dict[str, Any], store: DatasetStore, split: str, scoring: 
     """
     if split not in doc["splits"]:
         return f"it does not cover split {split!r} (it covers {sorted(doc['splits'])})"
-    if doc["scoring"] != scoring:
+    if doc["scoring"] != json.loads(json.dumps(scoring)):
         return "it was scored with other scorer or reference-planner settings"
     if rule is not None and doc["rule"] != rule.to_dict():
         return f"it was made with another rule ({doc['rule']})"

@@ -43,6 +43,15 @@ def clip_id(log_name: str, anchor: int) -> str:
     return f"{log_name}-k{anchor:03d}"
 
 
+def expert_trajectory(log: Log, anchor_kf: int) -> np.ndarray:
+    """float[8, 3]: the expert's rear-axle poses ``(x, y, yaw)`` at t + 0.5 .. t + 4 s in the anchor frame of keyframe ``anchor_kf``."""
+    n_a = anchor_kf * KEYFRAME_STEPS
+    anchor = log.ego_poses[n_a]
+    future_steps = n_a + np.arange(1, PLAN_POSES + 1) * KEYFRAME_STEPS
+    return np.concatenate([world_to_anchor(anchor, log.ego_poses[future_steps, :2]),
+                           _wrap(log.ego_poses[future_steps, 2:3] - anchor[2])], axis=1)
+
+
 def _to_anchor_table(log: Log, steps: np.ndarray, frame_of: np.ndarray, anchor: np.ndarray, reach: np.ndarray) -> AgentTable:
     rows = []
     for step, frame in zip(steps, frame_of):
@@ -108,9 +117,7 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
                       agents.cls[rows], agents.id[rows])
     poses = np.concatenate([world_to_anchor(anchor, log.ego_poses[steps, :2]), _wrap(log.ego_poses[steps, 2:3] - anchor[2])], axis=1)
     ego = stamp_ego(grid, poses, base_z=log.ego_base_z[steps])
-    future_steps = n_a + np.arange(1, PLAN_POSES + 1) * KEYFRAME_STEPS
-    expert = np.concatenate([world_to_anchor(anchor, log.ego_poses[future_steps, :2]),
-                             _wrap(log.ego_poses[future_steps, 2:3] - anchor[2])], axis=1)
+    expert = expert_trajectory(log, anchor_kf)
     route_pts = world_to_anchor(anchor, log.ego_route.path.points)
     route_pts = route_pts[(np.abs(route_pts[:, 0]) < reach[0]) & (np.abs(route_pts[:, 1]) < reach[1])]
     tags = [log.topology, *log.families]

@@ -28,7 +28,7 @@ from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec, grid_preset
 from adr1.world.clips import anchor_keyframes, anchors_for, clip_id, cut_scenario, lane_polygons
-from adr1.world.simulate import ExpertFailure, WorldConfig, log_duration_steps, simulate_log
+from adr1.world.simulate import ExpertFailure, Log, WorldConfig, log_duration_steps, simulate_log
 
 MAX_ATTEMPTS = 8
 """Draws per log before giving up (a draw is discarded when the expert's drive is unsafe)."""
@@ -74,19 +74,20 @@ def expected_ids(name: str, config: WorldConfig, stride: int) -> list[str]:
     return [clip_id(name, a) for a in anchors_for(log_duration_steps(config.duration), stride)]
 
 
-def _one_log(job: tuple[str, GridSpec, str, str, tuple[int, ...], WorldConfig, int]) -> dict[str, Any]:
-    root, grid, name, split, entropy, config, stride = job
-    attempts = 0
+def simulate_drawn_log(name: str, entropy: tuple[int, ...], config: WorldConfig) -> tuple[Log, int, int]:
+    """``(log, its seed, draws)``: the first safe drive of ``SeedSequence([*entropy, attempt])``, attempt = 0, 1, ..."""
     for attempt in range(MAX_ATTEMPTS):
-        attempts += 1
         log_seed = int(np.random.SeedSequence([*entropy, attempt]).generate_state(1)[0])
         try:
-            log = simulate_log(log_seed, config)
-            break
+            return simulate_log(log_seed, config), log_seed, attempt + 1
         except ExpertFailure:
             continue
-    else:
-        raise RuntimeError(f"log {name}: the expert failed in {MAX_ATTEMPTS} draws; this is a bug in the world")
+    raise RuntimeError(f"log {name}: the expert failed in {MAX_ATTEMPTS} draws; this is a bug in the world")
+
+
+def _one_log(job: tuple[str, GridSpec, str, str, tuple[int, ...], WorldConfig, int]) -> dict[str, Any]:
+    root, grid, name, split, entropy, config, stride = job
+    log, log_seed, attempts = simulate_drawn_log(name, entropy, config)
     lanes = lane_polygons(log)
     tree = shapely.STRtree([p.polygon for p in log.scenery.prisms]) if log.scenery.prisms else None
     extra = {"log": name, "log_seed": log_seed, "topology": log.topology, "long_tail": log.families[0] if log.families else "none",

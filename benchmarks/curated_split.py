@@ -1,0 +1,132 @@
+"""The curated PDM evaluation split (NAVSIM's rule) against the uncurated one, beside NAVSIM's navtest.
+
+Generates a procedural dataset with held-out test logs (non-overlapping windows), curates its
+held-out splits (``adr1 curate``: keep a window when constant velocity scores PDMS < 0.8 and the
+expert >= 0.8), trains the ego-status MLP on the train split as ``adr1 demo`` does, and scores
+constant velocity, the ego-MLP, the rule-based planner and the expert on the curated test split
+and on every test window. Writes ``docs/benchmarks/curated_split.md`` and the section between
+the curated-split markers of ``docs/pdm.md``. From the repository root:
+
+    python benchmarks/curated_split.py --logs 30 --test-logs 200 --seed 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+from report import ROOT, command_line, load_average, machine_line, write_report
+
+from adr1.data.store import DatasetStore
+from adr1.planning.curate import curate
+from adr1.planning.curation import REASONS, UNCURATED
+from adr1.planning.evaluate import EXPERT, evaluate
+from adr1.planning.registry import trainer
+from adr1.world.generate import generate
+
+NAVSIM_NAVTEST = {"constant-velocity": 20.6, "ego-mlp": 65.6, "rule-based": 89.1, "expert": 94.8}
+"""PDMS on NAVSIM navtest (AD-R1's table, NAVSIM's paper): constant velocity, ego-status MLP, PDM-Closed, human."""
+ROWS = {"constant-velocity": "constant velocity", "ego-mlp": "ego-status MLP", "rule-based": "rule-based (PDM-Closed on navtest)",
+        "expert": "expert (human on navtest)"}
+BEGIN, END = "<!-- curated-split:begin -->", "<!-- curated-split:end -->"
+
+
+def command_mix(store: DatasetStore, ids: list[str]) -> dict[str, float]:
+    """Share of windows by driving command (NAVSIM's rule: the expert's final lateral offset beyond ±2 m)."""
+    counts = Counter(store.load_clip(i).command for i in ids)
+    return {c: counts.get(c, 0) / max(len(ids), 1) for c in ("left", "straight", "right")}
+
+
+def _row(name: str, curated: dict, uncurated: dict) -> str:
+    subs = " | ".join(f"{100 * curated[k]:.1f}" for k in ("nc", "dac", "ttc", "comfort", "ep"))
+    return (f"| {ROWS[name]} | {NAVSIM_NAVTEST[name]:.1f} | **{100 * curated['pdms']:.1f}** | {subs} | {curated['collision_rate']:.1f} "
+            f"| {100 * uncurated['pdms']:.1f} | {uncurated['collision_rate']:.1f} |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--logs", type=int, default=30, help="block logs (8 train / 1 val / 1 test per ten)")
+    parser.add_argument("--test-logs", type=int, default=200, help="held-out test logs")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--mlp-steps", type=int, default=1000, help="ego-MLP training steps (the demo's mlp_steps)")
+    parser.add_argument("--work", type=Path, default=Path("/tmp/curated_split"), help="dataset and checkpoints (resumed)")
+    parser.add_argument("--report", type=Path, default=ROOT / "docs" / "benchmarks" / "curated_split.md")
+    parser.add_argument("--pdm-doc", type=Path, default=ROOT / "docs" / "pdm.md", help="doc whose marked section is replaced")
+    args = parser.parse_args(argv)
+    load = load_average()
+    quiet = lambda _: None  # noqa: E731
+
+    start = time.perf_counter()
+    summary = generate(args.work / "data", "tiny", logs=args.logs, seed=args.seed, workers=args.workers, progress=False,
+                       test_logs=args.test_logs)
+    seconds_generate = time.perf_counter() - start
+    store = DatasetStore.open(args.work / "data")
+    start = time.perf_counter()
+    doc = curate(store, progress=False, announce=quiet)
+    seconds_curate = time.perf_counter() - start
+    start = time.perf_counter()
+    mlp = trainer("ego-mlp")(store, args.work / "ego-mlp", steps=args.mlp_steps, seed=args.seed, progress=False)
+    seconds_train = time.perf_counter() - start
+    planners = {"constant-velocity": "constant-velocity", "ego-mlp": str(args.work / "ego-mlp"), "rule-based": "rule-based",
+                "expert": EXPERT}
+    results = {}
+    start = time.perf_counter()
+    for name, planner in planners.items():
+        for split in ("test", "test" + UNCURATED):
+            results[name, split] = evaluate(planner, store, args.work / "pdm" / split / name, split=split, progress=False,
+                                            announce=quiet)
+    seconds_evaluate = time.perf_counter() - start
+    if not results["expert", "test"]["curated"]:
+        raise SystemExit(f"the curation of {store.root} keeps no test window; generate more test logs")
+
+    test = doc["splits"]["test"]
+    all_ids = [e["id"] for e in store.entries("test") if e["kind"] == "scenario"]
+    mixes = {"curated test": command_mix(store, test["kept_ids"]), "every test window": command_mix(store, all_ids),
+             "train windows": command_mix(store, [e["id"] for e in store.entries("train")])}
+    curated_order = sorted(planners, key=lambda n: results[n, "test"]["pdms"])
+    lines = [
+        f"Dataset: `generate(..., logs={args.logs}, test_logs={args.test_logs}, seed={args.seed})` at the `tiny` preset "
+        f"({summary['clips']} windows; windows per split {summary['splits']}; logs per split {summary['logs_per_split']}; "
+        f"test windows every 12 keyframes, so no two share a keyframe). Curated by `adr1 curate` (NAVSIM's rule: keep a "
+        "window when constant velocity scores PDMS < 0.8 and the expert >= 0.8). The ego-MLP trained "
+        f"{args.mlp_steps} steps on the train split (final train L1 {mlp['final_loss']:.3f}).", "",
+        "| split | windows (logs) | kept (logs) | dropped | extrapolable | expert fails | both |", "|---|---|---|---|---|---|---|"]
+    for split, info in doc["splits"].items():
+        reasons = " | ".join(str(info["dropped_by_reason"][r]) for r in REASONS)
+        lines.append(f"| {split} | {info['windows']} ({info['logs']}) | **{info['kept']}** ({info['kept_logs']}) | {info['dropped']} | "
+                     f"{reasons} | {info['dropped_for_both']} |")
+    lines += ["", "*extrapolable*: constant velocity scores ≥ 0.8; *expert fails*: the expert scores < 0.8 (a window can be "
+              "dropped for both).", "",
+              "PDM score ×100 on the curated test split (NC … EP and collision % there too) and on every test window "
+              "(uncurated), beside NAVSIM navtest's PDMS for the same kinds of rows:", "",
+              "| planner | NAVSIM navtest PDMS | curated PDMS | NC | DAC | TTC | C | EP | collision % | uncurated PDMS | "
+              "uncurated collision % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [_row(n, results[n, "test"], results[n, "test" + UNCURATED]) for n in planners]
+    lines += ["", f"Order on the curated split, worst to best: {' < '.join(ROWS[n].split(' (')[0] for n in curated_order)} "
+              "(navtest: constant velocity < ego-status MLP < PDM-Closed < human). Intervals: point values only; the "
+              "log-bootstrap intervals come with the lead's bootstrap in `pdm.json`.", "",
+              "Driving-command mix of the windows (NAVSIM's rule, share left / straight / right):", "",
+              "| windows | left | straight | right |", "|---|---|---|---|"]
+    lines += [f"| {k} | {v['left']:.2f} | {v['straight']:.2f} | {v['right']:.2f} |" for k, v in mixes.items()]
+    lines += ["", f"Time: generate {seconds_generate:.0f} s ({args.workers} workers), curate {seconds_curate:.0f} s, "
+              f"ego-MLP training {seconds_train:.0f} s, 8 evaluations {seconds_evaluate:.0f} s."]
+    command = command_line(__file__, argv)
+    text = "\n".join(["# The curated PDM split", "", *lines, "", machine_line(load), "", "Command (from the repository root):", "",
+                      "```", command, "```", ""])
+    print(text)
+    write_report(args.report, text)
+    pdm = args.pdm_doc.read_text(encoding="utf-8")
+    if BEGIN in pdm and END in pdm:
+        head, rest = pdm.split(BEGIN, 1)
+        section = "\n".join([BEGIN, f"Measured by `{command}` ({args.report.relative_to(ROOT).as_posix()} has the machine line).",
+                             "", *lines, END])
+        write_report(args.pdm_doc, head + section + rest.split(END, 1)[1])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
