@@ -28,7 +28,8 @@ if importlib.util.find_spec("torch") is not None:
 
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> DatasetStore:
-    """Three procedural logs at the ``tiny`` preset (seed 11), every long-tail family allowed, stride 4."""
+    """Three procedural logs at the ``tiny`` preset (seed 11), every long-tail family allowed, stride 4 (the test log too)."""
     root = tmp_path_factory.mktemp("tiny_dataset")
-    generate(root, "tiny", logs=3, seed=11, workers=1, stride=4, config=WorldConfig(long_tail_rate=1.0), progress=False)
+    generate(root, "tiny", logs=3, seed=11, workers=1, stride=4, test_stride=4, config=WorldConfig(long_tail_rate=1.0),
+             progress=False)
     return DatasetStore.open(root)

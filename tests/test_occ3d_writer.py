@@ -11,9 +11,10 @@ from conftest import OCC3D_SAMPLE
 from test_occ3d_reader import occ3d_root, straight_poses
 
 from adr1.data import AgentTable, Clip, DatasetStore, Failure
+from adr1.data.clip import driving_command
 from adr1.data.occ3d import read_annotations, synthetic_token
 from adr1.data.occ3d_frame import load_occ3d_labels
-from adr1.data.occ3d_reader import ImportConfig, import_occ3d
+from adr1.data.occ3d_reader import SHORT_COMMAND_TAG, ImportConfig, import_occ3d
 from adr1.data.occ3d_writer import EPOCH_US, export_occ3d
 from adr1.occupancy import FREE, OCC3D, TINY, GridMismatchError, GridSpec, convert_semantics, stamp_ego
 
@@ -70,10 +71,11 @@ def test_rotating_window_round_trip(tmp_path: Path, tiny_dataset: DatasetStore) 
     assert (back.semantics[clip.history - 1] == clip.semantics[clip.history - 1]).all(), "the anchor frame is copied exactly"
     for k in range(clip.num_frames):
         both = back.valid[k] & clip.valid[k]
-        assert both.mean() > 0.8
+        assert both.mean() > 0.75  # an 80 m grid 15 m and 0.27 rad from the anchor frame (this fixture's turn) overlaps it by 78 %
         assert (back.semantics[k][both] == clip.semantics[k][both]).mean() >= 0.99, f"frame {k}: two nearest-label warps"
     np.testing.assert_allclose(back.ego_poses, clip.ego_poses, atol=1e-4)
-    assert back.command == clip.command
+    # a lone window's scene ends at t + 3 s, so the command is read from its last pose, not from t + 4 s
+    assert SHORT_COMMAND_TAG in back.tags and back.command == driving_command(float(clip.ego_poses[-1, 1]))
 
 
 def test_windows_of_one_log_become_one_scene(tmp_path: Path, tiny_dataset: DatasetStore) -> None:

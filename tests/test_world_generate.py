@@ -52,8 +52,7 @@ def test_manifest_integrity_and_splits_per_log(tiny_dataset: DatasetStore) -> No
     assert tiny_dataset.verify() == []
     entries = tiny_dataset.entries()
     config = WorldConfig(long_tail_rate=1.0)
-    assert [e["id"] for e in entries] == [x for i in range(3) for x in expected_ids(
-        log_name(11, i), config, TEST_STRIDE if log_split(11, i) == "test" else 4)]
+    assert [e["id"] for e in entries] == [x for i in range(3) for x in expected_ids(log_name(11, i), config, 4)]
     for e in entries:
         assert {"id", "split", "source", "failure", "file", "sha256", "log"} <= set(e)
         assert e["failure"] == "none" and e["source"] == "procedural" and e["kind"] == "scenario"
