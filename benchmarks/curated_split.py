@@ -40,6 +40,16 @@ def command_mix(store: DatasetStore, ids: list[str]) -> dict[str, float]:
     return {c: counts.get(c, 0) / max(len(ids), 1) for c in ("left", "straight", "right")}
 
 
+def kept_by(store: DatasetStore, doc: dict, key: str) -> list[str]:
+    """Table rows: test windows and kept windows by the manifest's ``key`` (``topology`` or ``long_tail``)."""
+    counts: dict[str, Counter] = {}
+    for e in store.entries("test"):
+        verdict = doc["scenarios"][e["id"]]["reasons"]
+        counts.setdefault(str(e[key]), Counter())["kept" if not verdict else "dropped"] += 1
+    return [f"| {value} | {c['kept'] + c['dropped']} | {c['kept']} | {c['kept'] / (c['kept'] + c['dropped']):.2f} |"
+            for value, c in sorted(counts.items())]
+
+
 def _row(name: str, curated: dict, uncurated: dict) -> str:
     subs = " | ".join(f"{100 * curated[k]:.1f}" for k in ("nc", "dac", "ttc", "comfort", "ep"))
     return (f"| {ROWS[name]} | {NAVSIM_NAVTEST[name]:.1f} | **{100 * curated['pdms']:.1f}** | {subs} | {curated['collision_rate']:.1f} "
@@ -100,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {split} | {info['windows']} ({info['logs']}) | **{info['kept']}** ({info['kept_logs']}) | {info['dropped']} | "
                      f"{reasons} | {info['dropped_for_both']} |")
     lines += ["", "*extrapolable*: constant velocity scores ≥ 0.8; *expert fails*: the expert scores < 0.8 (a window can be "
-              "dropped for both).", "",
+              "dropped for both). Test windows kept, by the log's topology and long-tail family:", "",
+              "| topology | windows | kept | share |", "|---|---|---|---|", *kept_by(store, doc, "topology"), "",
+              "| long-tail family | windows | kept | share |", "|---|---|---|---|", *kept_by(store, doc, "long_tail"), "",
               "PDM score ×100 on the curated test split (NC … EP and collision % there too) and on every test window "
               "(uncurated), beside NAVSIM navtest's PDMS for the same kinds of rows:", "",
               "| planner | NAVSIM navtest PDMS | curated PDMS | NC | DAC | TTC | C | EP | collision % | uncurated PDMS | "
@@ -112,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
               "Driving-command mix of the windows (NAVSIM's rule, share left / straight / right):", "",
               "| windows | left | straight | right |", "|---|---|---|---|"]
     lines += [f"| {k} | {v['left']:.2f} | {v['straight']:.2f} | {v['right']:.2f} |" for k, v in mixes.items()]
-    lines += ["", f"Time: generate {seconds_generate:.0f} s ({args.workers} workers), curate {seconds_curate:.0f} s, "
+    lines += ["", f"Time: generate {seconds_generate:.0f} s ({summary['new_logs']} logs simulated, {args.workers} workers), "
+              f"curate {seconds_curate:.0f} s, "
               f"ego-MLP training {seconds_train:.0f} s, 8 evaluations {seconds_evaluate:.0f} s."]
     command = command_line(__file__, argv)
     text = "\n".join(["# The curated PDM split", "", *lines, "", machine_line(load), "", "Command (from the repository root):", "",
