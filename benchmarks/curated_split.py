@@ -24,6 +24,7 @@ from adr1.data.store import DatasetStore
 from adr1.planning.curate import curate
 from adr1.planning.curation import REASONS, UNCURATED
 from adr1.planning.evaluate import EXPERT, evaluate
+from adr1.planning.pdm_summary import compare_pdm
 from adr1.planning.registry import trainer
 from adr1.world.generate import generate
 
@@ -50,10 +51,24 @@ def kept_by(store: DatasetStore, doc: dict, key: str) -> list[str]:
             for value, c in sorted(counts.items())]
 
 
+def _ci(interval: dict) -> str:
+    return "n/a" if interval["low"] is None else f"[{100 * interval['low']:.1f}, {100 * interval['high']:.1f}]"
+
+
 def _row(name: str, curated: dict, uncurated: dict) -> str:
     subs = " | ".join(f"{100 * curated[k]:.1f}" for k in ("nc", "dac", "ttc", "comfort", "ep"))
-    return (f"| {ROWS[name]} | {NAVSIM_NAVTEST[name]:.1f} | **{100 * curated['pdms']:.1f}** | {subs} | {curated['collision_rate']:.1f} "
-            f"| {100 * uncurated['pdms']:.1f} | {uncurated['collision_rate']:.1f} |")
+    return (f"| {ROWS[name]} | {NAVSIM_NAVTEST[name]:.1f} | **{100 * curated['pdms']:.1f}** {_ci(curated['intervals']['pdms'])} "
+            f"| {subs} | {curated['collision_rate']:.1f} | {100 * uncurated['pdms']:.1f} {_ci(uncurated['intervals']['pdms'])} "
+            f"| {uncurated['collision_rate']:.1f} |")
+
+
+def _paired(a: str, b: str, results: dict) -> str:
+    """One row of the paired table: PDMS of ``a`` minus ``b`` on the same curated and uncurated test windows."""
+    cells = []
+    for split in ("test", "test" + UNCURATED):
+        d = compare_pdm(results[a, split], results[b, split], a, b)["difference"]["pdms"]
+        cells.append(f"{100 * d['value']:+.1f} {_ci(d)}")
+    return f"| {ROWS[a].split(' (')[0]} − {ROWS[b].split(' (')[0]} | {cells[0]} | {cells[1]} |"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,12 +130,15 @@ def main(argv: list[str] | None = None) -> int:
               "| long-tail family | windows | kept | share |", "|---|---|---|---|", *kept_by(store, doc, "long_tail"), "",
               "PDM score ×100 on the curated test split (NC … EP and collision % there too) and on every test window "
               "(uncurated), beside NAVSIM navtest's PDMS for the same kinds of rows:", "",
-              "| planner | NAVSIM navtest PDMS | curated PDMS | NC | DAC | TTC | C | EP | collision % | uncurated PDMS | "
-              "uncurated collision % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| planner | NAVSIM navtest PDMS | curated PDMS [95 % CI] | NC | DAC | TTC | C | EP | collision % | "
+              "uncurated PDMS [95 % CI] | uncurated collision % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [_row(n, results[n, "test"], results[n, "test" + UNCURATED]) for n in planners]
+    navtest_order = sorted(planners, key=NAVSIM_NAVTEST.__getitem__)
     lines += ["", f"Order on the curated split, worst to best: {' < '.join(ROWS[n].split(' (')[0] for n in curated_order)} "
-              "(navtest: constant velocity < ego-status MLP < PDM-Closed < human). Intervals: point values only; the "
-              "log-bootstrap intervals come with the lead's bootstrap in `pdm.json`.", "",
+              "(navtest: constant velocity < ego-status MLP < PDM-Closed < human). Intervals are 95 % bootstrap intervals "
+              "resampled by log. Each step of navtest's order as a paired difference on the same windows (PDMS ×100):", "",
+              "| A − B | curated test | every test window |", "|---|---|---|",
+              *(_paired(a, b, results) for b, a in zip(navtest_order, navtest_order[1:])), "",
               "Driving-command mix of the windows (NAVSIM's rule, share left / straight / right):", "",
               "| windows | left | straight | right |", "|---|---|---|---|"]
     lines += [f"| {k} | {v['left']:.2f} | {v['straight']:.2f} | {v['right']:.2f} |" for k, v in mixes.items()]

@@ -51,6 +51,11 @@ def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
         assert (d["low"] is None) == (c["logs"] < 2)  # one test log: no interval, so no check can be met
         assert d["low"] is None or d["low"] <= d["value"] <= d["high"]
     assert all("intervals" in row and row["logs"] >= 1 for row in results["pdm"].values())
+    assert set(results["pdm_uncurated"]) == {"constant-velocity", "ego-mlp", "rule-based", "expert"}
+    assert all(not row["curated"] for row in results["pdm_uncurated"].values())
+    curated = results["pdm"]["expert"]
+    # The minimal demo's one test log: either NAVSIM's rule keeps some of its windows, or the report says it did not.
+    assert curated["curated"] or "keeps none" in curated["curation"]["note"]
 
 
 def test_a_rerun_skips_finished_stages_and_other_settings_are_refused(demo_dir):

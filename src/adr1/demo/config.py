@@ -31,6 +31,8 @@ class DemoConfig:
     """
 
     logs: int = 30
+    test_logs: int = 250
+    """Extra held-out test logs, cut into non-overlapping windows: the PDM test split before curation (about 240 kept)."""
     workers: int = 2
     train_clips: int = 150
     rfb_clips: int = 50
@@ -65,7 +67,7 @@ class DemoConfig:
     @classmethod
     def minimal(cls) -> "DemoConfig":
         """Every stage at the smallest useful size (a few minutes on a CPU)."""
-        return cls(logs=3, workers=1, train_clips=6, rfb_clips=4, tokenizer_steps=2, tokenizer_batch=2, world_model_steps=2,
+        return cls(logs=3, test_logs=1, workers=1, train_clips=6, rfb_clips=4, tokenizer_steps=2, tokenizer_batch=2, world_model_steps=2,
                    world_model_batch=2, mlp_steps=5, policy_steps=3, refine_steps=1, refine_group=2, refine_batch=1,
                    refinements=(("diffusion-drive", "iwm"), ("dit-ddim", "oracle")))
 

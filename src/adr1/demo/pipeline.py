@@ -3,14 +3,14 @@
 The stages, each reading the previous ones' artefacts under ``out``:
 
 ==============  ==========================================================================
-generate        ``data/``: procedural logs cut into Scenarios (train / val / test by log)
+generate        ``data/``: procedural logs cut into Scenarios (train / val / test by log), test curated (NAVSIM's rule)
 synthesize      ``counterfactual/{train,rfb}``: failure clips; ``pictures/counterfactual``
 tokenizer       ``world_models/tokenizer``: the VQ scene tokenizer
 world-models    ``world_models/{optimistic,iwm}``: the optimistic baseline and the IWM
 rfb             ``rfb/<world model>/rfb.json`` for the reference rows and the learned models, ego-centred
 pretrain        ``policies/<kind>``: the ego-MLP and the diffusion planners by imitation
 refine          ``refined/<planner>-<variant>``: GRPO with each critic of the config
-evaluate        ``pdm/<planner>/pdm.json`` on the held-out test scenarios
+evaluate        ``pdm/<planner>/pdm.json`` on the curated test split; ``pdm-uncurated/<baseline>`` on every test window
 results         ``results.json``, pictures and the HTML report ``index.html``
 ==============  ==========================================================================
 
@@ -36,6 +36,8 @@ RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimist
 RFB_FRAME = "ego"
 """The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
 BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")
+UNCURATED_ROWS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
+"""Rows also scored on every test window, to show what curation changes (docs/pdm.md has NAVSIM's navtest beside them)."""
 
 
 class DemoError(RuntimeError):
@@ -72,6 +74,9 @@ class Demo:
     def pdm(self, name: str) -> Path:
         return self.out / "pdm" / name
 
+    def pdm_uncurated(self, name: str) -> Path:
+        return self.out / "pdm-uncurated" / name
+
     def critic(self, variant: str) -> str:
         """The ``--world-model`` of a refinement variant: a demo world model's folder, or a registered name."""
         name = REFINE_CRITICS[variant]["world_model"]
@@ -87,9 +92,13 @@ class Demo:
 
 
 def generate_stage(demo: Demo) -> None:
+    from adr1.data.store import DatasetStore
+    from adr1.planning.curate import curate
     from adr1.world.generate import generate
 
-    generate(demo.data, "tiny", logs=demo.config.logs, seed=demo.seed, workers=demo.config.workers, progress=demo.progress)
+    generate(demo.data, "tiny", logs=demo.config.logs, seed=demo.seed, workers=demo.config.workers, progress=demo.progress,
+             test_logs=demo.config.test_logs)
+    curate(DatasetStore.open(demo.data), progress=demo.progress, announce=demo.say)
 
 
 def synthesize_stage(demo: Demo) -> None:
@@ -168,11 +177,17 @@ def evaluate_stage(demo: Demo) -> None:
     from adr1.planning.evaluate import RESULT_FILE, evaluate
 
     store = DatasetStore.open(demo.data)
-    for name, planner in demo.evaluated_planners().items():
-        if (demo.pdm(name) / RESULT_FILE).is_file():
+    planners = demo.evaluated_planners()
+    runs = [(name, planner, "test", demo.pdm(name)) for name, planner in planners.items()]
+    runs += [(name, planners[name], "test-uncurated", demo.pdm_uncurated(name)) for name in UNCURATED_ROWS]
+    for name, planner, split, out in runs:
+        if (out / RESULT_FILE).is_file():
             continue
-        result = evaluate(planner, store, demo.pdm(name), progress=demo.progress, announce=lambda _: None)
-        demo.say(f"{name}: PDMS {100 * result['pdms']:.1f}, collisions {result['collision_rate']:.1f} %")
+        result = evaluate(planner, store, out, split=split, progress=demo.progress, announce=lambda _: None)
+        iv = result["intervals"]["pdms"]
+        ci = "" if iv["low"] is None else f" [{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
+        demo.say(f"{name} on {result['split']}{' curated' if result['curated'] else ' uncurated'}: PDMS "
+                 f"{100 * result['pdms']:.1f}{ci}, collisions {result['collision_rate']:.1f} %")
 
 
 def results_stage(demo: Demo) -> None:
@@ -190,7 +205,7 @@ STAGES: dict[str, Callable[[Demo], None]] = {
 
 
 STAGE_FIELDS: dict[str, tuple[str, ...]] = {
-    "generate": ("logs", "workers"), "synthesize": ("train_clips", "rfb_clips"),
+    "generate": ("logs", "test_logs", "workers"), "synthesize": ("train_clips", "rfb_clips"),
     "tokenizer": ("tokenizer_steps", "tokenizer_batch"), "world-models": ("world_model_steps", "world_model_batch"),
     "rfb": (), "pretrain": ("mlp_steps", "policy_steps", "planners"),
     "refine": ("refine_steps", "refine_group", "refine_batch", "refinements"), "evaluate": (), "results": (),

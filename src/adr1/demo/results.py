@@ -3,7 +3,8 @@
 ``results.json`` holds ``seed``, ``config``, ``stages`` (seconds per stage), ``rfb`` (every
 ``rfb.json`` without its per-clip counts, keyed by world model; ego-centred, headline on failure
 clips), ``pdm`` (every ``pdm.json`` without its per-scenario rows, keyed by planner; refined
-planners are ``<planner>+<variant>``), ``rfb_comparisons`` (paired RFB differences on the same
+planners are ``<planner>+<variant>``; the curated test split), ``pdm_uncurated`` (the baselines on
+every test window), ``rfb_comparisons`` (paired RFB differences on the same
 clips, :data:`RFB_PAIRS`), ``pdm_comparisons`` (paired differences on the same test scenarios:
 each refined planner against its IL start, the critics against each other), all with intervals
 resampled by log, and ``bars``: the checks the report states, each with the numbers it compares.
@@ -19,7 +20,7 @@ from typing import Any
 from adr1.benchmark import compare_rfb
 from adr1.benchmark.report import CHART_FILE
 from adr1.data.npz import atomic_write_bytes
-from adr1.demo.pipeline import RFB_MODELS, Demo
+from adr1.demo.pipeline import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.viz.report import Figure, Section, Table, rows_from_results, write_html_report
 
@@ -41,8 +42,10 @@ def collect(demo: Demo) -> dict[str, Any]:
     rfb = {name: {k: v for k, v in result.items() if k != "per_clip"} for name, result in full_rfb.items()}
     full = {name: json.loads((demo.pdm(name) / "pdm.json").read_text()) for name in demo.evaluated_planners()}
     pdm = {name: {k: v for k, v in result.items() if k != "per_scenario"} for name, result in full.items()}
+    uncurated = {name: json.loads((demo.pdm_uncurated(name) / "pdm.json").read_text()) for name in UNCURATED_ROWS}
     return {"seed": demo.seed, "config": demo.config.to_dict(), "stages": state["stages"], "rfb": rfb, "pdm": pdm,
             "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
+            "pdm_uncurated": {name: {k: v for k, v in r.items() if k != "per_scenario"} for name, r in uncurated.items()},
             "pdm_comparisons": pdm_comparisons(full, demo), "bars": bars(rfb, full, demo)}
 
 
@@ -87,6 +90,25 @@ def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str,
             check["check"] = f"{a} beats {b} (paired PDMS interval above 0)"
         out.append(check)
     return out
+
+
+def curation_text(result: dict[str, Any]) -> str:
+    """What the split of a ``pdm.json`` is: the curation's counts, or why it is not curated."""
+    c = result["curation"]
+    if not c["curated"]:
+        return f"NOT curated ({c['note']}); intervals resampled by log"
+    reasons = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in c["dropped_by_reason"].items())
+    return (f"NAVSIM's rule kept {c['kept']} of {c['windows']} windows (dropped: {reasons}; "
+            f"{c['dropped_for_both']} for both); intervals resampled by log")
+
+
+def pdm_result_table(results: dict[str, Any], caption: str) -> Table:
+    """One row per ``pdm.json`` (×100): sub-scores, PDMS with its interval, collisions, scenario and log counts."""
+    rows = rows_from_results(results, PDM_COLUMNS, scale=100.0)
+    for row, result in zip(rows, results.values()):
+        row += [interval_text(result["intervals"]["pdms"], 100.0), result["collision_rate"], result["scenarios"], result["logs"]]
+    return Table(["planner", *(c for c, _ in PDM_COLUMNS), "PDMS 95 % CI", "collision %", "scenarios", "logs"], rows,
+                 digits=1, caption=caption, highlight={"PDMS": "higher", "collision %": "lower"})
 
 
 def rfb_result_tables(results: dict[str, Any]) -> list[Table]:
@@ -169,13 +191,10 @@ def write_results(demo: Demo) -> Path:
     models = {name: load_world_model(str(demo.world_model(name))) for name in ("optimistic", "iwm")}
     imagined = imagination_figures(DatasetStore.open(demo.counterfactual / "rfb"), models, demo.pictures / "imagination")
     rfb_tables = rfb_result_tables(results)
-    pdm_rows = rows_from_results(results["pdm"], PDM_COLUMNS, scale=100.0)
-    for row, result in zip(pdm_rows, results["pdm"].values()):
-        row += [interval_text(result["intervals"]["pdms"], 100.0), result["collision_rate"], result["scenarios"], result["logs"]]
-    pdm_table = Table(["planner", *(c for c, _ in PDM_COLUMNS), "PDMS 95 % CI", "collision %", "scenarios", "logs"], pdm_rows,
-                      digits=1, caption="PDM score (×100) on the held-out test scenarios, against the true future; "
-                                        "intervals resampled by log",
-                      highlight={"PDMS": "higher", "collision %": "lower"})
+    pdm_table = pdm_result_table(results["pdm"], "PDM score (×100) on the curated test split, against the true future; "
+                                 + curation_text(next(iter(results["pdm"].values()))))
+    uncurated_table = pdm_result_table(results["pdm_uncurated"], "The baselines on every test window (uncurated), to "
+                                       "show what curation changes")
     paired_table = Table(["A", "B", "scenarios", "A − B PDMS", "95 % CI", "A − B collisions (pp)", "95 % CI "],
                          [[c["a"], c["b"], c["scenarios"], 100 * c["difference"]["pdms"]["value"],
                            interval_text(c["difference"]["pdms"], 100.0), 100 * c["difference"]["collision"]["value"],
@@ -202,7 +221,7 @@ def write_results(demo: Demo) -> Path:
                 figures=[Figure(p, f"imagined vs true future: {p.stem}") for p in imagined]
                 + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS] + curves),
         Section("Planning", "IL planners, and the same planners refined by GRPO with each critic, scored against the true "
-                "future.", tables=[pdm_table, paired_table, bar_table],
+                "future.", tables=[pdm_table, paired_table, bar_table, uncurated_table],
                 figures=failure_case_pictures(demo, results) + refine_curves),
     ]
     elapsed = sum(results["stages"].values())
