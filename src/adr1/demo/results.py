@@ -43,10 +43,11 @@ def collect(demo: Demo) -> dict[str, Any]:
     full = {name: json.loads((demo.pdm(name) / "pdm.json").read_text()) for name in demo.evaluated_planners()}
     pdm = {name: {k: v for k, v in result.items() if k != "per_scenario"} for name, result in full.items()}
     uncurated = {name: json.loads((demo.pdm_uncurated(name) / "pdm.json").read_text()) for name in UNCURATED_ROWS}
+    comparisons = [compare_pdm(full[a], full[b], a, b) for a, b in planner_pairs(demo)]
     return {"seed": demo.seed, "config": demo.config.to_dict(), "stages": state["stages"], "rfb": rfb, "pdm": pdm,
             "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
             "pdm_uncurated": {name: {k: v for k, v in r.items() if k != "per_scenario"} for name, r in uncurated.items()},
-            "pdm_comparisons": pdm_comparisons(full, demo), "bars": bars(rfb, full, demo)}
+            "pdm_comparisons": comparisons, "bars": bars(rfb, pdm, comparisons, demo)}
 
 
 def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
@@ -59,16 +60,11 @@ def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
     return pairs
 
 
-def pdm_comparisons(full: dict[str, Any], demo: Demo) -> list[dict[str, Any]]:
-    """The paired comparison (:func:`adr1.planning.pdm_summary.compare_pdm`) of every pair of :func:`planner_pairs`."""
-    return [compare_pdm(full[a], full[b], a, b) for a, b in planner_pairs(demo)]
-
-
-def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str, Any]]:
+def bars(rfb: dict[str, Any], pdm: dict[str, Any], comparisons: list[dict[str, Any]], demo: Demo) -> list[dict[str, Any]]:
     """The checks the report states: the IWM against the optimistic model on the RFB, refined planners against their start.
 
-    ``pdm`` holds full ``pdm.json`` contents (per-scenario rows included): a planner check is met only when
-    the paired PDMS difference's 95 % interval lies above 0 (and, against the IL planner, collisions fall).
+    ``comparisons`` are the paired PDM comparisons of :func:`planner_pairs`: a planner check is met only
+    when the paired PDMS difference's 95 % interval lies above 0 (and, against the IL planner, collisions fall).
     """
     out = []
     opt, iwm = rfb["optimistic"], rfb["iwm"]
@@ -77,8 +73,8 @@ def bars(rfb: dict[str, Any], pdm: dict[str, Any], demo: Demo) -> list[dict[str,
     out.append({"check": "IWM DAF >= 1.5x optimistic", "value": ratio["daf"], "met": bool(ratio["daf"] and ratio["daf"] >= 1.5)})
     g = None if iwm["g_iou"] is None or opt["g_iou"] is None else iwm["g_iou"] - opt["g_iou"]
     out.append({"check": "IWM G-IoU not below optimistic", "value": g, "met": g is not None and g >= 0})
-    for a, b in planner_pairs(demo):
-        d = compare_pdm(pdm[a], pdm[b], a, b)["difference"]["pdms"]
+    for comparison in comparisons:
+        a, b, d = comparison["a"], comparison["b"], comparison["difference"]["pdms"]
         bounded = d["low"] is not None
         check = {"value": 100 * d["value"], "interval": [100 * d["low"], 100 * d["high"]] if bounded else None,
                  "met": bounded and d["low"] > 0}
