@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import importlib.util
+import os
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -24,6 +25,19 @@ if importlib.util.find_spec("torch") is not None:
     import torch
 
     torch.set_num_threads(1)
+
+
+def leave_rank() -> None:
+    """End a spawned DDP test rank at once, its results already on disk, without running destructors.
+
+    ``ProcessGroupGloo``'s destructor joins its worker threads while the main thread holds the GIL,
+    and a worker thread still releasing a finished all-reduce needs the GIL: on a loaded machine a
+    rank deadlocked there at exit (seen in a CI-like run on two busy cores, native stack in
+    ``~ProcessGroupGloo`` → ``std::thread::join``). ``mp.spawn`` reads exit code 0 as success.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 @pytest.fixture(scope="session")

@@ -36,8 +36,9 @@ from adr1.occupancy import (
     surface_class,
 )
 
-# Fixture clips (log 0 narrow gap, log 1 parked cars and a pedestrian) known to yield each mode.
-SOURCES = {"dynamic": "s11-log00001-k003", "static": "s11-log00000-k023", "offroad": "s11-log00000-k015"}
+# Fixture clips known to yield each mode (found by trying every fixture clip with seed 5; the world's event
+# timing and topology mix changed the fixture's logs, so these were chosen again).
+SOURCES = {"dynamic": "s11-log00001-k015", "static": "s11-log00000-k023", "offroad": "s11-log00000-k011"}
 THRESHOLD = SynthesisConfig().offroad_threshold
 
 

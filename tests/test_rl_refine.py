@@ -33,6 +33,7 @@ from adr1.rl.distributed import Ranks
 from adr1.data.metrics_log import METRICS_FILE
 from adr1.rl.metrics import CURVES_FILE
 from adr1.rl.refine import REFINE_FILE, refine
+from conftest import leave_rank
 
 SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}
 """A diffusion-drive small enough for a test: the tiny preset's schedule and sampler, fewer and narrower layers."""
@@ -154,6 +155,7 @@ def _ddp_worker(rank: int, world: int, port: int, pretrained: str, data: str, ou
             torch.save({k: v.detach().clone() for k, v in result.policy.state_dict().items()}, Path(out) / bc / f"rank{rank}.pt")
     finally:
         dist.destroy_process_group()
+    leave_rank()
 
 
 def _free_port() -> int:
@@ -173,10 +175,13 @@ def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_datase
         ranks = [torch.load(out / bc / f"rank{r}.pt") for r in range(2)]
         for name, value in single.policy.state_dict().items():
             assert torch.equal(ranks[0][name], ranks[1][name]), (bc, name)
-            # Sums over shards round differently from one batched sum; AdamW divides a gradient by its own size, so
-            # a weight whose exact gradient is 0 (an attention key bias) moves by up to about lr x rounding noise.
-            # 1e-6 is 5 % of the most any weight can move in two steps (2 lr).
-            torch.testing.assert_close(ranks[0][name], value, rtol=0, atol=1e-6, msg=f"{bc}: {name}")
+            # Sums over shards round differently from one batched sum, and AdamW divides a gradient by its own
+            # size: a weight whose exact gradient is nearly 0 (an attention key bias, a conv tap on an input
+            # channel that is almost always empty) turns that rounding into up to a step of lr. So each weight
+            # may differ by less than one lr, and a tensor on average by 1 % of lr; a shard missing from the
+            # all-reduce moves whole tensors by about lr.
+            gap = (ranks[0][name] - value).abs()
+            assert gap.max() < config.lr and gap.mean() < 0.01 * config.lr, (bc, name, float(gap.max()), float(gap.mean()))
         ddp_records = [json.loads(line) for line in (out / bc / METRICS_FILE).read_text().splitlines()]
         assert len(ddp_records) == len(single.records) == 2
         for a, b in zip(ddp_records, single.records):

@@ -31,6 +31,7 @@ from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import save_checkpoint as save_tokenizer
 from adr1.world_model.train_tokenizer import QUALITY_FILE, train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, fidelity_weight_at, train_world_model
+from conftest import leave_rank
 
 GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.0, -1.0), name="micro")
 """The same ±40 m extent as the real grids, coarse enough for tests."""
@@ -396,6 +397,7 @@ def _ddp_worker(rank: int, world: int, port: int, out: str) -> None:
     grads = torch.cat([p.grad.flatten() for p in model.forecaster.parameters()])
     torch.save(grads, os.path.join(out, f"grad-{rank}.pt"))
     dist.destroy_process_group()
+    leave_rank()
 
 
 def test_ddp_with_two_gloo_processes_matches_the_full_batch_gradient(tmp_path):
