@@ -227,7 +227,6 @@ def test_no_target_is_counted(tiny_dataset) -> None:
 
 def test_occ3d_instance_decomposition_feeds_dynamic_targets(tiny_dataset) -> None:
     """With the Occ3D importer's DBSCAN decomposition, a clip stripped of its annotations still yields a collision."""
-    pytest.importorskip("adr1.data.occ3d_instances")
     clip = tiny_dataset.load_clip(SOURCES["dynamic"])
     bare = type(clip)(**{**clip.__dict__, "agents": AgentTable.empty(), "instances": np.zeros_like(clip.instances)})
     dec = decompose(bare)

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from adr1.data.clip import AgentTable, Clip, Failure
+from adr1.data.clip_io import save_clip
+from adr1.data.store import DatasetStore
 from adr1.occupancy.boxes import rasterise_boxes
 from adr1.occupancy.classes import CLASS_ID, FREE, PALETTE
 from adr1.occupancy.ego import stamp_ego
@@ -174,10 +176,9 @@ def test_cli_show_clip_png_and_errors(tmp_path: Path, monkeypatch: pytest.Monkey
     assert "cannot read" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
 
-    clip_io = pytest.importorskip("adr1.data.clip_io", reason="adr1.data.clip_io is not written yet")
     clip = make_clip()
     clip_path = tmp_path / "clip.npz"
-    clip_io.save_clip(clip_path, clip)
+    save_clip(clip_path, clip)
     out = tmp_path / "shown.png"
     assert main(["show", str(clip_path), "--out", str(out)]) == 0
     assert str(out) in capsys.readouterr().out
@@ -191,8 +192,7 @@ def test_cli_show_clip_png_and_errors(tmp_path: Path, monkeypatch: pytest.Monkey
 
 def test_cli_show_dataset_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     main = _cli_main(monkeypatch)
-    store_mod = pytest.importorskip("adr1.data.store", reason="adr1.data.store is not written yet")
-    store = store_mod.DatasetStore.create(tmp_path / "ds", TINY, "viz-test")
+    store = DatasetStore.create(tmp_path / "ds", TINY, "viz-test")
     first, second = make_clip(), make_clip()
     second.id = "second-clip"
     store.add(first, "train")
