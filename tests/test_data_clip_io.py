@@ -23,7 +23,7 @@ from adr1.data import (
     save_clip,
     save_scenario,
 )
-from adr1.data.npz import npz_bytes
+from adr1.io.npz import npz_bytes
 
 ARRAY_FIELDS = ("semantics", "ego", "valid", "instances", "ego_poses", "ego_speed", "ego_accel", "route")
 CLIP_KEYS = {

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from adr1.data import ClipFileError, load_occ3d_labels
-from adr1.data.npz import npz_bytes
+from adr1.io.npz import npz_bytes
 
 SAMPLE = (
     Path(__file__).resolve().parents[1].parent

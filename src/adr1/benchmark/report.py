@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 from adr1.viz.clip_views import save_figure_png
 
 RESULT_FILE = "rfb.json"

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from adr1.compare.files import compare_files, format_comparison
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 
 
 def register(sub: argparse._SubParsersAction) -> None:

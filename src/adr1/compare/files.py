@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from adr1.benchmark import HEADLINE_METRICS, compare_rfb
-from adr1.data.json_file import read_json_object
+from adr1.io.json_file import read_json_object
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.stats import DEFAULT_CONFIDENCE
 

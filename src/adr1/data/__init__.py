@@ -27,7 +27,7 @@ from adr1.data.clip import (
     driving_command,
 )
 from adr1.data.clip_io import CLIP_SCHEMA_VERSION, load_clip, load_scenario, save_clip, save_scenario
-from adr1.data.npz import ClipFileError
+from adr1.io.npz import ClipFileError
 from adr1.data.occ3d_frame import OCC3D_LABEL_KEYS, load_occ3d_labels
 from adr1.data.store import SPLITS, STORE_SCHEMA_VERSION, DatasetStore, StoreError, write_item
 from adr1.data.validation import (

@@ -28,7 +28,7 @@ uint8[B] (the drivable area as little-endian WKB), ``lanes_wkb`` uint8[B] with
 line ``i``), ``agent_futures/<column>`` and ``static_objects/<column>`` (agent tables; frame
 = 10 Hz step) and ``expert_trajectory`` float[8, 3]. Lane centrelines are loaded as float64.
 
-Writes are atomic and deterministic (see :mod:`adr1.data.npz`); loads check that every
+Writes are atomic and deterministic (see :mod:`adr1.io.npz`); loads check that every
 field is present and readable, then validate the result.
 """
 
@@ -43,7 +43,8 @@ import numpy as np
 import shapely
 
 from adr1.data.clip import AgentTable, Clip, Failure, Scenario
-from adr1.data.npz import ClipFileError, NpzReader, atomic_write_bytes, npz_bytes
+from adr1.io.atomic import atomic_write_bytes
+from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.data.validation import validate_clip, validate_scenario
 from adr1.occupancy.grid import grid_from_name_and_array
 

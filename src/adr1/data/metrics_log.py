@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 
 METRICS_FILE = "metrics.jsonl"
 

@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from adr1.data.json_file import read_json_object
-from adr1.data.npz import atomic_write_bytes, npz_bytes
+from adr1.io.json_file import read_json_object
+from adr1.io.atomic import atomic_write_bytes
+from adr1.io.npz import npz_bytes
 from adr1.occupancy.classes import check_class_ids
 from adr1.occupancy.grid import OCC3D
 from adr1.occupancy.warp import matrix_from_quaternion
@@ -258,7 +259,7 @@ def write_labels(path: PathLike, semantics: np.ndarray, mask_lidar: np.ndarray, 
     """Write one Occ3D ``labels.npz`` atomically: uint8[200, 200, 16] ``semantics`` (0..17) and 0/1 masks.
 
     The masks may be bool or 0/1 uint8; they are stored as uint8 like Occ3D's own files. The
-    archive is deterministic (:func:`adr1.data.npz.npz_bytes`) and readable by ``np.load``.
+    archive is deterministic (:func:`adr1.io.npz.npz_bytes`) and readable by ``np.load``.
     """
     arrays = {"semantics": semantics, "mask_lidar": mask_lidar, "mask_camera": mask_camera}
     for key, array in arrays.items():

@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from adr1.data.npz import ClipFileError, NpzReader
+from adr1.io.npz import ClipFileError, NpzReader
 from adr1.occupancy.classes import check_class_ids
 from adr1.occupancy.grid import OCC3D
 

@@ -48,7 +48,8 @@ import numpy as np
 from tqdm import tqdm
 
 from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
-from adr1.data.npz import ClipFileError, NpzReader, atomic_write_bytes, npz_bytes
+from adr1.io.atomic import atomic_write_bytes
+from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.data.occ3d import Occ3DScene, read_annotations
 from adr1.data.occ3d_frame import load_occ3d_labels
 from adr1.data.occ3d_instances import SampleBoxes, annotation_instances, decompose_instances, open_nuscenes, sample_boxes

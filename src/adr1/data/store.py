@@ -33,8 +33,8 @@ from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
-from adr1.data.json_file import read_json_object
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.json_file import read_json_object
+from adr1.io.atomic import atomic_write_bytes
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 
 STORE_SCHEMA_VERSION = 1

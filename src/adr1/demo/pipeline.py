@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
 
 STATE_FILE = "demo.json"

@@ -19,7 +19,7 @@ from typing import Any
 
 from adr1.benchmark import compare_rfb
 from adr1.benchmark.report import CHART_FILE
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 from adr1.demo.pipeline import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.viz.report import Figure, Section, Table, rows_from_results, write_html_report

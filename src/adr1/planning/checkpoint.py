@@ -29,8 +29,8 @@ import re
 from pathlib import Path
 from typing import Any
 
-from adr1.data.json_file import read_json_object
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.json_file import read_json_object
+from adr1.io.atomic import atomic_write_bytes
 
 CHECKPOINT_FORMAT = 2
 CONFIG_FILE = "config.json"

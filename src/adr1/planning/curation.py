@@ -31,8 +31,8 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from adr1.data.json_file import read_json_object
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.json_file import read_json_object
+from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import SPLITS, DatasetStore
 from adr1.planning.pdm import SUB_SCORES
 

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 from tqdm import tqdm
 
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import parse_split, split_entries
 from adr1.planning.interface import Planner, PlannerInput, check_trajectories

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.planning.checkpoint import CONFIG_FILE, MODEL, optimizer_tensors, read_config, restore_optimizer
 from adr1.planning.diffusion.base import DiffusionPlanner

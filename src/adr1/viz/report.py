@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 
 Cell = str | float | int | None
 """A table cell: text, a number, or ``None`` (shown as ``n/a``)."""

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from adr1.data.npz import atomic_write_bytes, npz_bytes
+from adr1.io.atomic import atomic_write_bytes
+from adr1.io.npz import npz_bytes
 from adr1.data.store import DatasetStore
 from adr1.world_model.tokenizer import SceneTokenizer
 

@@ -27,7 +27,7 @@ from safetensors.torch import save as save_safetensors
 from tqdm import tqdm
 
 from adr1.data.metrics_log import read_metrics, write_metrics
-from adr1.data.npz import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.planning.checkpoint import optimizer_tensors, restore_optimizer
 from adr1.world_model.losses import codebook_usage, tokenizer_loss

@@ -1,4 +1,4 @@
-"""Pickle-free, deterministic ``.npz`` archives, atomic file replacement and careful reading.
+"""Pickle-free, deterministic ``.npz`` archives and careful reading.
 
 ``np.savez_compressed`` stamps every member with the current time, so the same arrays
 written twice give different bytes; :func:`npz_bytes` writes the same standard archive
@@ -9,11 +9,9 @@ with a given zlib. Object arrays are refused: nothing written or read here is a 
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import io
 import os
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Mapping
@@ -22,12 +20,14 @@ from types import TracebackType
 
 import numpy as np
 
+from adr1.errors import Adr1Error
+
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _UNREADABLE = (zipfile.BadZipFile, zlib.error, EOFError, ValueError)
 """What numpy / zipfile raise for a truncated or corrupt archive or member."""
 
 
-class ClipFileError(ValueError):
+class ClipFileError(Adr1Error, ValueError):
     """A data ``.npz`` file (clip, scenario, Occ3D labels) is unreadable or malformed.
 
     The message names the file and, where there is one, the field.
@@ -50,41 +50,6 @@ def npz_bytes(arrays: Mapping[str, np.ndarray], compresslevel: int = 6) -> bytes
             info.external_attr = 0o644 << 16
             zf.writestr(info, member.getvalue(), compresslevel=compresslevel)
     return buf.getvalue()
-
-
-def _fsync_dir(folder: Path) -> None:
-    """Make a rename inside ``folder`` durable (a no-op where folders cannot be opened)."""
-    if not hasattr(os, "O_DIRECTORY"):
-        return
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` so that ``path`` holds either its old content or all of ``data``.
-
-    The bytes go to a hidden temporary file in the same folder, are fsynced, and the file is
-    renamed over ``path`` (``os.replace``); the folder is fsynced after the rename. On any
-    error the temporary file is removed and ``path`` is untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
 
 
 class NpzReader:
