@@ -28,9 +28,9 @@ import numpy as np
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_time
 
-from adr1.data.occ3d import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels
-from adr1.data.occ3d_frame import load_occ3d_labels
-from adr1.data.occ3d_reader import ImportConfig, import_occ3d, load_scene_frames, window_clip
+from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels
+from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.reader import ImportConfig, import_occ3d, load_scene_frames, window_clip
 from adr1.occupancy import FREE, OCC3D, grid_preset, invert_transform, matrix_from_quaternion, warp_volume
 
 SAMPLE = Path(__file__).resolve().parents[1].parent / "shared/data/occ3d-nuscenes-sample/29796060110c4163b07f06eff4af0753/labels.npz"

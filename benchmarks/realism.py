@@ -24,7 +24,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from report import command_line, write_report
 
-from adr1.data import DatasetStore, load_occ3d_labels
+from adr1.data import DatasetStore
+from adr1.occ3d.frame import load_occ3d_labels
 from adr1.data.clip import COMMAND_LATERAL_THRESHOLD_M
 from adr1.occupancy import CLASS_NAMES, FREE, GROUND, NUM_CLASSES, OCC3D, PALETTE
 from adr1.viz import FrameView, side_by_side_png
@@ -190,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
 
 Measured by `{command}`: {len(frames)} current frames from {args.logs} procedural logs at the
 `occ3d` preset (200x200x16 at 0.4 m), against the single real Occ3D-nuScenes frame in
-`../shared/data/occ3d-nuscenes-sample` (loaded and rendered through `adr1.data.load_occ3d_labels`
+`../shared/data/occ3d-nuscenes-sample` (loaded and rendered through `adr1.occ3d.frame.load_occ3d_labels`
 and `adr1.viz`), and {len(expert)} expert 4 s trajectories against the 20 NAVSIM k-means anchors.
 One real frame is a thin reference: these tables show whether the world is in the right regime,
 not that it matches nuScenes' statistics.

@@ -1,4 +1,4 @@
-"""annotations.json parsing (adr1.data.occ3d): time order from prev/next, splits, and errors naming file and field."""
+"""annotations.json parsing (adr1.occ3d.layout): time order from prev/next, splits, and errors naming file and field."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from adr1.data.occ3d import (
+from adr1.occ3d.layout import (
     Occ3DFormatError,
     Occ3DScene,
     annotations_document,
@@ -22,7 +22,7 @@ from adr1.data.occ3d import (
     write_labels,
     yaw_quaternion,
 )
-from adr1.data.occ3d_frame import load_occ3d_labels
+from adr1.occ3d.frame import load_occ3d_labels
 
 
 def _sample(i: int, tokens: list[str], **overrides: Any) -> dict[str, Any]:

@@ -22,9 +22,9 @@ import pytest
 import shapely
 
 from adr1.data import AgentTable, DatasetStore, Scenario
-from adr1.data.occ3d import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
-from adr1.data.occ3d_instances import annotation_velocity, sample_boxes
-from adr1.data.occ3d_reader import (
+from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
+from adr1.occ3d.nuscenes_instances import annotation_velocity, sample_boxes
+from adr1.occ3d.reader import (
     SHORT_COMMAND_TAG,
     ImportConfig,
     command_pose,

@@ -11,7 +11,7 @@ from test_occ3d_reader import occ3d_root, straight_poses
 
 from adr1.cli import main
 from adr1.data import DatasetStore
-from adr1.data.occ3d import read_annotations
+from adr1.occ3d.layout import read_annotations
 
 pytestmark = pytest.mark.skipif(not OCC3D_SAMPLE.is_file(), reason=f"the real Occ3D sample frame is not at {OCC3D_SAMPLE}")
 

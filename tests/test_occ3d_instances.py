@@ -1,4 +1,4 @@
-"""Instances and agent boxes (adr1.data.occ3d_instances) on hand-built sequences with known boxes and motion."""
+"""Instances and agent boxes (adr1.occ3d.nuscenes_instances) on hand-built sequences with known boxes and motion."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from adr1.data.occ3d_instances import SampleBoxes, annotation_instances, decompose_instances
+from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, decompose_instances
 from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, rasterise_boxes
 
 CAR, PEDESTRIAN, BUS, BARRIER = 4, 7, 3, 1

@@ -1,4 +1,4 @@
-"""import-occ3d (adr1.data.occ3d_reader) on small Occ3D roots built in tmp_path from the real frame in ../shared.
+"""import-occ3d (adr1.occ3d.reader) on small Occ3D roots built in tmp_path from the real frame in ../shared.
 
 The roots hold a static world (the real Occ3D frame, in the world frame) seen from ego poses
 that move in whole voxels and turn in right angles, so the warp maps voxel centres onto
@@ -16,9 +16,9 @@ import pytest
 from conftest import OCC3D_SAMPLE
 
 from adr1.data import ClipFileError, DatasetStore
-from adr1.data.occ3d import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
-from adr1.data.occ3d_frame import load_occ3d_labels
-from adr1.data.occ3d_reader import (
+from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
+from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.reader import (
     ImportConfig,
     clip_id_for,
     ego_motion,

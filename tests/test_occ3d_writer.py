@@ -1,4 +1,4 @@
-"""export-occ3d (adr1.data.occ3d_writer) and the reader ∘ writer round trip."""
+"""export-occ3d (adr1.occ3d.writer) and the reader ∘ writer round trip."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ from test_occ3d_reader import occ3d_root, straight_poses
 
 from adr1.data import AgentTable, Clip, DatasetStore, Failure
 from adr1.data.clip import driving_command
-from adr1.data.occ3d import read_annotations, synthetic_token
-from adr1.data.occ3d_frame import load_occ3d_labels
-from adr1.data.occ3d_reader import SHORT_COMMAND_TAG, ImportConfig, import_occ3d
-from adr1.data.occ3d_writer import EPOCH_US, export_occ3d
+from adr1.occ3d.layout import read_annotations, synthetic_token
+from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.reader import SHORT_COMMAND_TAG, ImportConfig, import_occ3d
+from adr1.occ3d.writer import EPOCH_US, export_occ3d
 from adr1.occupancy import FREE, OCC3D, TINY, GridMismatchError, GridSpec, convert_semantics, stamp_ego
 
 

@@ -16,7 +16,7 @@ STAGE_CLIS = (
     "adr1.benchmark.cli",
     "adr1.planning.cli",
     "adr1.counterfactual.cli",
-    "adr1.data.occ3d_cli",
+    "adr1.occ3d.cli",
     "adr1.world_model.cli",
     "adr1.rl.cli",
     "adr1.demo.cli",

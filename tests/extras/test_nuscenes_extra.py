@@ -19,9 +19,9 @@ import pytest
 pytest.importorskip("nuscenes")
 
 from adr1.data import DatasetStore  # noqa: E402
-from adr1.data.occ3d import Occ3DScene, chain_samples, write_annotations, write_labels, yaw_quaternion  # noqa: E402
-from adr1.data.occ3d_instances import open_nuscenes, sample_boxes  # noqa: E402
-from adr1.data.occ3d_reader import format_import_summary, import_occ3d  # noqa: E402
+from adr1.occ3d.layout import Occ3DScene, chain_samples, write_annotations, write_labels, yaw_quaternion  # noqa: E402
+from adr1.occ3d.nuscenes_instances import open_nuscenes, sample_boxes  # noqa: E402
+from adr1.occ3d.reader import format_import_summary, import_occ3d  # noqa: E402
 from adr1.occupancy import FREE, OCC3D, rasterise_boxes  # noqa: E402
 
 N = 10

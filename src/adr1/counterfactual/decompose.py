@@ -5,7 +5,7 @@ agent table and instance ids, so the dynamic agents are the table's rows of the 
 frame, the static environment is the current frame's semantics with every dynamic-class
 voxel cleared, and the ego is its logged pose and speed. A clip that has dynamic-class
 voxels but no agent rows (an imported Occ3D clip) is decomposed with
-``adr1.data.occ3d_instances.decompose_instances`` (the Occ3D importer's clustering of
+``adr1.occ3d.nuscenes_instances.decompose_instances`` (the Occ3D importer's clustering of
 dynamic voxels into tracked instances).
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from adr1.counterfactual.kinematics import EgoState
 from adr1.data.clip import FRAME_DT, AgentTable, Clip
-from adr1.data.occ3d_instances import decompose_instances
+from adr1.occ3d.nuscenes_instances import decompose_instances
 from adr1.occupancy.classes import DYNAMIC, FREE, class_mask
 from adr1.occupancy.warp import wrap_angle
 

@@ -2,8 +2,8 @@
 
 :class:`Clip` / :class:`Scenario` (in a clip's anchor frame: x forward, y left, z up,
 metres, radians), their validation, their pickle-free ``.npz`` files, the
-:class:`DatasetStore` folder format, a PyTorch dataset over a store, and the single-frame
-Occ3D-nuScenes label loader. The PyTorch names (``ClipDataset``, ``clip_tensors``,
+:class:`DatasetStore` folder format and a PyTorch dataset over a store (Occ3D-nuScenes
+reading and writing is :mod:`adr1.occ3d`). The PyTorch names (``ClipDataset``, ``clip_tensors``,
 ``collate``) are imported on first use, so ``import adr1.data`` does not load torch.
 """
 
@@ -28,7 +28,6 @@ from adr1.data.clip import (
 )
 from adr1.data.clip_io import CLIP_SCHEMA_VERSION, load_clip, load_scenario, save_clip, save_scenario
 from adr1.io.npz import ClipFileError
-from adr1.data.occ3d_frame import OCC3D_LABEL_KEYS, load_occ3d_labels
 from adr1.data.store import SPLITS, STORE_SCHEMA_VERSION, DatasetStore, StoreError, write_item
 from adr1.data.validation import (
     SCENARIO_FUTURE_STEPS,
@@ -51,7 +50,6 @@ __all__ = [
     "COMMAND_LATERAL_THRESHOLD_M", "COMMANDS", "FAILURE_TYPES", "FRAME_DT", "FUTURE", "HISTORY", "PLAN_POSES",
     "SIM_DT", "AgentTable", "Clip", "Failure", "FailureType", "Scenario", "driving_command",
     "CLIP_SCHEMA_VERSION", "load_clip", "load_scenario", "save_clip", "save_scenario", "ClipFileError",
-    "OCC3D_LABEL_KEYS", "load_occ3d_labels",
     "SPLITS", "STORE_SCHEMA_VERSION", "DatasetStore", "StoreError", "write_item",
     "ClipDataset", "clip_tensors", "collate",
     "SCENARIO_FUTURE_STEPS", "ClipValidationError", "validate_agent_table", "validate_clip", "validate_scenario",

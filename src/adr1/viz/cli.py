@@ -67,7 +67,7 @@ def _load_dataset_item(root: Path, clip_id: str | None) -> tuple[Any, str]:
 
 def _occ3d_sequence(path: Path, camera_mask: bool) -> FrameSequence:
     try:
-        from adr1.data.occ3d_frame import load_occ3d_labels
+        from adr1.occ3d.frame import load_occ3d_labels
     except ImportError:
         load_occ3d_labels = None
     if load_occ3d_labels is not None:

@@ -21,7 +21,7 @@ rule), or on its last pose, tagged ``command_short_horizon``, when the scene end
 expansion; ``speed_limit`` is a fixed default (Occ3D carries none); the ``ego`` channel is
 stamped at the poses, standing on the flat-ground top raised by the frame's height relative
 to the anchor. Agents and instances come from nuScenes annotations when a nuScenes root is
-given, else from :func:`adr1.data.occ3d_instances.decompose_instances`; their velocities
+given, else from :func:`adr1.occ3d.nuscenes_instances.decompose_instances`; their velocities
 are backward differences too. The command is the one field of the history's view that is
 taken from the future, on purpose: it is the intention signal a planner is given.
 
@@ -50,9 +50,9 @@ from tqdm import tqdm
 from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
-from adr1.data.occ3d import Occ3DScene, read_annotations
-from adr1.data.occ3d_frame import load_occ3d_labels
-from adr1.data.occ3d_instances import SampleBoxes, annotation_instances, decompose_instances, open_nuscenes, sample_boxes
+from adr1.occ3d.layout import Occ3DScene, read_annotations
+from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, decompose_instances, open_nuscenes, sample_boxes
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
@@ -322,7 +322,7 @@ def import_occ3d(
     """Import the Occ3D-nuScenes dataset at ``root`` into the dataset store ``out`` (created or resumed); returns the summary.
 
     Everything is checked before anything is written: ``annotations.json``
-    (:func:`adr1.data.occ3d.read_annotations`), the settings, the names given in
+    (:func:`adr1.occ3d.layout.read_annotations`), the settings, the names given in
     ``config.scenes``, and that every labels file of the scenes to import exists (a missing
     one raises ``FileNotFoundError`` naming the scene, the token and the file). A labels file
     of the wrong shape, dtype or class range fails when its scene is read, naming the file
@@ -356,7 +356,7 @@ def import_occ3d(
             if not index.labels_path(sample).is_file():
                 raise FileNotFoundError(errno.ENOENT, f"labels of sample {sample.token!r} of scene {scene.name!r}"
                                         f" (listed in {index.path}) not found", str(index.labels_path(sample)))
-    run_config = {"importer": "adr1.data.occ3d_reader", "occ3d_root": str(Path(root).resolve()),
+    run_config = {"importer": "adr1.occ3d.reader", "occ3d_root": str(Path(root).resolve()),
                   "nuscenes_root": None if nuscenes_root is None else str(Path(nuscenes_root).resolve()),
                   "nuscenes_version": nuscenes_version, **{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
     nusc = open_nuscenes(nuscenes_root, nuscenes_version) if nuscenes_root is not None else None

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adr1.data import ClipFileError, load_occ3d_labels
-from adr1.io.npz import npz_bytes
+from adr1.io.npz import ClipFileError, npz_bytes
+from adr1.occ3d.frame import load_occ3d_labels
 
 SAMPLE = (
     Path(__file__).resolve().parents[1].parent

@@ -2,7 +2,7 @@
 
 Trainers built for Occ3D-nuScenes (OccWorld, I²-World, ...) read
 ``gts/<scene>/<token>/labels.npz``; this module writes those files and an
-``annotations.json`` (:mod:`adr1.data.occ3d`) for the clips of a
+``annotations.json`` (:mod:`adr1.occ3d.layout`) for the clips of a
 :class:`~adr1.data.store.DatasetStore`, so our procedural and counterfactual data can be
 trained on there.
 
@@ -21,11 +21,11 @@ inverse of the import's warp, nearest label) on the Occ3D grid; a coarser grid s
 (grids that do not divide the Occ3D grid are refused). Voxels the warp does not cover, or
 that were invalid in the clip, are written free with both masks 0. ``mask_lidar`` and
 ``mask_camera`` are the clip's ``valid`` mask, ANDed with the stored Occ3D masks where the
-clip was imported with them (:func:`adr1.data.occ3d_reader.load_visibility`). The ego
+clip was imported with them (:func:`adr1.occ3d.reader.load_visibility`). The ego
 channel, instances and agents are not written: Occ3D has no field for them.
 
 Samples. Tokens are the manifest's ``tokens`` for imported Occ3D windows, else
-deterministic (:func:`adr1.data.occ3d.synthetic_token`); timestamps likewise
+deterministic (:func:`adr1.occ3d.layout.synthetic_token`); timestamps likewise
 ``timestamps_us`` or 0.5 s steps from a fixed epoch, scenes 10^4 s apart. Ego poses are the
 chained planar poses ``(x, y, 0)`` with a yaw-only quaternion: roll, pitch and height of an
 imported scene are not carried through. Splits: train → ``train_split``, val →
@@ -46,7 +46,7 @@ import numpy as np
 from tqdm import tqdm
 
 from adr1.data.clip import FRAME_DT, Clip
-from adr1.data.occ3d import (
+from adr1.occ3d.layout import (
     ANNOTATIONS_FILE,
     GTS_DIR,
     Occ3DSample,
@@ -57,7 +57,7 @@ from adr1.data.occ3d import (
     write_labels,
     yaw_quaternion,
 )
-from adr1.data.occ3d_reader import load_visibility
+from adr1.occ3d.reader import load_visibility
 from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import FREE
 from adr1.occupancy.convert import conversion_factors, convert_mask, convert_semantics

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from adr1.data.occ3d_instances import NUSCENES_VERSIONS, NuScenesExtraMissing
-from adr1.data.occ3d_reader import DEFAULT_SPEED_LIMIT, ImportConfig, format_import_summary, import_occ3d
-from adr1.data.occ3d_writer import export_occ3d, format_export_summary
+from adr1.occ3d.nuscenes_instances import NUSCENES_VERSIONS, NuScenesExtraMissing
+from adr1.occ3d.reader import DEFAULT_SPEED_LIMIT, ImportConfig, format_import_summary, import_occ3d
+from adr1.occ3d.writer import export_occ3d, format_export_summary
 from adr1.data.store import DatasetStore
 from adr1.occupancy.grid import GRID_PRESETS
 

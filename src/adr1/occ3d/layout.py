@@ -14,7 +14,7 @@ An Occ3D-nuScenes root (``OCC3D_ROOT``) holds::
   sample tokens of the scene, ``""`` at its ends) and, optionally, ``gt_path`` (the labels
   file relative to the root; default ``gts/<scene>/<token>/labels.npz``);
 - ``train_split`` / ``val_split``: lists of scene names. ``test_split`` is read too, though it
-  is not part of the published layout; :mod:`adr1.data.occ3d_writer` writes it for our own
+  is not part of the published layout; :mod:`adr1.occ3d.writer` writes it for our own
   test split.
 
 Everything else (``camera_sensor`` with its intrinsics, extrinsics and image paths) is
