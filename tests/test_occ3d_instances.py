@@ -1,4 +1,5 @@
-"""Instances and agent boxes (adr1.occ3d.nuscenes_instances) on hand-built sequences with known boxes and motion."""
+"""Instances and agent boxes from the voxels alone (adr1.occupancy.instances) and from annotated boxes
+(adr1.occ3d.nuscenes_instances) on hand-built sequences with known boxes and motion."""
 
 from __future__ import annotations
 
@@ -7,14 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, decompose_instances
+from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances
 from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, rasterise_boxes
+from adr1.occupancy.instances import decompose_instances
 
 CAR, PEDESTRIAN, BUS, BARRIER = 4, 7, 3, 1
+DT = 0.5
+"""Seconds between frames (2 Hz, a clip's)."""
 
 
 def _world(frames: int, boxes: list[tuple[int, tuple[float, float], tuple[float, float, float], float, tuple[float, float]]],
-           grid=OCC3D, dt: float = 0.5) -> np.ndarray:
+           grid=OCC3D, dt: float = DT) -> np.ndarray:
     """semantics[T, X, Y, Z]: road at z index 0 and each box (cls, start xy, size lwh, yaw, velocity) moving at constant velocity."""
     semantics = np.full((frames, *grid.shape), FREE, np.uint8)
     semantics[:, :, :, 0] = 11
@@ -29,7 +33,7 @@ def test_two_moving_cars_and_a_pedestrian_keep_their_ids_and_get_their_motion() 
     semantics = _world(6, [(CAR, (10.0, 4.0), (4.4, 1.8, 1.6), math.radians(30), (2.0, 0.0)),
                            (CAR, (-12.0, -6.0), (4.8, 2.0, 1.6), 0.0, (0.0, 0.0)),
                            (PEDESTRIAN, (10.0, 6.5), (0.8, 0.8, 1.6), 0.0, (0.0, -1.0))])
-    instances, agents = decompose_instances(semantics, OCC3D)
+    instances, agents = decompose_instances(semantics, OCC3D, frame_dt=DT)
     assert instances.dtype == np.int32 and instances.shape == semantics.shape
     assert sorted(set(agents.id.tolist())) == [1, 2, 3] and len(agents) == 18
     assert ((instances > 0) == np.isin(semantics, [CAR, PEDESTRIAN])).all()
@@ -61,7 +65,7 @@ def test_touching_agents_of_different_classes_and_noise() -> None:
                            (BUS, (0.0, 10.4), (4.0, 2.8, 2.8), 0.0, (0.0, 0.0)),
                            (BARRIER, (5.0, 8.0), (2.0, 0.4, 1.0), 0.0, (0.0, 0.0))])
     semantics[:, 150, 30, 5] = PEDESTRIAN  # one isolated voxel: DBSCAN noise
-    instances, agents = decompose_instances(semantics, OCC3D)
+    instances, agents = decompose_instances(semantics, OCC3D, frame_dt=DT)
     assert sorted(set(agents.cls.tolist())) == [BUS, CAR], "the barrier is static, the lone voxel noise"
     assert len(set(agents.id.tolist())) == 2
     assert instances[:, 150, 30, 5].tolist() == [0, 0]
@@ -70,26 +74,26 @@ def test_touching_agents_of_different_classes_and_noise() -> None:
 
 def test_gate_and_empty_sequences() -> None:
     semantics = _world(3, [(CAR, (0.0, 0.0), (4.0, 2.0, 1.6), 0.0, (30.0, 0.0))])  # 15 m a frame
-    _, agents = decompose_instances(semantics, OCC3D, gate_m=6.0)
+    _, agents = decompose_instances(semantics, OCC3D, frame_dt=DT, gate_m=6.0)
     assert len(set(agents.id.tolist())) == 3
-    _, agents = decompose_instances(semantics, OCC3D, gate_m=20.0)
+    _, agents = decompose_instances(semantics, OCC3D, frame_dt=DT, gate_m=20.0)
     assert len(set(agents.id.tolist())) == 1
     np.testing.assert_allclose(agents.velocity[:, 0], [0.0, 30.0, 30.0], atol=0.5)
     empty = np.full((4, *TINY.shape), FREE, np.uint8)
-    instances, agents = decompose_instances(empty, TINY)
+    instances, agents = decompose_instances(empty, TINY, frame_dt=DT)
     assert len(agents) == 0 and not instances.any()
     with pytest.raises(ValueError, match="gate_m > 0"):
-        decompose_instances(empty, TINY, gate_m=0.0)
+        decompose_instances(empty, TINY, frame_dt=DT, gate_m=0.0)
     with pytest.raises(ValueError, match="shape"):
-        decompose_instances(empty[0], TINY)
+        decompose_instances(empty[0], TINY, frame_dt=DT)
 
 
 def test_a_track_survives_one_missed_frame() -> None:
     semantics = _world(4, [(CAR, (0.0, 0.0), (4.0, 2.0, 1.6), 0.0, (2.0, 0.0))])
     semantics[2][semantics[2] == CAR] = FREE
-    _, agents = decompose_instances(semantics, OCC3D)
+    _, agents = decompose_instances(semantics, OCC3D, frame_dt=DT)
     assert agents.frame.tolist() == [0, 1, 3] and set(agents.id.tolist()) == {1}
-    _, agents = decompose_instances(semantics, OCC3D, max_missed=0)
+    _, agents = decompose_instances(semantics, OCC3D, frame_dt=DT, max_missed=0)
     assert len(set(agents.id.tolist())) == 2
 
 

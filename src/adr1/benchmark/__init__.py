@@ -9,7 +9,7 @@ docs/benchmark.md for the definitions; ``adr1 rfb`` runs it from the command lin
 """
 
 from adr1.benchmark.config import DEFAULT_RISK_THRESHOLD, RFBConfig
-from adr1.benchmark.iou import SEMANTIC_CLASSES, BinaryIoU, SemanticIoU, percent
+from adr1.occupancy.iou import SEMANTIC_CLASSES, BinaryIoU, SemanticIoU, percent
 from adr1.benchmark.intervals import GROUPS, HEADLINE_METRICS, compare_rfb, headline_intervals
 from adr1.benchmark.metrics import (
     GROUND_CLASSES,

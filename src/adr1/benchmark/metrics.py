@@ -19,7 +19,7 @@ import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from adr1.benchmark.config import RFBConfig
-from adr1.benchmark.iou import BinaryIoU, SemanticIoU, percent
+from adr1.occupancy.iou import BinaryIoU, SemanticIoU, percent
 from adr1.benchmark.intervals import headline_intervals
 from adr1.benchmark.regions import (
     CRITICAL_MARGIN_M,

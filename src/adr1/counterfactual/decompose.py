@@ -5,7 +5,7 @@ agent table and instance ids, so the dynamic agents are the table's rows of the 
 frame, the static environment is the current frame's semantics with every dynamic-class
 voxel cleared, and the ego is its logged pose and speed. A clip that has dynamic-class
 voxels but no agent rows (an imported Occ3D clip) is decomposed with
-``adr1.occ3d.nuscenes_instances.decompose_instances`` (the Occ3D importer's clustering of
+``adr1.occupancy.instances.decompose_instances`` (the Occ3D importer's clustering of
 dynamic voxels into tracked instances).
 """
 
@@ -17,8 +17,8 @@ import numpy as np
 
 from adr1.counterfactual.kinematics import EgoState
 from adr1.data.clip import FRAME_DT, AgentTable, Clip
-from adr1.occ3d.nuscenes_instances import decompose_instances
 from adr1.occupancy.classes import DYNAMIC, FREE, class_mask
+from adr1.occupancy.instances import decompose_instances
 from adr1.occupancy.warp import wrap_angle
 
 DYNAMIC_TABLE = class_mask(DYNAMIC)
@@ -51,7 +51,7 @@ def ego_state(clip: Clip) -> EgoState:
 
 def _instances_from_voxels(clip: Clip) -> tuple[np.ndarray, AgentTable]:
     """Instances and agent table of a clip without annotations, from the Occ3D importer's decomposition."""
-    instances, agents = decompose_instances(clip.semantics, clip.grid)
+    instances, agents = decompose_instances(clip.semantics, clip.grid, frame_dt=FRAME_DT)
     return np.asarray(instances, dtype=np.int32), agents
 
 

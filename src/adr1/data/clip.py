@@ -12,6 +12,7 @@ from typing import Literal
 
 import numpy as np
 
+from adr1.occupancy.agents import AgentTable
 from adr1.occupancy.grid import GridSpec
 
 HISTORY = 4
@@ -47,47 +48,6 @@ def driving_command(final_lateral_offset_m: float) -> str:
     if offset < -COMMAND_LATERAL_THRESHOLD_M:
         return "right"
     return "straight"
-
-
-@dataclass
-class AgentTable:
-    """Agent states as flat columns, one row per (frame, agent).
-
-    ``frame`` int32[N] (clip frame index, or 10 Hz step for scenario futures), ``id``
-    int32[N] (stable across a clip; matches ``Clip.instances``), ``cls`` uint8[N] (class
-    id), ``center`` float32[N, 3] (box centre, m), ``size`` float32[N, 3] (length, width,
-    height, m), ``yaw`` float32[N] (rad), ``velocity`` float32[N, 2] (m/s, anchor frame).
-    """
-
-    frame: np.ndarray
-    id: np.ndarray
-    cls: np.ndarray
-    center: np.ndarray
-    size: np.ndarray
-    yaw: np.ndarray
-    velocity: np.ndarray
-
-    FIELDS = ("frame", "id", "cls", "center", "size", "yaw", "velocity")
-
-    @classmethod
-    def empty(cls) -> "AgentTable":
-        """A table with no rows."""
-        return cls(
-            frame=np.zeros(0, np.int32), id=np.zeros(0, np.int32), cls=np.zeros(0, np.uint8),
-            center=np.zeros((0, 3), np.float32), size=np.zeros((0, 3), np.float32),
-            yaw=np.zeros(0, np.float32), velocity=np.zeros((0, 2), np.float32),
-        )
-
-    def __len__(self) -> int:
-        return int(self.frame.shape[0])
-
-    def select(self, rows: np.ndarray) -> "AgentTable":
-        """The rows picked by a boolean mask or index array."""
-        return AgentTable(**{f: getattr(self, f)[rows] for f in self.FIELDS})
-
-    def at_frame(self, frame: int) -> "AgentTable":
-        """Rows of one frame."""
-        return self.select(self.frame == frame)
 
 
 @dataclass

@@ -21,7 +21,7 @@ rule), or on its last pose, tagged ``command_short_horizon``, when the scene end
 expansion; ``speed_limit`` is a fixed default (Occ3D carries none); the ``ego`` channel is
 stamped at the poses, standing on the flat-ground top raised by the frame's height relative
 to the anchor. Agents and instances come from nuScenes annotations when a nuScenes root is
-given, else from :func:`adr1.occ3d.nuscenes_instances.decompose_instances`; their velocities
+given, else from :func:`adr1.occupancy.instances.decompose_instances`; their velocities
 are backward differences too. The command is the one field of the history's view that is
 taken from the future, on purpose: it is the intention signal a planner is given.
 
@@ -52,13 +52,14 @@ from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.occ3d.layout import Occ3DScene, read_annotations
 from adr1.occ3d.frame import load_occ3d_labels
-from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, decompose_instances, open_nuscenes, sample_boxes
+from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, open_nuscenes, sample_boxes
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
 from adr1.occupancy.convert import convert_mask, convert_semantics
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, stamp_ego
 from adr1.occupancy.grid import OCC3D, GridSpec, grid_preset
+from adr1.occupancy.instances import decompose_instances
 from adr1.occupancy.warp import anchor_transforms, invert_transform, matrix_to_pose, warp_sequence
 
 SOURCE = "occ3d-nuscenes"

@@ -1,5 +1,10 @@
-"""Shared occupancy conventions: grid, classes, ego vehicle, boxes, warps, conversion."""
+"""Shared occupancy conventions: grid, classes, ego vehicle, boxes, agent tables, warps, conversion, IoU.
 
+The decomposition of voxels into agent instances (scikit-learn's DBSCAN) is
+:mod:`adr1.occupancy.instances`, imported on its own.
+"""
+
+from adr1.occupancy.agents import AgentRow, AgentTable
 from adr1.occupancy.boxes import (
     BoxColumns,
     box_columns,
@@ -34,6 +39,7 @@ from adr1.occupancy.convert import conversion_factors, convert_instances, conver
 from adr1.occupancy.contact import ego_overlap, footprint_surface, offroad_fraction, surface_class, surface_index
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO, EgoSpec, ego_body_levels, ego_columns, ego_footprints, stamp_ego
 from adr1.occupancy.grid import GRID_PRESETS, OCC3D, TINY, GridMismatchError, GridSpec, grid_preset
+from adr1.occupancy.iou import SEMANTIC_CLASSES, BinaryIoU, SemanticIoU, percent
 from adr1.occupancy.warp import (
     anchor_transforms,
     check_rigid,
@@ -52,6 +58,8 @@ from adr1.occupancy.warp import (
 )
 
 __all__ = [
+    "AgentRow", "AgentTable",
+    "SEMANTIC_CLASSES", "BinaryIoU", "SemanticIoU", "percent",
     "ego_overlap", "footprint_surface", "offroad_fraction", "surface_class", "surface_index",
     "CLASS_ID", "CLASS_NAMES", "CLASSES", "DRIVABLE", "DYNAMIC", "FREE", "GROUND", "NON_DRIVABLE",
     "NUM_CLASSES", "OBSTACLE", "PALETTE", "STATIC_OBSTACLE", "check_class_ids", "class_mask",
