@@ -16,6 +16,7 @@ import shapely
 
 from adr1.data.clip import FRAME_DT, HISTORY, PLAN_POSES, SIM_DT, AgentTable, Clip, Scenario
 from adr1.data.validation import validate_scenario
+from adr1.motion.idm import idm_acceleration
 from adr1.occupancy.classes import CLASS_ID, FREE
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.occupancy.grid import TINY
@@ -29,7 +30,6 @@ from adr1.planning import (
     track_trajectories,
 )
 from adr1.planning.interface import PLAN_TIMES
-from adr1.world.agents import idm_acceleration
 
 FRONT = NAVSIM_EGO.length - NAVSIM_EGO.rear_axle_to_rear
 """4.049 m: rear axle to front bumper."""

@@ -23,12 +23,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from adr1.data.clip import SIM_DT, Scenario
+from adr1.motion.blend import smoothstep
+from adr1.motion.idm import idm_acceleration
+from adr1.motion.paths import Path
 from adr1.planning.interface import PlannerInput, SequentialPlanner
 from adr1.planning.pdm import PDMConfig, PDMResult, scene_progress, score_scene
 from adr1.planning.scene import PDMScene
 from adr1.planning.trajectory import NUM_STATES, sample_plan_poses
-from adr1.world.agents import idm_acceleration, smoothstep
-from adr1.world.paths import Path
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,11 @@ import numpy as np
 import shapely
 
 from adr1.data.clip import SIM_DT, AgentTable, Scenario
+from adr1.motion.paths import Path
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import DYNAMIC
 from adr1.planning.interface import PlannerInput
 from adr1.planning.trajectory import NUM_STATES
-from adr1.world.paths import Path
 
 TTC_LOOKAHEAD_STEPS = (0, 3, 6, 9)
 """10 Hz steps (0, 0.3, 0.6, 0.9 s) the ego box is projected ahead for TTC."""
@@ -72,7 +72,7 @@ class PDMScene:
     """The objects (:class:`SceneObjects`), the map and the ego's route.
 
     ``drivable`` and ``lanes`` are prepared shapely geometries; ``route`` a
-    :class:`~adr1.world.paths.Path` along the route centreline; ``ego_speed`` (m/s) and
+    :class:`~adr1.motion.paths.Path` along the route centreline; ``ego_speed`` (m/s) and
     ``ego_accel`` (m/s²) the speed and acceleration along the heading at t that the tracked
     trajectories start from; ``where`` names the scene in errors.
     """

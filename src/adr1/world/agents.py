@@ -1,8 +1,8 @@
 """Road users of the procedural world: their classes, sizes and driving / walking models.
 
-Every moving actor follows a :class:`~adr1.world.paths.Path` at arc length ``s`` (m) with
+Every moving actor follows a :class:`~adr1.motion.paths.Path` at arc length ``s`` (m) with
 speed ``v`` (m/s) and a lateral offset ``d`` (m) that changes smoothly during lane changes.
-Longitudinal control is the Intelligent Driver Model against the most constraining
+Longitudinal control is the Intelligent Driver Model (:mod:`adr1.motion.idm`) against the most constraining
 obstacle found by :func:`constraints` (current and constant-velocity-predicted positions
 of every other actor and static blocker inside the actor's corridor).
 """
@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adr1.motion.paths import Path
 from adr1.occupancy.classes import CLASS_ID
-from adr1.world.paths import Path
 
 # class name -> (length range, width range, height range) in metres
 SIZES: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = {
@@ -114,29 +114,6 @@ class Obstacles:
     pedestrian: np.ndarray
 
 
-def idm_acceleration(v: np.ndarray, v_desired: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, accel_max: float,
-                     decel: float, headway: float, min_gap: float) -> np.ndarray:
-    """Intelligent Driver Model acceleration float[C] (m/s²) of C followers against M candidate leaders each.
-
-    ``v``, ``v_desired`` float[C] (m/s); ``gap`` float[C, M] bumper-to-bumper (m, ``inf``
-    where there is no leader); ``v_lead`` float[C, M] the leaders' speeds along the path.
-    The most constraining leader wins.
-    """
-    free_term = (v / np.maximum(v_desired, 0.1)) ** 4
-    follower = v[:, None]
-    s_star = min_gap + np.maximum(0.0, follower * headway + follower * (follower - v_lead) / (2.0 * np.sqrt(accel_max * decel)))
-    interaction = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
-    worst = interaction.max(axis=1) if gap.shape[1] else np.zeros_like(v)
-    return accel_max * (1.0 - free_term - worst)
-
-
-def idm_accel(v: float, v_desired: float, gap: np.ndarray, v_lead: np.ndarray, a_max: float, b: float,
-              headway: float, s0: float) -> float:
-    """:func:`idm_acceleration` for one follower and its candidate leaders ``gap``, ``v_lead`` float[M]."""
-    return float(idm_acceleration(np.array([v]), np.array([v_desired]), np.asarray(gap, dtype=np.float64)[None],
-                                  np.asarray(v_lead, dtype=np.float64)[None], a_max, b, headway, s0)[0])
-
-
 def gipps_safe_speed(gap: np.ndarray, v_lead: np.ndarray, reaction: float, b: float, b_lead: float) -> float:
     """Largest speed (m/s) from which the follower can stop behind leaders braking at ``b_lead``."""
     if gap.size == 0:
@@ -202,12 +179,6 @@ def snapshot(actors: list[Actor], extra: list[tuple[int, tuple[float, float, flo
         return Obstacles(np.zeros((0, 2)), z, np.zeros((0, 2)), z, z, z, np.zeros(0, int), np.zeros(0, bool), np.zeros(0, bool))
     a = np.array(rows, dtype=np.float64)
     return Obstacles(a[:, 0:2], a[:, 2], a[:, 3:5], a[:, 5], a[:, 6], a[:, 7], a[:, 8].astype(int), a[:, 9] > 0, a[:, 10] > 0)
-
-
-def smoothstep(u: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-    """Quintic smoothstep value and derivative, ``u`` clipped to [0, 1]."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10 - 15 * u + 6 * u**2), 30 * u**2 * (1 - u) ** 2
 
 
 PEDESTRIAN = CLASS_ID["pedestrian"]

@@ -18,11 +18,11 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from adr1.data.clip import FRAME_DT, HISTORY, PLAN_POSES
+from adr1.motion.paths import Path
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_ID
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.world.agents import Actor, random_size
-from adr1.world.paths import Path
 from adr1.world.roads import RoadMap, Route, lane_route
 from adr1.world.scenery import Prism, Scenery, StaticBox
 from adr1.world.traffic import footprint, parked_vehicle, vehicle_on_route

@@ -16,7 +16,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from adr1.world.paths import Path, bezier_connector, concatenate
+from adr1.motion.paths import Path, bezier_connector, concatenate
 
 TURN_APPROACH = 4.0
 """Metres outside the junction box where a turning route leaves / rejoins its lanes."""

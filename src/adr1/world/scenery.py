@@ -15,9 +15,9 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
+from adr1.motion.paths import Path
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_ID
-from adr1.world.paths import Path
 from adr1.world.roads import Road, RoadMap, band
 
 CURB_HEIGHT = 0.4

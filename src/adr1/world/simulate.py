@@ -16,9 +16,11 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from adr1.motion.blend import smoothstep
+from adr1.motion.idm import idm_accel
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
-from adr1.world.agents import Actor, constraints, gipps_safe_speed, idm_accel, smoothstep, snapshot
+from adr1.world.agents import Actor, constraints, gipps_safe_speed, snapshot
 from adr1.world.long_tail import FAMILIES, add_family
 from adr1.world.roads import TOPOLOGIES, RoadMap, Route, build_road_map, lane_route, turning_route
 from adr1.world.scenery import Scenery, build_scenery

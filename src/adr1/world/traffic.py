@@ -12,10 +12,10 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from adr1.motion.paths import Path
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_ID
 from adr1.world.agents import Actor, random_size
-from adr1.world.paths import Path
 from adr1.world.roads import Carriageway, RoadMap, Route, lane_route
 
 CROSS_ROAD_REACH = 110.0

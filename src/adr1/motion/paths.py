@@ -1,7 +1,8 @@
-"""Arc-length parametrised polylines: lane centrelines and routes of the procedural world.
+"""Arc-length parametrised polylines: lane centrelines and routes (the procedural world's, a scene's).
 
-Coordinates are world-frame metres; ``s`` is the distance along the path from its first
-point, ``d`` the signed lateral offset (positive to the left of the direction of travel).
+Coordinates are metres in the caller's frame (world or anchor); ``s`` is the distance along
+the path from its first point, ``d`` the signed lateral offset (positive to the left of the
+direction of travel).
 """
 
 from __future__ import annotations
