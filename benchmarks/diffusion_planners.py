@@ -29,7 +29,7 @@ from report import command_line, load_average, machine_line, report_text, write_
 from timing import median_time
 
 from adr1.data.store import DatasetStore
-from adr1.planning import PDMConfig, PDMScene, PlannerInput, RuleBasedPlanner, scene_progress, score_trajectories
+from adr1.planning import PDMConfig, PDMScene, PlannerInput, ProgressReferences, score_trajectories
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.train import parameter_count
@@ -171,8 +171,8 @@ def main() -> int:
     scenarios = [store.load(e["id"]) for e in entries]
     inputs = [PlannerInput.from_scenario(s) for s in scenarios]
     scenes = [PDMScene.from_scenario(s) for s in scenarios]
-    reference = RuleBasedPlanner(scorer=PDMConfig())
-    references = [scene_progress(scene, reference.plan(inp)) for scene, inp in zip(scenes, inputs)]
+    progress_references = ProgressReferences()
+    references = [progress_references.of(s, scene) for s, scene in zip(scenarios, scenes)]
     data = ExpertSet.load(store, split, progress=False)
     planners = {path: DiffusionPlanner.from_checkpoint(path) for path in args.planner}
     quality = {p: sample_quality(m, scenarios, inputs, references, scenes, args.group, args.seed) for p, m in planners.items()}

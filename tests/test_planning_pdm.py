@@ -24,7 +24,10 @@ from adr1.planning import (
     COMFORT_CHECKS,
     PDMScene,
     PlannerInput,
+    ProgressReferences,
+    RuleBasedConfig,
     RuleBasedPlanner,
+    scene_progress,
     score_scene,
     score_trajectories,
     track_trajectories,
@@ -344,11 +347,18 @@ def test_rule_based_planner_stops_behind_a_stopped_car_and_reports_its_reference
     assert (front.max() < 22.75) or (traj[-1, 1] > 1.0)
 
 
-def test_reference_progress_none_uses_the_rule_based_planner():
+def test_progress_references_are_the_rule_based_planners_masked_progress_planned_once():
     scenario = road_scenario(8.0)
-    r = score_trajectories(scenario, constant_velocity(8.0))
-    assert r.reference_progress > 5.0
-    assert 0.0 < r.ep[0] <= 1.0
+    references = ProgressReferences()
+    scene = PDMScene.from_scenario(scenario)
+    ref = references.of(scenario, scene)
+    rule_based = RuleBasedPlanner().plan(PlannerInput.from_scenario(scenario))
+    assert ref == scene_progress(scene, rule_based) > 5.0
+    r = score_trajectories(scenario, constant_velocity(8.0), ref)
+    assert r.reference_progress == ref and 0.0 < r.ep[0] <= 1.0
+    assert references.progress == {scenario.clip.id: ref}
+    assert references.of(scenario, scene, reference_plan=np.zeros((PLAN_POSES, 3))) == ref, "kept, not planned again"
+    assert references.plans_like(RuleBasedPlanner()) and not references.plans_like(RuleBasedPlanner(RuleBasedConfig(headway=2.0)))
 
 
 # --- bad input ------------------------------------------------------------------------------

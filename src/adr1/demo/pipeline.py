@@ -24,12 +24,13 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from adr1.io.atomic import atomic_write_bytes
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
+from adr1.planning.reference import ProgressReferences
 
 STATE_FILE = "demo.json"
 RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
@@ -46,13 +47,18 @@ class DemoError(RuntimeError):
 
 @dataclass
 class Demo:
-    """The demo's folder, config, seed and log; paths of every artefact are properties."""
+    """The demo's folder, config, seed and log; paths of every artefact are properties.
+
+    ``references``: EP's progress references of ``data/``'s scenarios, planned once per
+    scenario in this process and shared by the curation and every evaluation.
+    """
 
     out: Path
     config: DemoConfig
     seed: int
     progress: bool = True
     say: Callable[[str], None] = print
+    references: ProgressReferences = field(default_factory=ProgressReferences)
 
     data = property(lambda self: self.out / "data")
     counterfactual = property(lambda self: self.out / "counterfactual")
@@ -98,7 +104,7 @@ def generate_stage(demo: Demo) -> None:
 
     generate(demo.data, "tiny", logs=demo.config.logs, seed=demo.seed, workers=demo.config.workers, progress=demo.progress,
              test_logs=demo.config.test_logs)
-    curate(DatasetStore.open(demo.data), progress=demo.progress, announce=demo.say)
+    curate(DatasetStore.open(demo.data), progress=demo.progress, announce=demo.say, references=demo.references)
 
 
 def synthesize_stage(demo: Demo) -> None:
@@ -183,7 +189,8 @@ def evaluate_stage(demo: Demo) -> None:
     for name, planner, split, out in runs:
         if (out / RESULT_FILE).is_file():
             continue
-        result = evaluate(planner, store, out, split=split, progress=demo.progress, announce=lambda _: None)
+        result = evaluate(planner, store, out, split=split, progress=demo.progress, announce=lambda _: None,
+                          references=demo.references)
         iv = result["intervals"]["pdms"]
         ci = "" if iv["low"] is None else f" [{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
         demo.say(f"{name} on {result['split']}{' curated' if result['curated'] else ' uncurated'}: PDMS "

@@ -1,8 +1,9 @@
 """``adr1 curate``: score constant velocity and the expert on a dataset's held-out windows and write ``curation.json``.
 
 Both rows are scored by :func:`adr1.planning.evaluate.evaluate` on the uncurated splits, so
-the verdicts use exactly the scorer, interpolation and EP reference (the rule-based planner)
-that ``adr1 evaluate`` uses; the rule and the file are in :mod:`adr1.planning.curation`.
+the verdicts use exactly the scorer, interpolation and EP reference (the rule-based planner,
+planned once per scenario for both rows) that ``adr1 evaluate`` uses; the rule and the file
+are in :mod:`adr1.planning.curation`.
 """
 
 from __future__ import annotations
@@ -22,23 +23,28 @@ from adr1.planning.curation import (
     stale_reason,
     write_curation,
 )
-from adr1.planning.evaluate import EXPERT, evaluate, scoring_setup
+from adr1.planning.evaluate import EXPERT, evaluate
+from adr1.planning.reference import ProgressReferences
 
 CONSTANT_VELOCITY = "constant-velocity"
 DEFAULT_SPLITS: tuple[str, ...] = ("val", "test")
 
 
 def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: CurationRule = CurationRule(),
-           batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print) -> dict[str, Any]:
+           batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print,
+           references: ProgressReferences | None = None) -> dict[str, Any]:
     """Curate ``splits`` of ``store`` by ``rule`` and write ``curation.json``; returns the document.
 
     Splits without scenarios are left out. A ``curation.json`` already up to date (same
     splits, scenarios, scorer settings and rule) is kept as it is and returned.
+    ``references`` holds EP's references of ``store``'s scenarios and takes those computed
+    here (see :func:`~adr1.planning.evaluate.evaluate`).
     """
     scenario_splits = [s for s in dict.fromkeys(splits) if any(e["kind"] == "scenario" for e in store.entries(s))]
     if not scenario_splits:
         raise ValueError(f"dataset {store.root}: splits {list(splits)} hold no scenarios (splits: {store.splits()})")
-    _, _, scoring = scoring_setup()
+    references = ProgressReferences() if references is None else references
+    scoring = references.scoring
     old = read_curation(store)
     if old is not None and set(old["splits"]) == set(scenario_splits) and all(
             stale_reason(old, store, s, scoring, rule) is None for s in scenario_splits):
@@ -50,7 +56,7 @@ def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: Cu
         for split in scenario_splits:
             for name in rows:
                 result = evaluate(name, store, Path(tmp) / f"{split}-{name}", split=split + UNCURATED, batch_size=batch_size,
-                                  progress=progress, announce=announce)
+                                  progress=progress, announce=announce, references=references)
                 rows[name].update(result["per_scenario"])
                 split_of.update({sid: result["split"] for sid in result["per_scenario"]})
     log_of = {e["id"]: str(e.get("log", e["id"])) for e in store.entries()}

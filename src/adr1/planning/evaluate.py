@@ -24,10 +24,10 @@ from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import parse_split, split_entries
 from adr1.planning.interface import Planner, PlannerInput, check_trajectories
-from adr1.planning.pdm import SUB_SCORES, PDMConfig, scene_progress, score_trajectories
+from adr1.planning.pdm import SUB_SCORES, score_trajectories
 from adr1.planning.pdm_summary import summarise
+from adr1.planning.reference import ProgressReferences
 from adr1.planning.registry import planner_by_name
-from adr1.planning.rule_based import RuleBasedPlanner
 from adr1.planning.scene import PDMScene
 from adr1.planning.submission import TrajectoryFile
 from adr1.planning.tracking import TRACKER
@@ -50,15 +50,9 @@ def scenario_split(store: DatasetStore, split: str, announce: Callable[[str], No
     raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios (splits: {store.splits()})")
 
 
-def scoring_setup() -> tuple[PDMConfig, RuleBasedPlanner, dict[str, Any]]:
-    """The scorer settings, EP's reference planner, and both as JSON (what ``pdm.json`` and ``curation.json`` record)."""
-    config = PDMConfig()
-    reference = RuleBasedPlanner(scorer=config)
-    return config, reference, {"scorer": config.to_dict(), "reference_planner": {"name": reference.name, **reference.config.to_dict()}}
-
-
 def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.PathLike[str], split: str = "test",
-             batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print) -> dict[str, Any]:
+             batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print,
+             references: ProgressReferences | None = None) -> dict[str, Any]:
     """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
 
     ``planner`` is a planner name, a checkpoint folder, ``expert`` (the logged expert
@@ -66,7 +60,10 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     for trajectories from a file, which must cover every scenario of the split; ``split`` one of
     :data:`~adr1.planning.curation.EVALUATION_SPLITS` (``test``: the curated test split).
     ``pdm.json`` holds only what the inputs determine (no timing), so the same evaluation gives
-    the same bytes; the wall-clock time is passed to ``announce``.
+    the same bytes; the wall-clock time is passed to ``announce``. ``references`` holds EP's
+    reference of each scenario of ``store`` and takes those it computes: pass one object to
+    every evaluation of the same scenarios so that each reference is planned once (default:
+    a new :class:`~adr1.planning.reference.ProgressReferences` with the default settings).
     """
     if batch_size < 1:
         raise ValueError(f"--batch-size must be at least 1, got {batch_size}")
@@ -77,9 +74,9 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
         planner = None if planner == EXPERT else planner_by_name(planner)
     else:
         planner_name = planner.name
-    config, reference, scoring = scoring_setup()
-    same_as_reference = (isinstance(planner, RuleBasedPlanner) and planner.config == reference.config
-                         and planner.scorer == config)
+    references = ProgressReferences() if references is None else references
+    config, scoring = references.config, references.scoring
+    same_as_reference = references.plans_like(planner)
     entries, curation = split_entries(store, used, curated, scoring, announce)
     if isinstance(planner, TrajectoryFile):
         planner.check_ids([e["id"] for e in entries], [e["id"] for e in store.entries() if e["kind"] == "scenario"])
@@ -96,10 +93,9 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
             plans = check_trajectories(planner.plan_batch(inputs), f"planner {planner_name}: plan_batch output")
             if plans.shape[0] != len(inputs):
                 raise ValueError(f"planner {planner_name}: plan_batch returned {plans.shape[0]} trajectories for {len(inputs)} inputs")
-        for scenario, inp, plan in zip(scenarios, inputs, plans):
+        for scenario, plan in zip(scenarios, plans):
             scene = PDMScene.from_scenario(scenario)
-            ref_plan = plan if same_as_reference else reference.plan(inp)
-            ref = scene_progress(scene, ref_plan, config)
+            ref = references.of(scenario, scene, plan if same_as_reference else None)
             row = score_trajectories(scenario, plan, ref, config, scene).row(0)
             row["reference_progress_m"] = ref
             row["log"] = log_of[scenario.clip.id]

@@ -282,21 +282,18 @@ def score_scene(scene: PDMScene, trajectories: np.ndarray, reference_progress: f
     return _aggregate(_metrics(scene, traj, config), reference_progress, config)
 
 
-def score_trajectories(scenario: Scenario, trajectories: np.ndarray, reference_progress: float | None = None,
+def score_trajectories(scenario: Scenario, trajectories: np.ndarray, reference_progress: float,
                        config: PDMConfig = PDMConfig(), scene: PDMScene | None = None) -> PDMResult:
     """Score trajectories float[B, 8, 3] against ``scenario``'s true, non-reactive future.
 
-    ``reference_progress=None`` computes the reference: the rule-based planner's
-    trajectory for this scenario, scored against the same true future, its progress times
-    its own NC·DAC (:func:`adr1.planning.rule_based.reference_progress`). Pass ``scene``
+    ``reference_progress`` (m) is EP's reference for this scenario, computed once per
+    scenario set by :class:`adr1.planning.reference.ProgressReferences` (the rule-based
+    planner's trajectory scored against the same true future, its progress times its own
+    NC·DAC), as NAVSIM reads it from its metric cache. Pass ``scene``
     (``PDMScene.from_scenario(scenario)``) to reuse one across calls.
     """
     traj = check_trajectories(trajectories, f"scenario {scenario.clip.id}: trajectories")
     scene = PDMScene.from_scenario(scenario) if scene is None else scene
-    if reference_progress is None:
-        from adr1.planning.rule_based import reference_progress as rule_based_reference
-
-        reference_progress = rule_based_reference(scenario, scene, config)
     return _aggregate(_metrics(scene, traj, config), reference_progress, config)
 
 

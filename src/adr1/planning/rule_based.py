@@ -22,12 +22,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from adr1.data.clip import SIM_DT, Scenario
+from adr1.data.clip import SIM_DT
 from adr1.motion.blend import smoothstep
 from adr1.motion.idm import idm_acceleration
 from adr1.motion.paths import Path
 from adr1.planning.interface import PlannerInput, SequentialPlanner
-from adr1.planning.pdm import PDMConfig, PDMResult, scene_progress, score_scene
+from adr1.planning.pdm import PDMConfig, PDMResult, score_scene
 from adr1.planning.scene import PDMScene
 from adr1.planning.trajectory import NUM_STATES, sample_plan_poses
 
@@ -185,15 +185,3 @@ class RuleBasedPlanner(SequentialPlanner):
     def plan(self, inp: PlannerInput) -> np.ndarray:
         """The best proposal, float[8, 3]."""
         return self.plan_with_scores(inp)[0]
-
-
-def reference_progress(scenario: Scenario, scene: PDMScene | None = None, config: PDMConfig = PDMConfig(),
-                       planner: RuleBasedPlanner | None = None) -> float:
-    """EP's reference for ``scenario``: the rule-based plan's route progress (m) in the true future, times its NC·DAC.
-
-    This is NAVSIM's arrangement: the PDM-Closed proposal, planned with its own
-    constant-velocity forecast, is scored on the same scenario as the evaluated trajectory.
-    """
-    planner = RuleBasedPlanner(scorer=config) if planner is None else planner
-    scene = PDMScene.from_scenario(scenario) if scene is None else scene
-    return scene_progress(scene, planner.plan(PlannerInput.from_scenario(scenario)), config)
