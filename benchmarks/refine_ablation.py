@@ -18,7 +18,8 @@ from pathlib import Path
 from report import command_line, write_report
 
 from adr1.demo.config import DemoConfig
-from adr1.demo.pipeline import Demo, evaluate_stage, refine_stage
+from adr1.demo.folder import Demo
+from adr1.demo.pipeline import evaluate_stage, refine_stage
 
 CRITICS = ("optimistic", "iwm-no-4d", "iwm", "oracle")
 ABLATIONS = ("iwm-without-safety", "iwm-without-comfort", "iwm-without-progress")

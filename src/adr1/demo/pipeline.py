@@ -24,94 +24,45 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from adr1.io.atomic import atomic_write_bytes
+from adr1.benchmark.config import RFBConfig
+from adr1.benchmark.report import write_outputs
+from adr1.benchmark.runner import run_rfb
+from adr1.counterfactual.gallery import render_gallery
+from adr1.counterfactual.pools import synthesize
+from adr1.data.store import DatasetStore
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
-from adr1.planning.reference import ProgressReferences
+from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
+from adr1.demo.results import write_results
+from adr1.io.atomic import atomic_write_bytes
+from adr1.planning.curate import curate
+from adr1.planning.evaluate import RESULT_FILE, evaluate
+from adr1.planning.registry import trainer
+from adr1.rl.config import RefineConfig
+from adr1.rl.refine import refine
+from adr1.world.generate import generate
+from adr1.world_model.presets import forecaster_preset
+from adr1.world_model.train_tokenizer import train_tokenizer
+from adr1.world_model.train_world_model import TrainingSettings, train_world_model
 
 STATE_FILE = "demo.json"
-RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
 RFB_FRAME = "ego"
 """The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
-BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")
-UNCURATED_ROWS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
-"""Rows also scored on every test window, to show what curation changes (docs/pdm.md has NAVSIM's navtest beside them)."""
 
 
 class DemoError(RuntimeError):
     """The demo folder belongs to another configuration or a stage's inputs are missing."""
 
 
-@dataclass
-class Demo:
-    """The demo's folder, config, seed and log; paths of every artefact are properties.
-
-    ``references``: EP's progress references of ``data/``'s scenarios, planned once per
-    scenario in this process and shared by the curation and every evaluation.
-    """
-
-    out: Path
-    config: DemoConfig
-    seed: int
-    progress: bool = True
-    say: Callable[[str], None] = print
-    references: ProgressReferences = field(default_factory=ProgressReferences)
-
-    data = property(lambda self: self.out / "data")
-    counterfactual = property(lambda self: self.out / "counterfactual")
-    tokenizer = property(lambda self: self.out / "world_models" / "tokenizer")
-    pictures = property(lambda self: self.out / "pictures")
-
-    def world_model(self, name: str) -> Path:
-        return self.out / "world_models" / name
-
-    def policy(self, kind: str) -> Path:
-        return self.out / "policies" / kind
-
-    def refined(self, planner: str, variant: str) -> Path:
-        return self.out / "refined" / f"{planner}-{variant}"
-
-    def rfb(self, name: str) -> Path:
-        return self.out / "rfb" / name
-
-    def pdm(self, name: str) -> Path:
-        return self.out / "pdm" / name
-
-    def pdm_uncurated(self, name: str) -> Path:
-        return self.out / "pdm-uncurated" / name
-
-    def critic(self, variant: str) -> str:
-        """The ``--world-model`` of a refinement variant: a demo world model's folder, or a registered name."""
-        name = REFINE_CRITICS[variant]["world_model"]
-        return str(self.world_model(name)) if name in ("optimistic", "iwm") else name
-
-    def evaluated_planners(self) -> dict[str, str]:
-        """Row name → planner argument of ``evaluate`` for every row of the PDM table."""
-        rows = {name: name for name in BASELINE_PLANNERS}
-        rows["ego-mlp"] = str(self.policy("ego-mlp"))
-        rows.update({kind: str(self.policy(kind)) for kind in self.config.planners})
-        rows.update({f"{p}+{v}": str(self.refined(p, v)) for p, v in self.config.refinements})
-        return rows
-
-
 def generate_stage(demo: Demo) -> None:
-    from adr1.data.store import DatasetStore
-    from adr1.planning.curate import curate
-    from adr1.world.generate import generate
-
     generate(demo.data, "tiny", logs=demo.config.logs, seed=demo.seed, workers=demo.config.workers, progress=demo.progress,
              test_logs=demo.config.test_logs)
     curate(DatasetStore.open(demo.data), progress=demo.progress, announce=demo.say, references=demo.references)
 
 
 def synthesize_stage(demo: Demo) -> None:
-    from adr1.counterfactual.gallery import render_gallery
-    from adr1.counterfactual.pools import synthesize
-    from adr1.data.store import DatasetStore
-
     synthesize(demo.data, demo.counterfactual, train_clips=demo.config.train_clips, rfb_clips=demo.config.rfb_clips,
                seed=demo.seed, progress=demo.progress)
     render_gallery(DatasetStore.open(demo.counterfactual / "train"), DatasetStore.open(demo.data),
@@ -119,16 +70,11 @@ def synthesize_stage(demo: Demo) -> None:
 
 
 def tokenizer_stage(demo: Demo) -> None:
-    from adr1.world_model.train_tokenizer import train_tokenizer
-
     train_tokenizer(demo.data, demo.tokenizer, "tiny", steps=demo.config.tokenizer_steps,
                     batch_size=demo.config.tokenizer_batch, seed=demo.seed, progress=demo.progress)
 
 
 def world_models_stage(demo: Demo) -> None:
-    from adr1.world_model.presets import forecaster_preset
-    from adr1.world_model.train_world_model import TrainingSettings, train_world_model
-
     c = demo.config
     variants = {"optimistic": (forecaster_preset("tiny", tag=False, fidelity_weight=0.0), False),
                 "iwm": (forecaster_preset("tiny"), True)}
@@ -140,10 +86,6 @@ def world_models_stage(demo: Demo) -> None:
 
 
 def rfb_stage(demo: Demo) -> None:
-    from adr1.benchmark.config import RFBConfig
-    from adr1.benchmark.report import write_outputs
-    from adr1.benchmark.runner import run_rfb
-
     config = RFBConfig(frame=RFB_FRAME)
     for name in RFB_MODELS:
         if (demo.rfb(name) / "rfb.json").is_file():
@@ -156,9 +98,6 @@ def rfb_stage(demo: Demo) -> None:
 
 
 def pretrain_stage(demo: Demo) -> None:
-    from adr1.data.store import DatasetStore
-    from adr1.planning.registry import trainer
-
     store = DatasetStore.open(demo.data)
     trainer("ego-mlp")(store, demo.policy("ego-mlp"), steps=demo.config.mlp_steps, seed=demo.seed, progress=demo.progress)
     for kind in demo.config.planners:
@@ -166,9 +105,6 @@ def pretrain_stage(demo: Demo) -> None:
 
 
 def refine_stage(demo: Demo) -> None:
-    from adr1.rl.config import RefineConfig
-    from adr1.rl.refine import refine
-
     c = demo.config
     for planner, variant in c.refinements:
         switches = {k: v for k, v in REFINE_CRITICS[variant].items() if k != "world_model"}
@@ -179,9 +115,6 @@ def refine_stage(demo: Demo) -> None:
 
 
 def evaluate_stage(demo: Demo) -> None:
-    from adr1.data.store import DatasetStore
-    from adr1.planning.evaluate import RESULT_FILE, evaluate
-
     store = DatasetStore.open(demo.data)
     planners = demo.evaluated_planners()
     runs = [(name, planner, "test", demo.pdm(name)) for name, planner in planners.items()]
@@ -198,8 +131,6 @@ def evaluate_stage(demo: Demo) -> None:
 
 
 def results_stage(demo: Demo) -> None:
-    from adr1.demo.results import write_results
-
     index = write_results(demo)
     demo.say(f"report: {index}")
 

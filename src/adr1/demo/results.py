@@ -18,11 +18,17 @@ from pathlib import Path
 from typing import Any
 
 from adr1.benchmark import compare_rfb
+from adr1.benchmark.qualitative import imagination_figures
 from adr1.benchmark.report import CHART_FILE
+from adr1.data.store import DatasetStore
+from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.io.atomic import atomic_write_bytes
-from adr1.demo.pipeline import RFB_MODELS, UNCURATED_ROWS, Demo
+from adr1.planning.interface import PlannerInput
 from adr1.planning.pdm_summary import compare_pdm
+from adr1.planning.registry import planner_by_name
+from adr1.viz.plans import plan_comparison_png
 from adr1.viz.report import Figure, Section, Table, rows_from_results, write_html_report
+from adr1.world_model import load_world_model
 
 RFB_HEADLINE = [("G-IoU", "g_iou"), ("f-IoU", "f_iou"), ("DAF", "daf"), ("surface", "surface")]
 """The RFB's headline metrics on failure clips, each shown with its interval."""
@@ -153,11 +159,6 @@ def _figures(folder: Path, pattern: str, caption: str) -> list[Figure]:
 
 def failure_case_pictures(demo: Demo, results: dict[str, Any], limit: int = 3) -> list[Figure]:
     """For test scenarios where an IL planner collides or leaves the road: its plan and each refined plan over the true future."""
-    from adr1.data.store import DatasetStore
-    from adr1.planning.interface import PlannerInput
-    from adr1.planning.registry import planner_by_name
-    from adr1.viz.plans import plan_comparison_png
-
     store = DatasetStore.open(demo.data)
     figures = []
     for planner in demo.config.planners:
@@ -178,10 +179,6 @@ def failure_case_pictures(demo: Demo, results: dict[str, Any], limit: int = 3) -
 
 def write_results(demo: Demo) -> Path:
     """Write ``results.json``, the pictures and ``index.html``; returns the report's path."""
-    from adr1.benchmark.qualitative import imagination_figures
-    from adr1.data.store import DatasetStore
-    from adr1.world_model import load_world_model
-
     results = collect(demo)
     atomic_write_bytes(demo.out / "results.json", (json.dumps(results, indent=1, allow_nan=False) + "\n").encode())
     models = {name: load_world_model(str(demo.world_model(name))) for name in ("optimistic", "iwm")}

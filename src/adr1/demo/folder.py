@@ -1,0 +1,70 @@
+"""The demo's folder: :class:`Demo` (config, seed, log, and the path of every artefact) and what the demo runs.
+
+Shared by the stages (:mod:`adr1.demo.pipeline`) and the report (:mod:`adr1.demo.results`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from adr1.demo.config import REFINE_CRITICS, DemoConfig
+from adr1.planning.reference import ProgressReferences
+
+RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
+BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")
+UNCURATED_ROWS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
+"""Rows also scored on every test window, to show what curation changes (docs/pdm.md has NAVSIM's navtest beside them)."""
+
+
+@dataclass
+class Demo:
+    """The demo's folder, config, seed and log; paths of every artefact are properties.
+
+    ``references``: EP's progress references of ``data/``'s scenarios, planned once per
+    scenario in this process and shared by the curation and every evaluation.
+    """
+
+    out: Path
+    config: DemoConfig
+    seed: int
+    progress: bool = True
+    say: Callable[[str], None] = print
+    references: ProgressReferences = field(default_factory=ProgressReferences)
+
+    data = property(lambda self: self.out / "data")
+    counterfactual = property(lambda self: self.out / "counterfactual")
+    tokenizer = property(lambda self: self.out / "world_models" / "tokenizer")
+    pictures = property(lambda self: self.out / "pictures")
+
+    def world_model(self, name: str) -> Path:
+        return self.out / "world_models" / name
+
+    def policy(self, kind: str) -> Path:
+        return self.out / "policies" / kind
+
+    def refined(self, planner: str, variant: str) -> Path:
+        return self.out / "refined" / f"{planner}-{variant}"
+
+    def rfb(self, name: str) -> Path:
+        return self.out / "rfb" / name
+
+    def pdm(self, name: str) -> Path:
+        return self.out / "pdm" / name
+
+    def pdm_uncurated(self, name: str) -> Path:
+        return self.out / "pdm-uncurated" / name
+
+    def critic(self, variant: str) -> str:
+        """The ``--world-model`` of a refinement variant: a demo world model's folder, or a registered name."""
+        name = REFINE_CRITICS[variant]["world_model"]
+        return str(self.world_model(name)) if name in ("optimistic", "iwm") else name
+
+    def evaluated_planners(self) -> dict[str, str]:
+        """Row name → planner argument of ``evaluate`` for every row of the PDM table."""
+        rows = {name: name for name in BASELINE_PLANNERS}
+        rows["ego-mlp"] = str(self.policy("ego-mlp"))
+        rows.update({kind: str(self.policy(kind)) for kind in self.config.planners})
+        rows.update({f"{p}+{v}": str(self.refined(p, v)) for p, v in self.config.refinements})
+        return rows
