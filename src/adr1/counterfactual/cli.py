@@ -6,8 +6,9 @@ import argparse
 from pathlib import Path
 
 from adr1.counterfactual.config import PAPER_MIX, SynthesisConfig
+from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import DEFAULT_SPLITS, PAPER_RFB_CLIPS, PAPER_TRAIN_CLIPS, format_summary, synthesize
-from adr1.data.store import SPLITS
+from adr1.data.store import SPLITS, DatasetStore
 from adr1.occupancy.grid import GRID_PRESETS
 
 
@@ -50,9 +51,6 @@ def _run(args: argparse.Namespace) -> int:
         print(format_summary(summary, args.out / pool))
     written = [str(args.out / pool) for pool in summaries]
     if args.gallery is not None and summaries:
-        from adr1.counterfactual.gallery import render_gallery
-        from adr1.data.store import DatasetStore
-
         # The training pool's originals are in the source store; the RFB holds its own.
         pool = "train" if "train" in summaries else "rfb"
         store = DatasetStore.open(args.out / pool)

@@ -21,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.demo.pipeline import run_demo
 
     config = DemoConfig.minimal() if args.minimal else DemoConfig()

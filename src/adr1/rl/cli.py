@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from adr1.data.metrics_log import METRICS_FILE
 from adr1.reward import GROUPS
 from adr1.rl.config import BC_MODES, RefineConfig
 
@@ -58,9 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # Imported here: they load torch, and `adr1` builds every sub-command's parser without torch.
     import torch
 
-    from adr1.data.metrics_log import METRICS_FILE
     from adr1.rl.metrics import CURVES_FILE
     from adr1.rl.refine import REFINE_FILE, refine
 

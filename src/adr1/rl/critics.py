@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterable
+from typing import Iterable
 
 import numpy as np
 
 from adr1.data.clip import FUTURE, PLAN_POSES
+from adr1.data.store import DatasetStore
 from adr1.planning.interface import check_trajectories
 from adr1.reward import GROUPS, RewardBreakdown, RewardConfig, compute_rewards
 from adr1.world_model.frames import imagine_in_frame
 from adr1.world_model.protocol import History, WorldModel, load_world_model
-
-if TYPE_CHECKING:
-    from adr1.data.store import DatasetStore
 
 NO_4D_COMPONENTS: tuple[str, ...] = ("clearance", "stability")
 """What ``--no-4d`` switches off: the two terms only a 3D/4D occupancy can see (roof clearance, surface height)."""
@@ -85,7 +83,7 @@ class WorldModelCritic:
                                self.reward, check_ids=False)
 
 
-def load_critic(world_model: str | os.PathLike[str], data: "DatasetStore", without: Iterable[str] = (),
+def load_critic(world_model: str | os.PathLike[str], data: DatasetStore, without: Iterable[str] = (),
                 no_4d: bool = False, frames: int = FUTURE) -> WorldModelCritic:
     """A critic from a world-model name (``oracle``, ``constant-velocity``, ``copy-last``) or checkpoint path.
 

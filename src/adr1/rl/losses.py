@@ -7,16 +7,14 @@ denoising chain (plus the anchor choice where there is one), see
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import Literal, Sequence
 
 import torch
 
+from adr1.planning.diffusion.base import DiffusionPlanner
+from adr1.planning.diffusion.chains import Chains
+from adr1.planning.observation import Observation
 from adr1.rl.config import BC_MODES
-
-if TYPE_CHECKING:
-    from adr1.planning.diffusion.base import DiffusionPlanner
-    from adr1.planning.diffusion.chains import Chains
-    from adr1.planning.observation import Observation
 
 BCMode = Literal["reference-chains", "expert-denoising"]
 
@@ -32,7 +30,7 @@ def rl_loss(log_probs: torch.Tensor, advantages: torch.Tensor) -> torch.Tensor:
     return -(log_probs * advantages.detach().to(log_probs)).mean()
 
 
-def bc_loss(policy: "DiffusionPlanner", obs: "Observation", mode: BCMode, reference_chains: "Chains | None" = None,
+def bc_loss(policy: DiffusionPlanner, obs: Observation, mode: BCMode, reference_chains: Chains | None = None,
             expert: torch.Tensor | None = None, generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
     """The behaviour-cloning regulariser L_BC (a scalar, differentiable in the policy's parameters).
 

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 import torch
 
 from adr1.reward import COMPONENTS
+from adr1.viz.curves import plot_training_curves
 
 CURVES_FILE = "refine_curves.png"
 LOGGED_COMPONENTS: tuple[str, ...] = (*COMPONENTS, "safety_penalty")
@@ -70,8 +71,6 @@ CURVE_PANELS: dict[str, tuple[str, ...]] = {
 
 def plot_curves(records: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
     """Losses, reward (raw and trailing mean) and collision / off-road / flat-group shares per step, as a PNG at ``path``."""
-    from adr1.viz.curves import plot_training_curves
-
     smooth = f"reward_mean, mean of last {SMOOTHING} steps"
     rewards = [r["reward_mean"] for r in records]
     shown = [{**r, smooth: sum(rewards[max(0, n + 1 - SMOOTHING):n + 1]) / min(n + 1, SMOOTHING)} for n, r in enumerate(records)]

@@ -21,6 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from adr1.data.clip_io import load_clip
+from adr1.data.store import DatasetStore
+from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occupancy.grid import OCC3D
 from adr1.viz.clip_views import FrameSequence, side_by_side_gif, side_by_side_png
 
@@ -49,10 +52,6 @@ def register(subparsers: Any) -> None:
 
 def _load_dataset_item(root: Path, clip_id: str | None) -> tuple[Any, str]:
     """The clip (or scenario) ``clip_id`` of the dataset at ``root`` (default: its first item)."""
-    try:
-        from adr1.data.store import DatasetStore
-    except ImportError as err:  # pragma: no cover - depends on the data package
-        raise ValueError(f"{root} is a folder but adr1.data.store is not available ({err})") from None
     store = DatasetStore.open(root)
     ids = [str(e["id"]) for e in store.entries()]
     if not ids:
@@ -66,15 +65,7 @@ def _load_dataset_item(root: Path, clip_id: str | None) -> tuple[Any, str]:
 
 
 def _occ3d_sequence(path: Path, camera_mask: bool) -> FrameSequence:
-    try:
-        from adr1.occ3d.frame import load_occ3d_labels
-    except ImportError:
-        load_occ3d_labels = None
-    if load_occ3d_labels is not None:
-        semantics, _mask_lidar, mask_camera = load_occ3d_labels(path)
-    else:
-        with np.load(path) as d:
-            semantics, mask_camera = d["semantics"], d["mask_camera"]
+    semantics, _mask_lidar, mask_camera = load_occ3d_labels(path)
     semantics = np.asarray(semantics, dtype=np.uint8)
     valid = np.asarray(mask_camera).astype(bool) if camera_mask else None
     name = f"Occ3D {path.parent.name}" + (" (camera-visible)" if camera_mask else "")
@@ -113,11 +104,7 @@ def load_source(path: Path, clip_id: str | None = None, camera_mask: bool = Fals
     if is_occ3d:
         return _occ3d_sequence(path, camera_mask)
     try:
-        from adr1.data import clip_io
-    except ImportError as err:  # pragma: no cover - depends on the data package
-        raise ValueError(f"{path} is not an Occ3D frame and adr1.data.clip_io is not available ({err})") from None
-    try:
-        clip = clip_io.load_clip(path)
+        clip = load_clip(path)
     except (KeyError, ValueError, OSError) as err:
         raise ValueError(f"cannot read {path} as a clip or an Occ3D frame: {err}") from None
     return FrameSequence.from_clip(getattr(clip, "clip", clip))

@@ -29,6 +29,10 @@ import numpy as np
 
 from adr1.data.clip import FRAME_DT, PLAN_POSES, SIM_DT, AgentTable, Scenario
 from adr1.occupancy.ego import NAVSIM_EGO
+from adr1.planning.interface import check_trajectories
+from adr1.planning.pdm import score_scene
+from adr1.planning.scene import PDMScene
+from adr1.planning.tracking import track_trajectories
 from adr1.viz.bev import classes_in_view, draw_frame, zoom_to_points
 from adr1.viz.clip_views import DPI, figure_to_array, save_figure_png, write_gif
 
@@ -77,8 +81,6 @@ class PlanFailure:
 
 def check_plans(plans: Mapping[str, Any]) -> dict[str, np.ndarray]:
     """``plans`` as ``{label: float64[8, 3]}``; raises ``ValueError`` naming the bad plan."""
-    from adr1.planning.interface import check_trajectories
-
     if not isinstance(plans, Mapping) or not plans:
         raise ValueError("plan comparison: give at least one plan as {label: float[8, 3] poses}")
     if len(plans) > len(PLAN_COLORS):
@@ -98,10 +100,6 @@ def check_plans(plans: Mapping[str, Any]) -> dict[str, np.ndarray]:
 def plan_failure(scenario: Scenario, plans: Mapping[str, Any]) -> dict[str, PlanFailure | None]:
     """Each plan's first failure against ``scenario``'s true future (``None`` = none in 4 s)."""
     import shapely
-
-    from adr1.planning.pdm import score_scene
-    from adr1.planning.scene import PDMScene
-    from adr1.planning.tracking import track_trajectories
 
     checked = check_plans(plans)
     batch = np.stack(list(checked.values()))

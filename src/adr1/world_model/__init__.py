@@ -34,6 +34,7 @@ from adr1.world_model.protocol import (
 
 
 def _load_iwm_checkpoint(path: Path) -> "WorldModel | None":
+    # Imported here: it loads torch, and `import adr1.world_model` (the CLI's parsers) stays without torch.
     from adr1.world_model.checkpoint import checkpoint_loader
 
     return checkpoint_loader(path)

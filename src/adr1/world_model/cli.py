@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from adr1.world_model.presets import FORECASTER_PRESETS, TOKENIZER_PRESETS
+from adr1.world_model.presets import FORECASTER_PRESETS, TOKENIZER_PRESETS, forecaster_preset
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_world_model(args: argparse.Namespace) -> int:
-    from adr1.world_model.presets import forecaster_preset
+    # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_world_model import TrainingSettings, train_world_model
 
     overrides = {**({"tag": False} if args.no_tag else {}), **({"fidelity_weight": 0.0} if args.no_fidelity else {})}
@@ -67,6 +67,7 @@ def _run_world_model(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_tokenizer import train_tokenizer
 
     summary = train_tokenizer(args.data, args.out, args.preset, args.steps, args.batch_size, args.lr, args.seed,

@@ -21,19 +21,17 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
 from adr1.data.clip import AgentTable, Clip
 from adr1.data.frames import FrameWindow
+from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import NUM_CLASSES, check_class_ids
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.frames import check_frame
 from adr1.occupancy.grid import GridSpec
-
-if TYPE_CHECKING:
-    from adr1.data.store import DatasetStore
 
 
 def _frozen_copy(array: np.ndarray) -> np.ndarray:

@@ -41,7 +41,8 @@ from tqdm import tqdm
 from adr1.counterfactual.sampler import DEFAULT_REAL_RATIO, MixedSampler
 from adr1.data.metrics_log import read_metrics, write_metrics
 from adr1.data.store import DatasetStore
-from adr1.world_model.checkpoint import CONFIG_FILE, WorldModelCheckpointError, read_iwm_config, save_iwm
+from adr1.viz.curves import plot_training_curves
+from adr1.world_model.checkpoint import CONFIG_FILE, WorldModelCheckpointError, load_train_state, load_weights, read_iwm_config, save_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, forecaster_preset
 from adr1.world_model.tokens import TokenTable, tokenize_store
@@ -169,8 +170,6 @@ def _generators(seed: int, step: int, draws: range) -> list[torch.Generator]:
 
 
 def _write_outputs(out: Path, records: list[dict[str, Any]], title: str) -> None:
-    from adr1.viz.curves import plot_training_curves
-
     write_metrics(out, records)
     if records:
         plot_training_curves(records, {"losses": ("total", "tokens", "fidelity"), "future-token accuracy": ("accuracy",),
@@ -299,8 +298,6 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
 
 def _resume(out: Path, meta: dict[str, Any], model: ImpartialWorldModel, optimizer: torch.optim.Optimizer) -> int:
     """Load the checkpoint in ``out`` into ``model`` and ``optimizer`` after checking it was made with ``meta``."""
-    from adr1.world_model.checkpoint import load_train_state, load_weights
-
     stored = read_iwm_config(out)
     for key in ("forecaster", "tokenizer", "training", "data"):
         if stored.get(key) != meta[key]:

@@ -36,6 +36,7 @@ from adr1.planning.diffusion.normalization import STATE_DIM, TrajectoryNormalize
 from adr1.planning.diffusion.scheduler import DDIMScheduler
 from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation, observations
+from adr1.planning.registry import planner_by_name
 
 RESERVED_KEYS = ("planner", "step", "model", "format", "files")
 """``config.json`` keys :meth:`DiffusionPlanner.save` writes itself; ``extra`` may not set them."""
@@ -220,8 +221,6 @@ class DiffusionPlanner(nn.Module, ABC):
         meta = read_config(folder)
         where = Path(folder) / CONFIG_FILE
         if cls is DiffusionPlanner:
-            from adr1.planning.registry import planner_by_name
-
             planner = planner_by_name(str(Path(folder)))
             if not isinstance(planner, DiffusionPlanner):
                 raise CheckpointError(f"{where}: key 'planner' is {meta['planner']!r}, not a diffusion planner")
