@@ -154,7 +154,7 @@ def test_clips_without_agent_annotations_use_the_occ3d_decomposition(tiny_datase
     bare = type(clip)(**{**clip.__dict__, "agents": AgentTable.empty(), "instances": np.zeros_like(clip.instances)})
     table = clip.agents
     module = importlib.import_module("adr1.counterfactual.decompose")  # the package re-exports a function of that name
-    monkeypatch.setattr(module, "decompose_instances", lambda semantics, grid: (clip.instances, table))
+    monkeypatch.setattr(module, "decompose_instances", lambda semantics, grid, frame_dt: (clip.instances, table))
     dec = decompose(bare)
     assert dec.origin == "occ3d_instances" and len(dec.agents) == len(clip.agents.at_frame(clip.history - 1))
     monkeypatch.undo()
