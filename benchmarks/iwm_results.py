@@ -169,7 +169,7 @@ HEADER = ["| world model | G-IoU | f-IoU | DAF | risk recall | false alarm | AUR
 
 
 def bars(optimistic: dict[str, Any], iwm: dict[str, Any]) -> list[str]:
-    """The issue's bars, each with the measured value and whether it is met."""
+    """The bars, each with the measured value and whether it is met."""
     def ratio(key: str, bar: float) -> tuple[str, bool]:
         if optimistic[key] <= 0:
             return f"undefined (optimistic {optimistic[key]:.2f}, IWM {iwm[key]:.2f})", False
@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     if roof:
         lines.append(table_row("tokenizer ceiling (true future, encoded and decoded)", roof))
     if results["optimistic"] and results["iwm"]:
-        lines += ["", "### Bars of the issue (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
+        lines += ["", "### Bars (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
     diagnostics = {label: benchmark(args.runs / name, rfb) for name, label in DIAGNOSTICS.items()}
     if any(diagnostics.values()):
         lines += ["", "### Diagnostic rows (same budget, not part of the comparison)", "", *HEADER]

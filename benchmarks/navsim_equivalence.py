@@ -1,8 +1,8 @@
 """Measured equivalence of adr1's PDM pipeline with NAVSIM v1.1's own code (tracker, comfort, full PDM score).
 
 NAVSIM is never a dependency of adr1: this script runs itself a second time under a separate
-Python (``--navsim-python``, a venv with numpy scipy shapely pyquaternion geopandas ... as in
-DESIGN.md §7) with the navsim v1.1 and nuplan-devkit v1.2 source folders on its PYTHONPATH
+Python (``--navsim-python``, a venv with numpy scipy shapely pyquaternion geopandas ..., the
+packages NAVSIM v1.1 imports) with the navsim v1.1 and nuplan-devkit v1.2 source folders on its PYTHONPATH
 (``--navsim-root``, ``--nuplan-root``, e.g. ``git archive`` of the tags into /tmp). That worker
 imports only numpy and NAVSIM.
 

@@ -231,7 +231,7 @@ trajectory, the distance to the nearest anchor: median {np.median(nearest):.2f} 
 
 ## Driving-command mix
 
-NAVSIM's rule (DESIGN.md, `adr1.data.clip.driving_command`): the expert's final lateral offset
+NAVSIM's rule (`adr1.data.clip.driving_command`): the expert's final lateral offset
 beyond ±2 m is a left or right command. The anchors are k-means cluster centres, each counted
 once, so their mix shows which manoeuvres NAVSIM's expert trajectories span, not how often each
 occurs; the procedural rows count windows. The world's defaults (`WorldConfig`: topology

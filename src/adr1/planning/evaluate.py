@@ -11,7 +11,6 @@ without suffix is the split curated by NAVSIM's rule (:mod:`adr1.planning.curati
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
@@ -20,9 +19,9 @@ from typing import Any, Callable
 import numpy as np
 from tqdm import tqdm
 
-from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import parse_split, split_entries
+from adr1.planning.evaluation_result import PDMEvaluation, PDMSummary
 from adr1.planning.interface import Planner, PlannerInput, check_trajectories
 from adr1.planning.pdm import SUB_SCORES, PDMConfig, scene_progress, score_trajectories
 from adr1.planning.pdm_summary import summarise
@@ -109,27 +108,22 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     seconds = time.perf_counter() - start
     announce(f"evaluated {len(entries)} scenarios in {seconds:.1f} s ({len(entries) / max(seconds, 1e-9):.1f} scenarios/s)")
     summary = summarise(list(per_scenario.values()), f"evaluation of {planner_name} on {store.root}")
-    result = {
-        "planner": planner_name,
-        "planner_class": "expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
-        "dataset": str(Path(store.root).resolve()),
-        "split": used,
-        "requested_split": split,
-        "curated": curation["curated"],
-        "curation": curation,
-        "scenarios": len(per_scenario),
-        **summary,
-        "config": {
+    result = PDMEvaluation(
+        planner=planner_name,
+        planner_class="expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
+        dataset=str(Path(store.root).resolve()), split=used, requested_split=split, curated=curation["curated"],
+        curation=curation, scenarios=len(per_scenario), summary=PDMSummary.from_dict(summary, f"evaluation of {planner_name}"),
+        config={
             "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage; "
                       "intervals are 95 % bootstrap intervals resampled by log (collision as a share in [0, 1])",
             **scoring,
             "tracking": TRACKER,
             "batch_size": batch_size,
         },
-        "per_scenario": per_scenario,
-    }
-    atomic_write_bytes(Path(out_dir) / RESULT_FILE, (json.dumps(result, indent=2, allow_nan=False) + "\n").encode("utf-8"))
-    return result
+        per_scenario=per_scenario,
+    )
+    result.to_json(Path(out_dir) / RESULT_FILE)
+    return result.to_dict()
 
 
 def format_table(results: list[dict[str, Any]]) -> str:

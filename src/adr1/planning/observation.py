@@ -1,7 +1,7 @@
 """What a learned planner reads for B inputs, as torch tensors on one device.
 
 An :class:`Observation` holds what a perfect-perception stack gives the planner at the
-current time t (DESIGN.md §4 "GRPO"): the world's occupancy class ids at t on the anchor
+current time t: the world's occupancy class ids at t on the anchor
 grid, the ego status, and the driving command. The ego status is, per row,
 ``[speed / SPEED_SCALE, accel / ACCEL_SCALE, x_0 / POSITION_SCALE, y_0 / POSITION_SCALE,
 yaw_0 / YAW_SCALE, ..., yaw_{H-1} / YAW_SCALE]``: the speed (m/s) and acceleration (m/s²)

@@ -1,4 +1,4 @@
-"""GRPO refinement of a diffusion planner with a world model as critic (paper §3.3, DESIGN.md §4 "GRPO").
+"""GRPO refinement of a diffusion planner with a world model as critic (paper §3.3).
 
 - :mod:`~adr1.rl.config` — :class:`RefineConfig`, the run's settings.
 - :mod:`~adr1.rl.advantages` — group-standardised advantages.

@@ -8,98 +8,30 @@ still opens anywhere; a figure outside that folder is refused. Every piece of te
 HTML-escaped (:func:`html.escape`), so captions and cell values are shown literally.
 
 Build a report from :class:`Section` objects holding :class:`Table` and :class:`Figure`
-objects and write it with :func:`write_html_report`; :func:`rows_from_results` turns
-result dictionaries (for example ``pdm.json`` files keyed by planner) into table rows.
+objects and write it with :func:`write_html_report`. Tables are :class:`adr1.table.Table`
+objects (re-exported here), the same that render result tables as Markdown for ``docs/``.
 """
 
 from __future__ import annotations
 
 import html
-import math
 import os
 import re
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 from urllib.parse import quote
 
 from adr1.io.atomic import atomic_write_bytes
+from adr1.table import NOT_AVAILABLE, Cell, Column, Table, rows_from_results
 
-Cell = str | float | int | None
-"""A table cell: text, a number, or ``None`` (shown as ``n/a``)."""
-NOT_AVAILABLE = "n/a"
-"""What a ``None`` (or NaN) cell shows."""
-DIRECTIONS = ("higher", "lower")
-"""How a highlighted column's best value is chosen: ``higher`` or ``lower`` is better."""
 IMAGE_SUFFIXES = (".png", ".gif", ".jpg", ".jpeg")
 FIGURE_MAX_WIDTH_PX = 760
 """The widest a figure is shown (it shrinks with the page; click it for full size)."""
 _RESERVED_IDS = frozenset({"top", "contents"})
-
-
-@dataclass
-class Table:
-    """A table: ``columns`` names, ``rows`` of cells (one per column), an optional ``caption``.
-
-    Floats are shown with ``digits`` decimals, ints as they are, ``None`` and NaN as
-    :data:`NOT_AVAILABLE`, bools as ``yes`` / ``no``, strings verbatim (escaped).
-    ``highlight`` maps column names to ``"higher"`` or ``"lower"``: the best number of that
-    column (compared as shown, so equal-looking values tie) is bold in every row holding it;
-    non-numeric cells are ignored.
-    """
-
-    columns: list[str]
-    rows: list[list[Cell]]
-    caption: str = ""
-    highlight: dict[str, str] | None = None
-    digits: int = 2
-
-    def __post_init__(self) -> None:
-        if not self.columns:
-            raise ValueError(f"table {self.caption!r}: needs at least one column")
-        if isinstance(self.digits, bool) or not isinstance(self.digits, int) or self.digits < 0:
-            raise ValueError(f"table {self.caption!r}: digits must be an int >= 0, got {self.digits!r}")
-        for n, row in enumerate(self.rows):
-            if len(row) != len(self.columns):
-                raise ValueError(f"table {self.caption!r}: row {n} has {len(row)} cells for {len(self.columns)} columns")
-            for c, cell in enumerate(row):
-                if cell is not None and not isinstance(cell, (str, int, float)):
-                    raise ValueError(f"table {self.caption!r}: row {n} column {self.columns[c]!r} holds a "
-                                     f"{type(cell).__name__}; cells are str, int, float or None")
-        for name, direction in (self.highlight or {}).items():
-            if name not in self.columns:
-                raise ValueError(f"table {self.caption!r}: highlight column {name!r} is not one of {self.columns}")
-            if direction not in DIRECTIONS:
-                raise ValueError(f"table {self.caption!r}: highlight direction of {name!r} must be one of {DIRECTIONS}, "
-                                 f"got {direction!r}")
-
-    def format_cell(self, cell: Cell) -> str:
-        """The text a cell shows (not yet escaped)."""
-        if cell is None:
-            return NOT_AVAILABLE
-        if isinstance(cell, bool):
-            return "yes" if cell else "no"
-        if isinstance(cell, float):
-            return NOT_AVAILABLE if math.isnan(cell) else f"{cell:.{self.digits}f}"
-        return str(cell)
-
-    def _shown_value(self, cell: Cell) -> float | None:
-        """The number a cell shows, for highlighting (``None`` for text, bools, None, NaN)."""
-        if isinstance(cell, bool) or not isinstance(cell, (int, float)) or math.isnan(cell):
-            return None
-        return float(cell) if isinstance(cell, int) else round(float(cell), self.digits)
-
-    def best_rows(self, column: str) -> set[int]:
-        """Indices of the rows holding ``column``'s best shown value (its ``highlight`` direction)."""
-        direction = (self.highlight or {})[column]
-        c = self.columns.index(column)
-        values = {n: v for n, row in enumerate(self.rows) if (v := self._shown_value(row[c])) is not None}
-        if not values:
-            return set()
-        best = max(values.values()) if direction == "higher" else min(values.values())
-        return {n for n, v in values.items() if v == best}
+__all__ = ["NOT_AVAILABLE", "Cell", "Column", "Figure", "Section", "Table", "render_html", "rows_from_results",
+           "write_html_report"]
 
 
 @dataclass
@@ -130,47 +62,6 @@ class Section:
     tables: list[Table] = field(default_factory=list)
     figures: list[Figure] = field(default_factory=list)
     subsections: list[Section] = field(default_factory=list)
-
-
-def _lookup(result: Mapping[str, Any], key: str, where: str) -> Cell:
-    """The value at the dotted ``key`` path (``"risk.recall"``; integers index lists); ``None`` if absent."""
-    value: Any = result
-    for part in key.split("."):
-        if isinstance(value, Mapping):
-            if part not in value:
-                return None
-            value = value[part]
-        elif isinstance(value, (list, tuple)) and re.fullmatch(r"-?\d+", part):
-            if not -len(value) <= int(part) < len(value):
-                return None
-            value = value[int(part)]
-        else:
-            return None
-    if value is not None and not isinstance(value, (str, int, float)):
-        raise ValueError(f"{where}: key {key!r} holds a {type(value).__name__}, not a single value")
-    return value
-
-
-def rows_from_results(results: Mapping[str, Mapping[str, Any]], keys: Sequence[tuple[str, str]],
-                      scale: float = 1.0) -> list[list[Cell]]:
-    """Table rows from named result dictionaries: ``[name, value per key, ...]`` per result.
-
-    ``keys`` are ``(column name, key path)`` pairs; the column names are for the caller's
-    ``Table(columns=["name", *names])``; a key path is dotted (``"pdms"``, ``"risk.recall"``,
-    ``"per_class.3"``). A missing key gives ``None`` (shown as ``n/a``); a key holding a dict
-    or list is an error. Numbers (not bools) are multiplied by ``scale`` (for example 100 for
-    percentages). Rows keep the order of ``results``.
-    """
-    rows: list[list[Cell]] = []
-    for name, result in results.items():
-        row: list[Cell] = [name]
-        for _, key in keys:
-            value = _lookup(result, key, f"results[{name!r}]")
-            if isinstance(value, (int, float)) and not isinstance(value, bool) and scale != 1.0:
-                value = value * scale
-            row.append(value)
-        rows.append(row)
-    return rows
 
 
 # --------------------------------------------------------------------------- rendering
@@ -244,13 +135,11 @@ def _table_html(table: Table) -> str:
             mark = ' <span class="dir">' + ("↑" if table.highlight[name] == "higher" else "↓") + "</span>"  # type: ignore[index]
         head.append(f"<th>{_esc(name)}{mark}</th>")
     parts.append("<thead><tr>" + "".join(head) + "</tr></thead>\n<tbody>\n")
-    for n, row in enumerate(table.rows):
+    for row, shown in zip(table.rows, table.shown_rows()):
         cells = []
-        for c, cell in enumerate(row):
-            text = _esc(table.format_cell(cell))
+        for cell, (text, bold) in zip(row, shown):
+            text = f"<strong>{_esc(text)}</strong>" if bold else _esc(text)
             numeric = isinstance(cell, (int, float)) and not isinstance(cell, bool)
-            if n in best.get(c, ()):
-                text = f"<strong>{text}</strong>"
             cells.append(f'<td class="num">{text}</td>' if numeric or cell is None else f"<td>{text}</td>")
         parts.append("<tr>" + "".join(cells) + "</tr>\n")
     parts.append("</tbody></table></div>\n")

@@ -1,4 +1,4 @@
-"""Losses of the scene tokenizer and its codebook statistics (DESIGN.md §4 "World model").
+"""Losses of the scene tokenizer and its codebook statistics.
 
 Every voxel tensor indexes ``[B, x, y, z]`` of the anchor-frame grid (class logits put the
 class axis second: ``[B, C, X, Y, Z]``). ``valid`` bool[B, X, Y, Z] marks the voxels a loss

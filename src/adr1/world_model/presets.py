@@ -1,4 +1,4 @@
-"""Configurations of the scene tokenizer and the forecaster (DESIGN.md §4 "World model", §8 "The CPU budget").
+"""Configurations of the scene tokenizer and the forecaster.
 
 Two presets of each:
 
@@ -11,7 +11,7 @@ Two presets of each:
 The forecaster presets (:class:`ForecasterConfig`) merge 2x2 latent cells into one transformer
 token (``tiny``: 13x13 tokens per frame, ``paper``: 25x25) and factorise attention into space
 (within a frame) and time (across frames at one token position), which is what makes the
-``tiny`` preset trainable on two CPU cores (§8). ``paper`` has the paper's 24 layers (12 encoder
+``tiny`` preset trainable on two CPU cores. ``paper`` has the paper's 24 layers (12 encoder
 + 12 decoder), 16 heads and d = 1024.
 """
 

@@ -1,4 +1,4 @@
-"""The scene tokenizer: a VQ-VAE over one occupancy frame (DESIGN.md §4, paper supp. A.1).
+"""The scene tokenizer: a VQ-VAE over one occupancy frame (paper supp. A.1).
 
 Every array indexes ``[x, y, z]`` of the anchor-frame grid (:class:`~adr1.occupancy.grid.GridSpec`).
 A frame's class ids ``semantics[B, X, Y, Z]`` and ego body ``ego[B, X, Y, Z]`` become a

@@ -3,7 +3,7 @@
 A forecaster predicts codes and the tokenizer's decoder turns them into voxels, so the decoder's
 reconstruction of the true frame bounds every learned world model (the RFB "tokenizer ceiling").
 :func:`reconstruction_quality` measures that bound on a few frames in the units the benchmark
-uses: per-class IoU and mIoU over classes 0..16 (DESIGN.md §6), the binary IoU of obstacles
+uses: per-class IoU and mIoU over classes 0..16 (:mod:`adr1.occupancy.classes`), the binary IoU of obstacles
 (any class but free and ground: what f-IoU counts) and of dynamic classes (what DAF counts), the
 ego body's IoU, and the distance in metres between the ego centroids of the decoded and the
 true frame (what the fidelity loss needs the decoder to draw).

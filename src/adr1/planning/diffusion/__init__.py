@@ -1,4 +1,4 @@
-"""The diffusion planners of issue 6 and their imitation pre-training.
+"""The diffusion planners and their imitation pre-training.
 
 Two kinds, one base (:class:`DiffusionPlanner`: stochastic chains, their log-probability for
 GRPO, the deterministic plan, checkpoints):

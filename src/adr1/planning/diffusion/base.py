@@ -1,7 +1,7 @@
 """The base of both diffusion planners: sampling, the chain log-probability, planning, checkpoints.
 
-A planner is a stochastic policy whose action is a whole denoising chain (DESIGN.md §4
-"GRPO", after ReCogDrive / DPPO): from a start state x_S (a subclass's :meth:`start`: a
+A planner is a stochastic policy whose action is a whole denoising chain (after
+ReCogDrive / DPPO): from a start state x_S (a subclass's :meth:`start`: a
 noised anchor, or pure noise), S DDIM steps of the shared
 :class:`~adr1.planning.diffusion.scheduler.DDIMScheduler` lead to x_0, each a Gaussian
 ``N(μ_θ(x_s, t_s, obs), σ_s² I)`` with σ_s floored at ``config.min_std``. So

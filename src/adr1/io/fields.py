@@ -1,0 +1,36 @@
+"""Typed fields of a JSON object read from a result file: a missing or mistyped field names the file and field."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from adr1.errors import Adr1Error
+
+
+class ResultFileError(Adr1Error, ValueError):
+    """A result file (``pdm.json``, ``rfb.json``, ...) lacks a field or holds one of the wrong type."""
+
+
+_NUMBER = (int, float)
+
+
+def field(doc: Any, key: str, kind: type | tuple[type, ...], where: str, optional: bool = False) -> Any:
+    """``doc[key]``, checked to be of ``kind`` (``None`` allowed when ``optional``); ``where`` names the file and path.
+
+    ``float`` accepts ints too (JSON does not tell them apart); ``int`` and ``float`` refuse bools.
+    """
+    if not isinstance(doc, dict):
+        raise ResultFileError(f"{where}: expected an object, got {type(doc).__name__}")
+    if key not in doc:
+        raise ResultFileError(f"{where}: field {key!r} is missing")
+    value = doc[key]
+    if value is None and optional:
+        return None
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds:
+        kinds = (*kinds, int)
+    numeric = any(k in _NUMBER for k in kinds)
+    if not isinstance(value, kinds) or (numeric and isinstance(value, bool) and bool not in kinds):
+        names = " or ".join(k.__name__ for k in kinds) + (" or null" if optional else "")
+        raise ResultFileError(f"{where}: field {key!r} must be {names}, got {type(value).__name__}")
+    return value
