@@ -54,3 +54,25 @@ def write_report(path: Path | str, text: str) -> None:
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
     print(f"wrote {path}")
+
+
+def marked(text: str, markers: tuple[str, str]) -> str | None:
+    """What ``text`` holds between the ``(begin, end)`` markers, or ``None`` without both."""
+    begin, end = markers
+    if begin not in text or end not in text.split(begin, 1)[1]:
+        return None
+    return text.split(begin, 1)[1].split(end, 1)[0]
+
+
+def splice(text: str, markers: tuple[str, str], block: str, where: str = "the page") -> str:
+    """``text`` with what lies between the ``(begin, end)`` markers replaced by ``block`` (markers kept).
+
+    Generated numbers go between markers in a page people write, and people's reading goes between
+    markers in a generated page; either way the rest stays as it is. ``ValueError`` naming
+    ``where`` without both markers.
+    """
+    if marked(text, markers) is None:
+        raise ValueError(f"{where}: no {markers[0]} ... {markers[1]} block to fill")
+    begin, end = markers
+    head, rest = text.split(begin, 1)
+    return head + begin + block + end + rest.split(end, 1)[1]

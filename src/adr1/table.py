@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 Cell = str | float | int | None
@@ -58,7 +58,7 @@ class Column:
     """One column of a result table: ``header``, the dotted ``key`` of its value, ``scale``, ``digits`` and ``shown``.
 
     ``shown``: ``number`` (numbers times ``scale``, bools and text as they are), ``interval`` (the
-    key holds an interval dict: ``[low, high]`` times ``scale``) or ``signed`` (a number with its
+    key holds an interval dict or a ``[low, high]`` pair: ``[low, high]`` times ``scale``) or ``signed`` (a number with its
     sign, for differences). ``highlight`` (``higher`` / ``lower``) bolds a number column's best value.
     """
 
@@ -79,7 +79,7 @@ class Column:
         """This column's cell for one result mapping (a missing key gives ``None``)."""
         value = lookup(result, self.key)
         if self.shown == "interval":
-            if value is not None and not isinstance(value, Mapping):
+            if value is not None and not isinstance(value, (Mapping, list, tuple)):
                 raise ValueError(f"{where}: key {self.key!r} holds a {type(value).__name__}, not an interval")
             return interval_text(value, self.scale, self.digits)
         if value is not None and not isinstance(value, (str, int, float)):
@@ -89,6 +89,10 @@ class Column:
         if self.shown == "signed":
             return NOT_AVAILABLE if value is None else f"{value:+.{self.digits}f}"
         return value
+
+    def nested(self, prefix: str, label: str = "") -> "Column":
+        """The same column for results nested under ``prefix`` (a dotted key), its header led by ``label``."""
+        return replace(self, key=f"{prefix}.{self.key}", header=f"{label} {self.header}".strip())
 
 
 def rows_from_results(results: Mapping[str, Mapping[str, Any]], columns: Sequence[Column]) -> list[list[Cell]]:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES
+from adr1.benchmark.result import RFBResult
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.fields import json_bytes
 from adr1.viz.clip_views import save_figure_png
 
 RESULT_FILE = "rfb.json"
@@ -95,16 +96,12 @@ def per_failure_type_figure(result: dict[str, Any]) -> Any:
     return fig
 
 
-def _json_bytes(obj: Any) -> bytes:
-    return (json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n").encode("utf-8")
-
-
 def write_outputs(result: dict[str, Any], resolved_config: dict[str, Any], out: str | Path) -> dict[str, Path]:
     """Write ``rfb.json``, ``config.json`` and the bar chart into folder ``out``, each atomically."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"result": out / RESULT_FILE, "config": out / CONFIG_FILE, "chart": out / CHART_FILE}
-    atomic_write_bytes(paths["result"], _json_bytes(result))
-    atomic_write_bytes(paths["config"], _json_bytes(resolved_config))
+    RFBResult.from_dict(result, f"RFB result of {result.get('model', '?')}").to_json(paths["result"])
+    atomic_write_bytes(paths["config"], json_bytes(resolved_config))
     save_figure_png(per_failure_type_figure(result), paths["chart"])
     return paths

@@ -23,12 +23,12 @@ from tqdm import tqdm
 
 from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.metrics import RFBMetrics
+from adr1.benchmark.result import RESULT_UNITS
 from adr1.counterfactual.pools import log_of
 from adr1.data.store import SPLITS, DatasetStore
 from adr1.reward import compute_rewards
 from adr1.world_model import History, WorldModel, imagination_in_frame, imagine_in_frame, load_world_model
 
-RESULT_UNITS = "percent"
 
 
 def open_store(store_or_path: DatasetStore | str | os.PathLike[str]) -> DatasetStore:

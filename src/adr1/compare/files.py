@@ -7,7 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from adr1.benchmark import HEADLINE_METRICS, compare_rfb
+from adr1.benchmark.result import RFBResult
+from adr1.io.fields import ResultFileError
 from adr1.io.json_file import read_json_object
+from adr1.planning.evaluation_result import PDMEvaluation
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.stats import DEFAULT_CONFIDENCE
 
@@ -23,13 +26,15 @@ def result_kind(result: dict[str, Any], where: str) -> str:
 
 def compare_files(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> dict[str, Any]:
     """The paired comparison A − B of two result files of the same kind (see :mod:`adr1.compare`)."""
-    results = [read_json_object(Path(p), ValueError, f"no result file {p}") for p in (a, b)]
+    results = [read_json_object(Path(p), ResultFileError, f"no result file {p}") for p in (a, b)]
     kinds = [result_kind(r, str(p)) for r, p in zip(results, (a, b))]
     if kinds[0] != kinds[1]:
         raise ValueError(f"{a} is a {kinds[0]} result and {b} a {kinds[1]} result; compare files of one kind")
     if kinds[0] == "pdm":
-        return compare_pdm(results[0], results[1], str(a), str(b))
-    return _rfb_comparison(results[0], results[1], str(a), str(b))
+        pa, pb = (PDMEvaluation.from_dict(r, str(p)).to_dict() for r, p in zip(results, (a, b)))
+        return compare_pdm(pa, pb, str(a), str(b))
+    ra, rb = (RFBResult.from_dict(r, str(p)).to_dict() for r, p in zip(results, (a, b)))
+    return _rfb_comparison(ra, rb, str(a), str(b))
 
 
 def _rfb_comparison(a: dict[str, Any], b: dict[str, Any], a_name: str, b_name: str) -> dict[str, Any]:

@@ -1,7 +1,8 @@
-"""Typed fields of a JSON object read from a result file: a missing or mistyped field names the file and field."""
+"""Result files (``pdm.json``, ``rfb.json``): their bytes, and typed fields that name the file and field when wrong."""
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from adr1.errors import Adr1Error
@@ -34,3 +35,8 @@ def field(doc: Any, key: str, kind: type | tuple[type, ...], where: str, optiona
         names = " or ".join(k.__name__ for k in kinds) + (" or null" if optional else "")
         raise ResultFileError(f"{where}: field {key!r} must be {names}, got {type(value).__name__}")
     return value
+
+
+def json_bytes(doc: dict[str, Any]) -> bytes:
+    """The bytes a result file holds: JSON indented by 2, keys in insertion order, no NaN, one trailing newline."""
+    return (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")

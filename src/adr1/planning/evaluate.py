@@ -21,15 +21,16 @@ from tqdm import tqdm
 
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import parse_split, split_entries
-from adr1.planning.evaluation_result import PDMEvaluation, PDMSummary
+from adr1.planning.evaluation_result import PDM_COLUMNS, PDMEvaluation, PDMSummary
 from adr1.planning.interface import Planner, PlannerInput, check_trajectories
-from adr1.planning.pdm import SUB_SCORES, PDMConfig, scene_progress, score_trajectories
+from adr1.planning.pdm import PDMConfig, scene_progress, score_trajectories
 from adr1.planning.pdm_summary import summarise
 from adr1.planning.registry import planner_by_name
 from adr1.planning.rule_based import RuleBasedPlanner
 from adr1.planning.scene import PDMScene
 from adr1.planning.submission import TrajectoryFile
 from adr1.planning.tracking import TRACKER
+from adr1.table import Table
 
 EXPERT = "expert"
 """``--planner expert`` scores the logged expert trajectory: a reference row, not a planner (it sees the future)."""
@@ -127,15 +128,5 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
 
 
 def format_table(results: list[dict[str, Any]]) -> str:
-    """A NAVSIM-style table (×100) of one or more ``evaluate`` results, PDMS with its 95 % log-bootstrap interval."""
-    head = (f"{'planner':<28s}{'NC':>7s}{'DAC':>7s}{'TTC':>7s}{'C':>7s}{'EP':>7s}{'PDMS':>7s}{'95% CI':>14s}"
-            f"{'coll.%':>8s}{'n':>6s}{'logs':>6s}")
-    lines = [head, "-" * len(head)]
-    for r in results:
-        name = str(r["planner"])
-        name = name if len(name) <= 27 else "…" + name[-26:]
-        scores = "".join(f"{100 * r[k]:7.1f}" for k in SUB_SCORES)
-        iv = r["intervals"]["pdms"]
-        ci = "n/a" if iv["low"] is None else f"[{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
-        lines.append(f"{name:<28s}{scores}{ci:>14s}{r['collision_rate']:8.1f}{r['scenarios']:6d}{r['logs']:6d}")
-    return "\n".join(lines)
+    """A NAVSIM-style text table (×100) of one or more ``evaluate`` results, PDMS with its 95 % log-bootstrap interval."""
+    return Table.of({str(r["planner"]): r for r in results}, PDM_COLUMNS, "planner").to_text()

@@ -9,26 +9,21 @@ the ``per_scenario`` rows (:meth:`adr1.planning.pdm.PDMResult.row` plus ``refere
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from adr1.io.atomic import atomic_write_bytes
-from adr1.io.fields import ResultFileError, field
+from adr1.io.fields import ResultFileError, field, json_bytes
 from adr1.io.json_file import read_json_object
 from adr1.planning.comfort import COMFORT_CHECKS
 from adr1.planning.pdm import SUB_SCORES
 from adr1.stats import Interval
+from adr1.table import Column
 
 SUMMARY_SCORES: tuple[str, ...] = (*SUB_SCORES, "collision")
 """Per-scenario values that get a mean and an interval (``collision`` as a 0/1 share)."""
-
-
-def json_bytes(doc: dict[str, Any]) -> bytes:
-    """The bytes a result file holds: indented JSON, no NaN, one trailing newline."""
-    return (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
 
 
 @dataclass(frozen=True)
@@ -129,3 +124,21 @@ class PDMEvaluation:
         """Write this evaluation to ``path`` atomically, exactly as ``adr1 evaluate`` lays it out; returns the path."""
         atomic_write_bytes(path, json_bytes(self.to_dict()))
         return Path(path)
+
+
+PDM_SUB_SCORE_COLUMNS: tuple[Column, ...] = tuple(
+    Column(header, key, 100.0) for header, key in (("NC", "nc"), ("DAC", "dac"), ("TTC", "ttc"), ("C", "comfort"), ("EP", "ep")))
+"""NAVSIM's sub-scores of a ``pdm.json`` (×100)."""
+PDMS_COLUMNS: tuple[Column, ...] = (Column("PDMS", "pdms", 100.0, highlight="higher"),
+                                    Column("PDMS 95 % CI", "intervals.pdms", 100.0, shown="interval"),
+                                    Column("collision %", "collision_rate", highlight="lower"))
+"""PDMS (×100) with its 95 % log-bootstrap interval and the collision rate (percent)."""
+PDM_COLUMNS: tuple[Column, ...] = (*PDM_SUB_SCORE_COLUMNS, *PDMS_COLUMNS, Column("scenarios", "scenarios"), Column("logs", "logs"))
+"""The columns of a table of ``pdm.json`` results, one row per planner."""
+PDM_DIFFERENCE_COLUMNS: tuple[Column, ...] = (
+    Column("scenarios", "scenarios"), Column("logs", "logs"),
+    Column("A − B PDMS", "difference.pdms.value", 100.0, shown="signed"),
+    Column("PDMS 95 % CI", "difference.pdms", 100.0, shown="interval"),
+    Column("A − B collisions (pp)", "difference.collision.value", 100.0, shown="signed"),
+    Column("collisions 95 % CI", "difference.collision", 100.0, shown="interval"))
+"""The columns of a table of paired comparisons (:func:`~adr1.planning.pdm_summary.compare_pdm`), one row per pair (×100)."""

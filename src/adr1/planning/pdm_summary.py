@@ -12,11 +12,9 @@ from typing import Any
 import numpy as np
 
 from adr1.planning.comfort import COMFORT_CHECKS
+from adr1.planning.evaluation_result import SUMMARY_SCORES
 from adr1.planning.pdm import SUB_SCORES
 from adr1.stats import DEFAULT_CONFIDENCE, DEFAULT_RESAMPLES, mean_interval, paired_mean_difference
-
-SUMMARY_SCORES: tuple[str, ...] = (*SUB_SCORES, "collision")
-"""Per-scenario values that get a mean and an interval (``collision`` as a 0/1 share)."""
 
 
 def _values(rows: list[dict[str, Any]], key: str) -> np.ndarray:
