@@ -6,21 +6,12 @@ import pytest
 
 from adr1.cli import main
 from adr1.compare import compare_files, verdict
-from adr1.planning.comfort import COMFORT_CHECKS
 from adr1.planning.pdm_summary import compare_pdm, summarise
-
-
-def _row(pdms: float, log: str, collision: bool = False) -> dict:
-    return {"nc": 1.0, "dac": 1.0, "ttc": 1.0, "comfort": 1.0, "ep": pdms, "pdms": pdms, "collision": collision,
-            "comfort_checks": dict.fromkeys(COMFORT_CHECKS, True), "log": log}
-
-
-def _pdm(planner: str, rows: dict[str, dict]) -> dict:
-    return {"planner": planner, "per_scenario": rows, "config": {"scorer": {"tracker": "lqr"}}, **summarise(list(rows.values()))}
+from helpers.results import pdm_result, pdm_row, rfb_clip, rfb_result
 
 
 def test_summary_means_and_intervals_by_log():
-    rows = [_row(0.5, "a"), _row(0.5, "a"), _row(1.0, "b", collision=True)]
+    rows = [pdm_row(0.5, "a"), pdm_row(0.5, "a"), pdm_row(1.0, "b", collision=True)]
     s = summarise(rows)
     assert s["pdms"] == pytest.approx(2.0 / 3.0)
     assert s["collision_rate"] == pytest.approx(100.0 / 3.0)
@@ -30,15 +21,15 @@ def test_summary_means_and_intervals_by_log():
 
 
 def test_summary_refuses_rows_without_a_log():
-    row = _row(1.0, "a")
+    row = pdm_row(1.0, "a")
     del row["log"]
     with pytest.raises(ValueError, match="no 'log' field"):
         summarise([row])
 
 
 def test_paired_difference_uses_common_scenarios_only():
-    a = _pdm("a", {f"s{i}": _row(0.9, f"log{i % 4}") for i in range(12)})
-    b = _pdm("b", {f"s{i}": _row(0.7, f"log{i % 4}") for i in range(4, 16)})
+    a = pdm_result("a", {f"s{i}": pdm_row(0.9, f"log{i % 4}") for i in range(12)})
+    b = pdm_result("b", {f"s{i}": pdm_row(0.7, f"log{i % 4}") for i in range(4, 16)})
     c = compare_pdm(a, b)
     assert c["scenarios"] == 8 and c["only_in_a"] == 4 and c["only_in_b"] == 4 and c["logs"] == 4
     d = c["difference"]["pdms"]
@@ -48,15 +39,15 @@ def test_paired_difference_uses_common_scenarios_only():
 
 
 def test_one_common_log_gives_no_verdict():
-    a = _pdm("a", {"s1": _row(0.9, "log1"), "s2": _row(0.8, "log1")})
-    b = _pdm("b", {"s1": _row(0.7, "log1"), "s2": _row(0.7, "log1")})
+    a = pdm_result("a", {"s1": pdm_row(0.9, "log1"), "s2": pdm_row(0.8, "log1")})
+    b = pdm_result("b", {"s1": pdm_row(0.7, "log1"), "s2": pdm_row(0.7, "log1")})
     d = compare_pdm(a, b)["difference"]["pdms"]
     assert d["value"] == pytest.approx(0.15) and d["low"] is None and verdict(d) == "too few logs"
 
 
 def test_comparison_refuses_files_with_no_common_scenarios(tmp_path):
-    a = _pdm("a", {"s1": _row(0.9, "log1")})
-    b = _pdm("b", {"s2": _row(0.7, "log2")})
+    a = pdm_result("a", {"s1": pdm_row(0.9, "log1")})
+    b = pdm_result("b", {"s2": pdm_row(0.7, "log2")})
     (tmp_path / "a.json").write_text(json.dumps(a))
     (tmp_path / "b.json").write_text(json.dumps(b))
     with pytest.raises(ValueError, match="no scenario in common"):
@@ -64,19 +55,19 @@ def test_comparison_refuses_files_with_no_common_scenarios(tmp_path):
 
 
 def test_comparison_refuses_other_scorer_settings_and_other_logs():
-    a = _pdm("a", {"s1": _row(0.9, "log1")})
-    b = _pdm("b", {"s1": _row(0.7, "log1")})
+    a = pdm_result("a", {"s1": pdm_row(0.9, "log1")})
+    b = pdm_result("b", {"s1": pdm_row(0.7, "log1")})
     b["config"]["scorer"] = {"tracker": "spline"}
     with pytest.raises(ValueError, match="different PDM scorer settings"):
         compare_pdm(a, b)
-    c = _pdm("c", {"s1": _row(0.7, "log9")})
+    c = pdm_result("c", {"s1": pdm_row(0.7, "log9")})
     with pytest.raises(ValueError, match="disagree on the log of scenario 's1'"):
         compare_pdm(a, c)
 
 
 def test_cli_prints_the_table_and_writes_json(tmp_path, capsys):
-    a = _pdm("better", {f"s{i}": _row(0.9 if i % 2 else 0.8, f"log{i % 5}") for i in range(20)})
-    b = _pdm("worse", {f"s{i}": _row(0.6, f"log{i % 5}") for i in range(20)})
+    a = pdm_result("better", {f"s{i}": pdm_row(0.9 if i % 2 else 0.8, f"log{i % 5}") for i in range(20)})
+    b = pdm_result("worse", {f"s{i}": pdm_row(0.6, f"log{i % 5}") for i in range(20)})
     for name, r in (("a", a), ("b", b)):
         (tmp_path / f"{name}.json").write_text(json.dumps(r))
     out = tmp_path / "cmp.json"
@@ -88,7 +79,7 @@ def test_cli_prints_the_table_and_writes_json(tmp_path, capsys):
 
 
 def test_cli_refuses_mixed_kinds_in_one_line(tmp_path, capsys):
-    (tmp_path / "a.json").write_text(json.dumps(_pdm("a", {"s1": _row(0.9, "l")})))
+    (tmp_path / "a.json").write_text(json.dumps(pdm_result("a", {"s1": pdm_row(0.9, "l")})))
     (tmp_path / "b.json").write_text(json.dumps({"model": "copy-last", "g_iou": 30.0}))
     assert main(["compare", str(tmp_path / "a.json"), str(tmp_path / "b.json")]) == 2
     err = capsys.readouterr().err
@@ -98,12 +89,7 @@ def test_cli_refuses_mixed_kinds_in_one_line(tmp_path, capsys):
 def _rfb(model: str, f_iou_hits: list[int]) -> dict:
     """An rfb.json of three clips from three logs (two static failures, one safe original): only f-IoU counts differ."""
     clips = [("f1", "log-a", "static"), ("f2", "log-b", "static"), ("s1", "log-c", "none")]
-    per_clip = [{"id": cid, "log": log, "failure_type": kind, "g_iou": {"intersection": [0] * 17, "union": [0] * 17},
-                 "f_iou": {"intersection": hits, "union": 10}, "daf": {"iou_sum": 0.0, "instances": 0},
-                 "surface": {"intersection": [0] * 4, "union": [0] * 4}, "safety_penalty": 0.0}
-                for (cid, log, kind), hits in zip(clips, f_iou_hits)]
-    return {"model": model, "g_iou": None, "frame": "ego", "config": {"frame": "ego", "risk_threshold": 1.0},
-            "per_clip": per_clip}
+    return rfb_result(model, [rfb_clip(cid, log, kind, hits) for (cid, log, kind), hits in zip(clips, f_iou_hits)])
 
 
 def test_cli_compares_two_rfb_files_on_their_common_clips(tmp_path, capsys):

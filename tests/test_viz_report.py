@@ -12,6 +12,7 @@ import pytest
 
 from adr1.viz.report import (
     NOT_AVAILABLE,
+    Column,
     Figure,
     Section,
     Table,
@@ -170,13 +171,27 @@ def test_anchors_are_unique_and_the_toc_links_to_them(tmp_path: Path) -> None:
 
 def test_rows_from_results() -> None:
     results = {
-        "expert": {"pdms": 0.9, "risk": {"recall": 0.5}, "per_class": [0.1, 0.2], "name": "e"},
-        "ego-mlp": {"pdms": 0.7, "collision": True},
+        "expert": {"pdms": 0.9, "risk": {"recall": 0.5}, "per_class": [0.1, 0.2], "name": "e", "ci": {"low": 0.8, "high": None}},
+        "ego-mlp": {"pdms": 0.7, "collision": True, "ci": {"low": 0.6, "high": 0.75}},
     }
-    keys = [("PDMS", "pdms"), ("recall", "risk.recall"), ("class 1", "per_class.1"), ("collision", "collision")]
-    assert rows_from_results(results, keys, scale=100.0) == [
-        ["expert", pytest.approx(90.0), 50.0, pytest.approx(20.0), None],
-        ["ego-mlp", pytest.approx(70.0), None, None, True],
+    columns = [Column("PDMS", "pdms", 100.0), Column("recall", "risk.recall", 100.0), Column("class 1", "per_class.1", 100.0),
+               Column("collision", "collision"), Column("CI", "ci", 100.0, shown="interval"),
+               Column("Δ", "pdms", 10.0, shown="signed")]
+    assert rows_from_results(results, columns) == [
+        ["expert", pytest.approx(90.0), 50.0, pytest.approx(20.0), None, "n/a", "+9.0"],
+        ["ego-mlp", pytest.approx(70.0), None, None, True, "[60.0, 75.0]", "+7.0"],
     ]
     with pytest.raises(ValueError, match="results\\['expert'\\]: key 'risk' holds a dict"):
-        rows_from_results(results, [("risk", "risk")])
+        rows_from_results(results, [Column("risk", "risk")])
+
+
+def test_one_table_renders_as_markdown_text_and_html() -> None:
+    results = {"a": {"pdms": 0.834, "n": 3}, "b|c": {"pdms": 0.912, "n": 4}}
+    table = Table.of(results, [Column("PDMS", "pdms", 100.0, highlight="higher"), Column("n", "n")], "planner", "cap")
+    assert table.to_markdown().splitlines() == ["| planner | PDMS | n |", "|---|---|---|", "| a | 83.4 | 3 |",
+                                                "| b\\|c | **91.2** | 4 |"]
+    assert table.to_text().splitlines()[2:] == ["a        83.4  3", "b|c      91.2  4"]
+    p = parse(render_html("t", [Section("s", tables=[table])], Path(".")))
+    assert p.strong == ["91.2"] and "83.4" in p.cells
+    with pytest.raises(ValueError, match="highlight must be one of"):
+        Column("CI", "ci", shown="interval", highlight="higher")
