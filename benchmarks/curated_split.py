@@ -18,21 +18,23 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from report import ROOT, command_line, load_average, machine_line, write_report
+from report import ROOT, command_line, load_average, machine_line, splice, write_report
 
 from adr1.data.store import DatasetStore
 from adr1.planning.curate import curate
 from adr1.planning.curation import REASONS, UNCURATED
 from adr1.planning.evaluate import EXPERT, evaluate
+from adr1.planning.evaluation_result import PDM_DIFFERENCE_COLUMNS, PDM_SUB_SCORE_COLUMNS, PDMS_COLUMNS
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.planning.registry import trainer
+from adr1.table import Column, Table
 from adr1.world.generate import generate
 
 NAVSIM_NAVTEST = {"constant-velocity": 20.6, "ego-mlp": 65.6, "rule-based": 89.1, "expert": 94.8}
 """PDMS on NAVSIM navtest (AD-R1's table, NAVSIM's paper): constant velocity, ego-status MLP, PDM-Closed, human."""
 ROWS = {"constant-velocity": "constant velocity", "ego-mlp": "ego-status MLP", "rule-based": "rule-based (PDM-Closed on navtest)",
         "expert": "expert (human on navtest)"}
-BEGIN, END = "<!-- curated-split:begin -->", "<!-- curated-split:end -->"
+MARKERS = ("<!-- curated-split:begin -->", "<!-- curated-split:end -->")
 
 
 def command_mix(store: DatasetStore, ids: list[str]) -> dict[str, float]:
@@ -51,24 +53,26 @@ def kept_by(store: DatasetStore, doc: dict, key: str) -> list[str]:
             for value, c in sorted(counts.items())]
 
 
-def _ci(interval: dict) -> str:
-    return "n/a" if interval["low"] is None else f"[{100 * interval['low']:.1f}, {100 * interval['high']:.1f}]"
+SPLITS = {"curated": "test", "uncurated": "test" + UNCURATED}
+"""The two evaluations of every planner: the curated test split and every test window."""
+ROW_COLUMNS = (Column("NAVSIM navtest PDMS", "navtest"), *(c.nested("curated", "curated") for c in PDMS_COLUMNS),
+               *(c.nested("curated") for c in PDM_SUB_SCORE_COLUMNS), *(c.nested("uncurated", "uncurated") for c in PDMS_COLUMNS))
+PAIRED_COLUMNS = tuple(c.nested(label, label) for label in SPLITS for c in PDM_DIFFERENCE_COLUMNS[2:4])
 
 
-def _row(name: str, curated: dict, uncurated: dict) -> str:
-    subs = " | ".join(f"{100 * curated[k]:.1f}" for k in ("nc", "dac", "ttc", "comfort", "ep"))
-    return (f"| {ROWS[name]} | {NAVSIM_NAVTEST[name]:.1f} | **{100 * curated['pdms']:.1f}** {_ci(curated['intervals']['pdms'])} "
-            f"| {subs} | {curated['collision_rate']:.1f} | {100 * uncurated['pdms']:.1f} {_ci(uncurated['intervals']['pdms'])} "
-            f"| {uncurated['collision_rate']:.1f} |")
+def planner_table(results: dict, planners: list[str]) -> str:
+    """PDM score ×100 of each planner on the curated split and on every test window, beside NAVSIM navtest's PDMS."""
+    rows = {ROWS[n]: {"navtest": NAVSIM_NAVTEST[n], **{label: results[n, split] for label, split in SPLITS.items()}}
+            for n in planners}
+    return Table.of(rows, ROW_COLUMNS, "planner").to_markdown()
 
 
-def _paired(a: str, b: str, results: dict) -> str:
-    """One row of the paired table: PDMS of ``a`` minus ``b`` on the same curated and uncurated test windows."""
-    cells = []
-    for split in ("test", "test" + UNCURATED):
-        d = compare_pdm(results[a, split], results[b, split], a, b)["difference"]["pdms"]
-        cells.append(f"{100 * d['value']:+.1f} {_ci(d)}")
-    return f"| {ROWS[a].split(' (')[0]} − {ROWS[b].split(' (')[0]} | {cells[0]} | {cells[1]} |"
+def paired_table(results: dict, pairs: list[tuple[str, str]]) -> str:
+    """PDMS of A minus B (×100) on the same curated and uncurated test windows, one row per pair."""
+    rows = {f"{ROWS[a].split(' (')[0]} − {ROWS[b].split(' (')[0]}":
+            {label: compare_pdm(results[a, split], results[b, split], a, b) for label, split in SPLITS.items()}
+            for a, b in pairs}
+    return Table.of(rows, PAIRED_COLUMNS, "A − B").to_markdown()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,16 +133,12 @@ def main(argv: list[str] | None = None) -> int:
               "| topology | windows | kept | share |", "|---|---|---|---|", *kept_by(store, doc, "topology"), "",
               "| long-tail family | windows | kept | share |", "|---|---|---|---|", *kept_by(store, doc, "long_tail"), "",
               "PDM score ×100 on the curated test split (NC … EP and collision % there too) and on every test window "
-              "(uncurated), beside NAVSIM navtest's PDMS for the same kinds of rows:", "",
-              "| planner | NAVSIM navtest PDMS | curated PDMS [95 % CI] | NC | DAC | TTC | C | EP | collision % | "
-              "uncurated PDMS [95 % CI] | uncurated collision % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    lines += [_row(n, results[n, "test"], results[n, "test" + UNCURATED]) for n in planners]
+              "(uncurated), beside NAVSIM navtest's PDMS for the same kinds of rows:", "", planner_table(results, list(planners))]
     navtest_order = sorted(planners, key=NAVSIM_NAVTEST.__getitem__)
     lines += ["", f"Order on the curated split, worst to best: {' < '.join(ROWS[n].split(' (')[0] for n in curated_order)} "
               "(navtest: constant velocity < ego-status MLP < PDM-Closed < human). Intervals are 95 % bootstrap intervals "
               "resampled by log. Each step of navtest's order as a paired difference on the same windows (PDMS ×100):", "",
-              "| A − B | curated test | every test window |", "|---|---|---|",
-              *(_paired(a, b, results) for b, a in zip(navtest_order, navtest_order[1:])), "",
+              paired_table(results, [(a, b) for b, a in zip(navtest_order, navtest_order[1:])]), "",
               "Driving-command mix of the windows (NAVSIM's rule, share left / straight / right):", "",
               "| windows | left | straight | right |", "|---|---|---|---|"]
     lines += [f"| {k} | {v['left']:.2f} | {v['straight']:.2f} | {v['right']:.2f} |" for k, v in mixes.items()]
@@ -150,12 +150,9 @@ def main(argv: list[str] | None = None) -> int:
                       "```", command, "```", ""])
     print(text)
     write_report(args.report, text)
-    pdm = args.pdm_doc.read_text(encoding="utf-8")
-    if BEGIN in pdm and END in pdm:
-        head, rest = pdm.split(BEGIN, 1)
-        section = "\n".join([BEGIN, f"Measured by `{command}` ({args.report.relative_to(ROOT).as_posix()} has the machine line).",
-                             "", *lines, END])
-        write_report(args.pdm_doc, head + section + rest.split(END, 1)[1])
+    section = "\n".join(["", f"Measured by `{command}` ({args.report.relative_to(ROOT).as_posix()} has the machine line).",
+                         "", *lines, ""])
+    write_report(args.pdm_doc, splice(args.pdm_doc.read_text(encoding="utf-8"), MARKERS, section, str(args.pdm_doc)))
     return 0
 
 

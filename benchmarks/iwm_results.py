@@ -15,18 +15,22 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-from report import command_line, write_report
+from report import command_line, marked, write_report
 
 import torch
 
 from adr1.benchmark import run_rfb
+from adr1.benchmark.checks import CHECK_COLUMNS, risk_check, rfb_checks
 from adr1.benchmark.optimism import failure_pairs, path_clearing
 from adr1.benchmark.qualitative import FAILURES, imagination_figures
+from adr1.benchmark.result import RFB_COLUMNS, RFBResult
 from adr1.data.store import DatasetStore
+from adr1.table import Table
 from adr1.world_model import History, Imagination, OracleWorldModel, load_world_model
 from adr1.world_model.checkpoint import load_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
@@ -37,7 +41,7 @@ ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
 DIAGNOSTICS = {"optimistic-seed1": "optimistic baseline, seed 1", "iwm-seed1": "IWM, seed 1",
                "iwm-no-fidelity": "+ counterfactual data + TAG, fidelity off (80:20)",
-               "iwm-fidelity-0.02": "TAG + fidelity at λ = 0.02, 80:20 (superseded: the fidelity gradient swamped the token loss)"}
+               "iwm-fidelity-0.02": "TAG + fidelity at λ = 0.02, 80:20"}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
 
 
@@ -157,33 +161,21 @@ def _f(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.2f}"
 
 
-def table_row(label: str, r: dict[str, Any]) -> str:
-    f, k = r["forecast"], r["risk"]
-    return (f"| {label} | {r['g_iou']:.2f} | {r['f_iou']:.2f} | {r['daf']:.2f} | {_f(k['recall'])} | {_f(k['false_alarm'])} | "
-            f"{_f(k['auroc'])} | " + " / ".join(_f(f["miou"][h]) for h in ("1s", "2s", "3s")) + " | "
-            + " / ".join(_f(f["iou"][h]) for h in ("1s", "2s", "3s")) + " |")
+COLUMNS = tuple(replace(c, digits=2) for c in RFB_COLUMNS)
+"""The RFB columns of :mod:`adr1.benchmark.result`, two decimals (the learned rows differ by less than a point)."""
+READING = ("<!-- reading:begin -->", "<!-- reading:end -->")
+"""People's reading of the numbers, kept from the existing page when it is regenerated."""
 
 
-HEADER = ["| world model | G-IoU | f-IoU | DAF | risk recall | false alarm | AUROC | mIoU 1/2/3 s | IoU 1/2/3 s |",
-          "|---|---|---|---|---|---|---|---|---|"]
+def rfb_table(rows: dict[str, dict[str, Any] | None]) -> str:
+    """One row per labelled RFB result (rows without one left out)."""
+    return Table.of({label: r for label, r in rows.items() if r}, COLUMNS, "world model").to_markdown()
 
 
-def bars(optimistic: dict[str, Any], iwm: dict[str, Any]) -> list[str]:
-    """The bars, each with the measured value and whether it is met."""
-    def ratio(key: str, bar: float) -> tuple[str, bool]:
-        if optimistic[key] <= 0:
-            return f"undefined (optimistic {optimistic[key]:.2f}, IWM {iwm[key]:.2f})", False
-        value = iwm[key] / optimistic[key]
-        return f"{value:.2f}×", value >= bar
-
-    recall, false_alarm = iwm["risk"]["recall"], iwm["risk"]["false_alarm"]
-    (f_text, f_ok), (d_text, d_ok) = ratio("f_iou", 2.0), ratio("daf", 1.5)
-    checks = [(f"f-IoU ≥ 2× the optimistic baseline's: {f_text}", f_ok), (f"DAF ≥ 1.5×: {d_text}", d_ok),
-              (f"G-IoU not below the optimistic baseline's: {iwm['g_iou']:.2f} vs {optimistic['g_iou']:.2f}",
-               iwm["g_iou"] >= optimistic["g_iou"]),
-              (f"risk recall ≥ 80 % at ≤ 10 % false alarms: {_f(recall)} % at {_f(false_alarm)} %",
-               recall is not None and false_alarm is not None and recall >= 80 and false_alarm <= 10)]
-    return [f"- {'met' if ok else '**missed**'}: {text}" for text, ok in checks]
+def checks_table(optimistic: dict[str, Any], iwm: dict[str, Any]) -> str:
+    """The IWM's bars against the optimistic baseline (:mod:`adr1.benchmark.checks`), each with its value."""
+    checks = [*rfb_checks(optimistic, iwm), risk_check(iwm)]
+    return Table.of({c["check"]: c for c in checks}, CHECK_COLUMNS, "check").to_markdown()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -201,27 +193,19 @@ def main(argv: list[str] | None = None) -> int:
              f"({next((r['clips'] for r in results.values() if r), 0)} clips from held-out logs: failure clips and their safe "
              "originals), percent. Every learned row has the same budget: the tiny presets, the same tokenizer, "
              "the same steps, batch and seed; only the switches differ (see each run's `config.json`).", "",
-             "## RFB", "", *HEADER]
-    for name in BASELINES:
-        path = args.baselines / name / "rfb.json"
-        if path.is_file():
-            lines.append(table_row(f"{name} (non-learned)", json.loads(path.read_text())))
-    for name, label in ROWS.items():
-        if results[name]:
-            lines.append(table_row(label, results[name]))
+             "## RFB", ""]
     roof = ceiling(args.runs / "optimistic", rfb)
-    if roof:
-        lines.append(table_row("tokenizer ceiling (true future, encoded and decoded)", roof))
+    baselines = {f"{name} (non-learned)": RFBResult.from_json(args.baselines / name / "rfb.json").to_dict()
+                 for name in BASELINES if (args.baselines / name / "rfb.json").is_file()}
+    lines.append(rfb_table({**baselines, **{label: results[name] for name, label in ROWS.items()},
+                            "tokenizer ceiling (true future, encoded and decoded)": roof}))
     if results["optimistic"] and results["iwm"]:
-        lines += ["", "### Bars (IWM against the optimistic baseline)", "", *bars(results["optimistic"], results["iwm"])]
+        lines += ["", "### Bars (IWM against the optimistic baseline)", "", checks_table(results["optimistic"], results["iwm"])]
     diagnostics = {label: benchmark(args.runs / name, rfb) for name, label in DIAGNOSTICS.items()}
     if any(diagnostics.values()):
-        lines += ["", "### Diagnostic rows (same budget, not part of the comparison)", "", *HEADER]
-        lines += [table_row(label, r) for label, r in diagnostics.items() if r]
-    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "", *HEADER]
-    for name, label in RATIOS.items():
-        if results[name]:
-            lines.append(table_row(label, results[name]))
+        lines += ["", "### Diagnostic rows (same budget, not part of the comparison)", "", rfb_table(diagnostics)]
+    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "",
+              rfb_table({label: results[name] for name, label in RATIOS.items()})]
     lines += ["", "## Per failure type (f-IoU / DAF)", "", "| world model | " + " | ".join(("none",) + FAILURES) + " |",
               "|---|" + "---|" * (len(FAILURES) + 1)]
     for name, label in ROWS.items():
@@ -243,8 +227,10 @@ def main(argv: list[str] | None = None) -> int:
     lines += training_table(args.runs, list({**ROWS, **RATIOS, **DIAGNOSTICS}))
     if roof:
         lines += ["", f"The tokenizer ceiling row is the true future encoded and decoded: a perfect forecaster of these tokens "
-                  f"would score f-IoU {roof['f_iou']:.2f} and DAF {roof['daf']:.2f}. What the numbers mean is discussed in "
-                  "docs/world_model.md."]
+                  f"would score f-IoU {roof['f_iou']:.2f} and DAF {roof['daf']:.2f}."]
+    kept = marked(args.out.read_text(encoding="utf-8"), READING) if args.out.is_file() else None
+    lines += ["", "## Reading", "", READING[0] + ("\n(to be written by whoever reads these numbers)\n" if kept is None else kept)
+              + READING[1]]
     write_report(args.out, "\n".join(lines) + "\n")
     return 0
 

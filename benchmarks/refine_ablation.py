@@ -19,14 +19,25 @@ from report import command_line, write_report
 
 from adr1.demo.config import DemoConfig
 from adr1.demo.pipeline import Demo, evaluate_stage, refine_stage
+from adr1.planning.evaluation_result import PDM_COLUMNS, PDMEvaluation
+from adr1.table import Table
 
 CRITICS = ("optimistic", "iwm-no-4d", "iwm", "oracle")
 ABLATIONS = ("iwm-without-safety", "iwm-without-comfort", "iwm-without-progress")
-COLUMNS = ("nc", "dac", "ttc", "comfort", "ep", "pdms")
+BASELINES = ("constant-velocity", "ego-mlp", "rule-based", "expert")
 
 
-def row(label: str, r: dict) -> str:
-    return f"| {label} | " + " | ".join(f"{100 * r[k]:.1f}" for k in COLUMNS) + f" | {r['collision_rate']:.1f} |"
+def tables(pdm: dict[str, dict], planners: tuple[str, ...]) -> list[str]:
+    """The two Markdown tables: baselines, IL planners and every refinement; then the first planner's reward ablation."""
+    rows = {name: pdm[name] for name in BASELINES}
+    for planner in planners:
+        rows[f"{planner} (IL)"] = pdm[planner]
+        rows.update({f"{planner} + GRPO, critic {critic}": pdm[f"{planner}+{critic}"] for critic in CRITICS})
+    first = planners[0]
+    ablation = {"full reward": pdm[f"{first}+iwm"],
+                **{a.replace("iwm-", "").replace("-", " "): pdm[f"{first}+{a}"] for a in ABLATIONS}}
+    return ["## Baselines, IL planners and their refinements", "", Table.of(rows, PDM_COLUMNS, "planner").to_markdown(), "",
+            f"## Reward ablation ({first}, IWM critic)", "", Table.of(ablation, PDM_COLUMNS, "reward").to_markdown()]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,20 +54,13 @@ def main(argv: list[str] | None = None) -> int:
     demo = Demo(args.demo, replace(base, refinements=wanted), state["seed"])
     refine_stage(demo)
     evaluate_stage(demo)
-    pdm = {name: json.loads((demo.pdm(name) / "pdm.json").read_text()) for name in demo.evaluated_planners()}
-    head = ["| planner | NC | DAC | TTC | C | EP | PDMS | collision % |", "|---|---|---|---|---|---|---|---|"]
+    pdm = {name: PDMEvaluation.from_json(demo.pdm(name) / "pdm.json", rows=False).to_dict(rows=False)
+           for name in demo.evaluated_planners()}
     lines = ["# GRPO refinement: every critic, and the reward ablation", "",
              f"Measured by `{command_line(__file__, argv)}` on the demo in `{args.demo}` (seed {state['seed']}; "
              f"{base.refine_steps} GRPO steps of {base.refine_batch} scenarios × G = {base.refine_group} for every row). "
              "PDM score ×100 on the held-out test scenarios, against the true future; collision rate in percent.", "",
-             "## Baselines, IL planners and their refinements", "", *head]
-    for name in ("constant-velocity", "ego-mlp", "rule-based", "expert"):
-        lines.append(row(name, pdm[name]))
-    for planner in base.planners:
-        lines.append(row(f"**{planner}** (IL)", pdm[planner]))
-        lines += [row(f"{planner} + GRPO, critic {critic}", pdm[f"{planner}+{critic}"]) for critic in CRITICS]
-    lines += ["", f"## Reward ablation ({first}, IWM critic)", "", *head, row("full reward", pdm[f"{first}+iwm"])]
-    lines += [row(ablation.replace("iwm-", "").replace("-", " "), pdm[f"{first}+{ablation}"]) for ablation in ABLATIONS]
+             *tables(pdm, base.planners)]
     write_report(args.out, "\n".join(lines) + "\n")
     return 0
 

@@ -13,24 +13,24 @@ intervals, per failure type, the safe originals, risk detection, and paired diff
 from __future__ import annotations
 
 import argparse
-import json
-import re
 import sys
 import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from report import command_line, load_average, machine_line, write_report
+from report import command_line, load_average, machine_line, splice, write_report
 
 from adr1.benchmark import RFBConfig, compare_rfb, run_rfb, write_outputs
+from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFBResult
 from adr1.data import DatasetStore
+from adr1.table import Column, Table, interval_text
 
 MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle")
 FRAMES = ("ego", "anchor")
 KINDS = ("offroad", "static", "dynamic")
 PAIRS = (("warp-last", "copy-last"), ("constant-velocity", "warp-last"))
-START, END = "<!-- rfb-reference:start -->", "<!-- rfb-reference:end -->"
+MARKERS = ("<!-- rfb-reference:start -->", "<!-- rfb-reference:end -->")
 
 
 def _v(value: float | None) -> str:
@@ -38,18 +38,7 @@ def _v(value: float | None) -> str:
 
 
 def _ci(interval: dict[str, Any] | None) -> str:
-    if interval is None:
-        return "n/a"
-    if interval["low"] is None:
-        return f"{interval['value']:.1f}"
-    return f"{interval['value']:.1f} [{interval['low']:.1f}, {interval['high']:.1f}]"
-
-
-def _diff(interval: dict[str, Any] | None) -> str:
-    if interval is None:
-        return "n/a"
-    mark = "" if interval["low"] <= 0.0 <= interval["high"] else " *"
-    return f"{interval['value']:+.1f} [{interval['low']:+.1f}, {interval['high']:+.1f}]{mark}"
+    return "n/a" if interval is None else f"{interval['value']:.1f} {interval_text(interval)}"
 
 
 def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: str, machine: str, seconds: float) -> list[str]:
@@ -61,13 +50,9 @@ def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: s
         f"({', '.join(f'{n} {k}' for k, n in per_type.items())}) and {first['safe_clips']} safe originals. Percent; "
         "brackets: 95 % log-bootstrap interval (2000 resamples of the logs). Headline = failure clips only.",
         "",
-        "| model | frame | G-IoU | f-IoU | DAF | surface |",
-        "|---|---|---|---|---|---|",
+        Table.of({f"{model}, {frame}": results[(frame, model)] for frame in FRAMES for model in MODELS}, RFB_COLUMNS[:8],
+                 "model, frame").to_markdown(),
     ]
-    for frame in FRAMES:
-        for model in MODELS:
-            ci = results[(frame, model)]["intervals"]["failure"]
-            lines.append(f"| {model} | {frame} | {_ci(ci['g_iou'])} | {_ci(ci['f_iou'])} | {_ci(ci['daf'])} | {_ci(ci['surface'])} |")
     lines += ["", "Per failure type (G-IoU / f-IoU / DAF / surface), and the safe originals reported apart:", "",
               "| model | frame | " + " | ".join(KINDS) + " | safe |", "|---|---|" + "---|" * (len(KINDS) + 1)]
     for frame in FRAMES:
@@ -76,33 +61,18 @@ def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: s
             rows = [r["per_failure_type"][k] for k in KINDS] + [r["safe"]]
             cells = [" / ".join(_v(row[m]) for m in ("g_iou", "f_iou", "daf", "surface")) for row in rows]
             lines.append(f"| {model} | {frame} | " + " | ".join(cells) + " |")
+    risk = (*RFB_COLUMNS[8:11], Column("flagged, failure clips", "intervals.failure.risk_flagged.value"),
+            Column("flagged 95 % CI", "intervals.failure.risk_flagged", shown="interval"))
+    paired = {f"{a} − {b}, {frame}": compare_rfb(results[(frame, a)], results[(frame, b)], labels=(a, b))
+              for frame in FRAMES for a, b in PAIRS}
     lines += ["", "Risk detection (the reward on the anchor-frame imagination; all clips):", "",
-              "| model | frame | recall | false alarm | AUROC | flagged, failure clips |", "|---|---|---|---|---|---|"]
-    for frame in FRAMES:
-        for model in MODELS:
-            r = results[(frame, model)]
-            k = r["risk"]
-            lines.append(f"| {model} | {frame} | {_v(k['recall'])} | {_v(k['false_alarm'])} | {_v(k['auroc'])} | "
-                         f"{_ci(r['intervals']['failure']['risk_flagged'])} |")
-    lines += ["", "Paired differences A − B on the same clips (`compare_rfb`; percentage points, failure clips; "
-              "* = the interval excludes 0):", "",
-              "| A − B | frame | G-IoU | f-IoU | DAF | surface |", "|---|---|---|---|---|---|"]
-    for frame in FRAMES:
-        for a, b in PAIRS:
-            d = compare_rfb(results[(frame, a)], results[(frame, b)], labels=(a, b))["groups"]["failure"]
-            lines.append(f"| {a} − {b} | {frame} | " + " | ".join(_diff(d[m]) for m in ("g_iou", "f_iou", "daf", "surface")) + " |")
+              Table.of({f"{model}, {frame}": results[(frame, model)] for frame in FRAMES for model in MODELS}, risk,
+                       "model, frame").to_markdown(),
+              "", "Paired differences A − B on the same clips (`compare_rfb`; percentage points, failure clips; "
+              "an interval that holds 0 is noise):", "", Table.of(paired, RFB_DIFFERENCE_COLUMNS, "A − B, frame").to_markdown()]
     lines += ["", f"{machine} The {len(results)} runs took {seconds:.0f} s.", "", "Command (from the repository root):", "",
               "```", command, "```"]
     return lines
-
-
-def replace_block(doc: Path, block: list[str]) -> str:
-    """``doc``'s text with the lines between the markers replaced by ``block`` (a clear error without markers)."""
-    text = doc.read_text(encoding="utf-8")
-    pattern = re.compile(re.escape(START) + r".*?" + re.escape(END), re.S)
-    if not pattern.search(text):
-        raise SystemExit(f"{doc}: no {START} ... {END} block to fill")
-    return pattern.sub(lambda _: "\n".join([START, *block, END]), text)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,11 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         for model in MODELS:
             result = run_rfb(model, store, config=RFBConfig(frame=frame), progress=not args.quiet)
             write_outputs(result, {"model": model, "data": str(args.data), "rfb": result["config"]}, args.runs / frame / model)
-            results[(frame, model)] = json.loads((args.runs / frame / model / "rfb.json").read_text())
+            results[(frame, model)] = RFBResult.from_json(args.runs / frame / model / "rfb.json").to_dict()
             print(f"{frame:>6} {model:<18} G-IoU {_ci(result['intervals']['failure']['g_iou'])}")
     seconds = time.perf_counter() - start
     block = tables(results, str(args.data), command_line(__file__, argv), machine_line(load), seconds)
-    write_report(args.doc, replace_block(args.doc, block))
+    write_report(args.doc, splice(args.doc.read_text(encoding="utf-8"), MARKERS, "\n" + "\n".join(block) + "\n", str(args.doc)))
     return 0
 
 

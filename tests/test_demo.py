@@ -7,9 +7,11 @@ from dataclasses import replace
 
 import pytest
 
+from adr1.benchmark.result import RFBResult
 from adr1.cli import main
 from adr1.demo.config import DemoConfig
 from adr1.demo.pipeline import STAGES, DemoError, run_demo
+from adr1.planning.evaluation_result import PDMEvaluation
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +58,37 @@ def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
     curated = results["pdm"]["expert"]
     # The minimal demo's one test log: either NAVSIM's rule keeps some of its windows, or the report says it did not.
     assert curated["curated"] or "keeps none" in curated["curation"]["note"]
+
+
+def test_results_json_values_agree_with_the_result_files_and_the_report(demo_dir):
+    results = json.loads((demo_dir / "results.json").read_text())
+    for table in ("pdm", "pdm_uncurated"):
+        rows = results[table]
+        assert rows["expert"]["pdms"] >= rows["constant-velocity"]["pdms"], table
+        for name, row in rows.items():
+            iv = row["intervals"]["pdms"]
+            assert iv["value"] == pytest.approx(row["pdms"]) and (iv["low"] is None or iv["low"] <= iv["value"] <= iv["high"])
+    expert = PDMEvaluation.from_json(demo_dir / "pdm" / "expert" / "pdm.json")
+    scores = [r["pdms"] for r in expert.per_scenario.values()]
+    assert expert.scenarios == len(scores) == results["pdm"]["expert"]["scenarios"]
+    assert results["pdm"]["expert"]["pdms"] == pytest.approx(sum(scores) / len(scores))
+    rfb = results["rfb"]
+    assert RFBResult.from_json(demo_dir / "rfb" / "oracle" / "rfb.json").g_iou == pytest.approx(100.0)
+    assert rfb["copy-last"]["f_iou"] <= rfb["oracle"]["f_iou"]
+    assert all(r["intervals"]["failure"]["clips"] == r["failure_clips"] for r in rfb.values())
+    checks = {b["check"]: b for b in results["bars"]}
+    ratio = checks["IWM f-IoU >= 2x optimistic"]
+    if rfb["optimistic"]["f_iou"]:
+        assert ratio["value"] == pytest.approx(rfb["iwm"]["f_iou"] / rfb["optimistic"]["f_iou"])
+    assert ratio["met"] == (ratio["value"] is not None and ratio["value"] >= 2)
+    for c in results["pdm_comparisons"]:
+        check = next(b for b in results["bars"] if b["check"].startswith(f"{c['a']} beats"))
+        d = c["difference"]["pdms"]
+        assert check["value"] == pytest.approx(100 * d["value"])
+        fewer = results["pdm"][c["a"]]["collision_rate"] < results["pdm"][c["b"]]["collision_rate"]
+        assert check["met"] == (d["low"] is not None and d["low"] > 0 and fewer)
+    html = (demo_dir / "index.html").read_text()
+    assert f"{100 * results['pdm']['expert']['pdms']:.1f}" in html and f"{rfb['iwm']['g_iou']:.1f}" in html
 
 
 def test_a_rerun_skips_finished_stages_and_other_settings_are_refused(demo_dir):

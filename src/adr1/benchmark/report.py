@@ -6,9 +6,10 @@ from pathlib import Path
 from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES
-from adr1.benchmark.result import RFBResult
+from adr1.benchmark.result import RFB_TYPE_COLUMNS, RFBResult
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.fields import json_bytes
+from adr1.table import Table
 from adr1.viz.clip_views import save_figure_png
 
 RESULT_FILE = "rfb.json"
@@ -48,14 +49,9 @@ def format_table(result: dict[str, Any]) -> str:
             f"{h}: mIoU {_num(result['forecast']['miou'][h])} / IoU {_num(result['forecast']['iou'][h])}" for h in horizons),
         f"  risk (safety penalty > {risk['threshold']:g}): recall {_num(risk['recall'])} on {risk['failure_clips']} failure clips,"
         f" false alarm {_num(risk['false_alarm'])} on {risk['safe_clips']} safe clips, AUROC {_num(risk['auroc'])}",
-        "",
-        f"  {'clips':<13}{'count':>6}{'G-IoU':>9}{'f-IoU':>9}{'DAF':>9}{'surface':>9}{'flagged':>9}",
     ]
-    for kind in FAILURE_TYPES:
-        row = result["per_failure_type"][kind]
-        label = "safe (none)" if kind == "none" else kind
-        lines.append(f"  {label:<13}{row['count']:>6}{_num(row['g_iou']):>9}{_num(row['f_iou']):>9}"
-                     f"{_num(row['daf']):>9}{_num(row['surface']):>9}{_num(row['risk_flagged']):>9}")
+    rows = {("safe (none)" if kind == "none" else kind): result["per_failure_type"][kind] for kind in FAILURE_TYPES}
+    lines += ["", *("  " + line for line in Table.of(rows, RFB_TYPE_COLUMNS, "clips").to_text().splitlines())]
     return "\n".join(lines)
 
 

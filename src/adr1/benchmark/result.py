@@ -165,9 +165,12 @@ RFB_COLUMNS: tuple[Column, ...] = (
       for c in (Column(header, key, highlight="higher"),
                 Column(f"{header} 95 % CI", f"intervals.failure.{key}", shown="interval"))),
     Column("risk recall", "risk.recall"), Column("false alarm", "risk.false_alarm"), Column("AUROC", "risk.auroc"),
-    Column("mIoU 1 s", "forecast.miou.1s"), Column("mIoU 3 s", "forecast.miou.3s"),
-    Column("IoU 1 s", "forecast.iou.1s"), Column("IoU 3 s", "forecast.iou.3s"))
+    *(Column(f"{name} {h} s", f"forecast.{key}.{h}s") for name, key in (("mIoU", "miou"), ("IoU", "iou")) for h in (1, 2, 3)))
 """The columns of a table of ``rfb.json`` results (percent), one row per world model: the headline with intervals."""
+RFB_TYPE_COLUMNS: tuple[Column, ...] = (Column("count", "count"),
+                                        *(Column(header, key, digits=2) for header, key in RFB_HEADLINE),
+                                        Column("flagged", "risk_flagged", digits=2))
+"""The columns of a per-failure-type row (``per_failure_type[kind]``, and ``safe``)."""
 RFB_SAFE_COLUMNS: tuple[Column, ...] = (Column("safe clips", "safe.count"),
                                         *(Column(header, f"safe.{key}") for header, key in RFB_HEADLINE),
                                         Column("false alarm", "risk.false_alarm"))
