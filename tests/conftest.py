@@ -1,22 +1,19 @@
-"""Shared fixtures: small procedural datasets built once per test session."""
+"""Shared fixtures: small procedural datasets built once per test session, and the shared reference data.
+
+Builders and paths shared by several test files live in ``tests/helpers/``.
+"""
 
 from __future__ import annotations
 
 import importlib.util
-import os
-import sys
 from pathlib import Path
 
 import pytest
+from helpers.paths import OCC3D_SAMPLE, SHARED_DATA
 
 from adr1.data.store import DatasetStore
 from adr1.world.generate import generate
 from adr1.world.simulate import WorldConfig
-
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-"""The read-only reference folder beside the project (real Occ3D frame, NAVSIM anchors)."""
-OCC3D_SAMPLE = SHARED / "data" / "occ3d-nuscenes-sample" / "29796060110c4163b07f06eff4af0753" / "labels.npz"
-NAVSIM_ANCHORS = SHARED / "data" / "navsim-anchors" / "kmeans_navsim_traj_20.npy"
 
 # One intra-op thread per test process: the suite runs one process per core (pytest -n auto), and
 # more threads than cores make small torch ops wait on each other (40x slower, measured here).
@@ -27,17 +24,20 @@ if importlib.util.find_spec("torch") is not None:
     torch.set_num_threads(1)
 
 
-def leave_rank() -> None:
-    """End a spawned DDP test rank at once, its results already on disk, without running destructors.
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """The read-only reference data folder (:data:`helpers.paths.SHARED_DATA`); the test is skipped without it."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"the shared reference data is not at {SHARED_DATA} (set ADR1_SHARED to the folder that holds data/)")
+    return SHARED_DATA
 
-    ``ProcessGroupGloo``'s destructor joins its worker threads while the main thread holds the GIL,
-    and a worker thread still releasing a finished all-reduce needs the GIL: on a loaded machine a
-    rank deadlocked there at exit (seen in a CI-like run on two busy cores, native stack in
-    ``~ProcessGroupGloo`` → ``std::thread::join``). ``mp.spawn`` reads exit code 0 as success.
-    """
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+
+@pytest.fixture(scope="session")
+def occ3d_sample(shared_data: Path) -> Path:
+    """The one real Occ3D-nuScenes ``labels.npz`` every test of real data opens; the test is skipped without it."""
+    if not OCC3D_SAMPLE.is_file():
+        pytest.skip(f"the real Occ3D sample frame is not at {OCC3D_SAMPLE}")
+    return OCC3D_SAMPLE
 
 
 @pytest.fixture(scope="session")

@@ -10,16 +10,11 @@ import pytest
 from adr1.data import ClipFileError, load_occ3d_labels
 from adr1.io.npz import npz_bytes
 
-SAMPLE = (
-    Path(__file__).resolve().parents[1].parent
-    / "shared/data/occ3d-nuscenes-sample/29796060110c4163b07f06eff4af0753/labels.npz"
-)
 HISTOGRAM = {0: 169, 1: 82, 3: 974, 4: 1749, 6: 83, 11: 8433, 13: 2610, 14: 1007, 15: 5286, 16: 18699, 17: 600908}
 
 
-@pytest.mark.skipif(not SAMPLE.is_file(), reason=f"the real Occ3D sample frame is not at {SAMPLE}")
-def test_real_frame() -> None:
-    semantics, mask_lidar, mask_camera = load_occ3d_labels(SAMPLE)
+def test_real_frame(occ3d_sample: Path) -> None:
+    semantics, mask_lidar, mask_camera = load_occ3d_labels(occ3d_sample)
     assert semantics.dtype == np.uint8 and semantics.shape == (200, 200, 16)
     ids, counts = np.unique(semantics, return_counts=True)
     assert dict(zip(ids.tolist(), counts.tolist())) == HISTOGRAM

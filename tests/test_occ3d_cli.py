@@ -6,18 +6,14 @@ import importlib.util
 from pathlib import Path
 
 import pytest
-from conftest import OCC3D_SAMPLE
-from test_occ3d_reader import occ3d_root, straight_poses
+from helpers.occ3d import occ3d_root, straight_poses
 
 from adr1.cli import main
 from adr1.data import DatasetStore
 from adr1.data.occ3d import read_annotations
 
-pytestmark = pytest.mark.skipif(not OCC3D_SAMPLE.is_file(), reason=f"the real Occ3D sample frame is not at {OCC3D_SAMPLE}")
-
-
-def test_import_then_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    root = occ3d_root(tmp_path / "occ3d", {"scene-0103": (straight_poses(10), "val")})
+def test_import_then_export(tmp_path: Path, capsys: pytest.CaptureFixture[str], occ3d_sample: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0103": (straight_poses(10), "val")}, occ3d_sample)
     assert main(["import-occ3d", "--root", str(root), "--out", str(tmp_path / "store"), "--preset", "tiny",
                  "--test-fraction", "1.0", "--workers", "1", "--quiet"]) == 0
     out = capsys.readouterr().out
@@ -40,8 +36,8 @@ def test_errors_exit_2_naming_the_problem(tmp_path: Path, capsys: pytest.Capture
 
 
 @pytest.mark.skipif(importlib.util.find_spec("nuscenes") is not None, reason="nuscenes-devkit is installed here")
-def test_nuscenes_without_the_extra(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+def test_nuscenes_without_the_extra(tmp_path: Path, capsys: pytest.CaptureFixture[str], occ3d_sample: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")}, occ3d_sample)
     code = main(["import-occ3d", "--root", str(root), "--out", str(tmp_path / "store"), "--nuscenes", str(tmp_path / "nusc")])
     assert code == 2 and "pip install 'adr1[nuscenes]'" in capsys.readouterr().err
     assert not (tmp_path / "store").exists()

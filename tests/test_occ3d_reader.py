@@ -1,22 +1,21 @@
 """import-occ3d (adr1.data.occ3d_reader) on small Occ3D roots built in tmp_path from the real frame in ../shared.
 
-The roots hold a static world (the real Occ3D frame, in the world frame) seen from ego poses
-that move in whole voxels and turn in right angles, so the warp maps voxel centres onto
-voxel centres and every imported frame must equal the anchor frame wherever it is valid.
+The roots (:mod:`helpers.occ3d`) hold a static world (the real Occ3D frame, in the world frame) seen
+from ego poses that move in whole voxels and turn in right angles, so every imported frame must
+equal the anchor frame wherever it is valid.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import OCC3D_SAMPLE
+from helpers.occ3d import occ3d_root, straight_poses
 
 from adr1.data import ClipFileError, DatasetStore
-from adr1.data.occ3d import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
+from adr1.data.occ3d import Occ3DScene, read_annotations
 from adr1.data.occ3d_frame import load_occ3d_labels
 from adr1.data.occ3d_reader import (
     ImportConfig,
@@ -29,44 +28,18 @@ from adr1.data.occ3d_reader import (
     window_anchors,
     window_clip,
 )
-from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, relative_pose, warp_volume
-
-pytestmark = pytest.mark.skipif(not OCC3D_SAMPLE.is_file(), reason=f"the real Occ3D sample frame is not at {OCC3D_SAMPLE}")
+from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, relative_pose
 
 HISTOGRAM = {0: 169, 1: 82, 3: 974, 4: 1749, 6: 83, 11: 8433, 13: 2610, 14: 1007, 15: 5286, 16: 18699, 17: 600908}
-T0_US = 1_533_151_603_547_590
 
 
-def straight_poses(n: int, anchor: int = 3, step: float = 1.2) -> list[tuple[float, float, float]]:
-    """Ego poses (x, y, yaw) in the world frame moving ``step`` metres along +x per keyframe, at the origin at ``anchor``."""
-    return [(step * (k - anchor), 0.0, 0.0) for k in range(n)]
-
-
-def static_scene(root: Path, name: str, poses: Sequence[tuple[float, float, float]], split: str | None = "train") -> Occ3DScene:
-    """Write the labels of scene ``name``: the real frame as a static world, seen from each ego pose (world frame)."""
-    world = load_occ3d_labels(OCC3D_SAMPLE)
-    tokens = [synthetic_token(name, k) for k in range(len(poses))]
-    for token, (x, y, yaw) in zip(tokens, poses):
-        ego_to_world = pose_to_matrix(x, y, yaw)
-        semantics, lidar, camera = (warp_volume(v, OCC3D, ego_to_world, fill)[0] for v, fill in zip(world, (FREE, False, False)))
-        write_labels(root / "gts" / name / token / "labels.npz", semantics, lidar, camera)
-    stamps = [T0_US + 500_000 * k for k in range(len(poses))]
-    return Occ3DScene(name, split, chain_samples(name, tokens, stamps, [((x, y, 0.0), yaw_quaternion(yaw)) for x, y, yaw in poses]))
-
-
-def occ3d_root(root: Path, scenes: dict[str, tuple[Sequence[tuple[float, float, float]], str | None]]) -> Path:
-    """An Occ3D root holding the given static scenes (name -> (poses, split)) and their annotations.json."""
-    write_annotations(root, [static_scene(root, name, poses, split) for name, (poses, split) in scenes.items()])
-    return root
-
-
-def test_real_frame_through_the_scene_loader() -> None:
-    packed = load_scene_frames([OCC3D_SAMPLE])
+def test_real_frame_through_the_scene_loader(occ3d_sample: Path) -> None:
+    packed = load_scene_frames([occ3d_sample])
     assert packed.shape == (1, 200, 200, 16) and packed.dtype == np.uint8
     semantics, lidar, camera = packed[0] & 31, packed[0] >> 5 & 1, packed[0] >> 6 & 1
     ids, counts = np.unique(semantics, return_counts=True)
     assert dict(zip(ids.tolist(), counts.tolist())) == HISTOGRAM
-    real = load_occ3d_labels(OCC3D_SAMPLE)
+    real = load_occ3d_labels(occ3d_sample)
     assert (lidar.astype(bool) == real[1]).all() and (camera.astype(bool) == real[2]).all()
 
 
@@ -109,8 +82,8 @@ def test_window_clip_refuses_an_anchor_without_a_window(tmp_path: Path) -> None:
         window_clip("scene-x", 0, frames, world, np.arange(10) * 500_000, OCC3D, ImportConfig(history=1))
 
 
-def test_import_straight_scene(tmp_path: Path) -> None:
-    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+def test_import_straight_scene(tmp_path: Path, occ3d_sample: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")}, occ3d_sample)
     summary = import_occ3d(root, tmp_path / "store", workers=1, progress=False)
     assert summary["clips"] == summary["new_clips"] == 1 and summary["splits"] == {"train": 1, "val": 0, "test": 0}
     store = DatasetStore.open(tmp_path / "store")
@@ -119,7 +92,7 @@ def test_import_straight_scene(tmp_path: Path) -> None:
     assert entry["tokens"] == [s.token for s in read_annotations(root).scenes["scene-0001"].samples]
     clip = store.load_clip(entry["id"])
     assert clip.source == "occ3d-nuscenes" and clip.grid.same_as(OCC3D) and clip.history == 4 and clip.num_frames == 10
-    world = load_occ3d_labels(OCC3D_SAMPLE)
+    world = load_occ3d_labels(occ3d_sample)
     assert (clip.semantics[3] == world[0]).all() and clip.valid[3].all()
     for k in range(10):
         # A shift of 3|k - 3| voxels along x leaves that many columns of the anchor grid uncovered.
@@ -144,12 +117,12 @@ def test_import_straight_scene(tmp_path: Path) -> None:
     assert set(clip.agents.cls.tolist()) <= {3, 4, 6}  # bus, car, motorcycle: the real frame's dynamic classes
 
 
-def test_import_turning_scene_tiny_preset_and_resume(tmp_path: Path) -> None:
+def test_import_turning_scene_tiny_preset_and_resume(tmp_path: Path, occ3d_sample: Path) -> None:
     # Turning left by right angles while moving: x forward then y to the left.
     poses = [(-2.4, 0.0, 0.0), (-1.6, 0.0, 0.0), (-0.8, 0.0, 0.0), (0.0, 0.0, 0.0), (0.8, 0.8, np.pi / 2),
              (0.8, 1.6, np.pi / 2), (0.8, 2.4, np.pi / 2), (0.0, 3.2, np.pi), (-0.8, 3.2, np.pi), (-1.6, 3.2, np.pi)]
     root = occ3d_root(tmp_path / "occ3d", {"scene-turn": (poses, "val"), "scene-short": (straight_poses(9), "train"),
-                                          "scene-nosplit": (straight_poses(10), None)})
+                                          "scene-nosplit": (straight_poses(10), None)}, occ3d_sample)
     config = ImportConfig(preset="tiny", stride=1, test_fraction=0.0)
     summary = import_occ3d(root, tmp_path / "store", config, workers=1, progress=False)
     assert (summary["scenes_imported"], summary["scenes_too_short"], summary["scenes_in_no_split"]) == (1, 1, 1)
@@ -166,8 +139,8 @@ def test_import_turning_scene_tiny_preset_and_resume(tmp_path: Path) -> None:
     assert again["new_clips"] == 0 and again["clips"] == 1
 
 
-def test_missing_labels_file_is_named_before_anything_is_written(tmp_path: Path) -> None:
-    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+def test_missing_labels_file_is_named_before_anything_is_written(tmp_path: Path, occ3d_sample: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")}, occ3d_sample)
     token = read_annotations(root).scenes["scene-0001"].samples[6].token
     (root / "gts" / "scene-0001" / token / "labels.npz").unlink()
     with pytest.raises(FileNotFoundError, match=rf"labels of sample '{token}' of scene 'scene-0001'.*labels\.npz"):
@@ -183,8 +156,8 @@ def test_missing_labels_file_is_named_before_anything_is_written(tmp_path: Path)
         (np.full((200, 200, 16), 18, np.uint8), r"field 'semantics'.*\[18\] are out of range"),
     ],
 )
-def test_bad_labels_name_file_and_field(tmp_path: Path, semantics: np.ndarray, message: str) -> None:
-    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")})
+def test_bad_labels_name_file_and_field(tmp_path: Path, semantics: np.ndarray, message: str, occ3d_sample: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")}, occ3d_sample)
     token = read_annotations(root).scenes["scene-0001"].samples[2].token
     path = root / "gts" / "scene-0001" / token / "labels.npz"
     mask = np.zeros(semantics.shape, np.uint8)

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import OCC3D_SAMPLE
-from test_occ3d_reader import occ3d_root, straight_poses
+from helpers.occ3d import occ3d_root, straight_poses
 
 from adr1.data import AgentTable, Clip, DatasetStore, Failure
 from adr1.data.clip import driving_command
@@ -107,9 +106,8 @@ def test_windows_of_one_log_become_one_scene(tmp_path: Path, tiny_dataset: Datas
     np.testing.assert_allclose(cf_first.translation[:2], counterfactual.ego_poses[0, :2], atol=1e-5)
 
 
-@pytest.mark.skipif(not OCC3D_SAMPLE.is_file(), reason=f"the real Occ3D sample frame is not at {OCC3D_SAMPLE}")
-def test_imported_occ3d_keeps_scene_tokens_timestamps_and_masks(tmp_path: Path) -> None:
-    root = occ3d_root(tmp_path / "occ3d", {"scene-0042": (straight_poses(11), "val")})
+def test_imported_occ3d_keeps_scene_tokens_timestamps_and_masks(tmp_path: Path, occ3d_sample: Path) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0042": (straight_poses(11), "val")}, occ3d_sample)
     import_occ3d(root, tmp_path / "store", workers=1, progress=False)
     export_occ3d(DatasetStore.open(tmp_path / "store"), tmp_path / "again", progress=False)
     original, again = read_annotations(root).scenes["scene-0042"], read_annotations(tmp_path / "again").scenes["scene-0042"]

@@ -1,7 +1,5 @@
 """Grid conversion: class-priority pooling, masks, instances and mismatch errors."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -18,7 +16,6 @@ from adr1.occupancy import (
 )
 
 CAR, BUS, TRUCK, ROAD, SIDEWALK = 4, 3, 10, 11, 13
-SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "occ3d-nuscenes-sample"
 
 
 def one_block(labels: list[int]) -> np.ndarray:
@@ -114,9 +111,8 @@ def test_mismatched_grids_raise():
         convert_semantics(np.full(OCC3D.shape, 18, dtype=np.uint8), OCC3D, TINY)
 
 
-@pytest.mark.skipif(not SAMPLE.exists(), reason="shared Occ3D sample not present")
-def test_real_frame_pooling_keeps_every_object_block():
-    semantics = np.load(next(SAMPLE.glob("*/labels.npz")))["semantics"]
+def test_real_frame_pooling_keeps_every_object_block(occ3d_sample):
+    semantics = np.load(occ3d_sample)["semantics"]
     tiny = convert_semantics(semantics, OCC3D, TINY)
     is_object = semantics < 11
     is_object |= (semantics == 15) | (semantics == 16)

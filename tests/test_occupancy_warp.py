@@ -1,7 +1,5 @@
 """The rigid warp O'(v') = O(T v') and its pose helpers, on hand-computable cases."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -26,7 +24,6 @@ from adr1.occupancy import (
 
 # 10 x 10 x 4 voxels of 1 m; index i has centre -5 + i + 0.5 along x and y, z centre k + 0.5.
 SMALL = GridSpec(shape=(10, 10, 4), voxel=(1.0, 1.0, 1.0), range_min=(-5.0, -5.0, 0.0), name="small")
-SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "occ3d-nuscenes-sample"
 
 
 def random_semantics(grid: GridSpec, seed: int = 0) -> np.ndarray:
@@ -178,9 +175,8 @@ def test_anchor_transforms_bring_a_static_object_to_its_anchor_position():
         anchor_transforms(world_from_ego, 2)
 
 
-@pytest.mark.skipif(not SAMPLE.exists(), reason="shared Occ3D sample not present")
-def test_real_frame_survives_four_quarter_turns():
-    semantics = np.load(next(SAMPLE.glob("*/labels.npz")))["semantics"]
+def test_real_frame_survives_four_quarter_turns(occ3d_sample):
+    semantics = np.load(occ3d_sample)["semantics"]
     # The Occ3D grid is symmetric about the ego, so a quarter turn maps it onto itself.
     out, valid = semantics, np.ones(OCC3D.shape, dtype=bool)
     for _ in range(4):

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,7 +32,7 @@ from adr1.rl.distributed import Ranks
 from adr1.data.metrics_log import METRICS_FILE
 from adr1.rl.metrics import CURVES_FILE
 from adr1.rl.refine import REFINE_FILE, refine
-from conftest import leave_rank
+from helpers.ddp import free_port, leave_rank
 
 SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}
 """A diffusion-drive small enough for a test: the tiny preset's schedule and sampler, fewer and narrower layers."""
@@ -158,18 +157,12 @@ def _ddp_worker(rank: int, world: int, port: int, pretrained: str, data: str, ou
     leave_rank()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_dataset: DatasetStore, pretrained: Path,
                                                                       tmp_path: Path) -> None:
     # An odd batch, so the ranks hold 1 and 2 observations; the paper's learning rate.
     config = replace(QUICK, batch=3, lr=1e-5, checkpoint_every=2)
     out = tmp_path / "ddp"
-    mp.spawn(_ddp_worker, args=(2, _free_port(), str(pretrained), str(tiny_dataset.root), str(out), config.to_dict()), nprocs=2)
+    mp.spawn(_ddp_worker, args=(2, free_port(), str(pretrained), str(tiny_dataset.root), str(out), config.to_dict()), nprocs=2)
     for bc in BC_MODES:
         single = refine(pretrained, "oracle", tiny_dataset, tmp_path / f"single-{bc}", replace(config, bc=bc), progress=False)
         ranks = [torch.load(out / bc / f"rank{r}.pt") for r in range(2)]

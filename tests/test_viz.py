@@ -34,10 +34,6 @@ from adr1.viz.clip_views import DPI, PANEL_INCHES
 
 CAR, ROAD, SIDEWALK, VEG = CLASS_ID["car"], CLASS_ID["driveable_surface"], CLASS_ID["sidewalk"], CLASS_ID["vegetation"]
 SMALL = GridSpec(shape=(10, 10, 4), voxel=(1.0, 1.0, 1.0), range_min=(-5.0, -5.0, -1.0), name="small")
-OCC3D_SAMPLE = (
-    Path(__file__).resolve().parents[1].parent / "shared" / "data" / "occ3d-nuscenes-sample"
-    / "29796060110c4163b07f06eff4af0753" / "labels.npz"
-)
 
 
 def pixel(img: np.ndarray, grid: GridSpec, ix: int, iy: int) -> np.ndarray:
@@ -205,12 +201,8 @@ def test_cli_show_dataset_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     assert "no clip 'nope'" in capsys.readouterr().err
 
 
-needs_occ3d = pytest.mark.skipif(not OCC3D_SAMPLE.exists(), reason=f"Occ3D sample frame not found at {OCC3D_SAMPLE}")
-
-
-@needs_occ3d
-def test_real_occ3d_frame_histogram() -> None:
-    with np.load(OCC3D_SAMPLE) as d:
+def test_real_occ3d_frame_histogram(occ3d_sample: Path) -> None:
+    with np.load(occ3d_sample) as d:
         sem, cam = d["semantics"], d["mask_camera"].astype(bool)
     img = bev_image(sem, OCC3D)
     flat = img.reshape(-1, 3)
@@ -228,11 +220,10 @@ def test_real_occ3d_frame_histogram() -> None:
     assert hatched > 0.3 * OCC3D.shape[0] * OCC3D.shape[1]
 
 
-@needs_occ3d
-def test_cli_show_occ3d(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+def test_cli_show_occ3d(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys, occ3d_sample: Path) -> None:
     main = _cli_main(monkeypatch)
     out = tmp_path / "occ3d.png"
-    assert main(["show", str(OCC3D_SAMPLE), "--out", str(out), "--camera-mask"]) == 0
+    assert main(["show", str(occ3d_sample), "--out", str(out), "--camera-mask"]) == 0
     assert f"wrote {out}" in capsys.readouterr().out
     png = iio.imread(out)
     assert png.shape[:2] == (round(PANEL_INCHES[1] * DPI), round(PANEL_INCHES[0] * DPI))

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import warnings
 from dataclasses import replace
 
@@ -31,7 +30,7 @@ from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import save_checkpoint as save_tokenizer
 from adr1.world_model.train_tokenizer import QUALITY_FILE, train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, fidelity_weight_at, train_world_model
-from conftest import leave_rank
+from helpers.ddp import free_port, leave_rank
 
 GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.0, -1.0), name="micro")
 """The same ±40 m extent as the real grids, coarse enough for tests."""
@@ -378,12 +377,6 @@ def test_load_iwm_names_a_broken_checkpoint(tmp_path):
 
 # --- DDP -------------------------------------------------------------------------------------------
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _ddp_worker(rank: int, world: int, port: int, out: str) -> None:
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
@@ -401,7 +394,7 @@ def _ddp_worker(rank: int, world: int, port: int, out: str) -> None:
 
 
 def test_ddp_with_two_gloo_processes_matches_the_full_batch_gradient(tmp_path):
-    mp.spawn(_ddp_worker, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=True)
+    mp.spawn(_ddp_worker, args=(2, free_port(), str(tmp_path)), nprocs=2, join=True)
     g0, g1 = (torch.load(tmp_path / f"grad-{r}.pt") for r in (0, 1))
     assert torch.equal(g0, g1)
     model = micro_model()
