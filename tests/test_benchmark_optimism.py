@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from test_benchmark_builders import ROAD_GRID, crash_clip, stop_clip
+from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 from adr1.benchmark.optimism import failure_pairs, path_clearing
 from adr1.benchmark.regions import critical_columns

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_benchmark_builders import ROAD_GRID
+from helpers.road_clips import ROAD_GRID
 
 from adr1.benchmark import (
     critical_columns,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_benchmark_builders import ROAD_GRID, crash_clip, stop_clip
+from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 from adr1.benchmark import RFBConfig, run_rfb
 from adr1.cli import main

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
-from test_data_builders import make_clip, make_scenario
+from helpers.data_clips import make_clip, make_scenario
 
 from adr1.data import (
     AgentTable,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_data_builders import GRID, T, make_clip, make_scenario
+from helpers.data_clips import GRID, T, make_clip, make_scenario
 from torch.utils.data import DataLoader
 
 from adr1.data import ClipDataset, DatasetStore, Failure, collate

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_data_builders import GRID, T, make_clip, make_scenario
+from helpers.data_clips import GRID, T, make_clip, make_scenario
 
 from adr1.data import AgentTable, ClipValidationError, Failure, driving_command, validate_clip, validate_scenario
 

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_planning_pdm import Track, constant_velocity, poses_from, road_scenario
+from helpers.pdm_scenarios import Track, constant_velocity, poses_from, road_scenario
 
 from adr1.cli import main
 from adr1.data.clip import Scenario

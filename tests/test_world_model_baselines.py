@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_benchmark_builders import HISTORY, ROAD_GRID, T, Actor, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
+from helpers.road_clips import HISTORY, ROAD_GRID, T, Actor, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
 
 from adr1.benchmark import DynamicAgentFidelity, FailureIoU, SemanticIoU, critical_columns
 from adr1.data import AgentTable, Clip, DatasetStore

@@ -1,4 +1,4 @@
-"""Small hand-made clips and scenarios shared by the ``test_data_*`` tests (no tests here).
+"""Small hand-made clips and scenarios shared by the ``test_data_*`` tests.
 
 The grid is 8x8x4 voxels of 1 m from (-4, -4, -1) m; clips have T = 10 frames (H = 4).
 """
