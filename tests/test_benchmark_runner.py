@@ -10,6 +10,7 @@ import pytest
 from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 from adr1.benchmark import RFBConfig, run_rfb
+from adr1.benchmark.result import RFBResult
 from adr1.cli import main
 from adr1.data import DatasetStore
 from adr1.world_model import CopyLastWorldModel, History, Imagination
@@ -89,6 +90,7 @@ def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_pa
     assert "safe (none)" in printed and "ego frame" in printed and f"wrote {out / 'rfb.json'}" in printed
     result = json.loads((out / "rfb.json").read_text())
     assert set(result) == RESULT_KEYS and result["clips"] == len(tiny_dataset.entries())
+    assert RFBResult.from_json(out / "rfb.json").to_json(tmp_path / "again.json").read_bytes() == (out / "rfb.json").read_bytes()
     # a store of expert logs has no failure clip: no headline, the safe clips apart
     assert result["failure_clips"] == 0 and result["g_iou"] is None and result["intervals"]["failure"]["g_iou"] is None
     safe = result["safe"]

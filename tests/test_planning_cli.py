@@ -11,6 +11,7 @@ import pytest
 from adr1.cli import main
 from adr1.data.store import DatasetStore
 from adr1.planning.evaluate import evaluate
+from adr1.planning.evaluation_result import PDMEvaluation
 from adr1.planning.interface import SequentialPlanner
 
 KEYS = ("planner", "pdms", "nc", "dac", "ttc", "comfort", "ep", "collision_rate", "per_scenario", "config", "split", "scenarios")
@@ -33,6 +34,8 @@ def test_evaluate_writes_pdm_json_with_every_key(tiny_dataset: DatasetStore, tmp
         assert result[key] == pytest.approx(np.mean([r[key] for r in rows]))
         assert 0.0 <= result[key] <= 1.0
     assert result["collision_rate"] == pytest.approx(100.0 * np.mean([r["nc"] < 1.0 for r in rows]))
+    typed = PDMEvaluation.from_json(tmp_path / "pdm.json")
+    assert typed.to_json(tmp_path / "again.json").read_bytes() == (tmp_path / "pdm.json").read_bytes()
     assert result["config"]["scorer"]["progress_distance_threshold"] == 5.0
     assert all(r["reference_progress_m"] >= 0.0 for r in rows)
 
