@@ -30,6 +30,7 @@ from adr1.benchmark.regions import (
     sweep_poses,
 )
 from adr1.benchmark.report import format_table, per_failure_type_figure, write_outputs
+from adr1.benchmark.result import RFBResult
 from adr1.benchmark.runner import open_store, run_rfb
 
 __all__ = [
@@ -39,6 +40,6 @@ __all__ = [
     "GROUND_CLASSES", "DynamicAgentFidelity", "FailureIoU", "ForecastIoU", "RFBMetrics", "RiskDetection", "SurfaceIoU",
     "CRITICAL_MARGIN_M", "critical_columns", "critical_columns_per_frame", "critical_volume", "dilated_box_voxels",
     "footprint_columns_per_frame", "sweep_poses",
-    "format_table", "per_failure_type_figure", "write_outputs",
+    "format_table", "per_failure_type_figure", "write_outputs", "RFBResult",
     "open_store", "run_rfb",
 ]
