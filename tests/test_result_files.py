@@ -49,6 +49,7 @@ def test_rfb_json_reads_and_writes_the_same_bytes(tmp_path: Path) -> None:
     (PDMEvaluation, _pdm, lambda d: d.update(scenarios="2"), "field 'scenarios' must be int"),
     (PDMEvaluation, _pdm, lambda d: d["per_scenario"]["s2"].pop("log"), r"per_scenario\['s2'\]: field 'log' is missing"),
     (PDMEvaluation, _pdm, lambda d: d["intervals"].pop("collision"), "intervals: field 'collision' is missing"),
+    (PDMEvaluation, _pdm, lambda d: d["intervals"]["pdms"].pop("units"), "intervals.pdms: not an interval"),
     (RFBResult, _rfb, lambda d: d["dataset"].pop("name"), "dataset: field 'name' is missing"),
     (RFBResult, _rfb, lambda d: d.update(clips=True), "field 'clips' must be int"),
     (RFBResult, _rfb, lambda d: d["per_failure_type"].pop("dynamic"), "per_failure_type: field 'dynamic' is missing"),

@@ -7,7 +7,7 @@ headline over failure clips (``g_iou``, ``f_iou``, ``daf``, ``surface`` with per
 type rows, the 95 % log-bootstrap ``intervals`` per group (:func:`~adr1.benchmark.intervals.headline_intervals`),
 the counts, the per-clip sufficient statistics (``per_clip``; ``None`` where a summary was kept
 without them, as in the demo's ``results.json``) and the RFB ``config``. ``None`` in a metric
-means there was nothing to measure.
+means there was nothing to measure. Keys the type does not know (a cache's own) are ignored when reading.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 from adr1.benchmark.intervals import GROUPS, HEADLINE_METRICS
 from adr1.data.clip import FAILURE_TYPES
 from adr1.io.atomic import atomic_write_bytes
-from adr1.io.fields import ResultFileError, field, json_bytes
+from adr1.io.fields import ResultFileError, field, json_bytes, parsed
 from adr1.io.json_file import read_json_object
 from adr1.stats import Interval
 from adr1.table import Column
@@ -60,7 +60,7 @@ def _check_intervals(intervals: dict[str, Any], where: str) -> dict[str, Any]:
         for metric in HEADLINE_METRICS:
             interval = field(entry, metric, dict, at, optional=True)
             if interval is not None:
-                Interval.from_dict(interval, f"{at}.{metric}")
+                parsed(Interval.from_dict, interval, f"{at}.{metric}")
     return intervals
 
 

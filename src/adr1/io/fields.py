@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from adr1.errors import Adr1Error
 
@@ -13,6 +14,7 @@ class ResultFileError(Adr1Error, ValueError):
 
 
 _NUMBER = (int, float)
+T = TypeVar("T")
 
 
 def field(doc: Any, key: str, kind: type | tuple[type, ...], where: str, optional: bool = False) -> Any:
@@ -35,6 +37,16 @@ def field(doc: Any, key: str, kind: type | tuple[type, ...], where: str, optiona
         names = " or ".join(k.__name__ for k in kinds) + (" or null" if optional else "")
         raise ResultFileError(f"{where}: field {key!r} must be {names}, got {type(value).__name__}")
     return value
+
+
+def parsed(parse: Callable[[Any, str], T], value: Any, where: str) -> T:
+    """``parse(value, where)``, its ``ValueError`` turned into a :class:`ResultFileError` (same message)."""
+    try:
+        return parse(value, where)
+    except ResultFileError:
+        raise
+    except ValueError as err:
+        raise ResultFileError(str(err)) from None
 
 
 def json_bytes(doc: dict[str, Any]) -> bytes:

@@ -5,6 +5,7 @@ on what (``dataset``, ``split``, ``curation``), the :class:`PDMSummary` (means o
 [0, 1], ``collision_rate`` in percent, 95 % log-bootstrap ``intervals``), the scorer ``config`` and
 the ``per_scenario`` rows (:meth:`adr1.planning.pdm.PDMResult.row` plus ``reference_progress_m`` and
 ``log``). The demo's ``results.json`` keeps evaluations without their rows (``per_scenario`` None).
+Keys the type does not know are ignored when reading.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from adr1.io.atomic import atomic_write_bytes
-from adr1.io.fields import ResultFileError, field, json_bytes
+from adr1.io.fields import ResultFileError, field, json_bytes, parsed
 from adr1.io.json_file import read_json_object
 from adr1.planning.comfort import COMFORT_CHECKS
 from adr1.planning.pdm import SUB_SCORES
@@ -50,8 +51,8 @@ class PDMSummary:
                    collision_rate=float(field(d, "collision_rate", float, where)),
                    comfort_checks={c: float(field(checks, c, float, f"{where}: comfort_checks")) for c in COMFORT_CHECKS},
                    logs=field(d, "logs", int, where),
-                   intervals={k: Interval.from_dict(field(intervals, k, dict, f"{where}: intervals"), f"{where}: intervals.{k}")
-                              for k in SUMMARY_SCORES})
+                   intervals={k: parsed(Interval.from_dict, field(intervals, k, dict, f"{where}: intervals"),
+                                                f"{where}: intervals.{k}") for k in SUMMARY_SCORES})
 
     def to_dict(self) -> dict[str, Any]:
         """The summary as ``pdm.json`` lays it out (sub-scores first, intervals last)."""
