@@ -7,7 +7,9 @@ planners are ``<planner>+<variant>``; the curated test split), ``pdm_uncurated``
 every test window), ``rfb_comparisons`` (paired RFB differences on the same
 clips, :data:`RFB_PAIRS`), ``pdm_comparisons`` (paired differences on the same test scenarios:
 each refined planner against its IL start, the critics against each other), all with intervals
-resampled by log, and ``bars``: the checks the report states, each with the numbers it compares.
+resampled by log, and ``bars``: the checks the report states, each with the numbers it compares
+(:mod:`adr1.benchmark.checks`). :func:`result_tables` makes every table of it, for this report and for
+``docs/results.md``.
 """
 
 from __future__ import annotations
