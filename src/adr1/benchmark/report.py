@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES
+from adr1.benchmark.result import RFB_TYPE_COLUMNS, RFBResult
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.fields import json_bytes
+from adr1.table import Table
 from adr1.viz.clip_views import save_figure_png
 
 RESULT_FILE = "rfb.json"
@@ -47,14 +49,9 @@ def format_table(result: dict[str, Any]) -> str:
             f"{h}: mIoU {_num(result['forecast']['miou'][h])} / IoU {_num(result['forecast']['iou'][h])}" for h in horizons),
         f"  risk (safety penalty > {risk['threshold']:g}): recall {_num(risk['recall'])} on {risk['failure_clips']} failure clips,"
         f" false alarm {_num(risk['false_alarm'])} on {risk['safe_clips']} safe clips, AUROC {_num(risk['auroc'])}",
-        "",
-        f"  {'clips':<13}{'count':>6}{'G-IoU':>9}{'f-IoU':>9}{'DAF':>9}{'surface':>9}{'flagged':>9}",
     ]
-    for kind in FAILURE_TYPES:
-        row = result["per_failure_type"][kind]
-        label = "safe (none)" if kind == "none" else kind
-        lines.append(f"  {label:<13}{row['count']:>6}{_num(row['g_iou']):>9}{_num(row['f_iou']):>9}"
-                     f"{_num(row['daf']):>9}{_num(row['surface']):>9}{_num(row['risk_flagged']):>9}")
+    rows = {("safe (none)" if kind == "none" else kind): result["per_failure_type"][kind] for kind in FAILURE_TYPES}
+    lines += ["", *("  " + line for line in Table.of(rows, RFB_TYPE_COLUMNS, "clips").to_text().splitlines())]
     return "\n".join(lines)
 
 
@@ -95,16 +92,12 @@ def per_failure_type_figure(result: dict[str, Any]) -> Any:
     return fig
 
 
-def _json_bytes(obj: Any) -> bytes:
-    return (json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n").encode("utf-8")
-
-
 def write_outputs(result: dict[str, Any], resolved_config: dict[str, Any], out: str | Path) -> dict[str, Path]:
     """Write ``rfb.json``, ``config.json`` and the bar chart into folder ``out``, each atomically."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"result": out / RESULT_FILE, "config": out / CONFIG_FILE, "chart": out / CHART_FILE}
-    atomic_write_bytes(paths["result"], _json_bytes(result))
-    atomic_write_bytes(paths["config"], _json_bytes(resolved_config))
+    RFBResult.from_dict(result, f"RFB result of {result.get('model', '?')}").to_json(paths["result"])
+    atomic_write_bytes(paths["config"], json_bytes(resolved_config))
     save_figure_png(per_failure_type_figure(result), paths["chart"])
     return paths
