@@ -34,7 +34,7 @@ from adr1.data.store import DatasetStore
 from adr1.planning.diffusion.train import train_diffusion_drive
 from adr1.rl import RefineConfig, grpo_step, load_critic, load_policy
 from adr1.rl.batches import ScenarioSampler
-from adr1.rl.distributed import Ranks
+from adr1.train.distributed import DistributedContext
 from adr1.world.generate import generate
 
 PHASES = ("sample (policy)", "sample (reference, L_BC)", "imagine", "reward", "log_prob", "backward", "AdamW step", "other")
@@ -73,13 +73,13 @@ def measure(policy_dir: Path, store: DatasetStore, world_model: str, config: Ref
     critics.compute_rewards = clock.wrap("reward", original_reward)
     torch.Tensor.backward = clock.wrap("backward", original_backward)
     try:
-        grpo_step(0, sampler.batch(0, config.batch), policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
+        grpo_step(0, sampler.batch(0, config.batch), policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
         clock.seconds.clear()
         totals = []
         for step in range(1, steps + 1):
             items = sampler.batch(step, config.batch)
             start = time.perf_counter()
-            grpo_step(step, items, policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
+            grpo_step(step, items, policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
             totals.append(time.perf_counter() - start)
     finally:
         critics.compute_rewards, torch.Tensor.backward = original_reward, original_backward

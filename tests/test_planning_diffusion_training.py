@@ -11,7 +11,7 @@ import torch
 from adr1.cli import main
 from adr1.data.store import DatasetStore
 from adr1.occupancy.grid import OCC3D
-from adr1.planning.checkpoint import CheckpointError
+from adr1.train.checkpoint import CheckpointError
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner

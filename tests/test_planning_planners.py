@@ -22,8 +22,9 @@ from adr1.planning import (
     scene_progress,
     score_trajectories,
 )
-from adr1.planning import checkpoint
-from adr1.planning.checkpoint import CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.train import checkpoint
+from adr1.train.checkpoint import CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.train.run import RunMismatchError
 from adr1.planning.ego_mlp import EgoMLPConfig, EgoMLPPlanner, train_ego_mlp
 
 SMALL_MLP = EgoMLPConfig(hidden=32, batch_size=8, save_every=5, lr=3e-3)
@@ -136,7 +137,7 @@ def test_ego_mlp_trains_saves_loads_and_resumes_exactly(tiny_dataset: DatasetSto
 
 def test_ego_mlp_refuses_a_checkpoint_of_other_settings(tiny_dataset: DatasetStore, tmp_path):
     train_ego_mlp(tiny_dataset, tmp_path, steps=2, seed=0, config=SMALL_MLP, progress=False)
-    with pytest.raises(CheckpointError, match="other settings"):
+    with pytest.raises(RunMismatchError, match=r"holds a checkpoint of other settings: field seed is 0 there, 1 now"):
         train_ego_mlp(tiny_dataset, tmp_path, steps=4, seed=1, config=SMALL_MLP, progress=False)
 
 
@@ -173,7 +174,8 @@ def test_ego_mlp_resumes_after_a_crash_between_checkpoint_writes(tiny_dataset: D
     assert resumed["resumed_from"] == 10
     np.testing.assert_array_equal(resumed["losses"], full["losses"])
     # bit-identical to the uninterrupted run, leftovers cleaned: the same three files with the same bytes
-    assert sorted(_folder_bytes(run)) == ["config.json", "model-000030.safetensors", "train_state-000030.safetensors"]
+    assert sorted(_folder_bytes(run)) == ["config.json", "loss_curve.png", "metrics.jsonl", "model-000030.safetensors",
+                                          "train_state-000030.safetensors"]
     assert _folder_bytes(run) == _folder_bytes(full_dir)
     # a rerun with nothing left to train rewrites the same checkpoint
     again = train_ego_mlp(tiny_dataset, run, steps=30, seed=3, config=SMALL_MLP, progress=False)

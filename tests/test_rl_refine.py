@@ -20,7 +20,7 @@ import torch.multiprocessing as mp
 
 from adr1.data import DatasetStore
 from adr1.data.clip import FUTURE
-from adr1.planning.checkpoint import read_config
+from adr1.train.checkpoint import read_config
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.train import train_diffusion_drive
 from adr1.planning.ego_mlp import EgoMLPConfig, train_ego_mlp
@@ -29,8 +29,8 @@ from adr1.planning.registry import planner_by_name
 from adr1.reward import RewardBreakdown, RewardConfig
 from adr1.rl import RefineConfig, group_advantages, grpo_step, load_critic, load_policy, rl_loss, sample_groups
 from adr1.rl.batches import POLICY_STREAM, ScenarioSampler, stream_seed
-from adr1.rl.distributed import Ranks
-from adr1.data.metrics_log import METRICS_FILE
+from adr1.train.distributed import DistributedContext
+from adr1.train.metrics import METRICS_FILE
 from adr1.rl.metrics import CURVES_FILE
 from adr1.rl.refine import REFINE_FILE, refine
 from conftest import leave_rank
@@ -86,7 +86,7 @@ def test_one_grpo_step_moves_probability_toward_the_better_candidate(tiny_datase
     better, worse = int(final_y.argmax()), int(final_y.argmin())
     with torch.no_grad():
         before = policy.log_prob(obs, chains)[0]
-    grpo_step(0, items, policy, reference, HandReward(), optimizer, config, Ranks(), torch.device("cpu"))
+    grpo_step(0, items, policy, reference, HandReward(), optimizer, config, DistributedContext(), torch.device("cpu"))
     with torch.no_grad():
         after = policy.log_prob(obs, chains)[0]
     assert after[better] > before[better]
@@ -101,7 +101,7 @@ def test_the_loss_reads_the_policys_log_prob(tiny_dataset: DatasetStore, pretrai
     with torch.no_grad():
         log_probs = policy.log_prob(obs, chains).double()
     rewards = np.stack([critic.score(it.history, chains.trajectories[i].double().numpy()).total for i, it in enumerate(items)])
-    record = grpo_step(0, items, policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
+    record = grpo_step(0, items, policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
     assert record["log_prob_mean"] == pytest.approx(float(log_probs.mean()), rel=1e-6)
     assert record["reward_mean"] == pytest.approx(float(rewards.mean()), rel=1e-12)
     assert record["l_rl"] == pytest.approx(float(rl_loss(log_probs, group_advantages(rewards))), rel=1e-5, abs=1e-6)
@@ -216,7 +216,7 @@ def test_bad_input_is_refused_with_a_clear_error(tiny_dataset: DatasetStore, pre
     with pytest.raises(ValueError, match=r"policy diffusion-drive sampling scenarios \['.*'\], observation 0: "
                                          r"trajectory 0 pose 0 field x is NaN or infinite"):
         grpo_step(0, items, broken, broken, load_critic("oracle", tiny_dataset), torch.optim.AdamW(broken.parameters()),
-                  QUICK, Ranks(), torch.device("cpu"))
+                  QUICK, DistributedContext(), torch.device("cpu"))
 
 
 def test_refine_runs_from_the_command_line(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path,

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from adr1.cli import main
-from adr1.data.metrics_log import METRICS_FILE
+from adr1.train.metrics import METRICS_FILE
 from adr1.occupancy.classes import FREE, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec
 from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss

@@ -6,7 +6,7 @@ history rear-axle poses ``(x, y, yaw)`` in the anchor frame, each scaled by a fi
 constant. Output: the 8×3 trajectory. Trained on the expert trajectories of a
 :class:`~adr1.data.DatasetStore`'s ``train`` split with the L1 loss (metres and radians,
 as NAVSIM), Adam, fixed-size random batches drawn from a seeded generator, so a seed
-fixes the run and a resumed run continues exactly where it stopped.
+fixes the run and a resumed run continues exactly where it stopped (:mod:`adr1.train.loop`).
 """
 
 from __future__ import annotations
@@ -23,11 +23,15 @@ from tqdm import tqdm
 
 from adr1.data.clip import COMMANDS, HISTORY, PLAN_POSES
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
-                                     restore_optimizer, save_checkpoint)
 from adr1.planning.interface import PlannerInput
+from adr1.train.batches import draw_with_replacement
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config
+from adr1.train.curves import plot_training_curves
+from adr1.train.loop import apply_update, fit
+from adr1.train.settings import TrainSettings
 
 KIND = "ego-mlp"
+CURVE_FILE = "loss_curve.png"
 
 
 @dataclass(frozen=True)
@@ -147,73 +151,71 @@ def expert_examples(store: DatasetStore, split: str, config: EgoMLPConfig, progr
     return np.stack(feats), np.stack(targets)
 
 
-def _run_settings(store: DatasetStore, seed: int, config: EgoMLPConfig) -> dict[str, Any]:
-    return {"data": str(Path(store.root).resolve()), "split": "train", "seed": int(seed), "model": config.to_dict()}
+class _EgoMLPTrainer:
+    """The ego-status MLP as a :class:`~adr1.train.loop.Trainer`: L1 to the expert on batches drawn with replacement."""
+
+    kind_key, kind, name = "planner", KIND, "pretrain ego-mlp"
+
+    def __init__(self, store: DatasetStore, x: torch.Tensor, y: torch.Tensor, steps: int, seed: int, config: EgoMLPConfig) -> None:
+        self.store, self.x, self.y, self.steps, self.seed, self.config = store, x, y, steps, seed, config
+        torch.manual_seed(seed)
+        self.model = EgoMLP(config)
+        self.generators = {"batches": torch.Generator().manual_seed(seed)}
+        self.val_l1: float | None = None
+
+    def parameters(self) -> Any:
+        return self.model.parameters()
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"data": str(Path(self.store.root).resolve()), "split": "train", "seed": int(self.seed), "model": self.config.to_dict()}
+
+    def begin(self, start: int) -> None:
+        self.model.train()
+
+    def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+        idx = draw_with_replacement(self.x.shape[0], self.config.batch_size, self.generators["batches"])
+        loss = (self.model(self.x[idx]) - self.y[idx]).abs().mean()
+        apply_update(loss, optimizer, list(self.model.parameters()), grad_clip=None)
+        return {"loss": float(loss.detach())}
+
+    def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
+        if final:
+            val_x, val_y = expert_examples(self.store, "val", self.config, progress=False)
+            if val_x.shape[0]:
+                with torch.no_grad():
+                    self.val_l1 = float((self.model.eval()(torch.from_numpy(val_x)) - torch.from_numpy(val_y)).abs().mean())
+        return {"target_steps": int(self.steps), "train_examples": int(self.x.shape[0]), "final_loss": record["loss"],
+                "val_l1": self.val_l1 if final else None}
+
+    def postfix(self, record: dict[str, Any]) -> dict[str, str]:
+        return {"l1": f"{record['loss']:.3f}"}
+
+    def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
+        plot_training_curves(records, {"L1 to the expert (m, rad)": ("loss",)}, out / CURVE_FILE, log_scale=("L1 to the expert (m, rad)",))
 
 
 def train_ego_mlp(store: DatasetStore, out_dir: str | os.PathLike[str], steps: int, seed: int,
                   config: EgoMLPConfig = EgoMLPConfig(), progress: bool = True) -> dict[str, Any]:
     """Train (or resume) an ego-status MLP to ``steps`` steps; returns a summary with the loss history.
 
-    ``out_dir`` receives the checkpoint (see :mod:`adr1.planning.checkpoint`) every
-    ``config.save_every`` steps and at the end. A folder that already holds a checkpoint of
-    the same data, seed and model continues from its step (after a crash: from the last
-    checkpoint that was written completely) and ends bit-identical to an uninterrupted run;
-    one of other settings is an error.
+    Runs through :func:`adr1.train.loop.fit` (Adam, constant ``config.lr``): ``out_dir``
+    receives the checkpoint (see :mod:`adr1.train.checkpoint`) every ``config.save_every``
+    steps and at the end, ``metrics.jsonl`` and ``loss_curve.png``. A folder that already holds
+    a checkpoint of the same data, seed and model continues from its step (after a crash: from
+    the last checkpoint that was written completely) and ends bit-identical to an uninterrupted
+    run; one of other settings is an error naming the differing fields.
     """
     if steps < 1:
         raise ValueError(f"--steps must be at least 1, got {steps}")
     out = Path(out_dir)
-    settings = _run_settings(store, seed, config)
     feats, targets = expert_examples(store, "train", config, progress)
     if feats.shape[0] == 0:
         raise ValueError(f"dataset {store.root}: the train split holds no scenarios to learn from")
-    x, y = torch.from_numpy(feats), torch.from_numpy(targets)
-    torch.manual_seed(seed)
-    model = EgoMLP(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    generator = torch.Generator().manual_seed(seed)
-    losses: list[float] = []
-    start = 0
-    if (out / CONFIG_FILE).is_file():
-        meta = read_config(out)
-        stored = {k: meta.get(k) for k in settings}
-        if meta["planner"] != KIND or stored != settings:
-            raise CheckpointError(f"{out / CONFIG_FILE}: holds a checkpoint of other settings ({stored}); "
-                                  f"use another --out or the same data, seed and model")
-        start = meta["step"]
-        model.load_state_dict(load_tensors(out, meta, MODEL))
-        state = load_tensors(out, meta, TRAIN_STATE)
-        restore_optimizer(optimizer, state)
-        generator.set_state(state["rng.batches"])
-        losses = state["losses"].tolist()
-
-    def save(step: int, val_l1: float | None = None) -> None:
-        meta = {"planner": KIND, "step": step, **settings, "target_steps": int(steps), "train_examples": int(x.shape[0]),
-                "final_loss": losses[-1] if losses else None, "val_l1": val_l1}
-        train_state = {**optimizer_tensors(optimizer), "rng.batches": generator.get_state(),
-                       "losses": torch.tensor(losses, dtype=torch.float64)}
-        save_checkpoint(out, meta, model.state_dict(), train_state)
-
-    model.train()
-    bar = tqdm(total=steps, initial=min(start, steps), desc="pretrain ego-mlp", unit="step", disable=not progress)
-    for step in range(start, steps):
-        idx = torch.randint(x.shape[0], (config.batch_size,), generator=generator)
-        loss = (model(x[idx]) - y[idx]).abs().mean()
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        losses.append(float(loss.detach()))
-        bar.update(1)
-        bar.set_postfix(l1=f"{losses[-1]:.3f}")
-        if (step + 1) % config.save_every == 0 and step + 1 < steps:
-            save(step + 1)
-    bar.close()
-    val_x, val_y = expert_examples(store, "val", config, progress=False)
-    val_l1 = None
-    if val_x.shape[0]:
-        with torch.no_grad():
-            val_l1 = float((model.eval()(torch.from_numpy(val_x)) - torch.from_numpy(val_y)).abs().mean())
-    save(max(start, steps), val_l1)
-    return {"planner": KIND, "out": str(out), "steps": max(start, steps), "resumed_from": start, "losses": losses,
-            "final_loss": losses[-1] if losses else None, "val_l1": val_l1, "train_examples": int(x.shape[0])}
+    trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), steps, seed, config)
+    settings = TrainSettings(steps=steps, batch_size=config.batch_size, lr=config.lr, optimizer="adam", seed=seed,
+                             checkpoint_every=config.save_every)
+    result = fit(trainer, out, settings, progress=progress)
+    losses = [r["loss"] for r in result.records]
+    val_l1 = result.config.get("val_l1") if result.config else None
+    return {"planner": KIND, "out": str(out), "steps": result.step, "resumed_from": result.resumed_from, "losses": losses,
+            "final_loss": losses[-1] if losses else None, "val_l1": val_l1, "train_examples": int(feats.shape[0])}

@@ -14,7 +14,7 @@ import importlib
 from pathlib import Path
 from typing import Any, Callable
 
-from adr1.planning.checkpoint import CheckpointError, read_config
+from adr1.train.checkpoint import CheckpointError, read_config
 from adr1.planning.interface import Planner
 
 BUILTIN_PLANNERS: dict[str, str] = {

@@ -5,7 +5,7 @@
 - :mod:`~adr1.rl.losses` — L_RL, L_BC (reference chains or expert denoising), L = L_RL + λ L_BC.
 - :mod:`~adr1.rl.critics` — a world model plus the 4D reward as the critic of G candidates.
 - :mod:`~adr1.rl.batches` — the seeded scenario order and the seeds of every draw.
-- :mod:`~adr1.rl.distributed` — data-parallel steps under torchrun.
+- data-parallel steps under torchrun go through :mod:`adr1.train.distributed`.
 - :mod:`~adr1.rl.metrics` — what is logged per step, and the curves.
 - :mod:`~adr1.rl.refine` — the loop, checkpoints and exact resume (``adr1 refine``).
 

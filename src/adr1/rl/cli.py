@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     import torch
 
-    from adr1.data.metrics_log import METRICS_FILE
+    from adr1.train.metrics import METRICS_FILE
     from adr1.rl.metrics import CURVES_FILE
     from adr1.rl.refine import REFINE_FILE, refine
 

@@ -70,7 +70,7 @@ CURVE_PANELS: dict[str, tuple[str, ...]] = {
 
 def plot_curves(records: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
     """Losses, reward (raw and trailing mean) and collision / off-road / flat-group shares per step, as a PNG at ``path``."""
-    from adr1.viz.curves import plot_training_curves
+    from adr1.train.curves import plot_training_curves
 
     smooth = f"reward_mean, mean of last {SMOOTHING} steps"
     rewards = [r["reward_mean"] for r in records]

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import CONFIG_FILE, MODEL, optimizer_tensors, read_config, restore_optimizer
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, optimizer_tensors, read_config, restore_optimizer
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.interface import check_trajectories
@@ -41,7 +41,7 @@ from adr1.rl.config import RefineConfig
 from adr1.rl.critics import WorldModelCritic, load_critic
 from adr1.rl.distributed import Ranks
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
-from adr1.data.metrics_log import append_metrics, read_metrics, write_metrics
+from adr1.train.metrics import append_metrics, read_metrics, write_metrics
 from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, plot_curves, step_record
 from adr1.world_model.protocol import world_model_names
 

@@ -1,4 +1,4 @@
-"""Checkpoints of the Impartial World Model (safetensors + JSON, the format of :mod:`adr1.planning.checkpoint`).
+"""Checkpoints of the Impartial World Model (safetensors + JSON, the format of :mod:`adr1.train.checkpoint`).
 
 ``config.json`` holds ``world_model: "iwm"``, the step, the forecaster and tokenizer configs, the
 training settings and the data it was trained on. The ``model`` file holds every weight of
@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from adr1.planning.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
+from adr1.train.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
                                      restore_optimizer, save_checkpoint)
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig

@@ -26,10 +26,10 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 from tqdm import tqdm
 
-from adr1.data.metrics_log import read_metrics, write_metrics
+from adr1.train.metrics import read_metrics, write_metrics
 from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import optimizer_tensors, restore_optimizer
+from adr1.train.checkpoint import optimizer_tensors, restore_optimizer
 from adr1.world_model.losses import codebook_usage, tokenizer_loss
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
@@ -162,7 +162,7 @@ def load_checkpoint(out_dir: str | os.PathLike[str], expected: TokenizerConfig |
 
 def plot_loss_curve(records: list[dict[str, Any]], path: Path) -> Path:
     """Loss parts (log scale), codebook usage and perplexity per step, as a PNG at ``path``."""
-    from adr1.viz.curves import plot_training_curves
+    from adr1.train.curves import plot_training_curves
 
     return plot_training_curves(records, {"tokenizer losses": ("total", "class", "lovasz", "ego", "vq"),
                                           "codebook used (fraction)": ("codebook_usage",), "codebook perplexity": ("perplexity",),

@@ -10,7 +10,7 @@ rank r trains on its contiguous ``B / world`` share of every batch inside
 ``DistributedDataParallel`` (gloo on CPUs, NCCL on GPUs) and the averaged gradients equal the
 full batch's; rank 0 writes. On a GPU the forward runs under bfloat16 autocast.
 
-``out_dir`` holds a checkpoint in the format of :mod:`adr1.planning.checkpoint` (``config.json``
+``out_dir`` holds a checkpoint in the format of :mod:`adr1.train.checkpoint` (``config.json``
 with ``world_model: "iwm"``, the weights of tokenizer and forecaster, and a train state of AdamW
 moments and RNG), ``metrics.jsonl`` and ``loss_curve.png``. A rerun with the same settings
 and tokenizer weights resumes exactly; other settings are refused naming the differing field.
@@ -39,7 +39,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from adr1.counterfactual.sampler import DEFAULT_REAL_RATIO, MixedSampler
-from adr1.data.metrics_log import read_metrics, write_metrics
+from adr1.train.metrics import read_metrics, write_metrics
 from adr1.data.store import DatasetStore
 from adr1.world_model.checkpoint import CONFIG_FILE, WorldModelCheckpointError, read_iwm_config, save_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
@@ -169,7 +169,7 @@ def _generators(seed: int, step: int, draws: range) -> list[torch.Generator]:
 
 
 def _write_outputs(out: Path, records: list[dict[str, Any]], title: str) -> None:
-    from adr1.viz.curves import plot_training_curves
+    from adr1.train.curves import plot_training_curves
 
     write_metrics(out, records)
     if records:

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from adr1.data.clip import PLAN_POSES
-from adr1.planning.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.encoder import Context, ContextEncoder
@@ -204,7 +204,7 @@ class DiffusionPlanner(nn.Module, ABC):
 
     def save(self, folder: str | os.PathLike[str], step: int, train_state: dict[str, torch.Tensor] | None = None,
              extra: dict[str, Any] | None = None) -> None:
-        """Write a planner checkpoint (:mod:`adr1.planning.checkpoint`): config.json holds ``planner``, ``step``,
+        """Write a planner checkpoint (:mod:`adr1.train.checkpoint`): config.json holds ``planner``, ``step``,
         ``model`` (the config) and the ``extra`` keys; the weights include the normaliser (and anchors)."""
         extra = dict(extra or {})
         clash = sorted(set(extra) & set(RESERVED_KEYS))

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, ClassVar
 
 from adr1.occupancy.grid import TINY, GridSpec
-from adr1.planning.checkpoint import CheckpointError
+from adr1.train.checkpoint import CheckpointError
 from adr1.planning.diffusion.scheduler import BETA_SCHEDULES
 
 

@@ -22,7 +22,7 @@ import torch
 from tqdm import tqdm
 
 from adr1.data.store import DatasetStore
-from adr1.planning.checkpoint import CONFIG_FILE, CheckpointError, optimizer_tensors, read_config, restore_optimizer
+from adr1.train.checkpoint import CONFIG_FILE, CheckpointError, optimizer_tensors, read_config, restore_optimizer
 from adr1.planning.diffusion.anchors import distinct_trajectories, fit_anchors
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.config import DiffusionConfig

@@ -1,6 +1,6 @@
 """The per-step metrics log of a training run: ``metrics.jsonl``, one JSON record per line with an integer ``step``.
 
-The tokenizer, world-model and GRPO trainers all keep one beside their checkpoints. A resumed
+Every trainer keeps one beside its checkpoints (:func:`adr1.train.loop.fit` appends a record per step). A resumed
 run reads back the records up to its checkpoint's step and rewrites the file with them, so the
 log always agrees with the checkpoint.
 """

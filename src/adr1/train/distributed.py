@@ -1,11 +1,10 @@
-"""Data-parallel GRPO over ``torch.distributed`` (torchrun; gloo on CPU, NCCL on GPUs).
+"""Data-parallel training over ``torch.distributed`` (torchrun; gloo on CPUs, NCCL on GPUs): one context for every trainer.
 
-Each rank takes a contiguous shard of the step's batch of observations (groups stay whole, so
-advantages need no communication), scales its loss by its share of the batch, and the
-gradients are summed over ranks with ``all_reduce``: the sum of the scaled shard gradients is
-the gradient of the full-batch mean, so every rank takes the same optimiser step as a single
-process on the whole batch. ``log_prob`` is not a module's ``forward``, so
-``DistributedDataParallel``'s hooks would not see it; the gradients are reduced explicitly.
+Each rank takes a contiguous shard of the step's batch (:meth:`DistributedContext.shard`), and
+the gradients of the shards are combined into the full batch's, either by
+``DistributedDataParallel`` (:meth:`DistributedContext.wrap`, for a model trained through its
+``forward``) or by an explicit all-reduce (:meth:`DistributedContext.sum_gradients`, for a loss
+that is not a module's ``forward``, such as a policy's ``log_prob``). Rank 0 writes.
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ import torch.distributed as dist
 
 
 @dataclass(frozen=True)
-class Ranks:
+class DistributedContext:
     """This process's place in the job: ``rank`` of ``world`` processes; ``owns_group`` if it started the group."""
 
     rank: int = 0
@@ -27,7 +26,7 @@ class Ranks:
     owns_group: bool = False
 
     @classmethod
-    def setup(cls, backend: str | None = None) -> "Ranks":
+    def setup(cls, backend: str | None = None) -> "DistributedContext":
         """Join the process group: the one already initialised, else torchrun's (``WORLD_SIZE`` > 1), else none.
 
         ``backend`` defaults to NCCL when CUDA is available, gloo otherwise.
@@ -47,10 +46,28 @@ class Ranks:
         """Rank 0 writes checkpoints, metrics and pictures."""
         return self.rank == 0
 
+    def device(self, name: str | None = None) -> torch.device:
+        """The device this rank computes on: ``name`` (a CUDA device without an index gets ``LOCAL_RANK``'s),
+        or by default the ``LOCAL_RANK``'th GPU when CUDA is available, else the CPU."""
+        if name is None:
+            name = "cuda" if torch.cuda.is_available() else "cpu"
+        device = torch.device(name)
+        if device.type == "cuda" and device.index is None:
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", self.rank if self.world > 1 else 0)))
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        return device
+
     def shard(self, size: int) -> range:
         """This rank's contiguous rows of a batch of ``size`` (sizes differ by at most one; a rank may get none)."""
         lo = self.rank * size // self.world
         return range(lo, (self.rank + 1) * size // self.world)
+
+    def wrap(self, module: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+        """``module`` inside ``DistributedDataParallel`` when there are several ranks, else itself."""
+        if self.world == 1:
+            return module
+        return torch.nn.parallel.DistributedDataParallel(module, device_ids=[device.index] if device.type == "cuda" else None)
 
     def broadcast_parameters(self, module: torch.nn.Module) -> None:
         """Make every rank's parameters and buffers rank 0's."""
@@ -88,6 +105,14 @@ class Ranks:
         if self.world > 1:
             dist.all_reduce(out, op=dist.ReduceOp.SUM)
         return out
+
+    def mean(self, values: dict[str, float], device: torch.device) -> dict[str, float]:
+        """Each value averaged over ranks (float64), the dict itself with one rank."""
+        if self.world == 1:
+            return values
+        tensor = torch.tensor(list(values.values()), dtype=torch.float64, device=device)
+        dist.all_reduce(tensor)
+        return dict(zip(values, (tensor / self.world).tolist()))
 
     def barrier(self) -> None:
         """Wait for every rank."""

@@ -1,7 +1,8 @@
 """Model checkpoints: a folder of safetensors weights plus a JSON config, never a pickle.
 
-Planners and the learned world model use this format; ``config.json`` names the model's kind
-under a key of its own (``planner`` for planners, ``world_model`` for world models).
+Every trainer writes this format (through :mod:`adr1.train.loop`); ``config.json`` names the
+model's kind under a key of its own (``planner`` for planners, ``world_model`` for world models,
+``tokenizer`` for the scene tokenizer).
 Layout (step N written as six digits or more)::
 
     config.json                     {"planner": kind, "format": 2, "step": N,
@@ -9,7 +10,8 @@ Layout (step N written as six digits or more)::
                                                "train_state": "train_state-00000N.safetensors"},
                                      ...planner-specific keys}
     model-00000N.safetensors        the weights (metadata: {"step": "N"})
-    train_state-00000N.safetensors  optimiser moments, RNG states, loss history (same metadata)
+    train_state-00000N.safetensors  optimiser moments ``optim.<param index>.<slot>``, generator states
+                                    ``rng.<name>`` (``rng.torch``: torch's global generator) (same metadata)
 
 A save is all-or-nothing: the step-named tensor files are written first (each atomically),
 then ``config.json`` is atomically replaced by one that names them; only after that are the
@@ -29,8 +31,9 @@ import re
 from pathlib import Path
 from typing import Any
 
-from adr1.io.json_file import read_json_object
+from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import read_json_object
 
 CHECKPOINT_FORMAT = 2
 CONFIG_FILE = "config.json"
@@ -43,7 +46,14 @@ _TEMP_FILE = re.compile(rf"^\.(?:(?:{'|'.join(PARTS)})-\d{{6,}}\.safetensors|{re
 """Temporary files ``atomic_write_bytes`` leaves behind when a process is killed mid-write."""
 
 
-class CheckpointError(ValueError):
+OPTIMIZER_PREFIX = "optim"
+"""Prefix of the optimiser's tensors in a train-state file."""
+RNG_PREFIX = "rng"
+"""Prefix of the generator states in a train-state file; ``rng.torch`` is torch's global generator."""
+GLOBAL_RNG = "torch"
+
+
+class CheckpointError(Adr1Error, ValueError):
     """A checkpoint folder is missing a file, malformed or inconsistent; the message names the file."""
 
 
@@ -138,22 +148,40 @@ def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: s
     return tensors
 
 
-def optimizer_tensors(optimizer: Any, prefix: str = "adam") -> dict[str, Any]:
-    """The optimiser's per-parameter state as flat tensors ``<prefix>.<index>.<slot>`` (on the CPU), for a train-state file."""
+def optimizer_tensors(optimizer: Any) -> dict[str, Any]:
+    """The optimiser's per-parameter state as flat tensors ``optim.<index>.<slot>`` (on the CPU), for a train-state file."""
     import torch
 
-    return {f"{prefix}.{index}.{key}": torch.as_tensor(value).detach().cpu()
+    return {f"{OPTIMIZER_PREFIX}.{index}.{key}": torch.as_tensor(value).detach().cpu()
             for index, slots in optimizer.state_dict()["state"].items() for key, value in slots.items()}
 
 
-def restore_optimizer(optimizer: Any, tensors: dict[str, Any], prefix: str = "adam",
-                      param_groups: list[dict[str, Any]] | None = None) -> None:
-    """Load the ``<prefix>.*`` tensors of :func:`optimizer_tensors` back into ``optimizer``, with ``param_groups``
-    (hyper-parameters as ``optimizer.state_dict()`` lists them) or, by default, its own."""
+def restore_optimizer(optimizer: Any, tensors: dict[str, Any]) -> None:
+    """Load the ``optim.*`` tensors of :func:`optimizer_tensors` back into ``optimizer`` (its own hyper-parameters kept)."""
     state: dict[int, dict[str, Any]] = {}
     for name, value in tensors.items():
-        if name.startswith(prefix + "."):
+        if name.startswith(OPTIMIZER_PREFIX + "."):
             _, index, key = name.split(".", 2)
             state.setdefault(int(index), {})[key] = value
-    groups = optimizer.state_dict()["param_groups"] if param_groups is None else param_groups
-    optimizer.load_state_dict({"state": state, "param_groups": groups})
+    optimizer.load_state_dict({"state": state, "param_groups": optimizer.state_dict()["param_groups"]})
+
+
+def rng_tensors(generators: dict[str, Any]) -> dict[str, Any]:
+    """``rng.torch`` (torch's global generator) and ``rng.<name>`` for each named generator, for a train-state file."""
+    import torch
+
+    return {f"{RNG_PREFIX}.{GLOBAL_RNG}": torch.get_rng_state(),
+            **{f"{RNG_PREFIX}.{name}": g.get_state() for name, g in generators.items()}}
+
+
+def restore_rng(tensors: dict[str, Any], generators: dict[str, Any], where: str) -> None:
+    """Set torch's global generator and each named generator to the states of :func:`rng_tensors`."""
+    import torch
+
+    missing = sorted(n for n in [GLOBAL_RNG, *generators] if f"{RNG_PREFIX}.{n}" not in tensors)
+    if missing:
+        raise CheckpointError(f"{where}: holds no state of the generators {missing} (keys 'rng.<name>'; a train state "
+                              "of an older adr1 cannot be resumed: use another --out)")
+    torch.set_rng_state(tensors[f"{RNG_PREFIX}.{GLOBAL_RNG}"])
+    for name, g in generators.items():
+        g.set_state(tensors[f"{RNG_PREFIX}.{name}"])

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from adr1.viz.clip_views import save_figure_png
+from adr1.io.atomic import atomic_write_bytes
+
+DPI = 100
 
 
 def plot_training_curves(records: Sequence[Mapping[str, Any]], panels: Mapping[str, Sequence[str]], path: Path | str,
@@ -36,6 +39,8 @@ def plot_training_curves(records: Sequence[Mapping[str, Any]], panels: Mapping[s
     if suptitle:
         fig.suptitle(suptitle)
     fig.tight_layout()
-    save_figure_png(fig, path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI, facecolor="white")
     plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
     return Path(path)
