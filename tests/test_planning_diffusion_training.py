@@ -12,6 +12,7 @@ from adr1.cli import main
 from adr1.data.store import DatasetStore
 from adr1.occupancy.grid import OCC3D
 from adr1.train.checkpoint import CheckpointError
+from adr1.train.run import RunMismatchError
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
@@ -57,9 +58,9 @@ def test_training_resumes_exactly(kind, tiny_dataset: DatasetStore, tmp_path):
 
 def test_training_refuses_a_checkpoint_of_other_settings(tiny_dataset: DatasetStore, tmp_path):
     train("dit-ddim", tiny_dataset, tmp_path, 2)
-    with pytest.raises(CheckpointError, match="holds a checkpoint of other settings"):
+    with pytest.raises(RunMismatchError, match="holds a checkpoint of other settings: field seed is 0 there, 1 now"):
         train("dit-ddim", tiny_dataset, tmp_path, 3, seed=1)
-    with pytest.raises(CheckpointError, match="other settings"):
+    with pytest.raises(RunMismatchError, match="field planner is 'dit-ddim' there, 'diffusion-drive' now"):
         train("diffusion-drive", tiny_dataset, tmp_path, 3)
 
 
@@ -93,7 +94,8 @@ def test_checkpoint_round_trip(kind, tiny_dataset: DatasetStore, tmp_path):
     meta = json.loads((tmp_path / "run" / "config.json").read_text())
     assert meta["planner"] == kind and meta["step"] == 3 and meta["val_l1"] == pytest.approx(plan_l1(loaded, val))
     train_state = cls.load_train_state(tmp_path / "run")
-    assert {"rng.batches", "rng.noise", "losses"} <= set(train_state) and len(train_state["losses"]) == 3
+    assert {"rng.batches", "rng.noise", "rng.torch"} <= set(train_state)
+    assert [json.loads(line)["step"] for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()] == [1, 2, 3]
     # A refined policy saved by someone else (GRPO): extra keys, no train state, loadable by evaluate.
     loaded.save(tmp_path / "refined", 10, extra={"refined_from": str(tmp_path / "run")})
     again = planner_by_name(str(tmp_path / "refined"))

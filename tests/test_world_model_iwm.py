@@ -28,8 +28,8 @@ from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig, forecaster_preset, tokenizer_preset
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
-from adr1.world_model.train_tokenizer import save_checkpoint as save_tokenizer
-from adr1.world_model.train_tokenizer import QUALITY_FILE, train_tokenizer
+from adr1.train.run import RunMismatchError
+from adr1.world_model.train_tokenizer import QUALITY_FILE, save_tokenizer, train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, fidelity_weight_at, train_world_model
 from conftest import leave_rank
 
@@ -304,10 +304,10 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
 def test_a_checkpoint_of_other_settings_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
     train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1),
                       progress=False)
-    with pytest.raises(WorldModelCheckpointError, match="'forecaster'.*tag"):
+    with pytest.raises(RunMismatchError, match="field forecaster.tag is True there, False now"):
         train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(tag=False),
                           settings=_settings(steps=1), progress=False)
-    with pytest.raises(WorldModelCheckpointError, match="'training'.*lr"):
+    with pytest.raises(RunMismatchError, match="field training.lr is 0.001 there, 0.1 now"):
         train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1),
                           progress=False)
 
@@ -319,7 +319,7 @@ def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_di
                       progress=False)
     config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
     train_tokenizer(tiny_dataset, tokenizer, config, steps=2, batch_size=2, progress=False)
-    with pytest.raises(WorldModelCheckpointError, match="'data'.*tokenizer_weights_sha256"):
+    with pytest.raises(RunMismatchError, match="field data.tokenizer_weights_sha256 is '[0-9a-f]+' there"):
         train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2),
                           progress=False)
 
@@ -342,7 +342,7 @@ def test_fidelity_warns_about_a_tokenizer_that_draws_no_ego(tiny_dataset, tokeni
 
 def test_a_tokenizer_of_another_grid_is_refused(tiny_dataset, tmp_path):
     model = micro_tokenizer()
-    save_tokenizer(tmp_path, model, torch.optim.AdamW(model.parameters()), 0)
+    save_tokenizer(tmp_path, model, 0)
     with pytest.raises(GridMismatchError):
         train_world_model(tiny_dataset, tmp_path, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1),
                           progress=False)

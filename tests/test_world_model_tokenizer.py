@@ -16,8 +16,10 @@ from adr1.occupancy.grid import GridSpec
 from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.train.checkpoint import CONFIG_FILE, CheckpointError
+from adr1.train.run import RunMismatchError
 from adr1.world_model.train_tokenizer import (
-    CONFIG_FILE, CURVE_FILE, QUALITY_FILE, TokenizerCheckpointError, load_checkpoint, save_checkpoint, train_tokenizer,
+    CURVE_FILE, QUALITY_FILE, load_tokenizer, save_tokenizer, train_tokenizer,
 )
 from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 
@@ -204,14 +206,14 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tmp_path):
 
 def test_checkpoint_of_another_grid_or_preset_is_refused(tiny_dataset, tmp_path):
     model = SceneTokenizer(small_config())
-    save_checkpoint(tmp_path, model, torch.optim.AdamW(model.parameters()), step=0)
-    with pytest.raises(TokenizerCheckpointError, match=rf"{CONFIG_FILE}: field 'config.grid' is \(16, 16, 4\)"):
-        load_checkpoint(tmp_path, expected=tokenizer_preset("tiny"))
+    save_tokenizer(tmp_path, model, step=0)
+    with pytest.raises(CheckpointError, match=rf"{CONFIG_FILE}: field 'config.grid' is \(16, 16, 4\)"):
+        load_tokenizer(tmp_path, expected=tokenizer_preset("tiny"))
     out = tmp_path / "run"
     train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=1, batch_size=1, progress=False)
-    with pytest.raises(TokenizerCheckpointError, match=r"preset 'small'\) differs from this run's \(preset 'tiny'\)"):
+    with pytest.raises(RunMismatchError, match=r"field config.name is 'small' there, 'tiny' now"):
         train_tokenizer(tiny_dataset, out, "tiny", steps=2, batch_size=1, progress=False)
-    with pytest.raises(TokenizerCheckpointError, match=r"differs in \['seed'\]"):
+    with pytest.raises(RunMismatchError, match=r"other settings: field training.seed is 0 there, 1 now; use another"):
         train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=2, batch_size=1, seed=1, progress=False)
 
 
@@ -287,3 +289,13 @@ def test_training_measures_reconstruction_at_each_checkpoint(tiny_dataset, tmp_p
     assert quality["step"] == 2 and quality["frames"] == 3 and summary["quality"] == quality
     records = [json.loads(l) for l in (out / METRICS_FILE).read_text().splitlines()]
     assert all(0.0 <= r["val_miou"] <= 100.0 for r in records) and records[-1]["val_miou"] == quality["miou"]
+
+
+def test_a_tokenizer_folder_of_the_old_format_is_refused_with_the_way_out(tiny_dataset, tmp_path):
+    (tmp_path / "tokenizer.json").write_text(json.dumps({"version": 1, "step": 3}))
+    (tmp_path / "tokenizer.safetensors").write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"tokenizer of an older adr1 \(tokenizer.json \+ tokenizer.safetensors\).*"
+                                              r"retrain it: adr1 train-tokenizer"):
+        load_tokenizer(tmp_path)
+    with pytest.raises(CheckpointError, match="tokenizer of an older adr1"):
+        train_tokenizer(tiny_dataset, tmp_path, _tiny_grid_config(tiny_dataset), steps=1, batch_size=1, progress=False)

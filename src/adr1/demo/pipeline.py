@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 from adr1.io.atomic import atomic_write_bytes
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
+from adr1.train.run import differing_fields
 
 STATE_FILE = "demo.json"
 RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
@@ -226,11 +227,12 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
     if state.get("seed") != seed:
         raise DemoError(f"{path}: field 'seed' is {state.get('seed')!r}, this run asks for {seed}; use another --out or the same seed")
     old, new = state.get("config", {}), config.to_dict()
-    changed = {k for k in new if old.get(k) != new[k]}
-    touched = [stage for stage in state["stages"] if set(STAGE_FIELDS[stage]) & changed]
-    if touched:
-        fields = sorted(changed & set().union(*(STAGE_FIELDS[stage] for stage in touched)))
-        raise DemoError(f"{path}: finished stages {touched} were run with other values of {fields}; "
+    read = set().union(*(STAGE_FIELDS[stage] for stage in state["stages"]))
+    diffs = differing_fields({k: old.get(k) for k in sorted(read)}, {k: new[k] for k in sorted(read)})
+    if diffs:
+        changed = {k for k in read if old.get(k) != new[k]}
+        touched = [stage for stage in state["stages"] if set(STAGE_FIELDS[stage]) & changed]
+        raise DemoError(f"{path}: finished stages {touched} were run with other settings: field {'; field '.join(diffs)}; "
                         "use another --out or the same settings")
     state["config"] = new
     return state

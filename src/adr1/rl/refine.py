@@ -4,14 +4,14 @@ One step (:func:`grpo_step`): take the step's batch of B train scenarios, sample
 denoising chains per observation from the policy, let the critic imagine and reward each
 chain's trajectory, standardise the rewards per group into advantages, and take one AdamW
 step on ``L = L_RL + λ L_BC`` (gradients clipped to a global norm). The BC term reads a
-frozen copy of the pre-trained policy. :func:`refine` runs the steps, logs, checkpoints and
-resumes.
+frozen copy of the pre-trained policy. :func:`refine` runs the steps through
+:func:`adr1.train.loop.fit`, which logs, checkpoints and resumes.
 
 ``out_dir`` is a planner checkpoint (``config.json`` + safetensors, written by the policy's
 ``save``; ``adr1 evaluate --planner out_dir`` scores it) whose ``config.json`` key ``refine``
 holds what the run was made of, plus ``refine.json`` (the resolved settings),
-``metrics.jsonl`` and ``refine_curves.png``. The train state holds the AdamW moments; no RNG
-stream needs saving, since every draw is seeded by ``(seed, step)`` (:mod:`adr1.rl.batches`).
+``metrics.jsonl`` and ``refine_curves.png``. The train state holds the AdamW moments (and torch's
+global generator, which no draw uses: every draw is seeded by ``(seed, step)``, :mod:`adr1.rl.batches`).
 """
 
 from __future__ import annotations
@@ -25,11 +25,9 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
-from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import DatasetStore
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, optimizer_tensors, read_config, restore_optimizer
+from adr1.io.atomic import atomic_write_bytes
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.interface import check_trajectories
@@ -39,10 +37,12 @@ from adr1.rl.advantages import group_advantages
 from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
 from adr1.rl.config import RefineConfig
 from adr1.rl.critics import WorldModelCritic, load_critic
-from adr1.rl.distributed import Ranks
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
-from adr1.train.metrics import append_metrics, read_metrics, write_metrics
 from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, plot_curves, step_record
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, read_config
+from adr1.train.distributed import DistributedContext
+from adr1.train.loop import apply_update, fit
+from adr1.train.settings import TrainSettings
 from adr1.world_model.protocol import world_model_names
 
 REFINE_FILE = "refine.json"
@@ -110,7 +110,7 @@ def sample_groups(policy: DiffusionPlanner, obs: Observation, group: int, seeds:
 
 
 def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, reference: DiffusionPlanner,
-              critic: WorldModelCritic, optimizer: torch.optim.Optimizer, config: RefineConfig, ranks: Ranks,
+              critic: WorldModelCritic, optimizer: torch.optim.Optimizer, config: RefineConfig, ranks: DistributedContext,
               device: torch.device) -> dict[str, Any]:
     """One GRPO update on the step's whole batch ``items`` (this rank takes its shard); returns the metrics record."""
     rows = ranks.shard(len(items))
@@ -135,12 +135,9 @@ def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, r
             l_bc = bc_loss(policy, obs, config.bc, expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
                            generators=[torch.Generator(device=device).manual_seed(s) for s in seeds])
     loss = grpo_loss(l_rl, l_bc, config.bc_weight)
-    optimizer.zero_grad(set_to_none=True)
-    (loss * share).backward()                                  # shard mean x share, summed over ranks = full-batch mean
     params = [p for p in policy.parameters() if p.requires_grad]
-    ranks.sum_gradients(params)
-    grad_norm = torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
-    optimizer.step()
+    # shard mean x share, summed over ranks = full-batch mean
+    grad_norm = apply_update(loss * share, optimizer, params, config.max_grad_norm, reduce=ranks.sum_gradients)
 
     components = torch.from_numpy(np.stack([np.stack([getattr(s, c) for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
     total = len(items)
@@ -171,33 +168,6 @@ def world_model_fingerprint(world_model: str | os.PathLike[str]) -> str | dict[s
     return {"path": str(path.resolve()), "sha256": digest}
 
 
-def _check_resume(out: Path, settings: dict[str, Any]) -> int:
-    """The step of the refine checkpoint in ``out``, or an error naming every field that differs from ``settings``."""
-    meta = read_config(out)
-    stored = meta.get("refine")
-    if not isinstance(stored, dict):
-        raise ValueError(f"{out / CONFIG_FILE}: holds a planner checkpoint that is not a refine run (no key 'refine'); "
-                         "use another --out")
-
-    def differ(old: Any, new: Any, prefix: str) -> list[str]:
-        if isinstance(old, dict) and isinstance(new, dict):
-            return [d for k in sorted(set(old) | set(new)) for d in differ(old.get(k), new.get(k), f"{prefix}.{k}")]
-        return [] if old == new else [f"{prefix} is {old!r} there, {new!r} now"]
-
-    diffs = differ(stored, settings, "refine")
-    if diffs:
-        raise ValueError(f"{out / CONFIG_FILE}: holds a refine run of other settings: field {'; field '.join(diffs)}; "
-                         "use another --out or the same settings")
-    return int(meta["step"])
-
-
-def _device(name: str, ranks: Ranks) -> torch.device:
-    device = torch.device(name)
-    if device.type == "cuda" and device.index is None and ranks.world > 1:
-        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", ranks.rank)))
-    return device
-
-
 def refine(policy: str | os.PathLike[str], world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore,
            out_dir: str | os.PathLike[str], config: RefineConfig = RefineConfig(), progress: bool = True) -> RefineResult:
     """Refine the pre-trained planner checkpoint ``policy`` with GRPO to ``config.steps`` steps.
@@ -209,65 +179,73 @@ def refine(policy: str | os.PathLike[str], world_model: str | os.PathLike[str], 
     run; one of other settings is an error naming the field. Under torchrun (``WORLD_SIZE`` >
     1) every rank runs this with the same arguments; rank 0 writes.
     """
-    ranks = Ranks.setup()
+    ctx = DistributedContext.setup()
     try:
-        return _refine(Path(policy), world_model, data, Path(out_dir), config, progress, ranks)
+        return _refine(Path(policy), world_model, data, Path(out_dir), config, progress, ctx)
     finally:
-        ranks.close()
+        ctx.close()
+
+
+class _RefineTrainer:
+    """GRPO on a diffusion policy as a :class:`~adr1.train.loop.Trainer` (every draw seeded by ``(seed, step)``)."""
+
+    kind_key = "planner"
+    generators: dict[str, torch.Generator] = {}
+
+    def __init__(self, policy: DiffusionPlanner, reference: DiffusionPlanner, critic: WorldModelCritic, sampler: ScenarioSampler,
+                 config: RefineConfig, settings: dict[str, Any], resolved: dict[str, Any], out: Path, ctx: DistributedContext,
+                 device: torch.device) -> None:
+        self.model, self.kind, self.name = policy, policy.kind, f"refine ({critic.name})"
+        self.reference, self.critic, self.sampler, self.config = reference, critic, sampler, config
+        self.settings, self.resolved, self.out, self.ctx, self.device = settings, resolved, out, ctx, device
+
+    def parameters(self) -> Any:
+        return [p for p in self.model.parameters() if p.requires_grad]
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"refine": self.settings}
+
+    def begin(self, start: int) -> None:
+        if self.ctx.is_main:
+            atomic_write_bytes(self.out / REFINE_FILE, (json.dumps(self.resolved, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+
+    def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+        return grpo_step(step, self.sampler.batch(step, self.config.batch), self.model, self.reference, self.critic, optimizer,
+                         self.config, self.ctx, self.device)
+
+    def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
+        return {"model": self.model.config.to_dict()}
+
+    def postfix(self, record: dict[str, Any]) -> dict[str, str]:
+        return {"reward": f"{record['reward_mean']:.2f}", "coll": f"{record['collision_share']:.2f}", "l_rl": f"{record['l_rl']:.3f}"}
+
+    def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
+        c = self.config
+        plot_curves(list(records), out / CURVES_FILE, f"GRPO refinement of {self.settings['policy']['kind']}, critic "
+                                                      f"{self.critic.name} (G={c.group}, B={c.batch}, λ={c.bc_weight}, {c.bc})")
 
 
 def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore, out: Path,
-            config: RefineConfig, progress: bool, ranks: Ranks) -> RefineResult:
+            config: RefineConfig, progress: bool, ctx: DistributedContext) -> RefineResult:
     if out.resolve() == pretrained.resolve():
         raise ValueError(f"--out {out} is the --policy checkpoint: refining would overwrite the pre-trained policy")
-    if config.batch < ranks.world:
-        raise ValueError(f"--batch {config.batch} is smaller than the {ranks.world} ranks: every rank needs an observation")
+    if config.batch < ctx.world:
+        raise ValueError(f"--batch {config.batch} is smaller than the {ctx.world} ranks: every rank needs an observation")
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
     sampler = ScenarioSampler(store, "train", config.seed)
     critic = load_critic(world_model, store, config.without, config.no_4d, config.frames)
     settings = run_settings(pretrained, world_model, store, config)
-    device = _device(config.device, ranks)
+    device = ctx.device(config.device)
     reference = load_policy(pretrained).to(device).eval().requires_grad_(False)
-    resume = (out / CONFIG_FILE).is_file()
-    start = _check_resume(out, settings) if resume else 0
-    policy = load_policy(out if resume else pretrained).to(device).eval()   # eval: log_prob is the density the sampler drew from
-    ranks.broadcast_parameters(policy)
-    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=config.lr,
-                                  weight_decay=config.weight_decay)
-    if resume:
-        state = type(policy).load_train_state(out)
-        if not state:
-            raise ValueError(f"{out / CONFIG_FILE}: the refine checkpoint holds no train state (AdamW moments) to resume from")
-        restore_optimizer(optimizer, state)
-    records = read_metrics(out, start)
-    if ranks.is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        resolved = {**settings, "reward": critic.reward.to_dict(), "critic": critic.name, "steps": config.steps,
-                    "checkpoint_every": config.checkpoint_every, "device": str(device), "world_size": ranks.world}
-        atomic_write_bytes(out / REFINE_FILE, (json.dumps(resolved, indent=2, sort_keys=True) + "\n").encode("utf-8"))
-        write_metrics(out, records)
-
-    def save(step: int) -> None:
-        if ranks.is_main:
-            policy.save(out, step, train_state=optimizer_tensors(optimizer), extra={"refine": settings})
-        ranks.barrier()
-
-    bar = tqdm(total=config.steps, initial=min(start, config.steps), desc=f"refine ({critic.name})", unit="step",
-               disable=not (progress and ranks.is_main))
-    for step in range(start, config.steps):
-        record = grpo_step(step, sampler.batch(step, config.batch), policy, reference, critic, optimizer, config, ranks, device)
-        records.append(record)
-        if ranks.is_main:
-            append_metrics(out, record)
-        bar.update(1)
-        bar.set_postfix(reward=f"{record['reward_mean']:.2f}", coll=f"{record['collision_share']:.2f}", l_rl=f"{record['l_rl']:.3f}")
-        if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
-            save(step + 1)
-    bar.close()
-    if ranks.is_main and records:
-        plot_curves(records, out / CURVES_FILE, f"GRPO refinement of {settings['policy']['kind']}, critic {critic.name} "
-                                                f"(G={config.group}, B={config.batch}, λ={config.bc_weight}, {config.bc})")
-    return RefineResult(policy=policy, out=out, step=max(start, config.steps), resumed_from=start, records=records)
+    policy = load_policy(pretrained).to(device).eval()   # eval: log_prob is the density the sampler drew from
+    resolved = {**settings, "reward": critic.reward.to_dict(), "critic": critic.name, "steps": config.steps,
+                "checkpoint_every": config.checkpoint_every, "device": str(device), "world_size": ctx.world}
+    trainer = _RefineTrainer(policy, reference, critic, sampler, config, settings, resolved, out, ctx, device)
+    train = TrainSettings(steps=config.steps, batch_size=config.batch, lr=config.lr, grad_clip=config.max_grad_norm,
+                          optimizer="adamw", weight_decay=config.weight_decay, seed=config.seed,
+                          checkpoint_every=config.checkpoint_every)
+    result = fit(trainer, out, train, ctx, progress=progress)
+    return RefineResult(policy=policy, out=out, step=result.step, resumed_from=result.resumed_from, records=result.records)
 
 
 __all__ = ["REFINE_FILE", "RefineResult", "checkpoint_fingerprint", "concat_chains", "grpo_step", "load_policy", "refine",

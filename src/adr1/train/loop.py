@@ -126,14 +126,14 @@ def fit(trainer: Trainer, out: Path, settings: TrainSettings, ctx: DistributedCo
     parameters = list(trainer.parameters())
     optimizer = settings.make_optimizer(parameters)
     start = resume(out, trainer, optimizer)
-    ctx.broadcast_parameters(trainer.model)
-    trainer.begin(start)
     stop = settings.steps if stop is None else min(int(stop), settings.steps)
     records: list[dict[str, Any]] = []
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
         records = read_metrics(out, start)
         write_metrics(out, records)
+    ctx.broadcast_parameters(trainer.model)
+    trainer.begin(start)
     bar = tqdm(total=settings.steps, initial=min(start, settings.steps), desc=trainer.name, unit="step",
                disable=not (progress and ctx.is_main))
     for step in range(start, stop):

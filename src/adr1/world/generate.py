@@ -27,6 +27,7 @@ from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec, grid_preset
+from adr1.train.run import require_same_run
 from adr1.world.clips import anchor_keyframes, anchors_for, clip_id, cut_scenario, lane_polygons
 from adr1.world.simulate import ExpertFailure, Log, WorldConfig, log_duration_steps, simulate_log
 
@@ -124,7 +125,8 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
     if (root / "dataset.json").exists():
         store = DatasetStore.open(root)
         grid.require_same(store.grid, f"dataset {root}")
-        _require_same_run(store.config, run_config, root / "dataset.json")
+        # the number of logs may grow between runs; everything else must match
+        require_same_run(store.config, run_config, root / "dataset.json", "a dataset")
     else:
         store = DatasetStore.create(root, grid, f"procedural-{preset}", run_config)
     jobs = []
@@ -160,16 +162,6 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
     store.update_summary(stored)
     return {**stored, "new_logs": len(jobs), "new_clips": new_clips, "seconds": round(seconds, 2),
             "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None}
-
-
-def _require_same_run(stored: dict[str, Any], wanted: dict[str, Any], where: Path) -> None:
-    """Refuse to resume into a dataset made with other settings (the number of logs may grow)."""
-    stored = {k: v for k, v in stored.items() if k != "logs"}
-    differ = sorted(k for k in set(stored) | set(wanted) if stored.get(k) != wanted.get(k))
-    if differ:
-        raise ValueError(f"{where}: this dataset was generated with other settings ({', '.join(differ)}: "
-                         f"{ {k: stored.get(k) for k in differ} } vs { {k: wanted.get(k) for k in differ} }); "
-                         "use a new --out folder or the same settings")
 
 
 def format_summary(summary: dict[str, Any], root: str | os.PathLike[str]) -> str:

@@ -1,9 +1,11 @@
-"""Checkpoints of the Impartial World Model (safetensors + JSON, the format of :mod:`adr1.train.checkpoint`).
+"""Loading the Impartial World Model's checkpoints (safetensors + JSON, the format of :mod:`adr1.train.checkpoint`).
 
-``config.json`` holds ``world_model: "iwm"``, the step, the forecaster and tokenizer configs, the
-training settings and the data it was trained on. The ``model`` file holds every weight of
-tokenizer and forecaster (``tokenizer.*``, ``forecaster.*``), so the folder alone is a usable
-world model; the ``train_state`` file holds the AdamW moments and the torch RNG state.
+:func:`~adr1.world_model.train_world_model.train_world_model` writes them through
+:func:`adr1.train.loop.fit`. ``config.json`` holds ``world_model: "iwm"``, the step, the
+forecaster and tokenizer configs, the training settings and the data it was trained on. The
+``model`` file holds every weight of tokenizer and forecaster (``tokenizer.*``,
+``forecaster.*``), so the folder alone is a usable world model; the ``train_state`` file holds
+the AdamW moments and the torch RNG state.
 """
 
 from __future__ import annotations
@@ -14,8 +16,7 @@ from typing import Any
 
 import torch
 
-from adr1.train.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
-                                     restore_optimizer, save_checkpoint)
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig
 from adr1.world_model.tokenizer import SceneTokenizer
@@ -26,15 +27,6 @@ KIND = "iwm"
 
 class WorldModelCheckpointError(CheckpointError):
     """A world-model checkpoint is unreadable, of another kind, or belongs to other settings."""
-
-
-def save_iwm(folder: str | os.PathLike[str], model: ImpartialWorldModel, optimizer: torch.optim.Optimizer, step: int,
-             meta: dict[str, Any]) -> None:
-    """Write the checkpoint of ``step``; ``meta`` holds ``forecaster``, ``tokenizer``, ``training`` and ``data``."""
-    train_state = {"rng.torch": torch.get_rng_state(), **optimizer_tensors(optimizer, prefix="optim")}
-    weights = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    config = {KIND_KEY: KIND, "step": int(step), **meta}
-    save_checkpoint(folder, config, weights, train_state, kind_key=KIND_KEY)
 
 
 def read_iwm_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
@@ -59,13 +51,6 @@ def load_weights(folder: str | os.PathLike[str], config: dict[str, Any], model: 
     except RuntimeError as err:
         raise WorldModelCheckpointError(f"{Path(folder) / config['files'][MODEL]}: weights do not fit the configs in "
                                         f"{Path(folder) / CONFIG_FILE}: {err}") from None
-
-
-def load_train_state(folder: str | os.PathLike[str], config: dict[str, Any], optimizer: torch.optim.Optimizer) -> None:
-    """Restore the AdamW moments into ``optimizer`` and the torch RNG state."""
-    tensors = load_tensors(folder, config, TRAIN_STATE)
-    restore_optimizer(optimizer, tensors, prefix="optim")
-    torch.set_rng_state(tensors["rng.torch"])
 
 
 def load_iwm(folder: str | os.PathLike[str], device: str | torch.device = "cpu", name: str | None = None) -> ImpartialWorldModel:

@@ -10,10 +10,11 @@ rank r trains on its contiguous ``B / world`` share of every batch inside
 ``DistributedDataParallel`` (gloo on CPUs, NCCL on GPUs) and the averaged gradients equal the
 full batch's; rank 0 writes. On a GPU the forward runs under bfloat16 autocast.
 
-``out_dir`` holds a checkpoint in the format of :mod:`adr1.train.checkpoint` (``config.json``
-with ``world_model: "iwm"``, the weights of tokenizer and forecaster, and a train state of AdamW
-moments and RNG), ``metrics.jsonl`` and ``loss_curve.png``. A rerun with the same settings
-and tokenizer weights resumes exactly; other settings are refused naming the differing field.
+The loop is :func:`adr1.train.loop.fit`: ``out_dir`` holds a checkpoint in the format of
+:mod:`adr1.train.checkpoint` (``config.json`` with ``world_model: "iwm"``, the weights of
+tokenizer and forecaster, and a train state of AdamW moments and RNG), ``metrics.jsonl`` and
+``loss_curve.png``. A rerun with the same settings and tokenizer weights resumes exactly; other
+settings are refused naming the differing field.
 
 The fidelity loss can only steer the imagined ego if the tokenizer's decoder draws one: with the
 loss on, a tokenizer whose measured reconstruction (``quality.json`` of
@@ -25,28 +26,27 @@ and the measurement is kept in ``config.json`` under ``tokenizer_quality``.
 from __future__ import annotations
 
 import json
-import math
 import os
 import warnings
 from dataclasses import asdict, dataclass
-from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
-import torch.distributed as dist
-from tqdm import tqdm
 
 from adr1.counterfactual.sampler import DEFAULT_REAL_RATIO, MixedSampler
-from adr1.train.metrics import read_metrics, write_metrics
 from adr1.data.store import DatasetStore
-from adr1.world_model.checkpoint import CONFIG_FILE, WorldModelCheckpointError, read_iwm_config, save_iwm
+from adr1.train.batches import EpochBatches
+from adr1.train.curves import plot_training_curves
+from adr1.train.distributed import DistributedContext
+from adr1.train.loop import apply_update, fit
+from adr1.train.settings import TrainSettings
+from adr1.world_model.checkpoint import KIND, KIND_KEY
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, forecaster_preset
 from adr1.world_model.tokens import TokenTable, tokenize_store
-from adr1.world_model.train_tokenizer import QUALITY_FILE, read_checkpoint_info
-from adr1.world_model.train_tokenizer import load_checkpoint as load_tokenizer
+from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, weights_sha256
 
 CURVE_FILE = "loss_curve.png"
 FIDELITY_TOKENIZER_LIMIT_M = 2.0
@@ -86,38 +86,11 @@ class TrainingSettings:
         if not self.counterfactual and self.real_ratio != 1.0:
             object.__setattr__(self, "real_ratio", 1.0)
 
-    def learning_rate(self, step: int) -> float:
-        """The learning rate of 0-based ``step``."""
-        if step < self.warmup_steps:
-            return self.lr * (step + 1) / self.warmup_steps
-        span = max(self.steps - self.warmup_steps, 1)
-        return self.lr * (0.1 + 0.45 * (1.0 + math.cos(math.pi * min((step - self.warmup_steps) / span, 1.0))))
-
-
-@dataclass(frozen=True)
-class DistributedContext:
-    """``rank`` of ``world`` processes and this process's ``device``."""
-
-    rank: int
-    world: int
-    device: torch.device
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
-
-
-def distributed_context() -> DistributedContext:
-    """Join the ``torchrun`` process group when ``WORLD_SIZE`` > 1 (NCCL with CUDA, else gloo)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    cuda = torch.cuda.is_available()
-    local = int(os.environ.get("LOCAL_RANK", "0"))
-    device = torch.device(f"cuda:{local}" if cuda else "cpu")
-    if cuda:
-        torch.cuda.set_device(device)
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if cuda else "gloo")
-    return DistributedContext(dist.get_rank() if world > 1 else 0, world, device)
+    def harness(self, checkpoint_every: int) -> TrainSettings:
+        """These settings as the harness's (AdamW with betas (0.9, 0.95), warm-up then cosine to 10 %)."""
+        return TrainSettings(steps=self.steps, batch_size=self.batch_size, lr=self.lr, schedule="warmup-cosine",
+                             warmup_steps=self.warmup_steps, grad_clip=self.grad_clip, optimizer="adamw",
+                             weight_decay=self.weight_decay, betas=(0.9, 0.95), seed=self.seed, checkpoint_every=checkpoint_every)
 
 
 class TrainingData:
@@ -127,7 +100,7 @@ class TrainingData:
         self.real, self.counterfactual = real, counterfactual
         cf_size = 0 if counterfactual is None else len(counterfactual)
         self.sampler = MixedSampler(len(real), cf_size, ratio=settings.real_ratio, seed=settings.seed)
-        self._epoch = lru_cache(maxsize=2)(self._epoch_indices)
+        self.order = EpochBatches(self.sampler.num_samples, self._epoch_indices)
 
     def _epoch_indices(self, epoch: int) -> np.ndarray:
         self.sampler.set_epoch(epoch)
@@ -135,9 +108,7 @@ class TrainingData:
 
     def draws(self, step: int, batch_size: int) -> np.ndarray:
         """The B dataset indices of ``step``."""
-        n = self.sampler.num_samples
-        positions = range(step * batch_size, (step + 1) * batch_size)
-        return np.array([self._epoch(p // n)[p % n] for p in positions], dtype=np.int64)
+        return np.array(self.order.indices(step, batch_size), dtype=np.int64)
 
     def rows(self, indices: np.ndarray, history: int, future: int) -> tuple[torch.Tensor, torch.Tensor]:
         """``tokens`` int64[N, H + F, h, w] and future ``poses`` float32[N, F, 3] of dataset indices."""
@@ -168,14 +139,11 @@ def _generators(seed: int, step: int, draws: range) -> list[torch.Generator]:
     return [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, j]).generate_state(1)[0])) for j in draws]
 
 
-def _write_outputs(out: Path, records: list[dict[str, Any]], title: str) -> None:
-    from adr1.train.curves import plot_training_curves
-
-    write_metrics(out, records)
-    if records:
-        plot_training_curves(records, {"losses": ("total", "tokens", "fidelity"), "future-token accuracy": ("accuracy",),
-                                       "schedule": ("lr", "scheduled_sampling", "fidelity_weight")}, out / CURVE_FILE, log_scale=("losses",),
-                             suptitle=title)
+def plot_losses(records: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
+    """Losses (log scale), future-token accuracy and the schedules per step, as a PNG at ``path``."""
+    return plot_training_curves(records, {"losses": ("total", "tokens", "fidelity"), "future-token accuracy": ("accuracy",),
+                                          "schedule": ("lr", "scheduled_sampling", "fidelity_weight")}, path,
+                                log_scale=("losses",), suptitle=title)
 
 
 def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> dict[str, Any] | None:
@@ -194,16 +162,55 @@ def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> di
             measured = "is not measured" if error is None else f"is {error:.1f} m"
             warnings.warn(f"{path}: the tokenizer's ego-centroid error {measured} (limit {FIDELITY_TOKENIZER_LIMIT_M} m); "
                           "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)",
-                          stacklevel=3)
+                          stacklevel=4)
     return quality
 
 
-def _mean_over_ranks(values: dict[str, float], ctx: DistributedContext) -> dict[str, float]:
-    if ctx.world == 1:
-        return values
-    tensor = torch.tensor(list(values.values()), dtype=torch.float64, device=ctx.device)
-    dist.all_reduce(tensor)
-    return dict(zip(values, (tensor / ctx.world).tolist()))
+class _ForecasterTrainer:
+    """The forecaster (tokenizer frozen) as a :class:`~adr1.train.loop.Trainer`; this rank trains on its shard of each batch."""
+
+    kind_key, kind = KIND_KEY, KIND
+    generators: dict[str, torch.Generator] = {}
+
+    def __init__(self, model: ImpartialWorldModel, config: ForecasterConfig, settings: TrainingSettings, training: TrainingData,
+                 meta: dict[str, Any], ctx: DistributedContext, device: torch.device, name: str) -> None:
+        self.model, self.config, self.settings, self.training, self.meta = model, config, settings, training, meta
+        self.ctx, self.device, self.name = ctx, device, f"train-world-model {name}"
+        self.rows = ctx.shard(settings.batch_size)
+        self.forecaster: torch.nn.Module = model.forecaster
+
+    def parameters(self) -> Any:
+        return self.model.forecaster.parameters()
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {key: self.meta[key] for key in ("forecaster", "tokenizer", "training", "data")}
+
+    def begin(self, start: int) -> None:
+        self.forecaster = self.ctx.wrap(self.model.forecaster, self.device)
+        self.model.train()
+
+    def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+        steps, mine = self.settings.steps, self.rows
+        draws = self.training.draws(step, self.settings.batch_size)[mine.start: mine.stop]
+        tokens, poses = (t.to(self.device) for t in self.training.rows(draws, self.config.history, self.config.future))
+        ss = scheduled_sampling_probability(self.config, step, steps)
+        fidelity_weight = fidelity_weight_at(self.config, step, steps)
+        with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
+            parts = self.model.training_losses(tokens, poses, ss, _generators(self.settings.seed, step, mine), self.forecaster,
+                                               fidelity_weight)
+        apply_update(parts["total"], optimizer, list(self.model.forecaster.parameters()), self.settings.grad_clip)
+        logged = self.ctx.mean({k: float(v.detach()) for k, v in parts.items()}, self.device)
+        return {**logged, "lr": optimizer.param_groups[0]["lr"], "scheduled_sampling": ss, "fidelity_weight": fidelity_weight,
+                "real_share": float(np.mean(draws < len(self.training.real)))}
+
+    def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
+        return {"tokenizer_quality": self.meta["tokenizer_quality"]}
+
+    def postfix(self, record: dict[str, Any]) -> dict[str, str]:
+        return {"loss": f"{record['total']:.3f}", "acc": f"{record['accuracy']:.3f}", "fid": f"{record['fidelity']:.2f}"}
+
+    def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
+        plot_losses(records, out / CURVE_FILE, out.name)
 
 
 def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir: str | os.PathLike[str],
@@ -220,7 +227,18 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
     ``settings.counterfactual`` is off), ``tokenizer_dir`` an ``adr1 train-tokenizer`` output.
     Token tables are cached in ``tokenizer_dir/tokens``.
     """
-    ctx = distributed_context()
+    ctx = DistributedContext.setup()
+    try:
+        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, checkpoint_every, until, progress)
+    finally:
+        ctx.close()
+
+
+def _train(ctx: DistributedContext, data: DatasetStore | str | os.PathLike[str], tokenizer_dir: str | os.PathLike[str],
+           out_dir: str | os.PathLike[str], counterfactual: DatasetStore | str | os.PathLike[str] | None,
+           preset: str | ForecasterConfig, settings: TrainingSettings, checkpoint_every: int, until: int | None,
+           progress: bool) -> dict[str, Any]:
+    device = ctx.device()
     config = forecaster_preset(preset) if isinstance(preset, str) else preset
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
     if settings.counterfactual and settings.real_ratio < 1.0 and counterfactual is None:
@@ -229,8 +247,8 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
         raise ValueError(f"batch size {settings.batch_size} must be divisible by the {ctx.world} processes")
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be positive, got {checkpoint_every}")
-    tokenizer, _, _ = load_tokenizer(tokenizer_dir)
-    tokenizer.to(ctx.device)
+    tokenizer = load_tokenizer(tokenizer_dir)
+    tokenizer.to(device)
     store.grid.require_same(tokenizer.config.grid, f"tokenizer {tokenizer_dir} against store {store.root}")
     cache = Path(tokenizer_dir) / "tokens"
     cf_store = None
@@ -241,8 +259,7 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
         if (turn == "main") == ctx.is_main:
             tables["real"] = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
             tables["cf"] = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
-        if ctx.world > 1:
-            dist.barrier()
+        ctx.barrier()
     training = TrainingData(tables["real"], tables["cf"], settings)
     out = Path(out_dir)
     meta = {
@@ -250,64 +267,11 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
         "data": {"real": str(Path(store.root).resolve()), "real_clips": len(tables["real"]),
                  "counterfactual": None if cf_store is None else str(Path(cf_store.root).resolve()),
                  "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"]),
-                 "tokenizer_weights_sha256": read_checkpoint_info(Path(tokenizer_dir))["weights_sha256"]},
+                 "tokenizer_weights_sha256": weights_sha256(tokenizer_dir)},
         "tokenizer_quality": tokenizer_quality_for_fidelity(Path(tokenizer_dir), config.fidelity and ctx.is_main),
     }
     torch.manual_seed(settings.seed)
-    model = ImpartialWorldModel(tokenizer, config, name=out.name).to(ctx.device)
-    optimizer = torch.optim.AdamW(model.forecaster.parameters(), lr=settings.lr, betas=(0.9, 0.95), weight_decay=settings.weight_decay)
-    start = 0
-    if (out / CONFIG_FILE).is_file():
-        start = _resume(out, meta, model, optimizer)
-    forecaster = model.forecaster
-    if ctx.world > 1:
-        forecaster = torch.nn.parallel.DistributedDataParallel(forecaster, device_ids=[ctx.device.index] if ctx.device.type == "cuda" else None)
-    records = read_metrics(out, start) if ctx.is_main else []
-    share = settings.batch_size // ctx.world
-    mine = range(ctx.rank * share, (ctx.rank + 1) * share)
-    model.train()
-    stop = settings.steps if until is None else min(int(until), settings.steps)
-    bar = tqdm(range(start, stop), desc=f"train-world-model {out.name}", initial=start, total=settings.steps,
-               disable=not (progress and ctx.is_main))
-    for step in bar:
-        draws = training.draws(step, settings.batch_size)[mine.start: mine.stop]
-        tokens, poses = (t.to(ctx.device) for t in training.rows(draws, config.history, config.future))
-        lr = settings.learning_rate(step)
-        for group in optimizer.param_groups:
-            group["lr"] = lr
-        ss = scheduled_sampling_probability(config, step, settings.steps)
-        fidelity_weight = fidelity_weight_at(config, step, settings.steps)
-        with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=ctx.device.type == "cuda"):
-            parts = model.training_losses(tokens, poses, ss, _generators(settings.seed, step, mine), forecaster, fidelity_weight)
-        optimizer.zero_grad(set_to_none=True)
-        parts["total"].backward()
-        torch.nn.utils.clip_grad_norm_(model.forecaster.parameters(), settings.grad_clip)
-        optimizer.step()
-        logged = _mean_over_ranks({k: float(v.detach()) for k, v in parts.items()}, ctx)
-        record = {"step": step + 1, **logged, "lr": lr, "scheduled_sampling": ss, "fidelity_weight": fidelity_weight,
-                  "real_share": float(np.mean(draws < len(training.real)))}
-        if ctx.is_main:
-            records.append(record)
-            bar.set_postfix(loss=f"{record['total']:.3f}", acc=f"{record['accuracy']:.3f}", fid=f"{record['fidelity']:.2f}")
-            if (step + 1) % checkpoint_every == 0 or step + 1 == stop:
-                save_iwm(out, model, optimizer, step + 1, meta)
-                _write_outputs(out, records, out.name)
-    if ctx.world > 1:
-        dist.barrier()
-    return {"step": max(stop, start), "last": records[-1] if records else None, "out": str(out)}
-
-
-def _resume(out: Path, meta: dict[str, Any], model: ImpartialWorldModel, optimizer: torch.optim.Optimizer) -> int:
-    """Load the checkpoint in ``out`` into ``model`` and ``optimizer`` after checking it was made with ``meta``."""
-    from adr1.world_model.checkpoint import load_train_state, load_weights
-
-    stored = read_iwm_config(out)
-    for key in ("forecaster", "tokenizer", "training", "data"):
-        if stored.get(key) != meta[key]:
-            old, new = stored.get(key) or {}, meta[key]
-            differ = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-            raise WorldModelCheckpointError(f"{out / CONFIG_FILE}: field {key!r} differs from this run's in {differ}; "
-                                            "use another --out or the same settings")
-    load_weights(out, stored, model)
-    load_train_state(out, stored, optimizer)
-    return int(stored["step"])
+    model = ImpartialWorldModel(tokenizer, config, name=out.name).to(device)
+    trainer = _ForecasterTrainer(model, config, settings, training, meta, ctx, device, out.name)
+    result = fit(trainer, out, settings.harness(checkpoint_every), ctx, stop=until, progress=progress)
+    return {"step": result.step, "last": result.records[-1] if result.records else None, "out": str(out)}

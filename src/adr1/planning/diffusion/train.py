@@ -3,11 +3,12 @@
 One loop for both kinds, in the manner of :func:`adr1.planning.ego_mlp.train_ego_mlp`: the
 train split in memory, fixed-size random batches from a seeded generator, the planner's
 :meth:`~adr1.planning.diffusion.base.DiffusionPlanner.imitation_loss` with its noise from a
-second seeded generator, AdamW with a linear warm-up, gradient clipping. Before step 0 the
+second seeded generator, AdamW with a linear warm-up, gradient clipping, all through
+:func:`adr1.train.loop.fit`. Before step 0 the
 trajectory normaliser is fitted to the train experts and, for ``diffusion-drive``, the
 k-means anchors (seeded by ``seed``); both are saved in the weights. A checkpoint every
-``save_every`` steps holds model, optimiser moments, both generators' states and the loss
-history, so a rerun of the same command resumes exactly where the last complete checkpoint
+``save_every`` steps holds model, optimiser moments and both generators' states (the loss
+history is ``metrics.jsonl``), so a rerun of the same command resumes exactly where the last complete checkpoint
 stopped and ends bit-identical to an uninterrupted run.
 """
 
@@ -16,19 +17,23 @@ from __future__ import annotations
 import os
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import torch
-from tqdm import tqdm
 
 from adr1.data.store import DatasetStore
-from adr1.train.checkpoint import CONFIG_FILE, CheckpointError, optimizer_tensors, read_config, restore_optimizer
 from adr1.planning.diffusion.anchors import distinct_trajectories, fit_anchors
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.dit import DiTPlanner
+from adr1.train.batches import draw_with_replacement
+from adr1.train.curves import plot_training_curves
+from adr1.train.loop import apply_update, fit
+from adr1.train.settings import TrainSettings
+
+CURVE_FILE = "loss_curve.png"
 
 PLANNERS: dict[str, type[DiffusionPlanner]] = {DiffusionDrivePlanner.kind: DiffusionDrivePlanner, DiTPlanner.kind: DiTPlanner}
 """The diffusion planner kinds this trainer knows."""
@@ -91,65 +96,62 @@ def train_diffusion_planner(kind: str, store: DatasetStore, out_dir: str | os.Pa
             announce(f"note: the train split of {store.root} has {distinct} distinct expert trajectories; "
                      f"using {distinct} anchors instead of {config.num_anchors}")
             config = replace(config, num_anchors=distinct)
-    settings = {"data": str(Path(store.root).resolve()), "split": "train", "seed": int(seed), "preset": preset,
-                "model": config.to_dict()}
-    planner = build_planner(kind, config, train, seed).to(device)
-    optimizer = torch.optim.AdamW(planner.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    batches = torch.Generator().manual_seed(2 * seed)
-    noise = torch.Generator().manual_seed(2 * seed + 1)
-    losses: list[float] = []
-    start = 0
-    if (out / CONFIG_FILE).is_file():
-        meta = read_config(out)
-        stored = {k: meta.get(k) for k in settings}
-        if meta["planner"] != kind or stored != settings:
-            raise CheckpointError(f"{out / CONFIG_FILE}: holds a checkpoint of other settings (planner {meta['planner']!r}, "
-                                  f"{ {k: v for k, v in stored.items() if k != 'model'} }); "
-                                  "use another --out or the same planner, data, seed, preset and model")
-        start = meta["step"]
-        planner.load_state_dict(cls.from_checkpoint(out).state_dict())
-        state = cls.load_train_state(out)
-        if state is None:
-            raise CheckpointError(f"{out / CONFIG_FILE}: names no train_state file to resume from")
-        restore_optimizer(optimizer, {k: v.to(device) for k, v in state.items() if k.startswith("adam.")})
-        batches.set_state(state["rng.batches"])
-        noise.set_state(state["rng.noise"])
-        losses = state["losses"].tolist()
-    count = parameter_count(planner)
+    trainer = _DiffusionTrainer(kind, store, train, config, preset, steps, seed, device)
+    settings = TrainSettings(steps=steps, batch_size=config.batch_size, lr=config.lr, schedule="warmup",
+                             warmup_steps=config.warmup_steps, grad_clip=config.grad_clip or None, optimizer="adamw",
+                             weight_decay=config.weight_decay, seed=seed, checkpoint_every=config.save_every)
+    result = fit(trainer, out, settings, progress=progress)
+    losses = [r["loss"] for r in result.records]
+    return {"planner": kind, "out": str(out), "steps": result.step, "resumed_from": result.resumed_from, "losses": losses,
+            "final_loss": losses[-1] if losses else None, "val_l1": result.config.get("val_l1") if result.config else None,
+            "train_examples": len(train), "preset": preset, "parameters": trainer.count}
 
-    def save(step: int, val_l1: float | None = None) -> None:
-        extra = {k: v for k, v in settings.items() if k != "model"}
-        extra.update(target_steps=int(steps), train_examples=len(train), parameters=count,
-                     final_loss=losses[-1] if losses else None, val_l1=val_l1)
-        state = {**optimizer_tensors(optimizer), "rng.batches": batches.get_state(), "rng.noise": noise.get_state(),
-                 "losses": torch.tensor(losses, dtype=torch.float64)}
-        planner.save(out, step, state, extra)
 
-    planner.train()
-    bar = tqdm(total=steps, initial=min(start, steps), desc=f"pretrain {kind}", unit="step", disable=not progress)
-    for step in range(start, steps):
-        lr = config.lr * min(1.0, (step + 1) / config.warmup_steps) if config.warmup_steps else config.lr
-        for group in optimizer.param_groups:
-            group["lr"] = lr
-        obs, expert = train.batch(torch.randint(len(train), (config.batch_size,), generator=batches), device)
-        loss = planner.imitation_loss(obs, expert, generator=noise)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if config.grad_clip:
-            torch.nn.utils.clip_grad_norm_(planner.parameters(), config.grad_clip)
-        optimizer.step()
-        losses.append(float(loss.detach()))
-        bar.update(1)
-        bar.set_postfix(loss=f"{losses[-1]:.3f}")
-        if (step + 1) % config.save_every == 0 and step + 1 < steps:
-            save(step + 1)
-    bar.close()
-    planner.eval()
-    val_l1 = plan_l1(planner, ExpertSet.load(store, "val", progress=False))
-    save(max(start, steps), val_l1)
-    return {"planner": kind, "out": str(out), "steps": max(start, steps), "resumed_from": start, "losses": losses,
-            "final_loss": losses[-1] if losses else None, "val_l1": val_l1, "train_examples": len(train),
-            "preset": preset, "parameters": count}
+class _DiffusionTrainer:
+    """A diffusion planner's imitation loss as a :class:`~adr1.train.loop.Trainer`: batches drawn with replacement
+    (generator ``batches``), the loss's noise from generator ``noise``."""
+
+    kind_key = "planner"
+
+    def __init__(self, kind: str, store: DatasetStore, train: ExpertSet, config: DiffusionConfig, preset: str, steps: int,
+                 seed: int, device: str) -> None:
+        self.kind, self.name = kind, f"pretrain {kind}"
+        self.store, self.train, self.config, self.preset, self.steps, self.seed, self.device = (
+            store, train, config, preset, steps, seed, device)
+        self.model = build_planner(kind, config, train, seed).to(device)
+        self.generators = {"batches": torch.Generator().manual_seed(2 * seed), "noise": torch.Generator().manual_seed(2 * seed + 1)}
+        self.count = parameter_count(self.model)
+        self.val_l1: float | None = None
+
+    def parameters(self) -> Any:
+        return self.model.parameters()
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"data": str(Path(self.store.root).resolve()), "split": "train", "seed": int(self.seed), "preset": self.preset,
+                "model": self.config.to_dict()}
+
+    def begin(self, start: int) -> None:
+        self.model.train()
+
+    def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+        obs, expert = self.train.batch(draw_with_replacement(len(self.train), self.config.batch_size, self.generators["batches"]),
+                                       self.device)
+        loss = self.model.imitation_loss(obs, expert, generator=self.generators["noise"])
+        apply_update(loss, optimizer, list(self.model.parameters()), self.config.grad_clip or None)
+        return {"loss": float(loss.detach())}
+
+    def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
+        if final:
+            self.model.eval()
+            self.val_l1 = plan_l1(self.model, ExpertSet.load(self.store, "val", progress=False))
+        return {"target_steps": int(self.steps), "train_examples": len(self.train), "parameters": self.count,
+                "final_loss": record["loss"], "val_l1": self.val_l1 if final else None}
+
+    def postfix(self, record: dict[str, Any]) -> dict[str, str]:
+        return {"loss": f"{record['loss']:.3f}"}
+
+    def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
+        plot_training_curves(records, {"imitation loss": ("loss",)}, out / CURVE_FILE, log_scale=("imitation loss",))
 
 
 def train_diffusion_drive(store: DatasetStore, out_dir: str | os.PathLike[str], steps: int, seed: int, progress: bool = True,
