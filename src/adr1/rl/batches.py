@@ -16,6 +16,7 @@ import numpy as np
 
 from adr1.data.store import DatasetStore
 from adr1.planning.interface import PlannerInput
+from adr1.train.batches import EpochBatches
 from adr1.world_model.protocol import History
 
 POLICY_STREAM = 0
@@ -49,7 +50,8 @@ class ScenarioSampler:
     """The scenarios of one split of a dataset, in a seeded order that depends only on ``(seed, step)``.
 
     ``batch(step, size)`` is positions ``step * size .. (step + 1) * size - 1`` of the
-    concatenated epoch permutations (epoch ``e`` permuted by a generator seeded ``(seed, e)``),
+    concatenated epoch permutations (:class:`~adr1.train.batches.EpochBatches`; epoch ``e``
+    permuted by a generator seeded ``(seed, e)``),
     so every scenario is seen once per epoch. Prepared items are cached (``cache`` most recent).
     """
 
@@ -62,7 +64,7 @@ class ScenarioSampler:
             raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios to refine on "
                              f"(items per split: {store.splits()})")
         self.item = lru_cache(maxsize=cache)(self._prepare)
-        self._order = lru_cache(maxsize=2)(self._epoch_order)
+        self.order = EpochBatches(len(self.ids), self._epoch_order)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -77,8 +79,7 @@ class ScenarioSampler:
 
     def batch_ids(self, step: int, size: int) -> list[str]:
         """The scenario ids of step ``step`` (0-based) for batches of ``size``."""
-        n = len(self.ids)
-        return [self.ids[int(self._order(p // n)[p % n])] for p in range(step * size, (step + 1) * size)]
+        return [self.ids[i] for i in self.order.indices(step, size)]
 
     def batch(self, step: int, size: int) -> list[TrainItem]:
         """The prepared items of step ``step``."""

@@ -138,6 +138,7 @@ def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, r
     params = [p for p in policy.parameters() if p.requires_grad]
     # shard mean x share, summed over ranks = full-batch mean
     grad_norm = apply_update(loss * share, optimizer, params, config.max_grad_norm, reduce=ranks.sum_gradients)
+    assert grad_norm is not None  # max_grad_norm is positive (RefineConfig), so the norm is measured
 
     components = torch.from_numpy(np.stack([np.stack([getattr(s, c) for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
     total = len(items)

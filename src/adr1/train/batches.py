@@ -13,15 +13,16 @@ Two kinds of batches, kept apart because they draw differently (and a run's batc
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Callable, Sequence
+from typing import Any, Callable
 
 import torch
 
 
 class EpochBatches:
-    """Positions of epoch orders of ``size`` items laid end to end; ``order(epoch)`` gives epoch ``epoch``'s items."""
+    """Positions of epoch orders of ``size`` items laid end to end; ``order(epoch)`` gives epoch ``epoch``'s items
+    (anything indexable by position holding integers: a list, an int array, an int tensor)."""
 
-    def __init__(self, size: int, order: Callable[[int], Sequence[int]]) -> None:
+    def __init__(self, size: int, order: Callable[[int], Any]) -> None:
         if size < 1:
             raise ValueError(f"an epoch needs at least one item, got {size}")
         self.size = int(size)

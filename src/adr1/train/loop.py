@@ -43,10 +43,12 @@ class Trainer(Protocol):
     """The ``config.json`` key naming the checkpoint's kind (``planner``, ``world_model``, ``tokenizer``)."""
     kind: str
     """Its value (``ego-mlp``, ``iwm``, ...)."""
-    model: torch.nn.Module
-    """What the checkpoint's model file holds (its ``state_dict``)."""
     generators: dict[str, torch.Generator]
     """Generators the train state saves as ``rng.<name>`` (torch's global one is always saved)."""
+
+    @property
+    def model(self) -> torch.nn.Module:
+        """What the checkpoint's model file holds (its ``state_dict``)."""
     name: str
     """Shown on the progress bar."""
 
@@ -147,9 +149,9 @@ def fit(trainer: Trainer, out: Path, settings: TrainSettings, ctx: DistributedCo
             extra = trainer.checkpoint_extra(step + 1, record, step + 1 == stop) if due else {}
             append_metrics(out, record)
             if due:
-                config = {**extra, **trainer.fingerprint(), trainer.kind_key: trainer.kind, "step": step + 1}
+                meta = {**extra, **trainer.fingerprint(), trainer.kind_key: trainer.kind, "step": step + 1}
                 weights = {k: v.detach().cpu() for k, v in trainer.model.state_dict().items()}
-                save_checkpoint(out, config, weights, {**optimizer_tensors(optimizer), **rng_tensors(trainer.generators)},
+                save_checkpoint(out, meta, weights, {**optimizer_tensors(optimizer), **rng_tensors(trainer.generators)},
                                 kind_key=trainer.kind_key)
         if due:
             ctx.barrier()

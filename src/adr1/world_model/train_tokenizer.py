@@ -112,6 +112,8 @@ def read_tokenizer_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
     meta = read_config(folder, KIND_KEY)
     if meta[KIND_KEY] != KIND:
         raise CheckpointError(f"{folder / CONFIG_FILE}: key {KIND_KEY!r} is {meta[KIND_KEY]!r}, expected {KIND!r}")
+    if not isinstance(meta.get("config"), dict):
+        raise CheckpointError(f"{folder / CONFIG_FILE}: missing object field 'config'")
     return meta
 
 
@@ -131,7 +133,7 @@ def load_tokenizer(folder: str | os.PathLike[str], expected: TokenizerConfig | N
     meta = read_tokenizer_config(folder)
     where = folder / CONFIG_FILE
     try:
-        config = TokenizerConfig.from_dict(meta.get("config"), where=f"{where}: field 'config'")
+        config = TokenizerConfig.from_dict(meta["config"], where=f"{where}: field 'config'")
     except ValueError as err:
         raise CheckpointError(str(err)) from None
     if expected is not None and config != expected:
