@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from adr1.data.metrics_log import METRICS_FILE
+from adr1.train.metrics import METRICS_FILE
 from adr1.reward import GROUPS
 from adr1.rl.config import BC_MODES, RefineConfig
 

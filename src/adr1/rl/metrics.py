@@ -25,7 +25,7 @@ from typing import Any, Sequence
 import torch
 
 from adr1.reward import COMPONENTS
-from adr1.viz.curves import plot_training_curves
+from adr1.train.curves import plot_training_curves
 
 CURVES_FILE = "refine_curves.png"
 LOGGED_COMPONENTS: tuple[str, ...] = (*COMPONENTS, "safety_penalty")
