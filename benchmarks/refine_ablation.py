@@ -35,9 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/refine_results.md"))
     args = parser.parse_args(argv)
     state = json.loads((args.demo / "demo.json").read_text())
-    stored = state["config"]
-    base = DemoConfig(**{**stored, "planners": tuple(stored["planners"]),
-                         "refinements": tuple(tuple(r) for r in stored["refinements"])})
+    base = DemoConfig.from_dict(state["config"], f"{args.demo / 'demo.json'}: key 'config'")
     first = base.planners[0]
     wanted = tuple((p, c) for p in base.planners for c in CRITICS) + tuple((first, a) for a in ABLATIONS)
     demo = Demo(args.demo, replace(base, refinements=wanted), state["seed"])

@@ -37,7 +37,7 @@ from conftest import leave_rank
 
 SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}
 """A diffusion-drive small enough for a test: the tiny preset's schedule and sampler, fewer and narrower layers."""
-QUICK = RefineConfig(group=3, batch=2, steps=2, lr=1e-3, bc_group=2, checkpoint_every=1)
+QUICK = RefineConfig(group=3, batch_size=2, steps=2, lr=1e-3, bc_group=2, checkpoint_every=1)
 """Two steps of two observations with three rollouts each."""
 
 
@@ -69,7 +69,7 @@ def _step_inputs(store: DatasetStore, pretrained: Path, config: RefineConfig) ->
     policy = load_policy(pretrained).eval()
     reference = load_policy(pretrained).eval().requires_grad_(False)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    items = ScenarioSampler(store, "train", config.seed).batch(0, config.batch)
+    items = ScenarioSampler(store, "train", config.seed).batch(0, config.batch_size)
     obs = observations([it.input for it in items])
     seeds = [stream_seed(config.seed, 0, i, POLICY_STREAM) for i in range(len(items))]
     return policy, reference, optimizer, items, obs, seeds
@@ -78,7 +78,7 @@ def _step_inputs(store: DatasetStore, pretrained: Path, config: RefineConfig) ->
 def test_one_grpo_step_moves_probability_toward_the_better_candidate(tiny_dataset: DatasetStore, pretrained: Path) -> None:
     # The paper's learning rate: AdamW's first step moves every weight by about lr, and a chain's density is sharp
     # (σ = 0.04 per coordinate), so at 1e-4 both chains' log π already fall.
-    config = replace(QUICK, group=2, batch=1, bc_weight=0.0, lr=1e-5)
+    config = replace(QUICK, group=2, batch_size=1, bc_weight=0.0, lr=1e-5)
     policy, reference, optimizer, items, obs, seeds = _step_inputs(tiny_dataset, pretrained, config)
     chains = sample_groups(policy, obs, config.group, seeds, "test")
     final_y = chains.trajectories[0, :, -1, 1]
@@ -167,7 +167,7 @@ def _free_port() -> int:
 def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_dataset: DatasetStore, pretrained: Path,
                                                                       tmp_path: Path) -> None:
     # An odd batch, so the ranks hold 1 and 2 observations; the paper's learning rate.
-    config = replace(QUICK, batch=3, lr=1e-5, checkpoint_every=2)
+    config = replace(QUICK, batch_size=3, lr=1e-5, checkpoint_every=2)
     out = tmp_path / "ddp"
     mp.spawn(_ddp_worker, args=(2, _free_port(), str(pretrained), str(tiny_dataset.root), str(out), config.to_dict()), nprocs=2)
     for bc in BC_MODES:
@@ -225,7 +225,7 @@ def test_refine_runs_from_the_command_line(tiny_dataset: DatasetStore, pretraine
 
     out = tmp_path / "cli"
     code = main(["refine", "--policy", str(pretrained), "--world-model", "constant-velocity", "--data", str(tiny_dataset.root),
-                 "--out", str(out), "--steps", "1", "--group", "2", "--batch", "1", "--quiet"])
+                 "--out", str(out), "--steps", "1", "--group", "2", "--batch-size", "1", "--quiet"])
     assert code == 0
     printed = capsys.readouterr().out
     assert f"wrote refined planner checkpoint {out}" in printed and str(out / METRICS_FILE) in printed

@@ -26,6 +26,7 @@ import enum
 import functools
 import inspect
 import json
+import math
 import textwrap
 import types
 import typing
@@ -240,6 +241,23 @@ def read_config(cls: type[_T], path: str | Path, *, base: _T | None = None) -> _
     except json.JSONDecodeError as err:
         raise ConfigError(f"{path}: not JSON ({err})") from None
     return from_dict(cls, data, str(path), base=base)
+
+
+def require_positive(config: Any, *names: str) -> None:
+    """Raise :class:`ConfigError` unless every named field of ``config`` is a finite number > 0."""
+    _require(config, names, lambda v: v > 0, "a finite number > 0")
+
+
+def require_non_negative(config: Any, *names: str) -> None:
+    """Raise :class:`ConfigError` unless every named field of ``config`` is a finite number >= 0."""
+    _require(config, names, lambda v: v >= 0, "a finite number >= 0")
+
+
+def _require(config: Any, names: tuple[str, ...], test: Any, wanted: str) -> None:
+    for name in names:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not test(value):
+            raise ConfigError(f"{type(config).__name__}.{name} must be {wanted}, got {value!r}")
 
 
 # -- help text -------------------------------------------------------------------------------------------------

@@ -8,9 +8,9 @@ reproduced from its own folder.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import dataclass, field
 
+from adr1.config import Config
 from adr1.occupancy.ego import NAVSIM_EGO
 
 FAILURE_MODES: tuple[str, ...] = ("dynamic", "static", "offroad")
@@ -20,20 +20,23 @@ PAPER_MIX: tuple[float, float, float] = (0.4, 0.3, 0.3)
 
 
 @dataclass(frozen=True)
-class KinematicLimits:
+class KinematicLimits(Config):
     """Bounds every synthesised trajectory obeys; a candidate that breaks one is rejected (never clipped).
 
-    ``max_speed`` m/s, ``max_long_accel`` |m/s^2| along the path (braking and speeding up),
-    ``max_lat_accel`` m/s^2 (v^2 times curvature), ``max_steer`` rad at the front wheels;
-    the curvature bound is ``tan(max_steer) / wheelbase`` (rear-axle bicycle model with the
+    The curvature bound is ``tan(max_steer) / wheelbase`` (rear-axle bicycle model with the
     NAVSIM ego's 3.089 m wheelbase: 35 degrees give a 4.4 m minimum radius).
     """
 
     max_speed: float = 15.0
+    """m/s: the highest speed."""
     max_long_accel: float = 4.0
+    """m/s²: the largest |acceleration| along the path (braking and speeding up)."""
     max_lat_accel: float = 6.0
+    """m/s²: the largest lateral acceleration (v² times curvature)."""
     max_steer: float = 0.61
+    """rad: the largest steering angle at the front wheels."""
     wheelbase: float = NAVSIM_EGO.wheelbase
+    """m: rear axle to front axle."""
 
     def __post_init__(self) -> None:
         for name in ("max_speed", "max_long_accel", "max_lat_accel", "wheelbase"):
@@ -50,34 +53,27 @@ class KinematicLimits:
 
 
 @dataclass(frozen=True)
-class SynthesisConfig:
-    """How candidates are generated and checked.
-
-    * ``noise_sigma`` (m): standard deviation of the i.i.d. Gaussian noise added to each
-      coordinate of each future position (seeded).
-    * ``offroad_threshold``: the ego is off-road at a frame when at least this fraction of
-      its footprint columns has a non-drivable surface (classes 12, 13, 14, 16).
-    * ``offroad_depth`` (m): off-road targets lie this far outside the drivable area
-      (distance from the nearest drivable column centre).
-    * ``max_targets``: the nearest this-many target objects (agents, obstacles, boundary
-      points) of a mode are considered per source clip; ``max_candidates`` bounds the
-      (target, impact frame) pairs tried per source clip and mode.
-    * ``min_boundary_spacing`` (m): off-road target points are at least this far apart.
-    * ``max_bearing`` (rad): targets lie within this angle of the current heading.
-    * ``allow_offroad_before_collision``: a static or dynamic collision may be preceded by
-      an off-road excursion (mounting a curb on the way to a building or a pedestrian on a
-      sidewalk); ``False`` demands that the collision is the very first failure.
-    """
+class SynthesisConfig(Config):
+    """How candidates are generated and checked (SI units, the clip's anchor frame)."""
 
     limits: KinematicLimits = field(default_factory=KinematicLimits)
+    """Kinematic bounds every synthesised trajectory obeys."""
     noise_sigma: float = 0.05
+    """m: standard deviation of the i.i.d. Gaussian noise added to each coordinate of each future position (seeded)."""
     offroad_threshold: float = 0.10
+    """The ego is off-road at a frame when at least this fraction of its footprint columns has a non-drivable surface (classes 12, 13, 14, 16)."""
     offroad_depth: tuple[float, float] = (0.4, 1.6)
+    """m (low, high): off-road targets lie this far outside the drivable area (distance from the nearest drivable column centre)."""
     max_targets: int = 8
+    """The nearest this-many target objects (agents, obstacles, boundary points) of a mode are considered per source clip."""
     max_candidates: int = 48
+    """(target, impact frame) candidates tried per source clip and mode."""
     min_boundary_spacing: float = 3.0
+    """m: off-road target points are at least this far apart."""
     max_bearing: float = math.radians(90.0)
+    """rad: targets lie within this angle of the current heading."""
     allow_offroad_before_collision: bool = True
+    """A static or dynamic collision may be preceded by an off-road excursion (mounting a curb on the way to a building or a pedestrian on a sidewalk); false demands that the collision is the very first failure."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.noise_sigma) and self.noise_sigma >= 0):
@@ -92,12 +88,6 @@ class SynthesisConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)!r}")
         if not 0 < self.max_bearing <= math.pi:
             raise ValueError(f"max_bearing must be in (0, pi] rad, got {self.max_bearing!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (stored in the pools' ``dataset.json``)."""
-        d = asdict(self)
-        d["offroad_depth"] = list(self.offroad_depth)
-        return d
 
 
 def check_mix(mix: tuple[float, ...] | list[float]) -> tuple[float, float, float]:

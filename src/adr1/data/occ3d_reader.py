@@ -40,13 +40,14 @@ import re
 import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from adr1.config import Config, ConfigError, choices, to_dict
 from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
@@ -58,7 +59,7 @@ from adr1.data.store import DatasetStore, write_item
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
 from adr1.occupancy.convert import convert_mask, convert_semantics
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, stamp_ego
-from adr1.occupancy.grid import OCC3D, GridSpec, grid_preset
+from adr1.occupancy.grid import GRID_PRESETS, OCC3D, GridSpec, grid_preset
 from adr1.occupancy.warp import anchor_transforms, invert_transform, matrix_to_pose, warp_sequence
 
 SOURCE = "occ3d-nuscenes"
@@ -82,36 +83,40 @@ _LIDAR_BIT, _CAMERA_BIT = 5, 6
 
 
 @dataclass(frozen=True)
-class ImportConfig:
-    """How scenes become clips: grid preset, window shape and stride, defaults, instance settings.
+class ImportConfig(Config):
+    """How scenes become clips: grid preset, window shape and stride, defaults, instance settings."""
 
-    ``scenes`` restricts the import to those scene names (empty: all); ``eps_m``,
-    ``min_samples`` and ``gate_m`` are passed to :func:`decompose_instances` when no
-    nuScenes root is given.
-    """
-
-    preset: str = "occ3d"
+    preset: str = field(default="occ3d", metadata=choices(sorted(GRID_PRESETS)))
+    """Grid preset of the stored clips."""
     stride: int = 1
+    """Keyframes between window anchors."""
     history: int = HISTORY
+    """History keyframes per window, the anchor included."""
     future: int = FUTURE
+    """Future keyframes per window."""
     speed_limit: float = DEFAULT_SPEED_LIMIT
+    """m/s: the speed limit given to every clip (Occ3D carries none)."""
     test_fraction: float = 0.0
+    """Share of val scenes moved to test (by scene-name hash)."""
     scenes: tuple[str, ...] = ()
+    """Import only these scene names (none: every scene)."""
     eps_m: float | None = None
+    """m: DBSCAN's neighbourhood radius of the instance decomposition without nuScenes (none: two voxel edges)."""
     min_samples: int = 2
+    """DBSCAN's core-point count of the instance decomposition without nuScenes."""
     gate_m: float = 6.0
+    """m: the largest xy distance between a track's predicted position and a cluster it may take (decomposition without nuScenes)."""
 
-    def check(self) -> None:
-        """Raise ``ValueError`` naming the setting that is out of range."""
+    def __post_init__(self) -> None:
         grid_preset(self.preset)
         for name in ("stride", "history", "future", "min_samples"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"import-occ3d: {name} must be an integer >= 1, got {value!r}")
+                raise ConfigError(f"import-occ3d: {name} must be an integer >= 1, got {value!r}")
         if not (math.isfinite(self.speed_limit) and self.speed_limit >= 0):
-            raise ValueError(f"import-occ3d: speed_limit must be a finite number >= 0 (m/s), got {self.speed_limit!r}")
+            raise ConfigError(f"import-occ3d: speed_limit must be a finite number >= 0 (m/s), got {self.speed_limit!r}")
         if not 0.0 <= self.test_fraction <= 1.0:
-            raise ValueError(f"import-occ3d: test_fraction must lie in [0, 1], got {self.test_fraction!r}")
+            raise ConfigError(f"import-occ3d: test_fraction must lie in [0, 1], got {self.test_fraction!r}")
 
 
 def window_anchors(n_samples: int, history: int, future: int, stride: int) -> list[int]:
@@ -329,7 +334,6 @@ def import_occ3d(
     and field. With ``nuscenes_root`` the agents come from nuScenes annotations through
     nuscenes-devkit (the optional ``nuscenes`` extra).
     """
-    config.check()
     index = read_annotations(root)
     grid = grid_preset(config.preset)
     unknown = [s for s in config.scenes if s not in index.scenes]
@@ -358,7 +362,7 @@ def import_occ3d(
                                         f" (listed in {index.path}) not found", str(index.labels_path(sample)))
     run_config = {"importer": "adr1.data.occ3d_reader", "occ3d_root": str(Path(root).resolve()),
                   "nuscenes_root": None if nuscenes_root is None else str(Path(nuscenes_root).resolve()),
-                  "nuscenes_version": nuscenes_version, **{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
+                  "nuscenes_version": nuscenes_version, **to_dict(config)}
     nusc = open_nuscenes(nuscenes_root, nuscenes_version) if nuscenes_root is not None else None
     store = DatasetStore.create(out, grid, "occ3d-nuscenes", run_config)
     pending = [(scene, split, [a for a in anchors if not store.has(clip_id_for(scene.name, a))]) for scene, split, anchors in plan]

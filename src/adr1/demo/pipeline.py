@@ -166,7 +166,7 @@ def refine_stage(demo: Demo) -> None:
     c = demo.config
     for planner, variant in c.refinements:
         switches = {k: v for k, v in REFINE_CRITICS[variant].items() if k != "world_model"}
-        config = RefineConfig(group=c.refine_group, batch=c.refine_batch, steps=c.refine_steps, seed=demo.seed,
+        config = RefineConfig(group=c.refine_group, batch_size=c.refine_batch, steps=c.refine_steps, seed=demo.seed,
                               checkpoint_every=max(1, c.refine_steps // 2), **switches)
         demo.say(f"refine {planner} with critic {variant}")
         refine(demo.policy(planner), demo.critic(variant), demo.data, demo.refined(planner, variant), config, progress=demo.progress)

@@ -12,7 +12,7 @@ fixes the run and a resumed run continues exactly where it stopped.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,6 +21,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from adr1.config import Config, require_positive
 from adr1.data.clip import COMMANDS, HISTORY, PLAN_POSES
 from adr1.data.store import DatasetStore
 from adr1.planning.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
@@ -31,38 +32,37 @@ KIND = "ego-mlp"
 
 
 @dataclass(frozen=True)
-class EgoMLPConfig:
+class EgoMLPConfig(Config):
     """Network size, input scales and training settings."""
 
     hidden: int = 256
+    """Units per hidden layer."""
     depth: int = 2
     """Hidden layers."""
     history: int = HISTORY
+    """History poses read (the current one included)."""
     speed_scale: float = 10.0
+    """m/s: the ego speed is divided by this."""
     accel_scale: float = 2.0
+    """m/s²: the ego acceleration is divided by this."""
     position_scale: float = 10.0
     """m: history and output positions are divided / multiplied by this."""
     yaw_scale: float = 0.5
+    """rad: history and output yaws are divided / multiplied by this."""
     lr: float = 1e-3
+    """AdamW learning rate."""
     batch_size: int = 64
+    """Scenarios per optimiser step."""
     save_every: int = 200
+    """Optimiser steps between checkpoints."""
+
+    def __post_init__(self) -> None:
+        require_positive(self, *(f.name for f in fields(self)))
 
     @property
     def in_features(self) -> int:
         """2 (speed, acceleration) + 3 (command) + 3 per history pose."""
         return 2 + len(COMMANDS) + 3 * self.history
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> "EgoMLPConfig":
-        """Rebuild from :meth:`to_dict` output; unknown or missing keys are an error naming ``where``."""
-        fields = set(cls.__dataclass_fields__)
-        if not isinstance(d, dict) or set(d) != fields:
-            raise CheckpointError(f"{where}: key 'model' must hold exactly {sorted(fields)}, got {d!r}")
-        return cls(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return asdict(self)
 
 
 class EgoMLP(nn.Module):
@@ -114,7 +114,7 @@ class EgoMLPPlanner:
         meta = read_config(folder)
         if meta["planner"] != KIND:
             raise CheckpointError(f"{Path(folder) / CONFIG_FILE}: key 'planner' is {meta['planner']!r}, not {KIND!r}")
-        config = EgoMLPConfig.from_dict(meta.get("model"), str(Path(folder) / CONFIG_FILE))
+        config = EgoMLPConfig.from_dict(meta.get("model"), f"{Path(folder) / CONFIG_FILE}: key 'model'")
         model = EgoMLP(config)
         try:
             model.load_state_dict(load_tensors(folder, meta, MODEL))

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import shapely
 
+from adr1.config import Config, require_non_negative
 from adr1.data.clip import SIM_DT, Scenario
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.planning.comfort import COMFORT_CHECKS, comfort_checks
@@ -54,28 +55,33 @@ SUB_SCORES: tuple[str, ...] = ("nc", "dac", "ttc", "comfort", "ep", "pdms")
 
 
 @dataclass(frozen=True)
-class PDMConfig:
+class PDMConfig(Config):
     """NAVSIM v1's weights and thresholds (``pdm_scorer.py``, ``pdm_scorer_utils.py``, nuPlan)."""
 
     progress_weight: float = 5.0
+    """Weight of ego progress (EP) in the weighted average of the PDM score."""
     ttc_weight: float = 5.0
+    """Weight of time to collision (TTC) in the weighted average."""
     comfort_weight: float = 2.0
+    """Weight of comfort in the weighted average."""
     progress_distance_threshold: float = 5.0
     """m: below this best progress every safe trajectory gets EP 1."""
     ttc_stopped_speed: float = 5e-3
     """m/s: the ego at or below this speed is never flagged by TTC."""
     collision_stopped_speed: float = STOPPED_SPEED
+    """m/s: an ego at or below this speed is never at fault in a collision."""
     ahead_angle_deg: float = 30.0
+    """deg: an object within this bearing of the ego's heading is ahead of it."""
     behind_angle_deg: float = 150.0
+    """deg: an object beyond this bearing of the ego's heading is behind it."""
     ego: EgoSpec = field(default=NAVSIM_EGO)
+    """The ego vehicle's dimensions."""
     tracker: TrackerConfig = field(default=TrackerConfig())
+    """The LQR tracker and motion model that turn a plan into 10 Hz states."""
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return {"progress_weight": self.progress_weight, "ttc_weight": self.ttc_weight, "comfort_weight": self.comfort_weight,
-                "progress_distance_threshold": self.progress_distance_threshold, "ttc_stopped_speed": self.ttc_stopped_speed,
-                "collision_stopped_speed": self.collision_stopped_speed, "ahead_angle_deg": self.ahead_angle_deg,
-                "behind_angle_deg": self.behind_angle_deg, "ego": self.ego.to_dict(), "tracker": self.tracker.to_dict()}
+    def __post_init__(self) -> None:
+        require_non_negative(self, "progress_weight", "ttc_weight", "comfort_weight", "progress_distance_threshold", "ttc_stopped_speed", "collision_stopped_speed",
+                             "ahead_angle_deg", "behind_angle_deg")
 
 
 @dataclass(frozen=True)

@@ -18,10 +18,11 @@ lateral acceleration stays below ``max_lateral_accel``; a stop proposal is alway
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
+from adr1.config import Config, require_non_negative, require_positive
 from adr1.data.clip import SIM_DT, Scenario
 from adr1.planning.interface import PlannerInput, SequentialPlanner
 from adr1.planning.pdm import PDMConfig, PDMResult, scene_progress, score_scene
@@ -32,7 +33,7 @@ from adr1.world.paths import Path
 
 
 @dataclass(frozen=True)
-class RuleBasedConfig:
+class RuleBasedConfig(Config):
     """Proposal grid and IDM parameters (PDM-Closed's defaults where it has them)."""
 
     lateral_offsets: tuple[float, ...] = (0.0, -1.0, 1.0)
@@ -40,12 +41,15 @@ class RuleBasedConfig:
     speed_fractions: tuple[float, ...] = (1.0, 0.8, 0.6, 0.4, 0.2)
     """Target speeds as fractions of the speed limit."""
     accel_max: float = 1.5
+    """m/s²: IDM's maximum acceleration."""
     comfortable_decel: float = 3.0
     """m/s²: IDM's comfortable deceleration and the stop proposal's braking."""
     max_decel: float = 4.0
     """m/s²: IDM braking is clipped here."""
     headway: float = 1.5
+    """s: IDM's desired time headway."""
     min_gap: float = 1.0
+    """m: IDM's minimum gap to the leader."""
     corridor_margin: float = 0.3
     """m added to the half widths when testing whether a box reaches into a corridor."""
     lateral_blend: float = 2.0
@@ -55,9 +59,13 @@ class RuleBasedConfig:
     lane_match_distance: float = 2.5
     """m: the ego is 'in' a lane whose centreline is this close to its box centre."""
 
-    def to_dict(self) -> dict:
-        """JSON-ready form."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+    def __post_init__(self) -> None:
+        if not self.lateral_offsets or not self.speed_fractions or any(not 0 < f <= 1 for f in self.speed_fractions):
+            raise ValueError(f"RuleBasedConfig: lateral_offsets must be non-empty and speed_fractions in (0, 1], "
+                             f"got {self.lateral_offsets}, {self.speed_fractions}")
+        require_positive(self, "accel_max", "comfortable_decel", "max_decel", "headway", "min_gap", "lateral_blend",
+                         "max_lateral_accel", "lane_match_distance")
+        require_non_negative(self, "corridor_margin")
 
 
 def _lane_offset(inp: PlannerInput, route: Path, center: np.ndarray, config: RuleBasedConfig) -> float | None:

@@ -51,11 +51,11 @@ steering angle).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
+from adr1.config import Config, require_non_negative, require_positive
 from adr1.data.clip import SIM_DT
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.planning.trajectory import NUM_STATES, EgoStates, reference_poses
@@ -66,7 +66,7 @@ TRACKER = ("nuPlan v1.2 / NAVSIM v1.1 simulation: LQR tracker (longitudinal + la
 
 
 @dataclass(frozen=True)
-class TrackerConfig:
+class TrackerConfig(Config):
     """nuPlan v1.2's tracker and motion-model parameters (``lqr.py``, ``kinematic_bicycle.py``; NAVSIM's batch copies)."""
 
     q_longitudinal: float = 10.0
@@ -89,11 +89,12 @@ class TrackerConfig:
     steering_time_constant: float = 0.05
     """s: first-order lag of the steering command."""
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        out = asdict(self)
-        out["q_lateral"] = list(self.q_lateral)
-        return out
+    def __post_init__(self) -> None:
+        require_positive(self, "q_longitudinal", "r_longitudinal", "r_lateral", "tracking_horizon", "stopping_gain",
+                         "max_steering_angle", "accel_time_constant", "steering_time_constant")
+        require_non_negative(self, "jerk_penalty", "curvature_rate_penalty", "initial_curvature_penalty", "stopping_speed")
+        if len(self.q_lateral) != 3 or any(not q >= 0 for q in self.q_lateral):
+            raise ValueError(f"TrackerConfig.q_lateral must be three weights >= 0, got {self.q_lateral}")
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:

@@ -7,9 +7,10 @@ rewards > 0), as in the paper's Table "Reward Coefficients Configuration".
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+from adr1.config import Config
 from adr1.data.clip import FRAME_DT
 from adr1.occupancy.classes import CLASS_ID, DRIVABLE, DYNAMIC, NON_DRIVABLE, NUM_CLASSES, STATIC_OBSTACLE
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
@@ -42,7 +43,7 @@ def _class_set(value: Any, name: str) -> frozenset[int]:
 
 
 @dataclass(frozen=True)
-class RewardConfig:
+class RewardConfig(Config):
     """Weights and definitions of the 4D reward (frames: anchor frame, metres, seconds).
 
     ``c_base`` / ``c_iou``: collision penalty per component touching the ego per frame,
@@ -138,26 +139,3 @@ class RewardConfig:
     def paper(cls, **overrides: Any) -> "RewardConfig":
         """The paper's literal definitions: dynamic-only collisions, off-road = {sidewalk, vegetation}."""
         return cls(**{"static_obstacles_collide": False, "non_drivable": PAPER_NON_DRIVABLE, **overrides})
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (class sets and ``disabled`` as sorted lists); :meth:`from_dict` inverts it."""
-        d = asdict(self)
-        for name in ("non_drivable", "drivable", "clearance_classes", "disabled"):
-            d[name] = sorted(d[name])
-        d["ego"] = self.ego.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "RewardConfig":
-        """Build from :meth:`to_dict` output (missing keys take their defaults); names an unknown key."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"reward config: unknown keys {unknown}; known keys are {sorted(known)}")
-        values = dict(d)
-        if "ego" in values:
-            values["ego"] = EgoSpec(**values["ego"])
-        for name in ("non_drivable", "drivable", "clearance_classes", "disabled"):
-            if name in values:
-                values[name] = frozenset(values[name])
-        return cls(**values)

@@ -10,9 +10,10 @@ GPU cluster.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
+from adr1.config import Config, choices
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.reward import GROUPS
 
@@ -26,43 +27,48 @@ RUN_ONLY_FIELDS: tuple[str, ...] = ("steps", "checkpoint_every", "device")
 
 
 @dataclass(frozen=True)
-class RefineConfig:
-    """GRPO hyper-parameters.
-
-    ``group``: G rollouts sampled per observation. ``batch``: observations (train scenarios)
-    per step, split over the ranks under torchrun. ``steps``: optimiser steps in total.
-    ``lr``, ``weight_decay``: AdamW. ``max_grad_norm``: gradients are clipped to this global
-    L2 norm. ``bc``: what L_BC is (see :data:`adr1.rl.losses.BC_MODES`); ``bc_weight``: λ;
-    ``bc_group``: chains sampled from the frozen reference per observation for
-    ``reference-chains``. ``advantage_eps``: ε of the group standardisation (reward units).
-    ``frames``: F, the poses the world model imagines and the reward scores. ``without``:
-    reward groups switched off (``safety``, ``comfort``, ``progress``); ``no_4d``: clearance
-    and stability switched off. ``seed``: scenario order and every random draw.
-    ``checkpoint_every``: steps between checkpoints (and one at the end). ``device``: where
-    the policy runs (``cpu``, ``cuda``, ``cuda:N``; under torchrun with CUDA each rank uses
-    ``cuda:LOCAL_RANK``).
-    """
+class RefineConfig(Config):
+    """GRPO hyper-parameters (see docs/refine.md)."""
 
     group: int = 8
-    batch: int = 2
+    """G: rollouts (stochastic denoising chains) sampled per observation."""
+    batch_size: int = 2
+    """B: observations (train scenarios) per step, split over the ranks under torchrun."""
     steps: int = 20
+    """Optimiser steps in total (a resumed run continues to this)."""
     lr: float = 1e-5
+    """AdamW learning rate."""
     weight_decay: float = 0.0
+    """AdamW weight decay."""
     max_grad_norm: float = 1.0
-    bc: str = "reference-chains"
+    """Gradients are clipped to this global L2 norm."""
+    bc: str = field(default="reference-chains", metadata=choices(BC_MODES))
+    """L_BC: -log π of chains sampled from the frozen pre-trained policy (reference-chains), or the policy's pre-training loss on the expert trajectories (expert-denoising)."""
     bc_weight: float = 0.1
+    """λ, the weight of the behaviour-cloning term (0 switches it off)."""
     bc_group: int = 4
+    """Chains sampled from the frozen reference per observation for reference-chains."""
     advantage_eps: float = ADVANTAGE_EPS
+    """ε added to the group std (reward units) in the group standardisation."""
     frames: int = FUTURE
-    without: tuple[str, ...] = ()
+    """F: the poses the world model imagines and the reward scores."""
+    without: tuple[str, ...] = field(default=(), metadata=choices(sorted(GROUPS)))
+    """Reward groups switched off: safety (collision, off-road, clearance), comfort (stability), progress (progress, velocity)."""
     no_4d: bool = False
+    """Switch off the two terms only 3D/4D occupancy can see (clearance, stability)."""
     seed: int = 0
+    """Seed of the scenario order and every sampled chain."""
     checkpoint_every: int = 10
+    """Steps between checkpoints (one is always written at the end)."""
     device: str = "cpu"
+    """Torch device of the policy (cpu, cuda, cuda:N; under torchrun with CUDA each rank uses cuda:LOCAL_RANK)."""
+
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"batch": "batch_size"}
+    """refine.json files written before the rename call the batch size ``batch``."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "without", tuple(sorted(set(self.without))))
-        for name, low in (("group", 2), ("batch", 1), ("steps", 1), ("bc_group", 1), ("checkpoint_every", 1)):
+        for name, low in (("group", 2), ("batch_size", 1), ("steps", 1), ("bc_group", 1), ("checkpoint_every", 1)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ValueError(f"refine config: field {name!r} must be an integer >= {low}, got {value!r}")
@@ -83,24 +89,6 @@ class RefineConfig:
             raise ValueError(f"refine config: field 'without' names unknown reward groups {unknown}; choose from {sorted(GROUPS)}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"refine config: field 'seed' must be an integer >= 0, got {self.seed!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (``without`` as a list)."""
-        d = asdict(self)
-        d["without"] = list(self.without)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "refine config") -> "RefineConfig":
-        """Rebuild from :meth:`to_dict` output; missing keys take their defaults, unknown keys are an error naming ``where``."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{where}: unknown keys {unknown}; known keys are {sorted(known)}")
-        values = dict(d)
-        if "without" in values:
-            values["without"] = tuple(values["without"])
-        return cls(**values)
 
     def identity(self) -> dict[str, Any]:
         """The fields that determine what every step computes (everything but :data:`RUN_ONLY_FIELDS`)."""

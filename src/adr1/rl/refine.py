@@ -220,8 +220,8 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
             config: RefineConfig, progress: bool, ranks: Ranks) -> RefineResult:
     if out.resolve() == pretrained.resolve():
         raise ValueError(f"--out {out} is the --policy checkpoint: refining would overwrite the pre-trained policy")
-    if config.batch < ranks.world:
-        raise ValueError(f"--batch {config.batch} is smaller than the {ranks.world} ranks: every rank needs an observation")
+    if config.batch_size < ranks.world:
+        raise ValueError(f"--batch-size {config.batch_size} is smaller than the {ranks.world} ranks: every rank needs an observation")
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
     sampler = ScenarioSampler(store, "train", config.seed)
     critic = load_critic(world_model, store, config.without, config.no_4d, config.frames)
@@ -255,7 +255,7 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
     bar = tqdm(total=config.steps, initial=min(start, config.steps), desc=f"refine ({critic.name})", unit="step",
                disable=not (progress and ranks.is_main))
     for step in range(start, config.steps):
-        record = grpo_step(step, sampler.batch(step, config.batch), policy, reference, critic, optimizer, config, ranks, device)
+        record = grpo_step(step, sampler.batch(step, config.batch_size), policy, reference, critic, optimizer, config, ranks, device)
         records.append(record)
         if ranks.is_main:
             append_metrics(out, record)
@@ -266,7 +266,7 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
     bar.close()
     if ranks.is_main and records:
         plot_curves(records, out / CURVES_FILE, f"GRPO refinement of {settings['policy']['kind']}, critic {critic.name} "
-                                                f"(G={config.group}, B={config.batch}, λ={config.bc_weight}, {config.bc})")
+                                                f"(G={config.group}, B={config.batch_size}, λ={config.bc_weight}, {config.bc})")
     return RefineResult(policy=policy, out=out, step=max(start, config.steps), resumed_from=start, records=records)
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import time
 from collections import Counter
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -119,7 +118,7 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
             raise ValueError(f"{flag} must be at least 1, got {value}")
     grid = grid_preset(preset)
     run_config = {"generator": "adr1.world", "preset": preset, "seed": seed, "stride": stride, "test_stride": test_stride,
-                  "world": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
+                  "world": config.to_dict()}
     root = Path(out)
     if (root / "dataset.json").exists():
         store = DatasetStore.open(root)

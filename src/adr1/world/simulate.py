@@ -16,6 +16,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from adr1.config import Config, choices
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
 from adr1.world.agents import Actor, constraints, gipps_safe_speed, idm_accel, smoothstep, snapshot
@@ -35,14 +36,19 @@ class ExpertFailure(RuntimeError):
 
 
 @dataclass(frozen=True)
-class WorldConfig:
-    """Knobs of the procedural world. ``long_tail_rate`` is the share of logs with a long-tail event."""
+class WorldConfig(Config):
+    """Knobs of the procedural world."""
 
     duration: float = 20.0
+    """s per log (at least 6: history and a 4 s future)."""
     long_tail_rate: float = 0.7
+    """Share of logs with a long-tail event."""
     density: tuple[float, float] = (0.5, 1.8)
+    """(low, high): the range a log's traffic density (moving vehicles per 100 m of lane) is drawn from."""
     topology_weights: tuple[float, ...] = (0.1, 0.3, 0.3, 0.3)
-    families: tuple[str, ...] = FAMILIES
+    """Relative frequencies of the road topologies, in the order of adr1.world.roads.TOPOLOGIES."""
+    families: tuple[str, ...] = field(default=FAMILIES, metadata=choices(FAMILIES))
+    """Long-tail families to draw from."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.long_tail_rate <= 1.0:

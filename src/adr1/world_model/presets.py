@@ -18,9 +18,10 @@ token (``tiny``: 13x13 tokens per frame, ``paper``: 25x25) and factorise attenti
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, TypeVar
+from dataclasses import dataclass, replace
+from typing import Any
 
+from adr1.config import Config
 from adr1.occupancy.grid import OCC3D, TINY, GridSpec
 
 CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
@@ -28,7 +29,7 @@ CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
 
 
 @dataclass(frozen=True)
-class TokenizerConfig:
+class TokenizerConfig(Config):
     """Architecture and loss settings of a :class:`~adr1.world_model.tokenizer.SceneTokenizer`.
 
     Architecture: ``class_embed_dim`` channels per voxel for its class (plus one for ego),
@@ -104,46 +105,6 @@ class TokenizerConfig:
         x, y = self.grid.bev_shape
         return x // self.downsample, y // self.downsample
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form; :meth:`from_dict` inverts it."""
-        d = asdict(self)
-        d["grid"] = self.grid.to_dict()
-        d["widths"] = list(self.widths)
-        d["class_weights"] = None if self.class_weights is None else list(self.class_weights)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "tokenizer config") -> "TokenizerConfig":
-        """Build from :meth:`to_dict` output; raises ``ValueError`` naming ``where`` and the bad field."""
-        _check_fields(cls, d, where, required=("name", "grid"))
-        try:
-            grid = GridSpec.from_dict(d["grid"])
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"{where}: field 'grid': {err}") from None
-        return _build(cls, {**d, "grid": grid}, where)
-
-
-_Config = TypeVar("_Config")
-
-
-def _check_fields(cls: type, d: Any, where: str, required: tuple[str, ...]) -> None:
-    """Raise ``ValueError`` naming ``where`` unless ``d`` is a JSON object of ``cls``'s fields holding ``required``."""
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
-    unknown = sorted(set(d) - {f.name for f in fields(cls)})
-    if unknown:
-        raise ValueError(f"{where}: unknown fields {unknown}")
-    for key in required:
-        if key not in d:
-            raise ValueError(f"{where}: missing field {key!r}")
-
-
-def _build(cls: type[_Config], d: dict[str, Any], where: str) -> _Config:
-    try:
-        return cls(**d)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{where}: {err}") from None
-
 
 TOKENIZER_PRESETS: dict[str, TokenizerConfig] = {
     "tiny": TokenizerConfig(name="tiny", grid=TINY, class_embed_dim=8, widths=(32, 64)),
@@ -161,7 +122,7 @@ def tokenizer_preset(name: str, **overrides: Any) -> TokenizerConfig:
 
 
 @dataclass(frozen=True)
-class ForecasterConfig:
+class ForecasterConfig(Config):
     """Architecture of the trajectory-conditioned forecaster and the switches of the IWM.
 
     Tokens: ``patch`` x ``patch`` latent cells of the tokenizer become one transformer token of
@@ -227,16 +188,6 @@ class ForecasterConfig:
     def token_shape(self, latent_shape: tuple[int, int]) -> tuple[int, int]:
         """Token grid ``(h', w')`` of one frame for a tokenizer latent of ``latent_shape`` (ceil division by ``patch``)."""
         return tuple(-(-s // self.patch) for s in latent_shape)  # type: ignore[return-value]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form; :meth:`from_dict` inverts it."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "forecaster config") -> "ForecasterConfig":
-        """Build from :meth:`to_dict` output; raises ``ValueError`` naming ``where`` and the bad field."""
-        _check_fields(cls, d, where, required=("name",))
-        return _build(cls, d, where)
 
 
 FORECASTER_PRESETS: dict[str, ForecasterConfig] = {

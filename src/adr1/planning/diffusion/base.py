@@ -77,7 +77,7 @@ class DiffusionPlanner(nn.Module, ABC):
         self.name = self.kind
         self.context_encoder = ContextEncoder(config)
         self.normalizer = TrajectoryNormalizer()
-        self.scheduler = DDIMScheduler(config.train_steps, config.beta_schedule, self.prediction, config.eta,
+        self.scheduler = DDIMScheduler(config.diffusion_timesteps, config.beta_schedule, self.prediction, config.eta,
                                        config.min_std, config.clip_sample)
         t, t_prev = self.scheduler.timesteps(config.inference_steps, self.start_step)
         self.register_buffer("step_t", t, persistent=False)
@@ -228,7 +228,7 @@ class DiffusionPlanner(nn.Module, ABC):
             return planner
         if meta["planner"] != cls.kind:
             raise CheckpointError(f"{where}: key 'planner' is {meta['planner']!r}, not {cls.kind!r}")
-        planner = cls(cls.config_class.from_dict(meta.get("model"), str(where)))
+        planner = cls(cls.config_class.from_dict(meta.get("model"), f"{where}: key 'model'"))
         try:
             planner.load_state_dict(load_tensors(folder, meta, MODEL))
         except RuntimeError as err:

@@ -9,16 +9,16 @@ its own fields and a ``PRESETS`` table (``tiny`` for this 2-core CPU, ``paper`` 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
+from adr1.config import Config
 from adr1.occupancy.grid import TINY, GridSpec
-from adr1.planning.checkpoint import CheckpointError
 from adr1.planning.diffusion.scheduler import BETA_SCHEDULES
 
 
 @dataclass(frozen=True)
-class DiffusionConfig:
+class DiffusionConfig(Config):
     """Settings both diffusion planners share.
 
     Encoder (:mod:`~adr1.planning.diffusion.encoder`): a class-and-height histogram per
@@ -26,7 +26,7 @@ class DiffusionConfig:
     channels and a stride-2 conv stage per further width (the token grid is the patch grid
     halved that many times, rounding up); ``d_model`` channels per token and in the
     trajectory transformer of ``layers`` blocks with ``heads`` heads.
-    Diffusion: a ``beta_schedule`` of ``train_steps`` steps; sampling takes
+    Diffusion: a ``beta_schedule`` of ``diffusion_timesteps`` noise levels (the ``T`` of DDPM); sampling takes
     ``inference_steps`` DDIM steps with ``eta`` when stochastic, each step's std floored at
     ``min_std`` (normalised units); ``x̂_0`` clipped to ±``clip_sample`` (``None``: no clip).
     Normalisation: each pose coordinate's train-split range, widened by ``range_margin``
@@ -42,7 +42,7 @@ class DiffusionConfig:
     d_model: int = 64
     heads: int = 4
     layers: int = 2
-    train_steps: int = 100
+    diffusion_timesteps: int = 100
     beta_schedule: str = "cosine"
     inference_steps: int = 10
     eta: float = 1.0
@@ -59,6 +59,8 @@ class DiffusionConfig:
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
     """Preset name -> field overrides (subclasses fill it)."""
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"train_steps": "diffusion_timesteps"}
+    """Checkpoints written before the rename store the diffusion timesteps as ``train_steps``."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoder_widths", tuple(int(w) for w in self.encoder_widths))
@@ -89,22 +91,3 @@ class DiffusionConfig:
             raise ValueError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")
         config = cls(**cls.PRESETS[name])
         return config if grid is None else replace(config, grid=grid)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form; :meth:`from_dict` inverts it."""
-        d = asdict(self)
-        d["grid"] = self.grid.to_dict()
-        d["encoder_widths"] = list(self.encoder_widths)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: Any, where: str) -> "DiffusionConfig":
-        """Rebuild from :meth:`to_dict` output; missing, unknown or bad fields are a :class:`CheckpointError` naming ``where``."""
-        names = {f.name for f in fields(cls)}
-        if not isinstance(d, dict) or set(d) != names:
-            got = sorted(d) if isinstance(d, dict) else d
-            raise CheckpointError(f"{where}: key 'model' must hold exactly the fields {sorted(names)}, got {got!r}")
-        try:
-            return cls(**{**d, "grid": GridSpec.from_dict(d["grid"])})
-        except (TypeError, ValueError) as err:
-            raise CheckpointError(f"{where}: key 'model': {err}") from None

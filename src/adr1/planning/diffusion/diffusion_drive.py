@@ -52,10 +52,10 @@ class DiffusionDriveConfig(DiffusionConfig):
     """:class:`DiffusionConfig` plus the anchors, the truncation and the loss weights.
 
     ``num_anchors`` K k-means anchors; chains start at diffusion step ``truncation_step``
-    of the ``train_steps`` schedule.
+    of the ``diffusion_timesteps`` schedule.
     """
 
-    train_steps: int = 1000
+    diffusion_timesteps: int = 1000
     beta_schedule: str = "linear"
     inference_steps: int = 2
     num_anchors: int = 20
@@ -73,9 +73,9 @@ class DiffusionDriveConfig(DiffusionConfig):
         super().__post_init__()
         if self.num_anchors < 1:
             raise ValueError(f"DiffusionDriveConfig.num_anchors must be at least 1, got {self.num_anchors}")
-        if not 0 <= self.truncation_step < self.train_steps or self.inference_steps > self.truncation_step + 1:
-            raise ValueError(f"DiffusionDriveConfig: truncation_step={self.truncation_step} must lie in 0..train_steps-1="
-                             f"{self.train_steps - 1} and allow inference_steps={self.inference_steps} steps")
+        if not 0 <= self.truncation_step < self.diffusion_timesteps or self.inference_steps > self.truncation_step + 1:
+            raise ValueError(f"DiffusionDriveConfig: truncation_step={self.truncation_step} must lie in 0..diffusion_timesteps-1="
+                             f"{self.diffusion_timesteps - 1} and allow inference_steps={self.inference_steps} steps")
 
 
 class TrajectoryQuery(nn.Module):

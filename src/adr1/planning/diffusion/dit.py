@@ -9,7 +9,7 @@ block is adaLN-zero (Peebles & Xie, 2023): shift, scale and gate of the self-att
 the MLP come from the timestep embedding plus the condition vector (ego status + command +
 pooled BEV), and are zero at initialisation so that every block starts as the identity; a
 cross-attention to the BEV tokens sits between them (as in PixArt-α). Training is DDPM's
-ε-prediction MSE over a ``train_steps`` cosine schedule; sampling is DDIM from pure noise
+ε-prediction MSE over a ``diffusion_timesteps`` cosine schedule; sampling is DDIM from pure noise
 (step T-1) in ``inference_steps`` steps, η > 0 and the std floor when stochastic, η = 0 from
 the zero state (the mode of the prior) when deterministic. There is no categorical choice.
 """
@@ -93,7 +93,7 @@ class DiTPlanner(DiffusionPlanner):
 
     @property
     def start_step(self) -> int:
-        return self.config.train_steps - 1
+        return self.config.diffusion_timesteps - 1
 
     def denoise(self, ctx: Context, states: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         tokens = self.state_tokens(states)
@@ -109,10 +109,10 @@ class DiTPlanner(DiffusionPlanner):
         return (torch.zeros(shape, device=device) if generator is None else gaussian(shape, generator, device)), None
 
     def imitation_loss(self, obs: Observation, expert: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """ε-prediction MSE at uniform steps ``0 .. train_steps-1``, ``noise_samples`` draws per observation."""
+        """ε-prediction MSE at uniform steps ``0 .. diffusion_timesteps-1``, ``noise_samples`` draws per observation."""
         x0 = self.normalizer.encode(self.checked_expert(expert, len(obs)))
         ctx = self.encode(obs)
         x0 = x0[:, None].expand(-1, self.config.noise_samples, -1, -1)
-        t = random_steps(self.config.train_steps, x0.shape[:2], generator, x0.device)
+        t = random_steps(self.config.diffusion_timesteps, x0.shape[:2], generator, x0.device)
         noise = gaussian(x0.shape, generator, x0.device)
         return (self.denoise(ctx, self.scheduler.add_noise(x0, noise, t), t) - noise).pow(2).mean()
