@@ -84,7 +84,7 @@ def test_a_model_answering_the_wrong_question_is_refused(crash_store: DatasetSto
 
 def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "rfb-oracle"
-    assert main(["rfb", "--model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out), "--quiet"]) == 0
+    assert main(["rfb", "--world-model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "safe (none)" in printed and "ego frame" in printed and f"wrote {out / 'rfb.json'}" in printed
     result = json.loads((out / "rfb.json").read_text())
@@ -111,6 +111,6 @@ def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_pa
 
 
 def test_cli_reports_an_unknown_model(tiny_dataset: DatasetStore, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["rfb", "--model", "no-such-model", "--data", str(tiny_dataset.root), "--out", str(tmp_path / "x")]) == 2
+    assert main(["rfb", "--world-model", "no-such-model", "--data", str(tiny_dataset.root), "--out", str(tmp_path / "x")]) == 2
     assert "no-such-model" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

@@ -17,7 +17,7 @@ KEYS = ("planner", "pdms", "nc", "dac", "ttc", "comfort", "ep", "collision_rate"
 
 
 def test_evaluate_writes_pdm_json_with_every_key(tiny_dataset: DatasetStore, tmp_path, capsys):
-    assert main(["evaluate", "--planner", "constant-velocity", "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path),
+    assert main(["evaluate", "--planner", "constant-velocity", "--data", str(tiny_dataset.root), "--out", str(tmp_path),
                  "--split", "val", "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "PDMS" in printed and f"wrote {tmp_path / 'pdm.json'}" in printed
@@ -62,7 +62,7 @@ def test_pretrain_policy_then_evaluate_the_checkpoint(tiny_dataset: DatasetStore
     assert main(["pretrain-policy", "--planner", "ego-mlp", "--data", str(tiny_dataset.root), "--out", str(ckpt),
                  "--steps", "3", "--seed", "1", "--quiet"]) == 0
     assert f"wrote checkpoint {ckpt}" in capsys.readouterr().out
-    assert main(["evaluate", "--planner", str(ckpt), "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
+    assert main(["evaluate", "--planner", str(ckpt), "--data", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
                  "--split", "val", "--quiet", "--batch-size", "5"]) == 0
     result = json.loads((tmp_path / "ev" / "pdm.json").read_text())
     assert result["planner"] == str(ckpt) and result["split"] == "val"
@@ -71,7 +71,7 @@ def test_pretrain_policy_then_evaluate_the_checkpoint(tiny_dataset: DatasetStore
 
 
 def test_evaluate_errors(tiny_dataset: DatasetStore, tmp_path, capsys):
-    assert main(["evaluate", "--planner", "teleport", "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path)]) == 2
+    assert main(["evaluate", "--planner", "teleport", "--data", str(tiny_dataset.root), "--out", str(tmp_path)]) == 2
     assert "unknown planner 'teleport'" in capsys.readouterr().err
 
     class Forgetful(SequentialPlanner):
@@ -100,7 +100,7 @@ def test_evaluate_scores_trajectories_from_a_json_or_npz_file(tiny_dataset: Data
     (tmp_path / "plans.json").write_text(json.dumps({k: v.tolist() for k, v in {**expert, extra_id: extra[extra_id]}.items()}))
     ids = np.array(list(expert))
     np.savez(tmp_path / "plans.npz", ids=ids, trajectories=np.stack([expert[i] for i in ids]))
-    common = ["--scenarios", str(tiny_dataset.root), "--split", "val", "--quiet"]
+    common = ["--data", str(tiny_dataset.root), "--split", "val", "--quiet"]
     assert main(["evaluate", "--planner", "expert", "--out", str(tmp_path / "expert"), *common]) == 0
     for name in ("plans.json", "plans.npz"):
         assert main(["evaluate", "--trajectories", str(tmp_path / name), "--out", str(tmp_path / name[-4:]), *common]) == 0
@@ -129,13 +129,13 @@ def test_evaluate_refuses_bad_trajectory_files_naming_the_file_and_id(tiny_datas
     }
     for name, (content, message) in cases.items():
         (tmp_path / name).write_text(json.dumps(content))
-        code = main(["evaluate", "--trajectories", str(tmp_path / name), "--scenarios", str(tiny_dataset.root),
+        code = main(["evaluate", "--trajectories", str(tmp_path / name), "--data", str(tiny_dataset.root),
                      "--out", str(tmp_path / "out"), "--split", "val", "--quiet"])
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1, (name, err)
         assert str(tmp_path / name) in err and re.search(message, err), (name, err)
     np.savez(tmp_path / "bad.npz", ids=np.array([first]), trajectories=np.zeros((2, 8, 3)))
-    assert main(["evaluate", "--trajectories", str(tmp_path / "bad.npz"), "--scenarios", str(tiny_dataset.root),
+    assert main(["evaluate", "--trajectories", str(tmp_path / "bad.npz"), "--data", str(tiny_dataset.root),
                  "--out", str(tmp_path / "out"), "--split", "val", "--quiet"]) == 2
     assert r"field 'trajectories' must be float[1, 8, 3]" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

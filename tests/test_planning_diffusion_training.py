@@ -122,7 +122,7 @@ def test_pretrain_policy_then_evaluate_through_the_cli(kind, tiny_dataset: Datas
     assert f"{kind}: 2 steps (resumed from 0)" in printed and f"wrote checkpoint {ckpt}" in printed
     meta = json.loads((ckpt / "config.json").read_text())
     assert meta["preset"] == "tiny" and meta["seed"] == 1 and meta["model"]["d_model"] == 64
-    assert main(["evaluate", "--planner", str(ckpt), "--scenarios", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
+    assert main(["evaluate", "--planner", str(ckpt), "--data", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
                  "--split", "val", "--quiet"]) == 0
     result = json.loads((tmp_path / "ev" / "pdm.json").read_text())
     assert result["planner"] == str(ckpt) and len(result["per_scenario"]) == len(tiny_dataset.entries("val"))

@@ -1,7 +1,10 @@
 """The ``adr1`` command: one sub-command per pipeline stage.
 
 Each stage package owns its sub-commands in its own ``cli.py`` with a
-``register(subparsers)`` function; this module only gathers them.
+``register(subparsers)`` function; this module only gathers them. Every parser is an
+:class:`adr1.config.ArgumentParser` (no abbreviated flags, defaults in ``--help``), and a
+failure the user can fix (an :class:`~adr1.errors.Adr1Error`, a ``ValueError`` or an
+``OSError``) is printed as one line ``adr1 COMMAND: error: ...`` with exit status 2.
 """
 
 from __future__ import annotations
@@ -9,6 +12,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from adr1.config import ArgumentParser
+from adr1.errors import Adr1Error
 
 STAGE_CLIS = (
     "adr1.world.cli",
@@ -26,9 +32,9 @@ STAGE_CLIS = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every stage's sub-commands."""
-    parser = argparse.ArgumentParser(prog="adr1", description="AD-R1: world-model-critic RL for end-to-end driving.")
+    parser = ArgumentParser(prog="adr1", description="AD-R1: world-model-critic RL for end-to-end driving.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__import__('adr1').__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=ArgumentParser)
     for module in STAGE_CLIS:
         importlib.import_module(module).register(sub)
     return parser
@@ -40,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
-    except (ValueError, FileNotFoundError, OSError) as err:
-        print(f"adr1 {args.command}: error: {err}", file=sys.stderr)
+    except (Adr1Error, ValueError, OSError) as err:
+        message = " ".join(str(err).split()) or type(err).__name__
+        print(f"adr1 {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 

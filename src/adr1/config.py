@@ -289,10 +289,15 @@ def field_docs(cls: type) -> dict[str, str]:
 # -- command-line flags ----------------------------------------------------------------------------------------
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Every flag's help ends with its default."""
+    """Every flag's help ends with its default (unless the flag is required, off by default, or defaults to nothing)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.required or action.default is None or action.default is False or "(default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
 
 
-class RawHelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+class RawHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):
     """:class:`HelpFormatter` that keeps the description's own line breaks."""
 
 
@@ -357,8 +362,9 @@ def add_config_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
     field's attribute docstring followed by its value in ``defaults`` (an instance of ``cls``;
     default ``cls()``). A flag left out leaves no attribute, so :func:`config_from_args` keeps
     the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get
-    ``choices``; a tuple field takes its items after the flag (``--horizons-s 1 2 3``); a bool
-    field takes ``true`` or ``false``.
+    ``choices``; a tuple field takes its items after the flag (``--horizons-s 1 2 3``; a
+    variable-length one also collects repeats, ``--without safety --without comfort``); a bool
+    field takes ``true`` or ``false``, and alone means ``true`` (``--no-4d``).
     """
     defaults = cls() if defaults is None else defaults
     docs, hints = field_docs(cls), _type_hints(cls)
@@ -375,10 +381,14 @@ def add_config_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
         kwargs["type"] = _parse_bool if item is bool else item
         if allowed is not None:
             kwargs["choices"] = allowed
-        if nargs is not None:
+        if item is bool and nargs is None:
+            kwargs.update(nargs="?", const=True)
+        elif nargs == "*":
+            kwargs.update(nargs="+", action="extend")
+        elif nargs is not None:
             kwargs["nargs"] = nargs
-        if item is bool or (nargs is not None and allowed is None):
-            kwargs["metavar"] = {bool: "BOOL", int: "N", float: "X"}.get(item, "VALUE")
+        if allowed is None and item in (bool, int, float):
+            kwargs["metavar"] = {bool: "BOOL", int: "N", float: "X"}[item]
         help_text = docs.get(f.name, f.name.replace("_", " "))
         kwargs["help"] = f"{help_text} (default: {_show(getattr(defaults, f.name))})".replace("%", "%%")
         parser.add_argument(flag_name(f.name), **kwargs)

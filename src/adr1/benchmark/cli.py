@@ -1,6 +1,6 @@
 """``adr1 rfb``: run the Risk Foreseeing Benchmark for one world model on a dataset store.
 
-``adr1 rfb --model NAME_OR_CHECKPOINT --data RFB_DIR --out DIR [--frame ego|anchor] [--split S] [--risk-threshold X] [--quiet]``
+``adr1 rfb --world-model NAME_OR_CHECKPOINT --data RFB_DIR --out DIR [--frame ego|anchor] [--split S] [--risk-threshold X] [--quiet]``
 
 NAME_OR_CHECKPOINT is a registered world model (copy-last, warp-last, constant-velocity, oracle)
 or a checkpoint a registered loader reads. --frame is the frame the future is scored in: ego
@@ -13,16 +13,15 @@ DIR/rfb_per_failure_type.png, and prints the table.
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import adr1
-from adr1.benchmark.config import DEFAULT_RISK_THRESHOLD, RFBConfig
+from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.report import format_table, write_outputs
 from adr1.benchmark.runner import open_store, run_rfb
+from adr1.config import RawHelpFormatter, add_config_flags, config_from_args
 from adr1.data.store import SPLITS
-from adr1.occupancy.frames import FRAMES
 from adr1.world_model import load_world_model
 
 
@@ -30,29 +29,26 @@ def register(subparsers: Any) -> None:
     """Add the ``rfb`` sub-command."""
     p = subparsers.add_parser(
         "rfb", help="score a world model on the Risk Foreseeing Benchmark (G-IoU, f-IoU, DAF, forecasting, risk)",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None, formatter_class=RawHelpFormatter,
     )
-    p.add_argument("--model", required=True,
+    p.add_argument("--world-model", required=True, metavar="NAME_OR_CHECKPOINT",
                    help="world model name (copy-last, warp-last, constant-velocity, oracle) or checkpoint path")
     p.add_argument("--data", type=Path, required=True, help="dataset store folder (an RFB pool, or any store: then every clip is safe)")
     p.add_argument("--out", type=Path, required=True, help="output folder for rfb.json, config.json and the chart")
-    p.add_argument("--frame", choices=FRAMES, default="ego",
-                   help="frame the future is scored in: ego (per-frame ego-centred, default) or anchor")
     p.add_argument("--split", choices=SPLITS, default=None, help="only this split (default: every clip)")
-    p.add_argument("--risk-threshold", type=float, default=DEFAULT_RISK_THRESHOLD,
-                   help=f"safety penalty above which a clip is flagged (default {DEFAULT_RISK_THRESHOLD:g})")
+    add_config_flags(p.add_argument_group("benchmark settings (RFBConfig)"), RFBConfig)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run_cli)
 
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run RFB, write the outputs, print the table and where they went."""
-    config = replace(RFBConfig(), risk_threshold=args.risk_threshold, frame=args.frame)
+    config = config_from_args(RFBConfig, args)
     store = open_store(args.data)
-    model = load_world_model(args.model, data=store, frame=config.frame)
+    model = load_world_model(args.world_model, data=store, frame=config.frame)
     result = run_rfb(model, store, split=args.split, config=config, progress=not args.quiet)
     resolved = {
-        "command": "rfb", "adr1_version": adr1.__version__, "model": args.model, "model_name": model.name, "model_frame": model.frame,
+        "command": "rfb", "adr1_version": adr1.__version__, "model": args.world_model, "model_name": model.name, "model_frame": model.frame,
         "data": str(Path(args.data).resolve()), "split": args.split, "rfb": config.to_dict(),
     }
     paths = write_outputs(result, resolved, args.out)

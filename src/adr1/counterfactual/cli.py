@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from adr1.config import add_config_flags, config_from_args
 from adr1.counterfactual.config import PAPER_MIX, SynthesisConfig
 from adr1.counterfactual.pools import DEFAULT_SPLITS, PAPER_RFB_CLIPS, PAPER_TRAIN_CLIPS, format_summary, synthesize
 from adr1.data.store import SPLITS
@@ -21,28 +22,25 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "from the held-out val/test splits). Reruns resume.")
     p.add_argument("--data", required=True, type=Path, help="source dataset store (adr1 generate or the Occ3D importer)")
     p.add_argument("--out", required=True, type=Path, help="output folder; gets train/ and rfb/ dataset stores")
-    p.add_argument("--train-clips", type=int, default=PAPER_TRAIN_CLIPS, help=f"training-pool size (paper: {PAPER_TRAIN_CLIPS})")
-    p.add_argument("--rfb-clips", type=int, default=PAPER_RFB_CLIPS, help=f"RFB failure clips (paper: {PAPER_RFB_CLIPS})")
+    p.add_argument("--train-clips", type=int, default=PAPER_TRAIN_CLIPS, help="training-pool size (the paper's)")
+    p.add_argument("--rfb-clips", type=int, default=PAPER_RFB_CLIPS, help="RFB failure clips (the paper's)")
     p.add_argument("--seed", type=int, default=0, help="synthesis seed")
     p.add_argument("--mix", type=float, nargs=3, default=list(PAPER_MIX), metavar=("DYNAMIC", "STATIC", "OFFROAD"),
-                   help="pool shares of the failure modes (default 0.4 0.3 0.3)")
+                   help="pool shares of the failure modes")
     p.add_argument("--preset", choices=sorted(GRID_PRESETS), default=None, help="grid preset the source must be on (checked)")
     p.add_argument("--train-splits", nargs="+", choices=SPLITS, default=list(DEFAULT_SPLITS["train"]),
-                   help="source splits of the training pool (default train)")
+                   help="source splits of the training pool")
     p.add_argument("--rfb-splits", nargs="+", choices=SPLITS, default=list(DEFAULT_SPLITS["rfb"]),
-                   help="source splits of the RFB (default val test)")
-    p.add_argument("--max-candidates", type=int, default=SynthesisConfig.max_candidates,
-                   help="(target, impact frame) candidates tried per source clip and mode")
-    p.add_argument("--strict-first-failure", action="store_true",
-                   help="reject collisions preceded by an off-road excursion (default: allowed and tagged)")
+                   help="source splits of the RFB")
     p.add_argument("--gallery", type=Path, default=None,
                    help="also draw <mode>.png galleries and <mode>.gif futures of the training pool (else the RFB) into this folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_config_flags(p.add_argument_group("synthesis settings (SynthesisConfig)"), SynthesisConfig)
     p.set_defaults(run=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    config = SynthesisConfig(max_candidates=args.max_candidates, allow_offroad_before_collision=not args.strict_first_failure)
+    config = config_from_args(SynthesisConfig, args)
     splits = {"train": tuple(args.train_splits), "rfb": tuple(args.rfb_splits)}
     summaries = synthesize(args.data, args.out, args.train_clips, args.rfb_clips, args.seed, tuple(args.mix), config,
                            args.preset, splits, progress=not args.quiet)

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from adr1.errors import Adr1Error
 from adr1.io.json_file import read_json_object
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import npz_bytes
@@ -52,7 +53,7 @@ _KEY_OF_SPLIT = {split: key for key, split in SPLIT_KEYS}
 PathLike = str | os.PathLike[str]
 
 
-class Occ3DFormatError(ValueError):
+class Occ3DFormatError(Adr1Error, ValueError):
     """An Occ3D-nuScenes folder or its ``annotations.json`` is malformed; the message names file and field."""
 
 

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from adr1.data.occ3d_instances import NUSCENES_VERSIONS, NuScenesExtraMissing
-from adr1.data.occ3d_reader import DEFAULT_SPEED_LIMIT, ImportConfig, format_import_summary, import_occ3d
+from adr1.config import add_config_flags, config_from_args
+from adr1.data.occ3d_instances import NUSCENES_VERSIONS
+from adr1.data.occ3d_reader import ImportConfig, format_import_summary, import_occ3d
 from adr1.data.occ3d_writer import export_occ3d, format_export_summary
 from adr1.data.store import DatasetStore
-from adr1.occupancy.grid import GRID_PRESETS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,15 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="nuScenes root: agents and instances from its annotations (needs the 'nuscenes' extra); default DBSCAN")
     p.add_argument("--nuscenes-version", default=None, choices=NUSCENES_VERSIONS,
                    help="nuScenes table folder (default: the first of these present)")
-    p.add_argument("--preset", choices=sorted(GRID_PRESETS), default="occ3d", help="grid of the stored clips (default occ3d)")
-    p.add_argument("--stride", type=int, default=1, help="keyframes between window anchors (default 1)")
-    p.add_argument("--history", type=int, default=ImportConfig.history, help="history keyframes per window, the anchor included")
-    p.add_argument("--future", type=int, default=ImportConfig.future, help="future keyframes per window")
-    p.add_argument("--speed-limit", type=float, default=DEFAULT_SPEED_LIMIT, help="speed limit given to every clip (m/s)")
-    p.add_argument("--test-fraction", type=float, default=0.0, help="share of val scenes moved to test (by scene-name hash)")
-    p.add_argument("--scenes", nargs="+", default=(), metavar="SCENE", help="import only these scenes")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_config_flags(p.add_argument_group("import settings (ImportConfig)"), ImportConfig)
     p.set_defaults(run=_run_import)
 
     e = sub.add_parser("export-occ3d", help="write a dataset of ours in the Occ3D-nuScenes layout (for OccWorld, I²-World, ...)",
@@ -46,14 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_import(args: argparse.Namespace) -> int:
-    config = ImportConfig(preset=args.preset, stride=args.stride, history=args.history, future=args.future,
-                          speed_limit=args.speed_limit, test_fraction=args.test_fraction, scenes=tuple(args.scenes))
-    try:
-        summary = import_occ3d(args.root, args.out, config, nuscenes_root=args.nuscenes, nuscenes_version=args.nuscenes_version,
-                               workers=args.workers, progress=not args.quiet)
-    except NuScenesExtraMissing as err:
-        print(f"adr1 import-occ3d: error: {err}", file=sys.stderr)
-        return 2
+    config = config_from_args(ImportConfig, args)
+    summary = import_occ3d(args.root, args.out, config, nuscenes_root=args.nuscenes, nuscenes_version=args.nuscenes_version,
+                           workers=args.workers, progress=not args.quiet)
     print(format_import_summary(summary, args.out))
     print(f"wrote {args.out}")
     return 0

@@ -45,6 +45,7 @@ from scipy.optimize import linear_sum_assignment
 from sklearn.cluster import DBSCAN
 
 from adr1.data.clip import FRAME_DT, AgentTable
+from adr1.errors import Adr1Error
 from adr1.occupancy.boxes import box_voxels
 from adr1.occupancy.classes import CLASS_ID, DYNAMIC, check_class_ids, class_mask
 from adr1.occupancy.grid import GridSpec
@@ -269,7 +270,7 @@ def _table(rows: list[_Row]) -> AgentTable:
 # -- nuScenes annotations (optional extra) ------------------------------------------------------------
 
 
-class NuScenesExtraMissing(ImportError):
+class NuScenesExtraMissing(Adr1Error, ImportError):
     """nuscenes-devkit (the ``nuscenes`` extra) is not installed."""
 
 

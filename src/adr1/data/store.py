@@ -33,6 +33,7 @@ from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
+from adr1.errors import Adr1Error
 from adr1.io.json_file import read_json_object
 from adr1.io.atomic import atomic_write_bytes
 from adr1.occupancy.grid import GridMismatchError, GridSpec
@@ -49,7 +50,7 @@ _ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}")
 PathLike = str | os.PathLike[str]
 
 
-class StoreError(ValueError):
+class StoreError(Adr1Error, ValueError):
     """A dataset store is missing, malformed or used inconsistently; the message names the file."""
 
 

@@ -16,6 +16,7 @@ import numpy as np
 import shapely
 
 from adr1.data.clip import COMMANDS, FAILURE_TYPES, FRAME_DT, PLAN_POSES, SIM_DT, AgentTable, Clip, Failure, Scenario
+from adr1.errors import Adr1Error
 from adr1.occupancy.classes import check_class_ids
 from adr1.occupancy.grid import GridSpec
 
@@ -34,7 +35,7 @@ AGENT_COLUMNS: dict[str, tuple[np.dtype, tuple[int, ...]]] = {
 """dtype and trailing shape of each :class:`AgentTable` column (each has N rows first)."""
 
 
-class ClipValidationError(ValueError):
+class ClipValidationError(Adr1Error, ValueError):
     """A clip or scenario breaks the data model; the message names where and the field."""
 
 

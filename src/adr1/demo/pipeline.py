@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 from adr1.io.atomic import atomic_write_bytes
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
+from adr1.errors import Adr1Error
 
 STATE_FILE = "demo.json"
 RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
@@ -40,7 +41,7 @@ UNCURATED_ROWS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
 """Rows also scored on every test window, to show what curation changes (docs/pdm.md has NAVSIM's navtest beside them)."""
 
 
-class DemoError(RuntimeError):
+class DemoError(Adr1Error, RuntimeError):
     """The demo folder belongs to another configuration or a stage's inputs are missing."""
 
 

@@ -14,8 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from adr1.errors import Adr1Error
 
-class GridMismatchError(ValueError):
+
+class GridMismatchError(Adr1Error, ValueError):
     """Two artefacts that must share a grid do not."""
 
 

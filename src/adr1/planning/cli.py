@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="score the trajectories of FILE instead of a planner: .json {scenario id: [[x, y, yaw] x 8]} "
                             "or .npz with 'ids' str[N] and 'trajectories' float[N, 8, 3] (anchor frame, t + 0.5 .. 4 s); "
                             "every scenario of the split needs one")
-    e.add_argument("--scenarios", required=True, metavar="DATASET", help="dataset folder of Scenarios")
+    e.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     e.add_argument("--out", required=True, metavar="DIR", help=f"output folder for {RESULT_FILE}")
     e.add_argument("--split", default="test", choices=EVALUATION_SPLITS,
                    help=f"split to score (default: test, curated by NAVSIM's rule in DATASET/{CURATION_FILE}; "
@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "the rest were dropped. adr1 evaluate then scores the curated split by default.")
     c.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     c.add_argument("--splits", nargs="+", default=list(DEFAULT_SPLITS), choices=("train", "val", "test"),
-                   help=f"splits to curate (default: {' '.join(DEFAULT_SPLITS)})")
+                   help="splits to curate")
     c.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=_run_curate)
@@ -56,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planner", required=True, choices=sorted(TRAINERS), help="planner kind to train")
     p.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     p.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder (created, or resumed)")
-    p.add_argument("--steps", type=int, default=2000, help="optimiser steps in total (default 2000)")
+    p.add_argument("--steps", type=int, default=2000, help="optimiser steps in total")
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batch order")
     p.add_argument("--preset", default=None, choices=("tiny", "paper"),
                    help="model preset of the diffusion planners (default tiny; paper is for a GPU)")
@@ -67,7 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     planner = TrajectoryFile(args.trajectories) if args.trajectories is not None else args.planner
-    result = evaluate(planner, DatasetStore.open(args.scenarios), args.out, args.split, args.batch_size,
+    result = evaluate(planner, DatasetStore.open(args.data), args.out, args.split, args.batch_size,
                       progress=not args.quiet)
     kind = "curated" if result["curated"] else "uncurated"
     print(f"{result['scenarios']} scenarios of the {kind} split {result['split']} of {result['dataset']}")

@@ -34,6 +34,7 @@ from typing import Any, Callable
 from adr1.io.json_file import read_json_object
 from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import SPLITS, DatasetStore
+from adr1.errors import Adr1Error
 from adr1.planning.pdm import SUB_SCORES
 
 CURATION_FILE = "curation.json"
@@ -45,7 +46,7 @@ EVALUATION_SPLITS: tuple[str, ...] = tuple(name for s in SPLITS for name in (s, 
 """Every split name ``adr1 evaluate --split`` accepts."""
 
 
-class CurationError(ValueError):
+class CurationError(Adr1Error, ValueError):
     """``curation.json`` is malformed or no longer matches its dataset; the message names the file and the fix."""
 
 

@@ -5,10 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from adr1.reward import GROUPS
-from adr1.rl.config import BC_MODES, RefineConfig
-
-_DEFAULTS = RefineConfig()
+from adr1.config import add_config_flags, config_from_args
+from adr1.rl.config import RefineConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,32 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(the IWM, the optimistic baseline)")
     p.add_argument("--data", required=True, metavar="DATASET", help="dataset of Scenarios; its train split is refined on")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created, or resumed)")
-    p.add_argument("--group", type=int, default=_DEFAULTS.group, metavar="G", help=f"rollouts per observation (default {_DEFAULTS.group})")
-    p.add_argument("--batch", type=int, default=_DEFAULTS.batch, metavar="B", help=f"observations per step (default {_DEFAULTS.batch})")
-    p.add_argument("--steps", type=int, default=_DEFAULTS.steps, metavar="N", help=f"optimiser steps in total (default {_DEFAULTS.steps})")
-    p.add_argument("--lr", type=float, default=_DEFAULTS.lr, help=f"AdamW learning rate (default {_DEFAULTS.lr:g})")
-    p.add_argument("--weight-decay", type=float, default=_DEFAULTS.weight_decay, help=f"AdamW weight decay (default {_DEFAULTS.weight_decay:g})")
-    p.add_argument("--max-grad-norm", type=float, default=_DEFAULTS.max_grad_norm,
-                   help=f"clip gradients to this global L2 norm (default {_DEFAULTS.max_grad_norm:g})")
-    p.add_argument("--bc-weight", type=float, default=_DEFAULTS.bc_weight, metavar="λ",
-                   help=f"weight of the behaviour-cloning term (default {_DEFAULTS.bc_weight:g}; 0 switches it off)")
-    p.add_argument("--bc", choices=BC_MODES, default=_DEFAULTS.bc,
-                   help="L_BC: -log π of chains sampled from the frozen pre-trained policy (default), or the policy's "
-                        "pre-training loss on the expert trajectories")
-    p.add_argument("--bc-group", type=int, default=_DEFAULTS.bc_group,
-                   help=f"reference chains per observation for --bc reference-chains (default {_DEFAULTS.bc_group})")
-    p.add_argument("--without", action="append", choices=sorted(GROUPS), default=[], metavar="GROUP",
-                   help="switch a reward group off: safety (collision, off-road, clearance), comfort (stability), "
-                        "progress (progress, velocity); repeatable")
-    p.add_argument("--no-4d", action="store_true",
-                   help="switch off the two terms only 3D/4D occupancy can see (clearance, stability): collision, off-road, "
-                        "progress and velocity remain")
-    p.add_argument("--seed", type=int, default=_DEFAULTS.seed, help="seed of the scenario order and every sampled chain")
-    p.add_argument("--checkpoint-every", type=int, default=_DEFAULTS.checkpoint_every,
-                   help=f"steps between checkpoints (default {_DEFAULTS.checkpoint_every}; one is always written at the end)")
-    p.add_argument("--device", default=_DEFAULTS.device, help="torch device of the policy (default cpu)")
+    add_config_flags(p.add_argument_group("GRPO settings (RefineConfig)"), RefineConfig)
     p.add_argument("--threads", type=int, default=1,
-                   help="torch intra-op CPU threads (default 1: the tiny planner gains nothing from more, and on a busy "
+                   help="torch intra-op CPU threads (1: the tiny planner gains nothing from more, and on a busy "
                         "2-core machine two threads made a step 4 to 20 times slower; docs/benchmarks/grpo_speed.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_run)
@@ -67,10 +42,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.threads < 1:
         raise ValueError(f"--threads must be at least 1, got {args.threads}")
     torch.set_num_threads(args.threads)
-    config = RefineConfig(group=args.group, batch=args.batch, steps=args.steps, lr=args.lr, weight_decay=args.weight_decay,
-                          max_grad_norm=args.max_grad_norm, bc=args.bc, bc_weight=args.bc_weight, bc_group=args.bc_group,
-                          without=tuple(args.without), no_4d=args.no_4d, seed=args.seed,
-                          checkpoint_every=args.checkpoint_every, device=args.device)
+    config = config_from_args(RefineConfig, args)
     result = refine(args.policy, args.world_model, args.data, args.out, config, progress=not args.quiet)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun rank 0 reports

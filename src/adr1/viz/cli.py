@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from adr1.config import RawHelpFormatter
 from adr1.occupancy.grid import OCC3D
 from adr1.viz.clip_views import FrameSequence, side_by_side_gif, side_by_side_png
 
@@ -34,7 +35,7 @@ def register(subparsers: Any) -> None:
         "show",
         help="render a clip, a dataset clip or an Occ3D frame to PNG / GIF",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=RawHelpFormatter,
     )
     p.add_argument("path", type=Path, help="clip .npz, dataset folder, or Occ3D labels.npz")
     p.add_argument("--out", type=Path, required=True, help="output file: .png (one frame) or .gif (all frames)")
@@ -43,7 +44,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--compare", type=Path, default=None, help="a second source to show side by side")
     p.add_argument("--compare-id", default=None, help="clip id inside the --compare dataset folder")
     p.add_argument("--camera-mask", action="store_true", help="Occ3D frames: grey out voxels the cameras do not see")
-    p.add_argument("--fps", type=float, default=2.0, help="GIF frames per second (default 2)")
+    p.add_argument("--fps", type=float, default=2.0, help="GIF frames per second")
     p.set_defaults(run=run_show)
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from adr1.config import add_config_flags, config_from_args
 from adr1.occupancy.grid import GRID_PRESETS
 from adr1.world.generate import TEST_STRIDE, format_summary, generate
-from adr1.world.long_tail import FAMILIES
 from adr1.world.simulate import WorldConfig
 
 
@@ -22,18 +22,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--stride", type=int, default=2, help="keyframes between window anchors of train and val logs")
     p.add_argument("--test-logs", type=int, default=0,
-                   help="held-out test logs beyond the 1 in 10 of --logs (default 0)")
+                   help="held-out test logs beyond the 1 in 10 of --logs")
     p.add_argument("--test-stride", type=int, default=TEST_STRIDE,
-                   help=f"keyframes between window anchors of test logs (default {TEST_STRIDE}: windows share no keyframe)")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds per log")
-    p.add_argument("--long-tail-rate", type=float, default=WorldConfig.long_tail_rate, help="share of logs with a long-tail event")
-    p.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES), help="long-tail families to draw from")
+                   help=f"keyframes between window anchors of test logs ({TEST_STRIDE}: windows share no keyframe)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_config_flags(p.add_argument_group("world settings (WorldConfig)"), WorldConfig)
     p.set_defaults(run=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    config = WorldConfig(duration=args.duration, long_tail_rate=args.long_tail_rate, families=tuple(args.families))
+    config = config_from_args(WorldConfig, args)
     summary = generate(args.out, args.preset, args.logs, args.seed, args.workers, args.stride, config, progress=not args.quiet,
                        test_logs=args.test_logs, test_stride=args.test_stride)
     print(format_summary(summary, args.out))

@@ -17,6 +17,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from adr1.config import Config, choices
+from adr1.errors import Adr1Error
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
 from adr1.world.agents import Actor, constraints, gipps_safe_speed, idm_accel, smoothstep, snapshot
@@ -31,7 +32,7 @@ LATERAL_ACCEL_LIMIT = 2.0
 """m/s^2: the expert's bound on curves (v <= sqrt(a_lat / curvature))."""
 
 
-class ExpertFailure(RuntimeError):
+class ExpertFailure(Adr1Error, RuntimeError):
     """The expert's drive broke a safety rule; the generator discards the log and draws another."""
 
 
