@@ -39,9 +39,10 @@ def demo_config(args: argparse.Namespace) -> DemoConfig:
 
 
 def _run(args: argparse.Namespace) -> int:
+    config = demo_config(args)
     from adr1.demo.pipeline import run_demo
 
-    index = run_demo(args.out, seed=args.seed, config=demo_config(args), progress=not args.quiet)
+    index = run_demo(args.out, seed=args.seed, config=config, progress=not args.quiet)
     print(f"wrote {args.out}/results.json")
     print(f"open the report: {index}")
     return 0
