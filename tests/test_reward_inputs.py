@@ -101,6 +101,6 @@ def test_config_validation():
         RewardConfig(disabled=frozenset({"speed"}))
     with pytest.raises(ValueError, match="unknown group or component 'fun'"):
         RewardConfig().without("fun")
-    with pytest.raises(ValueError, match=r"unknown keys \['colision_weight'\]"):
+    with pytest.raises(ValueError, match="unknown key 'colision_weight'"):
         RewardConfig.from_dict({"colision_weight": -1.0})
     assert RewardConfig(non_drivable={13, 16}).non_drivable == frozenset({13, 16})
