@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import enum
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 import pytest
@@ -145,6 +145,12 @@ def test_field_docs_are_the_attribute_docstrings():
     assert docs["count"] == "How many toys." and docs["loud"] == "Whether it squeaks."
     assert "name" not in docs and "colour" not in docs
     assert field_docs(RefineConfig)["batch_size"].startswith("B: observations")
+
+
+@pytest.mark.parametrize("config", EVERY_CONFIG, ids=lambda c: type(c).__name__)
+def test_every_field_of_every_config_has_its_help(config):
+    docs = field_docs(type(config))
+    assert [f.name for f in fields(config) if not docs.get(f.name)] == []
 
 
 def _toy_parser() -> ArgumentParser:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from adr1.config import Config, choices
+from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FRAME_DT
 from adr1.occupancy.frames import FRAMES, check_frame
 from adr1.reward import RewardConfig
@@ -37,11 +37,11 @@ class RFBConfig(Config):
         for name in ("crit_margin_m", "daf_margin_m", "risk_threshold"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"RFBConfig.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"RFBConfig.{name} must be a finite number >= 0, got {value!r}")
         horizons = tuple(float(h) for h in self.horizons_s)
         for h in horizons:
             if not (h > 0 and abs(h / FRAME_DT - round(h / FRAME_DT)) < 1e-9):
-                raise ValueError(f"RFBConfig.horizons_s: {h} s is not a positive multiple of the frame time {FRAME_DT} s")
+                raise ConfigError(f"RFBConfig.horizons_s: {h} s is not a positive multiple of the frame time {FRAME_DT} s")
         object.__setattr__(self, "horizons_s", horizons)
 
     @property

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from adr1.config import Config
+from adr1.config import Config, ConfigError
 from adr1.occupancy.ego import NAVSIM_EGO
 
 FAILURE_MODES: tuple[str, ...] = ("dynamic", "static", "offroad")
@@ -42,9 +42,9 @@ class KinematicLimits(Config):
         for name in ("max_speed", "max_long_accel", "max_lat_accel", "wheelbase"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"KinematicLimits.{name} must be a positive number, got {value!r}")
+                raise ConfigError(f"KinematicLimits.{name} must be a positive number, got {value!r}")
         if not 0 < self.max_steer < math.pi / 2:
-            raise ValueError(f"KinematicLimits.max_steer must be in (0, pi/2) rad, got {self.max_steer!r}")
+            raise ConfigError(f"KinematicLimits.max_steer must be in (0, pi/2) rad, got {self.max_steer!r}")
 
     @property
     def max_curvature(self) -> float:
@@ -77,17 +77,17 @@ class SynthesisConfig(Config):
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.noise_sigma) and self.noise_sigma >= 0):
-            raise ValueError(f"noise_sigma must be >= 0 m, got {self.noise_sigma!r}")
+            raise ConfigError(f"noise_sigma must be >= 0 m, got {self.noise_sigma!r}")
         if not 0 < self.offroad_threshold <= 1:
-            raise ValueError(f"offroad_threshold must be in (0, 1], got {self.offroad_threshold!r}")
+            raise ConfigError(f"offroad_threshold must be in (0, 1], got {self.offroad_threshold!r}")
         lo, hi = self.offroad_depth
         if not 0 <= lo < hi:
-            raise ValueError(f"offroad_depth must be (low, high) metres with 0 <= low < high, got {self.offroad_depth!r}")
+            raise ConfigError(f"offroad_depth must be (low, high) metres with 0 <= low < high, got {self.offroad_depth!r}")
         for name in ("max_targets", "max_candidates"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)!r}")
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)!r}")
         if not 0 < self.max_bearing <= math.pi:
-            raise ValueError(f"max_bearing must be in (0, pi] rad, got {self.max_bearing!r}")
+            raise ConfigError(f"max_bearing must be in (0, pi] rad, got {self.max_bearing!r}")
 
 
 def check_mix(mix: tuple[float, ...] | list[float]) -> tuple[float, float, float]:

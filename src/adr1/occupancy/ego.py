@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adr1.config import Config
 from adr1.occupancy.boxes import BoxColumns, box_columns_batch, box_z_range, rectangle_corners, voxel_top
 from adr1.occupancy.grid import GridSpec
 
@@ -19,7 +20,7 @@ FLAT_GROUND_TOP_Z = -0.6
 
 
 @dataclass(frozen=True)
-class EgoSpec:
+class EgoSpec(Config):
     """Ego vehicle dimensions in metres (NAVSIM's vehicle by default)."""
 
     length: float = 5.176
@@ -43,10 +44,6 @@ class EgoSpec:
         """Footprint corners float[..., 4, 2] (front-left, rear-left, rear-right, front-right)."""
         c = self.box_centers(poses)
         return rectangle_corners(c[..., 0], c[..., 1], np.asarray(poses)[..., 2], self.length, self.width)
-
-    def to_dict(self) -> dict[str, float]:
-        """JSON-ready form."""
-        return {k: getattr(self, k) for k in ("length", "width", "height", "rear_axle_to_rear", "wheelbase")}
 
 
 NAVSIM_EGO = EgoSpec()

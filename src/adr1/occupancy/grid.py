@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from adr1.config import Config
 from adr1.errors import Adr1Error
 
 
@@ -22,7 +22,7 @@ class GridMismatchError(Adr1Error, ValueError):
 
 
 @dataclass(frozen=True)
-class GridSpec:
+class GridSpec(Config):
     """Shape, voxel size and lower corner of a voxel grid.
 
     ``shape`` is ``(X, Y, Z)`` voxels, ``voxel`` the edge length in metres along
@@ -112,18 +112,6 @@ class GridSpec:
         """Short human-readable form, for error messages and summaries."""
         vox = self.voxel[0] if len(set(self.voxel)) == 1 else self.voxel
         return f"{self.name} {self.shape[0]}x{self.shape[1]}x{self.shape[2]} @ {vox} m from {self.range_min}"
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form; :meth:`from_dict` inverts it."""
-        return {"name": self.name, "shape": list(self.shape), "voxel": list(self.voxel), "range_min": list(self.range_min)}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "GridSpec":
-        """Build from :meth:`to_dict` output; raises ``ValueError`` naming a missing field."""
-        try:
-            return cls(shape=tuple(d["shape"]), voxel=tuple(d["voxel"]), range_min=tuple(d["range_min"]), name=d.get("name", "custom"))
-        except KeyError as err:
-            raise ValueError(f"grid spec is missing field {err.args[0]!r}") from None
 
     def to_array(self) -> np.ndarray:
         """float64[9]: shape, voxel, range_min — the form stored inside ``.npz`` files."""

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adr1.config import Config, require_non_negative, require_positive
+from adr1.config import Config, ConfigError, require_non_negative, require_positive
 from adr1.data.clip import SIM_DT, Scenario
 from adr1.planning.interface import PlannerInput, SequentialPlanner
 from adr1.planning.pdm import PDMConfig, PDMResult, scene_progress, score_scene
@@ -61,7 +61,7 @@ class RuleBasedConfig(Config):
 
     def __post_init__(self) -> None:
         if not self.lateral_offsets or not self.speed_fractions or any(not 0 < f <= 1 for f in self.speed_fractions):
-            raise ValueError(f"RuleBasedConfig: lateral_offsets must be non-empty and speed_fractions in (0, 1], "
+            raise ConfigError(f"RuleBasedConfig: lateral_offsets must be non-empty and speed_fractions in (0, 1], "
                              f"got {self.lateral_offsets}, {self.speed_fractions}")
         require_positive(self, "accel_max", "comfortable_decel", "max_decel", "headway", "min_gap", "lateral_blend",
                          "max_lateral_accel", "lane_match_distance")

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adr1.config import Config, require_non_negative, require_positive
+from adr1.config import Config, ConfigError, require_non_negative, require_positive
 from adr1.data.clip import SIM_DT
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.planning.trajectory import NUM_STATES, EgoStates, reference_poses
@@ -70,20 +70,27 @@ class TrackerConfig(Config):
     """nuPlan v1.2's tracker and motion-model parameters (``lqr.py``, ``kinematic_bicycle.py``; NAVSIM's batch copies)."""
 
     q_longitudinal: float = 10.0
+    """Weight of the longitudinal LQR's speed error."""
     r_longitudinal: float = 1.0
+    """Weight of the longitudinal LQR's acceleration input."""
     q_lateral: tuple[float, float, float] = (1.0, 10.0, 0.0)
     """Weights of lateral error (m), heading error (rad) and steering angle (rad)."""
     r_lateral: float = 1.0
+    """Weight of the lateral LQR's steering-rate input."""
     tracking_horizon: int = 10
     """Steps ahead the LQR objectives look."""
     jerk_penalty: float = 1e-4
+    """Regularisation of the jerk when the reference's acceleration is fitted."""
     curvature_rate_penalty: float = 1e-2
+    """Regularisation of the curvature rate when the reference's curvature is fitted."""
     initial_curvature_penalty: float = 1e-10
+    """Regularisation of the initial curvature in that fit."""
     stopping_gain: float = 0.5
     """1/s: the proportional stopping controller's gain."""
     stopping_speed: float = 0.2
     """m/s: at or below this (reference and ego) the stopping controller replaces LQR."""
     max_steering_angle: float = np.pi / 3
+    """rad: the steering angle is clipped here."""
     accel_time_constant: float = 0.2
     """s: first-order lag of the acceleration command."""
     steering_time_constant: float = 0.05
@@ -94,7 +101,7 @@ class TrackerConfig(Config):
                          "max_steering_angle", "accel_time_constant", "steering_time_constant")
         require_non_negative(self, "jerk_penalty", "curvature_rate_penalty", "initial_curvature_penalty", "stopping_speed")
         if len(self.q_lateral) != 3 or any(not q >= 0 for q in self.q_lateral):
-            raise ValueError(f"TrackerConfig.q_lateral must be three weights >= 0, got {self.q_lateral}")
+            raise ConfigError(f"TrackerConfig.q_lateral must be three weights >= 0, got {self.q_lateral}")
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -194,7 +201,7 @@ def track_trajectories(trajectories: np.ndarray, ego_speed: float | np.ndarray, 
         initial.append(np.broadcast_to(arr, (b,)).copy())
     dt, horizon = SIM_DT, config.tracking_horizon
     if horizon < 2:
-        raise ValueError(f"TrackerConfig.tracking_horizon must be at least 2 (else steering cannot act), got {horizon}")
+        raise ConfigError(f"TrackerConfig.tracking_horizon must be at least 2 (else steering cannot act), got {horizon}")
     ref_speed, ref_curvature = fit_speed_and_curvature(ref, config, dt)
     last = ref_speed.shape[1] - 1
     steps = np.arange(NUM_STATES - 1)

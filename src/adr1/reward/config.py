@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from adr1.config import Config
+from adr1.config import Config, ConfigError
 from adr1.data.clip import FRAME_DT
 from adr1.occupancy.classes import CLASS_ID, DRIVABLE, DYNAMIC, NON_DRIVABLE, NUM_CLASSES, STATIC_OBSTACLE
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
@@ -35,10 +35,10 @@ def _class_set(value: Any, name: str) -> frozenset[int]:
     try:
         ids = frozenset(int(v) for v in value)
     except TypeError:
-        raise ValueError(f"RewardConfig.{name} must be a set of class ids, got {value!r}") from None
+        raise ConfigError(f"RewardConfig.{name} must be a set of class ids, got {value!r}") from None
     bad = sorted(i for i in ids if not 0 <= i < NUM_CLASSES)
     if bad:
-        raise ValueError(f"RewardConfig.{name}: class ids {bad} are out of range 0..{NUM_CLASSES - 1}")
+        raise ConfigError(f"RewardConfig.{name}: class ids {bad} are out of range 0..{NUM_CLASSES - 1}")
     return ids
 
 
@@ -46,61 +46,69 @@ def _class_set(value: Any, name: str) -> frozenset[int]:
 class RewardConfig(Config):
     """Weights and definitions of the 4D reward (frames: anchor frame, metres, seconds).
 
-    ``c_base`` / ``c_iou``: collision penalty per component touching the ego per frame,
-    ``c_base * 1(VC-IoU > 0) + c_iou * VC-IoU``. ``static_obstacles_collide``: obstacle
-    voxels are the dynamic classes plus the static obstacles (False: dynamic classes
-    only, the paper's literal wording). ``non_drivable``: surface classes that count as
-    off-road (default {12, 13, 14, 16}; :data:`PAPER_NON_DRIVABLE` is the paper's {13, 16};
-    add ``17`` to count empty columns as off-road too). ``drivable``: surface classes whose
-    heights enter the stability variance. ``clearance_classes`` / ``clearance_margin``:
-    what may not occupy the bubble of this height (m) above the roof. ``horizon_s``: the
-    time (s) that progress is normalised by, default ``F * frame_dt``. ``disabled``:
-    components whose weight is taken as 0 (they are still computed and reported); build it
-    with :meth:`without`.
+    The collision penalty per component touching the ego per frame is
+    ``c_base * 1(VC-IoU > 0) + c_iou * VC-IoU``. Build ``disabled`` with :meth:`without`.
     """
 
     collision_weight: float = -20.0
+    """Weight of the collision penalty (<= 0)."""
     offroad_weight: float = -10.0
+    """Weight of the off-road penalty (<= 0)."""
     clearance_weight: float = -15.0
+    """Weight of the clearance penalty (<= 0)."""
     stability_weight: float = -2.0
+    """Weight of the stability penalty (<= 0)."""
     progress_weight: float = 1.0
+    """Weight of the progress reward (>= 0)."""
     velocity_weight: float = 0.5
+    """Weight of the velocity reward (>= 0)."""
     c_base: float = 1.0
+    """Collision penalty of any contact of a component with the ego in a frame."""
     c_iou: float = 1.0
+    """Collision penalty per unit VC-IoU of a component with the ego in a frame."""
     static_obstacles_collide: bool = True
+    """Obstacle voxels are the dynamic classes plus the static obstacles (false: dynamic classes only, the paper's literal wording)."""
     non_drivable: frozenset[int] = NON_DRIVABLE
+    """Surface classes that count as off-road (default {12, 13, 14, 16}; PAPER_NON_DRIVABLE is the paper's {13, 16}; add 17 to count empty columns as off-road too)."""
     drivable: frozenset[int] = DRIVABLE
+    """Surface classes whose heights enter the stability variance."""
     clearance_classes: frozenset[int] = MANMADE
+    """Classes that may not occupy the clearance bubble above the roof."""
     clearance_margin: float = 0.5
+    """m: height of the clearance bubble above the roof."""
     horizon_s: float | None = None
+    """s that progress is normalised by (none: F * frame_dt)."""
     frame_dt: float = FRAME_DT
+    """s between future frames."""
     ego: EgoSpec = NAVSIM_EGO
+    """The ego vehicle's dimensions."""
     disabled: frozenset[str] = field(default_factory=frozenset)
+    """Components whose weight is taken as 0 (they are still computed and reported)."""
 
     def __post_init__(self) -> None:
         for name in COMPONENTS:
             w = getattr(self, f"{name}_weight")
             if not math.isfinite(w):
-                raise ValueError(f"RewardConfig.{name}_weight must be finite, got {w}")
+                raise ConfigError(f"RewardConfig.{name}_weight must be finite, got {w}")
             if (w > 0) if name in PENALTIES else (w < 0):
                 sign = "<= 0 (a penalty)" if name in PENALTIES else ">= 0 (a reward)"
-                raise ValueError(f"RewardConfig.{name}_weight must be {sign}: magnitudes are non-negative, got {w}")
+                raise ConfigError(f"RewardConfig.{name}_weight must be {sign}: magnitudes are non-negative, got {w}")
         for name in ("c_base", "c_iou"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardConfig.{name} must be finite and >= 0, got {v}")
+                raise ConfigError(f"RewardConfig.{name} must be finite and >= 0, got {v}")
         for name in ("clearance_margin", "frame_dt"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"RewardConfig.{name} must be a positive number of {'metres' if 'margin' in name else 'seconds'}, got {v}")
+                raise ConfigError(f"RewardConfig.{name} must be a positive number of {'metres' if 'margin' in name else 'seconds'}, got {v}")
         if self.horizon_s is not None and not (math.isfinite(self.horizon_s) and self.horizon_s > 0):
-            raise ValueError(f"RewardConfig.horizon_s must be None or a positive number of seconds, got {self.horizon_s}")
+            raise ConfigError(f"RewardConfig.horizon_s must be None or a positive number of seconds, got {self.horizon_s}")
         for name in ("non_drivable", "drivable", "clearance_classes"):
             object.__setattr__(self, name, _class_set(getattr(self, name), name))
         disabled = frozenset(self.disabled)
         unknown = sorted(disabled - set(COMPONENTS))
         if unknown:
-            raise ValueError(f"RewardConfig.disabled: unknown components {unknown}; choose from {list(COMPONENTS)}")
+            raise ConfigError(f"RewardConfig.disabled: unknown components {unknown}; choose from {list(COMPONENTS)}")
         object.__setattr__(self, "disabled", disabled)
 
     @property
@@ -131,7 +139,7 @@ class RewardConfig(Config):
             elif name in COMPONENTS:
                 off.add(name)
             else:
-                raise ValueError(f"RewardConfig.without: unknown group or component {name!r}; "
+                raise ConfigError(f"RewardConfig.without: unknown group or component {name!r}; "
                                  f"choose from {sorted(GROUPS)} or {list(COMPONENTS)}")
         return replace(self, disabled=frozenset(off))
 

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from adr1.config import Config, choices
+from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.reward import GROUPS
 
@@ -71,24 +71,24 @@ class RefineConfig(Config):
         for name, low in (("group", 2), ("batch_size", 1), ("steps", 1), ("bc_group", 1), ("checkpoint_every", 1)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"refine config: field {name!r} must be an integer >= {low}, got {value!r}")
+                raise ConfigError(f"refine config: field {name!r} must be an integer >= {low}, got {value!r}")
         if not isinstance(self.frames, int) or not 1 <= self.frames <= PLAN_POSES:
-            raise ValueError(f"refine config: field 'frames' must be an integer in 1..{PLAN_POSES}, got {self.frames!r}")
+            raise ConfigError(f"refine config: field 'frames' must be an integer in 1..{PLAN_POSES}, got {self.frames!r}")
         for name in ("lr", "max_grad_norm"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"refine config: field {name!r} must be a positive number, got {value!r}")
+                raise ConfigError(f"refine config: field {name!r} must be a positive number, got {value!r}")
         for name in ("weight_decay", "bc_weight", "advantage_eps"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"refine config: field {name!r} must be a number >= 0, got {value!r}")
+                raise ConfigError(f"refine config: field {name!r} must be a number >= 0, got {value!r}")
         if self.bc not in BC_MODES:
-            raise ValueError(f"refine config: field 'bc' must be one of {BC_MODES}, got {self.bc!r}")
+            raise ConfigError(f"refine config: field 'bc' must be one of {BC_MODES}, got {self.bc!r}")
         unknown = sorted(set(self.without) - set(GROUPS))
         if unknown:
-            raise ValueError(f"refine config: field 'without' names unknown reward groups {unknown}; choose from {sorted(GROUPS)}")
+            raise ConfigError(f"refine config: field 'without' names unknown reward groups {unknown}; choose from {sorted(GROUPS)}")
         if not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"refine config: field 'seed' must be an integer >= 0, got {self.seed!r}")
+            raise ConfigError(f"refine config: field 'seed' must be an integer >= 0, got {self.seed!r}")
 
     def identity(self) -> dict[str, Any]:
         """The fields that determine what every step computes (everything but :data:`RUN_ONLY_FIELDS`)."""

@@ -16,7 +16,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from adr1.config import Config, choices
+from adr1.config import Config, ConfigError, choices
 from adr1.errors import Adr1Error
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
@@ -53,12 +53,12 @@ class WorldConfig(Config):
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.long_tail_rate <= 1.0:
-            raise ValueError(f"long_tail_rate must be in [0, 1], got {self.long_tail_rate}")
+            raise ConfigError(f"long_tail_rate must be in [0, 1], got {self.long_tail_rate}")
         if self.duration < 6.0:
-            raise ValueError(f"duration must be at least 6 s (history + a 4 s future), got {self.duration}")
+            raise ConfigError(f"duration must be at least 6 s (history + a 4 s future), got {self.duration}")
         unknown = set(self.families) - set(FAMILIES)
         if unknown:
-            raise ValueError(f"unknown long-tail families {sorted(unknown)}; choose from {FAMILIES}")
+            raise ConfigError(f"unknown long-tail families {sorted(unknown)}; choose from {FAMILIES}")
 
 
 @dataclass

@@ -18,10 +18,10 @@ token (``tiny``: 13x13 tokens per frame, ``paper``: 25x25) and factorise attenti
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from adr1.config import Config
+from adr1.config import Config, ConfigError, choices
 from adr1.occupancy.grid import OCC3D, TINY, GridSpec
 
 CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
@@ -32,67 +32,75 @@ CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
 class TokenizerConfig(Config):
     """Architecture and loss settings of a :class:`~adr1.world_model.tokenizer.SceneTokenizer`.
 
-    Architecture: ``class_embed_dim`` channels per voxel for its class (plus one for ego),
-    folded over the grid's Z into BEV channels; ``widths[i]`` channels after encoder stage ``i``
-    (each stage halves X and Y, so the latent is ``(X, Y) / 2**len(widths)``); ``latent_dim``
-    channels per latent cell = the codebook dimension; ``norm_groups`` groups of every GroupNorm.
-
-    Vector quantisation (``vector_quantize_pytorch.VectorQuantize``): ``codebook_size`` codes,
-    EMA codebook with ``vq_decay``, ``commitment_weight`` on the commitment loss, k-means
-    initialisation from the first batch when ``vq_kmeans_init`` (``vq_kmeans_iters`` rounds),
-    codes whose EMA cluster size falls below ``vq_dead_code_ratio`` x the mean are re-seeded
-    from the batch, Euclidean distance unless ``vq_cosine_sim``.
-
-    Loss (:func:`~adr1.world_model.losses.tokenizer_loss`): ``class_loss`` is ``"focal"``
-    (with ``focal_gamma``) or ``"cross_entropy"``; ``class_weights`` (one per class, or
-    ``None`` for uniform) weights either; the total is
-    ``class + lovasz_weight * lovasz + ego_weight * ego_bce + vq_weight * vq``, the ego BCE weighing
-    ego voxels ``ego_pos_weight`` times (the ego is about 40 of a ``tiny`` frame's 80,000 voxels;
-    at 20 the decoder still drew no ego after 150 steps).
+    Each voxel's class embedding (plus one channel for ego) is folded over the grid's Z into BEV
+    channels; each encoder stage halves X and Y, so the latent is ``(X, Y) / 2**len(widths)``.
+    Vector quantisation is ``vector_quantize_pytorch.VectorQuantize`` with an EMA codebook. The
+    loss (:func:`~adr1.world_model.losses.tokenizer_loss`) is
+    ``class + lovasz_weight * lovasz + ego_weight * ego_bce + vq_weight * vq``.
     """
 
     name: str
+    """Preset name."""
     grid: GridSpec
+    """The voxel grid the tokenizer reads."""
     class_embed_dim: int = 8
+    """Channels per voxel for its class."""
     widths: tuple[int, ...] = (32, 64)
+    """Channels after each encoder stage (each a multiple of norm_groups)."""
     latent_dim: int = 128
+    """Channels per latent cell = the codebook dimension."""
     norm_groups: int = 8
+    """Groups of every GroupNorm."""
     codebook_size: int = 512
+    """Codes in the codebook."""
     vq_decay: float = 0.99
+    """EMA decay of the codebook."""
     commitment_weight: float = 0.25
+    """Weight of the commitment loss inside the VQ loss."""
     vq_kmeans_init: bool = True
+    """Initialise the codebook by k-means on the first batch."""
     vq_kmeans_iters: int = 10
+    """k-means rounds of that initialisation."""
     vq_dead_code_ratio: float = 0.05
+    """Codes whose EMA cluster size falls below this times the mean are re-seeded from the batch."""
     vq_cosine_sim: bool = False
-    class_loss: str = "focal"
+    """Cosine instead of Euclidean distance to the codes."""
+    class_loss: str = field(default="focal", metadata=choices(CLASS_LOSSES))
+    """Per-voxel class loss: focal (with focal_gamma) or cross_entropy."""
     focal_gamma: float = 2.0
+    """γ of the focal loss."""
     class_weights: tuple[float, ...] | None = None
+    """One weight per class for the class loss (none: uniform)."""
     lovasz_weight: float = 1.0
+    """Weight of the Lovász loss."""
     ego_weight: float = 1.0
+    """Weight of the ego BCE."""
     ego_pos_weight: float = 100.0
+    """The ego BCE weighs ego voxels this many times (the ego is about 40 of a tiny frame's 80,000 voxels; at 20 the decoder still drew no ego after 150 steps)."""
     vq_weight: float = 1.0
+    """Weight of the VQ loss."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "widths", tuple(int(w) for w in self.widths))
         if self.class_weights is not None:
             object.__setattr__(self, "class_weights", tuple(float(w) for w in self.class_weights))
         if not self.widths or any(w <= 0 or w % self.norm_groups for w in self.widths):
-            raise ValueError(f"TokenizerConfig.widths must be positive multiples of norm_groups={self.norm_groups}, got {self.widths}")
-        for field in ("class_embed_dim", "latent_dim", "codebook_size", "vq_kmeans_iters", "norm_groups"):
-            if int(getattr(self, field)) <= 0:
-                raise ValueError(f"TokenizerConfig.{field} must be positive, got {getattr(self, field)}")
+            raise ConfigError(f"TokenizerConfig.widths must be positive multiples of norm_groups={self.norm_groups}, got {self.widths}")
+        for name in ("class_embed_dim", "latent_dim", "codebook_size", "vq_kmeans_iters", "norm_groups"):
+            if int(getattr(self, name)) <= 0:
+                raise ConfigError(f"TokenizerConfig.{name} must be positive, got {getattr(self, name)}")
         factor = self.downsample
         if any(s % factor for s in self.grid.bev_shape):
-            raise ValueError(f"TokenizerConfig.grid: X, Y = {self.grid.bev_shape} must be divisible by the downsampling {factor}")
+            raise ConfigError(f"TokenizerConfig.grid: X, Y = {self.grid.bev_shape} must be divisible by the downsampling {factor}")
         if not 0.0 < self.vq_decay < 1.0:
-            raise ValueError(f"TokenizerConfig.vq_decay must be in (0, 1), got {self.vq_decay}")
+            raise ConfigError(f"TokenizerConfig.vq_decay must be in (0, 1), got {self.vq_decay}")
         if not 0.0 <= self.vq_dead_code_ratio < 1.0:
-            raise ValueError(f"TokenizerConfig.vq_dead_code_ratio must be in [0, 1), got {self.vq_dead_code_ratio}")
+            raise ConfigError(f"TokenizerConfig.vq_dead_code_ratio must be in [0, 1), got {self.vq_dead_code_ratio}")
         if self.class_loss not in CLASS_LOSSES:
-            raise ValueError(f"TokenizerConfig.class_loss must be one of {CLASS_LOSSES}, got {self.class_loss!r}")
-        for field in ("commitment_weight", "focal_gamma", "lovasz_weight", "ego_weight", "ego_pos_weight", "vq_weight"):
-            if not float(getattr(self, field)) >= 0.0:
-                raise ValueError(f"TokenizerConfig.{field} must be non-negative, got {getattr(self, field)}")
+            raise ConfigError(f"TokenizerConfig.class_loss must be one of {CLASS_LOSSES}, got {self.class_loss!r}")
+        for name in ("commitment_weight", "focal_gamma", "lovasz_weight", "ego_weight", "ego_pos_weight", "vq_weight"):
+            if not float(getattr(self, name)) >= 0.0:
+                raise ConfigError(f"TokenizerConfig.{name} must be non-negative, got {getattr(self, name)}")
 
     @property
     def downsample(self) -> int:
@@ -117,7 +125,7 @@ def tokenizer_preset(name: str, **overrides: Any) -> TokenizerConfig:
     try:
         config = TOKENIZER_PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown tokenizer preset {name!r}; choose one of {sorted(TOKENIZER_PRESETS)}") from None
+        raise ConfigError(f"unknown tokenizer preset {name!r}; choose one of {sorted(TOKENIZER_PRESETS)}") from None
     return replace(config, **overrides) if overrides else config
 
 
@@ -125,59 +133,66 @@ def tokenizer_preset(name: str, **overrides: Any) -> TokenizerConfig:
 class ForecasterConfig(Config):
     """Architecture of the trajectory-conditioned forecaster and the switches of the IWM.
 
-    Tokens: ``patch`` x ``patch`` latent cells of the tokenizer become one transformer token of
-    width ``d_model``; ``heads`` attention heads; ``encoder_layers`` blocks read the H history
-    frames (with the F commanded poses as extra tokens), ``decoder_layers`` blocks produce the F
-    future frames; ``mlp_ratio`` widens each block's MLP. Poses enter divided by ``pose_scale``
-    metres. ``tag`` switches Trajectory-Aware Gating on (``tag_channels`` in its CNN);
-    ``fidelity_weight`` is λ of the ego-trajectory fidelity loss (0 switches it off), reached by a
-    linear ramp from 0 over the first ``fidelity_ramp`` share of training (the untrained
-    forecaster's expected codes decode to no ego at all, and its first fidelity terms of about
-    1,000 m² would otherwise swamp the token loss), and ``fidelity_frames`` how many of each
-    sample's F future frames are decoded for it per step (0 = all F; the tokenizer decoder is
-    the costly part on a CPU). λ = 0.001 because the fidelity gradient is 10 to 8,000 times the
-    token loss's per unit λ (measured at ``tiny``): at 0.02 it set the direction of every clipped
-    step and the token accuracy fell from 0.63 to 0.34 after 300 steps. Scheduled sampling feeds a
+    Tokens: ``patch`` x ``patch`` latent cells of the tokenizer become one transformer token;
+    ``encoder_layers`` blocks read the H history frames (with the F commanded poses as extra
+    tokens), ``decoder_layers`` blocks produce the F future frames. Scheduled sampling feeds a
     future frame the model's own prediction of the previous one with a probability that grows
     linearly from 0 to ``scheduled_sampling_max`` over the first ``scheduled_sampling_ramp``
     share of training.
     """
 
     name: str
+    """Preset name."""
     history: int = 4
+    """H: history frames read."""
     future: int = 6
+    """F: future frames forecast."""
     patch: int = 2
+    """Latent cells per token side."""
     d_model: int = 128
+    """Token width."""
     heads: int = 4
+    """Attention heads."""
     encoder_layers: int = 2
+    """Blocks reading the history."""
     decoder_layers: int = 2
+    """Blocks producing the future."""
     mlp_ratio: int = 4
+    """Widening of each block's MLP."""
     pose_scale: float = 20.0
+    """m: poses enter divided by this."""
     tag: bool = True
+    """Trajectory-Aware Gating on."""
     tag_channels: int = 16
+    """Channels of TAG's CNN."""
     fidelity_weight: float = 0.001
+    """λ of the ego-trajectory fidelity loss (0 switches it off). 0.001 because the fidelity gradient is 10 to 8,000 times the token loss's per unit λ (measured at tiny): at 0.02 it set the direction of every clipped step and the token accuracy fell from 0.63 to 0.34 after 300 steps."""
     fidelity_frames: int = 1
+    """How many of each sample's F future frames are decoded for the fidelity loss per step (0 = all F; the tokenizer decoder is the costly part on a CPU)."""
     fidelity_ramp: float = 0.5
+    """λ ramps linearly from 0 over this share of training (the untrained forecaster's expected codes decode to no ego at all, and its first fidelity terms of about 1,000 m² would otherwise swamp the token loss)."""
     scheduled_sampling_max: float = 0.5
+    """Final probability of feeding a future frame the model's own prediction."""
     scheduled_sampling_ramp: float = 0.5
+    """Share of training over which that probability grows from 0."""
 
     def __post_init__(self) -> None:
-        for field in ("history", "future", "patch", "d_model", "heads", "encoder_layers", "decoder_layers", "mlp_ratio",
+        for name in ("history", "future", "patch", "d_model", "heads", "encoder_layers", "decoder_layers", "mlp_ratio",
                       "tag_channels"):
-            if int(getattr(self, field)) <= 0:
-                raise ValueError(f"ForecasterConfig.{field} must be positive, got {getattr(self, field)}")
+            if int(getattr(self, name)) <= 0:
+                raise ConfigError(f"ForecasterConfig.{name} must be positive, got {getattr(self, name)}")
         if self.d_model % self.heads:
-            raise ValueError(f"ForecasterConfig.d_model={self.d_model} must be divisible by heads={self.heads}")
+            raise ConfigError(f"ForecasterConfig.d_model={self.d_model} must be divisible by heads={self.heads}")
         if not (math.isfinite(self.pose_scale) and self.pose_scale > 0):
-            raise ValueError(f"ForecasterConfig.pose_scale must be a positive number of metres, got {self.pose_scale}")
+            raise ConfigError(f"ForecasterConfig.pose_scale must be a positive number of metres, got {self.pose_scale}")
         if not (math.isfinite(self.fidelity_weight) and self.fidelity_weight >= 0):
-            raise ValueError(f"ForecasterConfig.fidelity_weight must be >= 0, got {self.fidelity_weight}")
+            raise ConfigError(f"ForecasterConfig.fidelity_weight must be >= 0, got {self.fidelity_weight}")
         if not 0 <= self.fidelity_frames <= self.future:
-            raise ValueError(f"ForecasterConfig.fidelity_frames must be in 0..future={self.future}, got {self.fidelity_frames}")
+            raise ConfigError(f"ForecasterConfig.fidelity_frames must be in 0..future={self.future}, got {self.fidelity_frames}")
         if not 0.0 < self.fidelity_ramp <= 1.0:
-            raise ValueError(f"ForecasterConfig.fidelity_ramp must be in (0, 1], got {self.fidelity_ramp}")
+            raise ConfigError(f"ForecasterConfig.fidelity_ramp must be in (0, 1], got {self.fidelity_ramp}")
         if not 0.0 <= self.scheduled_sampling_max <= 1.0 or not 0.0 < self.scheduled_sampling_ramp <= 1.0:
-            raise ValueError("ForecasterConfig: scheduled_sampling_max must be in [0, 1] and scheduled_sampling_ramp in (0, 1], "
+            raise ConfigError("ForecasterConfig: scheduled_sampling_max must be in [0, 1] and scheduled_sampling_ramp in (0, 1], "
                              f"got {self.scheduled_sampling_max}, {self.scheduled_sampling_ramp}")
 
     @property
@@ -202,5 +217,5 @@ def forecaster_preset(name: str, **overrides: Any) -> ForecasterConfig:
     try:
         config = FORECASTER_PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown forecaster preset {name!r}; choose one of {sorted(FORECASTER_PRESETS)}") from None
+        raise ConfigError(f"unknown forecaster preset {name!r}; choose one of {sorted(FORECASTER_PRESETS)}") from None
     return replace(config, **overrides) if overrides else config

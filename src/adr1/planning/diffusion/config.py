@@ -9,10 +9,10 @@ its own fields and a ``PRESETS`` table (``tiny`` for this 2-core CPU, ``paper`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
-from adr1.config import Config
+from adr1.config import Config, ConfigError, choices
 from adr1.occupancy.grid import TINY, GridSpec
 from adr1.planning.diffusion.scheduler import BETA_SCHEDULES
 
@@ -24,38 +24,50 @@ class DiffusionConfig(Config):
     Encoder (:mod:`~adr1.planning.diffusion.encoder`): a class-and-height histogram per
     ``patch_size`` x ``patch_size`` columns, a 1x1 patch embedding to ``encoder_widths[0]``
     channels and a stride-2 conv stage per further width (the token grid is the patch grid
-    halved that many times, rounding up); ``d_model`` channels per token and in the
-    trajectory transformer of ``layers`` blocks with ``heads`` heads.
-    Diffusion: a ``beta_schedule`` of ``diffusion_timesteps`` noise levels (the ``T`` of DDPM); sampling takes
-    ``inference_steps`` DDIM steps with ``eta`` when stochastic, each step's std floored at
-    ``min_std`` (normalised units); ``x̂_0`` clipped to ±``clip_sample`` (``None``: no clip).
-    Normalisation: each pose coordinate's train-split range, widened by ``range_margin``
-    on both sides, maps to [-1, 1].
-    Training: AdamW (``lr``, ``weight_decay``), linear warm-up over ``warmup_steps``,
-    gradients clipped to norm ``grad_clip``, ``batch_size`` observations per step, each with
-    ``noise_samples`` independent noise draws, a checkpoint every ``save_every`` steps.
+    halved that many times, rounding up). Normalisation: each pose coordinate's train-split
+    range, widened by ``range_margin`` on both sides, maps to [-1, 1].
     """
 
     grid: GridSpec = TINY
+    """The voxel grid the BEV encoder reads."""
     patch_size: int = 4
+    """Columns per patch side of the class-and-height histogram."""
     encoder_widths: tuple[int, ...] = (32, 64)
+    """Channels of the patch embedding, then of each stride-2 conv stage (multiples of 8)."""
     d_model: int = 64
+    """Channels per token and in the trajectory transformer."""
     heads: int = 4
+    """Attention heads of the trajectory transformer."""
     layers: int = 2
+    """Blocks of the trajectory transformer."""
     diffusion_timesteps: int = 100
-    beta_schedule: str = "cosine"
+    """T: noise levels of the diffusion schedule (not optimiser steps)."""
+    beta_schedule: str = field(default="cosine", metadata=choices(BETA_SCHEDULES))
+    """The β schedule over the diffusion timesteps."""
     inference_steps: int = 10
+    """DDIM steps of sampling."""
     eta: float = 1.0
+    """DDIM η of stochastic sampling."""
     min_std: float = 0.04
+    """Floor of each stochastic step's std (normalised units)."""
     clip_sample: float | None = 1.0
+    """x̂_0 is clipped to ± this (none: no clip)."""
     range_margin: float = 0.1
+    """Share of each pose coordinate's train-split range added on both sides before it maps to [-1, 1]."""
     lr: float = 1e-3
+    """AdamW learning rate of imitation training."""
     weight_decay: float = 1e-4
+    """AdamW weight decay."""
     warmup_steps: int = 50
+    """Optimiser steps of the linear learning-rate warm-up."""
     grad_clip: float = 1.0
+    """Gradients are clipped to this norm."""
     batch_size: int = 32
+    """Observations per optimiser step."""
     noise_samples: int = 4
+    """Independent noise draws per observation."""
     save_every: int = 200
+    """Optimiser steps between checkpoints."""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
     """Preset name -> field overrides (subclasses fill it)."""
@@ -67,27 +79,27 @@ class DiffusionConfig(Config):
         for name in ("patch_size", "d_model", "heads", "layers", "inference_steps", "batch_size", "noise_samples",
                      "save_every"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{type(self).__name__}.{name} must be at least 1, got {getattr(self, name)}")
+                raise ConfigError(f"{type(self).__name__}.{name} must be at least 1, got {getattr(self, name)}")
         if not self.encoder_widths or any(w < 8 or w % 8 for w in self.encoder_widths):
-            raise ValueError(f"{type(self).__name__}.encoder_widths must be multiples of 8 (GroupNorm of 8 groups), "
+            raise ConfigError(f"{type(self).__name__}.encoder_widths must be multiples of 8 (GroupNorm of 8 groups), "
                              f"got {self.encoder_widths}")
         if any(s % self.patch_size for s in self.grid.bev_shape):
-            raise ValueError(f"{type(self).__name__}.patch_size={self.patch_size} must divide the grid's X, Y = {self.grid.bev_shape}")
+            raise ConfigError(f"{type(self).__name__}.patch_size={self.patch_size} must divide the grid's X, Y = {self.grid.bev_shape}")
         if self.d_model % self.heads:
-            raise ValueError(f"{type(self).__name__}.d_model={self.d_model} must be divisible by heads={self.heads}")
+            raise ConfigError(f"{type(self).__name__}.d_model={self.d_model} must be divisible by heads={self.heads}")
         if self.beta_schedule not in BETA_SCHEDULES:
-            raise ValueError(f"{type(self).__name__}.beta_schedule must be one of {BETA_SCHEDULES}, got {self.beta_schedule!r}")
+            raise ConfigError(f"{type(self).__name__}.beta_schedule must be one of {BETA_SCHEDULES}, got {self.beta_schedule!r}")
         for name in ("lr", "min_std"):
             if not float(getattr(self, name)) > 0.0:
-                raise ValueError(f"{type(self).__name__}.{name} must be positive, got {getattr(self, name)}")
+                raise ConfigError(f"{type(self).__name__}.{name} must be positive, got {getattr(self, name)}")
         for name in ("eta", "range_margin", "weight_decay", "warmup_steps", "grad_clip"):
             if not float(getattr(self, name)) >= 0.0:
-                raise ValueError(f"{type(self).__name__}.{name} must be non-negative, got {getattr(self, name)}")
+                raise ConfigError(f"{type(self).__name__}.{name} must be non-negative, got {getattr(self, name)}")
 
     @classmethod
     def preset(cls, name: str, grid: GridSpec | None = None) -> "DiffusionConfig":
         """The named preset, on ``grid`` if given (else the preset's own)."""
         if name not in cls.PRESETS:
-            raise ValueError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")
+            raise ConfigError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")
         config = cls(**cls.PRESETS[name])
         return config if grid is None else replace(config, grid=grid)

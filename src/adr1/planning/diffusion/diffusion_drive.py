@@ -49,19 +49,19 @@ KIND = "diffusion-drive"
 
 @dataclass(frozen=True)
 class DiffusionDriveConfig(DiffusionConfig):
-    """:class:`DiffusionConfig` plus the anchors, the truncation and the loss weights.
-
-    ``num_anchors`` K k-means anchors; chains start at diffusion step ``truncation_step``
-    of the ``diffusion_timesteps`` schedule.
-    """
+    """:class:`DiffusionConfig` plus the anchors, the truncation and the loss weights."""
 
     diffusion_timesteps: int = 1000
     beta_schedule: str = "linear"
     inference_steps: int = 2
     num_anchors: int = 20
+    """K: k-means anchor trajectories."""
     truncation_step: int = 50
+    """Chains start at this diffusion timestep of the schedule (truncated diffusion)."""
     classification_weight: float = 1.0
+    """Weight of the anchor-classification loss."""
     regression_weight: float = 1.0
+    """Weight of the trajectory-regression loss."""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         "tiny": {},
