@@ -17,7 +17,6 @@ from adr1.counterfactual.config import KinematicLimits, SynthesisConfig
 from adr1.data.occ3d_reader import ImportConfig
 from adr1.demo.config import DemoConfig
 from adr1.errors import Adr1Error
-from adr1.occupancy.grid import TINY
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig
 from adr1.planning.diffusion.dit import DiTConfig
 from adr1.planning.ego_mlp import EgoMLPConfig
@@ -178,6 +177,14 @@ def test_flags_build_the_config_over_a_base():
     assert config_from_args(Toy, parser.parse_args(["--loud", "false"]), Toy(loud=True)).loud is False
     with pytest.raises(ConfigError, match=r"^command line: Toy.count must be at least 1, got 0"):
         config_from_args(Toy, parser.parse_args(["--count", "0"]))
+
+
+def test_excluded_fields_get_no_flag_and_are_not_read():
+    parser = ArgumentParser(prog="toy")
+    parser.add_argument("--count", type=int, default=7, help="the command's own count")
+    add_config_flags(parser, Toy, exclude=("count",))
+    args = parser.parse_args(["--count", "2", "--ratio", "0.3"])
+    assert config_from_args(Toy, args, exclude=("count",)) == Toy(ratio=0.3) and args.count == 2
 
 
 def test_no_abbreviated_flags():

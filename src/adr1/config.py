@@ -130,13 +130,11 @@ def from_dict(cls: type[_T], data: Any, where: str | None = None, *, base: _T | 
                    and f.default_factory is dataclasses.MISSING]
         if missing:
             raise ConfigError(f"{where}: missing key{'s' * (len(missing) > 1)} {', '.join(map(repr, missing))}")
-    hints = _type_hints(cls)
+    hints = _type_hints(cls)  # type: ignore[arg-type]
     converted = {name: _from_json(hints[name], value, f"{where}: field {name!r}", _field_choices(cls, name))
                  for name, value in values.items()}
     try:
         return dataclasses.replace(base, **converted) if base is not None else cls(**converted)  # type: ignore[type-var]
-    except ConfigError as err:
-        raise ConfigError(f"{where}: {err}") from None
     except (TypeError, ValueError) as err:
         raise ConfigError(f"{where}: {err}") from None
 
@@ -394,13 +392,14 @@ def add_config_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
         parser.add_argument(flag_name(f.name), **kwargs)
 
 
-def config_from_args(cls: type[_T], args: argparse.Namespace, base: _T | None = None) -> _T:
+def config_from_args(cls: type[_T], args: argparse.Namespace, base: _T | None = None, exclude: Iterable[str] = ()) -> _T:
     """``base`` (default ``cls()``) with every field whose flag :func:`add_config_flags` added was given in ``args``.
 
-    The result is validated by ``cls``; a bad value is a :class:`ConfigError` naming the flag.
+    ``exclude`` must be the one given to :func:`add_config_flags`. The result is validated by
+    ``cls``; a bad value is a :class:`ConfigError` naming the flag.
     """
     base = cls() if base is None else base
-    given = {f.name: getattr(args, f.name) for f in flag_fields(cls) if hasattr(args, f.name)}
+    given = {f.name: getattr(args, f.name) for f in flag_fields(cls, exclude) if hasattr(args, f.name)}
     try:
         return from_dict(cls, given, "command line", base=base)
     except ConfigError as err:
