@@ -187,6 +187,24 @@ def test_excluded_fields_get_no_flag_and_are_not_read():
     assert config_from_args(Toy, args, exclude=("count",)) == Toy(ratio=0.3) and args.count == 2
 
 
+@dataclass(frozen=True)
+class Needs:
+    steps: int
+    """Steps in total."""
+    lr: float = 0.1
+    """Learning rate."""
+
+
+def test_a_field_without_default_gets_a_required_flag(capsys):
+    parser = ArgumentParser(prog="needs")
+    add_config_flags(parser, Needs)
+    assert config_from_args(Needs, parser.parse_args(["--steps", "5"])) == Needs(steps=5)
+    assert "--steps N Steps in total." in " ".join(parser.format_help().split())
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--lr", "0.2"])
+    assert "the following arguments are required: --steps" in capsys.readouterr().err
+
+
 def test_no_abbreviated_flags():
     parser = _toy_parser()
     with pytest.raises(SystemExit):

@@ -358,17 +358,17 @@ def add_config_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
 
     The flag is :func:`flag_name` of the field, its ``dest`` the field name, its help the
     field's attribute docstring followed by its value in ``defaults`` (an instance of ``cls``;
-    default ``cls()``). A flag left out leaves no attribute, so :func:`config_from_args` keeps
-    the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get
+    default: the field's default; a field without one gets a required flag). A flag left out
+    leaves no attribute, so :func:`config_from_args` keeps the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get
     ``choices``; a tuple field takes its items after the flag (``--horizons-s 1 2 3``; a
     variable-length one also collects repeats, ``--without safety --without comfort``); a bool
     field takes ``true`` or ``false``, and alone means ``true`` (``--no-4d``).
     """
-    defaults = cls() if defaults is None else defaults
     docs, hints = field_docs(cls), _type_hints(cls)
     for f in flag_fields(cls, exclude):
         item, nargs = _flag_type(hints[f.name])  # type: ignore[misc]
         kwargs: dict[str, Any] = {"dest": f.name, "default": argparse.SUPPRESS}
+        default = getattr(defaults, f.name) if defaults is not None else _field_default(f)
         allowed = f.metadata.get(CHOICES)
         if typing.get_origin(item) is Literal:
             allowed = typing.get_args(item)
@@ -388,17 +388,27 @@ def add_config_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
         if allowed is None and item in (bool, int, float):
             kwargs["metavar"] = {bool: "BOOL", int: "N", float: "X"}[item]
         help_text = docs.get(f.name, f.name.replace("_", " "))
-        kwargs["help"] = f"{help_text} (default: {_show(getattr(defaults, f.name))})".replace("%", "%%")
+        if default is dataclasses.MISSING:
+            kwargs["required"] = True
+        else:
+            help_text += f" (default: {_show(default)})"
+        kwargs["help"] = help_text.replace("%", "%%")
         parser.add_argument(flag_name(f.name), **kwargs)
 
 
+def _field_default(f: dataclasses.Field) -> Any:
+    """The default of field ``f``, or ``dataclasses.MISSING`` when it has none."""
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
 def config_from_args(cls: type[_T], args: argparse.Namespace, base: _T | None = None, exclude: Iterable[str] = ()) -> _T:
-    """``base`` (default ``cls()``) with every field whose flag :func:`add_config_flags` added was given in ``args``.
+    """``base`` (default: the fields' defaults) with every field whose flag :func:`add_config_flags` added was given in ``args``.
 
     ``exclude`` must be the one given to :func:`add_config_flags`. The result is validated by
     ``cls``; a bad value is a :class:`ConfigError` naming the flag.
     """
-    base = cls() if base is None else base
     given = {f.name: getattr(args, f.name) for f in flag_fields(cls, exclude) if hasattr(args, f.name)}
     try:
         return from_dict(cls, given, "command line", base=base)
