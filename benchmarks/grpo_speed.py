@@ -73,11 +73,11 @@ def measure(policy_dir: Path, store: DatasetStore, world_model: str, config: Ref
     critics.compute_rewards = clock.wrap("reward", original_reward)
     torch.Tensor.backward = clock.wrap("backward", original_backward)
     try:
-        grpo_step(0, sampler.batch(0, config.batch), policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
+        grpo_step(0, sampler.batch(0, config.batch_size), policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
         clock.seconds.clear()
         totals = []
         for step in range(1, steps + 1):
-            items = sampler.batch(step, config.batch)
+            items = sampler.batch(step, config.batch_size)
             start = time.perf_counter()
             grpo_step(step, items, policy, reference, critic, optimizer, config, Ranks(), torch.device("cpu"))
             totals.append(time.perf_counter() - start)
@@ -86,7 +86,7 @@ def measure(policy_dir: Path, store: DatasetStore, world_model: str, config: Ref
     total = sum(totals)
     shares = {phase: clock.seconds.get(phase, 0.0) / total for phase in PHASES[:-1]}
     shares["other"] = 1.0 - sum(shares.values())
-    inputs = [it.input for it in sampler.batch(0, config.batch)]
+    inputs = [it.input for it in sampler.batch(0, config.batch_size)]
     baseline = median_time(lambda: policy.plan_batch(inputs), max(3, steps))
     return statistics.median(totals), shares, baseline
 
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         planner = f"`{policy.kind}` ({sum(p.numel() for p in policy.parameters())} parameters, {policy.num_steps} DDIM steps per chain)"
         train = len(ScenarioSampler(store, "train").ids)
     body = [
-        f"One `grpo_step` of the default `adr1 refine` settings — B = {config.batch} observations, G = {config.group} chains "
+        f"One `grpo_step` of the default `adr1 refine` settings — B = {config.batch_size} observations, G = {config.group} chains "
         f"each, L_BC from {config.bc_group} reference chains per observation (λ = {config.bc_weight}), F = {config.frames} "
         f"imagined frames — on the `tiny` grid, planner {planner}, {train} train scenarios; median of {args.steps} steps "
         "after a warm-up. \"x plan\" is a step's time over one deterministic `plan_batch` of the same B inputs, measured "
