@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_data_builders import GRID, make_clip, make_scenario
+from helpers.data_clips import GRID, make_clip, make_scenario
 
 from adr1.data import Clip, DatasetStore, Failure, Scenario, StoreError, save_clip
 from adr1.occupancy import GridMismatchError, GridSpec

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_benchmark_builders import HISTORY, ROAD_GRID, crash_clip
+from helpers.road_clips import HISTORY, ROAD_GRID, crash_clip
 
 from adr1.data import AgentTable
 from adr1.data.frames import FrameWindow, agents_in_frame

@@ -47,13 +47,14 @@ from adr1.world_model.presets import forecaster_preset
 from adr1.world_model.train_tokenizer import train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, train_world_model
 from adr1.train.run import differing_fields
+from adr1.errors import Adr1Error
 
 STATE_FILE = "demo.json"
 RFB_FRAME = "ego"
 """The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
 
 
-class DemoError(RuntimeError):
+class DemoError(Adr1Error, RuntimeError):
     """The demo folder belongs to another configuration or a stage's inputs are missing."""
 
 
@@ -109,7 +110,7 @@ def refine_stage(demo: Demo) -> None:
     c = demo.config
     for planner, variant in c.refinements:
         switches = {k: v for k, v in REFINE_CRITICS[variant].items() if k != "world_model"}
-        config = RefineConfig(group=c.refine_group, batch=c.refine_batch, steps=c.refine_steps, seed=demo.seed,
+        config = RefineConfig(group=c.refine_group, batch_size=c.refine_batch, steps=c.refine_steps, seed=demo.seed,
                               checkpoint_every=max(1, c.refine_steps // 2), **switches)
         demo.say(f"refine {planner} with critic {variant}")
         refine(demo.policy(planner), demo.critic(variant), demo.data, demo.refined(planner, variant), config, progress=demo.progress)

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from adr1.errors import Adr1Error
 from adr1.occupancy.agents import AgentRow, AgentTable
 from adr1.occupancy.boxes import box_voxels
 from adr1.occupancy.classes import CLASS_ID, DYNAMIC, class_mask
@@ -70,7 +71,7 @@ NUSCENES_VERSIONS: tuple[str, ...] = ("v1.0-trainval", "v1.0-mini", "v1.0-test")
 """Table folders looked for under a nuScenes root, in this order, when no version is given."""
 
 
-class NuScenesExtraMissing(ImportError):
+class NuScenesExtraMissing(Adr1Error, ImportError):
     """nuscenes-devkit (the ``nuscenes`` extra) is not installed."""
 
 

@@ -211,7 +211,7 @@ class _RefineTrainer:
             atomic_write_bytes(self.out / REFINE_FILE, (json.dumps(self.resolved, indent=2, sort_keys=True) + "\n").encode("utf-8"))
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        return grpo_step(step, self.sampler.batch(step, self.config.batch), self.model, self.reference, self.critic, optimizer,
+        return grpo_step(step, self.sampler.batch(step, self.config.batch_size), self.model, self.reference, self.critic, optimizer,
                          self.config, self.ctx, self.device)
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
@@ -223,15 +223,15 @@ class _RefineTrainer:
     def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
         c = self.config
         plot_curves(list(records), out / CURVES_FILE, f"GRPO refinement of {self.settings['policy']['kind']}, critic "
-                                                      f"{self.critic.name} (G={c.group}, B={c.batch}, λ={c.bc_weight}, {c.bc})")
+                                                      f"{self.critic.name} (G={c.group}, B={c.batch_size}, λ={c.bc_weight}, {c.bc})")
 
 
 def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore, out: Path,
             config: RefineConfig, progress: bool, ctx: DistributedContext) -> RefineResult:
     if out.resolve() == pretrained.resolve():
         raise ValueError(f"--out {out} is the --policy checkpoint: refining would overwrite the pre-trained policy")
-    if config.batch < ctx.world:
-        raise ValueError(f"--batch {config.batch} is smaller than the {ctx.world} ranks: every rank needs an observation")
+    if config.batch_size < ctx.world:
+        raise ValueError(f"--batch-size {config.batch_size} is smaller than the {ctx.world} ranks: every rank needs an observation")
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
     sampler = ScenarioSampler(store, "train", config.seed)
     critic = load_critic(world_model, store, config.without, config.no_4d, config.frames)
@@ -242,7 +242,7 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
     resolved = {**settings, "reward": critic.reward.to_dict(), "critic": critic.name, "steps": config.steps,
                 "checkpoint_every": config.checkpoint_every, "device": str(device), "world_size": ctx.world}
     trainer = _RefineTrainer(policy, reference, critic, sampler, config, settings, resolved, out, ctx, device)
-    train = TrainSettings(steps=config.steps, batch_size=config.batch, lr=config.lr, grad_clip=config.max_grad_norm,
+    train = TrainSettings(steps=config.steps, batch_size=config.batch_size, lr=config.lr, grad_clip=config.max_grad_norm,
                           optimizer="adamw", weight_decay=config.weight_decay, seed=config.seed,
                           checkpoint_every=config.checkpoint_every)
     result = fit(trainer, out, train, ctx, progress=progress)

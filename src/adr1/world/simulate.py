@@ -18,6 +18,8 @@ from shapely.geometry import Polygon
 
 from adr1.motion.blend import smoothstep
 from adr1.motion.idm import idm_accel
+from adr1.config import Config, ConfigError, choices
+from adr1.errors import Adr1Error
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
 from adr1.world.agents import Actor, constraints, gipps_safe_speed, snapshot
@@ -32,28 +34,33 @@ LATERAL_ACCEL_LIMIT = 2.0
 """m/s^2: the expert's bound on curves (v <= sqrt(a_lat / curvature))."""
 
 
-class ExpertFailure(RuntimeError):
+class ExpertFailure(Adr1Error, RuntimeError):
     """The expert's drive broke a safety rule; the generator discards the log and draws another."""
 
 
 @dataclass(frozen=True)
-class WorldConfig:
-    """Knobs of the procedural world. ``long_tail_rate`` is the share of logs with a long-tail event."""
+class WorldConfig(Config):
+    """Knobs of the procedural world."""
 
     duration: float = 20.0
+    """s per log (at least 6: history and a 4 s future)."""
     long_tail_rate: float = 0.7
+    """Share of logs with a long-tail event."""
     density: tuple[float, float] = (0.5, 1.8)
+    """(low, high): the range a log's traffic density (moving vehicles per 100 m of lane) is drawn from."""
     topology_weights: tuple[float, ...] = (0.1, 0.3, 0.3, 0.3)
-    families: tuple[str, ...] = FAMILIES
+    """Relative frequencies of the road topologies, in the order of adr1.world.roads.TOPOLOGIES."""
+    families: tuple[str, ...] = field(default=FAMILIES, metadata=choices(FAMILIES))
+    """Long-tail families to draw from."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.long_tail_rate <= 1.0:
-            raise ValueError(f"long_tail_rate must be in [0, 1], got {self.long_tail_rate}")
+            raise ConfigError(f"long_tail_rate must be in [0, 1], got {self.long_tail_rate}")
         if self.duration < 6.0:
-            raise ValueError(f"duration must be at least 6 s (history + a 4 s future), got {self.duration}")
+            raise ConfigError(f"duration must be at least 6 s (history + a 4 s future), got {self.duration}")
         unknown = set(self.families) - set(FAMILIES)
         if unknown:
-            raise ValueError(f"unknown long-tail families {sorted(unknown)}; choose from {FAMILIES}")
+            raise ConfigError(f"unknown long-tail families {sorted(unknown)}; choose from {FAMILIES}")
 
 
 @dataclass

@@ -26,16 +26,16 @@ PREDICTIONS = ("epsilon", "sample")
 """What the network outputs: the noise ε, or the clean sample x_0."""
 
 
-def alphas_cumprod(train_steps: int, beta_schedule: str) -> torch.Tensor:
-    """float64[T]: ``ā_t`` of the named schedule over ``train_steps`` steps."""
-    if train_steps < 2:
-        raise ValueError(f"diffusion train_steps must be at least 2, got {train_steps}")
+def alphas_cumprod(num_timesteps: int, beta_schedule: str) -> torch.Tensor:
+    """float64[T]: ``ā_t`` of the named schedule over ``num_timesteps`` steps."""
+    if num_timesteps < 2:
+        raise ValueError(f"diffusion num_timesteps must be at least 2, got {num_timesteps}")
     if beta_schedule == "linear":
-        scale = 1000.0 / train_steps
-        betas = torch.linspace(1e-4 * scale, 0.02 * scale, train_steps, dtype=torch.float64)
+        scale = 1000.0 / num_timesteps
+        betas = torch.linspace(1e-4 * scale, 0.02 * scale, num_timesteps, dtype=torch.float64)
     elif beta_schedule == "cosine":
         s = 0.008
-        f = torch.cos((torch.arange(train_steps + 1, dtype=torch.float64) / train_steps + s) / (1 + s) * math.pi / 2) ** 2
+        f = torch.cos((torch.arange(num_timesteps + 1, dtype=torch.float64) / num_timesteps + s) / (1 + s) * math.pi / 2) ** 2
         betas = (1 - f[1:] / f[:-1]).clamp(max=0.999)
     else:
         raise ValueError(f"beta_schedule must be one of {BETA_SCHEDULES}, got {beta_schedule!r}")
@@ -51,7 +51,7 @@ def _like(values: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
 class DDIMScheduler:
     """The noise schedule and the DDIM step (module docstring); tensors of steps are int64, -1 = clean."""
 
-    def __init__(self, train_steps: int, beta_schedule: str, prediction: str, eta: float, min_std: float,
+    def __init__(self, num_timesteps: int, beta_schedule: str, prediction: str, eta: float, min_std: float,
                  clip_sample: float | None) -> None:
         if prediction not in PREDICTIONS:
             raise ValueError(f"prediction must be one of {PREDICTIONS}, got {prediction!r}")
@@ -59,25 +59,25 @@ class DDIMScheduler:
             raise ValueError(f"DDIM needs eta >= 0 and min_std > 0, got eta={eta}, min_std={min_std}")
         if clip_sample is not None and not clip_sample > 0.0:
             raise ValueError(f"clip_sample must be positive or None, got {clip_sample}")
-        self.train_steps = int(train_steps)
+        self.num_timesteps = int(num_timesteps)
         self.prediction = prediction
         self.eta = float(eta)
         self.min_std = float(min_std)
         self.clip_sample = clip_sample
-        self.alphas_cumprod = alphas_cumprod(self.train_steps, beta_schedule)
+        self.alphas_cumprod = alphas_cumprod(self.num_timesteps, beta_schedule)
         self._with_clean = torch.cat([self.alphas_cumprod, torch.ones(1, dtype=torch.float64)])
 
     def alpha_bar(self, t: torch.Tensor) -> torch.Tensor:
         """float64 ``ā_t`` for int steps ``t`` of any shape (``t = -1`` gives 1)."""
         t = t.long().cpu()
-        if bool(((t < -1) | (t >= self.train_steps)).any()):
-            raise ValueError(f"diffusion steps must lie in -1..{self.train_steps - 1}, got {t.unique().tolist()}")
+        if bool(((t < -1) | (t >= self.num_timesteps)).any()):
+            raise ValueError(f"diffusion steps must lie in -1..{self.num_timesteps - 1}, got {t.unique().tolist()}")
         return self._with_clean[t]  # index -1 is the appended 1.0
 
     def timesteps(self, num_steps: int, start: int) -> tuple[torch.Tensor, torch.Tensor]:
         """``(t, t_prev)`` int64[num_steps]: the descending steps of a sampler from ``start``, and each step's target."""
-        if not 1 <= num_steps <= start + 1 or start >= self.train_steps:
-            raise ValueError(f"cannot take {num_steps} DDIM steps from step {start} of a {self.train_steps}-step schedule")
+        if not 1 <= num_steps <= start + 1 or start >= self.num_timesteps:
+            raise ValueError(f"cannot take {num_steps} DDIM steps from step {start} of a {self.num_timesteps}-step schedule")
         t = torch.tensor([round(start - i * (start + 1) / num_steps) for i in range(num_steps)], dtype=torch.int64)
         return t, torch.cat([t[1:], torch.tensor([-1])])
 
