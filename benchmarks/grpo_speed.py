@@ -23,7 +23,8 @@ import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import torch
 from report import command_line, load_average, machine_line, report_text, write_report

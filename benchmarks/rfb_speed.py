@@ -17,7 +17,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from typing import Callable, TypeVar
+from typing import TypeVar
+from collections.abc import Callable
 
 import numpy as np
 from report import command_line, load_average, machine_line, report_text, write_report

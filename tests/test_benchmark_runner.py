@@ -19,7 +19,7 @@ RESULT_KEYS = {"model", "model_frame", "dataset", "units", "frame", "headline", 
                "clips", "failure_clips", "safe_clips", "logs", "clips_leaving_grid", "per_clip", "config"}
 
 
-@pytest.fixture()
+@pytest.fixture
 def crash_store(tmp_path: Path) -> DatasetStore:
     """A store of two hand-built clips: the ego driving into a parked car (test split), and stopping short of it (val)."""
     store = DatasetStore.create(tmp_path / "crash", ROAD_GRID, "crash-vs-stop")

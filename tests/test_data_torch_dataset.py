@@ -12,7 +12,7 @@ from torch.utils.data import DataLoader
 from adr1.data import ClipDataset, DatasetStore, Failure, collate
 
 
-@pytest.fixture()
+@pytest.fixture
 def store(tmp_path: Path) -> DatasetStore:
     store = DatasetStore.create(tmp_path / "ds", GRID, "torch", {})
     store.add(make_clip("a"), "train")

@@ -45,7 +45,7 @@ def hand_built() -> dict[str, Scenario]:
     }
 
 
-@pytest.fixture()
+@pytest.fixture
 def store(tmp_path) -> DatasetStore:
     s = DatasetStore.create(tmp_path / "data", TINY, "hand-built")
     for k, scenario in enumerate(hand_built().values()):

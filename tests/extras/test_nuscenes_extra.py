@@ -18,11 +18,11 @@ import pytest
 
 pytest.importorskip("nuscenes")
 
-from adr1.data import DatasetStore  # noqa: E402
-from adr1.data.occ3d import Occ3DScene, chain_samples, write_annotations, write_labels, yaw_quaternion  # noqa: E402
-from adr1.data.occ3d_instances import open_nuscenes, sample_boxes  # noqa: E402
-from adr1.data.occ3d_reader import format_import_summary, import_occ3d  # noqa: E402
-from adr1.occupancy import FREE, OCC3D, rasterise_boxes  # noqa: E402
+from adr1.data import DatasetStore
+from adr1.data.occ3d import Occ3DScene, chain_samples, write_annotations, write_labels, yaw_quaternion
+from adr1.data.occ3d_instances import open_nuscenes, sample_boxes
+from adr1.data.occ3d_reader import format_import_summary, import_occ3d
+from adr1.occupancy import FREE, OCC3D, rasterise_boxes
 
 N = 10
 EGO_X0, EGO_Y, CAR_X0, CAR_Y = 600.0, 1600.0, 620.0, 1603.0

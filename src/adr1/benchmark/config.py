@@ -62,7 +62,7 @@ class RFBConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "RFBConfig":
+    def from_dict(cls, d: dict[str, Any]) -> RFBConfig:
         """Build from :meth:`to_dict` output (missing keys take their defaults); names an unknown key."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)

@@ -52,7 +52,7 @@ class SemanticIoU:
         self.predicted += joint.sum(axis=0)
         self.true += joint.sum(axis=1)
 
-    def merge(self, other: "SemanticIoU") -> None:
+    def merge(self, other: SemanticIoU) -> None:
         """Add another accumulator's counts (for example another worker's, or another group of clips)."""
         self.intersection += other.intersection
         self.predicted += other.predicted
@@ -95,7 +95,7 @@ class BinaryIoU:
         self.intersection += int(np.count_nonzero(both))
         self.union += int(np.count_nonzero(either))
 
-    def merge(self, other: "BinaryIoU") -> None:
+    def merge(self, other: BinaryIoU) -> None:
         """Add another accumulator's counts."""
         self.intersection += other.intersection
         self.union += other.union

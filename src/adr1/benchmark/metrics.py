@@ -66,7 +66,7 @@ class FailureIoU:
             region = region & valid
         self.iou.update(OBSTACLE_TABLE[prediction], OBSTACLE_TABLE[truth], region)
 
-    def merge(self, other: "FailureIoU") -> None:
+    def merge(self, other: FailureIoU) -> None:
         """Add another accumulator's counts."""
         self.iou.merge(other.iou)
 
@@ -130,7 +130,7 @@ class DynamicAgentFidelity:
                 union[ident] += int(np.count_nonzero(predicted)) - hit
         self.scores.extend(inter[i] / union[i] for i in ids.tolist())
 
-    def merge(self, other: "DynamicAgentFidelity") -> None:
+    def merge(self, other: DynamicAgentFidelity) -> None:
         """Add another accumulator's instances."""
         self.scores.extend(other.scores)
 
@@ -165,7 +165,7 @@ class SurfaceIoU:
         region = np.broadcast_to(footprint_columns_per_frame(grid, trajectory, frame, self.spec)[..., None], prediction.shape)
         self.iou.update(prediction, truth, region if valid is None else region & valid)
 
-    def merge(self, other: "SurfaceIoU") -> None:
+    def merge(self, other: SurfaceIoU) -> None:
         """Add another accumulator's counts."""
         self.iou.merge(other.iou)
 
@@ -197,7 +197,7 @@ class ForecastIoU:
                 self.semantic[label].update(p, t, v)
                 self.occupancy[label].update(p != FREE, t != FREE, v)
 
-    def merge(self, other: "ForecastIoU") -> None:
+    def merge(self, other: ForecastIoU) -> None:
         """Add another accumulator's counts (same horizons)."""
         for label in self.horizons:
             self.semantic[label].merge(other.semantic[label])
@@ -256,7 +256,7 @@ class _ScenePart:
         self.flagged = 0
         self.scored = 0
 
-    def merge(self, other: "_ScenePart") -> None:
+    def merge(self, other: _ScenePart) -> None:
         for name in ("g_iou", "f_iou", "daf", "surface", "forecast"):
             getattr(self, name).merge(getattr(other, name))
         self.count += other.count

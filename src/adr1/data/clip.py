@@ -70,7 +70,7 @@ class AgentTable:
     FIELDS = ("frame", "id", "cls", "center", "size", "yaw", "velocity")
 
     @classmethod
-    def empty(cls) -> "AgentTable":
+    def empty(cls) -> AgentTable:
         """A table with no rows."""
         return cls(
             frame=np.zeros(0, np.int32), id=np.zeros(0, np.int32), cls=np.zeros(0, np.uint8),
@@ -81,11 +81,11 @@ class AgentTable:
     def __len__(self) -> int:
         return int(self.frame.shape[0])
 
-    def select(self, rows: np.ndarray) -> "AgentTable":
+    def select(self, rows: np.ndarray) -> AgentTable:
         """The rows picked by a boolean mask or index array."""
         return AgentTable(**{f: getattr(self, f)[rows] for f in self.FIELDS})
 
-    def at_frame(self, frame: int) -> "AgentTable":
+    def at_frame(self, frame: int) -> AgentTable:
         """Rows of one frame."""
         return self.select(self.frame == frame)
 

@@ -82,7 +82,7 @@ class FrameWindow:
     agents: AgentTable
 
     @classmethod
-    def of_clip(cls, clip: Clip, start: int, stop: int, poses: np.ndarray | None = None) -> "FrameWindow":
+    def of_clip(cls, clip: Clip, start: int, stop: int, poses: np.ndarray | None = None) -> FrameWindow:
         """Clip frames ``start .. stop - 1`` in the anchor frame (views of the clip's arrays).
 
         ``poses`` (default the clip's ``ego_poses[start:stop]``) are the ego poses the window's
@@ -100,7 +100,7 @@ class FrameWindow:
         """n."""
         return int(self.semantics.shape[0])
 
-    def in_frame(self, frame: str, spec: EgoSpec = NAVSIM_EGO) -> "FrameWindow":
+    def in_frame(self, frame: str, spec: EgoSpec = NAVSIM_EGO) -> FrameWindow:
         """This window in convention ``frame`` (itself if it is already in it)."""
         dst = check_frame(frame, "FrameWindow.in_frame")
         if dst == self.frame:

@@ -104,7 +104,7 @@ def default_gt_path(scene: str, token: str) -> str:
 
 def synthetic_token(scene: str, index: int) -> str:
     """A deterministic 32-hex-digit sample token (like nuScenes') for keyframe ``index`` of ``scene``."""
-    return hashlib.sha1(f"adr1:{scene}:{index}".encode("utf-8")).hexdigest()[:32]
+    return hashlib.sha1(f"adr1:{scene}:{index}".encode()).hexdigest()[:32]
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:

@@ -141,7 +141,7 @@ class DatasetStore:
     # -- construction -----------------------------------------------------------------------
 
     @classmethod
-    def create(cls, root: PathLike, grid: GridSpec, name: str, config: dict[str, Any] | None = None) -> "DatasetStore":
+    def create(cls, root: PathLike, grid: GridSpec, name: str, config: dict[str, Any] | None = None) -> DatasetStore:
         """Create a store at ``root``, or reopen the one already there to resume adding to it.
 
         An existing store must have the same grid (else :class:`GridMismatchError`); if its
@@ -165,7 +165,7 @@ class DatasetStore:
         return cls.open(root)
 
     @classmethod
-    def open(cls, root: PathLike) -> "DatasetStore":
+    def open(cls, root: PathLike) -> DatasetStore:
         """Open an existing store; errors name the file (and manifest line) that is wrong."""
         root = Path(root)
         info_path, manifest_path = root / DATASET_FILE, root / MANIFEST_FILE

@@ -65,7 +65,7 @@ class DemoConfig:
                 raise ValueError(f"DemoConfig.refinements: unknown variant {variant!r}; choose from {sorted(REFINE_CRITICS)}")
 
     @classmethod
-    def minimal(cls) -> "DemoConfig":
+    def minimal(cls) -> DemoConfig:
         """Every stage at the smallest useful size (a few minutes on a CPU)."""
         return cls(logs=3, test_logs=1, workers=1, train_clips=6, rfb_clips=4, tokenizer_steps=2, tokenizer_batch=2, world_model_steps=2,
                    world_model_batch=2, mlp_steps=5, policy_steps=3, refine_steps=1, refine_group=2, refine_batch=1,

@@ -26,7 +26,8 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from adr1.io.atomic import atomic_write_bytes
 from adr1.demo.config import REFINE_CRITICS, DemoConfig

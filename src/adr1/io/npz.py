@@ -94,7 +94,7 @@ class NpzReader:
         """Close the underlying archive."""
         self._npz.close()
 
-    def __enter__(self) -> "NpzReader":
+    def __enter__(self) -> NpzReader:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:

@@ -80,7 +80,7 @@ class GridSpec:
         lo, hi = self.range_min, self.range_max
         return (xy[..., 0] >= lo[0]) & (xy[..., 0] < hi[0]) & (xy[..., 1] >= lo[1]) & (xy[..., 1] < hi[1])
 
-    def same_as(self, other: "GridSpec") -> bool:
+    def same_as(self, other: GridSpec) -> bool:
         """Equal shape, voxel and range (names may differ)."""
         return (
             self.shape == other.shape
@@ -88,7 +88,7 @@ class GridSpec:
             and np.allclose(self.range_min, other.range_min, atol=1e-9)
         )
 
-    def require_same(self, other: "GridSpec", where: str) -> None:
+    def require_same(self, other: GridSpec, where: str) -> None:
         """Raise :class:`GridMismatchError` naming ``where`` unless ``other`` is this grid."""
         if not self.same_as(other):
             raise GridMismatchError(f"{where}: grid {other.describe()} does not match expected {self.describe()}")
@@ -116,7 +116,7 @@ class GridSpec:
         return {"name": self.name, "shape": list(self.shape), "voxel": list(self.voxel), "range_min": list(self.range_min)}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "GridSpec":
+    def from_dict(cls, d: dict[str, Any]) -> GridSpec:
         """Build from :meth:`to_dict` output; raises ``ValueError`` naming a missing field."""
         try:
             return cls(shape=tuple(d["shape"]), voxel=tuple(d["voxel"]), range_min=tuple(d["range_min"]), name=d.get("name", "custom"))
@@ -128,7 +128,7 @@ class GridSpec:
         return np.array([*self.shape, *self.voxel, *self.range_min], dtype=np.float64)
 
     @classmethod
-    def from_array(cls, a: np.ndarray, name: str = "custom") -> "GridSpec":
+    def from_array(cls, a: np.ndarray, name: str = "custom") -> GridSpec:
         """Inverse of :meth:`to_array`."""
         a = np.asarray(a, dtype=np.float64).reshape(-1)
         if a.shape != (9,):

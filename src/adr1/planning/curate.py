@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
+from collections.abc import Callable, Sequence
 
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import (
@@ -52,7 +53,7 @@ def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: Cu
                 result = evaluate(name, store, Path(tmp) / f"{split}-{name}", split=split + UNCURATED, batch_size=batch_size,
                                   progress=progress, announce=announce)
                 rows[name].update(result["per_scenario"])
-                split_of.update({sid: result["split"] for sid in result["per_scenario"]})
+                split_of.update(dict.fromkeys(result["per_scenario"], result["split"]))
     log_of = {e["id"]: str(e.get("log", e["id"])) for e in store.entries()}
     document = curation_document(rule, scoring, split_of, log_of, rows[CONSTANT_VELOCITY], rows[EXPERT])
     write_curation(store, document)

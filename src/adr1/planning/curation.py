@@ -29,7 +29,8 @@ from __future__ import annotations
 import json
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from adr1.io.json_file import read_json_object
 from adr1.io.atomic import atomic_write_bytes

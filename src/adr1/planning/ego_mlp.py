@@ -14,7 +14,8 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -53,7 +54,7 @@ class EgoMLPConfig:
         return 2 + len(COMMANDS) + 3 * self.history
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> "EgoMLPConfig":
+    def from_dict(cls, d: dict[str, Any], where: str) -> EgoMLPConfig:
         """Rebuild from :meth:`to_dict` output; unknown or missing keys are an error naming ``where``."""
         fields = set(cls.__dataclass_fields__)
         if not isinstance(d, dict) or set(d) != fields:
@@ -109,7 +110,7 @@ class EgoMLPPlanner:
         self.config = config
 
     @classmethod
-    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> "EgoMLPPlanner":
+    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> EgoMLPPlanner:
         """Load the weights and config written by :func:`train_ego_mlp`."""
         meta = read_config(folder)
         if meta["planner"] != KIND:

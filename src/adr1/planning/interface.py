@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Protocol, runtime_checkable
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class PlannerInput:
     lane_centerlines: list
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> "PlannerInput":
+    def from_scenario(cls, scenario: Scenario) -> PlannerInput:
         """The input at the scenario's current time, read from history frames and the map only."""
         clip = scenario.clip
         now = clip.history - 1

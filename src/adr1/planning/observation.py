@@ -13,7 +13,7 @@ as the ego-status MLP baseline (:class:`~adr1.planning.ego_mlp.EgoMLPConfig` def
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -71,17 +71,17 @@ class Observation:
         """The device of every tensor."""
         return self.occupancy.device
 
-    def to(self, device: torch.device | str) -> "Observation":
+    def to(self, device: torch.device | str) -> Observation:
         """The same rows on ``device``."""
         return Observation(self.occupancy.to(device), self.ego_status.to(device), self.command.to(device), self.grid)
 
-    def index(self, rows: torch.Tensor | slice) -> "Observation":
+    def index(self, rows: torch.Tensor | slice) -> Observation:
         """The rows ``rows`` (an index tensor or a slice), in that order."""
         if isinstance(rows, torch.Tensor):
             rows = rows.to(self.device)
         return Observation(self.occupancy[rows], self.ego_status[rows], self.command[rows], self.grid)
 
-    def repeat_interleave(self, n: int) -> "Observation":
+    def repeat_interleave(self, n: int) -> Observation:
         """Each row ``n`` times in a row: rows ``0, 0, .., 1, 1, ..`` (B·n rows)."""
         return Observation(self.occupancy.repeat_interleave(n, 0), self.ego_status.repeat_interleave(n, 0),
                            self.command.repeat_interleave(n, 0), self.grid)

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from adr1.planning.checkpoint import CheckpointError, read_config
 from adr1.planning.interface import Planner

@@ -58,7 +58,7 @@ class SceneObjects:
 
     @classmethod
     def from_tracks(cls, tokens: np.ndarray, cls_ids: np.ndarray, size: np.ndarray, present: np.ndarray, centers: np.ndarray,
-                    yaw: np.ndarray, speed: np.ndarray) -> "SceneObjects":
+                    yaw: np.ndarray, speed: np.ndarray) -> SceneObjects:
         """Build from per-object ``tokens``, class ids, sizes float[M, 3] and per-step arrays [S, M] (centres [S, M, 2])."""
         corners = rectangle_corners(centers[..., 0], centers[..., 1], yaw, size[None, :, 0], size[None, :, 1])
         first_seen = np.argmax(present, axis=0)
@@ -100,7 +100,7 @@ class PDMScene:
         self.ego_accel = float(ego_accel)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> "PDMScene":
+    def from_scenario(cls, scenario: Scenario) -> PDMScene:
         """The scenario's true future: ``agent_futures`` at steps 0..40, then constant velocity; statics throughout."""
         futures, statics = scenario.agent_futures, scenario.static_objects
         ids, column = np.unique(futures.id, return_inverse=True)
@@ -126,7 +126,7 @@ class PDMScene:
                    float(clip.ego_accel[clip.history - 1]), f"scenario {clip.id}")
 
     @classmethod
-    def from_planner_input(cls, inp: PlannerInput) -> "PDMScene":
+    def from_planner_input(cls, inp: PlannerInput) -> PDMScene:
         """The planner's forecast: every current agent at constant velocity; statics throughout."""
         a = inp.agents
         steps = np.arange(SCENE_STEPS)[:, None, None] * SIM_DT

@@ -45,7 +45,7 @@ class RewardBreakdown:
 
     @classmethod
     def assemble(cls, frames: dict[str, np.ndarray], progress: np.ndarray, velocity: np.ndarray,
-                 config: RewardConfig) -> "RewardBreakdown":
+                 config: RewardConfig) -> RewardBreakdown:
         """Sum the per-frame terms over frames and weight everything with ``config``.
 
         ``frames`` holds the four ``*_frames`` arrays float64[G, F], ``collision_hits`` and ``footprint_columns``.

@@ -121,7 +121,7 @@ class RewardConfig:
         """Seconds that progress is normalised by for ``frames`` future frames."""
         return self.horizon_s if self.horizon_s is not None else frames * self.frame_dt
 
-    def without(self, *names: str) -> "RewardConfig":
+    def without(self, *names: str) -> RewardConfig:
         """A copy with the named groups (``safety``, ``comfort``, ``progress``) or components disabled."""
         off = set(self.disabled)
         for name in names:
@@ -135,7 +135,7 @@ class RewardConfig:
         return replace(self, disabled=frozenset(off))
 
     @classmethod
-    def paper(cls, **overrides: Any) -> "RewardConfig":
+    def paper(cls, **overrides: Any) -> RewardConfig:
         """The paper's literal definitions: dynamic-only collisions, off-road = {sidewalk, vegetation}."""
         return cls(**{"static_obstacles_collide": False, "non_drivable": PAPER_NON_DRIVABLE, **overrides})
 
@@ -148,7 +148,7 @@ class RewardConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "RewardConfig":
+    def from_dict(cls, d: dict[str, Any]) -> RewardConfig:
         """Build from :meth:`to_dict` output (missing keys take their defaults); names an unknown key."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)

@@ -91,7 +91,7 @@ class RefineConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "refine config") -> "RefineConfig":
+    def from_dict(cls, d: dict[str, Any], where: str = "refine config") -> RefineConfig:
         """Rebuild from :meth:`to_dict` output; missing keys take their defaults, unknown keys are an error naming ``where``."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -85,7 +86,7 @@ class WorldModelCritic:
                                self.reward, check_ids=False)
 
 
-def load_critic(world_model: str | os.PathLike[str], data: "DatasetStore", without: Iterable[str] = (),
+def load_critic(world_model: str | os.PathLike[str], data: DatasetStore, without: Iterable[str] = (),
                 no_4d: bool = False, frames: int = FUTURE) -> WorldModelCritic:
     """A critic from a world-model name (``oracle``, ``constant-velocity``, ``copy-last``) or checkpoint path.
 

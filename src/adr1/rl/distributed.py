@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 import torch.distributed as dist
@@ -27,7 +27,7 @@ class Ranks:
     owns_group: bool = False
 
     @classmethod
-    def setup(cls, backend: str | None = None) -> "Ranks":
+    def setup(cls, backend: str | None = None) -> Ranks:
         """Join the process group: the one already initialised, else torchrun's (``WORLD_SIZE`` > 1), else none.
 
         ``backend`` defaults to NCCL when CUDA is available, gloo otherwise.

@@ -7,7 +7,8 @@ denoising chain (plus the anchor choice where there is one), see
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import TYPE_CHECKING, Literal
+from collections.abc import Sequence
 
 import torch
 
@@ -32,7 +33,7 @@ def rl_loss(log_probs: torch.Tensor, advantages: torch.Tensor) -> torch.Tensor:
     return -(log_probs * advantages.detach().to(log_probs)).mean()
 
 
-def bc_loss(policy: "DiffusionPlanner", obs: "Observation", mode: BCMode, reference_chains: "Chains | None" = None,
+def bc_loss(policy: DiffusionPlanner, obs: Observation, mode: BCMode, reference_chains: Chains | None = None,
             expert: torch.Tensor | None = None, generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
     """The behaviour-cloning regulariser L_BC (a scalar, differentiable in the policy's parameters).
 

@@ -20,7 +20,8 @@ whatever the number of ranks. Keys:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import torch
 

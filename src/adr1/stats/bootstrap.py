@@ -31,7 +31,7 @@ class Interval:
     confidence: float = DEFAULT_CONFIDENCE
     resamples: int = DEFAULT_RESAMPLES
 
-    def scaled(self, factor: float) -> "Interval":
+    def scaled(self, factor: float) -> Interval:
         """The same interval in other units (say ×100 for percent)."""
         return Interval(self.value * factor, self.low * factor, self.high * factor, self.units, self.confidence,
                         self.resamples)
@@ -47,7 +47,7 @@ class Interval:
                 "resamples": self.resamples}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "interval") -> "Interval":
+    def from_dict(cls, d: dict[str, Any], where: str = "interval") -> Interval:
         """The inverse of :meth:`to_dict`; a missing or non-numeric field is a ``ValueError`` naming it."""
         def bound(key: str) -> float:
             return float("nan") if d[key] is None else float(d[key])

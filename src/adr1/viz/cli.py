@@ -105,7 +105,7 @@ def load_source(path: Path, clip_id: str | None = None, camera_mask: bool = Fals
     if not isinstance(d, np.lib.npyio.NpzFile):
         raise ValueError(f"{path} holds a single array, not a clip or an Occ3D .npz archive")
     try:
-        is_occ3d = OCC3D_KEYS <= set(d.files) and d["semantics"].ndim == 3
+        is_occ3d = set(d.files) >= OCC3D_KEYS and d["semantics"].ndim == 3
     except (OSError, ValueError, zipfile.BadZipFile) as err:
         raise ValueError(f"cannot read {path} as an .npz file: {err}") from None
     finally:

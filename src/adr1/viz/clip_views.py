@@ -12,7 +12,8 @@ import os
 import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Sequence, Union
+from typing import Any, Union
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class FrameView:
     legend_classes: list[int] | None = None
 
     @classmethod
-    def from_clip(cls, clip: Clip, frame: int | None = None) -> "FrameView":
+    def from_clip(cls, clip: Clip, frame: int | None = None) -> FrameView:
         """Frame ``frame`` (default: the current frame, ``history - 1``) of a clip."""
         return FrameSequence.from_clip(clip).view(clip.history - 1 if frame is None else frame)
 
@@ -109,7 +110,7 @@ class FrameSequence:
         return self.start + self.num_frames
 
     @classmethod
-    def from_clip(cls, clip: Clip) -> "FrameSequence":
+    def from_clip(cls, clip: Clip) -> FrameSequence:
         """All T frames of a clip, with its ego poses, agents and route."""
         failure = ""
         if clip.failure is not None:
@@ -196,7 +197,7 @@ def as_sequence(item: SequenceLike, grid: GridSpec | None = None) -> FrameSequen
         return item
     if isinstance(item, Clip):
         return FrameSequence.from_clip(item)
-    if hasattr(item, "clip") and isinstance(getattr(item, "clip"), Clip):  # a Scenario
+    if hasattr(item, "clip") and isinstance(item.clip, Clip):  # a Scenario
         return FrameSequence.from_clip(item.clip)  # type: ignore[union-attr]
     arr = np.asarray(item)
     if arr.ndim not in (3, 4):

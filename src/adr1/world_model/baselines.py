@@ -191,7 +191,7 @@ class OracleWorldModel:
         self.ego_spec = ego_spec
 
     @classmethod
-    def from_data(cls, data: DatasetStore | None) -> "OracleWorldModel":
+    def from_data(cls, data: DatasetStore | None) -> OracleWorldModel:
         """The oracle of dataset ``data``; it needs one, since it answers with the data's truth."""
         if data is None:
             raise ValueError("the oracle world model answers with the true future: give it the dataset it is run on")

@@ -47,7 +47,7 @@ class ImpartialWorldModel(nn.Module):
         self.grid = tc.grid
         self.forecaster = Forecaster(config, tc.latent_dim, tc.latent_shape, tc.codebook_size, tc.grid)
 
-    def train(self, mode: bool = True) -> "ImpartialWorldModel":
+    def train(self, mode: bool = True) -> ImpartialWorldModel:
         """Train the forecaster only: the tokenizer stays in eval mode (its EMA codebook must not move)."""
         self.training = mode
         self.forecaster.train(mode)

@@ -113,7 +113,7 @@ class TokenizerConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "tokenizer config") -> "TokenizerConfig":
+    def from_dict(cls, d: dict[str, Any], where: str = "tokenizer config") -> TokenizerConfig:
         """Build from :meth:`to_dict` output; raises ``ValueError`` naming ``where`` and the bad field."""
         _check_fields(cls, d, where, required=("name", "grid"))
         try:
@@ -233,7 +233,7 @@ class ForecasterConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "forecaster config") -> "ForecasterConfig":
+    def from_dict(cls, d: dict[str, Any], where: str = "forecaster config") -> ForecasterConfig:
         """Build from :meth:`to_dict` output; raises ``ValueError`` naming ``where`` and the bad field."""
         _check_fields(cls, d, where, required=("name",))
         return _build(cls, d, where)

@@ -21,7 +21,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class History:
     frame: str = "anchor"
 
     @classmethod
-    def from_clip(cls, clip: Clip, frame: str = "anchor", spec: EgoSpec = NAVSIM_EGO) -> "History":
+    def from_clip(cls, clip: Clip, frame: str = "anchor", spec: EgoSpec = NAVSIM_EGO) -> History:
         """The history frames ``0 .. clip.history - 1`` of ``clip`` in convention ``frame``, copied and made read-only.
 
         ``spec`` is the ego body re-stamped at the origin in the ego-centred convention.
@@ -103,7 +104,7 @@ class History:
         return FrameWindow(self.grid, self.frame, 0, self.ego_poses.astype(np.float64), self.semantics, self.ego,
                            self.valid, self.instances, self.agents)
 
-    def in_frame(self, frame: str, spec: EgoSpec = NAVSIM_EGO) -> "History":
+    def in_frame(self, frame: str, spec: EgoSpec = NAVSIM_EGO) -> History:
         """This history in convention ``frame`` (itself if already in it); see :mod:`adr1.data.frames`.
 
         Anchor to ego re-stamps the ego at the origin; ego to anchor warps it. A round trip loses the
@@ -194,7 +195,7 @@ def check_trajectories(trajectories: np.ndarray, horizon: int | None = None, whe
         raise ValueError(f"{where}: holds F = {array.shape[1]} poses per trajectory, expected {horizon}")
     if not np.isfinite(array).all():
         g, k, c = (int(i) for i in np.argwhere(~np.isfinite(array))[0])
-        raise ValueError(f"{where}: NaN or infinite value at trajectory {g}, pose {k}, component {'x y yaw'.split()[c]}")
+        raise ValueError(f"{where}: NaN or infinite value at trajectory {g}, pose {k}, component {['x', 'y', 'yaw'][c]}")
     return array
 
 
@@ -243,7 +244,7 @@ def world_model_names() -> list[str]:
     return sorted(_FACTORIES)
 
 
-def world_model_by_name(name: str, data: "DatasetStore | None" = None, frame: str = "anchor") -> WorldModel:
+def world_model_by_name(name: str, data: DatasetStore | None = None, frame: str = "anchor") -> WorldModel:
     """The registered world model ``name``; ``data`` is the dataset it will be run on (the oracle needs it).
 
     ``frame`` is the convention the caller works in (see :data:`WorldModelFactory`); the
@@ -256,7 +257,7 @@ def world_model_by_name(name: str, data: "DatasetStore | None" = None, frame: st
     return factory(data, check_frame(frame, f"world model {name!r}"))
 
 
-def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: "DatasetStore | None" = None,
+def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: DatasetStore | None = None,
                      frame: str = "anchor") -> WorldModel:
     """A world model by registered name, else from a checkpoint file or folder.
 

@@ -21,7 +21,8 @@ import math
 import os
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any, ClassVar, Sequence
+from typing import Any, ClassVar
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -215,7 +216,7 @@ class DiffusionPlanner(nn.Module, ABC):
         save_checkpoint(folder, {**extra, "planner": self.kind, "step": int(step), "model": self.config.to_dict()}, weights, state)
 
     @classmethod
-    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> "DiffusionPlanner":
+    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> DiffusionPlanner:
         """The planner saved in ``folder`` (on the CPU, eval mode); on the base class, of whichever kind it holds."""
         meta = read_config(folder)
         where = Path(folder) / CONFIG_FILE

@@ -83,7 +83,7 @@ class DiffusionConfig:
                 raise ValueError(f"{type(self).__name__}.{name} must be non-negative, got {getattr(self, name)}")
 
     @classmethod
-    def preset(cls, name: str, grid: GridSpec | None = None) -> "DiffusionConfig":
+    def preset(cls, name: str, grid: GridSpec | None = None) -> DiffusionConfig:
         """The named preset, on ``grid`` if given (else the preset's own)."""
         if name not in cls.PRESETS:
             raise ValueError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")
@@ -98,7 +98,7 @@ class DiffusionConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> "DiffusionConfig":
+    def from_dict(cls, d: Any, where: str) -> DiffusionConfig:
         """Rebuild from :meth:`to_dict` output; missing, unknown or bad fields are a :class:`CheckpointError` naming ``where``."""
         names = {f.name for f in fields(cls)}
         if not isinstance(d, dict) or set(d) != names:

@@ -31,7 +31,7 @@ class ExpertSet:
     grid: GridSpec
 
     @classmethod
-    def load(cls, store: DatasetStore, split: str, progress: bool = True) -> "ExpertSet":
+    def load(cls, store: DatasetStore, split: str, progress: bool = True) -> ExpertSet:
         """Every scenario of ``split`` of ``store``; a bad expert trajectory is an error naming its file."""
         entries = [e for e in store.entries(split) if e["kind"] == "scenario"]
         grid = store.grid
