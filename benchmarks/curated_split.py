@@ -16,6 +16,7 @@ import argparse
 import sys
 import time
 from collections import Counter
+from itertools import pairwise
 from pathlib import Path
 
 from report import ROOT, command_line, load_average, machine_line, write_report
@@ -138,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
               "(navtest: constant velocity < ego-status MLP < PDM-Closed < human). Intervals are 95 % bootstrap intervals "
               "resampled by log. Each step of navtest's order as a paired difference on the same windows (PDMS ×100):", "",
               "| A − B | curated test | every test window |", "|---|---|---|",
-              *(_paired(a, b, results) for b, a in zip(navtest_order, navtest_order[1:])), "",
+              *(_paired(a, b, results) for b, a in pairwise(navtest_order)), "",
               "Driving-command mix of the windows (NAVSIM's rule, share left / straight / right):", "",
               "| windows | left | straight | right |", "|---|---|---|---|"]
     lines += [f"| {k} | {v['left']:.2f} | {v['straight']:.2f} | {v['right']:.2f} |" for k, v in mixes.items()]

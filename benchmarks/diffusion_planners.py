@@ -114,7 +114,7 @@ def chains_figure(planners: dict[str, DiffusionPlanner], scenarios: list, inputs
                 ax.plot(traj[:, 1], traj[:, 0], "-", color="red" if hit else "royalblue", lw=0.8, alpha=0.6, zorder=5)
             ax.set_xlim(25, -25)
             ax.set_ylim(-8, inp.grid.range_max[0])
-            handles = list(legend.legend_handles) + [Line2D([], [], color="royalblue", lw=0.8, label=f"{group} samples"),
+            handles = [*legend.legend_handles, Line2D([], [], color="royalblue", lw=0.8, label=f"{group} samples"),
                                                      Line2D([], [], color="red", lw=0.8, label="sample that collides")]
             ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=7, frameon=False)
     fig.tight_layout()

@@ -13,6 +13,7 @@ import argparse
 import sys
 import tempfile
 import time
+from contextlib import suppress
 from pathlib import Path
 
 import shapely
@@ -35,10 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     logs, seed = [], 0
     t0 = time.perf_counter()
     while len(logs) < args.logs:
-        try:
+        with suppress(ExpertFailure):
             logs.append(simulate_log(seed, WorldConfig()))
-        except ExpertFailure:
-            pass
         seed += 1
     sim_s = time.perf_counter() - t0
     rows = []

@@ -223,13 +223,13 @@ def main(argv: list[str] | None = None) -> int:
     for name, label in RATIOS.items():
         if results[name]:
             lines.append(table_row(label, results[name]))
-    lines += ["", "## Per failure type (f-IoU / DAF)", "", "| world model | " + " | ".join(("none",) + FAILURES) + " |",
+    lines += ["", "## Per failure type (f-IoU / DAF)", "", "| world model | " + " | ".join(("none", *FAILURES)) + " |",
               "|---|" + "---|" * (len(FAILURES) + 1)]
     for name, label in ROWS.items():
         r = results[name]
         if r:
             cells = [f"{_f(r['per_failure_type'].get(m, {}).get('f_iou'))} / {_f(r['per_failure_type'].get(m, {}).get('daf'))}"
-                     for m in ("none",) + FAILURES]
+                     for m in ("none", *FAILURES)]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if all((args.runs / name / "config.json").is_file() for name in ("optimistic", "iwm")):
         models = {"optimistic": load_world_model(str(args.runs / "optimistic")), "IWM": load_world_model(str(args.runs / "iwm"))}

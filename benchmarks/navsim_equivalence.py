@@ -340,7 +340,7 @@ def main() -> None:
         nav_sweep = dict(np.load(folder / "sweep.navsim.npz"))
         nav_scenes = {k: dict(np.load(folder / f"{k}.navsim.npz")) for k in ours}
     navsim_version = subprocess.run([args.navsim_python, "-c", "import numpy, scipy, shapely; print(numpy.__version__, "
-                                     "scipy.__version__, shapely.__version__)"], capture_output=True, text=True).stdout.split()
+                                     "scipy.__version__, shapely.__version__)"], capture_output=True, text=True, check=True).stdout.split()
 
     # tracker and comfort over every plan
     sweep_err = _state_errors(sweep_states, nav_sweep["states"])

@@ -85,7 +85,8 @@ def run(repeats: int) -> tuple[list[str], list[str]]:
             whole.append((time.perf_counter() - start) / summary["new_clips"])
             shutil.rmtree(out)
         per_clip = statistics.median(whole)
-        rows.append(f"| whole import per clip, tilted poses, occ3d preset, one worker (read + cut + write) | {per_clip:.3f} | {per_clip / load:.1f}x |")
+        rows.append(f"| whole import per clip, tilted poses, occ3d preset, one worker (read + cut + write) | {per_clip:.3f}"
+                    f" | {per_clip / load:.1f}x |")
         windows = TRAINVAL_SAMPLES - TRAINVAL_SCENES * 9
         notes = [f"Occ3D-nuScenes trainval has {TRAINVAL_SAMPLES} samples in {TRAINVAL_SCENES} scenes, about {windows} windows at"
                  f" stride 1: at {per_clip:.2f} s a clip that is about {windows * per_clip / 3600:.1f} h for one worker"

@@ -84,7 +84,8 @@ def command_mix(traj: np.ndarray) -> dict[str, float]:
 
 
 def simulated_expert(logs: int, seed: int, config: WorldConfig, stride: int = 2) -> tuple[np.ndarray, list[str]]:
-    """The expert's 4 s trajectories [N, 8, 2] of ``logs`` logs drawn as ``adr1 generate`` draws them, every ``stride`` keyframes, and each window's topology."""
+    """The expert's 4 s trajectories [N, 8, 2] of ``logs`` logs drawn as ``adr1 generate`` draws them, every ``stride``
+    keyframes, and each window's topology."""
     trajs, topologies = [], []
     for name, _, entropy in planned_logs(seed, logs, 0):
         log, _, _ = simulate_drawn_log(name, entropy, config)
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     (out / "realism").mkdir(parents=True, exist_ok=True)
-    real, _, camera = load_occ3d_labels(REAL_FRAME)
+    real, _, _camera = load_occ3d_labels(REAL_FRAME)
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(args.data) if args.data else Path(tmp) / "realism"
         if not args.data:
@@ -127,15 +128,19 @@ def main(argv: list[str] | None = None) -> int:
     class_rows = [[f"{c} {CLASS_NAMES[c]}", f"{100 * ref_frac[c]:.3f}", f"{100 * sim_frac[c]:.3f}",
                    f"{100 * occ_ref[c]:.2f}" if c < FREE else "", f"{100 * occ_sim[c]:.2f}" if c < FREE else ""]
                   for c in range(NUM_CLASSES)]
+    def share(v: np.ndarray) -> str:
+        return ", ".join(f"z{k}: {100 * x:.0f}%" for k, x in enumerate(v / max(v.sum(), 1)) if x >= 0.01) or "absent"
+
+    def q(v: np.ndarray) -> str:
+        return f"{np.median(v):.1f} / {np.percentile(v, 90):.1f} (n={v.size})" if v.size else "absent"
+
     level_rows = []
     for c, lv in sim["levels"].items():
         r, s = ref["levels"][c], lv
-        share = lambda v: ", ".join(f"z{k}: {100 * x:.0f}%" for k, x in enumerate(v / max(v.sum(), 1)) if x >= 0.01) or "absent"
         level_rows.append([f"{c} {CLASS_NAMES[c]}", share(r), share(s)])
     height_rows = []
     for c in HEIGHT_CLASSES:
         r, s = ref["heights"][c], sim["heights"][c]
-        q = lambda v: f"{np.median(v):.1f} / {np.percentile(v, 90):.1f} (n={v.size})" if v.size else "absent"
         height_rows.append([f"{c} {CLASS_NAMES[c]}", q(r), q(s)])
 
     anchors = np.load(ANCHORS, allow_pickle=False).astype(np.float64)

@@ -50,8 +50,7 @@ def main(argv: list[str] | None = None) -> int:
              f"{base.refine_steps} GRPO steps of {base.refine_batch} scenarios × G = {base.refine_group} for every row). "
              "PDM score ×100 on the held-out test scenarios, against the true future; collision rate in percent.", "",
              "## Baselines, IL planners and their refinements", "", *head]
-    for name in ("constant-velocity", "ego-mlp", "rule-based", "expert"):
-        lines.append(row(name, pdm[name]))
+    lines.extend(row(name, pdm[name]) for name in ("constant-velocity", "ego-mlp", "rule-based", "expert"))
     for planner in base.planners:
         lines.append(row(f"**{planner}** (IL)", pdm[planner]))
         lines += [row(f"{planner} + GRPO, critic {critic}", pdm[f"{planner}+{critic}"]) for critic in CRITICS]

@@ -25,7 +25,8 @@ def load_average() -> float:
 
 
 def command_line(script: str, argv: list[str] | None = None) -> str:
-    """``python <script> <args>`` as it was run: the script relative to the repository root, ``argv`` (default ``sys.argv[1:]``) shell-quoted."""
+    """``python <script> <args>`` as it was run: the script relative to the repository root, ``argv`` (default
+    ``sys.argv[1:]``) shell-quoted."""
     path = Path(script).resolve()
     shown = path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else str(path)
     return " ".join(["python", shlex.quote(shown), *(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))])

@@ -141,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             f" {SCALES[0]:.1f}x..{SCALES[-1]:.1f}x times {len(LATERAL_M)} lateral offsets {LATERAL_M[0]:.0f}..{LATERAL_M[-1]:+.0f} m"
             " at 3 s). One process; medians of"
             f" {args.repeats} runs after a warm-up for `compute_rewards` (the two variants taking turns),"
-            f" of {args.reference_repeats} runs for `reference_rewards`. `compute_rewards` by default scans every voxel for class ids above 17 (one"
-            " `max` over the whole input); `check_ids=False` skips that scan. Agreement: every output array"
+            f" of {args.reference_repeats} runs for `reference_rewards`. `compute_rewards` by default scans every voxel for class ids"
+            " above 17 (one `max` over the whole input); `check_ids=False` skips that scan. Agreement: every output array"
             " bit-identical.",
             "",
             table,

@@ -84,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         body = [
             f"The RFB loop's stages timed on the first {len(ids)} clips of `{args.data}` (dataset `{store.name}`,"
             f" {', '.join(f'{k} {v}' for k, v in store.config.items() if not isinstance(v, dict))};"
-            f" grid {store.grid.describe()}), G = 1, one process; each figure is the median over the clips. Ratios are against loading the clip"
-            " from its compressed `.npz` (measured in the same loop). The oracle's `imagine` loads the clip a second"
-            " time to read its true future.",
+            f" grid {store.grid.describe()}), G = 1, one process; each figure is the median over the clips."
+            " Ratios are against loading the clip from its compressed `.npz` (measured in the same loop)."
+            " The oracle's `imagine` loads the clip a second time to read its true future.",
             "",
             table,
         ]

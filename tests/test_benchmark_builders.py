@@ -63,10 +63,7 @@ def make_road_clip(clip_id: str, ego_x: list[float], actors: list[Actor], failur
                 rows[name].append(value)
     dtypes = {"frame": np.int32, "id": np.int32, "cls": np.uint8, "center": np.float32, "size": np.float32,
               "yaw": np.float32, "velocity": np.float32}
-    if actors:
-        agents = AgentTable(**{name: np.array(rows[name], dtype=dtypes[name]) for name in AgentTable.FIELDS})
-    else:
-        agents = AgentTable.empty()
+    agents = AgentTable(**{name: np.array(rows[name], dtype=dtypes[name]) for name in AgentTable.FIELDS}) if actors else AgentTable.empty()
     poses = straight_poses(ego_x)
     speed = np.gradient(poses[:, 0], FRAME_DT).astype(np.float32)
     clip = Clip(
@@ -108,6 +105,8 @@ def test_hand_built_clips_are_valid_and_hold_what_they_say() -> None:
     xs = [np.argwhere(passing.instances[t] == 7)[:, 0].min() for t in range(T)]
     assert np.diff(xs).tolist() == [1] * (T - 1)
     # the crash clip's ego overlaps the car from frame 6 on, the stop clip's never
-    overlap = lambda c: [int(np.count_nonzero(c.ego[t] & (c.semantics[t] == 4))) for t in range(T)]
+    def overlap(c: Clip) -> list[int]:
+        return [int(np.count_nonzero(c.ego[t] & (c.semantics[t] == 4))) for t in range(T)]
+
     assert [n > 0 for n in overlap(crash)] == [False] * 6 + [True] * 4
     assert max(overlap(stop)) == 0

@@ -46,7 +46,7 @@ def test_a_paired_comparison_differences_the_metric_on_common_clips() -> None:
     worse = copy.deepcopy(RECORDS)
     worse[0]["f_iou"] = {"intersection": 0, "union": 2}
     extra = _record("c1", "log-c", "static", (9, 9))
-    diff = compare_rfb(_result(RECORDS + [extra], "a"), _result(worse, "b"), labels=("A.json", "B.json"))
+    diff = compare_rfb(_result([*RECORDS, extra], "a"), _result(worse, "b"), labels=("A.json", "B.json"))
     assert (diff["a"], diff["b"], diff["clips"], diff["logs"], diff["frame"]) == ("A.json", "B.json", 3, 2, "ego")
     f = diff["groups"]["failure"]["f_iou"]
     # c1 is not in B, so it is left out: A 4/6, B 3/6 on the common clips
@@ -59,7 +59,7 @@ def test_a_paired_comparison_differences_the_metric_on_common_clips() -> None:
 
 def test_a_comparison_refuses_what_cannot_be_paired() -> None:
     other = [_record("z1", "log-z", "static", (1, 1))]
-    with pytest.raises(ValueError, match="A.json and B.json: no clip in common"):
+    with pytest.raises(ValueError, match=r"A\.json and B\.json: no clip in common"):
         compare_rfb(_result(RECORDS), _result(other), labels=("A.json", "B.json"))
     with pytest.raises(ValueError, match="different frames"):
         compare_rfb(_result(RECORDS), _result(RECORDS, frame="anchor"))
@@ -73,7 +73,7 @@ def test_a_comparison_refuses_what_cannot_be_paired() -> None:
         compare_rfb(_result(RECORDS), _result(moved))
     old = _result(RECORDS)
     del old["per_clip"]
-    with pytest.raises(ValueError, match="old.json: holds no per_clip counts"):
+    with pytest.raises(ValueError, match=r"old\.json: holds no per_clip counts"):
         compare_rfb(old, _result(RECORDS), labels=("old.json", "new.json"))
     broken = copy.deepcopy(RECORDS)
     del broken[1]["f_iou"]["union"]

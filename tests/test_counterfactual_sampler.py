@@ -42,7 +42,7 @@ def test_seeded_and_epoch_dependent() -> None:
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="ratio"):
         MixedSampler(10, 10, ratio=1.5)
-    with pytest.raises(ValueError, match="counterfactual dataset is empty|that dataset is empty"):
+    with pytest.raises(ValueError, match=r"counterfactual dataset is empty|that dataset is empty"):
         MixedSampler(10, 0, ratio=0.8)
     with pytest.raises(ValueError, match="real dataset is empty"):
         MixedSampler(0, 10, ratio=0.8, num_samples=10)

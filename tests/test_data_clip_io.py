@@ -129,7 +129,7 @@ def test_clip_and_scenario_files_are_told_apart(tmp_path: Path) -> None:
 
 
 def test_missing_file_names_the_path(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="nope.npz"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.npz"):
         load_clip(tmp_path / "nope.npz")
 
 

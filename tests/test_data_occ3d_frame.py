@@ -68,5 +68,5 @@ def test_truncated_and_missing_files(tmp_path: Path) -> None:
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(ClipFileError, match=r"labels\.npz.*truncated or corrupt"):
         load_occ3d_labels(path)
-    with pytest.raises(FileNotFoundError, match="absent.npz"):
+    with pytest.raises(FileNotFoundError, match=r"absent\.npz"):
         load_occ3d_labels(tmp_path / "absent.npz")

@@ -146,12 +146,12 @@ def test_grid_mismatch(tmp_path: Path) -> None:
     with pytest.raises(GridMismatchError, match=r"clip 'x'.*does not match"):
         store.add(make_clip("x", grid=other), "train")
     assert not (store.root / "clips/x.npz").exists() and not store.has("x")
-    with pytest.raises(GridMismatchError, match="dataset.json"):
+    with pytest.raises(GridMismatchError, match=r"dataset\.json"):
         DatasetStore.create(tmp_path / "ds", other, "unit", CONFIG)
 
 
 def test_open_errors(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="dataset.json"):
+    with pytest.raises(FileNotFoundError, match=r"dataset\.json"):
         DatasetStore.open(tmp_path / "none")
     store = _store(tmp_path)
     info = json.loads((store.root / "dataset.json").read_text())

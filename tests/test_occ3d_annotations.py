@@ -64,7 +64,7 @@ def test_reads_scenes_in_chain_order_with_splits(tmp_path: Path) -> None:
 
 def test_gt_path_defaults_to_the_gts_layout_and_integer_timestamps_are_accepted(tmp_path: Path) -> None:
     doc = _doc(2)
-    for i, sample in enumerate(doc["scene_infos"]["scene-0001"].values()):
+    for sample in doc["scene_infos"]["scene-0001"].values():
         del sample["gt_path"]
         sample["timestamp"] = int(sample["timestamp"])
     scene = read_annotations(_write(tmp_path, doc)).scenes["scene-0001"]
@@ -131,7 +131,7 @@ def test_samples_off_the_chain_are_reported(tmp_path: Path) -> None:
 
 
 def test_missing_annotations_file(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="annotations.json"):
+    with pytest.raises(FileNotFoundError, match=r"annotations\.json"):
         read_annotations(tmp_path)
 
 

@@ -103,9 +103,9 @@ def test_ego_motion_by_backward_differences() -> None:
 def test_window_clip_refuses_an_anchor_without_a_window(tmp_path: Path) -> None:
     world = pose_to_matrix(np.arange(10.0), 0.0, 0.0)
     frames = np.full((10, *OCC3D.shape), FREE, np.uint8)
-    with pytest.raises(ValueError, match="no window anchored at sample 2 .*anchors run from 3 to 3"):
+    with pytest.raises(ValueError, match=r"no window anchored at sample 2 .*anchors run from 3 to 3"):
         window_clip("scene-x", 2, frames, world, np.arange(10) * 500_000, OCC3D, ImportConfig())
-    with pytest.raises(ValueError, match="no window anchored at sample 0 .*anchors run from 1 to 3"):
+    with pytest.raises(ValueError, match=r"no window anchored at sample 0 .*anchors run from 1 to 3"):
         window_clip("scene-x", 0, frames, world, np.arange(10) * 500_000, OCC3D, ImportConfig(history=1))
 
 

@@ -36,7 +36,7 @@ def test_box_centred_on_a_voxel_boundary_covers_exactly_its_size():
     # column centres; the footprint test is half-open (-L/2 <= along < L/2), so x has
     # centres -1.0..0.6 (5 columns, 97..101) and y -0.6..0.2 (3 columns, 98..100): exactly
     # 2.0 m x 1.2 m of columns; z as above (3 levels).
-    ix, iy, iz = box_voxels(OCC3D, np.array([0.0, 0.0, -0.1]), np.array([2.0, 1.2, 1.0]), 0.0)
+    ix, iy, _ = box_voxels(OCC3D, np.array([0.0, 0.0, -0.1]), np.array([2.0, 1.2, 1.0]), 0.0)
     assert ix.size == 5 * 3 * 3 == 45
     assert set(ix.tolist()) == set(range(97, 102))
     assert set(iy.tolist()) == set(range(98, 101))

@@ -94,7 +94,7 @@ def test_agent_boxes_and_velocities_turn_with_the_frame() -> None:
     back = agents_in_frame(turned, TURN, 3, "ego", "anchor")
     np.testing.assert_allclose(back.center, agents.center, atol=1e-6)
     np.testing.assert_allclose(back.velocity, agents.velocity, atol=1e-6)
-    with pytest.raises(ValueError, match="outside the window 4..4"):
+    with pytest.raises(ValueError, match=r"outside the window 4\.\.4"):
         agents_in_frame(agents, TURN, 4, "anchor", "ego")
 
 

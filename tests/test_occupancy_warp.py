@@ -141,7 +141,7 @@ def test_quaternion_of_a_yaw_only_rotation():
     m = matrix_from_quaternion([1.0, 2.0, 3.0], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
     assert np.allclose(m, pose_to_matrix(1.0, 2.0, yaw, z=3.0), atol=1e-12)
     assert np.allclose(matrix_from_quaternion([0, 0, 0], [2.0, 0, 0, 0]), np.eye(4))  # normalised
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="invalid pose"):
         matrix_from_quaternion([0, 0, 0], [0, 0, 0, 0])
 
 

@@ -21,8 +21,8 @@ from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation
 from adr1.planning.registry import planner_by_name
 
-SMALL = dict(patch_size=4, encoder_widths=(8, 16), d_model=16, heads=2, layers=1, batch_size=4, save_every=3, lr=3e-3,
-             warmup_steps=0)
+SMALL = {"patch_size": 4, "encoder_widths": (8, 16), "d_model": 16, "heads": 2, "layers": 1, "batch_size": 4, "save_every": 3,
+         "lr": 3e-3, "warmup_steps": 0}
 CONFIGS = {"diffusion-drive": DiffusionDriveConfig(**SMALL, num_anchors=4),
            "dit-ddim": DiTConfig(**SMALL, inference_steps=3, noise_samples=4)}
 KINDS = sorted(CONFIGS)

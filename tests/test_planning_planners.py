@@ -206,15 +206,15 @@ def test_ego_mlp_reports_an_inconsistent_checkpoint(tiny_dataset: DatasetStore, 
     train_ego_mlp(tiny_dataset, tmp_path, steps=2, seed=0, config=SMALL_MLP, progress=False)
     config = json.loads((tmp_path / "config.json").read_text())
     (tmp_path / "config.json").write_text(json.dumps({**config, "step": 7}))
-    with pytest.raises(CheckpointError, match="key 'files'.'model' must be 'model-000007.safetensors' \\(step 7\\)"):
+    with pytest.raises(CheckpointError, match=r"key 'files'.'model' must be 'model-000007.safetensors' \(step 7\)"):
         EgoMLPPlanner.from_checkpoint(tmp_path)
     # files renamed to match a hand-edited step: the step stored inside the file disagrees
     (tmp_path / "model-000002.safetensors").rename(tmp_path / "model-000007.safetensors")
     (tmp_path / "config.json").write_text(json.dumps({**config, "step": 7, "files": {"model": "model-000007.safetensors"}}))
-    with pytest.raises(CheckpointError, match="model-000007.safetensors: holds step '2' but config.json says step 7"):
+    with pytest.raises(CheckpointError, match=r"model-000007\.safetensors: holds step '2' but config\.json says step 7"):
         EgoMLPPlanner.from_checkpoint(tmp_path)
     (tmp_path / "model-000007.safetensors").unlink()
-    with pytest.raises(FileNotFoundError, match="named in .*config.json is missing"):
+    with pytest.raises(FileNotFoundError, match=r"named in .*config.json is missing"):
         EgoMLPPlanner.from_checkpoint(tmp_path)
     (tmp_path / "config.json").write_text(json.dumps({**config, "format": 1}))
     with pytest.raises(CheckpointError, match="unknown checkpoint format 1 \\(this adr1 reads 2\\)"):
@@ -245,5 +245,5 @@ def test_planner_registry(tmp_path):
     with pytest.raises(CheckpointError, match="key 'planner' is 'warp-drive'"):
         planner_by_name(str(tmp_path))
     (tmp_path / "empty").mkdir()
-    with pytest.raises(FileNotFoundError, match="no config.json"):
+    with pytest.raises(FileNotFoundError, match=r"no config\.json"):
         planner_by_name(str(tmp_path / "empty"))

@@ -66,7 +66,7 @@ def assert_safe(r) -> None:
         assert np.all(getattr(r, name) == 0.0), name
 
 
-@pytest.mark.parametrize("grid, ego, speed", [(GRID, EGO, 2.0), (TINY, NAVSIM_EGO, 8.0)], ids=["hand", "tiny"])
+@pytest.mark.parametrize(("grid", "ego", "speed"), [(GRID, EGO, 2.0), (TINY, NAVSIM_EGO, 8.0)], ids=["hand", "tiny"])
 def test_clean_drive_scores_only_progress_and_velocity(grid, ego, speed):
     frames = 6
     route = np.array([[-40.0, 0.0], [0.0, 0.0], [39.0, 0.0]])

@@ -80,5 +80,5 @@ def test_critic_refuses_bad_input(tiny_dataset: DatasetStore, tmp_path) -> None:
     critic = load_critic("oracle", tiny_dataset)
     with pytest.raises(ValueError, match=r"critic oracle: clip '.*': candidate trajectories: trajectory 2 pose 4 field x is NaN"):
         critic.score(History.from_clip(scenario.clip), plans)
-    with pytest.raises(ValueError, match="frames must lie in 1..8"):
+    with pytest.raises(ValueError, match=r"frames must lie in 1\.\.8"):
         WorldModelCritic(critic.world_model, frames=9)

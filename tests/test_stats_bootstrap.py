@@ -60,7 +60,7 @@ def test_round_trip_and_scaling():
     iv = Interval(0.5, 0.25, 0.75, 3)
     assert Interval.from_dict(iv.to_dict()) == iv
     assert iv.scaled(100).to_dict()["high"] == 75.0
-    with pytest.raises(ValueError, match="pdm.json: not an interval"):
+    with pytest.raises(ValueError, match=r"pdm\.json: not an interval"):
         Interval.from_dict({"value": 1.0}, "pdm.json")
 
 

@@ -100,12 +100,12 @@ def test_figures_outside_the_folder_are_refused_and_nothing_is_written(tmp_path:
 
 
 def test_missing_or_bad_figures_are_clear_errors(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="missing.png"):
+    with pytest.raises(FileNotFoundError, match=r"missing\.png"):
         write_html_report(tmp_path / "index.html", "r", [Section("s", figures=[Figure(Path("missing.png"), "c")])])
     (tmp_path / "fake.png").write_bytes(b"not a picture at all, no")
-    with pytest.raises(ValueError, match="fake.png: not a PNG"):
+    with pytest.raises(ValueError, match=r"fake\.png: not a PNG"):
         write_html_report(tmp_path / "index.html", "r", [Section("s", figures=[Figure(Path("fake.png"), "c")])])
-    with pytest.raises(ValueError, match="plot.pdf"):
+    with pytest.raises(ValueError, match=r"plot\.pdf"):
         Figure(Path("plot.pdf"), "c")
     assert not (tmp_path / "index.html").exists()
 

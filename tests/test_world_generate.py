@@ -40,7 +40,7 @@ def test_interrupted_run_resumes_to_the_same_dataset(tmp_path: Path) -> None:
     generate(part, "tiny", logs=1, seed=8, workers=1, config=FAST, progress=False)
     lines = (part / "manifest.jsonl").read_text().splitlines(keepends=True)
     (part / "manifest.jsonl").write_text("".join(lines[:-1]) + lines[-1][:17])  # a crash mid-append
-    with pytest.warns(UserWarning):
+    with pytest.warns(UserWarning, match="dropping a partial last line"):
         summary = generate(part, "tiny", logs=2, seed=8, workers=1, config=FAST, progress=False)
     assert summary["new_logs"] == 2
     assert _digest(part) == _digest(full)
@@ -101,9 +101,9 @@ def test_every_run_of_three_logs_has_all_splits_and_extending_keeps_them() -> No
 
 def test_a_rerun_with_other_settings_is_refused(tmp_path: Path) -> None:
     generate(tmp_path, "tiny", logs=1, seed=1, workers=1, config=FAST, progress=False)
-    with pytest.raises(ValueError, match="other settings.*seed"):
+    with pytest.raises(ValueError, match=r"other settings.*seed"):
         generate(tmp_path, "tiny", logs=1, seed=2, workers=1, config=FAST, progress=False)
-    with pytest.raises(ValueError, match="other settings.*world"):
+    with pytest.raises(ValueError, match=r"other settings.*world"):
         generate(tmp_path, "tiny", logs=1, seed=1, workers=1, config=WorldConfig(duration=9.0), progress=False)
     more = generate(tmp_path, "tiny", logs=2, seed=1, workers=1, config=FAST, progress=False)
     assert more["new_logs"] == 1 and more["logs"] == 2

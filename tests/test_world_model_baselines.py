@@ -66,7 +66,7 @@ def test_history_holds_only_the_past_as_read_only_copies() -> None:
     assert history.agents.frame.max() == HISTORY - 1 and len(history.agents) == HISTORY
     np.testing.assert_array_equal(history.semantics, clip.semantics[:HISTORY])
     assert not any(hasattr(history, name) for name in ("failure", "tags", "future"))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         history.semantics[0, 0, 0, 0] = 4
     with pytest.raises(AttributeError):
         history.semantics = clip.semantics  # type: ignore[misc]
@@ -116,7 +116,7 @@ def test_models_refuse_a_history_in_the_other_frame() -> None:
 def test_imagination_and_its_check_refuse_mismatches() -> None:
     sem = np.full((2, 6, *ROAD_GRID.shape), FREE, np.uint8)
     ego = np.zeros(sem.shape, bool)
-    with pytest.raises(ValueError, match="Imagination.ego"):
+    with pytest.raises(ValueError, match=r"Imagination\.ego"):
         Imagination(sem, ego[:1])
     with pytest.raises(ValueError, match="uint8"):
         Imagination(sem.astype(np.int64), ego)

@@ -304,10 +304,10 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
 def test_a_checkpoint_of_other_settings_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
     train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1),
                       progress=False)
-    with pytest.raises(WorldModelCheckpointError, match="'forecaster'.*tag"):
+    with pytest.raises(WorldModelCheckpointError, match=r"'forecaster'.*tag"):
         train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(tag=False),
                           settings=_settings(steps=1), progress=False)
-    with pytest.raises(WorldModelCheckpointError, match="'training'.*lr"):
+    with pytest.raises(WorldModelCheckpointError, match=r"'training'.*lr"):
         train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1),
                           progress=False)
 
@@ -319,12 +319,12 @@ def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_di
                       progress=False)
     config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
     train_tokenizer(tiny_dataset, tokenizer, config, steps=2, batch_size=2, progress=False)
-    with pytest.raises(WorldModelCheckpointError, match="'data'.*tokenizer_weights_sha256"):
+    with pytest.raises(WorldModelCheckpointError, match=r"'data'.*tokenizer_weights_sha256"):
         train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2),
                           progress=False)
 
 
-@pytest.mark.parametrize("ego_error, fidelity, warns", [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
+@pytest.mark.parametrize(("ego_error", "fidelity", "warns"), [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
 def test_fidelity_warns_about_a_tokenizer_that_draws_no_ego(tiny_dataset, tokenizer_dir, tmp_path, ego_error, fidelity, warns):
     tokenizer = tmp_path / "tokenizer"
     shutil.copytree(tokenizer_dir, tokenizer)

@@ -197,7 +197,7 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tmp_path):
     train_tokenizer(tiny_dataset, tmp_path / "b", config, steps=2, batch_size=2, seed=4, progress=False)
     resumed = train_tokenizer(tiny_dataset, tmp_path / "b", config, steps=3, batch_size=2, seed=4, progress=False)
     assert resumed["last"] == straight["last"]
-    lines = [json.loads(l) for l in (tmp_path / "b" / METRICS_FILE).read_text().splitlines()]
+    lines = [json.loads(line) for line in (tmp_path / "b" / METRICS_FILE).read_text().splitlines()]
     assert [r["step"] for r in lines] == [1, 2, 3]
     assert (tmp_path / "b" / CURVE_FILE).stat().st_size > 0
 
@@ -285,5 +285,5 @@ def test_training_measures_reconstruction_at_each_checkpoint(tiny_dataset, tmp_p
                               progress=False, validation_frames=3, validation_split="train")
     quality = json.loads((out / QUALITY_FILE).read_text())
     assert quality["step"] == 2 and quality["frames"] == 3 and summary["quality"] == quality
-    records = [json.loads(l) for l in (out / METRICS_FILE).read_text().splitlines()]
+    records = [json.loads(line) for line in (out / METRICS_FILE).read_text().splitlines()]
     assert all(0.0 <= r["val_miou"] <= 100.0 for r in records) and records[-1]["val_miou"] == quality["miou"]

@@ -47,7 +47,7 @@ def _nuscenes_root(root: Path, samples: list[str]) -> Path:
     categories = {"car": "vehicle.car", "ped": "human.pedestrian.adult", "amb": "vehicle.emergency.ambulance"}
     anns: list[dict[str, Any]] = []
     instances = []
-    for short, name in categories.items():
+    for short in categories:
         tokens = _tokens(f"a{short}")
         records = []
         for k in range(N):
@@ -132,5 +132,5 @@ def test_unknown_sample_token_is_named(tmp_path: Path) -> None:
     nusc = open_nuscenes(_nuscenes_root(tmp_path / "nuscenes", samples), "v1.0-mini")
     with pytest.raises(ValueError, match=r"scene-x: sample 'nope' is not in nuScenes v1.0-mini"):
         sample_boxes(nusc, "nope", "scene-x")
-    with pytest.raises(FileNotFoundError, match="v1.0-trainval"):
+    with pytest.raises(FileNotFoundError, match=r"v1\.0-trainval"):
         open_nuscenes(tmp_path / "nuscenes", "v1.0-trainval")

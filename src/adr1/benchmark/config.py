@@ -52,7 +52,7 @@ class RFBConfig:
     @property
     def horizon_frames(self) -> dict[str, int]:
         """Label (``"1s"``) to 1-based future frame index (frame 2 for 1 s at 2 Hz)."""
-        return {f"{h:g}s": int(round(h / FRAME_DT)) for h in self.horizons_s}
+        return {f"{h:g}s": round(h / FRAME_DT) for h in self.horizons_s}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form; :meth:`from_dict` inverts it."""

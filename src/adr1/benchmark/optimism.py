@@ -6,8 +6,8 @@ failure clip of an RFB pool whose safe original is in the pool too (the same his
 imagines the future twice from the failure clip's history, in one call: under the failure's
 unsafe trajectory and under the original's logged one. Inside the unsafe trajectory's V_crit
 (the f-IoU region: the ego footprint swept along it, dilated by 1 m, all heights; future frames
-1..F, anchor frame: an ego-centred model's imagination is converted into it) it counts the obstacle voxels (any class but free and ground) each
-imagination holds, and the true ones.
+1..F, anchor frame: an ego-centred model's imagination is converted into it) it counts the obstacle voxels
+(any class but free and ground) each imagination holds, and the true ones.
 
 ``path_clearing = 1 - Σ obstacles(unsafe command) / Σ obstacles(logged command)``: the share of the
 obstacles the model itself puts in the unsafe path when told to keep to the logged one that

@@ -11,6 +11,8 @@ half-open), so a region agrees voxel for voxel with the ego stamp and the agent 
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 
 from adr1.occupancy.boxes import box_columns_batch, box_voxels
@@ -31,7 +33,7 @@ def sweep_poses(trajectory: np.ndarray, start: np.ndarray, spacing: float) -> np
     """
     poses = np.vstack([np.asarray(start, dtype=np.float64).reshape(1, 3), np.asarray(trajectory, dtype=np.float64)])
     out = [poses[:1]]
-    for a, b in zip(poses[:-1], poses[1:]):
+    for a, b in pairwise(poses):
         n = max(int(np.ceil(np.hypot(*(b[:2] - a[:2])) / spacing)), 1)
         u = np.arange(1, n + 1)[:, None] / n
         step = np.array([b[0] - a[0], b[1] - a[1], wrap_angle(b[2] - a[2])])

@@ -115,7 +115,7 @@ def quotas(total: int, mix: tuple[float, float, float]) -> dict[str, int]:
     if total < 0:
         raise ValueError(f"a pool size must be >= 0, got {total}")
     raw = [total * m for m in mix]
-    counts = [int(math.floor(r)) for r in raw]
+    counts = [math.floor(r) for r in raw]
     order = sorted(range(3), key=lambda i: (-(raw[i] - counts[i]), i))
     for i in order[: total - sum(counts)]:
         counts[i] += 1

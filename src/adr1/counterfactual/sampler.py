@@ -45,7 +45,7 @@ class MixedSampler(Sampler[int]):
             raise ValueError(f"MixedSampler: an epoch needs at least one sample (real {real_size}, counterfactual {cf_size})")
         self.real_size, self.cf_size, self.ratio = int(real_size), int(cf_size), float(ratio)
         self.num_samples, self.seed, self.epoch = int(num_samples), int(seed), 0
-        self.num_real = int(round(self.ratio * self.num_samples))
+        self.num_real = round(self.ratio * self.num_samples)
         self.num_cf = self.num_samples - self.num_real
         if self.num_real and not self.real_size:
             raise ValueError(f"MixedSampler: ratio {ratio} asks for {self.num_real} real clips but the real dataset is empty")

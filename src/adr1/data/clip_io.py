@@ -37,6 +37,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -169,7 +170,7 @@ def _split(reader: NpzReader, key: str, flat: np.ndarray) -> list[np.ndarray]:
     if (offsets.dtype != np.int64 or offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0
             or offsets[-1] != len(flat) or (np.diff(offsets) < 0).any()):
         raise ClipFileError(f"file {reader.path}: field '{key}_offsets' does not partition '{key}' ({len(flat)} rows)")
-    return [flat[a:b] for a, b in zip(offsets[:-1], offsets[1:])]
+    return [flat[a:b] for a, b in pairwise(offsets)]
 
 
 def _geometry(reader: NpzReader, key: str, data: np.ndarray) -> Any:

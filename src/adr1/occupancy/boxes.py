@@ -84,8 +84,8 @@ def box_columns_batch(grid: GridSpec, centers: np.ndarray, yaws: np.ndarray, len
     n = centers.shape[0]
     box = np.empty((n, 5))
     box[:, :2] = centers
-    for k, (name, values) in enumerate((("yaws", yaws), ("lengths", lengths), ("widths", widths)), start=2):
-        values = np.asarray(values, dtype=np.float64)
+    for k, (name, given) in enumerate((("yaws", yaws), ("lengths", lengths), ("widths", widths)), start=2):
+        values = np.asarray(given, dtype=np.float64)
         if values.ndim and values.shape != (n,):
             raise ValueError(f"box {name} must be one number or float[{n}], got shape {values.shape}")
         box[:, k] = values

@@ -133,7 +133,7 @@ class GridSpec:
         a = np.asarray(a, dtype=np.float64).reshape(-1)
         if a.shape != (9,):
             raise ValueError(f"grid array must have 9 numbers (shape, voxel, range_min), got {a.shape[0]}")
-        return cls(shape=tuple(int(round(v)) for v in a[:3]), voxel=tuple(a[3:6]), range_min=tuple(a[6:9]), name=name)
+        return cls(shape=tuple(round(v) for v in a[:3]), voxel=tuple(a[3:6]), range_min=tuple(a[6:9]), name=name)
 
 
 OCC3D = GridSpec(shape=(200, 200, 16), voxel=(0.4, 0.4, 0.4), range_min=(-40.0, -40.0, -1.0), name="occ3d")

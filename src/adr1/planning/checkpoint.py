@@ -129,7 +129,7 @@ def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: s
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is no mapping)
     except (SafetensorError, OSError, ValueError) as err:
         raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from None
     if meta.get("step") != str(config["step"]):

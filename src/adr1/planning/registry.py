@@ -59,7 +59,7 @@ def planner_by_name(name_or_checkpoint: str) -> Planner:
                          f"(make one with: adr1 pretrain-policy --planner {name} --data DATASET --out DIR)")
     folder = Path(name)
     if not folder.is_dir():
-        known = sorted(BUILTIN_PLANNERS) + [f"a checkpoint folder ({', '.join(sorted(CHECKPOINT_PLANNERS))})"]
+        known = [*sorted(BUILTIN_PLANNERS), f"a checkpoint folder ({', '.join(sorted(CHECKPOINT_PLANNERS))})"]
         raise ValueError(f"unknown planner {name!r}: not a built-in name and no such folder; use one of {known}")
     kind = read_config(folder)["planner"]
     if kind not in CHECKPOINT_PLANNERS:

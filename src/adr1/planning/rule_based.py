@@ -63,8 +63,8 @@ class RuleBasedConfig:
 def _lane_offset(inp: PlannerInput, route: Path, center: np.ndarray, config: RuleBasedConfig) -> float | None:
     """Lateral offset (m) from the route of the nearest aligned lane centreline at the ego, or ``None``."""
     best, best_dist = None, config.lane_match_distance
-    for line in inp.lane_centerlines:
-        line = np.asarray(line, dtype=np.float64)
+    for given in inp.lane_centerlines:
+        line = np.asarray(given, dtype=np.float64)
         seg = np.diff(line, axis=0)
         seg_len2 = np.maximum((seg**2).sum(axis=1), 1e-12)
         u = np.clip(((center - line[:-1]) * seg).sum(axis=1) / seg_len2, 0.0, 1.0)

@@ -55,7 +55,7 @@ def compute_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, grid
     contact = fp.per_box((in_classes(columns[:, lo:hi], obstacles) & body[fp.box, lo:hi]).any(axis=1)) > 0
     collision = np.zeros(G * F)
     hits = np.zeros(G * F, dtype=np.int64)
-    margin = tuple(int(math.ceil(crop_margin_m / v)) + 1 for v in grid.voxel[:2])
+    margin = tuple(math.ceil(crop_margin_m / v) + 1 for v in grid.voxel[:2])
     for p in np.nonzero(contact)[0]:
         ix, iy = fp.columns(p)
         k = np.nonzero(body[p])[0]

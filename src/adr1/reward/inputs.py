@@ -35,10 +35,9 @@ class RewardInputs:
 
 
 def _check_ids(semantics: np.ndarray, where: str) -> None:
-    if semantics.dtype.kind == "u":
-        # One pass instead of check_class_ids' two (max and min) over what may be hundreds of MB.
-        if semantics.size and int(semantics.max()) < NUM_CLASSES:
-            return
+    # One pass instead of check_class_ids' two (max and min) over what may be hundreds of MB.
+    if semantics.dtype.kind == "u" and semantics.size and int(semantics.max()) < NUM_CLASSES:
+        return
     check_class_ids(semantics, where)
 
 

@@ -12,7 +12,7 @@ import os
 import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -175,8 +175,8 @@ class FrameSequence:
         )
 
 
-SequenceLike = Union[Clip, FrameSequence, np.ndarray]
-FrameLike = Union[FrameView, Clip, tuple, np.ndarray]
+SequenceLike = Clip | FrameSequence | np.ndarray
+FrameLike = FrameView | Clip | tuple | np.ndarray
 
 
 def _grid_for_shape(shape: tuple[int, ...], grid: GridSpec | None) -> GridSpec:
@@ -356,7 +356,7 @@ def side_by_side_gif(
         for s, label in zip(seqs, labels):
             views.append(s.view(k, label=label, legend_classes=union) if s.start <= k < s.stop else None)
         fig, axes = _new_figure(len(views))
-        for ax, view, s, label in zip(axes, views, seqs, labels):
+        for ax, view, label in zip(axes, views, labels):
             _draw_view(ax, view, missing_title=f"{label}\nframe {k}")
         pictures.append(figure_to_array(fig))
     return write_gif(pictures, path, fps=fps)

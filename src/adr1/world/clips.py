@@ -133,7 +133,7 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
     box = shapely.box(-reach[0], -reach[1], reach[0], reach[1])
     scoring_steps = n_a + np.arange(SCENARIO_STEPS + 1)
     futures = _to_anchor_table(log, scoring_steps, np.arange(SCENARIO_STEPS + 1), anchor, reach)
-    statics = [b for b in log.scenery.static_boxes]
+    statics = list(log.scenery.static_boxes)
     if statics:
         xy = world_to_anchor(anchor, np.array([b.center for b in statics]))
         keep = (np.abs(xy[:, 0]) < reach[0]) & (np.abs(xy[:, 1]) < reach[1])

@@ -174,9 +174,9 @@ def build_road_map(topology: str, rng: np.random.Generator) -> RoadMap:
 def _surfaces(topology: str, roads: list[Road], junction: np.ndarray | None) -> RoadMap:
     bands, outer, medians = [], [], []
     for road in roads:
-        r, l = road.half_width_right, road.half_width_left
-        bands.append(band(road.centerline, -r, l))
-        outer.append(band(road.centerline, -r - road.sidewalk_width, l + road.sidewalk_width))
+        right, left = road.half_width_right, road.half_width_left
+        bands.append(band(road.centerline, -right, left))
+        outer.append(band(road.centerline, -right - road.sidewalk_width, left + road.sidewalk_width))
         if road.forward.median_width > 0:
             m = road.forward.median_width / 2
             medians.append(band(road.centerline, -m, m))
@@ -188,7 +188,7 @@ def _surfaces(topology: str, roads: list[Road], junction: np.ndarray | None) -> 
     else:
         median = shapely.union_all(medians) if medians else shapely.Polygon()
     drivable = shapely.make_valid(drivable.difference(median))
-    corridor = shapely.make_valid(shapely.union_all(outer + [drivable]))
+    corridor = shapely.make_valid(shapely.union_all([*outer, drivable]))
     sidewalk = corridor.difference(drivable).difference(median)
     crosswalks = _crosswalks(roads, junction) if junction is not None else []
     return RoadMap(topology, roads, junction, drivable, sidewalk, median, corridor, crosswalks)

@@ -84,7 +84,7 @@ class Log:
 
 def log_duration_steps(duration_s: float) -> int:
     """Number of 10 Hz states in a log of ``duration_s`` seconds."""
-    return int(round(duration_s / SIM_DT)) + 1
+    return round(duration_s / SIM_DT) + 1
 
 
 def _ego_actor(route: Route, s: float, rng: np.random.Generator) -> Actor:
@@ -312,7 +312,7 @@ def _must_yield(a: Actor, info: tuple[float, np.ndarray], ego: Actor, actors: li
     if a.s > s_stop - 0.5 * a.size[0] + 0.5:
         return False
     for other in [ego, *actors]:
-        if other is a or not other.active or other.route is None or other.is_pedestrian or other.id in ():
+        if other is a or not other.active or other.route is None or other.is_pedestrian:
             continue
         x, y, h = other.pose()
         dist = float(np.hypot(x - junction[0], y - junction[1]))

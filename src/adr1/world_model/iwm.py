@@ -118,7 +118,7 @@ class ImpartialWorldModel(nn.Module):
         memory = self.forecaster.encode(latents, poses)
         inputs = latents[:, -1:]
         predicted = []
-        for k in range(self.config.future):
+        for _ in range(self.config.future):
             step = self.forecaster.decode(memory, inputs, poses)[:, -1].argmax(dim=-1)
             predicted.append(step)
             inputs = torch.cat([inputs, self.latents(step)[:, None]], dim=1)

@@ -149,7 +149,7 @@ class SceneTokenizer(nn.Module):
         """
         self._check_frame("semantics", semantics)
         self._check_frame("ego", ego)
-        b, x, y, z = semantics.shape
+        b, x, y, _ = semantics.shape
         voxels = torch.cat([self.class_embedding(semantics.long()), ego.to(self.class_embedding.weight.dtype).unsqueeze(-1)], dim=-1)
         bev = voxels.permute(0, 4, 3, 1, 2).reshape(b, -1, x, y)
         quantised, indices, vq_loss = self.quantizer(self.encoder(bev))

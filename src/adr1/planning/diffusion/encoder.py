@@ -17,6 +17,7 @@ a projection of the mean BEV token.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import torch
 import torch.nn.functional as F
@@ -82,7 +83,7 @@ class BEVEncoder(nn.Module):
         self.patch = config.patch_size
         widths = config.encoder_widths
         layers: list[nn.Module] = [nn.Conv2d(NUM_CLASSES * config.grid.shape[2], widths[0], 1), nn.GroupNorm(8, widths[0]), nn.SiLU()]
-        for previous, width in zip(widths[:-1], widths[1:]):
+        for previous, width in pairwise(widths):
             layers += [nn.Conv2d(previous, width, 3, stride=2, padding=1), nn.GroupNorm(8, width), nn.SiLU()]
         layers.append(nn.Conv2d(widths[-1], config.d_model, 1))
         self.convs = nn.Sequential(*layers)
