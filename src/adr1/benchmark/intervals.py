@@ -123,6 +123,11 @@ def _interval(statistic: Callable[[np.ndarray], np.ndarray], n_units: int) -> di
     return _as_dict(bootstrap_interval(statistic, n_units))
 
 
+def _difference(a: Callable[[np.ndarray], np.ndarray], b: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    """The statistic ``a(w) - b(w)`` of bootstrap weights ``w``."""
+    return lambda w: a(w) - b(w)
+
+
 def headline_intervals(records: Sequence[dict[str, Any]], threshold: float) -> dict[str, dict[str, Any]]:
     """``{group: {"clips", "logs", metric: interval dict or None}}`` for every group and headline metric.
 
@@ -203,7 +208,7 @@ def compare_rfb(a: dict[str, Any], b: dict[str, Any], labels: tuple[str, str] | 
             for metric in HEADLINE_METRICS:
                 sa = metric_statistic(ka, metric, mask_a, names)
                 sb = metric_statistic(kb, metric, mask_b, names)
-                entry[metric] = _interval(lambda w, sa=sa, sb=sb: sa(w) - sb(w), len(names))
+                entry[metric] = _interval(_difference(sa, sb), len(names))
         else:
             entry.update(dict.fromkeys(HEADLINE_METRICS))
         groups[group] = entry

@@ -237,8 +237,8 @@ class RiskDetection:
         n_fail, n_safe = int(labels.sum()), int((~labels).sum())
         auroc = 100.0 * float(roc_auc_score(labels, scores)) if n_fail and n_safe else None
         return {
-            "recall": percent(np.count_nonzero(flagged & labels), n_fail),
-            "false_alarm": percent(np.count_nonzero(flagged & ~labels), n_safe),
+            "recall": percent(int(np.count_nonzero(flagged & labels)), n_fail),
+            "false_alarm": percent(int(np.count_nonzero(flagged & ~labels)), n_safe),
             "auroc": auroc, "threshold": self.threshold, "failure_clips": n_fail, "safe_clips": n_safe,
         }
 

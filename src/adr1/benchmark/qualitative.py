@@ -44,6 +44,7 @@ def imagination_figures(rfb: DatasetStore, models: Mapping[str, WorldModel], out
     for mode, clip in failure_examples(rfb).items():
         truth = FrameSequence.from_clip(clip)
         imagined = [imagined_sequence(model, clip, label) for label, model in models.items()]
+        assert clip.failure is not None  # failure_examples picks failure clips
         frame = clip.failure.frame
         titles = [f"true future ({mode})", *(f"{label} imagines" for label in models)]
         written.append(side_by_side_png([(truth, frame), *((seq, frame) for seq in imagined)], titles, out / f"{mode}.png"))

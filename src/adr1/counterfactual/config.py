@@ -107,7 +107,7 @@ def check_mix(mix: tuple[float, ...] | list[float]) -> tuple[float, float, float
         raise ValueError(f"mix must be three non-negative shares (dynamic, static, offroad), got {mix!r}")
     if abs(sum(values) - 1.0) > 1e-6:
         raise ValueError(f"mix shares must sum to 1, got {mix!r} (sum {sum(values):.4f})")
-    return values  # type: ignore[return-value]
+    return values
 
 
 def quotas(total: int, mix: tuple[float, float, float]) -> dict[str, int]:

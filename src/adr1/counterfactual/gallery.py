@@ -90,7 +90,7 @@ def gallery_figure(examples: Sequence[tuple[Clip, Clip]], mode: str, columns: in
         classes.update(_panel(ax, cf, original))
     for ax in axes.ravel()[len(examples):]:
         ax.set_axis_off()
-    handles = [Patch(facecolor=PALETTE[c] / 255.0, edgecolor="0.4", label=CLASS_NAMES[c]) for c in sorted(classes)
+    handles: list[Patch | Line2D] = [Patch(facecolor=PALETTE[c] / 255.0, edgecolor="0.4", label=CLASS_NAMES[c]) for c in sorted(classes)
                if c < NUM_CLASSES and c != FREE]
     handles += [
         Line2D([], [], color=CF_COLOR, marker="o", ms=3, label="counterfactual"),

@@ -14,6 +14,7 @@ import zlib
 from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import cast
 from collections.abc import Iterator
 
 import numpy as np
@@ -24,7 +25,7 @@ from adr1.counterfactual.kinematics import blend_trajectory, limit_violation, mo
 from adr1.counterfactual.rerender import counterfactual_clip
 from adr1.counterfactual.targets import Target, candidate_targets
 from adr1.counterfactual.verify import FailureFrames, failure_frames, judge
-from adr1.data.clip import FRAME_DT, Clip, Failure
+from adr1.data.clip import FRAME_DT, Clip, Failure, FailureType
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 
 STEPS: tuple[str, ...] = ("load", "decompose", "targets", "trajectory", "render", "verify", "write")
@@ -40,7 +41,7 @@ class StepTimer:
     """Wall-clock seconds accumulated per named step (``with timer("verify"): ...``)."""
 
     def __init__(self) -> None:
-        self.seconds: Counter[str] = Counter()
+        self.seconds: dict[str, float] = {}
 
     @contextmanager
     def __call__(self, step: str) -> Iterator[None]:
@@ -48,7 +49,7 @@ class StepTimer:
         try:
             yield
         finally:
-            self.seconds[step] += time.perf_counter() - start
+            self.seconds[step] = self.seconds.get(step, 0.0) + time.perf_counter() - start
 
 
 def counterfactual_id(source_id: str, mode: str) -> str:
@@ -127,10 +128,11 @@ def synthesize_clip(source: Clip, mode: str, seed: int, config: SynthesisConfig 
             attempt.rejections[reason] += 1
             continue
         frame = frames.of(mode)
+        assert frame is not None  # judge accepted the clip: the failure happens
         tags = [t for t in source.tags if t not in _SOURCE_ONLY_TAGS] + [COUNTERFACTUAL_TAG, f"cf-{mode}"]
         if mode != "offroad" and frames.offroad is not None and frames.offroad <= frame:
             tags.append(OFFROAD_LEAD_IN_TAG)
-        attempt.clip = dataclasses.replace(clip, failure=Failure(type=mode, frame=int(frame), target=target.point), tags=tuple(tags))
+        attempt.clip = dataclasses.replace(clip, failure=Failure(type=cast(FailureType, mode), frame=int(frame), target=target.point), tags=tuple(tags))
         attempt.target, attempt.frames = target, frames
         return attempt
     return attempt

@@ -31,7 +31,7 @@ import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -171,7 +171,8 @@ def _parse_sample(path: Path, scene: str, token: str, raw: Any) -> Occ3DSample:
     if rel is None or not gt_path or rel.is_absolute() or ".." in rel.parts:
         raise Occ3DFormatError(f"{path}: field {where}['gt_path'] must be a path relative to the Occ3D root, got {gt_path!r}")
     return Occ3DSample(token=token, timestamp_us=_timestamp(path, f"{where}['timestamp']", raw["timestamp"]),
-                       translation=translation, rotation=rotation, prev=links["prev"], next=links["next"], gt_path=str(rel))
+                       translation=cast(tuple[float, float, float], translation),
+                       rotation=cast(tuple[float, float, float, float], rotation), prev=links["prev"], next=links["next"], gt_path=str(rel))
 
 
 def _order_chain(path: Path, scene: str, samples: dict[str, Occ3DSample]) -> tuple[Occ3DSample, ...]:
@@ -322,8 +323,8 @@ def chain_samples(scene: str, tokens: list[str], timestamps_us: list[int], poses
     if not (len(timestamps_us) == len(poses) == n) or (gt_paths is not None and len(gt_paths) != n):
         raise ValueError(f"chain_samples {scene!r}: tokens, timestamps, poses and gt_paths must have one entry per sample")
     return tuple(
-        Occ3DSample(token=tokens[i], timestamp_us=int(timestamps_us[i]), translation=tuple(float(v) for v in poses[i][0]),
-                    rotation=tuple(float(v) for v in poses[i][1]), prev=tokens[i - 1] if i else "",
+        Occ3DSample(token=tokens[i], timestamp_us=int(timestamps_us[i]), translation=cast(tuple[float, float, float], tuple(float(v) for v in poses[i][0])),
+                    rotation=cast(tuple[float, float, float, float], tuple(float(v) for v in poses[i][1])), prev=tokens[i - 1] if i else "",
                     next=tokens[i + 1] if i + 1 < n else "", gt_path=gt_paths[i] if gt_paths else default_gt_path(scene, tokens[i]))
         for i in range(n)
     )

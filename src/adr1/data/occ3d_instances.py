@@ -356,8 +356,8 @@ def sample_boxes(nusc: Any, sample_token: str, where: str) -> SampleBoxes:
                      annotation_velocity(nusc, ann)))
     if not rows:
         return SampleBoxes((), np.zeros(0, np.uint8), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 3)))
-    inst, cls, center, size, rotation, velocity = zip(*rows)
-    return SampleBoxes(tuple(inst), np.array(cls, np.uint8), np.array(center, np.float64), np.array(size, np.float64),
+    inst, classes, center, size, rotation, velocity = zip(*rows)
+    return SampleBoxes(tuple(inst), np.array(classes, np.uint8), np.array(center, np.float64), np.array(size, np.float64),
                        np.array(rotation, np.float64), np.array(velocity, np.float64))
 
 

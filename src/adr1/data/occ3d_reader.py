@@ -292,7 +292,8 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
     frames = load_scene_frames(job.labels)
     world = np.stack([s.world_from_ego for s in job.scene.samples])
     stamps = np.array([s.timestamp_us for s in job.scene.samples], dtype=np.int64)
-    entries, tags, hist = [], Counter(), np.zeros(NUM_CLASSES, dtype=np.int64)
+    entries, hist = [], np.zeros(NUM_CLASSES, dtype=np.int64)
+    tags: Counter[str] = Counter()
     h, f = job.config.history, job.config.future
     for anchor in job.anchors:
         clip, lidar, camera = window_clip(job.scene.name, anchor, frames, world, stamps, job.grid, job.config, job.boxes)
@@ -374,7 +375,8 @@ def import_occ3d(
 
     workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
     start = time.perf_counter()
-    tags, hist, new = Counter(), np.zeros(NUM_CLASSES, dtype=np.int64), 0
+    hist, new = np.zeros(NUM_CLASSES, dtype=np.int64), 0
+    tags: Counter[str] = Counter()
     bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
     for result in ordered_map(_import_scene, jobs(), workers):
         for entry in result["entries"]:

@@ -143,7 +143,7 @@ class _SceneWriter:
     def write(self, window: _Window, upto: int, own_tokens: bool) -> None:
         """Write keyframes from ``next_keyframe`` (or the window's first) up to ``upto`` (exclusive) from ``window``."""
         first = window.start if self.next_keyframe is None else self.next_keyframe
-        extra_tokens, extra_times = window.entry.get("tokens"), window.entry.get("timestamps_us")
+        extra_tokens, extra_times = window.entry.get("tokens", ()), window.entry.get("timestamps_us", ())
         for j in range(first, min(upto, window.stop)):
             k = j - window.start
             token = extra_tokens[k] if own_tokens else synthetic_token(self.name, j)
@@ -239,7 +239,7 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
         for anchor, entry in members:
             clip = store.load_clip(entry["id"])
             own = _own_tokens(entry, clip)
-            log_from_anchor = _chain(prev, clip, anchor) if prev is not None and own == prev_own else None
+            log_from_anchor: np.ndarray | None = _chain(prev, clip, anchor) if prev is not None and own == prev_own else None
             if prev is not None and log_from_anchor is None:
                 writer.write(prev, prev.stop, prev_own)
                 scenes.append(writer.scene())
@@ -247,10 +247,11 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
                 writer = new_writer(f"{log}-part{part}", split)
             window = _Window(entry, clip, _packed_anchor_volumes(store, entry, clip), anchor,
                              np.zeros(3) if log_from_anchor is None else log_from_anchor)
-            if log_from_anchor is not None:
+            if prev is not None and log_from_anchor is not None:
                 writer.write(prev, max((prev.anchor + anchor) // 2 + 1, window.start), prev_own)
             prev, prev_own = window, own
             bar.update(1)
+        assert prev is not None  # a group holds at least one member
         writer.write(prev, prev.stop, prev_own)
         scenes.append(writer.scene())
     for entry in singles:

@@ -117,8 +117,7 @@ def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str
         "file": relative, "sha256": "", "kind": kind, "tags": list(clip.tags), **extra,
     }
     _json_bytes(entry, f"store {root}: manifest entry for {clip.id!r}")
-    save = save_scenario if isinstance(item, Scenario) else save_clip
-    entry["sha256"] = save(root / relative, item)
+    entry["sha256"] = save_scenario(root / relative, item) if isinstance(item, Scenario) else save_clip(root / relative, item)
     return entry
 
 
@@ -313,6 +312,13 @@ class DatasetStore:
             self.grid.require_same(scenario.clip.grid, f"file {path}")
             return scenario
         return self.load_clip(item_id)
+
+    def load_scenario(self, item_id: str) -> Scenario:
+        """Load a stored :class:`Scenario` (grid checked); a :class:`StoreError` if the item is a bare clip."""
+        item = self.load(item_id)
+        if not isinstance(item, Scenario):
+            raise StoreError(f"store {self.root}: item {item_id!r} is a clip, not a scenario (no map, futures or expert)")
+        return item
 
     def load_clip(self, item_id: str) -> Clip:
         """The clip of a stored item (for a scenario only its clip, without map and futures), grid checked."""

@@ -140,9 +140,10 @@ def validate_clip(clip: Any, where: str) -> None:
         raise _fail(where, "grid", f"must be a GridSpec, got {type(clip.grid).__name__}")
     if not isinstance(clip.semantics, np.ndarray):
         raise _fail(where, "semantics", f"must be a numpy array, got {type(clip.semantics).__name__}")
-    t = clip.semantics.shape[0] if clip.semantics.ndim == 4 else "T"
+    frames: int | str = clip.semantics.shape[0] if clip.semantics.ndim == 4 else "T"
     for name, dtype in (("semantics", np.uint8), ("ego", np.bool_), ("valid", np.bool_), ("instances", np.int32)):
-        _check_array(where, name, getattr(clip, name), dtype, (t, *clip.grid.shape))
+        _check_array(where, name, getattr(clip, name), dtype, (frames, *clip.grid.shape))
+    t: int = clip.semantics.shape[0]
     if clip.num_frames < 2:
         raise _fail(where, "semantics", f"must hold at least 2 frames (history and future), got {clip.num_frames}")
     try:

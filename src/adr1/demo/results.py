@@ -167,7 +167,7 @@ def failure_case_pictures(demo: Demo, results: dict[str, Any], limit: int = 3) -
         planners = {planner: planner_by_name(str(demo.policy(planner))),
                     **{f"+{v}": planner_by_name(str(demo.refined(planner, v))) for v in refined}}
         for sid in failing:
-            scenario = store.load(sid)
+            scenario = store.load_scenario(sid)
             inp = PlannerInput.from_scenario(scenario)
             plans = {label: p.plan(inp) for label, p in planners.items()}
             path = demo.pictures / "plans" / f"{planner}-{sid}.png"

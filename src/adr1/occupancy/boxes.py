@@ -23,7 +23,8 @@ from adr1.occupancy.grid import GridSpec
 _EPS = 1e-6
 
 
-def rectangle_corners(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+def rectangle_corners(cx: np.ndarray | float, cy: np.ndarray | float, yaw: np.ndarray | float, length: np.ndarray | float,
+                      width: np.ndarray | float) -> np.ndarray:
     """Corners float[..., 4, 2] of rectangles, counter-clockwise from front-left."""
     cx, cy, yaw, length, width = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (cx, cy, yaw, length, width)))
     c, s = np.cos(yaw), np.sin(yaw)

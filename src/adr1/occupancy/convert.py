@@ -112,7 +112,7 @@ def convert_mask(mask: np.ndarray, src: GridSpec, dst: GridSpec, reduce: Literal
     out = mask
     if down != (1, 1, 1):
         blocks = _blocks(mask, down)
-        out = blocks.any(axis=-1) if reduce == "any" else blocks.all(axis=-1)
+        out = np.any(blocks, axis=-1) if reduce == "any" else np.all(blocks, axis=-1)
     return _repeat(out, up)
 
 

@@ -79,7 +79,7 @@ def ego_at_origin(grid: GridSpec, ego: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -
     (``FLAT_GROUND_TOP_Z``).
     """
     grid.check_array(ego, "ego_at_origin ego", leading=1)
-    levels = ego.any(axis=(1, 2))
+    levels = np.any(ego, axis=(1, 2))
     empty = ~levels.any(axis=1)
     if empty.any():
         levels[empty] = ego_body_levels(grid, np.array([FLAT_GROUND_TOP_Z]), spec)[0]

@@ -54,7 +54,7 @@ class EgoMLPConfig:
         return 2 + len(COMMANDS) + 3 * self.history
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> EgoMLPConfig:
+    def from_dict(cls, d: Any, where: str) -> EgoMLPConfig:
         """Rebuild from :meth:`to_dict` output; unknown or missing keys are an error naming ``where``."""
         fields = set(cls.__dataclass_fields__)
         if not isinstance(d, dict) or set(d) != fields:
@@ -68,6 +68,8 @@ class EgoMLPConfig:
 
 class EgoMLP(nn.Module):
     """Features float[B, in_features] → trajectory float[B, 8, 3] (m, m, rad)."""
+
+    output_scale: torch.Tensor
 
     def __init__(self, config: EgoMLPConfig) -> None:
         super().__init__()
@@ -140,7 +142,7 @@ def expert_examples(store: DatasetStore, split: str, config: EgoMLPConfig, progr
     entries = [e for e in store.entries(split) if e["kind"] == "scenario"]
     feats, targets = [], []
     for e in tqdm(entries, desc=f"load {split}", unit="scenario", disable=not progress):
-        scenario = store.load(e["id"])
+        scenario = store.load_scenario(e["id"])
         feats.append(ego_features([PlannerInput.from_scenario(scenario)], config)[0])
         targets.append(np.asarray(scenario.expert_trajectory, dtype=np.float32))
     if not feats:

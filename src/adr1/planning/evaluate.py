@@ -75,26 +75,26 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     used = scenario_split(store, store_split, announce)
     if isinstance(planner, str):
         planner_name = planner
-        planner = None if planner == EXPERT else planner_by_name(planner)
+        model = None if planner == EXPERT else planner_by_name(planner)
     else:
-        planner_name = planner.name
+        planner_name, model = planner.name, planner
     config, reference, scoring = scoring_setup()
-    same_as_reference = (isinstance(planner, RuleBasedPlanner) and planner.config == reference.config
-                         and planner.scorer == config)
+    same_as_reference = (isinstance(model, RuleBasedPlanner) and model.config == reference.config
+                         and model.scorer == config)
     entries, curation = split_entries(store, used, curated, scoring, announce)
-    if isinstance(planner, TrajectoryFile):
-        planner.check_ids([e["id"] for e in entries], [e["id"] for e in store.entries() if e["kind"] == "scenario"])
+    if isinstance(model, TrajectoryFile):
+        model.check_ids([e["id"] for e in entries], [e["id"] for e in store.entries() if e["kind"] == "scenario"])
     log_of = {e["id"]: str(e.get("log", e["id"])) for e in entries}
     per_scenario: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
     bar = tqdm(total=len(entries), desc=f"evaluate {planner_name}", unit="scenario", disable=not progress)
     for lo in range(0, len(entries), batch_size):
-        scenarios = [store.load(e["id"]) for e in entries[lo:lo + batch_size]]
+        scenarios = [store.load_scenario(e["id"]) for e in entries[lo:lo + batch_size]]
         inputs = [PlannerInput.from_scenario(s) for s in scenarios]
-        if planner is None:
+        if model is None:
             plans = np.stack([s.expert_trajectory for s in scenarios]).astype(np.float64)
         else:
-            plans = check_trajectories(planner.plan_batch(inputs), f"planner {planner_name}: plan_batch output")
+            plans = check_trajectories(model.plan_batch(inputs), f"planner {planner_name}: plan_batch output")
             if plans.shape[0] != len(inputs):
                 raise ValueError(f"planner {planner_name}: plan_batch returned {plans.shape[0]} trajectories for {len(inputs)} inputs")
         for scenario, inp, plan in zip(scenarios, inputs, plans):

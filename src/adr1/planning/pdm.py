@@ -235,7 +235,7 @@ def _metrics(scene: PDMScene, trajectories: np.ndarray, config: PDMConfig) -> _M
     centers = config.ego.box_centers(states.poses[:, [0, -1]])
     s, _ = scene.route.project(centers.reshape(-1, 2))
     s = s.reshape(-1, 2)
-    return _Metrics(nc=nc, dac=(~off_drivable.any(axis=1)).astype(np.float64), ttc=ttc, comfort_checks=comfort_checks(states),
+    return _Metrics(nc=nc, dac=(~np.any(off_drivable, axis=1)).astype(np.float64), ttc=ttc, comfort_checks=comfort_checks(states),
                     progress=np.maximum(s[:, 1] - s[:, 0], 0.0), collision_step=collision_step, ttc_step=ttc_step)
 
 
@@ -260,7 +260,7 @@ def _aggregate(m: _Metrics, reference_progress: float | None, config: PDMConfig)
         best = np.maximum(counted, reference)
     above = best > config.progress_distance_threshold
     ep = np.where(above, counted / np.where(above, best, 1.0), (multiplier > 0).astype(np.float64))
-    comfort = m.comfort_checks.all(axis=1).astype(np.float64)
+    comfort = np.all(m.comfort_checks, axis=1).astype(np.float64)
     weights = config.progress_weight + config.ttc_weight + config.comfort_weight
     pdms = multiplier * (config.ttc_weight * m.ttc + config.progress_weight * ep + config.comfort_weight * comfort) / weights
     return PDMResult(nc=m.nc, dac=m.dac, ttc=m.ttc, comfort=comfort, ep=ep, pdms=pdms, progress=m.progress,

@@ -55,9 +55,9 @@ def compute_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, grid
     contact = fp.per_box((in_classes(columns[:, lo:hi], obstacles) & body[fp.box, lo:hi]).any(axis=1)) > 0
     collision = np.zeros(G * F)
     hits = np.zeros(G * F, dtype=np.int64)
-    margin = tuple(math.ceil(crop_margin_m / v) + 1 for v in grid.voxel[:2])
+    margin = (math.ceil(crop_margin_m / grid.voxel[0]) + 1, math.ceil(crop_margin_m / grid.voxel[1]) + 1)
     for p in np.nonzero(contact)[0]:
-        ix, iy = fp.columns(p)
+        ix, iy = fp.columns(int(p))
         k = np.nonzero(body[p])[0]
         inter, sizes = touching_components(obstacles, inp.semantics[p // F, p % F], ix, iy, int(k[0]), int(k[-1]) + 1, margin)
         collision[p] = collision_penalty(inter, sizes, ix.size * k.size, config.c_base, config.c_iou)

@@ -71,7 +71,7 @@ class ScenarioSampler:
         return np.random.default_rng([self.seed, epoch]).permutation(len(self.ids))
 
     def _prepare(self, item_id: str) -> TrainItem:
-        scenario = self.store.load(item_id)
+        scenario = self.store.load_scenario(item_id)
         return TrainItem(id=item_id, input=PlannerInput.from_scenario(scenario), history=History.from_clip(scenario.clip),
                          expert=np.asarray(scenario.expert_trajectory, dtype=np.float32))
 

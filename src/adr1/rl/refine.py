@@ -21,7 +21,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 from collections.abc import Sequence
 
 import numpy as np
@@ -85,7 +85,7 @@ def checkpoint_fingerprint(folder: str | os.PathLike[str]) -> dict[str, Any]:
 
 def concat_chains(parts: Sequence[Chains]) -> Chains:
     """Chains of several observations stacked along B."""
-    choices = None if parts[0].choices is None else torch.cat([c.choices for c in parts])
+    choices = None if parts[0].choices is None else torch.cat([cast(torch.Tensor, c.choices) for c in parts])
     return Chains(states=torch.cat([c.states for c in parts]), choices=choices,
                   trajectories=torch.cat([c.trajectories for c in parts]))
 
@@ -130,10 +130,10 @@ def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, r
     if config.bc_weight > 0:
         seeds = [stream_seed(config.seed, step, i, BC_STREAM) for i in rows]
         if config.bc == "reference-chains":
-            l_bc = bc_loss(policy, obs, config.bc, reference_chains=sample_groups(reference, obs, config.bc_group, seeds,
+            l_bc = bc_loss(policy, obs, "reference-chains", reference_chains=sample_groups(reference, obs, config.bc_group, seeds,
                                                                                   where + " (reference policy)"))
         else:
-            l_bc = bc_loss(policy, obs, config.bc, expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
+            l_bc = bc_loss(policy, obs, "expert-denoising", expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
                            generators=[torch.Generator(device=device).manual_seed(s) for s in seeds])
     loss = grpo_loss(l_rl, l_bc, config.bc_weight)
     optimizer.zero_grad(set_to_none=True)
@@ -194,8 +194,9 @@ def _check_resume(out: Path, settings: dict[str, Any]) -> int:
 
 def _device(name: str, ranks: Ranks) -> torch.device:
     device = torch.device(name)
-    if device.type == "cuda" and device.index is None and ranks.world > 1:
-        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", ranks.rank)))
+    # torch's stubs type device.index as int; it is None for a bare "cuda"
+    if device.type == "cuda" and device.index is None and ranks.world > 1:  # type: ignore[unreachable]
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", ranks.rank)))  # type: ignore[unreachable]
     return device
 
 

@@ -83,7 +83,7 @@ def top_view(semantics: np.ndarray, grid: GridSpec, valid: np.ndarray | None = N
         v = np.asarray(valid).astype(bool, copy=False)
         grid.check_array(v, "top_view valid")
         occ &= v
-        col_valid = v.any(axis=2)
+        col_valid = np.any(v, axis=2)
     nz = sem.shape[2]
     has = occ.any(axis=2)
     level = np.where(has, nz - 1 - np.argmax(occ[:, :, ::-1], axis=2), -1)

@@ -66,15 +66,9 @@ def _load_dataset_item(root: Path, clip_id: str | None) -> tuple[Any, str]:
 
 
 def _occ3d_sequence(path: Path, camera_mask: bool) -> FrameSequence:
-    try:
-        from adr1.data.occ3d_frame import load_occ3d_labels
-    except ImportError:
-        load_occ3d_labels = None
-    if load_occ3d_labels is not None:
-        semantics, _mask_lidar, mask_camera = load_occ3d_labels(path)
-    else:
-        with np.load(path) as d:
-            semantics, mask_camera = d["semantics"], d["mask_camera"]
+    from adr1.data.occ3d_frame import load_occ3d_labels
+
+    semantics, _mask_lidar, mask_camera = load_occ3d_labels(path)
     semantics = np.asarray(semantics, dtype=np.uint8)
     valid = np.asarray(mask_camera).astype(bool) if camera_mask else None
     name = f"Occ3D {path.parent.name}" + (" (camera-visible)" if camera_mask else "")

@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from adr1.data.clip import FRAME_DT, HISTORY, AgentTable, Clip
+from adr1.data.clip import FRAME_DT, HISTORY, AgentTable, Clip, Scenario
 from adr1.occupancy.grid import GRID_PRESETS, GridSpec
 from adr1.viz.bev import Trajectory, classes_in_view, draw_frame
 
@@ -175,7 +175,7 @@ class FrameSequence:
         )
 
 
-SequenceLike = Clip | FrameSequence | np.ndarray
+SequenceLike = Clip | Scenario | FrameSequence | np.ndarray
 FrameLike = FrameView | Clip | tuple | np.ndarray
 
 
@@ -197,8 +197,8 @@ def as_sequence(item: SequenceLike, grid: GridSpec | None = None) -> FrameSequen
         return item
     if isinstance(item, Clip):
         return FrameSequence.from_clip(item)
-    if hasattr(item, "clip") and isinstance(item.clip, Clip):  # a Scenario
-        return FrameSequence.from_clip(item.clip)  # type: ignore[union-attr]
+    if isinstance(item, Scenario):
+        return FrameSequence.from_clip(item.clip)
     arr = np.asarray(item)
     if arr.ndim not in (3, 4):
         raise ValueError(f"cannot show an array of shape {arr.shape}: expected uint8[T, X, Y, Z] or [X, Y, Z]")
@@ -283,7 +283,7 @@ def clip_frame_figure(clip: Clip, frame: int | None = None) -> Any:
     return views_figure([FrameView.from_clip(clip, frame)])
 
 
-def _atomic_write(path: Path | str, write: Callable[[Path], None]) -> Path:
+def _atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` for a temporary file beside ``path``, then move it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -300,12 +300,12 @@ def _atomic_write(path: Path | str, write: Callable[[Path], None]) -> Path:
     return path
 
 
-def save_figure_png(fig: Any, path: Path | str) -> Path:
+def save_figure_png(fig: Any, path: str | os.PathLike[str]) -> Path:
     """Save a figure as PNG at :data:`DPI`, atomically."""
     return _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, facecolor="white"))
 
 
-def write_gif(frames: Sequence[np.ndarray], path: Path | str, fps: float = 2.0) -> Path:
+def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float = 2.0) -> Path:
     """Write uint8[H, W, 3] pictures as a looping GIF at ``fps`` frames per second, atomically."""
     import imageio.v3 as iio
 

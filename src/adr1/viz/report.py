@@ -274,8 +274,7 @@ def _section_html(section: Section, level: int, anchor: str, anchors: dict[int, 
     parts.extend(_table_html(t) for t in section.tables)
     if section.figures:
         parts.append('<div class="figures">\n' + "".join(_figure_html(f, folder) for f in section.figures) + "</div>\n")
-    for sub in section.subsections:
-        parts.append(_section_html(sub, level + 1, anchors[id(sub)], anchors, folder))
+    parts.extend(_section_html(sub, level + 1, anchors[id(sub)], anchors, folder) for sub in section.subsections)
     parts.append("</section>\n")
     return "".join(parts)
 
@@ -297,9 +296,7 @@ def _assign_anchors(sections: Sequence[Section], maker: _Anchors, out: dict[int,
 def _toc_html(sections: Sequence[Section], anchors: dict[int, str]) -> str:
     if not sections:
         return ""
-    items = []
-    for s in sections:
-        items.append(f'<li><a href="#{anchors[id(s)]}">{_esc(s.title)}</a>{_toc_html(s.subsections, anchors)}</li>')
+    items = [f'<li><a href="#{anchors[id(s)]}">{_esc(s.title)}</a>{_toc_html(s.subsections, anchors)}</li>' for s in sections]
     return "<ol>" + "".join(items) + "</ol>"
 
 

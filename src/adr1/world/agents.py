@@ -200,8 +200,8 @@ def snapshot(actors: list[Actor], extra: list[tuple[int, tuple[float, float, flo
     if not rows:
         z = np.zeros(0)
         return Obstacles(np.zeros((0, 2)), z, np.zeros((0, 2)), z, z, z, np.zeros(0, int), np.zeros(0, bool), np.zeros(0, bool))
-    a = np.array(rows, dtype=np.float64)
-    return Obstacles(a[:, 0:2], a[:, 2], a[:, 3:5], a[:, 5], a[:, 6], a[:, 7], a[:, 8].astype(int), a[:, 9] > 0, a[:, 10] > 0)
+    t = np.array(rows, dtype=np.float64)
+    return Obstacles(t[:, 0:2], t[:, 2], t[:, 3:5], t[:, 5], t[:, 6], t[:, 7], t[:, 8].astype(int), t[:, 9] > 0, t[:, 10] > 0)
 
 
 def smoothstep(u: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:

@@ -274,6 +274,7 @@ def _vehicle_step(a: Actor, obs, t: float, yield_info: tuple[float, np.ndarray] 
     a.accel = float(np.clip(accel, -8.0, a.a_max))
     cut = a.script.get("cut_in")
     if cut is not None and a.lane_change is None and "done" not in cut and t >= cut["t_min"]:
+        assert ego.route is not None
         ego_front = ego.s + 0.5 * ego.size[0]
         rear = float(ego.route.project(np.array([a.pose()[:2]]), ego.s - 20, ego.s + 60)[0][0]) - 0.5 * length
         if 3.0 <= rear - ego_front <= 14.0:
@@ -302,7 +303,7 @@ def _junction_yielders(rmap: RoadMap, actors: list[Actor]) -> dict[int, tuple[fl
 
 
 def _on_minor(a: Actor, rmap: RoadMap) -> bool:
-    assert a.route is not None
+    assert a.route is not None and rmap.junction is not None
     h = float(a.route.heading_at(a.route.project(rmap.junction[None])[0][0]))
     return abs(np.sin(h)) > 0.7
 
@@ -356,7 +357,7 @@ def _integrate(a: Actor, t: float) -> None:
     if a.lane_change is not None:
         t0, dur, d0, d1 = a.lane_change
         u, du = smoothstep((t + SIM_DT - t0) / dur)
-        a.d, a.d_dot = d0 + (d1 - d0) * u, (d1 - d0) * du / dur
+        a.d, a.d_dot = float(d0 + (d1 - d0) * u), float((d1 - d0) * du / dur)
         if t + SIM_DT - t0 >= dur:
             a.lane_change, a.d_dot = None, 0.0
     if a.s >= a.route.length - 0.5:

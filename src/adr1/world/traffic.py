@@ -137,6 +137,7 @@ def _pedestrians(rmap: RoadMap, ego_xy: np.ndarray, rng: np.random.Generator, id
             if road.id == 0:
                 lo, hi = s_e[0] + s_window[0], s_e[0] + s_window[1]
             else:
+                assert rmap.junction is not None  # roads beyond road 0 meet it at the junction
                 s_j = float(road.centerline.project(rmap.junction[None])[0][0])
                 lo, hi = s_j - CROSS_ROAD_REACH, s_j + CROSS_ROAD_REACH
             pts = road.centerline.polyline(max(lo, 0.0), min(hi, road.centerline.length), d)

@@ -59,7 +59,9 @@ class FactorisedBlock(nn.Module):
         b, t, s, d = x.shape
         x = x + self.spatial(self.spatial_norm(x).reshape(b * t, s, d)).view(b, t, s, d)
         x = x + self.temporal(self._per_position(self.temporal_norm(x)), causal=self.causal).view(b, s, t, d).transpose(1, 2)
-        if self.cross is not None:
+        if self.cross is not None and self.cross_norm is not None:
+            if memory is None:
+                raise ValueError("a cross-attending block needs the encoder memory")
             context = self._per_position(memory[:, :, :s])
             x = x + self.cross(self._per_position(self.cross_norm(x)), context).view(b, s, t, d).transpose(1, 2)
         return x + self.mlp(self.mlp_norm(x))
@@ -81,11 +83,13 @@ class Forecaster(nn.Module):
     ``grid`` is the anchor-frame grid the latents cover (for the token positions in metres).
     """
 
+    token_centres: torch.Tensor
+
     def __init__(self, config: ForecasterConfig, latent_dim: int, latent_shape: tuple[int, int], codebook_size: int,
                  grid: GridSpec) -> None:
         super().__init__()
         self.config, self.grid = config, grid
-        self.latent_dim, self.latent_shape, self.codebook_size = latent_dim, tuple(latent_shape), codebook_size
+        self.latent_dim, self.latent_shape, self.codebook_size = latent_dim, (latent_shape[0], latent_shape[1]), codebook_size
         p, d = config.patch, config.d_model
         self.token_shape = config.token_shape(self.latent_shape)
         tokens = self.token_shape[0] * self.token_shape[1]

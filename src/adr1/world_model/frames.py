@@ -32,6 +32,7 @@ def _probabilities(prob: np.ndarray, grid: GridSpec, poses: np.ndarray, warp: Wa
     covered = None
     for c in range(prob.shape[1]):
         out[:, c], covered = warp(prob[:, c], grid, poses, prob.dtype.type(0))
+    assert covered is not None  # prob has at least one class
     out[:, FREE][~covered] = 1
     return out
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 from collections.abc import Callable
 
 import numpy as np
@@ -93,7 +93,7 @@ class History:
         )
 
     @staticmethod
-    def _window_fields(window: FrameWindow) -> dict[str, object]:
+    def _window_fields(window: FrameWindow) -> dict[str, Any]:
         agents = AgentTable(**{f: _frozen_copy(getattr(window.agents, f)) for f in AgentTable.FIELDS})
         return {"semantics": _frozen_copy(window.semantics), "ego": _frozen_copy(window.ego),
                 "valid": _frozen_copy(window.valid), "instances": _frozen_copy(window.instances), "agents": agents,

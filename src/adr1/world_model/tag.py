@@ -60,7 +60,9 @@ class TrajectoryAwareGate(nn.Module):
             nn.Conv2d(channels, channels, 3, stride=stride, padding=1), nn.SiLU(),
             nn.Conv2d(channels, 1, 1),
         )
-        nn.init.constant_(self.net[-1].bias, 2.0)
+        head = self.net[-1]
+        assert isinstance(head, nn.Conv2d) and head.bias is not None
+        nn.init.constant_(head.bias, 2.0)
 
     def forward(self, mask: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.net(mask))

@@ -129,6 +129,7 @@ class SceneTokenizer(nn.Module):
             raise ValueError(f"init_output_bias: expected class_frequency [{NUM_CLASSES}, {z}] and ego_frequency [{z}], "
                              f"got {list(class_frequency.shape)} and {list(ego_frequency.shape)}")
         head = self.decoder[-1]
+        assert isinstance(head, nn.Conv2d) and head.bias is not None  # _decoder ends in a biased 1x1 convolution
         with torch.no_grad():
             bias = torch.cat([class_frequency.clamp(1e-6, 1.0).log().reshape(-1), torch.logit(ego_frequency.clamp(1e-6, 1.0 - 1e-6))])
             head.bias.copy_(bias.to(head.bias.dtype))

@@ -72,7 +72,8 @@ def tokenize_store(tokenizer: SceneTokenizer, store: DatasetStore, split: str | 
     was_training = tokenizer.training
     tokenizer.eval()
     device = next(tokenizer.parameters()).device
-    tokens, poses, ids = [], [], []
+    tokens: list[np.ndarray] = []
+    poses, ids = [], []
     for entry in tqdm(entries, desc=f"tokenize {Path(store.root).name}", unit="clip", disable=not progress):
         clip = store.load_clip(entry["id"])
         if tokens and clip.num_frames != tokens[0].shape[0]:

@@ -144,6 +144,7 @@ class TrainingData:
         tokens, poses = [], []
         for i in indices:
             table, row = (self.real, i) if i < len(self.real) else (self.counterfactual, i - len(self.real))
+            assert table is not None  # indices past the real clips exist only with a counterfactual table
             tokens.append(table.tokens[row, : history + future])
             poses.append(table.poses[row, history: history + future])
         return torch.from_numpy(np.stack(tokens).astype(np.int64)), torch.from_numpy(np.stack(poses))
@@ -234,22 +235,23 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
     store.grid.require_same(tokenizer.config.grid, f"tokenizer {tokenizer_dir} against store {store.root}")
     cache = Path(tokenizer_dir) / "tokens"
     cf_store = None
-    if settings.counterfactual and settings.real_ratio < 1.0:
+    if settings.counterfactual and settings.real_ratio < 1.0 and counterfactual is not None:
         cf_store = counterfactual if isinstance(counterfactual, DatasetStore) else DatasetStore.open(counterfactual)
-    tables: dict[str, TokenTable | None] = {}
+    tables: dict[str, TokenTable] = {}
     for turn in ("main", "others"):  # rank 0 fills the cache, the others then read it
         if (turn == "main") == ctx.is_main:
             tables["real"] = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
-            tables["cf"] = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
+            if cf_store is not None:
+                tables["cf"] = tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
         if ctx.world > 1:
             dist.barrier()
-    training = TrainingData(tables["real"], tables["cf"], settings)
+    training = TrainingData(tables["real"], tables.get("cf"), settings)
     out = Path(out_dir)
     meta = {
         "forecaster": config.to_dict(), "tokenizer": tokenizer.config.to_dict(), "training": asdict(settings),
         "data": {"real": str(Path(store.root).resolve()), "real_clips": len(tables["real"]),
                  "counterfactual": None if cf_store is None else str(Path(cf_store.root).resolve()),
-                 "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"]),
+                 "counterfactual_clips": len(tables["cf"]) if "cf" in tables else 0,
                  "tokenizer_weights_sha256": read_checkpoint_info(Path(tokenizer_dir))["weights_sha256"]},
         "tokenizer_quality": tokenizer_quality_for_fidelity(Path(tokenizer_dir), config.fidelity and ctx.is_main),
     }
@@ -259,7 +261,7 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
     start = 0
     if (out / CONFIG_FILE).is_file():
         start = _resume(out, meta, model, optimizer)
-    forecaster = model.forecaster
+    forecaster: torch.nn.Module = model.forecaster
     if ctx.world > 1:
         forecaster = torch.nn.parallel.DistributedDataParallel(forecaster, device_ids=[ctx.device.index] if ctx.device.type == "cuda" else None)
     records = read_metrics(out, start) if ctx.is_main else []

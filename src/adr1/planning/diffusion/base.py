@@ -69,6 +69,8 @@ class DiffusionPlanner(nn.Module, ABC):
     config_class: ClassVar[type[DiffusionConfig]]
     prediction: ClassVar[str]
     has_choices: ClassVar[bool] = False
+    step_t: torch.Tensor
+    step_t_prev: torch.Tensor
 
     def __init__(self, config: DiffusionConfig) -> None:
         super().__init__()

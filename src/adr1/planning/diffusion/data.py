@@ -37,7 +37,7 @@ class ExpertSet:
         grid = store.grid
         ids, occupancy, status, command, expert = [], [], [], [], []
         for e in tqdm(entries, desc=f"load {split}", unit="scenario", disable=not progress):
-            scenario = store.load(e["id"])
+            scenario = store.load_scenario(e["id"])
             inp = PlannerInput.from_scenario(scenario)
             ids.append(e["id"])
             occupancy.append(occupancy_ids(inp, grid))

@@ -118,6 +118,7 @@ class DiffusionDrivePlanner(DiffusionPlanner):
     prediction = "sample"
     has_choices = True
     config: DiffusionDriveConfig
+    anchors: torch.Tensor
 
     def __init__(self, config: DiffusionDriveConfig) -> None:
         super().__init__(config)

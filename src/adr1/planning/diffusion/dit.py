@@ -59,9 +59,10 @@ class DiTBlock(nn.Module):
         self.self_attention = Attention(d, heads)
         self.cross_attention = Attention(d, heads)
         self.mlp = feed_forward(d)
-        self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 6 * d))
-        nn.init.zeros_(self.modulation[1].weight)
-        nn.init.zeros_(self.modulation[1].bias)
+        projection = nn.Linear(d, 6 * d)
+        nn.init.zeros_(projection.weight)
+        nn.init.zeros_(projection.bias)
+        self.modulation = nn.Sequential(nn.SiLU(), projection)
 
     def forward(self, tokens: torch.Tensor, context: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(cond).unsqueeze(-2).chunk(6, dim=-1)
@@ -85,9 +86,10 @@ class DiTPlanner(DiffusionPlanner):
         self.time = TimestepEmbedding(d)
         self.blocks = nn.ModuleList(DiTBlock(d, config.heads) for _ in range(config.layers))
         self.final_norm = nn.LayerNorm(d, elementwise_affine=False)
-        self.final_modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 2 * d))
+        final_projection = nn.Linear(d, 2 * d)
+        self.final_modulation = nn.Sequential(nn.SiLU(), final_projection)
         self.head = nn.Linear(d, STATE_DIM)
-        for layer in (self.final_modulation[1], self.head):
+        for layer in (final_projection, self.head):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
 

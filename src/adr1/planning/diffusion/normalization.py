@@ -38,6 +38,11 @@ class TrajectoryNormalizer(nn.Module):
     ``half_range`` float[8, 3] (per mode and coordinate). The identity until :meth:`fit`.
     """
 
+    mean: torch.Tensor
+    modes: torch.Tensor
+    mid: torch.Tensor
+    half_range: torch.Tensor
+
     def __init__(self) -> None:
         super().__init__()
         self.register_buffer("mean", torch.zeros(PLAN_POSES, STATE_DIM))
