@@ -18,6 +18,7 @@ import math
 import os
 from pathlib import Path
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,13 +30,17 @@ from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES, PALETTE
 from adr1.viz import (FrameSequence, classes_in_view, draw_frame, figure_to_array, save_figure_png, views_figure,
                        write_gif, zoom_to_points)
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
 CF_COLOR = (0.85, 0.1, 0.1)
 ORIGINAL_COLOR = (0.3, 0.3, 0.3)
 MODE_TITLES = {"dynamic": "Collision (dynamic agent)", "static": "Penetration (static obstacle)", "offroad": "Off-road"}
 PANEL_INCHES = 4.2
 
 
-def _zoom(ax, cf: Clip, original: Clip, margin: float = 6.0, min_half: float = 12.0) -> None:
+def _zoom(ax: Axes, cf: Clip, original: Clip, margin: float = 6.0, min_half: float = 12.0) -> None:
     """Limit a map axis (x up, y left) to the square around both future paths and the failure point."""
     t = cf.history - 1
     pts = np.concatenate([cf.ego_poses[t:, :2], original.ego_poses[t:, :2]]
@@ -43,7 +48,7 @@ def _zoom(ax, cf: Clip, original: Clip, margin: float = 6.0, min_half: float = 1
     zoom_to_points(ax, pts, cf.grid, margin, min_half)
 
 
-def _panel(ax, cf: Clip, original: Clip) -> list[int]:
+def _panel(ax: Axes, cf: Clip, original: Clip) -> list[int]:
     """Draw one example; returns the class ids in view."""
     h = cf.history
     t = h - 1
@@ -71,7 +76,7 @@ def _panel(ax, cf: Clip, original: Clip) -> list[int]:
     return classes_in_view(cf.semantics[t], cf.grid)
 
 
-def gallery_figure(examples: Sequence[tuple[Clip, Clip]], mode: str, columns: int = 3):
+def gallery_figure(examples: Sequence[tuple[Clip, Clip]], mode: str, columns: int = 3) -> Figure:
     """A figure of ``(counterfactual, original)`` pairs of one failure mode, ``columns`` per row."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

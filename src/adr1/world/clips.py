@@ -81,7 +81,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _anchor_geometry(geom, anchor: np.ndarray, box: shapely.Polygon):
+def _anchor_geometry(geom: shapely.Geometry, anchor: np.ndarray, box: shapely.Polygon) -> shapely.Geometry:
     c, s = np.cos(anchor[2]), np.sin(anchor[2])
     moved = affinity.affine_transform(geom, [c, s, -s, c, -(c * anchor[0] + s * anchor[1]), -(-s * anchor[0] + c * anchor[1])])
     return shapely.make_valid(shapely.make_valid(moved).intersection(box))

@@ -18,7 +18,7 @@ from shapely.geometry import Polygon
 
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
-from adr1.world.agents import Actor, constraints, gipps_safe_speed, idm_accel, smoothstep, snapshot
+from adr1.world.agents import Actor, Obstacles, constraints, gipps_safe_speed, idm_accel, smoothstep, snapshot
 from adr1.world.long_tail import FAMILIES, add_family
 from adr1.world.roads import TOPOLOGIES, RoadMap, Route, build_road_map, lane_route, turning_route
 from adr1.world.scenery import Scenery, build_scenery
@@ -199,7 +199,7 @@ def _desired_speed(a: Actor, lookahead: float) -> float:
     return v
 
 
-def _expert_step(ego: Actor, obs, t: float) -> None:
+def _expert_step(ego: Actor, obs: Obstacles, t: float) -> None:
     assert ego.route is not None
     length, width, height = ego.size
     gaps, leads, static = constraints(ego.route, ego.s, ego.d, ego.v, length, width, obs, EGO_ID, 3.0, 0.5, 0.2, height)
@@ -215,7 +215,7 @@ def _expert_step(ego: Actor, obs, t: float) -> None:
         _try_lane_change(ego, obs, t, EGO_ID, duration=4.0, behind=25.0)
 
 
-def _try_lane_change(a: Actor, obs, t: float, self_id: int, duration: float, behind: float) -> bool:
+def _try_lane_change(a: Actor, obs: Obstacles, t: float, self_id: int, duration: float, behind: float) -> bool:
     """Start a lane change to a free neighbouring lane (left first); returns whether one started."""
     assert a.route is not None
     if not (a.lane_change_zone[0] <= a.s <= a.lane_change_zone[1] - 30.0) or t < a.script.get("next_lane_change_try", 0.0):
@@ -237,7 +237,7 @@ def _try_lane_change(a: Actor, obs, t: float, self_id: int, duration: float, beh
     return False
 
 
-def _occupied_behind(a: Actor, d_to: float, obs, self_id: int, behind: float) -> bool:
+def _occupied_behind(a: Actor, d_to: float, obs: Obstacles, self_id: int, behind: float) -> bool:
     assert a.route is not None
     near = np.nonzero((obs.ids != self_id) & (np.linalg.norm(obs.xy - a.route.point_at(a.s, a.d), axis=1) < behind + 10.0))[0]
     if near.size == 0:
@@ -246,7 +246,7 @@ def _occupied_behind(a: Actor, d_to: float, obs, self_id: int, behind: float) ->
     return bool(np.any((se > a.s - behind) & (se < a.s + 12.0) & (np.abs(de - d_to) < 0.5 * a.size[1] + 0.5 * obs.width[near] + 0.6)))
 
 
-def _vehicle_step(a: Actor, obs, t: float, yield_info: tuple[float, np.ndarray] | None, ego: Actor, actors: list[Actor]) -> None:
+def _vehicle_step(a: Actor, obs: Obstacles, t: float, yield_info: tuple[float, np.ndarray] | None, ego: Actor, actors: list[Actor]) -> None:
     assert a.route is not None
     length, width, height = a.size
     gaps, leads, static = constraints(a.route, a.s, a.d, a.v, length, width, obs, a.id, 1.5, 0.3, 0.15, height)
