@@ -16,7 +16,8 @@ results         ``results.json``, pictures and the HTML report ``index.html``
 
 ``out/demo.json`` records the seed, the config and every finished stage with its wall time; a
 rerun skips finished stages and resumes an interrupted one (every stage's own outputs resume).
-A rerun may change the settings of stages that have not finished yet, but not of finished ones. Stage functions get a :class:`Demo` and return nothing.
+A rerun may change the settings of stages that have not finished yet, but not of finished ones.
+Stage functions get a :class:`Demo` and return nothing.
 """
 
 from __future__ import annotations
