@@ -47,6 +47,9 @@ def test_create_add_and_query(tmp_path: Path) -> None:
     assert isinstance(store.load("a"), Clip) and isinstance(store.load("s"), Scenario)
     assert store.load("b").failure == Failure("offroad", 6, (3.0, 3.0))
     assert store.load_clip("s").id == "s"
+    assert store.load_scenario("s").clip.id == "s"
+    with pytest.raises(StoreError, match=r"item 'a' is a clip, not a scenario"):
+        store.load_scenario("a")
     assert store.verify() == []
     info = json.loads((store.root / "dataset.json").read_text())
     assert info["schema_version"] == 1 and info["name"] == "unit" and info["config"] == CONFIG
