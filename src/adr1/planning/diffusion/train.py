@@ -45,12 +45,13 @@ def plan_l1(planner: DiffusionPlanner, data: ExpertSet, batch_size: int = 64) ->
     """Mean absolute error (m and rad alike, over all 8·3 values) of the deterministic plans vs the experts; None if empty."""
     if not len(data):
         return None
-    total = 0.0
+    total, values = 0.0, 0
     for lo in range(0, len(data), batch_size):
         obs, expert = data.batch(slice(lo, lo + batch_size), planner.device)
         plans = planner.sample(obs, 1, stochastic=False).trajectories[:, 0]
         total += float((plans - expert).abs().sum())
-    return total / (len(data) * expert.shape[1] * expert.shape[2])
+        values += expert.numel()
+    return total / values
 
 
 def build_planner(kind: str, config: DiffusionConfig, train: ExpertSet, seed: int) -> DiffusionPlanner:
