@@ -112,7 +112,7 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     summary = summarise(list(per_scenario.values()), f"evaluation of {planner_name} on {store.root}")
     result = {
         "planner": planner_name,
-        "planner_class": "expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
+        "planner_class": "expert trajectory" if model is None else f"{type(model).__module__}.{type(model).__name__}",
         "dataset": str(Path(store.root).resolve()),
         "split": used,
         "requested_split": split,
