@@ -16,6 +16,7 @@ import argparse
 import sys
 import time
 from collections import Counter
+from itertools import pairwise
 from pathlib import Path
 
 from report import ROOT, command_line, load_average, machine_line, splice, write_report

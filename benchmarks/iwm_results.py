@@ -17,7 +17,8 @@ import argparse
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 from report import command_line, marked, write_report
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         r = results[name]
         if r:
             cells = [f"{_f(r['per_failure_type'].get(m, {}).get('f_iou'))} / {_f(r['per_failure_type'].get(m, {}).get('daf'))}"
-                     for m in ("none",) + FAILURES]
+                     for m in ("none", *FAILURES)]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if all((args.runs / name / "config.json").is_file() for name in ("optimistic", "iwm")):
         models = {"optimistic": load_world_model(str(args.runs / "optimistic")), "IWM": load_world_model(str(args.runs / "iwm"))}

@@ -17,7 +17,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from typing import Callable, TypeVar
+from typing import TypeVar
+from collections.abc import Callable
 
 import numpy as np
 from report import command_line, load_average, machine_line, report_text, write_report
@@ -83,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         body = [
             f"The RFB loop's stages timed on the first {len(ids)} clips of `{args.data}` (dataset `{store.name}`,"
             f" {', '.join(f'{k} {v}' for k, v in store.config.items() if not isinstance(v, dict))};"
-            f" grid {store.grid.describe()}), G = 1, one process; each figure is the median over the clips. Ratios are against loading the clip"
-            " from its compressed `.npz` (measured in the same loop). The oracle's `imagine` loads the clip a second"
-            " time to read its true future.",
+            f" grid {store.grid.describe()}), G = 1, one process; each figure is the median over the clips."
+            " Ratios are against loading the clip from its compressed `.npz` (measured in the same loop)."
+            " The oracle's `imagine` loads the clip a second time to read its true future.",
             "",
             table,
         ]

@@ -18,6 +18,8 @@ def test_hand_built_clips_are_valid_and_hold_what_they_say() -> None:
     xs = [np.argwhere(passing.instances[t] == 7)[:, 0].min() for t in range(T)]
     assert np.diff(xs).tolist() == [1] * (T - 1)
     # the crash clip's ego overlaps the car from frame 6 on, the stop clip's never
-    overlap = lambda c: [int(np.count_nonzero(c.ego[t] & (c.semantics[t] == 4))) for t in range(T)]
+    def overlap(c: Clip) -> list[int]:
+        return [int(np.count_nonzero(c.ego[t] & (c.semantics[t] == 4))) for t in range(T)]
+
     assert [n > 0 for n in overlap(crash)] == [False] * 6 + [True] * 4
     assert max(overlap(stop)) == 0

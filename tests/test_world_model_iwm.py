@@ -323,7 +323,7 @@ def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_di
                           progress=False)
 
 
-@pytest.mark.parametrize("ego_error, fidelity, warns", [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
+@pytest.mark.parametrize(("ego_error", "fidelity", "warns"), [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
 def test_fidelity_warns_about_a_tokenizer_that_draws_no_ego(tiny_dataset, tokenizer_dir, tmp_path, ego_error, fidelity, warns):
     tokenizer = tmp_path / "tokenizer"
     shutil.copytree(tokenizer_dir, tokenizer)

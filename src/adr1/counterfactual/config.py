@@ -97,7 +97,7 @@ def check_mix(mix: tuple[float, ...] | list[float]) -> tuple[float, float, float
         raise ValueError(f"mix must be three non-negative shares (dynamic, static, offroad), got {mix!r}")
     if abs(sum(values) - 1.0) > 1e-6:
         raise ValueError(f"mix shares must sum to 1, got {mix!r} (sum {sum(values):.4f})")
-    return values  # type: ignore[return-value]
+    return values
 
 
 def quotas(total: int, mix: tuple[float, float, float]) -> dict[str, int]:
@@ -105,7 +105,7 @@ def quotas(total: int, mix: tuple[float, float, float]) -> dict[str, int]:
     if total < 0:
         raise ValueError(f"a pool size must be >= 0, got {total}")
     raw = [total * m for m in mix]
-    counts = [int(math.floor(r)) for r in raw]
+    counts = [math.floor(r) for r in raw]
     order = sorted(range(3), key=lambda i: (-(raw[i] - counts[i]), i))
     for i in order[: total - sum(counts)]:
         counts[i] += 1

@@ -23,7 +23,8 @@ from adr1.occupancy.grid import GridSpec
 _EPS = 1e-6
 
 
-def rectangle_corners(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+def rectangle_corners(cx: np.ndarray | float, cy: np.ndarray | float, yaw: np.ndarray | float, length: np.ndarray | float,
+                      width: np.ndarray | float) -> np.ndarray:
     """Corners float[..., 4, 2] of rectangles, counter-clockwise from front-left."""
     cx, cy, yaw, length, width = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (cx, cy, yaw, length, width)))
     c, s = np.cos(yaw), np.sin(yaw)
@@ -84,8 +85,8 @@ def box_columns_batch(grid: GridSpec, centers: np.ndarray, yaws: np.ndarray, len
     n = centers.shape[0]
     box = np.empty((n, 5))
     box[:, :2] = centers
-    for k, (name, values) in enumerate((("yaws", yaws), ("lengths", lengths), ("widths", widths)), start=2):
-        values = np.asarray(values, dtype=np.float64)
+    for k, (name, given) in enumerate((("yaws", yaws), ("lengths", lengths), ("widths", widths)), start=2):
+        values = np.asarray(given, dtype=np.float64)
         if values.ndim and values.shape != (n,):
             raise ValueError(f"box {name} must be one number or float[{n}], got shape {values.shape}")
         box[:, k] = values

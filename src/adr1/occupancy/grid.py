@@ -82,7 +82,7 @@ class GridSpec(Config):
         lo, hi = self.range_min, self.range_max
         return (xy[..., 0] >= lo[0]) & (xy[..., 0] < hi[0]) & (xy[..., 1] >= lo[1]) & (xy[..., 1] < hi[1])
 
-    def same_as(self, other: "GridSpec") -> bool:
+    def same_as(self, other: GridSpec) -> bool:
         """Equal shape, voxel and range (names may differ)."""
         return (
             self.shape == other.shape
@@ -90,7 +90,7 @@ class GridSpec(Config):
             and np.allclose(self.range_min, other.range_min, atol=1e-9)
         )
 
-    def require_same(self, other: "GridSpec", where: str) -> None:
+    def require_same(self, other: GridSpec, where: str) -> None:
         """Raise :class:`GridMismatchError` naming ``where`` unless ``other`` is this grid."""
         if not self.same_as(other):
             raise GridMismatchError(f"{where}: grid {other.describe()} does not match expected {self.describe()}")
@@ -118,12 +118,12 @@ class GridSpec(Config):
         return np.array([*self.shape, *self.voxel, *self.range_min], dtype=np.float64)
 
     @classmethod
-    def from_array(cls, a: np.ndarray, name: str = "custom") -> "GridSpec":
+    def from_array(cls, a: np.ndarray, name: str = "custom") -> GridSpec:
         """Inverse of :meth:`to_array`."""
         a = np.asarray(a, dtype=np.float64).reshape(-1)
         if a.shape != (9,):
             raise ValueError(f"grid array must have 9 numbers (shape, voxel, range_min), got {a.shape[0]}")
-        return cls(shape=tuple(int(round(v)) for v in a[:3]), voxel=tuple(a[3:6]), range_min=tuple(a[6:9]), name=name)
+        return cls(shape=tuple(round(v) for v in a[:3]), voxel=tuple(a[3:6]), range_min=tuple(a[6:9]), name=name)
 
 
 OCC3D = GridSpec(shape=(200, 200, 16), voxel=(0.4, 0.4, 0.4), range_min=(-40.0, -40.0, -1.0), name="occ3d")

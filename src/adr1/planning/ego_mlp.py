@@ -14,7 +14,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -72,6 +73,8 @@ class EgoMLPConfig(Config):
 class EgoMLP(nn.Module):
     """Features float[B, in_features] → trajectory float[B, 8, 3] (m, m, rad)."""
 
+    output_scale: torch.Tensor
+
     def __init__(self, config: EgoMLPConfig) -> None:
         super().__init__()
         layers: list[nn.Module] = []
@@ -113,7 +116,7 @@ class EgoMLPPlanner:
         self.config = config
 
     @classmethod
-    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> "EgoMLPPlanner":
+    def from_checkpoint(cls, folder: str | os.PathLike[str]) -> EgoMLPPlanner:
         """Load the weights and config written by :func:`train_ego_mlp`."""
         meta = read_config(folder)
         if meta["planner"] != KIND:
@@ -143,7 +146,7 @@ def expert_examples(store: DatasetStore, split: str, config: EgoMLPConfig, progr
     entries = [e for e in store.entries(split) if e["kind"] == "scenario"]
     feats, targets = [], []
     for e in tqdm(entries, desc=f"load {split}", unit="scenario", disable=not progress):
-        scenario = store.load(e["id"])
+        scenario = store.load_scenario(e["id"])
         feats.append(ego_features([PlannerInput.from_scenario(scenario)], config)[0])
         targets.append(np.asarray(scenario.expert_trajectory, dtype=np.float32))
     if not feats:

@@ -130,7 +130,7 @@ class RewardConfig(Config):
         """Seconds that progress is normalised by for ``frames`` future frames."""
         return self.horizon_s if self.horizon_s is not None else frames * self.frame_dt
 
-    def without(self, *names: str) -> "RewardConfig":
+    def without(self, *names: str) -> RewardConfig:
         """A copy with the named groups (``safety``, ``comfort``, ``progress``) or components disabled."""
         off = set(self.disabled)
         for name in names:
@@ -144,6 +144,6 @@ class RewardConfig(Config):
         return replace(self, disabled=frozenset(off))
 
     @classmethod
-    def paper(cls, **overrides: Any) -> "RewardConfig":
+    def paper(cls, **overrides: Any) -> RewardConfig:
         """The paper's literal definitions: dynamic-only collisions, off-road = {sidewalk, vegetation}."""
         return cls(**{"static_obstacles_collide": False, "non_drivable": PAPER_NON_DRIVABLE, **overrides})

@@ -21,7 +21,8 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, cast
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -84,7 +85,7 @@ def checkpoint_fingerprint(folder: str | os.PathLike[str]) -> dict[str, Any]:
 
 def concat_chains(parts: Sequence[Chains]) -> Chains:
     """Chains of several observations stacked along B."""
-    choices = None if parts[0].choices is None else torch.cat([c.choices for c in parts])
+    choices = None if parts[0].choices is None else torch.cat([cast(torch.Tensor, c.choices) for c in parts])
     return Chains(states=torch.cat([c.states for c in parts]), choices=choices,
                   trajectories=torch.cat([c.trajectories for c in parts]))
 
@@ -129,10 +130,10 @@ def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, r
     if config.bc_weight > 0:
         seeds = [stream_seed(config.seed, step, i, BC_STREAM) for i in rows]
         if config.bc == "reference-chains":
-            l_bc = bc_loss(policy, obs, config.bc, reference_chains=sample_groups(reference, obs, config.bc_group, seeds,
+            l_bc = bc_loss(policy, obs, "reference-chains", reference_chains=sample_groups(reference, obs, config.bc_group, seeds,
                                                                                   where + " (reference policy)"))
         else:
-            l_bc = bc_loss(policy, obs, config.bc, expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
+            l_bc = bc_loss(policy, obs, "expert-denoising", expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
                            generators=[torch.Generator(device=device).manual_seed(s) for s in seeds])
     loss = grpo_loss(l_rl, l_bc, config.bc_weight)
     params = [p for p in policy.parameters() if p.requires_grad]

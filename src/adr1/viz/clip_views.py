@@ -12,11 +12,12 @@ import os
 import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Sequence, Union
+from typing import Any
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from adr1.data.clip import FRAME_DT, HISTORY, AgentTable, Clip
+from adr1.data.clip import FRAME_DT, HISTORY, AgentTable, Clip, Scenario
 from adr1.occupancy.grid import GRID_PRESETS, GridSpec
 from adr1.viz.bev import Trajectory, classes_in_view, draw_frame
 
@@ -51,7 +52,7 @@ class FrameView:
     legend_classes: list[int] | None = None
 
     @classmethod
-    def from_clip(cls, clip: Clip, frame: int | None = None) -> "FrameView":
+    def from_clip(cls, clip: Clip, frame: int | None = None) -> FrameView:
         """Frame ``frame`` (default: the current frame, ``history - 1``) of a clip."""
         return FrameSequence.from_clip(clip).view(clip.history - 1 if frame is None else frame)
 
@@ -109,7 +110,7 @@ class FrameSequence:
         return self.start + self.num_frames
 
     @classmethod
-    def from_clip(cls, clip: Clip) -> "FrameSequence":
+    def from_clip(cls, clip: Clip) -> FrameSequence:
         """All T frames of a clip, with its ego poses, agents and route."""
         failure = ""
         if clip.failure is not None:
@@ -174,8 +175,8 @@ class FrameSequence:
         )
 
 
-SequenceLike = Union[Clip, FrameSequence, np.ndarray]
-FrameLike = Union[FrameView, Clip, tuple, np.ndarray]
+SequenceLike = Clip | Scenario | FrameSequence | np.ndarray
+FrameLike = FrameView | Clip | tuple | np.ndarray
 
 
 def _grid_for_shape(shape: tuple[int, ...], grid: GridSpec | None) -> GridSpec:
@@ -196,8 +197,8 @@ def as_sequence(item: SequenceLike, grid: GridSpec | None = None) -> FrameSequen
         return item
     if isinstance(item, Clip):
         return FrameSequence.from_clip(item)
-    if hasattr(item, "clip") and isinstance(getattr(item, "clip"), Clip):  # a Scenario
-        return FrameSequence.from_clip(item.clip)  # type: ignore[union-attr]
+    if isinstance(item, Scenario):
+        return FrameSequence.from_clip(item.clip)
     arr = np.asarray(item)
     if arr.ndim not in (3, 4):
         raise ValueError(f"cannot show an array of shape {arr.shape}: expected uint8[T, X, Y, Z] or [X, Y, Z]")
@@ -282,7 +283,7 @@ def clip_frame_figure(clip: Clip, frame: int | None = None) -> Any:
     return views_figure([FrameView.from_clip(clip, frame)])
 
 
-def _atomic_write(path: Path | str, write: Callable[[Path], None]) -> Path:
+def _atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` for a temporary file beside ``path``, then move it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -299,12 +300,12 @@ def _atomic_write(path: Path | str, write: Callable[[Path], None]) -> Path:
     return path
 
 
-def save_figure_png(fig: Any, path: Path | str) -> Path:
+def save_figure_png(fig: Any, path: str | os.PathLike[str]) -> Path:
     """Save a figure as PNG at :data:`DPI`, atomically."""
     return _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, facecolor="white"))
 
 
-def write_gif(frames: Sequence[np.ndarray], path: Path | str, fps: float = 2.0) -> Path:
+def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float = 2.0) -> Path:
     """Write uint8[H, W, 3] pictures as a looping GIF at ``fps`` frames per second, atomically."""
     import imageio.v3 as iio
 
@@ -355,7 +356,7 @@ def side_by_side_gif(
         for s, label in zip(seqs, labels):
             views.append(s.view(k, label=label, legend_classes=union) if s.start <= k < s.stop else None)
         fig, axes = _new_figure(len(views))
-        for ax, view, s, label in zip(axes, views, seqs, labels):
+        for ax, view, label in zip(axes, views, labels):
             _draw_view(ax, view, missing_title=f"{label}\nframe {k}")
         pictures.append(figure_to_array(fig))
     return write_gif(pictures, path, fps=fps)

@@ -81,7 +81,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _anchor_geometry(geom, anchor: np.ndarray, box: shapely.Polygon):
+def _anchor_geometry(geom: shapely.Geometry, anchor: np.ndarray, box: shapely.Polygon) -> shapely.Geometry:
     c, s = np.cos(anchor[2]), np.sin(anchor[2])
     moved = affinity.affine_transform(geom, [c, s, -s, c, -(c * anchor[0] + s * anchor[1]), -(-s * anchor[0] + c * anchor[1])])
     return shapely.make_valid(shapely.make_valid(moved).intersection(box))
@@ -133,7 +133,7 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
     box = shapely.box(-reach[0], -reach[1], reach[0], reach[1])
     scoring_steps = n_a + np.arange(SCENARIO_STEPS + 1)
     futures = _to_anchor_table(log, scoring_steps, np.arange(SCENARIO_STEPS + 1), anchor, reach)
-    statics = [b for b in log.scenery.static_boxes]
+    statics = list(log.scenery.static_boxes)
     if statics:
         xy = world_to_anchor(anchor, np.array([b.center for b in statics]))
         keep = (np.abs(xy[:, 0]) < reach[0]) & (np.abs(xy[:, 1]) < reach[1])

@@ -93,7 +93,7 @@ class Log:
 
 def log_duration_steps(duration_s: float) -> int:
     """Number of 10 Hz states in a log of ``duration_s`` seconds."""
-    return int(round(duration_s / SIM_DT)) + 1
+    return round(duration_s / SIM_DT) + 1
 
 
 def _ego_actor(route: Route, s: float, rng: np.random.Generator) -> Actor:
@@ -208,7 +208,7 @@ def _desired_speed(a: Actor, lookahead: float) -> float:
     return v
 
 
-def _expert_step(ego: Actor, obs, t: float) -> None:
+def _expert_step(ego: Actor, obs: Obstacles, t: float) -> None:
     assert ego.route is not None
     length, width, height = ego.size
     gaps, leads, static = constraints(ego.route, ego.s, ego.d, ego.v, length, width, obs, EGO_ID, 3.0, 0.5, 0.2, height)
@@ -224,7 +224,7 @@ def _expert_step(ego: Actor, obs, t: float) -> None:
         _try_lane_change(ego, obs, t, EGO_ID, duration=4.0, behind=25.0)
 
 
-def _try_lane_change(a: Actor, obs, t: float, self_id: int, duration: float, behind: float) -> bool:
+def _try_lane_change(a: Actor, obs: Obstacles, t: float, self_id: int, duration: float, behind: float) -> bool:
     """Start a lane change to a free neighbouring lane (left first); returns whether one started."""
     assert a.route is not None
     if not (a.lane_change_zone[0] <= a.s <= a.lane_change_zone[1] - 30.0) or t < a.script.get("next_lane_change_try", 0.0):
@@ -246,7 +246,7 @@ def _try_lane_change(a: Actor, obs, t: float, self_id: int, duration: float, beh
     return False
 
 
-def _occupied_behind(a: Actor, d_to: float, obs, self_id: int, behind: float) -> bool:
+def _occupied_behind(a: Actor, d_to: float, obs: Obstacles, self_id: int, behind: float) -> bool:
     assert a.route is not None
     near = np.nonzero((obs.ids != self_id) & (np.linalg.norm(obs.xy - a.route.point_at(a.s, a.d), axis=1) < behind + 10.0))[0]
     if near.size == 0:
@@ -255,7 +255,7 @@ def _occupied_behind(a: Actor, d_to: float, obs, self_id: int, behind: float) ->
     return bool(np.any((se > a.s - behind) & (se < a.s + 12.0) & (np.abs(de - d_to) < 0.5 * a.size[1] + 0.5 * obs.width[near] + 0.6)))
 
 
-def _vehicle_step(a: Actor, obs, t: float, yield_info: tuple[float, np.ndarray] | None, ego: Actor, actors: list[Actor]) -> None:
+def _vehicle_step(a: Actor, obs: Obstacles, t: float, yield_info: tuple[float, np.ndarray] | None, ego: Actor, actors: list[Actor]) -> None:
     assert a.route is not None
     length, width, height = a.size
     gaps, leads, static = constraints(a.route, a.s, a.d, a.v, length, width, obs, a.id, 1.5, 0.3, 0.15, height)
@@ -283,6 +283,7 @@ def _vehicle_step(a: Actor, obs, t: float, yield_info: tuple[float, np.ndarray] 
     a.accel = float(np.clip(accel, -8.0, a.a_max))
     cut = a.script.get("cut_in")
     if cut is not None and a.lane_change is None and "done" not in cut and t >= cut["t_min"]:
+        assert ego.route is not None
         ego_front = ego.s + 0.5 * ego.size[0]
         rear = float(ego.route.project(np.array([a.pose()[:2]]), ego.s - 20, ego.s + 60)[0][0]) - 0.5 * length
         if 3.0 <= rear - ego_front <= 14.0:
@@ -311,7 +312,7 @@ def _junction_yielders(rmap: RoadMap, actors: list[Actor]) -> dict[int, tuple[fl
 
 
 def _on_minor(a: Actor, rmap: RoadMap) -> bool:
-    assert a.route is not None
+    assert a.route is not None and rmap.junction is not None
     h = float(a.route.heading_at(a.route.project(rmap.junction[None])[0][0]))
     return abs(np.sin(h)) > 0.7
 
@@ -321,7 +322,7 @@ def _must_yield(a: Actor, info: tuple[float, np.ndarray], ego: Actor, actors: li
     if a.s > s_stop - 0.5 * a.size[0] + 0.5:
         return False
     for other in [ego, *actors]:
-        if other is a or not other.active or other.route is None or other.is_pedestrian or other.id in ():
+        if other is a or not other.active or other.route is None or other.is_pedestrian:
             continue
         x, y, h = other.pose()
         dist = float(np.hypot(x - junction[0], y - junction[1]))
@@ -365,7 +366,7 @@ def _integrate(a: Actor, t: float) -> None:
     if a.lane_change is not None:
         t0, dur, d0, d1 = a.lane_change
         u, du = smoothstep((t + SIM_DT - t0) / dur)
-        a.d, a.d_dot = d0 + (d1 - d0) * u, (d1 - d0) * du / dur
+        a.d, a.d_dot = float(d0 + (d1 - d0) * u), float((d1 - d0) * du / dur)
         if t + SIM_DT - t0 >= dur:
             a.lane_change, a.d_dot = None, 0.0
     if a.s >= a.route.length - 0.5:

@@ -47,7 +47,7 @@ class ImpartialWorldModel(nn.Module):
         self.grid = tc.grid
         self.forecaster = Forecaster(config, tc.latent_dim, tc.latent_shape, tc.codebook_size, tc.grid)
 
-    def train(self, mode: bool = True) -> "ImpartialWorldModel":
+    def train(self, mode: bool = True) -> ImpartialWorldModel:
         """Train the forecaster only: the tokenizer stays in eval mode (its EMA codebook must not move)."""
         self.training = mode
         self.forecaster.train(mode)
@@ -118,7 +118,7 @@ class ImpartialWorldModel(nn.Module):
         memory = self.forecaster.encode(latents, poses)
         inputs = latents[:, -1:]
         predicted = []
-        for k in range(self.config.future):
+        for _ in range(self.config.future):
             step = self.forecaster.decode(memory, inputs, poses)[:, -1].argmax(dim=-1)
             predicted.append(step)
             inputs = torch.cat([inputs, self.latents(step)[:, None]], dim=1)

@@ -129,6 +129,7 @@ class SceneTokenizer(nn.Module):
             raise ValueError(f"init_output_bias: expected class_frequency [{NUM_CLASSES}, {z}] and ego_frequency [{z}], "
                              f"got {list(class_frequency.shape)} and {list(ego_frequency.shape)}")
         head = self.decoder[-1]
+        assert isinstance(head, nn.Conv2d) and head.bias is not None  # _decoder ends in a biased 1x1 convolution
         with torch.no_grad():
             bias = torch.cat([class_frequency.clamp(1e-6, 1.0).log().reshape(-1), torch.logit(ego_frequency.clamp(1e-6, 1.0 - 1e-6))])
             head.bias.copy_(bias.to(head.bias.dtype))
@@ -149,7 +150,7 @@ class SceneTokenizer(nn.Module):
         """
         self._check_frame("semantics", semantics)
         self._check_frame("ego", ego)
-        b, x, y, z = semantics.shape
+        b, x, y, _ = semantics.shape
         voxels = torch.cat([self.class_embedding(semantics.long()), ego.to(self.class_embedding.weight.dtype).unsqueeze(-1)], dim=-1)
         bev = voxels.permute(0, 4, 3, 1, 2).reshape(b, -1, x, y)
         quantised, indices, vq_loss = self.quantizer(self.encoder(bev))

@@ -115,6 +115,7 @@ class TrainingData:
         tokens, poses = [], []
         for i in indices:
             table, row = (self.real, i) if i < len(self.real) else (self.counterfactual, i - len(self.real))
+            assert table is not None  # indices past the real clips exist only with a counterfactual table
             tokens.append(table.tokens[row, : history + future])
             poses.append(table.poses[row, history: history + future])
         return torch.from_numpy(np.stack(tokens).astype(np.int64)), torch.from_numpy(np.stack(poses))
@@ -252,9 +253,9 @@ def _train(ctx: DistributedContext, data: DatasetStore | str | os.PathLike[str],
     store.grid.require_same(tokenizer.config.grid, f"tokenizer {tokenizer_dir} against store {store.root}")
     cache = Path(tokenizer_dir) / "tokens"
     cf_store = None
-    if settings.counterfactual and settings.real_ratio < 1.0:
+    if settings.counterfactual and settings.real_ratio < 1.0 and counterfactual is not None:
         cf_store = counterfactual if isinstance(counterfactual, DatasetStore) else DatasetStore.open(counterfactual)
-    tables: dict[str, TokenTable | None] = {}
+    tables: dict[str, TokenTable] = {}
     for turn in ("main", "others"):  # rank 0 fills the cache, the others then read it
         if (turn == "main") == ctx.is_main:
             tables["real"] = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)

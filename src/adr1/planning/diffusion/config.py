@@ -97,7 +97,7 @@ class DiffusionConfig(Config):
                 raise ConfigError(f"{type(self).__name__}.{name} must be non-negative, got {getattr(self, name)}")
 
     @classmethod
-    def preset(cls, name: str, grid: GridSpec | None = None) -> "DiffusionConfig":
+    def preset(cls, name: str, grid: GridSpec | None = None) -> DiffusionConfig:
         """The named preset, on ``grid`` if given (else the preset's own)."""
         if name not in cls.PRESETS:
             raise ConfigError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")

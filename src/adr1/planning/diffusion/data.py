@@ -31,13 +31,13 @@ class ExpertSet:
     grid: GridSpec
 
     @classmethod
-    def load(cls, store: DatasetStore, split: str, progress: bool = True) -> "ExpertSet":
+    def load(cls, store: DatasetStore, split: str, progress: bool = True) -> ExpertSet:
         """Every scenario of ``split`` of ``store``; a bad expert trajectory is an error naming its file."""
         entries = [e for e in store.entries(split) if e["kind"] == "scenario"]
         grid = store.grid
         ids, occupancy, status, command, expert = [], [], [], [], []
         for e in tqdm(entries, desc=f"load {split}", unit="scenario", disable=not progress):
-            scenario = store.load(e["id"])
+            scenario = store.load_scenario(e["id"])
             inp = PlannerInput.from_scenario(scenario)
             ids.append(e["id"])
             occupancy.append(occupancy_ids(inp, grid))
