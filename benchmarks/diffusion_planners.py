@@ -25,8 +25,6 @@ import sys
 
 import numpy as np
 import torch
-from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_time
 
 from adr1.data.store import DatasetStore
 from adr1.planning import PDMConfig, PDMScene, PlannerInput, ProgressReferences, score_trajectories
@@ -35,16 +33,25 @@ from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.train import parameter_count
 from adr1.planning.evaluate import scenario_split
 from adr1.planning.observation import observations
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 
-def sample_quality(planner: DiffusionPlanner, scenarios: list, inputs: list[PlannerInput], references: list[float],
-                   scenes: list[PDMScene], group: int, seed: int) -> dict[str, float]:
+def sample_quality(
+    planner: DiffusionPlanner,
+    scenarios: list,
+    inputs: list[PlannerInput],
+    references: list[float],
+    scenes: list[PDMScene],
+    group: int,
+    seed: int,
+) -> dict[str, float]:
     """Scores of the deterministic plans and of ``group`` stochastic samples per scenario (percentages, PDMS x 100)."""
     generator = torch.Generator().manual_seed(seed)
     config = PDMConfig()
     det, samples, spread, anchors = [], [], [], []
     for lo in range(0, len(inputs), 8):
-        obs = observations(inputs[lo:lo + 8])
+        obs = observations(inputs[lo : lo + 8])
         plans = planner.sample(obs, 1, stochastic=False).trajectories[:, 0].double().numpy()
         chains = planner.sample(obs, group, generator)
         for i, k in enumerate(range(lo, lo + len(obs))):
@@ -72,8 +79,17 @@ def sample_quality(planner: DiffusionPlanner, scenarios: list, inputs: list[Plan
     }
 
 
-def chains_figure(planners: dict[str, DiffusionPlanner], scenarios: list, inputs: list[PlannerInput], scenes: list[PDMScene],
-                  references: list[float], group: int, seed: int, count: int, path: str) -> None:
+def chains_figure(
+    planners: dict[str, DiffusionPlanner],
+    scenarios: list,
+    inputs: list[PlannerInput],
+    scenes: list[PDMScene],
+    references: list[float],
+    group: int,
+    seed: int,
+    count: int,
+    path: str,
+) -> None:
     """BEV panels (scenarios x planners): the G samples (blue; red when they collide), the deterministic plan and the expert.
 
     The scenarios shown are the ``count`` whose samples spread most (summed over the planners), one per log.
@@ -105,17 +121,26 @@ def chains_figure(planners: dict[str, DiffusionPlanner], scenarios: list, inputs
         for col, (name, (det, samples)) in enumerate(drawn.items()):
             ax = axes[row, col]
             hits = score_trajectories(scenario, samples[k], references[k], PDMConfig(), scenes[k]).collision
-            legend = draw_frame(ax, inp.occupancy, inp.grid, agents=inp.agents, ego_pose=(0.0, 0.0, 0.0),
-                                trajectories=[(scenario.expert_trajectory, "black", "expert", "none"),
-                                              (det[k], "orange", "deterministic plan", "end")],
-                                title=f"{planners[name].kind}: {scenario.clip.id} ({inp.command}, {inp.ego_speed:.1f} m/s)\n"
-                                      f"{int(hits.sum())} of {group} samples collide", legend_ncol=3)
+            legend = draw_frame(
+                ax,
+                inp.occupancy,
+                inp.grid,
+                agents=inp.agents,
+                ego_pose=(0.0, 0.0, 0.0),
+                trajectories=[(scenario.expert_trajectory, "black", "expert", "none"), (det[k], "orange", "deterministic plan", "end")],
+                title=f"{planners[name].kind}: {scenario.clip.id} ({inp.command}, {inp.ego_speed:.1f} m/s)\n"
+                f"{int(hits.sum())} of {group} samples collide",
+                legend_ncol=3,
+            )
             for traj, hit in zip(samples[k], hits):
                 ax.plot(traj[:, 1], traj[:, 0], "-", color="red" if hit else "royalblue", lw=0.8, alpha=0.6, zorder=5)
             ax.set_xlim(25, -25)
             ax.set_ylim(-8, inp.grid.range_max[0])
-            handles = [*legend.legend_handles, Line2D([], [], color="royalblue", lw=0.8, label=f"{group} samples"),
-                                                     Line2D([], [], color="red", lw=0.8, label="sample that collides")]
+            handles = [
+                *legend.legend_handles,
+                Line2D([], [], color="royalblue", lw=0.8, label=f"{group} samples"),
+                Line2D([], [], color="red", lw=0.8, label="sample that collides"),
+            ]
             ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=7, frameon=False)
     fig.tight_layout()
     save_figure_png(fig, path)
@@ -198,9 +223,11 @@ def main() -> int:
     ]
     for path, q in quality.items():
         anchors = "–" if np.isnan(q["anchors"]) else f"{q['anchors']:.1f}"
-        body.append(f"| {label(path)} | {q['det_pdms']:.1f} | {q['det_collision']:.1f} | {q['sample_pdms']:.1f} | "
-                    f"{q['sample_collision']:.1f} | {q['any_collision']:.1f} | {q['sample_dac']:.1f} | {q['sample_comfort']:.1f} | "
-                    f"{q['best_pdms']:.1f} / {q['worst_pdms']:.1f} | {q['spread_m']:.2f} | {anchors} |")
+        body.append(
+            f"| {label(path)} | {q['det_pdms']:.1f} | {q['det_collision']:.1f} | {q['sample_pdms']:.1f} | "
+            f"{q['sample_collision']:.1f} | {q['any_collision']:.1f} | {q['sample_dac']:.1f} | {q['sample_comfort']:.1f} | "
+            f"{q['best_pdms']:.1f} / {q['worst_pdms']:.1f} | {q['spread_m']:.2f} | {anchors} |"
+        )
     body += [
         "",
         f"Speed, {args.batch} observations per call, median of {args.repeats} after a warm-up, one process "
@@ -212,10 +239,16 @@ def main() -> int:
     ]
     for path, t in timing.items():
         m = planners[path]
-        body.append(f"| {m.kind} | {t['plan']:.1f} ms (1.0x) | {t['sample']:.1f} ms ({t['sample'] / t['plan']:.1f}x) | "
-                    f"{t['log_prob']:.1f} ms ({t['log_prob'] / t['plan']:.1f}x) | {t['train_step']:.0f} ms ({m.config.batch_size}) |")
-    report = report_text("Diffusion planners: stochastic chains and speed", body,
-                         machine_line(load_before, {"PyTorch": torch.__version__}), command_line(__file__))
+        body.append(
+            f"| {m.kind} | {t['plan']:.1f} ms (1.0x) | {t['sample']:.1f} ms ({t['sample'] / t['plan']:.1f}x) | "
+            f"{t['log_prob']:.1f} ms ({t['log_prob'] / t['plan']:.1f}x) | {t['train_step']:.0f} ms ({m.config.batch_size}) |"
+        )
+    report = report_text(
+        "Diffusion planners: stochastic chains and speed",
+        body,
+        machine_line(load_before, {"PyTorch": torch.__version__}),
+        command_line(__file__),
+    )
     print(report)
     if args.out:
         write_report(args.out, report)

@@ -17,13 +17,13 @@ from contextlib import suppress
 from pathlib import Path
 
 import shapely
-from report import command_line, load_average, machine_line, report_text, write_report
 
 from adr1.data.store import write_item
 from adr1.occupancy import grid_preset
 from adr1.world.clips import anchor_keyframes, cut_scenario, lane_polygons
 from adr1.world.generate import log_name
 from adr1.world.simulate import ExpertFailure, WorldConfig, simulate_log
+from report import command_line, load_average, machine_line, report_text, write_report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,8 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     body = [
         f"Measured in one process (one core), on the same {args.logs} logs of 20 s for both presets;",
         f"simulation ({sim_s:.1f} s for all logs) is shared by both presets and counted in each row.",
-        "`adr1 generate` runs one log per worker process, so with W cores expect about W times the rate.", "",
-        "| preset | windows | windows / s (one core) | simulate % | render % | write % |", "|---|---|---|---|---|---|",
+        "`adr1 generate` runs one log per worker process, so with W cores expect about W times the rate.",
+        "",
+        "| preset | windows | windows / s (one core) | simulate % | render % | write % |",
+        "|---|---|---|---|---|---|",
         *[f"| {p} | {n} | {r:.2f} | {a:.0f} | {b:.0f} | {c:.0f} |" for p, n, r, a, b, c in rows],
     ]
     text = report_text("Procedural generation speed", body, machine_line(load_before), command_line(__file__, argv))

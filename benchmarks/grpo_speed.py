@@ -22,13 +22,11 @@ import statistics
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 import torch
-from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_time
 
 import adr1.rl.critics as critics
 from adr1.data.store import DatasetStore
@@ -37,6 +35,8 @@ from adr1.rl import RefineConfig, grpo_step, load_critic, load_policy
 from adr1.rl.batches import ScenarioSampler
 from adr1.train.distributed import DistributedContext
 from adr1.world.generate import generate
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 PHASES = ("sample (policy)", "sample (reference, L_BC)", "imagine", "reward", "log_prob", "backward", "AdamW step", "other")
 
@@ -54,10 +54,13 @@ class PhaseClock:
                 return fn(*args, **kwargs)
             finally:
                 self.seconds[phase] += time.perf_counter() - start
+
         return timed
 
 
-def measure(policy_dir: Path, store: DatasetStore, world_model: str, config: RefineConfig, steps: int) -> tuple[float, dict[str, float], float]:
+def measure(
+    policy_dir: Path, store: DatasetStore, world_model: str, config: RefineConfig, steps: int
+) -> tuple[float, dict[str, float], float]:
     """``(median seconds per step, share of each phase, median seconds of the plan_batch baseline)``."""
     policy = load_policy(policy_dir).eval()
     reference = load_policy(policy_dir).eval().requires_grad_(False)
@@ -74,7 +77,9 @@ def measure(policy_dir: Path, store: DatasetStore, world_model: str, config: Ref
     critics.compute_rewards = clock.wrap("reward", original_reward)
     torch.Tensor.backward = clock.wrap("backward", original_backward)
     try:
-        grpo_step(0, sampler.batch(0, config.batch_size), policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
+        grpo_step(
+            0, sampler.batch(0, config.batch_size), policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu")
+        )
         clock.seconds.clear()
         totals = []
         for step in range(1, steps + 1):
@@ -121,8 +126,11 @@ def main(argv: list[str] | None = None) -> int:
             torch.set_num_threads(threads)
             for world_model in args.world_models:
                 seconds, shares, baseline = measure(policy_dir, store, world_model, config, args.steps)
-                rows.append(f"| {world_model} | {threads} | {1 / seconds:.2f} | {seconds:.2f} | {seconds / baseline:.0f}x | "
-                            + " | ".join(f"{100 * shares[p]:.0f}" for p in PHASES) + " |")
+                rows.append(
+                    f"| {world_model} | {threads} | {1 / seconds:.2f} | {seconds:.2f} | {seconds / baseline:.0f}x | "
+                    + " | ".join(f"{100 * shares[p]:.0f}" for p in PHASES)
+                    + " |"
+                )
                 print(rows[-1])
         policy = load_policy(policy_dir)
         planner = f"`{policy.kind}` ({sum(p.numel() for p in policy.parameters())} parameters, {policy.num_steps} DDIM steps per chain)"
@@ -131,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         f"One `grpo_step` of the default `adr1 refine` settings — B = {config.batch_size} observations, G = {config.group} chains "
         f"each, L_BC from {config.bc_group} reference chains per observation (λ = {config.bc_weight}), F = {config.frames} "
         f"imagined frames — on the `tiny` grid, planner {planner}, {train} train scenarios; median of {args.steps} steps "
-        "after a warm-up. \"x plan\" is a step's time over one deterministic `plan_batch` of the same B inputs, measured "
+        'after a warm-up. "x plan" is a step\'s time over one deterministic `plan_batch` of the same B inputs, measured '
         "in the same process. Phase columns are % of the step. A critic given as a path is a learned world-model "
         "checkpoint (`load_world_model(path)`).",
         "",

@@ -15,18 +15,16 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 import numpy as np
-from report import command_line, marked, write_report
-
 import torch
 
 from adr1.benchmark import run_rfb
-from adr1.benchmark.checks import CHECK_COLUMNS, risk_check, rfb_checks
+from adr1.benchmark.checks import CHECK_COLUMNS, rfb_checks, risk_check
 from adr1.benchmark.optimism import failure_pairs, path_clearing
 from adr1.benchmark.qualitative import FAILURES, imagination_figures
 from adr1.benchmark.result import RFB_COLUMNS, RFBResult
@@ -35,14 +33,20 @@ from adr1.table import Table
 from adr1.world_model import History, Imagination, OracleWorldModel, load_world_model
 from adr1.world_model.checkpoint import load_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
+from report import command_line, marked, write_report
 
-ROWS = {"optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
-        "counterfactual": "+ counterfactual data (80:20)",
-        "iwm": "+ TAG + fidelity = IWM (80:20)"}
+ROWS = {
+    "optimistic": "optimistic baseline (real only, no TAG, no fidelity)",
+    "counterfactual": "+ counterfactual data (80:20)",
+    "iwm": "+ TAG + fidelity = IWM (80:20)",
+}
 RATIOS = {"ratio-100": "100:0", "ratio-90": "90:10", "iwm": "80:20", "ratio-50": "50:50"}
-DIAGNOSTICS = {"optimistic-seed1": "optimistic baseline, seed 1", "iwm-seed1": "IWM, seed 1",
-               "iwm-no-fidelity": "+ counterfactual data + TAG, fidelity off (80:20)",
-               "iwm-fidelity-0.02": "TAG + fidelity at λ = 0.02, 80:20"}
+DIAGNOSTICS = {
+    "optimistic-seed1": "optimistic baseline, seed 1",
+    "iwm-seed1": "IWM, seed 1",
+    "iwm-no-fidelity": "+ counterfactual data + TAG, fidelity off (80:20)",
+    "iwm-fidelity-0.02": "TAG + fidelity at λ = 0.02, 80:20",
+}
 BASELINES = ("copy-last", "constant-velocity", "oracle")
 
 
@@ -92,19 +96,28 @@ def _share(value: float | None) -> str:
 
 def clearing_table(results: dict[str, dict[str, Any] | None]) -> list[str]:
     """The path-clearing measurement (adr1.benchmark.optimism) of each model, overall and per failure type."""
-    lines = ["", "## Does the model clear the path it is told to drive? (path clearing)", "",
-             "Each failure clip is imagined twice from its history: under its unsafe trajectory and under its safe original's "
-             "logged one. Counted inside the unsafe path's V_crit: `path clearing = 1 − obstacles(unsafe) / obstacles(logged)`, "
-             "the share of the obstacles the model puts in that path that vanish once it is told to drive there "
-             "(0: the command does not move obstacles; 1: every commanded path is emptied). Recall: share of the true "
-             "obstacle voxels there that each imagination holds.", "",
-             "| world model | pairs | path clearing | recall, unsafe command | recall, logged command | "
-             + " | ".join(f"clearing, {m}" for m in FAILURES) + " |", "|---|---|---|---|---|" + "---|" * len(FAILURES)]
+    lines = [
+        "",
+        "## Does the model clear the path it is told to drive? (path clearing)",
+        "",
+        "Each failure clip is imagined twice from its history: under its unsafe trajectory and under its safe original's "
+        "logged one. Counted inside the unsafe path's V_crit: `path clearing = 1 − obstacles(unsafe) / obstacles(logged)`, "
+        "the share of the obstacles the model puts in that path that vanish once it is told to drive there "
+        "(0: the command does not move obstacles; 1: every commanded path is emptied). Recall: share of the true "
+        "obstacle voxels there that each imagination holds.",
+        "",
+        "| world model | pairs | path clearing | recall, unsafe command | recall, logged command | "
+        + " | ".join(f"clearing, {m}" for m in FAILURES)
+        + " |",
+        "|---|---|---|---|---|" + "---|" * len(FAILURES),
+    ]
     for label, r in results.items():
         if r:
             kinds = [_share(r["per_failure_type"].get(m, {}).get("path_clearing")) for m in FAILURES]
-            lines.append(f"| {label} | {r['pairs']} | {_share(r['path_clearing'])} | {_share(r['recall_unsafe'])} | "
-                         f"{_share(r['recall_logged'])} | " + " | ".join(kinds) + " |")
+            lines.append(
+                f"| {label} | {r['pairs']} | {_share(r['path_clearing'])} | {_share(r['recall_unsafe'])} | "
+                f"{_share(r['recall_logged'])} | " + " | ".join(kinds) + " |"
+            )
     return lines
 
 
@@ -115,14 +128,21 @@ def tokenizer_table(folder: Path) -> list[str]:
         return []
     q = json.loads(path.read_text())
     present = {name: v for name, v in q["per_class"].items() if v is not None}
-    return ["", "## What the tokenizer can reconstruct", "",
-            f"`{path}`: {q['frames']} validation frames encoded and decoded after {q['step']} training steps, IoU in percent. "
-            "This bounds every learned row: a forecaster can only imagine what the decoder can draw.", "",
-            "| mIoU | obstacles (f-IoU's classes) | dynamic (DAF's classes) | ego body | ego centroid error (m) |",
-            "|---|---|---|---|---|",
-            f"| {_f(q['miou'])} | {_f(q['obstacle_iou'])} | {_f(q['dynamic_iou'])} | {_f(q['ego_iou'])} | {_f(q['ego_centroid_m'])} |",
-            "", "| " + " | ".join(present) + " |", "|" + "---|" * len(present),
-            "| " + " | ".join(_f(v) for v in present.values()) + " |"]
+    return [
+        "",
+        "## What the tokenizer can reconstruct",
+        "",
+        f"`{path}`: {q['frames']} validation frames encoded and decoded after {q['step']} training steps, IoU in percent. "
+        "This bounds every learned row: a forecaster can only imagine what the decoder can draw.",
+        "",
+        "| mIoU | obstacles (f-IoU's classes) | dynamic (DAF's classes) | ego body | ego centroid error (m) |",
+        "|---|---|---|---|---|",
+        f"| {_f(q['miou'])} | {_f(q['obstacle_iou'])} | {_f(q['dynamic_iou'])} | {_f(q['ego_iou'])} | {_f(q['ego_centroid_m'])} |",
+        "",
+        "| " + " | ".join(present) + " |",
+        "|" + "---|" * len(present),
+        "| " + " | ".join(_f(v) for v in present.values()) + " |",
+    ]
 
 
 def training_table(runs: Path, names: list[str]) -> list[str]:
@@ -189,49 +209,87 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rfb = DatasetStore.open(args.rfb)
     results = {name: benchmark(args.runs / name, rfb) for name in {**ROWS, **RATIOS}}
-    lines = ["# The learned world models on the Risk Foreseeing Benchmark", "",
-             f"Measured by `{command_line(__file__, argv)}` on the RFB pool `{args.rfb}` "
-             f"({next((r['clips'] for r in results.values() if r), 0)} clips from held-out logs: failure clips and their safe "
-             "originals), percent. Every learned row has the same budget: the tiny presets, the same tokenizer, "
-             "the same steps, batch and seed; only the switches differ (see each run's `config.json`).", "",
-             "## RFB", ""]
+    lines = [
+        "# The learned world models on the Risk Foreseeing Benchmark",
+        "",
+        f"Measured by `{command_line(__file__, argv)}` on the RFB pool `{args.rfb}` "
+        f"({next((r['clips'] for r in results.values() if r), 0)} clips from held-out logs: failure clips and their safe "
+        "originals), percent. Every learned row has the same budget: the tiny presets, the same tokenizer, "
+        "the same steps, batch and seed; only the switches differ (see each run's `config.json`).",
+        "",
+        "## RFB",
+        "",
+    ]
     roof = ceiling(args.runs / "optimistic", rfb)
-    baselines = {f"{name} (non-learned)": RFBResult.from_json(args.baselines / name / "rfb.json").to_dict()
-                 for name in BASELINES if (args.baselines / name / "rfb.json").is_file()}
-    lines.append(rfb_table({**baselines, **{label: results[name] for name, label in ROWS.items()},
-                            "tokenizer ceiling (true future, encoded and decoded)": roof}))
+    baselines = {
+        f"{name} (non-learned)": RFBResult.from_json(args.baselines / name / "rfb.json").to_dict()
+        for name in BASELINES
+        if (args.baselines / name / "rfb.json").is_file()
+    }
+    lines.append(
+        rfb_table(
+            {
+                **baselines,
+                **{label: results[name] for name, label in ROWS.items()},
+                "tokenizer ceiling (true future, encoded and decoded)": roof,
+            }
+        )
+    )
     if results["optimistic"] and results["iwm"]:
         lines += ["", "### Bars (IWM against the optimistic baseline)", "", checks_table(results["optimistic"], results["iwm"])]
     diagnostics = {label: benchmark(args.runs / name, rfb) for name, label in DIAGNOSTICS.items()}
     if any(diagnostics.values()):
         lines += ["", "### Diagnostic rows (same budget, not part of the comparison)", "", rfb_table(diagnostics)]
-    lines += ["", "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)", "",
-              rfb_table({label: results[name] for name, label in RATIOS.items()})]
-    lines += ["", "## Per failure type (f-IoU / DAF)", "", "| world model | " + " | ".join(("none",) + FAILURES) + " |",
-              "|---|" + "---|" * (len(FAILURES) + 1)]
+    lines += [
+        "",
+        "## Data-ratio ablation (real : counterfactual draws, TAG and fidelity on)",
+        "",
+        rfb_table({label: results[name] for name, label in RATIOS.items()}),
+    ]
+    lines += [
+        "",
+        "## Per failure type (f-IoU / DAF)",
+        "",
+        "| world model | " + " | ".join(("none",) + FAILURES) + " |",
+        "|---|" + "---|" * (len(FAILURES) + 1),
+    ]
     for name, label in ROWS.items():
         r = results[name]
         if r:
-            cells = [f"{_f(r['per_failure_type'].get(m, {}).get('f_iou'))} / {_f(r['per_failure_type'].get(m, {}).get('daf'))}"
-                     for m in ("none", *FAILURES)]
+            cells = [
+                f"{_f(r['per_failure_type'].get(m, {}).get('f_iou'))} / {_f(r['per_failure_type'].get(m, {}).get('daf'))}"
+                for m in ("none", *FAILURES)
+            ]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if all((args.runs / name / "config.json").is_file() for name in ("optimistic", "iwm")):
         models = {"optimistic": load_world_model(str(args.runs / "optimistic")), "IWM": load_world_model(str(args.runs / "iwm"))}
         figures = imagination_figures(rfb, models, args.figures)
-        lines += ["", "## What each model imagines for the same unsafe trajectory", "",
-                  "At the failure frame: the true counterfactual future (the world as logged, the ego re-stamped along the "
-                  "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory "
-                  "(GIFs of all six future frames beside each PNG).", ""]
+        lines += [
+            "",
+            "## What each model imagines for the same unsafe trajectory",
+            "",
+            "At the failure frame: the true counterfactual future (the world as logged, the ego re-stamped along the "
+            "unsafe trajectory), then the optimistic model's and the IWM's imagination for that trajectory "
+            "(GIFs of all six future frames beside each PNG).",
+            "",
+        ]
         lines += [f"![{f.stem}]({f.relative_to(args.out.parent).as_posix()})" for f in figures if f.suffix == ".png"]
     lines += clearing_table({label: clearing(args.runs / name, rfb) for name, label in ROWS.items()})
     lines += tokenizer_table(args.runs / "tokenizer")
     lines += training_table(args.runs, list({**ROWS, **RATIOS, **DIAGNOSTICS}))
     if roof:
-        lines += ["", f"The tokenizer ceiling row is the true future encoded and decoded: a perfect forecaster of these tokens "
-                  f"would score f-IoU {roof['f_iou']:.2f} and DAF {roof['daf']:.2f}."]
+        lines += [
+            "",
+            f"The tokenizer ceiling row is the true future encoded and decoded: a perfect forecaster of these tokens "
+            f"would score f-IoU {roof['f_iou']:.2f} and DAF {roof['daf']:.2f}.",
+        ]
     kept = marked(args.out.read_text(encoding="utf-8"), READING) if args.out.is_file() else None
-    lines += ["", "## Reading", "", READING[0] + ("\n(to be written by whoever reads these numbers)\n" if kept is None else kept)
-              + READING[1]]
+    lines += [
+        "",
+        "## Reading",
+        "",
+        READING[0] + ("\n(to be written by whoever reads these numbers)\n" if kept is None else kept) + READING[1],
+    ]
     write_report(args.out, "\n".join(lines) + "\n")
     return 0
 

@@ -13,9 +13,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from report import command_line, marked, write_report
-
 from adr1.demo.results import curation_text, result_tables
+from report import command_line, marked, write_report
 
 READING = ("<!-- reading:begin -->", "<!-- reading:end -->")
 PLACEHOLDER = "\n(to be written by whoever reads these numbers)\n"
@@ -33,30 +32,62 @@ def page(results: dict[str, Any], run: Path, command: str, kept_reading: str) ->
     tables = {k: t.to_markdown() for k, t in result_tables(results).items()}
     minutes = sum(results["stages"].values()) / 60
     first_rfb = next(iter(results["rfb"].values()))
-    lines = ["# Results of the main job", "",
-             f"`bash scripts/main.sh` = `adr1 demo --out {run} --seed {results['seed']}` ({c['logs']} procedural logs and "
-             f"{c['test_logs']} held-out test logs, tiny presets, {minutes:.0f} min on this 2-core CPU), tabulated by "
-             f"`{command}`. The demo's own report is `index.html` in the same folder. Every interval is "
-             "a 95 % bootstrap interval resampled by log; a paired difference whose interval holds 0 is noise.", "",
-             "Stage times (s): " + ", ".join(f"{k} {v:.0f}" for k, v in results["stages"].items()) + ".", "",
-             "## Risk Foreseeing Benchmark", "",
-             f"Held-out RFB pool: {first_rfb['failure_clips']} failure clips and {first_rfb['safe_clips']} safe originals from "
-             f"{first_rfb['logs']} logs, scored in {first_rfb['frame']}-centred frames; the headline is the failure clips. "
-             f"Percent. Learned models: tokenizer {c['tokenizer_steps']} steps, each world model {c['world_model_steps']} "
-             f"steps of {c['world_model_batch']} clips (both imagine in the anchor frame; their imagination is warped "
-             "into the ego frames).", "", tables["rfb"], "",
-             "The safe originals, reported apart:", "", tables["rfb_safe"], "",
-             "Paired differences A − B on the same failure clips (percentage points):", "", tables["rfb_paired"], "",
-             "## PDM score", "",
-             f"The curated test split: {curation_text(next(iter(results['pdm'].values())))}. ×100 as in NAVSIM tables; "
-             f"plans tracked by NAVSIM's LQR controller. Diffusion planners pre-trained {c['policy_steps']} steps; GRPO "
-             f"{c['refine_steps']} steps of {c['refine_batch']} scenarios × G = {c['refine_group']}.", "", tables["pdm"], "",
-             "Paired differences on the same curated scenarios (PDMS ×100, collision share in points):", "",
-             tables["pdm_paired"], "",
-             "The baselines on every test window (uncurated):", "", tables["pdm_uncurated"], "",
-             "## Checks", "", tables["checks"], "",
-             "RFB checks are ratios (IWM / optimistic) or differences in points; planner checks are paired PDMS "
-             "points, met only when the interval lies above 0.", "", "## Reading", "", kept_reading, ""]
+    lines = [
+        "# Results of the main job",
+        "",
+        f"`bash scripts/main.sh` = `adr1 demo --out {run} --seed {results['seed']}` ({c['logs']} procedural logs and "
+        f"{c['test_logs']} held-out test logs, tiny presets, {minutes:.0f} min on this 2-core CPU), tabulated by "
+        f"`{command}`. The demo's own report is `index.html` in the same folder. Every interval is "
+        "a 95 % bootstrap interval resampled by log; a paired difference whose interval holds 0 is noise.",
+        "",
+        "Stage times (s): " + ", ".join(f"{k} {v:.0f}" for k, v in results["stages"].items()) + ".",
+        "",
+        "## Risk Foreseeing Benchmark",
+        "",
+        f"Held-out RFB pool: {first_rfb['failure_clips']} failure clips and {first_rfb['safe_clips']} safe originals from "
+        f"{first_rfb['logs']} logs, scored in {first_rfb['frame']}-centred frames; the headline is the failure clips. "
+        f"Percent. Learned models: tokenizer {c['tokenizer_steps']} steps, each world model {c['world_model_steps']} "
+        f"steps of {c['world_model_batch']} clips (both imagine in the anchor frame; their imagination is warped "
+        "into the ego frames).",
+        "",
+        tables["rfb"],
+        "",
+        "The safe originals, reported apart:",
+        "",
+        tables["rfb_safe"],
+        "",
+        "Paired differences A − B on the same failure clips (percentage points):",
+        "",
+        tables["rfb_paired"],
+        "",
+        "## PDM score",
+        "",
+        f"The curated test split: {curation_text(next(iter(results['pdm'].values())))}. ×100 as in NAVSIM tables; "
+        f"plans tracked by NAVSIM's LQR controller. Diffusion planners pre-trained {c['policy_steps']} steps; GRPO "
+        f"{c['refine_steps']} steps of {c['refine_batch']} scenarios × G = {c['refine_group']}.",
+        "",
+        tables["pdm"],
+        "",
+        "Paired differences on the same curated scenarios (PDMS ×100, collision share in points):",
+        "",
+        tables["pdm_paired"],
+        "",
+        "The baselines on every test window (uncurated):",
+        "",
+        tables["pdm_uncurated"],
+        "",
+        "## Checks",
+        "",
+        tables["checks"],
+        "",
+        "RFB checks are ratios (IWM / optimistic) or differences in points; planner checks are paired PDMS "
+        "points, met only when the interval lies above 0.",
+        "",
+        "## Reading",
+        "",
+        kept_reading,
+        "",
+    ]
     return "\n".join(lines)
 
 

@@ -44,6 +44,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from report import command_line, load_average, machine_line, report_text, write_report
 
 STATE_NAMES = ("x", "y", "heading", "speed", "accel", "steering")
@@ -81,8 +82,9 @@ def scenario_plans(expert: np.ndarray, v0: float, rng: np.random.Generator) -> d
     plans: dict[str, np.ndarray] = {"expert": expert.copy(), "constant velocity": np.stack([max(v0, 0.0) * t, 0 * t, 0 * t], 1)}
     for f in (0.5, 0.8, 1.2, 1.5):
         ft = np.minimum(f * t, 4.0)
-        plans[f"retimed x{f}"] = np.stack([np.interp(ft, knots_t, knots[:, 0]), np.interp(ft, knots_t, knots[:, 1]),
-                                           np.interp(ft, knots_t, yaw)], axis=1)
+        plans[f"retimed x{f}"] = np.stack(
+            [np.interp(ft, knots_t, knots[:, 0]), np.interp(ft, knots_t, knots[:, 1]), np.interp(ft, knots_t, yaw)], axis=1
+        )
     blend = np.clip(t / 2.0, 0.0, 1.0)
     blend = blend * blend * (3 - 2 * blend)
     for d in (-3.0, -1.0, 1.0, 3.0):
@@ -146,11 +148,21 @@ def export_scene(scene, scenario, plans: np.ndarray, reference: np.ndarray, path
     objs = scene.objects
     steps, m = objs.present.shape
     corners = shapely.get_coordinates(objs.polygons.ravel()).reshape(steps, m, 5, 2)[:, :, :4] if m else np.zeros((steps, 0, 4, 2))
-    np.savez(path, plans=plans, reference=reference, v0=scene.ego_speed, a0=scene.ego_accel, tokens=objs.tokens,
-             agent=objs.agent, speed=objs.speed, present=objs.present, corners=corners,
-             drivable=np.array([g.wkt for g in shapely.get_parts(scenario.drivable)]),
-             lanes=np.array([lane.wkt for lane in scene.lanes], dtype=np.str_),
-             route=np.asarray(scenario.clip.route, dtype=np.float64))
+    np.savez(
+        path,
+        plans=plans,
+        reference=reference,
+        v0=scene.ego_speed,
+        a0=scene.ego_accel,
+        tokens=objs.tokens,
+        agent=objs.agent,
+        speed=objs.speed,
+        present=objs.present,
+        corners=corners,
+        drivable=np.array([g.wkt for g in shapely.get_parts(scenario.drivable)]),
+        lanes=np.array([lane.wkt for lane in scene.lanes], dtype=np.str_),
+        route=np.asarray(scenario.clip.route, dtype=np.float64),
+    )
 
 
 # --- the NAVSIM worker (navsim's Python) ----------------------------------------------------------
@@ -161,18 +173,22 @@ def _navsim_initial(v0: float, a0: float):
     from nuplan.common.actor_state.state_representation import StateSE2, StateVector2D, TimePoint
     from nuplan.common.actor_state.vehicle_parameters import get_pacifica_parameters
 
-    return EgoState.build_from_rear_axle(StateSE2(0.0, 0.0, 0.0), StateVector2D(float(v0), 0.0), StateVector2D(float(a0), 0.0),
-                                         tire_steering_angle=0.0, time_point=TimePoint(TIME_US),
-                                         vehicle_parameters=get_pacifica_parameters())
+    return EgoState.build_from_rear_axle(
+        StateSE2(0.0, 0.0, 0.0),
+        StateVector2D(float(v0), 0.0),
+        StateVector2D(float(a0), 0.0),
+        tire_steering_angle=0.0,
+        time_point=TimePoint(TIME_US),
+        vehicle_parameters=get_pacifica_parameters(),
+    )
 
 
 def _navsim_simulate(plans: np.ndarray, v0: float, a0: float) -> np.ndarray:
     """NAVSIM's simulated states float[B, 41, 11] of plans float[B, 8, 3] from one initial state."""
-    from nuplan.planning.simulation.trajectory.trajectory_sampling import TrajectorySampling
-
     from navsim.common.dataclasses import Trajectory
     from navsim.evaluate.pdm_score import get_trajectory_as_array, transform_trajectory
     from navsim.planning.simulation.planner.pdm_planner.simulation.pdm_simulator import PDMSimulator
+    from nuplan.planning.simulation.trajectory.trajectory_sampling import TrajectorySampling
 
     ego = _navsim_initial(v0, a0)
     sampling = TrajectorySampling(num_poses=40, interval_length=0.1)
@@ -189,6 +205,11 @@ def _navsim_comfort(states: np.ndarray) -> np.ndarray:
 def _navsim_score_scene(data: dict) -> dict[str, np.ndarray]:
     """NAVSIM's sub-scores of every plan of an exported scene, each scored beside the reference as pdm_score does."""
     import shapely
+    from navsim.planning.simulation.planner.pdm_planner.observation.pdm_observation import PDMObservation
+    from navsim.planning.simulation.planner.pdm_planner.observation.pdm_occupancy_map import PDMDrivableMap
+    from navsim.planning.simulation.planner.pdm_planner.scoring.pdm_scorer import PDMScorer
+    from navsim.planning.simulation.planner.pdm_planner.utils.pdm_enums import MultiMetricIndex, WeightedMetricIndex
+    from navsim.planning.simulation.planner.pdm_planner.utils.pdm_path import PDMPath
     from nuplan.common.actor_state.agent import Agent
     from nuplan.common.actor_state.oriented_box import OrientedBox
     from nuplan.common.actor_state.scene_object import SceneObjectMetadata
@@ -200,12 +221,6 @@ def _navsim_score_scene(data: dict) -> dict[str, np.ndarray]:
     from nuplan.planning.simulation.observation.observation_type import DetectionsTracks
     from nuplan.planning.simulation.trajectory.trajectory_sampling import TrajectorySampling
 
-    from navsim.planning.simulation.planner.pdm_planner.observation.pdm_observation import PDMObservation
-    from navsim.planning.simulation.planner.pdm_planner.observation.pdm_occupancy_map import PDMDrivableMap
-    from navsim.planning.simulation.planner.pdm_planner.scoring.pdm_scorer import PDMScorer
-    from navsim.planning.simulation.planner.pdm_planner.utils.pdm_enums import MultiMetricIndex, WeightedMetricIndex
-    from navsim.planning.simulation.planner.pdm_planner.utils.pdm_path import PDMPath
-
     sampling = TrajectorySampling(num_poses=40, interval_length=0.1)
     corners, present = data["corners"], data["present"]
     tracks = []
@@ -216,8 +231,9 @@ def _navsim_score_scene(data: dict) -> dict[str, np.ndarray]:
             c = corners[step, j]
             centre = c.mean(axis=0)
             front, side = c[0] - c[1], c[1] - c[2]
-            box = OrientedBox(StateSE2(centre[0], centre[1], float(np.arctan2(front[1], front[0]))),
-                              float(np.hypot(*front)), float(np.hypot(*side)), 1.5)
+            box = OrientedBox(
+                StateSE2(centre[0], centre[1], float(np.arctan2(front[1], front[0]))), float(np.hypot(*front)), float(np.hypot(*side)), 1.5
+            )
             token = str(int(data["tokens"][j]))
             meta = SceneObjectMetadata(timestamp_us=TIME_US + k * 100_000, token=token, track_id=None, track_token=token)
             if data["agent"][j]:
@@ -271,8 +287,14 @@ def _state_errors(ours, navsim: np.ndarray) -> np.ndarray:
     """float[N, 6]: max over the 41 steps of |ours − NAVSIM| per state (heading wrapped)."""
     v = np.sum(ours.velocity * np.stack([np.cos(ours.poses[..., 2]), np.sin(ours.poses[..., 2])], -1), axis=-1)
     dyaw = ours.poses[..., 2] - navsim[..., 2]
-    diffs = [ours.poses[..., 0] - navsim[..., 0], ours.poses[..., 1] - navsim[..., 1], np.arctan2(np.sin(dyaw), np.cos(dyaw)),
-             v - navsim[..., 3], ours.lon_accel - navsim[..., 5], ours.steering - navsim[..., 7]]
+    diffs = [
+        ours.poses[..., 0] - navsim[..., 0],
+        ours.poses[..., 1] - navsim[..., 1],
+        np.arctan2(np.sin(dyaw), np.cos(dyaw)),
+        v - navsim[..., 3],
+        ours.lon_accel - navsim[..., 5],
+        ours.steering - navsim[..., 7],
+    ]
     return np.stack([np.abs(d).max(axis=1) for d in diffs], axis=1)
 
 
@@ -299,9 +321,8 @@ def main() -> None:
     import shapely
 
     from adr1.data.store import DatasetStore
-    from adr1.planning.comfort import COMFORT_CHECKS
     from adr1.planning import PDMConfig, PDMScene, PlannerInput, RuleBasedPlanner, scene_progress, score_trajectories
-    from adr1.planning.comfort import comfort_checks
+    from adr1.planning.comfort import COMFORT_CHECKS, comfort_checks
     from adr1.planning.tracking import track_trajectories
 
     load_before = load_average()
@@ -330,8 +351,14 @@ def main() -> None:
             ref = scene_progress(scene, ref_plan, config)
             result = score_trajectories(scenario, batch, ref, config, scene)
             seconds += time.perf_counter() - start
-            ours[f"scene_{n:04d}"] = {"names": list(named), "result": result, "batch": batch, "v0": scene.ego_speed,
-                                      "a0": scene.ego_accel, "id": entry["id"]}
+            ours[f"scene_{n:04d}"] = {
+                "names": list(named),
+                "result": result,
+                "batch": batch,
+                "v0": scene.ego_speed,
+                "a0": scene.ego_accel,
+                "id": entry["id"],
+            }
             export_scene(scene, scenario, batch, ref_plan, folder / f"scene_{n:04d}.npz")
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([args.navsim_root, args.nuplan_root]), OMP_NUM_THREADS="1")
         start = time.perf_counter()
@@ -339,8 +366,12 @@ def main() -> None:
         navsim_seconds = time.perf_counter() - start
         nav_sweep = dict(np.load(folder / "sweep.navsim.npz"))
         nav_scenes = {k: dict(np.load(folder / f"{k}.navsim.npz")) for k in ours}
-    navsim_version = subprocess.run([args.navsim_python, "-c", "import numpy, scipy, shapely; print(numpy.__version__, "
-                                     "scipy.__version__, shapely.__version__)"], capture_output=True, text=True, check=True).stdout.split()
+    navsim_version = subprocess.run(
+        [args.navsim_python, "-c", "import numpy, scipy, shapely; print(numpy.__version__, scipy.__version__, shapely.__version__)"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
 
     # tracker and comfort over every plan
     sweep_err = _state_errors(sweep_states, nav_sweep["states"])
@@ -356,8 +387,14 @@ def main() -> None:
         for i, name in enumerate(o["names"]):
             family_name = name.split(" ")[0] if name.startswith(("noisy", "sideways", "retimed")) else name
             scene_family.append(family_name)
-            rows.append({"scenario": o["id"], "plan": name, "family": family_name,
-                         **{k: (float(getattr(o["result"], k)[i]), float(nav[k][i])) for k in ("nc", "dac", "ttc", "comfort", "ep", "pdms")}})
+            rows.append(
+                {
+                    "scenario": o["id"],
+                    "plan": name,
+                    "family": family_name,
+                    **{k: (float(getattr(o["result"], k)[i]), float(nav[k][i])) for k in ("nc", "dac", "ttc", "comfort", "ep", "pdms")},
+                }
+            )
     scene_err, scene_comfort, nav_comfort = np.concatenate(scene_err), np.concatenate(scene_comfort), np.concatenate(nav_comfort)
     all_err = np.concatenate([sweep_err, scene_err])
     all_ours_c = np.concatenate([sweep_comfort, scene_comfort])
@@ -366,30 +403,43 @@ def main() -> None:
     n_logs = len({e.get("log", e["id"]) for e in store.entries()})
     used_logs = len({e.get("log", e["id"]) for e in entries})
 
-    lines = ["# adr1's PDM pipeline against NAVSIM v1.1's own code", "",
-             "Produced by `benchmarks/navsim_equivalence.py` (command below): the same plans and initial ego states go "
-             "through adr1 (`track_trajectories`, `comfort_checks`, `score_trajectories`) and through NAVSIM v1.1 + "
-             "nuplan-devkit v1.2 run unmodified from their sources in a separate venv (`PDMSimulator`, "
-             "`ego_is_comfortable`, `PDMScorer` on [reference, plan], as `navsim.evaluate.pdm_score` scores). "
-             "NAVSIM's scene is built from the same `PDMScene`: every object's footprint at every 10 Hz step "
-             "(vehicles as `Agent`s with their speed at that step — NAVSIM applies its own stopped-when-first-seen rule — "
-             "statics as `StaticObject`s), the "
-             "drivable area as ROADBLOCK polygons, the lanes as LANE polygons, the route as the centreline; the "
-             f"initial ego state at t = {TIME_US} µs (a log-like timestamp) with the clip's speed and acceleration, "
-             "wheels straight.", "",
-             f"{len(all_err)} tracked plans ({len(family)} scene-free, {len(scene_family)} on {len(ours)} scenarios of "
-             f"`{args.data}`: {store.config.get('generator', '?')}, preset {store.config.get('preset', '?')}, seed "
-             f"{store.config.get('seed', '?')}; {used_logs} of its {n_logs} logs, every split).", "", "## Tracker: largest difference of any state at any of the 41 steps", "",
-             "| state | max | 99.9th percentile of per-plan max |", "|---|---|---|"]
+    lines = [
+        "# adr1's PDM pipeline against NAVSIM v1.1's own code",
+        "",
+        "Produced by `benchmarks/navsim_equivalence.py` (command below): the same plans and initial ego states go "
+        "through adr1 (`track_trajectories`, `comfort_checks`, `score_trajectories`) and through NAVSIM v1.1 + "
+        "nuplan-devkit v1.2 run unmodified from their sources in a separate venv (`PDMSimulator`, "
+        "`ego_is_comfortable`, `PDMScorer` on [reference, plan], as `navsim.evaluate.pdm_score` scores). "
+        "NAVSIM's scene is built from the same `PDMScene`: every object's footprint at every 10 Hz step "
+        "(vehicles as `Agent`s with their speed at that step — NAVSIM applies its own stopped-when-first-seen rule — "
+        "statics as `StaticObject`s), the "
+        "drivable area as ROADBLOCK polygons, the lanes as LANE polygons, the route as the centreline; the "
+        f"initial ego state at t = {TIME_US} µs (a log-like timestamp) with the clip's speed and acceleration, "
+        "wheels straight.",
+        "",
+        f"{len(all_err)} tracked plans ({len(family)} scene-free, {len(scene_family)} on {len(ours)} scenarios of "
+        f"`{args.data}`: {store.config.get('generator', '?')}, preset {store.config.get('preset', '?')}, seed "
+        f"{store.config.get('seed', '?')}; {used_logs} of its {n_logs} logs, every split).",
+        "",
+        "## Tracker: largest difference of any state at any of the 41 steps",
+        "",
+        "| state | max | 99.9th percentile of per-plan max |",
+        "|---|---|---|",
+    ]
     units = {"x": "m", "y": "m", "heading": "rad", "speed": "m/s", "accel": "m/s²", "steering": "rad"}
     for i, name in enumerate(STATE_NAMES):
         lines.append(f"| {name} ({units[name]}) | {all_err[:, i].max():.2e} | {np.quantile(all_err[:, i], 0.999):.2e} |")
-    lines += ["", "Largest position difference per plan family:", "", "| family | plans | max position error (m) | max heading error (rad) |",
-              "|---|---|---|---|"]
+    lines += [
+        "",
+        "Largest position difference per plan family:",
+        "",
+        "| family | plans | max position error (m) | max heading error (rad) |",
+        "|---|---|---|---|",
+    ]
     for fam in dict.fromkeys(families):
         sel = np.array([f == fam for f in families])
         lines.append(f"| {fam} | {sel.sum()} | {all_err[sel][:, :2].max():.2e} | {all_err[sel][:, 2].max():.2e} |")
-    agree = (all_ours_c == all_nav_c)
+    agree = all_ours_c == all_nav_c
     lines += ["", "## Comfort verdicts", "", "| check | plans agreeing | disagreeing |", "|---|---|---|"]
     for i, name in enumerate(COMFORT_CHECKS):
         lines.append(f"| {name} | {agree[:, i].sum()} / {len(agree)} | {(~agree[:, i]).sum()} |")
@@ -397,50 +447,78 @@ def main() -> None:
     lines.append(f"| all six (C) | {overall.sum()} / {len(overall)} | {(~overall).sum()} |")
     brake = np.array(["to standstill" in f for f in family])
     b4 = np.array([f.startswith("brake -4 ") for f in family])
-    lines += ["", f"Brakes to standstill in the sweep ({brake.sum()} plans): comfortable in NAVSIM "
-              f"{100 * nav_sweep['comfort'][brake].all(axis=1).mean():.1f} %, in adr1 {100 * sweep_comfort[brake].all(axis=1).mean():.1f} %; "
-              f"at −4.0 m/s² ({b4.sum()} plans, 1..20 m/s, start accel 0 / −2 / −4): NAVSIM "
-              f"{100 * nav_sweep['comfort'][b4].all(axis=1).mean():.1f} %, adr1 {100 * sweep_comfort[b4].all(axis=1).mean():.1f} %."]
+    lines += [
+        "",
+        f"Brakes to standstill in the sweep ({brake.sum()} plans): comfortable in NAVSIM "
+        f"{100 * nav_sweep['comfort'][brake].all(axis=1).mean():.1f} %, in adr1 {100 * sweep_comfort[brake].all(axis=1).mean():.1f} %; "
+        f"at −4.0 m/s² ({b4.sum()} plans, 1..20 m/s, start accel 0 / −2 / −4): NAVSIM "
+        f"{100 * nav_sweep['comfort'][b4].all(axis=1).mean():.1f} %, adr1 {100 * sweep_comfort[b4].all(axis=1).mean():.1f} %.",
+    ]
     diff = np.array([abs(r["pdms"][0] - r["pdms"][1]) for r in rows])
-    lines += ["", "## PDM score, per plan on the scenarios", "",
-              f"{len(rows)} plans: |PDMS(adr1) − PDMS(NAVSIM)| ≤ {PDMS_TOLERANCE:g} for "
-              f"{(diff <= PDMS_TOLERANCE).sum()} ({100 * (diff <= PDMS_TOLERANCE).mean():.2f} %); largest difference {diff.max():.2e}; "
-              f"mean PDMS adr1 {np.mean([r['pdms'][0] for r in rows]):.4f}, NAVSIM {np.mean([r['pdms'][1] for r in rows]):.4f}.", "",
-              "Per family: plans whose PDMS agrees within 1e-3, whose NC, DAC, TTC and C are equal, whose EP agrees within "
-              "1e-3; how often NAVSIM itself found an at-fault collision (NC < 1), left the road (DAC 0), failed TTC or "
-              "comfort (so the rules were exercised); the mean PDMS.", "",
-              "| family | plans | PDMS within 1e-3 | NC | DAC | TTC | C | EP within 1e-3 | NAVSIM NC<1 / DAC 0 / TTC 0 / C 0 "
-              "| mean PDMS adr1 / NAVSIM |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## PDM score, per plan on the scenarios",
+        "",
+        f"{len(rows)} plans: |PDMS(adr1) − PDMS(NAVSIM)| ≤ {PDMS_TOLERANCE:g} for "
+        f"{(diff <= PDMS_TOLERANCE).sum()} ({100 * (diff <= PDMS_TOLERANCE).mean():.2f} %); largest difference {diff.max():.2e}; "
+        f"mean PDMS adr1 {np.mean([r['pdms'][0] for r in rows]):.4f}, NAVSIM {np.mean([r['pdms'][1] for r in rows]):.4f}.",
+        "",
+        "Per family: plans whose PDMS agrees within 1e-3, whose NC, DAC, TTC and C are equal, whose EP agrees within "
+        "1e-3; how often NAVSIM itself found an at-fault collision (NC < 1), left the road (DAC 0), failed TTC or "
+        "comfort (so the rules were exercised); the mean PDMS.",
+        "",
+        "| family | plans | PDMS within 1e-3 | NC | DAC | TTC | C | EP within 1e-3 | NAVSIM NC<1 / DAC 0 / TTC 0 / C 0 "
+        "| mean PDMS adr1 / NAVSIM |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for fam in dict.fromkeys(r["family"] for r in rows):
         sel = [r for r in rows if r["family"] == fam]
         same = {k: sum(r[k][0] == r[k][1] for r in sel) for k in ("nc", "dac", "ttc", "comfort")}
         ep = sum(abs(r["ep"][0] - r["ep"][1]) <= PDMS_TOLERANCE for r in sel)
         pd = sum(abs(r["pdms"][0] - r["pdms"][1]) <= PDMS_TOLERANCE for r in sel)
         fired = " / ".join(str(sum(r[k][1] < 1.0 for r in sel)) for k in ("nc", "dac", "ttc", "comfort"))
-        lines.append(f"| {fam} | {len(sel)} | {pd} | {same['nc']} | {same['dac']} | {same['ttc']} | {same['comfort']} | {ep} | "
-                     f"{fired} | {np.mean([r['pdms'][0] for r in sel]):.3f} / {np.mean([r['pdms'][1] for r in sel]):.3f} |")
+        lines.append(
+            f"| {fam} | {len(sel)} | {pd} | {same['nc']} | {same['dac']} | {same['ttc']} | {same['comfort']} | {ep} | "
+            f"{fired} | {np.mean([r['pdms'][0] for r in sel]):.3f} / {np.mean([r['pdms'][1] for r in sel]):.3f} |"
+        )
     bad = [r for r in rows if abs(r["pdms"][0] - r["pdms"][1]) > PDMS_TOLERANCE]
     if bad:
-        lines += ["", f"The {len(bad)} plans outside {PDMS_TOLERANCE:g} (adr1 / NAVSIM):", "",
-                  "| scenario | plan | NC | DAC | TTC | C | EP | PDMS |", "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"The {len(bad)} plans outside {PDMS_TOLERANCE:g} (adr1 / NAVSIM):",
+            "",
+            "| scenario | plan | NC | DAC | TTC | C | EP | PDMS |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for r in bad[:40]:
             cells = " | ".join(f"{r[k][0]:.3f} / {r[k][1]:.3f}" for k in ("nc", "dac", "ttc", "comfort", "ep", "pdms"))
             lines.append(f"| {r['scenario']} | {r['plan']} | {cells} |")
         if len(bad) > 40:
             lines.append(f"| … {len(bad) - 40} more | | | | | | | |")
-    lines += ["", f"adr1 scored the {len(rows)} scenario plans (plus one reference each) in {seconds:.1f} s; NAVSIM's worker "
-              f"(simulation of every plan, one `PDMScorer` call per plan) took {navsim_seconds:.1f} s."]
-    setup = [*([f"adr1 generate --preset {store.config['preset']} --logs {n_logs} --seed {store.config['seed']} "
-                f"--stride {store.config.get('stride', 2)} --out {args.data}"] if store.config.get("generator") == "adr1.world" else []),
-             "git -C <navsim mirror> archive v1.1 navsim | tar -x -C /tmp/navsim-src/navsim",
-             "git -C <nuplan-devkit mirror> archive nuplan-devkit-v1.2 nuplan | tar -x -C /tmp/navsim-src/nuplan",
-             "python -m venv /tmp/navsim-venv && /tmp/navsim-venv/bin/pip install numpy scipy shapely pyquaternion geopandas "
-             "aiofiles aioboto3 retry opencv-python-headless pillow matplotlib rasterio requests tqdm pytest hydra-core"]
-    machine = machine_line(load_before, {"SciPy": scipy.__version__, "Shapely": shapely.__version__,
-                                         "NAVSIM's venv NumPy / SciPy / Shapely": " / ".join(navsim_version)})
-    write_report(args.out, report_text(lines[0].removeprefix("# "), lines[2:], machine,
-                                       "\n".join([*setup, command_line(__file__)])))
+    lines += [
+        "",
+        f"adr1 scored the {len(rows)} scenario plans (plus one reference each) in {seconds:.1f} s; NAVSIM's worker "
+        f"(simulation of every plan, one `PDMScorer` call per plan) took {navsim_seconds:.1f} s.",
+    ]
+    setup = [
+        *(
+            [
+                f"adr1 generate --preset {store.config['preset']} --logs {n_logs} --seed {store.config['seed']} "
+                f"--stride {store.config.get('stride', 2)} --out {args.data}"
+            ]
+            if store.config.get("generator") == "adr1.world"
+            else []
+        ),
+        "git -C <navsim mirror> archive v1.1 navsim | tar -x -C /tmp/navsim-src/navsim",
+        "git -C <nuplan-devkit mirror> archive nuplan-devkit-v1.2 nuplan | tar -x -C /tmp/navsim-src/nuplan",
+        "python -m venv /tmp/navsim-venv && /tmp/navsim-venv/bin/pip install numpy scipy shapely pyquaternion geopandas "
+        "aiofiles aioboto3 retry opencv-python-headless pillow matplotlib rasterio requests tqdm pytest hydra-core",
+    ]
+    machine = machine_line(
+        load_before,
+        {"SciPy": scipy.__version__, "Shapely": shapely.__version__, "NAVSIM's venv NumPy / SciPy / Shapely": " / ".join(navsim_version)},
+    )
+    write_report(args.out, report_text(lines[0].removeprefix("# "), lines[2:], machine, "\n".join([*setup, command_line(__file__)])))
 
 
 if __name__ == "__main__":

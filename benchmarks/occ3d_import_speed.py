@@ -25,13 +25,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_time
 
-from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels
 from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels
 from adr1.occ3d.reader import ImportConfig, import_occ3d, load_scene_frames, window_clip
 from adr1.occupancy import FREE, OCC3D, grid_preset, invert_transform, matrix_from_quaternion, warp_volume
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 SAMPLE = Path(__file__).resolve().parents[1].parent / "shared/data/occ3d-nuscenes-sample/29796060110c4163b07f06eff4af0753/labels.npz"
 SAMPLES = 14
@@ -85,14 +85,18 @@ def run(repeats: int) -> tuple[list[str], list[str]]:
             whole.append((time.perf_counter() - start) / summary["new_clips"])
             shutil.rmtree(out)
         per_clip = statistics.median(whole)
-        rows.append(f"| whole import per clip, tilted poses, occ3d preset, one worker (read + cut + write) | {per_clip:.3f}"
-                    f" | {per_clip / load:.1f}x |")
+        rows.append(
+            f"| whole import per clip, tilted poses, occ3d preset, one worker (read + cut + write) | {per_clip:.3f}"
+            f" | {per_clip / load:.1f}x |"
+        )
         windows = TRAINVAL_SAMPLES - TRAINVAL_SCENES * 9
-        notes = [f"Occ3D-nuScenes trainval has {TRAINVAL_SAMPLES} samples in {TRAINVAL_SCENES} scenes, about {windows} windows at"
-                 f" stride 1: at {per_clip:.2f} s a clip that is about {windows * per_clip / 3600:.1f} h for one worker"
-                 f" ({windows * per_clip / 3600 / 2:.1f} h with two workers on two cores).",
-                 "Seconds depend on what else the machine runs (see the load average below; on this shared two-core machine"
-                 " they varied by up to 2.5x between runs); the ratios move less."]
+        notes = [
+            f"Occ3D-nuScenes trainval has {TRAINVAL_SAMPLES} samples in {TRAINVAL_SCENES} scenes, about {windows} windows at"
+            f" stride 1: at {per_clip:.2f} s a clip that is about {windows * per_clip / 3600:.1f} h for one worker"
+            f" ({windows * per_clip / 3600 / 2:.1f} h with two workers on two cores).",
+            "Seconds depend on what else the machine runs (see the load average below; on this shared two-core machine"
+            " they varied by up to 2.5x between runs); the ratios move less.",
+        ]
         return rows, notes
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -110,9 +114,15 @@ def main() -> int:
     rows, notes = run(args.repeats)
     body = [
         f"Per-clip cost of `adr1 import-occ3d` on synthetic {SAMPLES}-sample scenes built from the real Occ3D frame, one process,"
-        f" medians of {args.repeats} runs after a warm-up; ratios are against reading one labels file in the same process.", "",
-        "| step | seconds | vs reading one frame |", "|---|---|---|", *rows, "",
-        "Notes:", "", *[f"- {n}" for n in notes],
+        f" medians of {args.repeats} runs after a warm-up; ratios are against reading one labels file in the same process.",
+        "",
+        "| step | seconds | vs reading one frame |",
+        "|---|---|---|",
+        *rows,
+        "",
+        "Notes:",
+        "",
+        *[f"- {n}" for n in notes],
     ]
     report = report_text("Occ3D import speed", body, machine_line(load_before), command_line(__file__))
     print(report)

@@ -19,12 +19,12 @@ import sys
 import numpy as np
 import scipy
 import shapely
-from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_time
 
 from adr1.data.store import DatasetStore
 from adr1.planning import PDMScene, PlannerInput, RuleBasedPlanner, score_scene
 from adr1.planning.interface import PLAN_TIMES
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 CANDIDATES = 64
 BATCHES = (1, 16, 64)
@@ -67,8 +67,10 @@ def main() -> int:
     n = len(scenarios)
 
     def scored(batch: int) -> list[np.ndarray]:
-        return [np.concatenate([score_scene(scene, t[i:i + batch], reference).pdms for i in range(0, CANDIDATES, batch)])
-                for scene, t in zip(scenes, trajs)]
+        return [
+            np.concatenate([score_scene(scene, t[i : i + batch], reference).pdms for i in range(0, CANDIDATES, batch)])
+            for scene, t in zip(scenes, trajs)
+        ]
 
     single = scored(1)
     for batch in BATCHES[1:]:
@@ -83,11 +85,17 @@ def main() -> int:
     t_plan = median_time(lambda: [planner.plan(i) for i in inputs], args.repeats) / n
 
     base = CANDIDATES * n / timings[1]
-    rows = [f"| {'1 (one at a time)' if b == 1 else b} | {CANDIDATES * n / timings[b]:.0f} | {1e3 * timings[b] / (CANDIDATES * n):.2f}"
-            f" | {CANDIDATES * n / timings[b] / base:.1f}x |" for b in BATCHES]
+    rows = [
+        f"| {'1 (one at a time)' if b == 1 else b} | {CANDIDATES * n / timings[b]:.0f} | {1e3 * timings[b] / (CANDIDATES * n):.2f}"
+        f" | {CANDIDATES * n / timings[b] / base:.1f}x |"
+        for b in BATCHES
+    ]
     made = store.config
-    origin = (f" (made by `adr1 generate --preset {made['preset']} --logs {made['logs']} --seed {made['seed']} --out {args.data}`)"
-              if {"preset", "logs", "seed"} <= set(made) else "")
+    origin = (
+        f" (made by `adr1 generate --preset {made['preset']} --logs {made['logs']} --seed {made['seed']} --out {args.data}`)"
+        if {"preset", "logs", "seed"} <= set(made)
+        else ""
+    )
     body = [
         f"{n} scenarios of the `{args.split}` split of `{args.data}`{origin}, {CANDIDATES} candidate trajectories each (the expert's, its "
         "along-track distance scaled by U(0.4, 1.4) and a lateral drift of U(-2.5, 2.5) m by 4 s; "

@@ -22,16 +22,16 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from report import command_line, write_report
 
 from adr1.data import DatasetStore
-from adr1.occ3d.frame import load_occ3d_labels
 from adr1.data.clip import COMMAND_LATERAL_THRESHOLD_M
+from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occupancy import CLASS_NAMES, FREE, GROUND, NUM_CLASSES, OCC3D, PALETTE
 from adr1.viz import FrameView, side_by_side_png
 from adr1.world.clips import anchor_keyframes, expert_trajectory
 from adr1.world.generate import generate, planned_logs, simulate_drawn_log
 from adr1.world.simulate import WorldConfig
+from report import command_line, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -71,17 +71,26 @@ def trajectory_stats(traj: np.ndarray) -> dict[str, float]:
     """Summary of 4 s trajectories [N, 8, 2]: final progress, lateral offset, speed."""
     steps = np.diff(np.concatenate([np.zeros((traj.shape[0], 1, 2)), traj], axis=1), axis=1)
     speed = np.linalg.norm(steps, axis=-1) / 0.5
-    return {"final x median (m)": float(np.median(traj[:, -1, 0])), "final x max (m)": float(traj[:, -1, 0].max()),
-            "final |y| median (m)": float(np.median(np.abs(traj[:, -1, 1]))), "final |y| max (m)": float(np.abs(traj[:, -1, 1]).max()),
-            "mean speed median (m/s)": float(np.median(speed.mean(axis=1))), **command_mix(traj)}
+    return {
+        "final x median (m)": float(np.median(traj[:, -1, 0])),
+        "final x max (m)": float(traj[:, -1, 0].max()),
+        "final |y| median (m)": float(np.median(np.abs(traj[:, -1, 1]))),
+        "final |y| max (m)": float(np.abs(traj[:, -1, 1]).max()),
+        "mean speed median (m/s)": float(np.median(speed.mean(axis=1))),
+        **command_mix(traj),
+    }
 
 
 def command_mix(traj: np.ndarray) -> dict[str, float]:
     """Shares of 4 s trajectories [N, 8, 2] by NAVSIM's command rule (final lateral offset beyond ±2 m, left positive)."""
     y = traj[:, -1, 1]
     t = COMMAND_LATERAL_THRESHOLD_M
-    return {"share left (y_final > 2 m)": float(np.mean(y > t)), "share straight": float(np.mean(np.abs(y) <= t)),
-            "share right (y_final < -2 m)": float(np.mean(y < -t)), "share turning (|y_final| > 2 m)": float(np.mean(np.abs(y) > t))}
+    return {
+        "share left (y_final > 2 m)": float(np.mean(y > t)),
+        "share straight": float(np.mean(np.abs(y) <= t)),
+        "share right (y_final < -2 m)": float(np.mean(y < -t)),
+        "share turning (|y_final| > 2 m)": float(np.mean(np.abs(y) > t)),
+    }
 
 
 def simulated_expert(logs: int, seed: int, config: WorldConfig, stride: int = 2) -> tuple[np.ndarray, list[str]]:
@@ -126,9 +135,17 @@ def main(argv: list[str] | None = None) -> int:
     ref_frac = ref["hist"] / ref["hist"].sum()
     occ_sim = sim["hist"][:FREE] / sim["hist"][:FREE].sum()
     occ_ref = ref["hist"][:FREE] / ref["hist"][:FREE].sum()
-    class_rows = [[f"{c} {CLASS_NAMES[c]}", f"{100 * ref_frac[c]:.3f}", f"{100 * sim_frac[c]:.3f}",
-                   f"{100 * occ_ref[c]:.2f}" if c < FREE else "", f"{100 * occ_sim[c]:.2f}" if c < FREE else ""]
-                  for c in range(NUM_CLASSES)]
+    class_rows = [
+        [
+            f"{c} {CLASS_NAMES[c]}",
+            f"{100 * ref_frac[c]:.3f}",
+            f"{100 * sim_frac[c]:.3f}",
+            f"{100 * occ_ref[c]:.2f}" if c < FREE else "",
+            f"{100 * occ_sim[c]:.2f}" if c < FREE else "",
+        ]
+        for c in range(NUM_CLASSES)
+    ]
+
     def share(v: np.ndarray) -> str:
         return ", ".join(f"z{k}: {100 * x:.0f}%" for k, x in enumerate(v / max(v.sum(), 1)) if x >= 0.01) or "absent"
 
@@ -151,9 +168,11 @@ def main(argv: list[str] | None = None) -> int:
     nearest = d.min(axis=0)
     traj_rows = [[k, f"{v:.2f}", f"{trajectory_stats(expert)[k]:.2f}"] for k, v in trajectory_stats(anchors).items()]
     many, topologies = simulated_expert(args.command_logs, args.seed, WorldConfig())
-    mixes = {"NAVSIM k-means anchors (20 cluster centres, each counted once)": command_mix(anchors),
-             f"procedural expert, the {len(expert)} windows above": command_mix(expert),
-             f"procedural expert, {len(many)} windows (every 1 s) of {args.command_logs} more logs": command_mix(many)}
+    mixes = {
+        "NAVSIM k-means anchors (20 cluster centres, each counted once)": command_mix(anchors),
+        f"procedural expert, the {len(expert)} windows above": command_mix(expert),
+        f"procedural expert, {len(many)} windows (every 1 s) of {args.command_logs} more logs": command_mix(many),
+    }
     for topology in sorted(set(topologies)):
         pick = np.array([t == topology for t in topologies])
         mixes[f"  of which {topology} ({int(pick.sum())} windows)"] = command_mix(many[pick])
@@ -188,8 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     pick = max(range(len(scenarios)), key=lambda i: len(scenarios[i].clip.agents.at_frame(scenarios[i].clip.history - 1)))
     real_view = FrameView(semantics=real, grid=OCC3D, title=f"{REAL_FRAME.parent.name[:12]}... (ego frame)")
     sim_view = FrameView.from_clip(scenarios[pick].clip)
-    side_by_side_png([real_view, sim_view], ["real Occ3D-nuScenes", f"procedural {scenarios[pick].clip.id}"],
-                     out / "realism" / "bev_real_vs_procedural.png")
+    side_by_side_png(
+        [real_view, sim_view],
+        ["real Occ3D-nuScenes", f"procedural {scenarios[pick].clip.id}"],
+        out / "realism" / "bev_real_vs_procedural.png",
+    )
 
     command = command_line(__file__, argv)
     text = f"""# Realism of the procedural world

@@ -15,13 +15,12 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from report import command_line, write_report
-
 from adr1.demo.config import DemoConfig
 from adr1.demo.folder import Demo
 from adr1.demo.pipeline import evaluate_stage, refine_stage
 from adr1.planning.evaluation_result import PDM_COLUMNS, PDMEvaluation
 from adr1.table import Table
+from report import command_line, write_report
 
 CRITICS = ("optimistic", "iwm-no-4d", "iwm", "oracle")
 ABLATIONS = ("iwm-without-safety", "iwm-without-comfort", "iwm-without-progress")
@@ -35,10 +34,16 @@ def tables(pdm: dict[str, dict], planners: tuple[str, ...]) -> list[str]:
         rows[f"{planner} (IL)"] = pdm[planner]
         rows.update({f"{planner} + GRPO, critic {critic}": pdm[f"{planner}+{critic}"] for critic in CRITICS})
     first = planners[0]
-    ablation = {"full reward": pdm[f"{first}+iwm"],
-                **{a.replace("iwm-", "").replace("-", " "): pdm[f"{first}+{a}"] for a in ABLATIONS}}
-    return ["## Baselines, IL planners and their refinements", "", Table.of(rows, PDM_COLUMNS, "planner").to_markdown(), "",
-            f"## Reward ablation ({first}, IWM critic)", "", Table.of(ablation, PDM_COLUMNS, "reward").to_markdown()]
+    ablation = {"full reward": pdm[f"{first}+iwm"], **{a.replace("iwm-", "").replace("-", " "): pdm[f"{first}+{a}"] for a in ABLATIONS}}
+    return [
+        "## Baselines, IL planners and their refinements",
+        "",
+        Table.of(rows, PDM_COLUMNS, "planner").to_markdown(),
+        "",
+        f"## Reward ablation ({first}, IWM critic)",
+        "",
+        Table.of(ablation, PDM_COLUMNS, "reward").to_markdown(),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,13 +58,16 @@ def main(argv: list[str] | None = None) -> int:
     demo = Demo(args.demo, replace(base, refinements=wanted), state["seed"])
     refine_stage(demo)
     evaluate_stage(demo)
-    pdm = {name: PDMEvaluation.from_json(demo.pdm(name) / "pdm.json", rows=False).to_dict(rows=False)
-           for name in demo.evaluated_planners()}
-    lines = ["# GRPO refinement: every critic, and the reward ablation", "",
-             f"Measured by `{command_line(__file__, argv)}` on the demo in `{args.demo}` (seed {state['seed']}; "
-             f"{base.refine_steps} GRPO steps of {base.refine_batch} scenarios × G = {base.refine_group} for every row). "
-             "PDM score ×100 on the held-out test scenarios, against the true future; collision rate in percent.", "",
-             *tables(pdm, base.planners)]
+    pdm = {name: PDMEvaluation.from_json(demo.pdm(name) / "pdm.json", rows=False).to_dict(rows=False) for name in demo.evaluated_planners()}
+    lines = [
+        "# GRPO refinement: every critic, and the reward ablation",
+        "",
+        f"Measured by `{command_line(__file__, argv)}` on the demo in `{args.demo}` (seed {state['seed']}; "
+        f"{base.refine_steps} GRPO steps of {base.refine_batch} scenarios × G = {base.refine_group} for every row). "
+        "PDM score ×100 on the held-out test scenarios, against the true future; collision rate in percent.",
+        "",
+        *tables(pdm, base.planners),
+    ]
     write_report(args.out, "\n".join(lines) + "\n")
     return 0
 

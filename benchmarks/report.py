@@ -35,11 +35,13 @@ def command_line(script: str, argv: list[str] | None = None) -> str:
 def machine_line(load_before: float, libraries: dict[str, str] | None = None) -> str:
     """``Machine: <cpu>, <n> CPUs, Python <v>, NumPy <v>[, <library> <v> ...]; measured <date>; <load before and now>.``"""
     versions = {"Python": platform.python_version(), "NumPy": np.__version__, **(libraries or {})}
-    return (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-            + ", ".join(f"{name} {version}" for name, version in versions.items())
-            + f"; measured {datetime.date.today().isoformat()}; 1-minute load average {load_before:.1f} before and"
-            f" {load_average():.1f} after the run (above 1, other processes shared the CPUs: absolute times grow,"
-            " the ratios much less).")
+    return (
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        + ", ".join(f"{name} {version}" for name, version in versions.items())
+        + f"; measured {datetime.date.today().isoformat()}; 1-minute load average {load_before:.1f} before and"
+        f" {load_average():.1f} after the run (above 1, other processes shared the CPUs: absolute times grow,"
+        " the ratios much less)."
+    )
 
 
 def report_text(title: str, body: list[str], machine: str, command: str) -> str:

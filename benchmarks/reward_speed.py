@@ -25,8 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy
-from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_times
 
 from adr1.data.clip import FUTURE, Scenario
 from adr1.data.store import DatasetStore
@@ -34,6 +32,8 @@ from adr1.occupancy.classes import DYNAMIC
 from adr1.occupancy.grid import grid_preset
 from adr1.reward import RewardBreakdown, compute_rewards, reference_rewards
 from adr1.world.generate import generate
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_times
 
 ROLLOUTS = 64
 SCALES = np.linspace(0.4, 1.6, 8)
@@ -79,7 +79,7 @@ def run(preset: str, data_root: Path, seed: int, repeats: int, reference_repeats
     generate(root, preset, logs=1, seed=seed, workers=1, progress=False)
     scenario = busiest_scenario(DatasetStore.open(root))
     clip = scenario.clip
-    future = clip.semantics[clip.history:clip.history + FUTURE]
+    future = clip.semantics[clip.history : clip.history + FUTURE]
     semantics = np.ascontiguousarray(np.broadcast_to(future, (ROLLOUTS, *future.shape)))
     trajectories = fan_trajectories(scenario.expert_trajectory[:FUTURE])
     args = (semantics, trajectories, grid, clip.route, clip.speed_limit)
@@ -92,15 +92,19 @@ def run(preset: str, data_root: Path, seed: int, repeats: int, reference_repeats
         reference_times.append(time.perf_counter() - start)
     t_ref = 1e3 * statistics.median(reference_times)
     ok = agree(fast, reference)
-    t_fast, t_fast_nocheck = (1e3 * t for t in median_times([lambda: compute_rewards(*args), lambda: compute_rewards(*args, check_ids=False)], repeats))
+    t_fast, t_fast_nocheck = (
+        1e3 * t for t in median_times([lambda: compute_rewards(*args), lambda: compute_rewards(*args, check_ids=False)], repeats)
+    )
     contact = fast.collision_hits > 0
     row = (
         f"| {grid.name} {'x'.join(map(str, grid.shape))} | {ROLLOUTS}x{FUTURE} | {t_fast:.1f} | {t_fast_nocheck:.1f} | {t_ref:.0f}"
         f" | {t_ref / t_fast:.0f}x | {t_ref / t_fast_nocheck:.0f}x | {int((fast.collision > 0).sum())} / {int(contact.sum())}"
         f" | {int((fast.offroad > 0).sum())} | {'exact' if ok else 'DIFFER'} |"
     )
-    desc = (f"- {preset}: scenario `{clip.id}` ({', '.join(clip.tags)}), speed limit {clip.speed_limit:.1f} m/s;"
-            f" mean total reward {fast.total.mean():.2f}, up to {int(fast.collision_hits.max())} components hit in one frame.")
+    desc = (
+        f"- {preset}: scenario `{clip.id}` ({', '.join(clip.tags)}), speed limit {clip.speed_limit:.1f} m/s;"
+        f" mean total reward {fast.total.mean():.2f}, up to {int(fast.collision_hits.max())} components hit in one frame."
+    )
     return row, desc, ok
 
 
@@ -149,8 +153,10 @@ def main(argv: list[str] | None = None) -> int:
             "",
             *(r[1] for r in results),
         ]
-        write_report(args.out, report_text("4D reward speed", body, machine_line(load_before, {"SciPy": scipy.__version__}),
-                                           command_line(__file__, argv)))
+        write_report(
+            args.out,
+            report_text("4D reward speed", body, machine_line(load_before, {"SciPy": scipy.__version__}), command_line(__file__, argv)),
+        )
     if not ok:
         print("FAILED: compute_rewards and reference_rewards disagree", file=sys.stderr)
         return 1

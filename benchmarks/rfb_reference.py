@@ -19,12 +19,11 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from report import command_line, load_average, machine_line, splice, write_report
-
 from adr1.benchmark import RFBConfig, compare_rfb, run_rfb, write_outputs
 from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFBResult
 from adr1.data import DatasetStore
 from adr1.table import Column, Table, interval_text
+from report import command_line, load_average, machine_line, splice, write_report
 
 MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle")
 FRAMES = ("ego", "anchor")
@@ -50,28 +49,53 @@ def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: s
         f"({', '.join(f'{n} {k}' for k, n in per_type.items())}) and {first['safe_clips']} safe originals. Percent; "
         "brackets: 95 % log-bootstrap interval (2000 resamples of the logs). Headline = failure clips only.",
         "",
-        Table.of({f"{model}, {frame}": results[(frame, model)] for frame in FRAMES for model in MODELS}, RFB_COLUMNS[:8],
-                 "model, frame").to_markdown(),
+        Table.of(
+            {f"{model}, {frame}": results[(frame, model)] for frame in FRAMES for model in MODELS}, RFB_COLUMNS[:8], "model, frame"
+        ).to_markdown(),
     ]
-    lines += ["", "Per failure type (G-IoU / f-IoU / DAF / surface), and the safe originals reported apart:", "",
-              "| model | frame | " + " | ".join(KINDS) + " | safe |", "|---|---|" + "---|" * (len(KINDS) + 1)]
+    lines += [
+        "",
+        "Per failure type (G-IoU / f-IoU / DAF / surface), and the safe originals reported apart:",
+        "",
+        "| model | frame | " + " | ".join(KINDS) + " | safe |",
+        "|---|---|" + "---|" * (len(KINDS) + 1),
+    ]
     for frame in FRAMES:
         for model in MODELS:
             r = results[(frame, model)]
             rows = [r["per_failure_type"][k] for k in KINDS] + [r["safe"]]
             cells = [" / ".join(_v(row[m]) for m in ("g_iou", "f_iou", "daf", "surface")) for row in rows]
             lines.append(f"| {model} | {frame} | " + " | ".join(cells) + " |")
-    risk = (*RFB_COLUMNS[8:11], Column("flagged, failure clips", "intervals.failure.risk_flagged.value"),
-            Column("flagged 95 % CI", "intervals.failure.risk_flagged", shown="interval"))
-    paired = {f"{a} − {b}, {frame}": compare_rfb(results[(frame, a)], results[(frame, b)], labels=(a, b))
-              for frame in FRAMES for a, b in PAIRS}
-    lines += ["", "Risk detection (the reward on the anchor-frame imagination; all clips):", "",
-              Table.of({f"{model}, {frame}": results[(frame, model)] for frame in FRAMES for model in MODELS}, risk,
-                       "model, frame").to_markdown(),
-              "", "Paired differences A − B on the same clips (`compare_rfb`; percentage points, failure clips; "
-              "an interval that holds 0 is noise):", "", Table.of(paired, RFB_DIFFERENCE_COLUMNS, "A − B, frame").to_markdown()]
-    lines += ["", f"{machine} The {len(results)} runs took {seconds:.0f} s.", "", "Command (from the repository root):", "",
-              "```", command, "```"]
+    risk = (
+        *RFB_COLUMNS[8:11],
+        Column("flagged, failure clips", "intervals.failure.risk_flagged.value"),
+        Column("flagged 95 % CI", "intervals.failure.risk_flagged", shown="interval"),
+    )
+    paired = {
+        f"{a} − {b}, {frame}": compare_rfb(results[(frame, a)], results[(frame, b)], labels=(a, b)) for frame in FRAMES for a, b in PAIRS
+    }
+    lines += [
+        "",
+        "Risk detection (the reward on the anchor-frame imagination; all clips):",
+        "",
+        Table.of(
+            {f"{model}, {frame}": results[(frame, model)] for frame in FRAMES for model in MODELS}, risk, "model, frame"
+        ).to_markdown(),
+        "",
+        "Paired differences A − B on the same clips (`compare_rfb`; percentage points, failure clips; an interval that holds 0 is noise):",
+        "",
+        Table.of(paired, RFB_DIFFERENCE_COLUMNS, "A − B, frame").to_markdown(),
+    ]
+    lines += [
+        "",
+        f"{machine} The {len(results)} runs took {seconds:.0f} s.",
+        "",
+        "Command (from the repository root):",
+        "",
+        "```",
+        command,
+        "```",
+    ]
     return lines
 
 

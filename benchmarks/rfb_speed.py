@@ -16,17 +16,17 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
-from collections.abc import Callable
 
 import numpy as np
-from report import command_line, load_average, machine_line, report_text, write_report
 
 from adr1.benchmark import RFBConfig, RFBMetrics
 from adr1.data import DatasetStore
 from adr1.reward import compute_rewards
 from adr1.world_model import History, check_imagination, world_model_by_name
+from report import command_line, load_average, machine_line, report_text, write_report
 
 MODELS = ("copy-last", "constant-velocity", "oracle")
 STAGES = ("load clip", "history", "imagine", "reward", "metrics")
@@ -48,12 +48,13 @@ def time_stages(store: DatasetStore, model_name: str, ids: list[str]) -> dict[st
 
     for clip_id in ids:
         clip = timed("load clip", lambda: store.load_clip(clip_id))
-        trajectories = clip.ego_poses[clip.history:].astype(np.float64)[None]
+        trajectories = clip.ego_poses[clip.history :].astype(np.float64)[None]
         history = timed("history", lambda: History.from_clip(clip))
         imagination = timed("imagine", lambda: model.imagine(history, trajectories))
         check_imagination(imagination, clip.grid, trajectories, model_name)
-        reward = timed("reward", lambda: compute_rewards(imagination.semantics, trajectories, clip.grid, clip.route,
-                                                         clip.speed_limit, config.reward))
+        reward = timed(
+            "reward", lambda: compute_rewards(imagination.semantics, trajectories, clip.grid, clip.route, clip.speed_limit, config.reward)
+        )
         timed("metrics", lambda: metrics.update(clip, imagination.semantics[0], trajectories[0], float(reward.safety_penalty[0])))
     return {s: statistics.median(v) for s, v in times.items()}
 
@@ -71,13 +72,19 @@ def main(argv: list[str] | None = None) -> int:
     if not ids:
         print(f"{args.data}: no clips", file=sys.stderr)
         return 1
-    header = "| model | " + " | ".join(f"{s} (ms)" for s in STAGES) + " | total (ms) | " + \
-        " | ".join(f"{s} / load" for s in STAGES[1:]) + " |"
+    header = (
+        "| model | " + " | ".join(f"{s} (ms)" for s in STAGES) + " | total (ms) | " + " | ".join(f"{s} / load" for s in STAGES[1:]) + " |"
+    )
     rows = [header, "|" + "---|" * (2 * len(STAGES) + 1)]
     for name in MODELS:
         t = time_stages(store, name, ids)
-        rows.append(f"| {name} | " + " | ".join(f"{t[s]:.1f}" for s in STAGES) + f" | {sum(t.values()):.1f} | "
-                    + " | ".join(f"{t[s] / t['load clip']:.2f}x" for s in STAGES[1:]) + " |")
+        rows.append(
+            f"| {name} | "
+            + " | ".join(f"{t[s]:.1f}" for s in STAGES)
+            + f" | {sum(t.values()):.1f} | "
+            + " | ".join(f"{t[s] / t['load clip']:.2f}x" for s in STAGES[1:])
+            + " |"
+        )
     table = "\n".join(rows)
     print(table)
     if args.out is not None:
@@ -90,8 +97,9 @@ def main(argv: list[str] | None = None) -> int:
             "",
             table,
         ]
-        write_report(args.out, report_text("RFB speed: where the time per clip goes", body, machine_line(load_before),
-                                           command_line(__file__, argv)))
+        write_report(
+            args.out, report_text("RFB speed: where the time per clip goes", body, machine_line(load_before), command_line(__file__, argv))
+        )
     return 0
 
 

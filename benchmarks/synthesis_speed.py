@@ -20,12 +20,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from report import command_line, load_average, machine_line, report_text, write_report
-
 from adr1.counterfactual import synthesize
 from adr1.counterfactual.synthesize import STEPS
 from adr1.data import DatasetStore
 from adr1.world.generate import generate
+from report import command_line, load_average, machine_line, report_text, write_report
 
 PRESETS = ("tiny", "occ3d")
 
@@ -49,8 +48,14 @@ def run_preset(preset: str, logs: int, clips: int, seed: int, work: Path) -> dic
         raise SystemExit(f"{preset}: only {available} train windows for {clips} clips; raise --{preset}-logs")
     copy_s = copy_baseline(source, work / f"{preset}-copy", clips)
     summary = synthesize(src, work / f"{preset}-pool", train_clips=clips, rfb_clips=0, seed=seed, progress=False)["train"]
-    return {"preset": preset, "grid": "x".join(map(str, source.grid.shape)), "clips": summary["new_clips"],
-            "copy_s": copy_s, "synth_s": summary["seconds"], "summary": summary}
+    return {
+        "preset": preset,
+        "grid": "x".join(map(str, source.grid.shape)),
+        "clips": summary["new_clips"],
+        "copy_s": copy_s,
+        "synth_s": summary["seconds"],
+        "summary": summary,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -74,18 +79,25 @@ def main(argv: list[str] | None = None) -> int:
         s = r["summary"]
         synth_rate, copy_rate = r["clips"] / r["synth_s"], r["clips"] / r["copy_s"]
         mix = "/".join(str(s["accepted"][m]) for m in ("dynamic", "static", "offroad"))
-        rows.append(f"| {r['preset']} {r['grid']} | {r['clips']} ({mix}) | {copy_rate:.2f} | {synth_rate:.2f}"
-                    f" | {r['synth_s'] / r['copy_s']:.2f}x | {s['candidates_tried'] / r['clips']:.1f}"
-                    f" | {s['sources']['used']} of {s['sources']['available']} |")
-        shares.append(f"| {r['preset']} | " + " | ".join(f"{100 * s['step_share'][k]:.1f} %" for k in STEPS)
-                      + f" | {sum(s['step_seconds'].values()) / r['clips'] * 1e3:.0f} |")
-    table = "\n".join([
-        "| grid | clips (dynamic/static/offroad) | copy baseline (clips/s) | synthesis (clips/s)"
-        " | synthesis time / copy time | candidates tried per clip | source clips used |",
-        "|---|---|---|---|---|---|---|", *rows])
-    share_table = "\n".join([
-        "| grid | " + " | ".join(STEPS) + " | ms per clip |",
-        "|---|" + "---|" * (len(STEPS) + 1), *shares])
+        rows.append(
+            f"| {r['preset']} {r['grid']} | {r['clips']} ({mix}) | {copy_rate:.2f} | {synth_rate:.2f}"
+            f" | {r['synth_s'] / r['copy_s']:.2f}x | {s['candidates_tried'] / r['clips']:.1f}"
+            f" | {s['sources']['used']} of {s['sources']['available']} |"
+        )
+        shares.append(
+            f"| {r['preset']} | "
+            + " | ".join(f"{100 * s['step_share'][k]:.1f} %" for k in STEPS)
+            + f" | {sum(s['step_seconds'].values()) / r['clips'] * 1e3:.0f} |"
+        )
+    table = "\n".join(
+        [
+            "| grid | clips (dynamic/static/offroad) | copy baseline (clips/s) | synthesis (clips/s)"
+            " | synthesis time / copy time | candidates tried per clip | source clips used |",
+            "|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
+    share_table = "\n".join(["| grid | " + " | ".join(STEPS) + " | ms per clip |", "|---|" + "---|" * (len(STEPS) + 1), *shares])
     print(table)
     print()
     print(share_table)
@@ -109,8 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             + ", ".join(f"{100 * sum(r['summary']['step_share'][k] for k in STEPS[1:-1]):.1f} % ({r['preset']})" for r in results)
             + " of the time; the rest is reading and writing clips.",
         ]
-        write_report(args.out, report_text("Counterfactual synthesis speed", body, machine_line(load_before),
-                                           command_line(__file__, argv)))
+        write_report(args.out, report_text("Counterfactual synthesis speed", body, machine_line(load_before), command_line(__file__, argv)))
     return 0
 
 

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import scipy
-from report import command_line, load_average, machine_line, report_text, write_report
 from scipy import ndimage
-from timing import median_time
 
 from adr1.occupancy import FREE, OCC3D, TINY, GridSpec, pose_to_matrix, warp_volume
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time
 
 MIN_AGREEMENT = 0.999
 
@@ -30,7 +30,8 @@ def source_coordinates(grid: GridSpec, transform: np.ndarray) -> np.ndarray:
     c = np.meshgrid(grid.centers(0), grid.centers(1), grid.centers(2), indexing="ij")
     return np.stack(
         [
-            (transform[a, 0] * c[0] + transform[a, 1] * c[1] + transform[a, 2] * c[2] + transform[a, 3] - grid.range_min[a]) / grid.voxel[a] - 0.5
+            (transform[a, 0] * c[0] + transform[a, 1] * c[1] + transform[a, 2] * c[2] + transform[a, 3] - grid.range_min[a]) / grid.voxel[a]
+            - 0.5
             for a in range(3)
         ]
     )
@@ -116,8 +117,10 @@ def main(argv: list[str] | None = None) -> int:
             "",
             *notes,
         ]
-        write_report(args.out, report_text("Rigid warp speed", body, machine_line(load_before, {"SciPy": scipy.__version__}),
-                                           command_line(__file__, argv)))
+        write_report(
+            args.out,
+            report_text("Rigid warp speed", body, machine_line(load_before, {"SciPy": scipy.__version__}), command_line(__file__, argv)),
+        )
     if not ok:
         print(f"FAILED: warp_volume and map_coordinates agree on fewer than {100 * MIN_AGREEMENT} % of voxels", file=sys.stderr)
         return 1

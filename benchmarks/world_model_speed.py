@@ -18,9 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_time, median_times
-
 from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import FREE
 from adr1.world_model import History
@@ -28,19 +25,25 @@ from adr1.world_model.checkpoint import load_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import forecaster_preset, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer, parameter_count
+from report import command_line, load_average, machine_line, report_text, write_report
+from timing import median_time, median_times
 
 
 def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[int, ...], repeats: int) -> list[str]:
-    lines = ["| G | one call for all G (s) | G calls of one rollout (s) | rollouts/s batched | rollouts/s one by one | speed-up |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| G | one call for all G (s) | G calls of one rollout (s) | rollouts/s batched | rollouts/s one by one | speed-up |",
+        "|---|---|---|---|---|---|",
+    ]
     rng = np.random.default_rng(0)
     for g in groups:
         t = 0.5 * np.arange(1, 7)
         trajectories = np.zeros((g, 6, 3))
         trajectories[..., 0] = rng.uniform(2, 12, (g, 1)) * t
-        trajectories[..., 1] = rng.uniform(-1, 1, (g, 1)) * t ** 2
-        batched, single = median_times([lambda: model.imagine(history, trajectories),
-                                        lambda: [model.imagine(history, trajectories[i: i + 1]) for i in range(g)]], repeats)
+        trajectories[..., 1] = rng.uniform(-1, 1, (g, 1)) * t**2
+        batched, single = median_times(
+            [lambda: model.imagine(history, trajectories), lambda: [model.imagine(history, trajectories[i : i + 1]) for i in range(g)]],
+            repeats,
+        )
         lines.append(f"| {g} | {batched:.2f} | {single:.2f} | {g / batched:.2f} | {g / single:.2f} | {single / batched:.2f}× |")
     return lines
 
@@ -65,7 +68,7 @@ def training_steps(store: DatasetStore, repeats: int) -> list[str]:
     fopt = torch.optim.AdamW(model.forecaster.parameters())
     with torch.no_grad():
         codes = model.tokenizer.encode(torch.from_numpy(clip.semantics.astype(np.int64)), torch.from_numpy(clip.ego))[1]
-    poses = torch.from_numpy(np.asarray(clip.ego_poses[clip.history:], dtype=np.float32))
+    poses = torch.from_numpy(np.asarray(clip.ego_poses[clip.history :], dtype=np.float32))
     for batch in (4, 8):
         tokens, future = codes[None].expand(batch, -1, -1, -1), poses[None].expand(batch, -1, -1)
 
@@ -75,8 +78,10 @@ def training_steps(store: DatasetStore, repeats: int) -> list[str]:
             parts["total"].backward()
             fopt.step()
 
-        lines.append(f"- forecaster, batch {batch} (scheduled sampling 0.5, fidelity on 1 frame per clip): "
-                     f"{median_time(forecaster_step, repeats):.2f} s per step")
+        lines.append(
+            f"- forecaster, batch {batch} (scheduled sampling 0.5, fidelity on 1 frame per clip): "
+            f"{median_time(forecaster_step, repeats):.2f} s per step"
+        )
     return lines
 
 
@@ -84,9 +89,11 @@ def paper_presets(step: bool) -> list[str]:
     tokenizer = SceneTokenizer(tokenizer_preset("paper"))
     tokenizer_parameters = parameter_count(tokenizer)  # counted before the IWM freezes the tokenizer
     model = ImpartialWorldModel(tokenizer, forecaster_preset("paper"))
-    lines = [f"- paper tokenizer: {tokenizer_parameters:,} parameters (latent {tokenizer.config.latent_shape})",
-             f"- paper forecaster: {parameter_count(model.forecaster):,} parameters "
-             f"({model.forecaster.token_shape[0]}×{model.forecaster.token_shape[1]} tokens per frame)"]
+    lines = [
+        f"- paper tokenizer: {tokenizer_parameters:,} parameters (latent {tokenizer.config.latent_shape})",
+        f"- paper forecaster: {parameter_count(model.forecaster):,} parameters "
+        f"({model.forecaster.token_shape[0]}×{model.forecaster.token_shape[1]} tokens per frame)",
+    ]
     if step:
         grid = tokenizer.config.grid
         sem = torch.full((1, *grid.shape), FREE, dtype=torch.long)
@@ -103,8 +110,10 @@ def paper_presets(step: bool) -> list[str]:
         def forecaster_step() -> None:
             model.training_losses(codes, poses, 0.0, [torch.Generator()])["total"].backward()
 
-        lines += [f"- paper tokenizer, one forward/backward at batch 1 on this CPU: {median_time(tokenizer_step, 1):.1f} s",
-                  f"- paper forecaster, one forward/backward at batch 1 on this CPU: {median_time(forecaster_step, 1):.1f} s"]
+        lines += [
+            f"- paper tokenizer, one forward/backward at batch 1 on this CPU: {median_time(tokenizer_step, 1):.1f} s",
+            f"- paper forecaster, one forward/backward at batch 1 on this CPU: {median_time(forecaster_step, 1):.1f} s",
+        ]
     return lines
 
 
@@ -120,16 +129,32 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(0)
     store = DatasetStore.open(args.clips)
     clip = store.load_clip(store.entries()[0]["id"])
-    model = load_iwm(args.checkpoint) if args.checkpoint else ImpartialWorldModel(SceneTokenizer(tokenizer_preset("tiny")),
-                                                                                 forecaster_preset("tiny")).eval()
-    body = ["Rollouts of the tiny world model " + (f"`{args.checkpoint}`" if args.checkpoint else "(at initialisation)")
-            + f" on clip `{clip.id}` (H = 4 history frames → F = 6 imagined frames, decoded to the 100×100×8 grid):", "",
-            *rollout_speed(model, History.from_clip(clip), (8, 64), args.repeats), "", "Training steps (tiny):", "",
-            *training_steps(store, args.repeats), "", "Paper presets:", "", *paper_presets(args.paper_step), "",
-            "I²-World reports 2.9 GB of training memory and 37 FPS for forecasting on a GPU; no GPU was lent to this "
-            "measurement, so the paper preset's GPU time and memory are not measured here."]
-    write_report(args.out, report_text("World-model speed", body, machine_line(load, {"torch": torch.__version__}),
-                                       command_line(__file__, argv)))
+    model = (
+        load_iwm(args.checkpoint)
+        if args.checkpoint
+        else ImpartialWorldModel(SceneTokenizer(tokenizer_preset("tiny")), forecaster_preset("tiny")).eval()
+    )
+    body = [
+        "Rollouts of the tiny world model "
+        + (f"`{args.checkpoint}`" if args.checkpoint else "(at initialisation)")
+        + f" on clip `{clip.id}` (H = 4 history frames → F = 6 imagined frames, decoded to the 100×100×8 grid):",
+        "",
+        *rollout_speed(model, History.from_clip(clip), (8, 64), args.repeats),
+        "",
+        "Training steps (tiny):",
+        "",
+        *training_steps(store, args.repeats),
+        "",
+        "Paper presets:",
+        "",
+        *paper_presets(args.paper_step),
+        "",
+        "I²-World reports 2.9 GB of training memory and 37 FPS for forecasting on a GPU; no GPU was lent to this "
+        "measurement, so the paper preset's GPU time and memory are not measured here.",
+    ]
+    write_report(
+        args.out, report_text("World-model speed", body, machine_line(load, {"torch": torch.__version__}), command_line(__file__, argv))
+    )
     return 0
 
 

@@ -9,11 +9,11 @@ import importlib.util
 from pathlib import Path
 
 import pytest
-from helpers.paths import OCC3D_SAMPLE, SHARED_DATA
 
 from adr1.data.store import DatasetStore
 from adr1.world.generate import generate
 from adr1.world.simulate import WorldConfig
+from helpers.paths import OCC3D_SAMPLE, SHARED_DATA
 
 # One intra-op thread per test process: the suite runs one process per core (pytest -n auto), and
 # more threads than cores make small torch ops wait on each other (40x slower, measured here).
@@ -44,6 +44,5 @@ def occ3d_sample(shared_data: Path) -> Path:
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> DatasetStore:
     """Three procedural logs at the ``tiny`` preset (seed 11), every long-tail family allowed, stride 4 (the test log too)."""
     root = tmp_path_factory.mktemp("tiny_dataset")
-    generate(root, "tiny", logs=3, seed=11, workers=1, stride=4, test_stride=4, config=WorldConfig(long_tail_rate=1.0),
-             progress=False)
+    generate(root, "tiny", logs=3, seed=11, workers=1, stride=4, test_stride=4, config=WorldConfig(long_tail_rate=1.0), progress=False)
     return DatasetStore.open(root)

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from helpers.road_clips import T, crash_clip, passing_clip, stop_clip
 
-from adr1.data import HISTORY
+from adr1.data import HISTORY, Clip
+from helpers.road_clips import T, crash_clip, passing_clip, stop_clip
 
 
 def test_hand_built_clips_are_valid_and_hold_what_they_say() -> None:
@@ -17,6 +17,7 @@ def test_hand_built_clips_are_valid_and_hold_what_they_say() -> None:
     # the passing car advances one voxel per frame
     xs = [np.argwhere(passing.instances[t] == 7)[:, 0].min() for t in range(T)]
     assert np.diff(xs).tolist() == [1] * (T - 1)
+
     # the crash clip's ego overlaps the car from frame 6 on, the stop clip's never
     def overlap(c: Clip) -> list[int]:
         return [int(np.count_nonzero(c.ego[t] & (c.semantics[t] == 4))) for t in range(T)]

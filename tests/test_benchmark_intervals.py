@@ -10,22 +10,37 @@ import pytest
 from adr1.benchmark import compare_rfb, headline_intervals
 
 
-def _record(clip_id: str, log: str, failure_type: str, f_iou: tuple[int, int], daf: tuple[float, int] = (0.0, 0),
-            penalty: float | None = 0.0) -> dict[str, Any]:
+def _record(
+    clip_id: str, log: str, failure_type: str, f_iou: tuple[int, int], daf: tuple[float, int] = (0.0, 0), penalty: float | None = 0.0
+) -> dict[str, Any]:
     """A clip whose only counts are its f-IoU intersection / union and its DAF sum / instances."""
-    return {"id": clip_id, "log": log, "failure_type": failure_type,
-            "g_iou": {"intersection": [0] * 17, "union": [0] * 17},
-            "f_iou": {"intersection": f_iou[0], "union": f_iou[1]}, "daf": {"iou_sum": daf[0], "instances": daf[1]},
-            "surface": {"intersection": [0] * 4, "union": [0] * 4}, "safety_penalty": penalty}
+    return {
+        "id": clip_id,
+        "log": log,
+        "failure_type": failure_type,
+        "g_iou": {"intersection": [0] * 17, "union": [0] * 17},
+        "f_iou": {"intersection": f_iou[0], "union": f_iou[1]},
+        "daf": {"iou_sum": daf[0], "instances": daf[1]},
+        "surface": {"intersection": [0] * 4, "union": [0] * 4},
+        "safety_penalty": penalty,
+    }
 
 
 def _result(records: list[dict[str, Any]], model: str = "m", frame: str = "ego") -> dict[str, Any]:
-    return {"model": model, "dataset": {"path": "/pool"}, "frame": frame, "config": {"frame": frame, "risk_threshold": 1.0},
-            "per_clip": records}
+    return {
+        "model": model,
+        "dataset": {"path": "/pool"},
+        "frame": frame,
+        "config": {"frame": frame, "risk_threshold": 1.0},
+        "per_clip": records,
+    }
 
 
-RECORDS = [_record("a1", "log-a", "static", (1, 2), (0.5, 1), 2.0), _record("b1", "log-b", "static", (3, 4), (1.0, 1), 0.0),
-           _record("s1", "log-a", "none", (0, 0))]
+RECORDS = [
+    _record("a1", "log-a", "static", (1, 2), (0.5, 1), 2.0),
+    _record("b1", "log-b", "static", (3, 4), (1.0, 1), 0.0),
+    _record("s1", "log-a", "none", (0, 0)),
+]
 
 
 def test_intervals_resample_logs_and_sum_counts_before_dividing() -> None:

@@ -6,12 +6,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from helpers.road_clips import HISTORY, ROAD_GRID, T, Actor, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
 
 from adr1.benchmark import DynamicAgentFidelity, FailureIoU, ForecastIoU, RFBConfig, RFBMetrics, RiskDetection
 from adr1.data import AgentTable, Clip
 from adr1.data.frames import FrameWindow
 from adr1.occupancy import FREE
+from helpers.road_clips import HISTORY, ROAD_GRID, Actor, T, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
 
 FUTURE_FRAMES = list(range(HISTORY, T))
 ANCHOR = RFBConfig(frame="anchor")
@@ -134,8 +134,15 @@ def test_rfb_metrics_break_down_by_failure_type() -> None:
     dynamic, none = result["per_failure_type"]["dynamic"], result["per_failure_type"]["none"]
     assert (dynamic["count"], dynamic["daf"], dynamic["f_iou"], dynamic["risk_flagged"]) == (1, 100.0, 100.0, 100.0)
     assert (none["count"], none["daf"], none["risk_flagged"]) == (1, 0.0, 0.0)
-    assert result["per_failure_type"]["offroad"] == {"g_iou": None, "f_iou": None, "daf": None, "surface": None,
-                                                     "count": 0, "daf_instances": 0, "risk_flagged": None}
+    assert result["per_failure_type"]["offroad"] == {
+        "g_iou": None,
+        "f_iou": None,
+        "daf": None,
+        "surface": None,
+        "count": 0,
+        "daf_instances": 0,
+        "risk_flagged": None,
+    }
     assert result["risk"]["recall"] == 100.0 and result["risk"]["false_alarm"] == 0.0 and result["risk"]["auroc"] == 100.0
     assert result["g_iou_per_class"]["car"] == pytest.approx(100.0)
     assert result["frame"] == "anchor" and result["logs"] == 2 and [r["id"] for r in result["per_clip"]] == ["crash", "stop"]
@@ -215,7 +222,11 @@ def test_surface_fidelity_sees_terrain_turned_into_road() -> None:
     assert results[1]["surface"] == 0.0  # terrain never predicted, road never true: both IoUs 0
     # terrain right in 3 of 6 frames (IoU 50), road never right (IoU 0): mean 25
     assert results[2]["surface"] == pytest.approx(25.0)
-    assert results[2]["surface_per_class"] == {"driveable_surface": 0.0, "other_flat": None, "sidewalk": None,
-                                               "terrain": pytest.approx(50.0)}
+    assert results[2]["surface_per_class"] == {
+        "driveable_surface": 0.0,
+        "other_flat": None,
+        "sidewalk": None,
+        "terrain": pytest.approx(50.0),
+    }
     # obstacles are untouched, so the f-IoU cannot see it
     assert results[1]["f_iou"] == pytest.approx(100.0)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 from adr1.benchmark.optimism import failure_pairs, path_clearing
 from adr1.benchmark.regions import critical_columns
 from adr1.data import DatasetStore
 from adr1.occupancy.classes import FREE, OBSTACLE, class_mask
 from adr1.world_model import CopyLastWorldModel, History, Imagination
+from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 
 class PathEmptyingModel:

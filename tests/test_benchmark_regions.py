@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.road_clips import ROAD_GRID
 
 from adr1.benchmark import (
     critical_columns,
@@ -15,6 +14,7 @@ from adr1.benchmark import (
     sweep_poses,
 )
 from adr1.occupancy import EgoSpec, GridSpec, ego_columns
+from helpers.road_clips import ROAD_GRID
 
 GRID = GridSpec(shape=(12, 8, 4), voxel=(1.0, 1.0, 1.0), range_min=(-4.0, -4.0, -1.0), name="test12")
 SMALL_EGO = EgoSpec(length=2.2, width=1.2, height=1.0, rear_axle_to_rear=0.6, wheelbase=1.0)
@@ -77,7 +77,7 @@ def test_v_crit_and_footprints_per_frame_move_with_the_ego_frame() -> None:
     # frame k (ego at x = k + 1 m) sees the same region k + 1 columns further back: x indices 2..9 become 1..8, ..
     for k in range(3):
         expected = np.zeros(GRID.bev_shape, bool)
-        expected[max(2 - (k + 1), 0):10 - (k + 1), 2:6] = True
+        expected[max(2 - (k + 1), 0) : 10 - (k + 1), 2:6] = True
         np.testing.assert_array_equal(ego[k], expected)
     # the footprint at the commanded pose, and ego-centred always at the origin
     feet = footprint_columns_per_frame(GRID, STRAIGHT, spec=SMALL_EGO)

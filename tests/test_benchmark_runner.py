@@ -7,17 +7,41 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 from adr1.benchmark import RFBConfig, run_rfb
 from adr1.benchmark.result import RFBResult
 from adr1.cli import main
 from adr1.data import DatasetStore
 from adr1.world_model import CopyLastWorldModel, History, Imagination
+from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
-RESULT_KEYS = {"model", "model_frame", "dataset", "units", "frame", "headline", "g_iou", "g_iou_per_class", "f_iou", "daf",
-               "daf_instances", "surface", "surface_per_class", "forecast", "safe", "risk", "per_failure_type", "intervals",
-               "clips", "failure_clips", "safe_clips", "logs", "clips_leaving_grid", "per_clip", "config"}
+RESULT_KEYS = {
+    "model",
+    "model_frame",
+    "dataset",
+    "units",
+    "frame",
+    "headline",
+    "g_iou",
+    "g_iou_per_class",
+    "f_iou",
+    "daf",
+    "daf_instances",
+    "surface",
+    "surface_per_class",
+    "forecast",
+    "safe",
+    "risk",
+    "per_failure_type",
+    "intervals",
+    "clips",
+    "failure_clips",
+    "safe_clips",
+    "logs",
+    "clips_leaving_grid",
+    "per_clip",
+    "config",
+}
 
 
 @pytest.fixture

@@ -50,20 +50,39 @@ def _rfb(model: str, hits: list[int], **headline: float) -> dict:
 
 def _results() -> dict:
     """A results.json of the demo's shape: two RFB models, three planners, one refinement."""
-    rfb = {"optimistic": _rfb("optimistic", [1, 1, 0], f_iou=10.0, daf=5.0, g_iou=20.0),
-           "iwm": _rfb("iwm", [3, 2, 0], f_iou=25.0, daf=10.0, g_iou=21.0)}
-    full = {"constant-velocity": _pdm("constant-velocity", 0.25, collide_every=2), "expert": _pdm("expert", 1.0),
-            "dit-ddim": _pdm("dit-ddim", 0.5, collide_every=2), "dit-ddim+iwm": _pdm("dit-ddim+iwm", 0.75)}
+    rfb = {
+        "optimistic": _rfb("optimistic", [1, 1, 0], f_iou=10.0, daf=5.0, g_iou=20.0),
+        "iwm": _rfb("iwm", [3, 2, 0], f_iou=25.0, daf=10.0, g_iou=21.0),
+    }
+    full = {
+        "constant-velocity": _pdm("constant-velocity", 0.25, collide_every=2),
+        "expert": _pdm("expert", 1.0),
+        "dit-ddim": _pdm("dit-ddim", 0.5, collide_every=2),
+        "dit-ddim+iwm": _pdm("dit-ddim+iwm", 0.75),
+    }
     pdm = {name: {k: v for k, v in r.items() if k != "per_scenario"} for name, r in full.items()}
     comparisons = [compare_pdm(full["dit-ddim+iwm"], full["dit-ddim"], "dit-ddim+iwm", "dit-ddim")]
-    return {"seed": 0, "stages": {"world": 60.0, "results": 60.0},
-            "config": {"logs": 3, "test_logs": 2, "tokenizer_steps": 1, "world_model_steps": 2, "world_model_batch": 4,
-                       "policy_steps": 5, "refine_steps": 6, "refine_batch": 7, "refine_group": 8},
-            "rfb": {n: {k: v for k, v in r.items() if k != "per_clip"} for n, r in rfb.items()},
-            "rfb_comparisons": [compare_rfb(rfb["iwm"], rfb["optimistic"], ("iwm", "optimistic"))],
-            "pdm": pdm, "pdm_uncurated": {n: pdm[n] for n in ("constant-velocity", "expert")},
-            "pdm_comparisons": comparisons,
-            "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, ["dit-ddim"])}
+    return {
+        "seed": 0,
+        "stages": {"world": 60.0, "results": 60.0},
+        "config": {
+            "logs": 3,
+            "test_logs": 2,
+            "tokenizer_steps": 1,
+            "world_model_steps": 2,
+            "world_model_batch": 4,
+            "policy_steps": 5,
+            "refine_steps": 6,
+            "refine_batch": 7,
+            "refine_group": 8,
+        },
+        "rfb": {n: {k: v for k, v in r.items() if k != "per_clip"} for n, r in rfb.items()},
+        "rfb_comparisons": [compare_rfb(rfb["iwm"], rfb["optimistic"], ("iwm", "optimistic"))],
+        "pdm": pdm,
+        "pdm_uncurated": {n: pdm[n] for n in ("constant-velocity", "expert")},
+        "pdm_comparisons": comparisons,
+        "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, ["dit-ddim"]),
+    }
 
 
 def test_main_results_page_holds_the_numbers_and_keeps_the_reading(tmp_path: Path) -> None:
@@ -78,8 +97,7 @@ def test_main_results_page_holds_the_numbers_and_keeps_the_reading(tmp_path: Pat
     # f-IoU 25 / 10 = 2.5 >= 2, DAF 10 / 5 = 2 >= 1.5, G-IoU +1; the refinement's interval lies above 0 and it collides less
     assert "| IWM f-IoU >= 2x optimistic | 2.50 | n/a | yes |" in rows
     assert "| IWM G-IoU not below optimistic | 1.00 | n/a | yes |" in rows
-    assert any(r.startswith("| dit-ddim+iwm beats its IL start dit-ddim") and r.endswith("| 25.00 | [25.0, 25.0] | yes |")
-               for r in rows)
+    assert any(r.startswith("| dit-ddim+iwm beats its IL start dit-ddim") and r.endswith("| 25.00 | [25.0, 25.0] | yes |") for r in rows)
     # paired f-IoU on the failure clips: (3 + 2) / 20 - (1 + 1) / 20 = 15 points; resampling log a twice gives
     # 6 / 20 - 2 / 20 = 20 points, log b twice 4 / 20 - 2 / 20 = 10 points
     assert any(r.startswith("| iwm − optimistic | 2 | n/a | n/a | +15.0 | [10.0, 20.0] |") for r in rows)
@@ -102,19 +120,27 @@ def test_refine_ablation_tables_one_row_per_refinement() -> None:
 def test_curated_split_tables_put_both_splits_side_by_side() -> None:
     curated_split = load("curated_split")
     names = list(curated_split.NAVSIM_NAVTEST)
-    results = {(n, split): _pdm(n, 0.25 * (k + 1) if split == "test" else 0.2 * (k + 1))
-               for k, n in enumerate(names) for split in curated_split.SPLITS.values()}
+    results = {
+        (n, split): _pdm(n, 0.25 * (k + 1) if split == "test" else 0.2 * (k + 1))
+        for k, n in enumerate(names)
+        for split in curated_split.SPLITS.values()
+    }
     rows = curated_split.planner_table(results, names).splitlines()
-    assert rows[2] == ("| constant velocity | 20.6 | 25.0 | [25.0, 25.0] | **0.0** | 100.0 | 100.0 | 100.0 | 100.0 | 25.0 "
-                       "| 20.0 | [20.0, 20.0] | **0.0** |")
+    assert rows[2] == (
+        "| constant velocity | 20.6 | 25.0 | [25.0, 25.0] | **0.0** | 100.0 | 100.0 | 100.0 | 100.0 | 25.0 "
+        "| 20.0 | [20.0, 20.0] | **0.0** |"
+    )
     paired = curated_split.paired_table(results, [("ego-mlp", "constant-velocity")]).splitlines()
     assert paired[2] == "| ego-status MLP − constant velocity | +25.0 | [25.0, 25.0] | +20.0 | [20.0, 20.0] |"
 
 
 def test_rfb_reference_tables_every_model_in_both_frames() -> None:
     rfb_reference = load("rfb_reference")
-    results = {(frame, model): _rfb(model, [k, k, 0], f_iou=float(10 * k))
-               for frame in rfb_reference.FRAMES for k, model in enumerate(rfb_reference.MODELS)}
+    results = {
+        (frame, model): _rfb(model, [k, k, 0], f_iou=float(10 * k))
+        for frame in rfb_reference.FRAMES
+        for k, model in enumerate(rfb_reference.MODELS)
+    }
     lines = rfb_reference.tables(results, "pool", "python benchmarks/rfb_reference.py", "Machine: test.", 1.0)
     text = "\n".join(lines)
     assert "3 clips from 3 logs — 2 failure clips (0 offroad, 1 static, 1 dynamic) and 1 safe originals" in text
@@ -127,12 +153,20 @@ def test_rfb_reference_tables_every_model_in_both_frames() -> None:
 
 def test_iwm_results_checks_include_the_risk_bar() -> None:
     iwm_results = load("iwm_results")
-    optimistic, iwm = _rfb("optimistic", [1, 1, 0], f_iou=10.0, daf=5.0, g_iou=20.0), _rfb("iwm", [3, 2, 0], f_iou=15.0,
-                                                                                           daf=10.0, g_iou=19.0)
+    optimistic, iwm = (
+        _rfb("optimistic", [1, 1, 0], f_iou=10.0, daf=5.0, g_iou=20.0),
+        _rfb("iwm", [3, 2, 0], f_iou=15.0, daf=10.0, g_iou=19.0),
+    )
     iwm["risk"].update(recall=90.0, false_alarm=5.0)
     rows = iwm_results.checks_table(optimistic, iwm).splitlines()
-    assert rows[2:5] == ["| IWM f-IoU >= 2x optimistic | 1.50 | n/a | no |", "| IWM DAF >= 1.5x optimistic | 2.00 | n/a | yes |",
-                         "| IWM G-IoU not below optimistic | -1.00 | n/a | no |"]
+    assert rows[2:5] == [
+        "| IWM f-IoU >= 2x optimistic | 1.50 | n/a | no |",
+        "| IWM DAF >= 1.5x optimistic | 2.00 | n/a | yes |",
+        "| IWM G-IoU not below optimistic | -1.00 | n/a | no |",
+    ]
     assert rows[5].endswith("(false alarms 5.0 %) | 90.00 | n/a | yes |")
-    assert iwm_results.rfb_table({"none": None, "iwm": iwm}).splitlines()[2].startswith(
-        "| iwm | **19.00** | n/a | **15.00** | [20.00, 30.00] | **10.00** | n/a |")
+    assert (
+        iwm_results.rfb_table({"none": None, "iwm": iwm})
+        .splitlines()[2]
+        .startswith("| iwm | **19.00** | n/a | **15.00** | [20.00, 30.00] | **10.00** | n/a |")
+    )

@@ -12,15 +12,15 @@ from adr1.benchmark.config import RFBConfig
 from adr1.cli import build_parser, main
 from adr1.config import ConfigError, config_from_args
 from adr1.counterfactual.config import SynthesisConfig
-from adr1.occ3d.layout import Occ3DFormatError
-from adr1.occ3d.nuscenes_instances import NuScenesExtraMissing
-from adr1.occ3d.reader import ImportConfig
 from adr1.data.store import StoreError
 from adr1.data.validation import ClipValidationError
 from adr1.demo.cli import demo_config
 from adr1.demo.config import DemoConfig
 from adr1.demo.pipeline import DemoError
 from adr1.errors import Adr1Error
+from adr1.occ3d.layout import Occ3DFormatError
+from adr1.occ3d.nuscenes_instances import NuScenesExtraMissing
+from adr1.occ3d.reader import ImportConfig
 from adr1.occupancy.grid import GridMismatchError
 from adr1.planning.curation import CurationError
 from adr1.rl.config import RefineConfig
@@ -36,13 +36,31 @@ def test_renamed_flags_are_taken_and_the_old_ones_refused(capsys):
     assert args.world_model == "oracle"
     assert config_from_args(RFBConfig, args) == RFBConfig(risk_threshold=2.0, horizons_s=(1.0, 2.0))
     assert parse("evaluate", "--planner", "expert", "--data", "d", "--out", "o").data == "d"
-    args = parse("refine", "--policy", "p", "--world-model", "w", "--data", "d", "--out", "o", "--batch-size", "3",
-                 "--without", "safety", "--without", "comfort", "--no-4d")
+    args = parse(
+        "refine",
+        "--policy",
+        "p",
+        "--world-model",
+        "w",
+        "--data",
+        "d",
+        "--out",
+        "o",
+        "--batch-size",
+        "3",
+        "--without",
+        "safety",
+        "--without",
+        "comfort",
+        "--no-4d",
+    )
     assert config_from_args(RefineConfig, args) == RefineConfig(batch_size=3, without=("comfort", "safety"), no_4d=True)
-    for argv in (["rfb", "--model", "oracle", "--data", "d", "--out", "o"],
-                 ["evaluate", "--planner", "expert", "--scenarios", "d", "--out", "o"],
-                 ["refine", "--policy", "p", "--world-model", "w", "--data", "d", "--out", "o", "--batch", "3"],
-                 ["refine", "--policy", "p", "--world-model", "w", "--data", "d", "--out", "o", "--batch-s", "3"]):
+    for argv in (
+        ["rfb", "--model", "oracle", "--data", "d", "--out", "o"],
+        ["evaluate", "--planner", "expert", "--scenarios", "d", "--out", "o"],
+        ["refine", "--policy", "p", "--world-model", "w", "--data", "d", "--out", "o", "--batch", "3"],
+        ["refine", "--policy", "p", "--world-model", "w", "--data", "d", "--out", "o", "--batch-s", "3"],
+    ):
         with pytest.raises(SystemExit) as exit_info:
             parse(*argv)
         assert exit_info.value.code == 2
@@ -94,8 +112,20 @@ def test_errors_become_one_line(tmp_path, monkeypatch, capsys):
     assert capsys.readouterr().err == "adr1 demo: error: the stage failed see the log\n"
 
 
-@pytest.mark.parametrize("error", [DemoError, StoreError, ClipValidationError, Occ3DFormatError, GridMismatchError, CurationError,
-                                   NuScenesExtraMissing, ExpertFailure, ConfigError])
+@pytest.mark.parametrize(
+    "error",
+    [
+        DemoError,
+        StoreError,
+        ClipValidationError,
+        Occ3DFormatError,
+        GridMismatchError,
+        CurationError,
+        NuScenesExtraMissing,
+        ExpertFailure,
+        ConfigError,
+    ],
+)
 def test_our_errors_derive_from_adr1_error(error):
     assert issubclass(error, Adr1Error)
     assert error.__mro__[2] in (ValueError, RuntimeError, ImportError)

@@ -11,12 +11,22 @@ from typing import Literal
 import pytest
 
 from adr1.benchmark.config import RFBConfig
-from adr1.config import (ArgumentParser, Config, ConfigError, add_config_flags, choices, config_from_args, field_docs, from_dict,
-                         read_config, to_dict)
+from adr1.config import (
+    ArgumentParser,
+    Config,
+    ConfigError,
+    add_config_flags,
+    choices,
+    config_from_args,
+    field_docs,
+    from_dict,
+    read_config,
+    to_dict,
+)
 from adr1.counterfactual.config import KinematicLimits, SynthesisConfig
-from adr1.occ3d.reader import ImportConfig
 from adr1.demo.config import DemoConfig
 from adr1.errors import Adr1Error
+from adr1.occ3d.reader import ImportConfig
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig
 from adr1.planning.diffusion.dit import DiTConfig
 from adr1.planning.ego_mlp import EgoMLPConfig
@@ -28,9 +38,24 @@ from adr1.rl.config import RefineConfig
 from adr1.world.simulate import WorldConfig
 from adr1.world_model.presets import FORECASTER_PRESETS, TOKENIZER_PRESETS, TokenizerConfig
 
-EVERY_CONFIG = (TOKENIZER_PRESETS["tiny"], FORECASTER_PRESETS["paper"], DiffusionDriveConfig(), DiTConfig(), EgoMLPConfig(),
-                PDMConfig(), RuleBasedConfig(), TrackerConfig(), RFBConfig(), RewardConfig(), RefineConfig(), SynthesisConfig(),
-                KinematicLimits(), DemoConfig.minimal(), WorldConfig(), ImportConfig())
+EVERY_CONFIG = (
+    TOKENIZER_PRESETS["tiny"],
+    FORECASTER_PRESETS["paper"],
+    DiffusionDriveConfig(),
+    DiTConfig(),
+    EgoMLPConfig(),
+    PDMConfig(),
+    RuleBasedConfig(),
+    TrackerConfig(),
+    RFBConfig(),
+    RewardConfig(),
+    RefineConfig(),
+    SynthesisConfig(),
+    KinematicLimits(),
+    DemoConfig.minimal(),
+    WorldConfig(),
+    ImportConfig(),
+)
 
 
 class Colour(enum.Enum):
@@ -73,8 +98,12 @@ def test_saved_forms_keep_their_earlier_shape():
     assert to_dict(RefineConfig(without=("safety",)))["without"] == ["safety"]
     reward = RewardConfig().to_dict()
     assert reward["non_drivable"] == [12, 13, 14, 16] and reward["disabled"] == [] and reward["ego"]["wheelbase"] == 3.089
-    assert to_dict(TOKENIZER_PRESETS["tiny"])["grid"] == {"shape": [100, 100, 8], "voxel": [0.8, 0.8, 0.8],
-                                                          "range_min": [-40.0, -40.0, -1.0], "name": "tiny"}
+    assert to_dict(TOKENIZER_PRESETS["tiny"])["grid"] == {
+        "shape": [100, 100, 8],
+        "voxel": [0.8, 0.8, 0.8],
+        "range_min": [-40.0, -40.0, -1.0],
+        "name": "tiny",
+    }
     assert to_dict(Toy())["colour"] == "red" and to_dict(Toy())["pair"] == [0, 1]
 
 
@@ -160,18 +189,50 @@ def _toy_parser() -> ArgumentParser:
 
 def test_generated_flags_have_help_defaults_and_choices():
     text = _toy_parser().format_help()
-    for expected in ("--count N", "How many toys. (default: 3)", "--mode {fast,slow}", "Speed of play. (default: fast)",
-                     "--colour {red,blue}", "(default: red)", "--sizes X [X ...]", "Toy sizes in metres. (default: 1.0 2.0)",
-                     "--pair N N", "--tags {a,b,c} [{a,b,c} ...]", "--loud [BOOL]", "--limit X", "(default: None)"):
+    for expected in (
+        "--count N",
+        "How many toys. (default: 3)",
+        "--mode {fast,slow}",
+        "Speed of play. (default: fast)",
+        "--colour {red,blue}",
+        "(default: red)",
+        "--sizes X [X ...]",
+        "Toy sizes in metres. (default: 1.0 2.0)",
+        "--pair N N",
+        "--tags {a,b,c} [{a,b,c} ...]",
+        "--loud [BOOL]",
+        "--limit X",
+        "(default: None)",
+    ):
         assert expected in " ".join(text.split()), expected
 
 
 def test_flags_build_the_config_over_a_base():
     parser = _toy_parser()
-    args = parser.parse_args(["--count", "4", "--mode", "slow", "--sizes", "3", "4", "--tags", "a", "--tags", "c", "--loud",
-                              "--colour", "blue", "--pair", "5", "6"])
-    assert config_from_args(Toy, args) == Toy(count=4, mode="slow", sizes=(3.0, 4.0), tags=("a", "c"), loud=True,
-                                              colour=Colour.BLUE, pair=(5, 6))
+    args = parser.parse_args(
+        [
+            "--count",
+            "4",
+            "--mode",
+            "slow",
+            "--sizes",
+            "3",
+            "4",
+            "--tags",
+            "a",
+            "--tags",
+            "c",
+            "--loud",
+            "--colour",
+            "blue",
+            "--pair",
+            "5",
+            "6",
+        ]
+    )
+    assert config_from_args(Toy, args) == Toy(
+        count=4, mode="slow", sizes=(3.0, 4.0), tags=("a", "c"), loud=True, colour=Colour.BLUE, pair=(5, 6)
+    )
     base = Toy(count=9, ratio=0.1)
     assert config_from_args(Toy, parser.parse_args(["--ratio", "0.2"]), base) == Toy(count=9, ratio=0.2)
     assert config_from_args(Toy, parser.parse_args(["--loud", "false"]), Toy(loud=True)).loud is False

@@ -107,8 +107,12 @@ def test_limit_violation_names_the_broken_limit() -> None:
     lim = KinematicLimits()
     ok = MotionProfile(speed=np.array([10.0]), accel=np.array([1.0]), curvature=np.array([0.01]), lat_accel=np.array([1.0]))
     assert limit_violation(ok, lim) is None
-    for field, value, name in (("speed", 15.5, "speed"), ("accel", -4.5, "long_accel"), ("curvature", 0.3, "curvature"),
-                               ("lat_accel", 6.5, "lat_accel")):
+    for field, value, name in (
+        ("speed", 15.5, "speed"),
+        ("accel", -4.5, "long_accel"),
+        ("curvature", 0.3, "curvature"),
+        ("lat_accel", 6.5, "lat_accel"),
+    ):
         bad = MotionProfile(**{**ok.__dict__, field: np.array([value])})
         assert limit_violation(bad, lim) == name
     assert lim.max_curvature == pytest.approx(math.tan(0.61) / 3.089)

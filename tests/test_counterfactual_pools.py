@@ -28,8 +28,22 @@ def pools(tiny_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("cf_pools")
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        code = main(["synthesize", "--data", str(tiny_dataset.root), "--out", str(out), "--train-clips", str(TRAIN),
-                     "--rfb-clips", str(RFB), "--seed", "3", "--quiet"])
+        code = main(
+            [
+                "synthesize",
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(out),
+                "--train-clips",
+                str(TRAIN),
+                "--rfb-clips",
+                str(RFB),
+                "--seed",
+                "3",
+                "--quiet",
+            ]
+        )
     assert code == 0
     return out, buf.getvalue()
 
@@ -126,8 +140,7 @@ def test_clear_errors(tiny_dataset, tmp_path, capsys) -> None:
     kept = [line for line in (train_only / "manifest.jsonl").read_text().splitlines() if json.loads(line)["split"] == "train"]
     (train_only / "manifest.jsonl").write_text("\n".join(kept) + "\n")
     with pytest.raises(StoreError, match="no safe clips in splits"):
-        synthesize(train_only, tmp_path / "o3", train_clips=1, rfb_clips=1, splits={"train": ("train",), "rfb": ("test",)},
-                   progress=False)
+        synthesize(train_only, tmp_path / "o3", train_clips=1, rfb_clips=1, splits={"train": ("train",), "rfb": ("test",)}, progress=False)
     with pytest.raises(ValueError, match="sum to 1"):
         synthesize(tiny_dataset.root, tmp_path / "o4", mix=(0.5, 0.5, 0.5), progress=False)
     assert main(["synthesize", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o5"), "--quiet"]) == 2

@@ -119,10 +119,10 @@ def test_trajectories_respect_the_kinematic_limits(attempts) -> None:
         assert menger.max() <= lim.max_curvature * 1.05
         mid = 0.5 * (speed[:-1] + speed[1:])
         assert (mid**2 * menger).max() <= lim.max_lat_accel * 1.1
-        assert np.allclose(clip.ego_speed[t + 1:], speed, atol=1e-4)
+        assert np.allclose(clip.ego_speed[t + 1 :], speed, atol=1e-4)
         # Headings follow the path: within a few degrees of the chord directions around each pose.
         chord = np.arctan2(steps[:, 1], steps[:, 0])
-        yaw = clip.ego_poses[t + 1:, 2]
+        yaw = clip.ego_poses[t + 1 :, 2]
         gap = np.abs(np.angle(np.exp(1j * (yaw - chord))))
         assert gap.max() < math.radians(25)
 

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
-from helpers.data_clips import make_clip, make_scenario
 
 from adr1.data import (
     AgentTable,
@@ -24,10 +23,14 @@ from adr1.data import (
     save_scenario,
 )
 from adr1.io.npz import npz_bytes
+from helpers.data_clips import make_clip, make_scenario
 
 ARRAY_FIELDS = ("semantics", "ego", "valid", "instances", "ego_poses", "ego_speed", "ego_accel", "route")
 CLIP_KEYS = {
-    "meta", "grid", *ARRAY_FIELDS, *(f"agents/{c}" for c in AgentTable.FIELDS),
+    "meta",
+    "grid",
+    *ARRAY_FIELDS,
+    *(f"agents/{c}" for c in AgentTable.FIELDS),
 }
 
 
@@ -216,4 +219,3 @@ def test_plain_npy_is_not_a_clip(tmp_path: Path) -> None:
         np.save(f, np.zeros(3))
     with pytest.raises(ClipFileError, match="single array"):
         load_clip(path)
-

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.data_clips import GRID, make_clip, make_scenario
 
 from adr1.data import Clip, DatasetStore, Failure, Scenario, StoreError, save_clip
 from adr1.occupancy import GridMismatchError, GridSpec
+from helpers.data_clips import GRID, make_clip, make_scenario
 
 CONFIG = {"seed": 3, "preset": "test"}
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers.data_clips import GRID, T, make_clip, make_scenario
 from torch.utils.data import DataLoader
 
 from adr1.data import ClipDataset, DatasetStore, Failure, collate
+from helpers.data_clips import GRID, T, make_clip, make_scenario
 
 
 @pytest.fixture

@@ -6,9 +6,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers.data_clips import GRID, T, make_clip, make_scenario
 
 from adr1.data import AgentTable, ClipValidationError, Failure, driving_command, validate_clip, validate_scenario
+from helpers.data_clips import GRID, T, make_clip, make_scenario
 
 
 def test_good_clip_and_scenario_pass() -> None:
@@ -153,7 +153,9 @@ def test_scenario_checks() -> None:
     _bad_scenario(dataclasses.replace(scenario, expert_trajectory=nan_expert), "expert_trajectory", "NaN", "(2, 1)")
     late = scenario.agent_futures.frame.copy()
     late[-1] = 41
-    _bad_scenario(dataclasses.replace(scenario, agent_futures=dataclasses.replace(scenario.agent_futures, frame=late)), "agent_futures.frame", "0..40")
+    _bad_scenario(
+        dataclasses.replace(scenario, agent_futures=dataclasses.replace(scenario.agent_futures, frame=late)), "agent_futures.frame", "0..40"
+    )
     short = dataclasses.replace(scenario.agent_futures, velocity=scenario.agent_futures.velocity[:3])
     _bad_scenario(dataclasses.replace(scenario, agent_futures=short), "agent_futures", "different lengths")
     moved = dataclasses.replace(scenario.static_objects, frame=np.ones(1, np.int32))

@@ -34,17 +34,25 @@ def test_every_stage_runs_and_the_report_links_existing_files(demo_dir):
 def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
     results = json.loads((demo_dir / "results.json").read_text())
     assert set(results["rfb"]) == {"copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm"}
-    assert all(r["frame"] == "ego" and r["headline"] == "failure clips" and "failure" in r["intervals"]
-               for r in results["rfb"].values())
+    assert all(r["frame"] == "ego" and r["headline"] == "failure clips" and "failure" in r["intervals"] for r in results["rfb"].values())
     assert {(c["a"], c["b"]) for c in results["rfb_comparisons"]} >= {("iwm", "optimistic"), ("iwm", "copy-last")}
-    assert set(results["pdm"]) == {"constant-velocity", "rule-based", "expert", "ego-mlp", "diffusion-drive", "dit-ddim",
-                                   "diffusion-drive+iwm", "dit-ddim+oracle"}
+    assert set(results["pdm"]) == {
+        "constant-velocity",
+        "rule-based",
+        "expert",
+        "ego-mlp",
+        "diffusion-drive",
+        "dit-ddim",
+        "diffusion-drive+iwm",
+        "dit-ddim+oracle",
+    }
     assert results["rfb"]["oracle"]["f_iou"] == pytest.approx(100.0)
     assert all(0.0 <= row["pdms"] <= 1.0 for row in results["pdm"].values())
     assert results["seed"] == 3 and results["config"] == DemoConfig.minimal().to_dict()
     assert {b["check"] for b in results["bars"]} >= {
         "IWM f-IoU >= 2x optimistic",
-        "diffusion-drive+iwm beats its IL start diffusion-drive (paired PDMS interval above 0) with fewer collisions"}
+        "diffusion-drive+iwm beats its IL start diffusion-drive (paired PDMS interval above 0) with fewer collisions",
+    }
     paired = {(c["a"], c["b"]): c for c in results["pdm_comparisons"]}
     assert set(paired) == {("diffusion-drive+iwm", "diffusion-drive"), ("dit-ddim+oracle", "dit-ddim")}
     for c in paired.values():

@@ -28,14 +28,18 @@ def _python(code: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
 
 
 def test_the_import_layer_contract_holds() -> None:
-    run = _python("import sys\nfrom importlinter.cli import lint_imports\n"
-                  f"sys.exit(lint_imports(config_filename={str(REPO / 'pyproject.toml')!r}, no_cache=True, no_logo=True))")
+    run = _python(
+        "import sys\nfrom importlinter.cli import lint_imports\n"
+        f"sys.exit(lint_imports(config_filename={str(REPO / 'pyproject.toml')!r}, no_cache=True, no_logo=True))"
+    )
     assert run.returncode == 0, f"import-linter contract broken (pyproject.toml [tool.importlinter]):\n{run.stdout}\n{run.stderr}"
 
 
 def test_the_cli_builds_every_parser_without_torch() -> None:
     # `adr1 import-occ3d` runs in an environment without torch (docs/occ3d.md), and `adr1 --help` should be quick.
-    run = _python("import sys\nimport adr1.cli\nimport adr1.data\nadr1.cli.build_parser()\n"
-                  "print(sorted(m for m in ('torch', 'safetensors', 'vector_quantize_pytorch') if m in sys.modules))")
+    run = _python(
+        "import sys\nimport adr1.cli\nimport adr1.data\nadr1.cli.build_parser()\n"
+        "print(sorted(m for m in ('torch', 'safetensors', 'vector_quantize_pytorch') if m in sys.modules))"
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "[]", f"building adr1's parsers imported {run.stdout.strip()}"

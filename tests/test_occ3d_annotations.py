@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occ3d.layout import (
     Occ3DFormatError,
     Occ3DScene,
@@ -22,7 +23,6 @@ from adr1.occ3d.layout import (
     write_labels,
     yaw_quaternion,
 )
-from adr1.occ3d.frame import load_occ3d_labels
 
 
 def _sample(i: int, tokens: list[str], **overrides: Any) -> dict[str, Any]:
@@ -80,12 +80,14 @@ def _broken(mutate: Any) -> dict[str, Any]:
 def _set(token: str, key: str, value: Any) -> Any:
     def mutate(samples: dict[str, Any], doc: dict[str, Any]) -> None:
         samples[token][key] = value
+
     return mutate
 
 
 def _pose(token: str, key: str, value: Any) -> Any:
     def mutate(samples: dict[str, Any], doc: dict[str, Any]) -> None:
         samples[token]["ego_pose"][key] = value
+
     return mutate
 
 
@@ -105,12 +107,14 @@ def _pose(token: str, key: str, value: Any) -> Any:
         (_broken(_set("tok3", "timestamp", "1533151603000000")), r"\['tok3'\]\['timestamp'\].*is not after"),
         (_broken(_set("tok1", "gt_path", "../elsewhere/labels.npz")), r"\['tok1'\]\['gt_path'\] must be a path relative"),
         (_broken(_set("tok0", "prev", "tok3")), r"no sample has prev ''.*cycle"),
-        (_broken(lambda s, d: (s["tok3"].update(next="tok1"))), r"\['tok3'\]\['next'\] names 'tok1' again: .*cycle"),
+        (_broken(lambda s, d: s["tok3"].update(next="tok1")), r"\['tok3'\]\['next'\] names 'tok1' again: .*cycle"),
         (_broken(_set("tok2", "prev", "tok0")), r"\['tok2'\]\['prev'\] is 'tok0', but 'tok1' names it as next"),
         (_broken(_set("tok1", "next", "tok9")), r"\['tok1'\]\['next'\] names 'tok9', which is not a sample"),
         (_broken(lambda s, d: s.update(stray=_sample(0, ["stray", "x"], next="", timestamp="1"))), r"2 samples have prev ''"),
-        (_broken(lambda s, d: (s["tok3"].update(next="tok4"), s.update(tok4=_sample(4, [f"tok{i}" for i in range(5)], prev="tok2")))),
-         r"\['tok4'\]\['prev'\] is 'tok2', but 'tok3' names it as next"),
+        (
+            _broken(lambda s, d: (s["tok3"].update(next="tok4"), s.update(tok4=_sample(4, [f"tok{i}" for i in range(5)], prev="tok2")))),
+            r"\['tok4'\]\['prev'\] is 'tok2', but 'tok3' names it as next",
+        ),
         (_broken(lambda s, d: d.update(val_split=["scene-0001"])), r"scene 'scene-0001' is listed in both train_split and val_split"),
         (_broken(lambda s, d: d.update(train_split="scene-0001")), r"field 'train_split' must be a list of scene names"),
         (_broken(lambda s, d: d["scene_infos"].update({"a/b": s})), r"scene name 'a/b' is not usable as a folder name"),
@@ -138,8 +142,10 @@ def test_missing_annotations_file(tmp_path: Path) -> None:
 def test_written_annotations_read_back(tmp_path: Path) -> None:
     tokens = [synthetic_token("scene-a", i) for i in range(3)]
     poses = [((1.0 * i, 0.5, 0.0), yaw_quaternion(0.1 * i)) for i in range(3)]
-    scenes = [Occ3DScene("scene-a", "val", chain_samples("scene-a", tokens, [10, 20, 30], poses)),
-              Occ3DScene("scene-b", "test", chain_samples("scene-b", ["b0"], [5], poses[:1]))]
+    scenes = [
+        Occ3DScene("scene-a", "val", chain_samples("scene-a", tokens, [10, 20, 30], poses)),
+        Occ3DScene("scene-b", "test", chain_samples("scene-b", ["b0"], [5], poses[:1])),
+    ]
     write_annotations(tmp_path, scenes)
     doc = json.loads((tmp_path / "annotations.json").read_text())
     assert doc["val_split"] == ["scene-a"] and doc["test_split"] == ["scene-b"] and doc["train_split"] == []

@@ -136,9 +136,17 @@ def scene_nuscenes(scene: Occ3DScene, variant: str) -> FakeNuScenes:
             token = f"{scene.name}-{name}-{k}"
             gx, gy, gyaw = compose_poses(WORLD_FROM_ANCHOR, np.array([x, y, yaw]))
             length, width, height = SIZE[cls]
-            anns[token] = {"token": token, "sample_token": sample.token, "instance_token": name, "category_name": CATEGORY[cls],
-                           "translation": [float(gx), float(gy), -0.6 + 0.5 * height], "size": [width, length, height],
-                           "rotation": list(yaw_quaternion(float(gyaw))), "prev": last.get(name, ""), "next": ""}
+            anns[token] = {
+                "token": token,
+                "sample_token": sample.token,
+                "instance_token": name,
+                "category_name": CATEGORY[cls],
+                "translation": [float(gx), float(gy), -0.6 + 0.5 * height],
+                "size": [width, length, height],
+                "rotation": list(yaw_quaternion(float(gyaw))),
+                "prev": last.get(name, ""),
+                "next": "",
+            }
             if name in last:
                 anns[last[name]]["next"] = token
             last[name] = token
@@ -149,8 +157,15 @@ def scene_nuscenes(scene: Occ3DScene, variant: str) -> FakeNuScenes:
 
 def empty_map_scenario(clip: Any) -> Scenario:
     """``clip`` with an empty map: :meth:`PlannerInput.from_scenario` reads the clip's history and the map only."""
-    return Scenario(clip=clip, drivable=shapely.Polygon(), lanes=[], lane_centerlines=[], agent_futures=AgentTable.empty(),
-                    static_objects=AgentTable.empty(), expert_trajectory=np.zeros((8, 3)))
+    return Scenario(
+        clip=clip,
+        drivable=shapely.Polygon(),
+        lanes=[],
+        lane_centerlines=[],
+        agent_futures=AgentTable.empty(),
+        static_objects=AgentTable.empty(),
+        expert_trajectory=np.zeros((8, 3)),
+    )
 
 
 def assert_same_fields(a: Any, b: Any, skip: tuple[str, ...]) -> None:
@@ -201,8 +216,9 @@ def test_dbscan_import_reads_no_later_sample(scenes: tuple[Path, dict[str, Occ3D
     assert_futures_differ(left, right)
 
     assert_same_fields(History.from_clip(left), History.from_clip(right), skip=("clip_id", "command"))
-    assert_same_fields(PlannerInput.from_scenario(empty_map_scenario(left)), PlannerInput.from_scenario(empty_map_scenario(right)),
-                       skip=("id", "command"))
+    assert_same_fields(
+        PlannerInput.from_scenario(empty_map_scenario(left)), PlannerInput.from_scenario(empty_map_scenario(right)), skip=("id", "command")
+    )
     np.testing.assert_array_equal(left.ego_speed[:H], right.ego_speed[:H])
     np.testing.assert_array_equal(left.ego_accel[:H], right.ego_accel[:H])
 
@@ -249,8 +265,16 @@ def test_nuscenes_agents_read_no_later_sample(scenes: tuple[Path, dict[str, Occ3
 
 def test_annotation_velocity_uses_the_previous_annotation_only() -> None:
     samples = {t: {"token": t, "timestamp": us, "anns": []} for t, us in (("s0", 0), ("s1", 500_000), ("s2", 2_500_000))}
-    anns = {f"a{k}": {"token": f"a{k}", "sample_token": f"s{k}", "translation": [2.0 * k, 1.0, 0.0],
-                      "prev": f"a{k - 1}" if k else "", "next": f"a{k + 1}" if k < 2 else ""} for k in range(3)}
+    anns = {
+        f"a{k}": {
+            "token": f"a{k}",
+            "sample_token": f"s{k}",
+            "translation": [2.0 * k, 1.0, 0.0],
+            "prev": f"a{k - 1}" if k else "",
+            "next": f"a{k + 1}" if k < 2 else "",
+        }
+        for k in range(3)
+    }
     nusc = FakeNuScenes({"sample": samples, "sample_annotation": anns})
     assert annotation_velocity(nusc, anns["a0"]).tolist() == [0.0, 0.0, 0.0]  # the first annotation: no previous one
     np.testing.assert_allclose(annotation_velocity(nusc, anns["a1"]), [4.0, 0.0, 0.0])  # 2 m in 0.5 s; a2 is not read

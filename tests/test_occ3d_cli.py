@@ -6,16 +6,34 @@ import importlib.util
 from pathlib import Path
 
 import pytest
-from helpers.occ3d import occ3d_root, straight_poses
 
 from adr1.cli import main
 from adr1.data import DatasetStore
 from adr1.occ3d.layout import read_annotations
+from helpers.occ3d import occ3d_root, straight_poses
+
 
 def test_import_then_export(tmp_path: Path, capsys: pytest.CaptureFixture[str], occ3d_sample: Path) -> None:
     root = occ3d_root(tmp_path / "occ3d", {"scene-0103": (straight_poses(10), "val")}, occ3d_sample)
-    assert main(["import-occ3d", "--root", str(root), "--out", str(tmp_path / "store"), "--preset", "tiny",
-                 "--test-fraction", "1.0", "--workers", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "import-occ3d",
+                "--root",
+                str(root),
+                "--out",
+                str(tmp_path / "store"),
+                "--preset",
+                "tiny",
+                "--test-fraction",
+                "1.0",
+                "--workers",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "1 clips (1 new" in out and "splits: train 0, val 0, test 1" in out and out.rstrip().endswith(f"wrote {tmp_path / 'store'}")
     store = DatasetStore.open(tmp_path / "store")

@@ -17,8 +17,12 @@ DT = 0.5
 """Seconds between frames (2 Hz, a clip's)."""
 
 
-def _world(frames: int, boxes: list[tuple[int, tuple[float, float], tuple[float, float, float], float, tuple[float, float]]],
-           grid=OCC3D, dt: float = DT) -> np.ndarray:
+def _world(
+    frames: int,
+    boxes: list[tuple[int, tuple[float, float], tuple[float, float, float], float, tuple[float, float]]],
+    grid=OCC3D,
+    dt: float = DT,
+) -> np.ndarray:
     """semantics[T, X, Y, Z]: road at z index 0 and each box (cls, start xy, size lwh, yaw, velocity) moving at constant velocity."""
     semantics = np.full((frames, *grid.shape), FREE, np.uint8)
     semantics[:, :, :, 0] = 11
@@ -30,9 +34,14 @@ def _world(frames: int, boxes: list[tuple[int, tuple[float, float], tuple[float,
 
 
 def test_two_moving_cars_and_a_pedestrian_keep_their_ids_and_get_their_motion() -> None:
-    semantics = _world(6, [(CAR, (10.0, 4.0), (4.4, 1.8, 1.6), math.radians(30), (2.0, 0.0)),
-                           (CAR, (-12.0, -6.0), (4.8, 2.0, 1.6), 0.0, (0.0, 0.0)),
-                           (PEDESTRIAN, (10.0, 6.5), (0.8, 0.8, 1.6), 0.0, (0.0, -1.0))])
+    semantics = _world(
+        6,
+        [
+            (CAR, (10.0, 4.0), (4.4, 1.8, 1.6), math.radians(30), (2.0, 0.0)),
+            (CAR, (-12.0, -6.0), (4.8, 2.0, 1.6), 0.0, (0.0, 0.0)),
+            (PEDESTRIAN, (10.0, 6.5), (0.8, 0.8, 1.6), 0.0, (0.0, -1.0)),
+        ],
+    )
     instances, agents = decompose_instances(semantics, OCC3D, frame_dt=DT)
     assert instances.dtype == np.int32 and instances.shape == semantics.shape
     assert sorted(set(agents.id.tolist())) == [1, 2, 3] and len(agents) == 18
@@ -61,9 +70,14 @@ def test_two_moving_cars_and_a_pedestrian_keep_their_ids_and_get_their_motion() 
 
 
 def test_touching_agents_of_different_classes_and_noise() -> None:
-    semantics = _world(2, [(CAR, (0.0, 8.0), (4.0, 2.0, 1.6), 0.0, (0.0, 0.0)),
-                           (BUS, (0.0, 10.4), (4.0, 2.8, 2.8), 0.0, (0.0, 0.0)),
-                           (BARRIER, (5.0, 8.0), (2.0, 0.4, 1.0), 0.0, (0.0, 0.0))])
+    semantics = _world(
+        2,
+        [
+            (CAR, (0.0, 8.0), (4.0, 2.0, 1.6), 0.0, (0.0, 0.0)),
+            (BUS, (0.0, 10.4), (4.0, 2.8, 2.8), 0.0, (0.0, 0.0)),
+            (BARRIER, (5.0, 8.0), (2.0, 0.4, 1.0), 0.0, (0.0, 0.0)),
+        ],
+    )
     semantics[:, 150, 30, 5] = PEDESTRIAN  # one isolated voxel: DBSCAN noise
     instances, agents = decompose_instances(semantics, OCC3D, frame_dt=DT)
     assert sorted(set(agents.cls.tolist())) == [BUS, CAR], "the barrier is static, the lone voxel noise"
@@ -101,9 +115,14 @@ def test_annotation_boxes_move_into_the_anchor_frame_and_claim_their_voxels() ->
     # The anchor ego stands at (100, 50) in the world, heading +y; a car 10 m ahead of it, parallel.
     world_from_anchor = pose_to_matrix(100.0, 50.0, np.pi / 2)
     yaw_q = [math.cos(np.pi / 4), 0.0, 0.0, math.sin(np.pi / 4)]
-    boxes = SampleBoxes(instance=("car-a", "ped-b"), cls=np.array([CAR, PEDESTRIAN], np.uint8),
-                        center=np.array([[100.0, 60.0, 0.2], [95.0, 55.0, 0.2]]), size=np.array([[4.0, 2.0, 1.6], [0.8, 0.8, 1.6]]),
-                        rotation=np.array([yaw_q, [1.0, 0.0, 0.0, 0.0]]), velocity=np.array([[0.0, 3.0, 0.0], [1.0, 0.0, 0.0]]))
+    boxes = SampleBoxes(
+        instance=("car-a", "ped-b"),
+        cls=np.array([CAR, PEDESTRIAN], np.uint8),
+        center=np.array([[100.0, 60.0, 0.2], [95.0, 55.0, 0.2]]),
+        size=np.array([[4.0, 2.0, 1.6], [0.8, 0.8, 1.6]]),
+        rotation=np.array([yaw_q, [1.0, 0.0, 0.0, 0.0]]),
+        velocity=np.array([[0.0, 3.0, 0.0], [1.0, 0.0, 0.0]]),
+    )
     only_car = SampleBoxes(("car-a",), boxes.cls[:1], boxes.center[:1], boxes.size[:1], boxes.rotation[:1], boxes.velocity[:1])
     semantics = _world(2, [(CAR, (10.0, 0.0), (4.0, 2.0, 1.6), 0.0, (0.0, 0.0))])
     instances, agents = annotation_instances(semantics, OCC3D, [boxes, only_car], np.linalg.inv(world_from_anchor))

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.occ3d import occ3d_root, straight_poses
 
 from adr1.data import ClipFileError, DatasetStore
-from adr1.occ3d.layout import Occ3DScene, read_annotations
 from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.layout import Occ3DScene, read_annotations
 from adr1.occ3d.reader import (
     ImportConfig,
     clip_id_for,
@@ -29,6 +28,7 @@ from adr1.occ3d.reader import (
     window_clip,
 )
 from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, relative_pose
+from helpers.occ3d import occ3d_root, straight_poses
 
 HISTOGRAM = {0: 169, 1: 82, 3: 974, 4: 1749, 6: 83, 11: 8433, 13: 2610, 14: 1007, 15: 5286, 16: 18699, 17: 600908}
 
@@ -119,10 +119,23 @@ def test_import_straight_scene(tmp_path: Path, occ3d_sample: Path) -> None:
 
 def test_import_turning_scene_tiny_preset_and_resume(tmp_path: Path, occ3d_sample: Path) -> None:
     # Turning left by right angles while moving: x forward then y to the left.
-    poses = [(-2.4, 0.0, 0.0), (-1.6, 0.0, 0.0), (-0.8, 0.0, 0.0), (0.0, 0.0, 0.0), (0.8, 0.8, np.pi / 2),
-             (0.8, 1.6, np.pi / 2), (0.8, 2.4, np.pi / 2), (0.0, 3.2, np.pi), (-0.8, 3.2, np.pi), (-1.6, 3.2, np.pi)]
-    root = occ3d_root(tmp_path / "occ3d", {"scene-turn": (poses, "val"), "scene-short": (straight_poses(9), "train"),
-                                          "scene-nosplit": (straight_poses(10), None)}, occ3d_sample)
+    poses = [
+        (-2.4, 0.0, 0.0),
+        (-1.6, 0.0, 0.0),
+        (-0.8, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        (0.8, 0.8, np.pi / 2),
+        (0.8, 1.6, np.pi / 2),
+        (0.8, 2.4, np.pi / 2),
+        (0.0, 3.2, np.pi),
+        (-0.8, 3.2, np.pi),
+        (-1.6, 3.2, np.pi),
+    ]
+    root = occ3d_root(
+        tmp_path / "occ3d",
+        {"scene-turn": (poses, "val"), "scene-short": (straight_poses(9), "train"), "scene-nosplit": (straight_poses(10), None)},
+        occ3d_sample,
+    )
     config = ImportConfig(preset="tiny", stride=1, test_fraction=0.0)
     summary = import_occ3d(root, tmp_path / "store", config, workers=1, progress=False)
     assert (summary["scenes_imported"], summary["scenes_too_short"], summary["scenes_in_no_split"]) == (1, 1, 1)

@@ -7,24 +7,36 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.occ3d import occ3d_root, straight_poses
 
 from adr1.data import AgentTable, Clip, DatasetStore, Failure
 from adr1.data.clip import driving_command
-from adr1.occ3d.layout import read_annotations, synthetic_token
 from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.layout import read_annotations, synthetic_token
 from adr1.occ3d.reader import SHORT_COMMAND_TAG, ImportConfig, import_occ3d
 from adr1.occ3d.writer import EPOCH_US, export_occ3d
 from adr1.occupancy import FREE, OCC3D, TINY, GridMismatchError, GridSpec, convert_semantics, stamp_ego
+from helpers.occ3d import occ3d_root, straight_poses
 
 
 def _translating_clip(world: np.ndarray, step: float = 1.6) -> Clip:
     """A fully valid TINY clip of a static anchor-frame world, the ego moving ``step`` m along x per frame."""
     poses = np.array([[step * (k - 3), 0.0, 0.0] for k in range(10)], np.float32)
-    return Clip(id="hand-log-k003", grid=TINY, semantics=np.broadcast_to(world, (10, *TINY.shape)).copy(),
-                ego=stamp_ego(TINY, poses), valid=np.ones((10, *TINY.shape), bool), instances=np.zeros((10, *TINY.shape), np.int32),
-                ego_poses=poses, ego_speed=np.full(10, step / 0.5, np.float32), ego_accel=np.zeros(10, np.float32),
-                command="straight", agents=AgentTable.empty(), speed_limit=10.0, route=poses[:, :2].copy(), source="hand")
+    return Clip(
+        id="hand-log-k003",
+        grid=TINY,
+        semantics=np.broadcast_to(world, (10, *TINY.shape)).copy(),
+        ego=stamp_ego(TINY, poses),
+        valid=np.ones((10, *TINY.shape), bool),
+        instances=np.zeros((10, *TINY.shape), np.int32),
+        ego_poses=poses,
+        ego_speed=np.full(10, step / 0.5, np.float32),
+        ego_accel=np.zeros(10, np.float32),
+        command="straight",
+        agents=AgentTable.empty(),
+        speed_limit=10.0,
+        route=poses[:, :2].copy(),
+        source="hand",
+    )
 
 
 def test_translation_round_trip_is_exact(tmp_path: Path, tiny_dataset: DatasetStore) -> None:
@@ -94,8 +106,13 @@ def test_windows_of_one_log_become_one_scene(tmp_path: Path, tiny_dataset: Datas
     assert len(index.scenes[log].samples) == anchors[-1] + 6 - (anchors[0] - 3) + 1
     assert len(index.scenes[other["log"]].samples) == 10 and len(index.scenes[counterfactual.id].samples) == 10
     assert index.scenes[counterfactual.id].split == "test" and summary["scenes"] == 3
-    import_occ3d(tmp_path / "occ3d", tmp_path / "back", ImportConfig(preset="tiny", stride=anchors[1] - anchors[0], scenes=(log,)),
-                 workers=1, progress=False)
+    import_occ3d(
+        tmp_path / "occ3d",
+        tmp_path / "back",
+        ImportConfig(preset="tiny", stride=anchors[1] - anchors[0], scenes=(log,)),
+        workers=1,
+        progress=False,
+    )
     back = DatasetStore.open(tmp_path / "back")
     assert [e["id"] for e in back.entries()] == [e["id"] for e in windows]
     for e in windows:

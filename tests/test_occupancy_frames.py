@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.road_clips import HISTORY, ROAD_GRID, crash_clip
 
 from adr1.data import AgentTable
 from adr1.data.frames import FrameWindow, agents_in_frame
 from adr1.occupancy import FREE, GridSpec, stamp_ego
 from adr1.occupancy.frames import check_frame, ego_at_origin, to_anchor_frame, to_ego_frames
 from adr1.world_model import History, Imagination, imagination_in_frame
+from helpers.road_clips import HISTORY, ROAD_GRID, crash_clip
 
 # 10 x 10 x 4 voxels of 1 m centred on the origin: index i has centre -4.5 + i along x and y.
 SMALL = GridSpec(shape=(10, 10, 4), voxel=(1.0, 1.0, 1.0), range_min=(-5.0, -5.0, -1.0), name="small")
@@ -70,8 +70,8 @@ def test_a_clip_window_in_ego_frames_moves_volumes_valid_and_boxes() -> None:
         assert np.count_nonzero(window.valid[k, :covered]) == covered * 12 * 4 - (k == 0)
         assert not window.valid[k, covered:].any()
         shift = int(x)
-        np.testing.assert_array_equal(window.semantics[k, :covered], clip.semantics[HISTORY + k, shift:shift + covered])
-        np.testing.assert_array_equal(window.instances[k, :covered], clip.instances[HISTORY + k, shift:shift + covered])
+        np.testing.assert_array_equal(window.semantics[k, :covered], clip.semantics[HISTORY + k, shift : shift + covered])
+        np.testing.assert_array_equal(window.instances[k, :covered], clip.instances[HISTORY + k, shift : shift + covered])
         np.testing.assert_array_equal(window.ego[k], stamp_ego(ROAD_GRID, np.zeros((1, 3)))[0])
     # the stored invalid voxel of future frame 0 (ego at x = 2) lies at x index 18 ego-centred
     assert not window.valid[0, 18, 3, 1] and window.valid[0, 17, 3, 1]
@@ -84,9 +84,15 @@ def test_a_clip_window_in_ego_frames_moves_volumes_valid_and_boxes() -> None:
 
 
 def test_agent_boxes_and_velocities_turn_with_the_frame() -> None:
-    agents = AgentTable(frame=np.array([3], np.int32), id=np.array([1], np.int32), cls=np.array([4], np.uint8),
-                        center=np.array([[3.0, 1.0, 0.15]], np.float32), size=np.array([[4.0, 2.0, 1.5]], np.float32),
-                        yaw=np.array([0.0], np.float32), velocity=np.array([[2.0, 0.0]], np.float32))
+    agents = AgentTable(
+        frame=np.array([3], np.int32),
+        id=np.array([1], np.int32),
+        cls=np.array([4], np.uint8),
+        center=np.array([[3.0, 1.0, 0.15]], np.float32),
+        size=np.array([[4.0, 2.0, 1.5]], np.float32),
+        yaw=np.array([0.0], np.float32),
+        velocity=np.array([[2.0, 0.0]], np.float32),
+    )
     turned = agents_in_frame(agents, TURN, 3, "anchor", "ego")
     np.testing.assert_allclose(turned.center, [[1.0, -3.0, 0.15]], atol=1e-6)
     np.testing.assert_allclose(turned.yaw, [-np.pi / 2], atol=1e-6)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adr1.occupancy.iou import BinaryIoU, SemanticIoU, percent
 from adr1.occupancy import FREE, GridSpec
+from adr1.occupancy.iou import BinaryIoU, SemanticIoU, percent
 
 GRID = GridSpec(shape=(8, 8, 4), voxel=(1.0, 1.0, 1.0), range_min=(-4.0, -4.0, -1.0), name="test8")
 

@@ -18,8 +18,23 @@ KEYS = ("planner", "pdms", "nc", "dac", "ttc", "comfort", "ep", "collision_rate"
 
 
 def test_evaluate_writes_pdm_json_with_every_key(tiny_dataset: DatasetStore, tmp_path, capsys):
-    assert main(["evaluate", "--planner", "constant-velocity", "--data", str(tiny_dataset.root), "--out", str(tmp_path),
-                 "--split", "val", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--planner",
+                "constant-velocity",
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(tmp_path),
+                "--split",
+                "val",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "PDMS" in printed and f"wrote {tmp_path / 'pdm.json'}" in printed
     val_ids = {e["id"] for e in tiny_dataset.entries("val")}
@@ -62,11 +77,45 @@ def test_pdm_json_of_the_same_evaluation_is_byte_identical(tiny_dataset: Dataset
 
 def test_pretrain_policy_then_evaluate_the_checkpoint(tiny_dataset: DatasetStore, tmp_path, capsys):
     ckpt = tmp_path / "mlp"
-    assert main(["pretrain-policy", "--planner", "ego-mlp", "--data", str(tiny_dataset.root), "--out", str(ckpt),
-                 "--steps", "3", "--seed", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "pretrain-policy",
+                "--planner",
+                "ego-mlp",
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(ckpt),
+                "--steps",
+                "3",
+                "--seed",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert f"wrote checkpoint {ckpt}" in capsys.readouterr().out
-    assert main(["evaluate", "--planner", str(ckpt), "--data", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
-                 "--split", "val", "--quiet", "--batch-size", "5"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--planner",
+                str(ckpt),
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(tmp_path / "ev"),
+                "--split",
+                "val",
+                "--quiet",
+                "--batch-size",
+                "5",
+            ]
+        )
+        == 0
+    )
     result = json.loads((tmp_path / "ev" / "pdm.json").read_text())
     assert result["planner"] == str(ckpt) and result["split"] == "val"
     assert result["planner_class"].endswith("EgoMLPPlanner")
@@ -132,13 +181,40 @@ def test_evaluate_refuses_bad_trajectory_files_naming_the_file_and_id(tiny_datas
     }
     for name, (content, message) in cases.items():
         (tmp_path / name).write_text(json.dumps(content))
-        code = main(["evaluate", "--trajectories", str(tmp_path / name), "--data", str(tiny_dataset.root),
-                     "--out", str(tmp_path / "out"), "--split", "val", "--quiet"])
+        code = main(
+            [
+                "evaluate",
+                "--trajectories",
+                str(tmp_path / name),
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(tmp_path / "out"),
+                "--split",
+                "val",
+                "--quiet",
+            ]
+        )
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1, (name, err)
         assert str(tmp_path / name) in err and re.search(message, err), (name, err)
     np.savez(tmp_path / "bad.npz", ids=np.array([first]), trajectories=np.zeros((2, 8, 3)))
-    assert main(["evaluate", "--trajectories", str(tmp_path / "bad.npz"), "--data", str(tiny_dataset.root),
-                 "--out", str(tmp_path / "out"), "--split", "val", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                "--trajectories",
+                str(tmp_path / "bad.npz"),
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(tmp_path / "out"),
+                "--split",
+                "val",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert r"field 'trajectories' must be float[1, 8, 3]" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

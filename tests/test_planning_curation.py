@@ -13,7 +13,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from helpers.pdm_scenarios import Track, constant_velocity, poses_from, road_scenario
 
 from adr1.cli import main
 from adr1.data.clip import Scenario
@@ -22,6 +21,7 @@ from adr1.occupancy.grid import TINY
 from adr1.planning.curate import curate
 from adr1.planning.curation import CURATION_FILE, CurationError, CurationRule, parse_split
 from adr1.planning.evaluate import evaluate
+from helpers.pdm_scenarios import Track, constant_velocity, poses_from, road_scenario
 
 BRAKE = poses_from(lambda t: 8.0 * t - t**2)
 """From 8 m/s at -2 m/s² to a stop at 4 s after 16 m: front bumper at 20.05 m, 2.7 m short of the stopped cars."""
@@ -93,8 +93,7 @@ def test_evaluate_scores_the_curated_split_by_default_and_the_uncurated_one_by_n
     assert list(curated["per_scenario"]) == ["brakes-for-stopped-cars"] and curated["pdms"] == 0.0
     assert curated["curation"]["kept"] == 1 and curated["curation"]["windows"] == 4
     assert curated["curation"]["dropped_by_reason"] == {"extrapolable": 2, "expert_fails": 2}
-    everything = evaluate("constant-velocity", store, tmp_path / "all", split="test-uncurated", progress=False,
-                          announce=lambda _: None)
+    everything = evaluate("constant-velocity", store, tmp_path / "all", split="test-uncurated", progress=False, announce=lambda _: None)
     assert everything["curated"] is False and everything["scenarios"] == 4 and everything["requested_split"] == "test-uncurated"
     # the curated row's per-scenario score is the one the curation saw
     assert everything["per_scenario"]["brakes-for-stopped-cars"] == curated["per_scenario"]["brakes-for-stopped-cars"]
@@ -106,8 +105,10 @@ def test_without_a_curation_or_with_nothing_kept_evaluate_says_so_and_scores_eve
     said: list[str] = []
     result = evaluate("constant-velocity", store, tmp_path / "a", progress=False, announce=said.append)
     assert result["curated"] is False and result["scenarios"] == 1
-    assert f"note: dataset {store.root} has no {CURATION_FILE} (make one with: adr1 curate --data {store.root}); " \
-           "evaluating the uncurated test split instead" in said
+    assert (
+        f"note: dataset {store.root} has no {CURATION_FILE} (make one with: adr1 curate --data {store.root}); "
+        "evaluating the uncurated test split instead" in said
+    )
     doc = curate(store, ("test",), progress=False, announce=lambda _: None)
     assert doc["splits"]["test"]["kept"] == 0
     said.clear()
@@ -132,7 +133,6 @@ def test_a_curation_older_than_its_split_or_its_scorer_is_refused(store: Dataset
 
 
 def test_a_malformed_curation_file_is_named(store: DatasetStore, tmp_path):
-    (store.root / CURATION_FILE).write_text(json.dumps({"schema_version": 1, "rule": {}, "scoring": {}, "splits": [],
-                                                        "scenarios": {}}))
+    (store.root / CURATION_FILE).write_text(json.dumps({"schema_version": 1, "rule": {}, "scoring": {}, "splits": [], "scenarios": {}}))
     with pytest.raises(CurationError, match=f"{CURATION_FILE}: key 'splits' must be a JSON object"):
         evaluate("constant-velocity", store, tmp_path / "ev", progress=False, announce=lambda _: None)

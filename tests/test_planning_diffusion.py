@@ -35,8 +35,12 @@ def straight(speeds: list[float]) -> torch.Tensor:
 
 def random_obs(b: int, seed: int = 0, grid: GridSpec = GRID) -> Observation:
     g = torch.Generator().manual_seed(seed)
-    return Observation(torch.randint(0, 18, (b, *grid.shape), generator=g), torch.randn(b, EGO_STATUS_SIZE, generator=g),
-                       torch.randint(0, 3, (b,), generator=g), grid)
+    return Observation(
+        torch.randint(0, 18, (b, *grid.shape), generator=g),
+        torch.randn(b, EGO_STATUS_SIZE, generator=g),
+        torch.randint(0, 3, (b,), generator=g),
+        grid,
+    )
 
 
 def make(kind: str, seed: int = 0) -> DiffusionPlanner:
@@ -59,6 +63,7 @@ PLANNERS = ["diffusion-drive", "dit-ddim"]
 
 
 # -- scheduler --------------------------------------------------------------------------------
+
 
 def test_linear_schedule_and_timesteps_by_hand():
     a = alphas_cumprod(1000, "linear")
@@ -83,7 +88,7 @@ def test_ddim_step_by_hand():
     x0 = (x - math.sqrt(1 - a) * eps) / math.sqrt(a)
     sigma = 0.5 * math.sqrt((1 - ap) / (1 - a) * (1 - a / ap))
     mean, std = s.transition(eps, x, t, tp)
-    torch.testing.assert_close(mean, math.sqrt(ap) * x0 + math.sqrt(1 - ap - sigma ** 2) * eps.double().float())
+    torch.testing.assert_close(mean, math.sqrt(ap) * x0 + math.sqrt(1 - ap - sigma**2) * eps.double().float())
     assert std.item() == pytest.approx(max(sigma, 0.05))
     # Deterministic: η = 0, no noise; a perfect ε̂ lands exactly on the noised x0 of the next step.
     clean = torch.tensor([[0.5, -0.5]])
@@ -107,6 +112,7 @@ def test_sigma_floor_is_respected_on_every_step():
 
 # -- the chain log-probability ----------------------------------------------------------------
 
+
 def hand_log_prob(planner: DiffusionPlanner, obs: Observation, chains: Chains) -> torch.Tensor:
     """Step by step, with the DDIM formula written out and torch.distributions doing the densities."""
     ctx = planner.encode(obs)
@@ -123,7 +129,7 @@ def hand_log_prob(planner: DiffusionPlanner, obs: Observation, chains: Chains) -
             eps, x0 = (x - math.sqrt(a) * out) / math.sqrt(1 - a), out
         x0 = x0.clamp(-planner.config.clip_sample, planner.config.clip_sample)
         sigma = planner.config.eta * math.sqrt((1 - ap) / (1 - a) * (1 - a / ap))
-        mean = math.sqrt(ap) * x0 + math.sqrt(max(1 - ap - sigma ** 2, 0.0)) * eps
+        mean = math.sqrt(ap) * x0 + math.sqrt(max(1 - ap - sigma**2, 0.0)) * eps
         step = torch.distributions.Normal(mean, max(sigma, planner.config.min_std))
         total = total + step.log_prob(chains.states[:, :, k + 1]).sum((-2, -1))
     if chains.choices is not None:
@@ -162,6 +168,7 @@ def test_log_prob_is_differentiable_and_imitation_loss_has_gradients(kind):
 
 
 # -- sampling ---------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("kind", PLANNERS)
 def test_sampling_shapes_determinism_and_reproducibility(kind):
@@ -221,6 +228,7 @@ def test_observation_rows_are_planned_independently(kind):
 
 # -- anchors, normalisation, encoder ----------------------------------------------------------
 
+
 def test_kmeans_anchors_shape_and_determinism():
     speeds = [2.0, 2.1, 1.9, 6.0, 6.1, 5.9, 10.0, 10.1, 9.9]
     traj = straight(speeds).numpy()
@@ -253,9 +261,12 @@ def test_normalizer_modes_and_ranges_by_hand():
     # unit noise in the state is smooth in metres: the first x mode moves every pose in proportion to its time
     bump = torch.zeros(8, 3)
     bump[0, 0] = 0.1
-    torch.testing.assert_close(n.decode(n.encode(expert[1]) + bump) - expert[1],
-                               torch.stack([0.1 * n.half_range[0, 0] * t / t.norm(), torch.zeros(8), torch.zeros(8)], -1),
-                               atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(
+        n.decode(n.encode(expert[1]) + bump) - expert[1],
+        torch.stack([0.1 * n.half_range[0, 0] * t / t.norm(), torch.zeros(8), torch.zeros(8)], -1),
+        atol=1e-5,
+        rtol=1e-5,
+    )
 
 
 def test_class_histogram_and_point_sampling_by_hand():
@@ -277,6 +288,7 @@ def test_class_histogram_and_point_sampling_by_hand():
 
 
 # -- bad input --------------------------------------------------------------------------------
+
 
 def test_bad_inputs_are_clear_errors(tiny_dataset):
     planner = make("dit-ddim")

@@ -11,8 +11,6 @@ import torch
 from adr1.cli import main
 from adr1.data.store import DatasetStore
 from adr1.occupancy.grid import OCC3D
-from adr1.train.checkpoint import CheckpointError
-from adr1.train.run import RunMismatchError
 from adr1.planning.diffusion.base import DiffusionPlanner
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
@@ -21,11 +19,24 @@ from adr1.planning.diffusion.train import parameter_count, plan_l1, train_diffus
 from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation
 from adr1.planning.registry import planner_by_name
+from adr1.train.checkpoint import CheckpointError
+from adr1.train.run import RunMismatchError
 
-SMALL = {"patch_size": 4, "encoder_widths": (8, 16), "d_model": 16, "heads": 2, "layers": 1, "batch_size": 4, "save_every": 3,
-         "lr": 3e-3, "warmup_steps": 0}
-CONFIGS = {"diffusion-drive": DiffusionDriveConfig(**SMALL, num_anchors=4),
-           "dit-ddim": DiTConfig(**SMALL, inference_steps=3, noise_samples=4)}
+SMALL = {
+    "patch_size": 4,
+    "encoder_widths": (8, 16),
+    "d_model": 16,
+    "heads": 2,
+    "layers": 1,
+    "batch_size": 4,
+    "save_every": 3,
+    "lr": 3e-3,
+    "warmup_steps": 0,
+}
+CONFIGS = {
+    "diffusion-drive": DiffusionDriveConfig(**SMALL, num_anchors=4),
+    "dit-ddim": DiTConfig(**SMALL, inference_steps=3, noise_samples=4),
+}
 KINDS = sorted(CONFIGS)
 
 
@@ -109,8 +120,12 @@ def test_checkpoint_round_trip(kind, tiny_dataset: DatasetStore, tmp_path):
 
 
 def test_base_loader_refuses_a_non_diffusion_checkpoint(tiny_dataset: DatasetStore, tmp_path):
-    assert main(["pretrain-policy", "--planner", "ego-mlp", "--data", str(tiny_dataset.root), "--out", str(tmp_path),
-                 "--steps", "1", "--quiet"]) == 0
+    assert (
+        main(
+            ["pretrain-policy", "--planner", "ego-mlp", "--data", str(tiny_dataset.root), "--out", str(tmp_path), "--steps", "1", "--quiet"]
+        )
+        == 0
+    )
     with pytest.raises(CheckpointError, match="not a diffusion planner"):
         DiffusionPlanner.from_checkpoint(tmp_path)
 
@@ -118,14 +133,48 @@ def test_base_loader_refuses_a_non_diffusion_checkpoint(tiny_dataset: DatasetSto
 @pytest.mark.parametrize("kind", KINDS)
 def test_pretrain_policy_then_evaluate_through_the_cli(kind, tiny_dataset: DatasetStore, tmp_path, capsys):
     ckpt = tmp_path / kind
-    assert main(["pretrain-policy", "--planner", kind, "--data", str(tiny_dataset.root), "--out", str(ckpt), "--steps", "2",
-                 "--seed", "1", "--preset", "tiny", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "pretrain-policy",
+                "--planner",
+                kind,
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(ckpt),
+                "--steps",
+                "2",
+                "--seed",
+                "1",
+                "--preset",
+                "tiny",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert f"{kind}: 2 steps (resumed from 0)" in printed and f"wrote checkpoint {ckpt}" in printed
     meta = json.loads((ckpt / "config.json").read_text())
     assert meta["preset"] == "tiny" and meta["seed"] == 1 and meta["model"]["d_model"] == 64
-    assert main(["evaluate", "--planner", str(ckpt), "--data", str(tiny_dataset.root), "--out", str(tmp_path / "ev"),
-                 "--split", "val", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--planner",
+                str(ckpt),
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(tmp_path / "ev"),
+                "--split",
+                "val",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     result = json.loads((tmp_path / "ev" / "pdm.json").read_text())
     assert result["planner"] == str(ckpt) and len(result["per_scenario"]) == len(tiny_dataset.entries("val"))
     assert result["planner_class"].endswith("DiffusionDrivePlanner" if kind == "diffusion-drive" else "DiTPlanner")
@@ -133,14 +182,31 @@ def test_pretrain_policy_then_evaluate_through_the_cli(kind, tiny_dataset: Datas
 
 
 def test_pretrain_policy_option_errors(tiny_dataset: DatasetStore, tmp_path, capsys):
-    assert main(["pretrain-policy", "--planner", "ego-mlp", "--data", str(tiny_dataset.root), "--out", str(tmp_path),
-                 "--steps", "1", "--preset", "tiny"]) == 2
+    assert (
+        main(
+            [
+                "pretrain-policy",
+                "--planner",
+                "ego-mlp",
+                "--data",
+                str(tiny_dataset.root),
+                "--out",
+                str(tmp_path),
+                "--steps",
+                "1",
+                "--preset",
+                "tiny",
+            ]
+        )
+        == 2
+    )
     assert "planner ego-mlp takes no --preset" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["pretrain-policy", "--planner", "dit-ddim", "--data", str(tiny_dataset.root), "--out", str(tmp_path),
-              "--preset", "huge"])
-    assert main(["pretrain-policy", "--planner", "dit-ddim", "--data", str(tiny_dataset.root), "--out", str(tmp_path / "z"),
-                 "--steps", "0"]) == 2
+        main(["pretrain-policy", "--planner", "dit-ddim", "--data", str(tiny_dataset.root), "--out", str(tmp_path), "--preset", "huge"])
+    assert (
+        main(["pretrain-policy", "--planner", "dit-ddim", "--data", str(tiny_dataset.root), "--out", str(tmp_path / "z"), "--steps", "0"])
+        == 2
+    )
     assert "--steps must be at least 1" in capsys.readouterr().err
 
 
@@ -151,8 +217,7 @@ def test_paper_preset_builds_and_takes_one_step_on_the_cpu(cls):
     torch.manual_seed(0)
     planner = cls(config)
     assert parameter_count(planner) > 3_000_000
-    obs = Observation(torch.randint(0, 18, (1, *OCC3D.shape)), torch.zeros(1, EGO_STATUS_SIZE), torch.ones(1, dtype=torch.int64),
-                      OCC3D)
+    obs = Observation(torch.randint(0, 18, (1, *OCC3D.shape)), torch.zeros(1, EGO_STATUS_SIZE), torch.ones(1, dtype=torch.int64), OCC3D)
     expert = torch.zeros(1, 8, 3)
     expert[0, :, 0] = 5.0 * 0.5 * torch.arange(1, 9)
     planner.normalizer.fit(expert, config.range_margin)

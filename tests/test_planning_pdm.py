@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
-from helpers.pdm_scenarios import FRONT, LANE_EGO, LANE_LEFT, Track, constant_velocity, poses_from, road_scenario
 
 from adr1.data.clip import HISTORY, PLAN_POSES, SIM_DT, Scenario
 from adr1.motion.idm import idm_acceleration
@@ -23,6 +22,7 @@ from adr1.planning import (
     track_trajectories,
 )
 from adr1.planning.interface import PLAN_TIMES
+from helpers.pdm_scenarios import FRONT, LANE_EGO, LANE_LEFT, Track, constant_velocity, poses_from, road_scenario
 
 
 def score(scenario: Scenario, traj: np.ndarray, reference: float = 0.0):
@@ -193,8 +193,14 @@ def test_progress_ratio_and_pdms_by_hand():
 def test_batched_scores_equal_one_at_a_time():
     lead = Track(1, xy=(FRONT + 12.0, 0.0), velocity=(4.0, 0.0))
     scenario = road_scenario(6.0, [lead], cones=[(30.0, -1.5)])
-    batch = np.stack([constant_velocity(6.0), constant_velocity(3.0), poses_from(lambda t: 6.0 * t, lambda t: 0.1 * t**2),
-                      poses_from(lambda t: 6.0 * t - 0.75 * t**2)])
+    batch = np.stack(
+        [
+            constant_velocity(6.0),
+            constant_velocity(3.0),
+            poses_from(lambda t: 6.0 * t, lambda t: 0.1 * t**2),
+            poses_from(lambda t: 6.0 * t - 0.75 * t**2),
+        ]
+    )
     together = score(scenario, batch, reference=15.0)
     for i in range(len(batch)):
         alone = score(scenario, batch[i], reference=15.0)

@@ -22,10 +22,10 @@ from adr1.planning import (
     scene_progress,
     score_trajectories,
 )
+from adr1.planning.ego_mlp import EgoMLPConfig, EgoMLPPlanner, train_ego_mlp
 from adr1.train import checkpoint
 from adr1.train.checkpoint import CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.train.run import RunMismatchError
-from adr1.planning.ego_mlp import EgoMLPConfig, EgoMLPPlanner, train_ego_mlp
 
 SMALL_MLP = EgoMLPConfig(hidden=32, batch_size=8, save_every=5, lr=3e-3)
 
@@ -67,10 +67,12 @@ def test_planner_input_sees_nothing_of_the_future(tiny_dataset: DatasetStore):
     poses[future] += 100.0
     speed[future] = 99.0
     moved = dataclasses.replace(agents, center=np.where((agents.frame > now)[:, None], agents.center + 50.0, agents.center))
-    scrambled = dataclasses.replace(scenario, clip=dataclasses.replace(clip, semantics=semantics, ego_poses=poses, ego_speed=speed,
-                                                                       agents=moved),
-                                    expert_trajectory=scenario.expert_trajectory + 7.0,
-                                    agent_futures=dataclasses.replace(scenario.agent_futures, center=scenario.agent_futures.center + 9.0))
+    scrambled = dataclasses.replace(
+        scenario,
+        clip=dataclasses.replace(clip, semantics=semantics, ego_poses=poses, ego_speed=speed, agents=moved),
+        expert_trajectory=scenario.expert_trajectory + 7.0,
+        agent_futures=dataclasses.replace(scenario.agent_futures, center=scenario.agent_futures.center + 9.0),
+    )
     again = PlannerInput.from_scenario(scrambled)
     np.testing.assert_array_equal(again.occupancy, inp.occupancy)
     np.testing.assert_array_equal(again.history_poses, inp.history_poses)
@@ -150,8 +152,9 @@ def _folder_bytes(folder: Path) -> dict[str, bytes]:
 
 
 @pytest.mark.parametrize("crash_at", ["train_state-000015.safetensors", "config.json"])
-def test_ego_mlp_resumes_after_a_crash_between_checkpoint_writes(tiny_dataset: DatasetStore, tmp_path, monkeypatch,
-                                                               uninterrupted, crash_at):
+def test_ego_mlp_resumes_after_a_crash_between_checkpoint_writes(
+    tiny_dataset: DatasetStore, tmp_path, monkeypatch, uninterrupted, crash_at
+):
     full, full_dir = uninterrupted
     real_write = checkpoint.atomic_write_bytes
 
@@ -174,8 +177,13 @@ def test_ego_mlp_resumes_after_a_crash_between_checkpoint_writes(tiny_dataset: D
     assert resumed["resumed_from"] == 10
     np.testing.assert_array_equal(resumed["losses"], full["losses"])
     # bit-identical to the uninterrupted run, leftovers cleaned: the same three files with the same bytes
-    assert sorted(_folder_bytes(run)) == ["config.json", "loss_curve.png", "metrics.jsonl", "model-000030.safetensors",
-                                          "train_state-000030.safetensors"]
+    assert sorted(_folder_bytes(run)) == [
+        "config.json",
+        "loss_curve.png",
+        "metrics.jsonl",
+        "model-000030.safetensors",
+        "train_state-000030.safetensors",
+    ]
     assert _folder_bytes(run) == _folder_bytes(full_dir)
     # a rerun with nothing left to train rewrites the same checkpoint
     again = train_ego_mlp(tiny_dataset, run, steps=30, seed=3, config=SMALL_MLP, progress=False)
@@ -242,8 +250,9 @@ def test_planner_registry(tmp_path):
         planner_by_name("ego-mlp")
     with pytest.raises(ValueError, match="unknown planner 'teleport'"):
         planner_by_name("teleport")
-    (tmp_path / "config.json").write_text(json.dumps({"planner": "warp-drive", "format": 2, "step": 0,
-                                                      "files": {"model": "model-000000.safetensors"}}))
+    (tmp_path / "config.json").write_text(
+        json.dumps({"planner": "warp-drive", "format": 2, "step": 0, "files": {"model": "model-000000.safetensors"}})
+    )
     with pytest.raises(CheckpointError, match="key 'planner' is 'warp-drive'"):
         planner_by_name(str(tmp_path))
     (tmp_path / "empty").mkdir()

@@ -44,17 +44,20 @@ def test_rfb_json_reads_and_writes_the_same_bytes(tmp_path: Path) -> None:
     assert list(RFBResult.from_json(path, clips=False).to_dict(clips=False)) == [k for k in _rfb() if k != "per_clip"]
 
 
-@pytest.mark.parametrize(("kind", "make", "edit", "message"), [
-    (PDMEvaluation, _pdm, lambda d: d.pop("planner"), "field 'planner' is missing"),
-    (PDMEvaluation, _pdm, lambda d: d.update(scenarios="2"), "field 'scenarios' must be int"),
-    (PDMEvaluation, _pdm, lambda d: d["per_scenario"]["s2"].pop("log"), r"per_scenario\['s2'\]: field 'log' is missing"),
-    (PDMEvaluation, _pdm, lambda d: d["intervals"].pop("collision"), "intervals: field 'collision' is missing"),
-    (PDMEvaluation, _pdm, lambda d: d["intervals"]["pdms"].pop("units"), "intervals.pdms: not an interval"),
-    (RFBResult, _rfb, lambda d: d["dataset"].pop("name"), "dataset: field 'name' is missing"),
-    (RFBResult, _rfb, lambda d: d.update(clips=True), "field 'clips' must be int"),
-    (RFBResult, _rfb, lambda d: d["per_failure_type"].pop("dynamic"), "per_failure_type: field 'dynamic' is missing"),
-    (RFBResult, _rfb, lambda d: d["intervals"]["safe"].pop("logs"), "intervals.safe: field 'logs' is missing"),
-])
+@pytest.mark.parametrize(
+    ("kind", "make", "edit", "message"),
+    [
+        (PDMEvaluation, _pdm, lambda d: d.pop("planner"), "field 'planner' is missing"),
+        (PDMEvaluation, _pdm, lambda d: d.update(scenarios="2"), "field 'scenarios' must be int"),
+        (PDMEvaluation, _pdm, lambda d: d["per_scenario"]["s2"].pop("log"), r"per_scenario\['s2'\]: field 'log' is missing"),
+        (PDMEvaluation, _pdm, lambda d: d["intervals"].pop("collision"), "intervals: field 'collision' is missing"),
+        (PDMEvaluation, _pdm, lambda d: d["intervals"]["pdms"].pop("units"), "intervals.pdms: not an interval"),
+        (RFBResult, _rfb, lambda d: d["dataset"].pop("name"), "dataset: field 'name' is missing"),
+        (RFBResult, _rfb, lambda d: d.update(clips=True), "field 'clips' must be int"),
+        (RFBResult, _rfb, lambda d: d["per_failure_type"].pop("dynamic"), "per_failure_type: field 'dynamic' is missing"),
+        (RFBResult, _rfb, lambda d: d["intervals"]["safe"].pop("logs"), "intervals.safe: field 'logs' is missing"),
+    ],
+)
 def test_a_missing_or_malformed_field_names_the_file_and_field(tmp_path: Path, kind, make, edit, message) -> None:
     doc = make()
     edit(doc)
@@ -62,4 +65,3 @@ def test_a_missing_or_malformed_field_names_the_file_and_field(tmp_path: Path, k
     path.write_text(json.dumps(doc))
     with pytest.raises(ResultFileError, match=f"{path}: .*{message}"):
         kind.from_json(path)
-

@@ -128,8 +128,13 @@ def test_ego_levels_match_stamp_ego():
 
 def test_in_classes_equals_the_class_table():
     values = np.arange(256, dtype=np.uint8).reshape(16, 16)
-    for ids in (frozenset(), frozenset({15}), frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 15, 16}), frozenset({12, 13, 14, 16, 17}),
-                frozenset({2, 4, 6})):
+    for ids in (
+        frozenset(),
+        frozenset({15}),
+        frozenset({0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 15, 16}),
+        frozenset({12, 13, 14, 16, 17}),
+        frozenset({2, 4, 6}),
+    ):
         table = np.zeros(256, dtype=bool)
         table[list(ids)] = True
         np.testing.assert_array_equal(in_classes(values, ids), table[values])

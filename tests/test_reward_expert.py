@@ -14,7 +14,7 @@ def test_expert_trajectories_are_safe_on_the_true_future(tiny_dataset):
     for n, entry in enumerate(entries):
         scenario = tiny_dataset.load(entry["id"])
         clip = scenario.clip
-        future = clip.semantics[None, clip.history:clip.history + FUTURE]
+        future = clip.semantics[None, clip.history : clip.history + FUTURE]
         expert = scenario.expert_trajectory[None, :FUTURE]
         r = compute_rewards(future, expert, clip.grid, clip.route, clip.speed_limit)
         assert r.collision[0] == 0.0 and np.all(r.collision_hits == 0), entry["id"]

@@ -16,8 +16,7 @@ def test_advantages_standardise_each_group_separately() -> None:
     rewards = np.array([[1.0, 2.0, 3.0, 2.0], [0.0, 0.0, 6.0, 6.0], [1.0, 1.0, 1.0, 5.0], [5.0, 5.0, 5.0, 5.0]])
     a = group_advantages(rewards, eps=0.0)
     r2, r3 = math.sqrt(2.0), math.sqrt(3.0)
-    expected = torch.tensor([[-r2, 0.0, r2, 0.0], [-1.0, -1.0, 1.0, 1.0], [-1 / r3, -1 / r3, -1 / r3, r3], [0.0] * 4],
-                            dtype=torch.float64)
+    expected = torch.tensor([[-r2, 0.0, r2, 0.0], [-1.0, -1.0, 1.0, 1.0], [-1 / r3, -1 / r3, -1 / r3, r3], [0.0] * 4], dtype=torch.float64)
     torch.testing.assert_close(a, expected, rtol=0, atol=1e-12)
 
 

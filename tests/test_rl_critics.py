@@ -32,7 +32,7 @@ def test_oracle_critic_scores_the_true_future_of_the_first_f_poses(tiny_dataset:
     plans = _candidates(scenario)
     critic = load_critic("oracle", tiny_dataset)
     got = critic.score(History.from_clip(clip), plans)
-    future = np.broadcast_to(clip.semantics[clip.history:clip.history + FUTURE], (5, FUTURE, *clip.grid.shape))
+    future = np.broadcast_to(clip.semantics[clip.history : clip.history + FUTURE], (5, FUTURE, *clip.grid.shape))
     want = compute_rewards(future, plans[:, :FUTURE], clip.grid, clip.route, clip.speed_limit, RewardConfig())
     for name, value in want.as_dict().items():
         np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)

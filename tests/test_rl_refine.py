@@ -19,7 +19,6 @@ import torch.multiprocessing as mp
 
 from adr1.data import DatasetStore
 from adr1.data.clip import FUTURE
-from adr1.train.checkpoint import read_config
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.train import train_diffusion_drive
 from adr1.planning.ego_mlp import EgoMLPConfig, train_ego_mlp
@@ -28,10 +27,11 @@ from adr1.planning.registry import planner_by_name
 from adr1.reward import RewardBreakdown, RewardConfig
 from adr1.rl import RefineConfig, group_advantages, grpo_step, load_critic, load_policy, rl_loss, sample_groups
 from adr1.rl.batches import POLICY_STREAM, ScenarioSampler, stream_seed
-from adr1.train.distributed import DistributedContext
-from adr1.train.metrics import METRICS_FILE
 from adr1.rl.metrics import CURVES_FILE
 from adr1.rl.refine import REFINE_FILE, refine
+from adr1.train.checkpoint import read_config
+from adr1.train.distributed import DistributedContext
+from adr1.train.metrics import METRICS_FILE
 from helpers.ddp import free_port, leave_rank
 
 SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}
@@ -57,8 +57,14 @@ class HandReward:
     def score(self, history: object, trajectories: np.ndarray) -> RewardBreakdown:
         g = trajectories.shape[0]
         zeros = np.zeros((g, FUTURE))
-        frames = {"collision_frames": zeros, "offroad_frames": zeros, "clearance_frames": zeros, "stability_frames": zeros,
-                  "collision_hits": zeros.astype(np.int64), "footprint_columns": zeros.astype(np.int64)}
+        frames = {
+            "collision_frames": zeros,
+            "offroad_frames": zeros,
+            "clearance_frames": zeros,
+            "stability_frames": zeros,
+            "collision_hits": zeros.astype(np.int64),
+            "footprint_columns": zeros.astype(np.int64),
+        }
         # Every penalty term is 0 and velocity weighs 0, so the total is the "progress" given: the final y.
         return RewardBreakdown.assemble(frames, trajectories[:, -1, 1], np.zeros(g), RewardConfig(velocity_weight=0.0))
 
@@ -107,8 +113,7 @@ def test_the_loss_reads_the_policys_log_prob(tiny_dataset: DatasetStore, pretrai
     assert record["loss"] == record["l_rl"] and record["l_bc"] is None
 
 
-def test_refine_writes_an_evaluable_checkpoint_and_resumes_exactly(tiny_dataset: DatasetStore, pretrained: Path,
-                                                                   tmp_path: Path) -> None:
+def test_refine_writes_an_evaluable_checkpoint_and_resumes_exactly(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path) -> None:
     whole = refine(pretrained, "constant-velocity", tiny_dataset, tmp_path / "whole", QUICK, progress=False)
     assert whole.step == 2 and whole.resumed_from == 0 and [r["step"] for r in whole.records] == [1, 2]
     for name in (REFINE_FILE, METRICS_FILE, CURVES_FILE):
@@ -118,8 +123,7 @@ def test_refine_writes_an_evaluable_checkpoint_and_resumes_exactly(tiny_dataset:
     inputs = [it.input for it in ScenarioSampler(tiny_dataset, "train").batch(0, 2)]
     assert np.isfinite(planner.plan_batch(inputs)).all()
     assert read_config(tmp_path / "whole")["refine"]["policy"]["path"] == str(pretrained.resolve())
-    assert not torch.equal(planner.state_dict()["trajectory_head.weight"],
-                           load_policy(pretrained).state_dict()["trajectory_head.weight"])
+    assert not torch.equal(planner.state_dict()["trajectory_head.weight"], load_policy(pretrained).state_dict()["trajectory_head.weight"])
 
     half = refine(pretrained, "constant-velocity", tiny_dataset, tmp_path / "resumed", replace(QUICK, steps=1), progress=False)
     assert half.step == 1
@@ -157,8 +161,7 @@ def _ddp_worker(rank: int, world: int, port: int, pretrained: str, data: str, ou
     leave_rank()
 
 
-def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_dataset: DatasetStore, pretrained: Path,
-                                                                      tmp_path: Path) -> None:
+def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path) -> None:
     # An odd batch, so the ranks hold 1 and 2 observations; the paper's learning rate.
     config = replace(QUICK, batch_size=3, lr=1e-5, checkpoint_every=2)
     out = tmp_path / "ddp"
@@ -206,19 +209,50 @@ def test_bad_input_is_refused_with_a_clear_error(tiny_dataset: DatasetStore, pre
     with torch.no_grad():
         broken.trajectory_head.bias.fill_(float("nan"))
     items = ScenarioSampler(tiny_dataset, "train").batch(0, 1)
-    with pytest.raises(ValueError, match=r"policy diffusion-drive sampling scenarios \['.*'\], observation 0: "
-                                         r"trajectory 0 pose 0 field x is NaN or infinite"):
-        grpo_step(0, items, broken, broken, load_critic("oracle", tiny_dataset), torch.optim.AdamW(broken.parameters()),
-                  QUICK, DistributedContext(), torch.device("cpu"))
+    with pytest.raises(
+        ValueError,
+        match=r"policy diffusion-drive sampling scenarios \['.*'\], observation 0: "
+        r"trajectory 0 pose 0 field x is NaN or infinite",
+    ):
+        grpo_step(
+            0,
+            items,
+            broken,
+            broken,
+            load_critic("oracle", tiny_dataset),
+            torch.optim.AdamW(broken.parameters()),
+            QUICK,
+            DistributedContext(),
+            torch.device("cpu"),
+        )
 
 
-def test_refine_runs_from_the_command_line(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_refine_runs_from_the_command_line(
+    tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from adr1.cli import main
 
     out = tmp_path / "cli"
-    code = main(["refine", "--policy", str(pretrained), "--world-model", "constant-velocity", "--data", str(tiny_dataset.root),
-                 "--out", str(out), "--steps", "1", "--group", "2", "--batch-size", "1", "--quiet"])
+    code = main(
+        [
+            "refine",
+            "--policy",
+            str(pretrained),
+            "--world-model",
+            "constant-velocity",
+            "--data",
+            str(tiny_dataset.root),
+            "--out",
+            str(out),
+            "--steps",
+            "1",
+            "--group",
+            "2",
+            "--batch-size",
+            "1",
+            "--quiet",
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert f"wrote refined planner checkpoint {out}" in printed and str(out / METRICS_FILE) in printed

@@ -9,8 +9,18 @@ import torch
 
 from adr1.errors import Adr1Error
 from adr1.train import checkpoint
-from adr1.train.checkpoint import (MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
-                                   restore_optimizer, restore_rng, rng_tensors, save_checkpoint)
+from adr1.train.checkpoint import (
+    MODEL,
+    TRAIN_STATE,
+    CheckpointError,
+    load_tensors,
+    optimizer_tensors,
+    read_config,
+    restore_optimizer,
+    restore_rng,
+    rng_tensors,
+    save_checkpoint,
+)
 
 
 def _stepped(lr: float = 0.1) -> tuple[torch.nn.Linear, torch.optim.Optimizer]:
@@ -66,7 +76,7 @@ def test_a_save_killed_before_its_commit_leaves_the_previous_checkpoint(tmp_path
     with pytest.raises(KeyboardInterrupt):
         save_checkpoint(tmp_path, {"planner": "toy", "step": 2}, {"w": torch.ones(2)}, {"rng.torch": torch.get_rng_state()})
     monkeypatch.undo()
-    assert (tmp_path / "model-000002.safetensors").is_file()          # written, but not committed
+    assert (tmp_path / "model-000002.safetensors").is_file()  # written, but not committed
     config = read_config(tmp_path)
     assert config["step"] == 1 and torch.equal(load_tensors(tmp_path, config, MODEL)["w"], torch.zeros(2))
     save_checkpoint(tmp_path, {"planner": "toy", "step": 3}, {"w": torch.full((2,), 3.0)})

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import pytest
 import torch
@@ -69,7 +70,7 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_ends(tmp_path):
     assert [r["lr"] for r in whole.records] == [0.05, 0.1, 0.1, 0.1, 0.1, 0.1]
     assert whole.config["final"] is True and whole.config["model"] == {"width": 1} and whole.config["planner"] == "toy"
     first = fit(Toy(), tmp_path / "split", SETTINGS, stop=3, progress=False)
-    assert first.step == 3 and read_config(tmp_path / "split")["final"] is True   # the stop is a final checkpoint
+    assert first.step == 3 and read_config(tmp_path / "split")["final"] is True  # the stop is a final checkpoint
     toy = Toy()
     rest = fit(toy, tmp_path / "split", SETTINGS, progress=False)
     assert toy.start == 3 and rest.resumed_from == 3 and rest.records == whole.records and toy.plotted == [6]
@@ -89,7 +90,7 @@ def test_a_checkpoint_of_another_fingerprint_or_kind_is_refused(tmp_path):
 
 
 def test_the_shards_of_a_batch_cover_it_once():
-    assert DistributedContext().shard(5) == range(0, 5)
+    assert DistributedContext().shard(5) == range(5)
     shards = [DistributedContext(rank=r, world=2).shard(5) for r in range(2)]
-    assert shards == [range(0, 2), range(2, 5)]
+    assert shards == [range(2), range(2, 5)]
     assert DistributedContext().mean({"a": 1.5}, torch.device("cpu")) == {"a": 1.5}

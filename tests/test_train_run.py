@@ -22,6 +22,8 @@ def test_a_run_of_other_settings_is_refused_naming_each_field(tmp_path):
     require_same_run(stored, {"kind": "x", "training": {"lr": 0.001, "seed": 0}}, where)  # step is not compared
     with pytest.raises(RunMismatchError) as caught:
         require_same_run(stored, {"kind": "x", "training": {"lr": 0.01, "seed": 1}}, where, "a checkpoint")
-    assert str(caught.value) == (f"{where}: holds a checkpoint of other settings: field training.lr is 0.001 there, 0.01 now; "
-                                 "field training.seed is 0 there, 1 now; use another --out or the same settings")
+    assert str(caught.value) == (
+        f"{where}: holds a checkpoint of other settings: field training.lr is 0.001 there, 0.01 now; "
+        "field training.seed is 0 there, 1 now; use another --out or the same settings"
+    )
     assert isinstance(caught.value, Adr1Error) and isinstance(caught.value, ValueError)

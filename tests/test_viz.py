@@ -99,16 +99,30 @@ def make_clip(grid: GridSpec = TINY, frames: int = 6, history: int = 3) -> Clip:
         rasterise_boxes(sem[k], grid, [[car_x[k], 3.5, 0.2]], [[4.5, 2.0, 1.6]], [np.pi], CAR)
         rasterise_boxes(instances[k], grid, [[car_x[k], 3.5, 0.2]], [[4.5, 2.0, 1.6]], [np.pi], 1)
     agents = AgentTable(
-        frame=t.astype(np.int32), id=np.ones(frames, np.int32), cls=np.full(frames, CAR, np.uint8),
+        frame=t.astype(np.int32),
+        id=np.ones(frames, np.int32),
+        cls=np.full(frames, CAR, np.uint8),
         center=np.stack([car_x, np.full(frames, 3.5), np.full(frames, 0.2)], 1).astype(np.float32),
         size=np.tile(np.array([[4.5, 2.0, 1.6]], np.float32), (frames, 1)),
-        yaw=np.full(frames, np.pi, np.float32), velocity=np.tile(np.array([[-6.0, 0.0]], np.float32), (frames, 1)),
+        yaw=np.full(frames, np.pi, np.float32),
+        velocity=np.tile(np.array([[-6.0, 0.0]], np.float32), (frames, 1)),
     )
     return Clip(
-        id="test-clip", grid=grid, semantics=sem, ego=stamp_ego(grid, poses), valid=np.ones(sem.shape, bool),
-        instances=instances, ego_poses=poses, ego_speed=np.full(frames, 8.0, np.float32),
-        ego_accel=np.zeros(frames, np.float32), command="straight", agents=agents, speed_limit=13.9,
-        route=np.array([[-40.0, 0.0], [40.0, 0.0]], np.float32), source="test", history=history,
+        id="test-clip",
+        grid=grid,
+        semantics=sem,
+        ego=stamp_ego(grid, poses),
+        valid=np.ones(sem.shape, bool),
+        instances=instances,
+        ego_poses=poses,
+        ego_speed=np.full(frames, 8.0, np.float32),
+        ego_accel=np.zeros(frames, np.float32),
+        command="straight",
+        agents=agents,
+        speed_limit=13.9,
+        route=np.array([[-40.0, 0.0], [40.0, 0.0]], np.float32),
+        source="test",
+        history=history,
         failure=Failure("dynamic", 4, (10.0, 3.5)),
     )
 
@@ -135,8 +149,13 @@ def test_gifs_have_one_frame_per_clip_frame(tmp_path: Path) -> None:
     assert frames.shape[0] == clip.num_frames
     # truth (5 frames) beside an "imagined" future that starts at the clip's frame `history`
     imagined = FrameSequence(
-        semantics=clip.semantics[clip.history:], grid=clip.grid, ego=clip.ego[clip.history:],
-        ego_poses=clip.ego_poses[clip.history:], start=clip.history, history=clip.history, name="imagined",
+        semantics=clip.semantics[clip.history :],
+        grid=clip.grid,
+        ego=clip.ego[clip.history :],
+        ego_poses=clip.ego_poses[clip.history :],
+        start=clip.history,
+        history=clip.history,
+        name="imagined",
     )
     path = side_by_side_gif([clip, imagined], ["truth", "imagined"], tmp_path / "pair.gif")
     frames = iio.imread(path, index=None)

@@ -49,11 +49,15 @@ def expert_and_shifted(scenario: Scenario, dy: float = 1.5) -> dict[str, np.ndar
 def with_barrier_on_expert_path(scenario: Scenario, pose_index: int = 3) -> tuple[Scenario, np.ndarray]:
     """The scenario with every other object removed and one 1 m x 1 m barrier at the expert's box centre at pose 3."""
     centre = NAVSIM_EGO.box_centers(np.asarray(scenario.expert_trajectory[pose_index], dtype=np.float64))
-    barrier = AgentTable(frame=np.zeros(1, np.int32), id=np.array([-1], np.int32),
-                         cls=np.array([CLASS_ID["barrier"]], np.uint8),
-                         center=np.array([[centre[0], centre[1], 0.5]], np.float32),
-                         size=np.array([[1.0, 1.0, 1.0]], np.float32), yaw=np.zeros(1, np.float32),
-                         velocity=np.zeros((1, 2), np.float32))
+    barrier = AgentTable(
+        frame=np.zeros(1, np.int32),
+        id=np.array([-1], np.int32),
+        cls=np.array([CLASS_ID["barrier"]], np.uint8),
+        center=np.array([[centre[0], centre[1], 0.5]], np.float32),
+        size=np.array([[1.0, 1.0, 1.0]], np.float32),
+        yaw=np.zeros(1, np.float32),
+        velocity=np.zeros((1, 2), np.float32),
+    )
     return replace(scenario, agent_futures=AgentTable.empty(), static_objects=barrier), centre
 
 

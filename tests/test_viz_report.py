@@ -66,8 +66,12 @@ def png(path: Path, h: int = 12, w: int = 20) -> Path:
 def test_text_is_escaped_everywhere(tmp_path: Path) -> None:
     evil = '<script>alert("x")</script>'
     fig = png(tmp_path / "a.png")
-    section = Section(title=evil, text=f"first {evil}\nsecond line\n\nnew paragraph & more",
-                      tables=[Table(columns=[evil], rows=[[evil]], caption=evil)], figures=[Figure(fig, evil)])
+    section = Section(
+        title=evil,
+        text=f"first {evil}\nsecond line\n\nnew paragraph & more",
+        tables=[Table(columns=[evil], rows=[[evil]], caption=evil)],
+        figures=[Figure(fig, evil)],
+    )
     out = write_html_report(tmp_path / "index.html", evil, [section], meta={evil: evil})
     text = out.read_text(encoding="utf-8")
     assert "<script" not in text
@@ -112,9 +116,11 @@ def test_missing_or_bad_figures_are_clear_errors(tmp_path: Path) -> None:
 
 
 def test_table_formatting_and_highlighting() -> None:
-    table = Table(columns=["planner", "PDMS", "collisions", "n"],
-                  rows=[["a", 0.8349, 2.0, 10], ["b", 0.8351, None, 10], ["c", None, 1.004, 12], ["d", float("nan"), 1.0, 9]],
-                  highlight={"PDMS": "higher", "collisions": "lower", "n": "higher"})
+    table = Table(
+        columns=["planner", "PDMS", "collisions", "n"],
+        rows=[["a", 0.8349, 2.0, 10], ["b", 0.8351, None, 10], ["c", None, 1.004, 12], ["d", float("nan"), 1.0, 9]],
+        highlight={"PDMS": "higher", "collisions": "lower", "n": "higher"},
+    )
     assert [table.format_cell(c) for c in table.rows[0]] == ["a", "0.83", "2.00", "10"]
     assert table.format_cell(None) == NOT_AVAILABLE == table.format_cell(float("nan"))
     assert table.format_cell(True) == "yes"
@@ -166,7 +172,7 @@ def test_anchors_are_unique_and_the_toc_links_to_them(tmp_path: Path) -> None:
     every_id = [a["id"] for _, a in p.tags if "id" in a]
     assert len(every_id) == len(set(every_id))
     toc = [h for h in p.attrs("a", "href") if h.startswith("#")]
-    assert [h[1:] for h in toc[:len(ids)]] == ids
+    assert [h[1:] for h in toc[: len(ids)]] == ids
 
 
 def test_rows_from_results() -> None:
@@ -174,9 +180,14 @@ def test_rows_from_results() -> None:
         "expert": {"pdms": 0.9, "risk": {"recall": 0.5}, "per_class": [0.1, 0.2], "name": "e", "ci": {"low": 0.8, "high": None}},
         "ego-mlp": {"pdms": 0.7, "collision": True, "ci": {"low": 0.6, "high": 0.75}},
     }
-    columns = [Column("PDMS", "pdms", 100.0), Column("recall", "risk.recall", 100.0), Column("class 1", "per_class.1", 100.0),
-               Column("collision", "collision"), Column("CI", "ci", 100.0, shown="interval"),
-               Column("Δ", "pdms", 10.0, shown="signed")]
+    columns = [
+        Column("PDMS", "pdms", 100.0),
+        Column("recall", "risk.recall", 100.0),
+        Column("class 1", "per_class.1", 100.0),
+        Column("collision", "collision"),
+        Column("CI", "ci", 100.0, shown="interval"),
+        Column("Δ", "pdms", 10.0, shown="signed"),
+    ]
     assert rows_from_results(results, columns) == [
         ["expert", pytest.approx(90.0), 50.0, pytest.approx(20.0), None, "n/a", "+9.0"],
         ["ego-mlp", pytest.approx(70.0), None, None, True, "[60.0, 75.0]", "+7.0"],
@@ -188,8 +199,7 @@ def test_rows_from_results() -> None:
 def test_one_table_renders_as_markdown_text_and_html() -> None:
     results = {"a": {"pdms": 0.834, "n": 3}, "b|c": {"pdms": 0.912, "n": 4}}
     table = Table.of(results, [Column("PDMS", "pdms", 100.0, highlight="higher"), Column("n", "n")], "planner", "cap")
-    assert table.to_markdown().splitlines() == ["| planner | PDMS | n |", "|---|---|---|", "| a | 83.4 | 3 |",
-                                                "| b\\|c | **91.2** | 4 |"]
+    assert table.to_markdown().splitlines() == ["| planner | PDMS | n |", "|---|---|---|", "| a | 83.4 | 3 |", "| b\\|c | **91.2** | 4 |"]
     assert table.to_text().splitlines()[2:] == ["a        83.4  3", "b|c      91.2  4"]
     p = parse(render_html("t", [Section("s", tables=[table])], Path(".")))
     assert p.strong == ["91.2"] and "83.4" in p.cells

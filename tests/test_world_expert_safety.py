@@ -53,8 +53,7 @@ def test_expert_is_safe_on_rendered_occ3d_windows() -> None:
 @pytest.mark.parametrize("grid", [TINY, OCC3D], ids=["tiny", "occ3d"])
 def test_the_ego_stands_on_a_ramp_without_entering_it(grid) -> None:
     config = WorldConfig(long_tail_rate=0.0, topology_weights=(1.0, 0.0, 0.0, 0.0))
-    log = next(lg for lg in (_first_safe_log(s, config) for s in range(40)) if lg.scenery.ramps
-               and np.ptp(lg.ego_base_z) > 0.3)
+    log = next(lg for lg in (_first_safe_log(s, config) for s in range(40)) if lg.scenery.ramps and np.ptp(lg.ego_base_z) > 0.3)
     lanes = lane_polygons(log)
     on_ramp = np.nonzero(log.ego_base_z > log.ego_base_z.min() + 0.3)[0]
     anchors = sorted({min(max(int(n // 5), 3), len(log.times) // 5 - 8) for n in on_ramp[:: max(len(on_ramp) // 3, 1)]})

@@ -21,8 +21,9 @@ FAST = WorldConfig(duration=8.0)
 
 
 def _digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*.npz"))} | {"manifest": hashlib.sha256((root / "manifest.jsonl").read_bytes()).hexdigest()}
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*.npz"))} | {
+        "manifest": hashlib.sha256((root / "manifest.jsonl").read_bytes()).hexdigest()
+    }
 
 
 def test_same_seed_gives_identical_bytes_whatever_the_worker_count(tmp_path: Path) -> None:
@@ -74,7 +75,7 @@ def test_clip_contents_follow_the_conventions(tiny_dataset: DatasetStore) -> Non
         assert clip.semantics.shape == (HISTORY + FUTURE, *TINY.shape)
         np.testing.assert_allclose(clip.ego_poses[HISTORY - 1], 0.0, atol=1e-5)
         assert clip.valid.all()
-        np.testing.assert_allclose(sc.expert_trajectory[:2, :2], clip.ego_poses[HISTORY:HISTORY + 2, :2], atol=1e-4)
+        np.testing.assert_allclose(sc.expert_trajectory[:2, :2], clip.ego_poses[HISTORY : HISTORY + 2, :2], atol=1e-4)
         lateral = sc.expert_trajectory[-1, 1]
         assert clip.command == ("left" if lateral > 2 else "right" if lateral < -2 else "straight")
         assert sc.drivable.contains(__import__("shapely").Point(0.0, 0.0))
@@ -94,7 +95,7 @@ def test_every_run_of_three_logs_has_all_splits_and_extending_keeps_them() -> No
     for seed in range(20):
         splits = [log_split(seed, i) for i in range(30)]
         for block in range(3):
-            part = splits[10 * block: 10 * block + 10]
+            part = splits[10 * block : 10 * block + 10]
             assert part.count("train") == 8 and part.count("val") == 1 and part.count("test") == 1
         assert {"train", "val", "test"} == set(splits[:3])
 
@@ -145,8 +146,7 @@ def test_every_family_can_be_placed(family: str) -> None:
 
 def test_generate_cli_prints_a_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "ds"
-    assert main(["generate", "--preset", "tiny", "--logs", "1", "--seed", "2", "--out", str(out), "--duration", "8",
-                 "--quiet"]) == 0
+    assert main(["generate", "--preset", "tiny", "--logs", "1", "--seed", "2", "--out", str(out), "--duration", "8", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "windows" in text and "splits:" in text and "driveable_surface" in text and f"wrote {out}" in text
     assert main(["generate", "--preset", "tiny", "--logs", "0", "--out", str(out)]) == 2

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.road_clips import HISTORY, ROAD_GRID, T, Actor, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
 
 from adr1.benchmark import DynamicAgentFidelity, FailureIoU, SemanticIoU, critical_columns
 from adr1.data import AgentTable, Clip, DatasetStore
@@ -29,10 +28,11 @@ from adr1.world_model import (
     world_model_by_name,
     world_model_names,
 )
+from helpers.road_clips import HISTORY, ROAD_GRID, Actor, T, car_track, crash_clip, make_road_clip, passing_clip, stop_clip
 
 
 def _future(clip: Clip, g: int = 1) -> np.ndarray:
-    return np.repeat(clip.ego_poses[clip.history:].astype(np.float64)[None], g, axis=0)
+    return np.repeat(clip.ego_poses[clip.history :].astype(np.float64)[None], g, axis=0)
 
 
 def _scores(clip: Clip, model: WorldModel) -> tuple[float | None, float | None, float | None]:
@@ -199,11 +199,10 @@ def test_warp_last_moves_the_static_world_by_the_commanded_motion() -> None:
     last = clip.semantics[HISTORY - 1]
     for k, x in enumerate(traj[0, :, 0]):
         shift = int(x)  # 2, 4, .. 12 m = voxels
-        np.testing.assert_array_equal(out.semantics[0, k, :24 - shift], last[shift:])
-        assert (out.semantics[0, k, 24 - shift:] == FREE).all()  # beyond the grid at t: not imagined
+        np.testing.assert_array_equal(out.semantics[0, k, : 24 - shift], last[shift:])
+        assert (out.semantics[0, k, 24 - shift :] == FREE).all()  # beyond the grid at t: not imagined
     # for a parked car and a static road, warp-last seen ego-centred is the truth seen ego-centred
-    truth = imagination_in_frame(OracleWorldModel({clip.id: clip}).imagine(History.from_clip(clip), traj), ROAD_GRID, traj,
-                                 "anchor", "ego")
+    truth = imagination_in_frame(OracleWorldModel({clip.id: clip}).imagine(History.from_clip(clip), traj), ROAD_GRID, traj, "anchor", "ego")
     np.testing.assert_array_equal(out.semantics, truth.semantics)
     # read in the anchor frame it is the last frame again, but for the strip behind the commanded pose
     anchor = imagine_in_frame(WarpLastWorldModel(), History.from_clip(clip), traj, "anchor")
@@ -245,15 +244,15 @@ def test_oracle_scores_100_on_a_procedural_clip(tiny_dataset: DatasetStore) -> N
     oracle = OracleWorldModel(tiny_dataset)
     assert _scores(clip, oracle) == (pytest.approx(100.0), pytest.approx(100.0), pytest.approx(100.0))
     out = oracle.imagine(History.from_clip(clip), _future(clip, g=2))
-    np.testing.assert_array_equal(out.semantics[1], clip.semantics[clip.history:])
-    np.testing.assert_array_equal(out.ego[0], stamp_ego(clip.grid, clip.ego_poses[clip.history:]))
+    np.testing.assert_array_equal(out.semantics[1], clip.semantics[clip.history :])
+    np.testing.assert_array_equal(out.ego[0], stamp_ego(clip.grid, clip.ego_poses[clip.history :]))
 
 
 def test_copy_last_scores_below_the_oracle_where_agents_move(tiny_dataset: DatasetStore) -> None:
     for entry in tiny_dataset.entries():
         clip = tiny_dataset.load_clip(entry["id"])
         future = clip.agents.select(clip.agents.frame >= clip.history)
-        if (np.hypot(*future.velocity.T) > 2.0).any() and (clip.instances[clip.history:] > 0).any():
+        if (np.hypot(*future.velocity.T) > 2.0).any() and (clip.instances[clip.history :] > 0).any():
             break
     else:
         pytest.fail("the tiny dataset has no clip with a moving agent")

@@ -20,6 +20,7 @@ from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import FREE
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.occupancy.grid import GridMismatchError, GridSpec
+from adr1.train.run import RunMismatchError
 from adr1.world_model import History, load_world_model
 from adr1.world_model.checkpoint import WorldModelCheckpointError, load_iwm
 from adr1.world_model.fidelity import ego_centroid, fidelity_loss
@@ -27,7 +28,6 @@ from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig, forecaster_preset, tokenizer_preset
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
-from adr1.train.run import RunMismatchError
 from adr1.world_model.train_tokenizer import QUALITY_FILE, save_tokenizer, train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, fidelity_weight_at, train_world_model
 from helpers.ddp import free_port, leave_rank
@@ -38,14 +38,16 @@ GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.
 
 def micro_tokenizer(grid: GridSpec = GRID) -> SceneTokenizer:
     torch.manual_seed(0)
-    config = TokenizerConfig(name="micro", grid=grid, class_embed_dim=4, widths=(8, 8), latent_dim=16, codebook_size=32,
-                             vq_kmeans_init=False)
+    config = TokenizerConfig(
+        name="micro", grid=grid, class_embed_dim=4, widths=(8, 8), latent_dim=16, codebook_size=32, vq_kmeans_init=False
+    )
     return SceneTokenizer(config)
 
 
 def micro_config(**overrides) -> ForecasterConfig:
-    base = ForecasterConfig(name="micro", d_model=32, heads=2, encoder_layers=1, decoder_layers=1, mlp_ratio=2,
-                            tag_channels=4, fidelity_frames=2)
+    base = ForecasterConfig(
+        name="micro", d_model=32, heads=2, encoder_layers=1, decoder_layers=1, mlp_ratio=2, tag_channels=4, fidelity_frames=2
+    )
     return replace(base, **overrides)
 
 
@@ -69,6 +71,7 @@ def random_tokens(batch: int, model: ImpartialWorldModel, seed: int = 0) -> torc
 
 
 # --- forecaster ------------------------------------------------------------------------------------
+
 
 def test_forecaster_shapes_and_every_parameter_gets_a_gradient():
     model = micro_model()
@@ -129,6 +132,7 @@ def test_paper_preset_has_the_paper_sizes():
 
 # --- TAG -------------------------------------------------------------------------------------------
 
+
 def test_trajectory_mask_marks_the_cells_the_footprint_covers():
     # TINY latent cells of 3.2 m; a pose at the origin heading +x covers x in [-1.13, 4.05], |y| <= 1.15.
     grid = GridSpec(shape=(100, 100, 8), voxel=(0.8, 0.8, 0.8), range_min=(-40.0, -40.0, -1.0))
@@ -160,10 +164,11 @@ def test_no_tag_means_no_gate_parameters():
 
 # --- fidelity --------------------------------------------------------------------------------------
 
+
 def _ego_logits_at(grid: GridSpec, ix: int, iy: int) -> torch.Tensor:
     """Confident ego logits on the 2x2 columns (ix..ix+1, iy..iy+1), z level 1."""
     logits = torch.full((1, *grid.shape), -30.0)
-    logits[0, ix:ix + 2, iy:iy + 2, 1] = 30.0
+    logits[0, ix : ix + 2, iy : iy + 2, 1] = 30.0
     return logits
 
 
@@ -193,6 +198,7 @@ def test_no_fidelity_gives_a_zero_fidelity_term():
 
 
 # --- learning --------------------------------------------------------------------------------------
+
 
 def test_the_fidelity_weight_ramps_up_over_its_share_of_training():
     config = micro_config(fidelity_weight=0.02, fidelity_ramp=0.5)
@@ -229,19 +235,32 @@ def test_a_micro_model_overfits_one_clip():
 
 # --- imagine ---------------------------------------------------------------------------------------
 
+
 def _history(grid: GridSpec = GRID) -> History:
     """A 4-frame history on ``grid``: road at z0, a car block ahead, the ego at the origin."""
     semantics = np.full((4, *grid.shape), FREE, dtype=np.uint8)
     semantics[..., 0] = 11
     cx, cy = grid.shape[0] // 2, grid.shape[1] // 2
-    semantics[:, cx + 2: cx + 4, cy - 1: cy + 1, 1] = 4
+    semantics[:, cx + 2 : cx + 4, cy - 1 : cy + 1, 1] = 4
     ego = np.zeros((4, *grid.shape), dtype=bool)
     ego[:, cx, cy, 1] = True
     poses = np.zeros((4, 3), dtype=np.float32)
-    return History(clip_id="synthetic", grid=grid, semantics=semantics, ego=ego, valid=np.ones_like(ego),
-                   instances=np.zeros(semantics.shape, np.int32), ego_poses=poses, ego_speed=np.zeros(4, np.float32),
-                   ego_accel=np.zeros(4, np.float32), agents=AgentTable.empty(), command="straight",
-                   route=np.array([[0.0, 0.0], [40.0, 0.0]], np.float32), speed_limit=10.0, source="test")
+    return History(
+        clip_id="synthetic",
+        grid=grid,
+        semantics=semantics,
+        ego=ego,
+        valid=np.ones_like(ego),
+        instances=np.zeros(semantics.shape, np.int32),
+        ego_poses=poses,
+        ego_speed=np.zeros(4, np.float32),
+        ego_accel=np.zeros(4, np.float32),
+        agents=AgentTable.empty(),
+        command="straight",
+        route=np.array([[0.0, 0.0], [40.0, 0.0]], np.float32),
+        speed_limit=10.0,
+        source="test",
+    )
 
 
 def test_imagine_follows_the_world_model_protocol():
@@ -273,6 +292,7 @@ def test_imagine_rejects_bad_trajectories_and_other_grids():
 
 # --- training, checkpoints, CLI -----------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def tokenizer_dir(tiny_dataset: DatasetStore, tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("tokenizer")
@@ -288,8 +308,7 @@ def _settings(**overrides) -> TrainingSettings:
 def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
     config = micro_config()
     whole = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "whole", preset=config, settings=_settings(), progress=False)
-    first = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), until=2,
-                              progress=False)
+    first = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), until=2, progress=False)
     assert first["step"] == 2
     rest = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), progress=False)
     assert rest["last"] == whole["last"]
@@ -301,26 +320,27 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
 
 
 def test_a_checkpoint_of_other_settings_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
-    train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1),
-                      progress=False)
+    train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), progress=False)
     with pytest.raises(RunMismatchError, match="field forecaster.tag is True there, False now"):
-        train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(tag=False),
-                          settings=_settings(steps=1), progress=False)
+        train_world_model(
+            tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(tag=False), settings=_settings(steps=1), progress=False
+        )
     with pytest.raises(RunMismatchError, match="field training.lr is 0.001 there, 0.1 now"):
-        train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1),
-                          progress=False)
+        train_world_model(
+            tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1), progress=False
+        )
 
 
 def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
     tokenizer = tmp_path / "tokenizer"
     shutil.copytree(tokenizer_dir, tokenizer)
-    train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), until=1,
-                      progress=False)
+    train_world_model(
+        tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), until=1, progress=False
+    )
     config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
     train_tokenizer(tiny_dataset, tokenizer, config, steps=2, batch_size=2, progress=False)
     with pytest.raises(RunMismatchError, match="field data.tokenizer_weights_sha256 is '[0-9a-f]+' there"):
-        train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2),
-                          progress=False)
+        train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), progress=False)
 
 
 @pytest.mark.parametrize(("ego_error", "fidelity", "warns"), [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
@@ -333,9 +353,14 @@ def test_fidelity_warns_about_a_tokenizer_that_draws_no_ego(tiny_dataset, tokeni
         warnings.simplefilter("always")
         train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=config, settings=_settings(steps=1), progress=False)
     said = [str(w.message) for w in caught if "ego-centroid error" in str(w.message)]
-    assert said == ([f"{tokenizer / QUALITY_FILE}: the tokenizer's ego-centroid error is {ego_error:.1f} m (limit 2.0 m); "
-                     "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)"]
-                    if warns else [])
+    assert said == (
+        [
+            f"{tokenizer / QUALITY_FILE}: the tokenizer's ego-centroid error is {ego_error:.1f} m (limit 2.0 m); "
+            "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)"
+        ]
+        if warns
+        else []
+    )
     assert json.loads((tmp_path / "run" / "config.json").read_text())["tokenizer_quality"]["ego_centroid_m"] == ego_error
 
 
@@ -343,20 +368,42 @@ def test_a_tokenizer_of_another_grid_is_refused(tiny_dataset, tmp_path):
     model = micro_tokenizer()
     save_tokenizer(tmp_path, model, 0)
     with pytest.raises(GridMismatchError):
-        train_world_model(tiny_dataset, tmp_path, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1),
-                          progress=False)
+        train_world_model(tiny_dataset, tmp_path, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), progress=False)
 
 
 def test_counterfactual_pool_is_required_below_ratio_one(tiny_dataset, tokenizer_dir, tmp_path):
     with pytest.raises(ValueError, match="counterfactual pool"):
-        train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(),
-                          settings=_settings(counterfactual=True, real_ratio=0.8), progress=False)
+        train_world_model(
+            tiny_dataset,
+            tokenizer_dir,
+            tmp_path / "run",
+            preset=micro_config(),
+            settings=_settings(counterfactual=True, real_ratio=0.8),
+            progress=False,
+        )
 
 
 def test_cli_trains_and_the_checkpoint_loads_as_a_world_model(tiny_dataset, tokenizer_dir, tmp_path, capsys):
     out = tmp_path / "iwm"
-    rc = main(["train-world-model", "--data", str(tiny_dataset.root), "--tokenizer", str(tokenizer_dir), "--out", str(out),
-               "--steps", "1", "--batch-size", "1", "--no-counterfactual", "--no-tag", "--no-fidelity", "--quiet"])
+    rc = main(
+        [
+            "train-world-model",
+            "--data",
+            str(tiny_dataset.root),
+            "--tokenizer",
+            str(tokenizer_dir),
+            "--out",
+            str(out),
+            "--steps",
+            "1",
+            "--batch-size",
+            "1",
+            "--no-counterfactual",
+            "--no-tag",
+            "--no-fidelity",
+            "--quiet",
+        ]
+    )
     assert rc == 0 and str(out) in capsys.readouterr().out
     config = json.loads((out / "config.json").read_text())
     assert config["world_model"] == "iwm" and config["forecaster"]["tag"] is False
@@ -364,18 +411,20 @@ def test_cli_trains_and_the_checkpoint_loads_as_a_world_model(tiny_dataset, toke
     model = load_world_model(out)
     assert isinstance(model, ImpartialWorldModel) and model.name == "iwm"
     clip = tiny_dataset.load_clip(tiny_dataset.entries()[0]["id"])
-    imagined = model.imagine(History.from_clip(clip), clip.ego_poses[clip.history:][None].astype(np.float64))
+    imagined = model.imagine(History.from_clip(clip), clip.ego_poses[clip.history :][None].astype(np.float64))
     assert imagined.semantics.shape == (1, 6, *clip.grid.shape)
 
 
 def test_load_iwm_names_a_broken_checkpoint(tmp_path):
-    (tmp_path / "config.json").write_text(json.dumps({"world_model": "other", "format": 2, "step": 1,
-                                                      "files": {"model": "model-000001.safetensors"}}))
+    (tmp_path / "config.json").write_text(
+        json.dumps({"world_model": "other", "format": 2, "step": 1, "files": {"model": "model-000001.safetensors"}})
+    )
     with pytest.raises(WorldModelCheckpointError, match="expected 'iwm'"):
         load_iwm(tmp_path)
 
 
 # --- DDP -------------------------------------------------------------------------------------------
+
 
 def _ddp_worker(rank: int, world: int, port: int, out: str) -> None:
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))

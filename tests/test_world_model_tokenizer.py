@@ -10,18 +10,22 @@ import pytest
 import torch
 
 from adr1.cli import main
-from adr1.train.metrics import METRICS_FILE
 from adr1.occupancy.classes import FREE, NUM_CLASSES
 from adr1.occupancy.grid import GridSpec
+from adr1.train.checkpoint import CONFIG_FILE, CheckpointError
+from adr1.train.metrics import METRICS_FILE
+from adr1.train.run import RunMismatchError
 from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
 from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
-from adr1.train.checkpoint import CONFIG_FILE, CheckpointError
-from adr1.train.run import RunMismatchError
-from adr1.world_model.train_tokenizer import (
-    CURVE_FILE, QUALITY_FILE, load_tokenizer, save_tokenizer, train_tokenizer,
-)
 from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
+from adr1.world_model.train_tokenizer import (
+    CURVE_FILE,
+    QUALITY_FILE,
+    load_tokenizer,
+    save_tokenizer,
+    train_tokenizer,
+)
 
 SMALL_GRID = GridSpec(shape=(16, 16, 4), voxel=(1.0, 1.0, 1.0), range_min=(-8.0, -8.0, -1.0), name="small")
 
@@ -41,9 +45,9 @@ def frame(grid: GridSpec = SMALL_GRID, batch: int = 2, seed: int = 0) -> tuple[t
         for _ in range(4):
             cls = int(torch.randint(1, 17, (1,), generator=g))
             i, j = (int(v) for v in torch.randint(0, x - 4, (2,), generator=g))
-            sem[b, i:i + 4, j:j + 4, 1:3] = cls
+            sem[b, i : i + 4, j : j + 4, 1:3] = cls
     ego = torch.zeros_like(sem, dtype=torch.bool)
-    ego[:, x // 2 - 2:x // 2 + 2, y // 2 - 1:y // 2 + 1, 1:2] = True
+    ego[:, x // 2 - 2 : x // 2 + 2, y // 2 - 1 : y // 2 + 1, 1:2] = True
     valid = torch.ones_like(ego)
     return sem, ego, valid
 
@@ -157,7 +161,8 @@ def test_focal_gamma_zero_is_cross_entropy_and_weights_apply():
     weights = torch.tensor([1.0, 2.0, 0.5, 3.0])
     assert float(focal_loss(logits, labels, gamma=0.0)) == pytest.approx(float(torch.nn.functional.cross_entropy(rows, target)))
     assert float(focal_loss(logits, labels, gamma=0.0, class_weights=weights)) == pytest.approx(
-        float(torch.nn.functional.cross_entropy(rows, target, weight=weights)))
+        float(torch.nn.functional.cross_entropy(rows, target, weight=weights))
+    )
     assert float(focal_loss(logits, labels, gamma=2.0)) < float(focal_loss(logits, labels, gamma=0.0))
 
 
@@ -219,8 +224,9 @@ def test_checkpoint_of_another_grid_or_preset_is_refused(tiny_dataset, tmp_path)
 
 def test_cli_trains_and_says_where(tiny_dataset, tmp_path, capsys):
     out = tmp_path / "tok"
-    assert main(["train-tokenizer", "--data", str(tiny_dataset.root), "--out", str(out), "--steps", "1",
-                 "--batch-size", "1", "--quiet"]) == 0
+    assert (
+        main(["train-tokenizer", "--data", str(tiny_dataset.root), "--out", str(out), "--steps", "1", "--batch-size", "1", "--quiet"]) == 0
+    )
     printed = capsys.readouterr().out
     assert f"wrote {out}" in printed and "step 1: loss" in printed
     info = json.loads((out / CONFIG_FILE).read_text())
@@ -283,8 +289,17 @@ def test_reconstruction_quality_of_an_exact_and_a_shifted_decoder():
 
 def test_training_measures_reconstruction_at_each_checkpoint(tiny_dataset, tmp_path):
     out = tmp_path / "tok"
-    summary = train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=2, batch_size=2, checkpoint_every=1,
-                              progress=False, validation_frames=3, validation_split="train")
+    summary = train_tokenizer(
+        tiny_dataset,
+        out,
+        _tiny_grid_config(tiny_dataset),
+        steps=2,
+        batch_size=2,
+        checkpoint_every=1,
+        progress=False,
+        validation_frames=3,
+        validation_split="train",
+    )
     quality = json.loads((out / QUALITY_FILE).read_text())
     assert quality["step"] == 2 and quality["frames"] == 3 and summary["quality"] == quality
     records = [json.loads(line) for line in (out / METRICS_FILE).read_text().splitlines()]
@@ -294,8 +309,11 @@ def test_training_measures_reconstruction_at_each_checkpoint(tiny_dataset, tmp_p
 def test_a_tokenizer_folder_of_the_old_format_is_refused_with_the_way_out(tiny_dataset, tmp_path):
     (tmp_path / "tokenizer.json").write_text(json.dumps({"version": 1, "step": 3}))
     (tmp_path / "tokenizer.safetensors").write_bytes(b"")
-    with pytest.raises(CheckpointError, match=r"tokenizer of an older adr1 \(tokenizer.json \+ tokenizer.safetensors\).*"
-                                              r"retrain it: adr1 train-tokenizer"):
+    with pytest.raises(
+        CheckpointError,
+        match=r"tokenizer of an older adr1 \(tokenizer.json \+ tokenizer.safetensors\).*"
+        r"retrain it: adr1 train-tokenizer",
+    ):
         load_tokenizer(tmp_path)
     with pytest.raises(CheckpointError, match="tokenizer of an older adr1"):
         train_tokenizer(tiny_dataset, tmp_path, _tiny_grid_config(tiny_dataset), steps=1, batch_size=1, progress=False)

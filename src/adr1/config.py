@@ -71,6 +71,7 @@ def choices(values: Iterable[Any]) -> dict[str, tuple[Any, ...]]:
 
 # -- JSON form -------------------------------------------------------------------------------------------------
 
+
 def to_dict(obj: Any) -> dict[str, Any]:
     """The JSON-ready form of the dataclass instance ``obj``: one key per ``init`` field, in field order."""
     if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
@@ -123,16 +124,19 @@ def from_dict(cls: type[_T], data: Any, where: str | None = None, *, base: _T | 
     names = {f.name for f in known}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ConfigError(f"{where}: unknown key{'s' * (len(unknown) > 1)} {', '.join(map(repr, unknown))}; "
-                          f"{cls.__name__} has {', '.join(sorted(names))}")
+        raise ConfigError(
+            f"{where}: unknown key{'s' * (len(unknown) > 1)} {', '.join(map(repr, unknown))}; {cls.__name__} has {', '.join(sorted(names))}"
+        )
     if base is None:
-        missing = [f.name for f in known if f.name not in values and f.default is dataclasses.MISSING
-                   and f.default_factory is dataclasses.MISSING]
+        missing = [
+            f.name for f in known if f.name not in values and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        ]
         if missing:
             raise ConfigError(f"{where}: missing key{'s' * (len(missing) > 1)} {', '.join(map(repr, missing))}")
     hints = _type_hints(cls)  # type: ignore[arg-type]
-    converted = {name: _from_json(hints[name], value, f"{where}: field {name!r}", _field_choices(cls, name))
-                 for name, value in values.items()}
+    converted = {
+        name: _from_json(hints[name], value, f"{where}: field {name!r}", _field_choices(cls, name)) for name, value in values.items()
+    }
     try:
         return dataclasses.replace(base, **converted) if base is not None else cls(**converted)  # type: ignore[type-var]
     except (TypeError, ValueError) as err:
@@ -260,6 +264,7 @@ def _require(config: Any, names: tuple[str, ...], test: Any, wanted: str) -> Non
 
 # -- help text -------------------------------------------------------------------------------------------------
 
+
 @functools.cache
 def field_docs(cls: type) -> dict[str, str]:
     """Field name -> its attribute docstring (the string literal right under the field), over ``cls`` and its bases.
@@ -277,14 +282,20 @@ def field_docs(cls: type) -> dict[str, str]:
             continue
         body = next(node for node in ast.walk(tree) if isinstance(node, ast.ClassDef)).body
         for node, after in zip(body, body[1:]):
-            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.target.id in names
-                    and isinstance(after, ast.Expr)
-                    and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and node.target.id in names
+                and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)
+            ):
                 docs[node.target.id] = " ".join(inspect.cleandoc(after.value.value).split())
     return docs
 
 
 # -- command-line flags ----------------------------------------------------------------------------------------
+
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Every flag's help ends with its default (unless the flag is required, off by default, or defaults to nothing)."""
@@ -352,8 +363,9 @@ def _show(value: Any) -> str:
     return value.value if isinstance(value, enum.Enum) else str(value)
 
 
-def add_config_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, defaults: Any = None,
-                     exclude: Iterable[str] = ()) -> None:
+def add_config_flags(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, defaults: Any = None, exclude: Iterable[str] = ()
+) -> None:
     """Add one flag per field of the dataclass ``cls`` (see :func:`flag_fields`) to ``parser``.
 
     The flag is :func:`flag_name` of the field, its ``dest`` the field name, its help the

@@ -90,7 +90,7 @@ class Column:
             return NOT_AVAILABLE if value is None else f"{value:+.{self.digits}f}"
         return value
 
-    def nested(self, prefix: str, label: str = "") -> "Column":
+    def nested(self, prefix: str, label: str = "") -> Column:
         """The same column for results nested under ``prefix`` (a dotted key), its header led by ``label``."""
         return replace(self, key=f"{prefix}.{self.key}", header=f"{label} {self.header}".strip())
 
@@ -131,21 +131,26 @@ class Table:
                 raise ValueError(f"table {self.caption!r}: row {n} has {len(row)} cells for {len(self.columns)} columns")
             for c, cell in enumerate(row):
                 if cell is not None and not isinstance(cell, (str, int, float)):
-                    raise ValueError(f"table {self.caption!r}: row {n} column {self.columns[c]!r} holds a "
-                                     f"{type(cell).__name__}; cells are str, int, float or None")
+                    raise ValueError(
+                        f"table {self.caption!r}: row {n} column {self.columns[c]!r} holds a "
+                        f"{type(cell).__name__}; cells are str, int, float or None"
+                    )
         for name, direction in (self.highlight or {}).items():
             if name not in self.columns:
                 raise ValueError(f"table {self.caption!r}: highlight column {name!r} is not one of {self.columns}")
             if direction not in DIRECTIONS:
-                raise ValueError(f"table {self.caption!r}: highlight direction of {name!r} must be one of {DIRECTIONS}, "
-                                 f"got {direction!r}")
+                raise ValueError(f"table {self.caption!r}: highlight direction of {name!r} must be one of {DIRECTIONS}, got {direction!r}")
 
     @classmethod
-    def of(cls, results: Mapping[str, Mapping[str, Any]], columns: Sequence[Column], label: str,
-           caption: str = "") -> "Table":
+    def of(cls, results: Mapping[str, Mapping[str, Any]], columns: Sequence[Column], label: str, caption: str = "") -> Table:
         """One row per named result: a first column ``label`` holding the name, then ``columns``."""
-        return cls([label, *(c.header for c in columns)], rows_from_results(results, columns), caption,
-                   {c.header: c.highlight for c in columns if c.highlight} or None, [0, *(c.digits for c in columns)])
+        return cls(
+            [label, *(c.header for c in columns)],
+            rows_from_results(results, columns),
+            caption,
+            {c.header: c.highlight for c in columns if c.highlight} or None,
+            [0, *(c.digits for c in columns)],
+        )
 
     def column_digits(self, column: int) -> int:
         """The decimals floats of column ``column`` show."""
@@ -180,11 +185,11 @@ class Table:
     def shown_rows(self) -> list[list[tuple[str, bool]]]:
         """Every cell as ``(text, bold)``: its text and whether it is its highlighted column's best."""
         best = {self.columns.index(c): self.best_rows(c) for c in self.highlight or {}}
-        return [[(self.format_cell(cell, c), n in best.get(c, ())) for c, cell in enumerate(row)]
-                for n, row in enumerate(self.rows)]
+        return [[(self.format_cell(cell, c), n in best.get(c, ())) for c, cell in enumerate(row)] for n, row in enumerate(self.rows)]
 
     def to_markdown(self) -> str:
         """A Markdown (GitHub) table; best values bold, ``|`` in text escaped."""
+
         def line(cells: Sequence[str]) -> str:
             return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
 
@@ -195,6 +200,5 @@ class Table:
         """A fixed-width text table for a terminal: the first column left-aligned, the others right-aligned."""
         cells = [self.columns, *([text for text, _ in row] for row in self.shown_rows())]
         widths = [max(len(r[c]) for r in cells) for c in range(len(self.columns))]
-        lines = ["  ".join(t.ljust(w) if c == 0 else t.rjust(w) for c, (t, w) in enumerate(zip(r, widths))).rstrip()
-                 for r in cells]
+        lines = ["  ".join(t.ljust(w) if c == 0 else t.rjust(w) for c, (t, w) in enumerate(zip(r, widths))).rstrip() for r in cells]
         return "\n".join([lines[0], "-" * len(lines[0]), *lines[1:]])

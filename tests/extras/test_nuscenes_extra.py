@@ -18,11 +18,11 @@ import pytest
 
 pytest.importorskip("nuscenes")
 
-from adr1.data import DatasetStore  # noqa: E402
-from adr1.occ3d.layout import Occ3DScene, chain_samples, write_annotations, write_labels, yaw_quaternion  # noqa: E402
-from adr1.occ3d.nuscenes_instances import open_nuscenes, sample_boxes  # noqa: E402
-from adr1.occ3d.reader import format_import_summary, import_occ3d  # noqa: E402
-from adr1.occupancy import FREE, OCC3D, rasterise_boxes  # noqa: E402
+from adr1.data import DatasetStore
+from adr1.occ3d.layout import Occ3DScene, chain_samples, write_annotations, write_labels, yaw_quaternion
+from adr1.occ3d.nuscenes_instances import open_nuscenes, sample_boxes
+from adr1.occ3d.reader import format_import_summary, import_occ3d
+from adr1.occupancy import FREE, OCC3D, rasterise_boxes
 
 N = 10
 EGO_X0, EGO_Y, CAR_X0, CAR_Y = 600.0, 1600.0, 620.0, 1603.0
@@ -53,21 +53,54 @@ def _nuscenes_root(root: Path, samples: list[str]) -> Path:
         for k in range(N):
             x = {"car": CAR_X0 + 1.0 * k, "ped": EGO_X0 + 2.0 * k + 5.0, "amb": EGO_X0 - 15.0}[short]
             y = {"car": CAR_Y, "ped": EGO_Y - 6.0, "amb": EGO_Y + 8.0}[short]
-            records.append({"token": tokens[k], "sample_token": samples[k], "instance_token": f"inst-{short}",
-                            "visibility_token": "4", "attribute_tokens": [], "translation": [x, y, 0.2],
-                            "size": list(CAR_SIZE_WLH) if short != "ped" else [0.6, 0.6, 1.7],
-                            "rotation": [1.0, 0.0, 0.0, 0.0], "num_lidar_pts": 20, "num_radar_pts": 0})
+            records.append(
+                {
+                    "token": tokens[k],
+                    "sample_token": samples[k],
+                    "instance_token": f"inst-{short}",
+                    "visibility_token": "4",
+                    "attribute_tokens": [],
+                    "translation": [x, y, 0.2],
+                    "size": list(CAR_SIZE_WLH) if short != "ped" else [0.6, 0.6, 1.7],
+                    "rotation": [1.0, 0.0, 0.0, 0.0],
+                    "num_lidar_pts": 20,
+                    "num_radar_pts": 0,
+                }
+            )
         anns.extend(_chain(records))
-        instances.append({"token": f"inst-{short}", "category_token": f"cat-{short}", "nbr_annotations": N,
-                          "first_annotation_token": tokens[0], "last_annotation_token": tokens[-1]})
+        instances.append(
+            {
+                "token": f"inst-{short}",
+                "category_token": f"cat-{short}",
+                "nbr_annotations": N,
+                "first_annotation_token": tokens[0],
+                "last_annotation_token": tokens[-1],
+            }
+        )
     sample_records = _chain([{"token": t, "timestamp": T0_US + 500_000 * k, "scene_token": "scene-tok"} for k, t in enumerate(samples)])
     content = {
         "category": [{"token": f"cat-{s}", "name": n, "description": ""} for s, n in categories.items()],
-        "attribute": [], "visibility": [], "sensor": [], "calibrated_sensor": [], "ego_pose": [], "sample_data": [],
+        "attribute": [],
+        "visibility": [],
+        "sensor": [],
+        "calibrated_sensor": [],
+        "ego_pose": [],
+        "sample_data": [],
         "instance": instances,
-        "log": [{"token": "log-1", "logfile": "n008-2018-08-01", "vehicle": "n008", "date_captured": "2018-08-01", "location": "boston-seaport"}],
-        "scene": [{"token": "scene-tok", "log_token": "log-1", "nbr_samples": N, "first_sample_token": samples[0],
-                   "last_sample_token": samples[-1], "name": "scene-0061", "description": "hand-made"}],
+        "log": [
+            {"token": "log-1", "logfile": "n008-2018-08-01", "vehicle": "n008", "date_captured": "2018-08-01", "location": "boston-seaport"}
+        ],
+        "scene": [
+            {
+                "token": "scene-tok",
+                "log_token": "log-1",
+                "nbr_samples": N,
+                "first_sample_token": samples[0],
+                "last_sample_token": samples[-1],
+                "name": "scene-0061",
+                "description": "hand-made",
+            }
+        ],
         "sample": sample_records,
         "sample_annotation": anns,
         "map": [{"token": "map-1", "log_tokens": ["log-1"], "category": "semantic_prior", "filename": "maps/prior.png"}],

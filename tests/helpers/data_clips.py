@@ -49,26 +49,44 @@ def make_clip(clip_id: str = "clip-000", failure: Failure | None = None, grid: G
     poses[:, 0] = np.arange(T, dtype=np.float32) * 0.5 - 1.5
     poses[:, 2] = np.linspace(0.0, 0.1, T, dtype=np.float32)
     return Clip(
-        id=clip_id, grid=grid, semantics=semantics, ego=ego, valid=valid, instances=instances,
-        ego_poses=poses, ego_speed=np.full(T, 1.0, np.float32), ego_accel=np.linspace(-0.5, 0.5, T, dtype=np.float32),
-        command="left", agents=make_agents(), speed_limit=8.33,
-        route=np.array([[-4.0, 0.0], [0.0, 0.0], [3.5, 2.5]], np.float32), source=source,
-        failure=failure, tags=("town", "night"),
+        id=clip_id,
+        grid=grid,
+        semantics=semantics,
+        ego=ego,
+        valid=valid,
+        instances=instances,
+        ego_poses=poses,
+        ego_speed=np.full(T, 1.0, np.float32),
+        ego_accel=np.linspace(-0.5, 0.5, T, dtype=np.float32),
+        command="left",
+        agents=make_agents(),
+        speed_limit=8.33,
+        route=np.array([[-4.0, 0.0], [0.0, 0.0], [3.5, 2.5]], np.float32),
+        source=source,
+        failure=failure,
+        tags=("town", "night"),
     )
 
 
 def make_scenario(clip_id: str = "scn-000") -> Scenario:
     """A scenario on :func:`make_clip` with a square drivable area, two lane strips and futures."""
     futures = AgentTable(
-        frame=np.arange(41, dtype=np.int32), id=np.ones(41, np.int32), cls=np.full(41, 4, np.uint8),
+        frame=np.arange(41, dtype=np.int32),
+        id=np.ones(41, np.int32),
+        cls=np.full(41, 4, np.uint8),
         center=np.stack([np.linspace(-3, 5, 41), np.zeros(41), np.zeros(41)], axis=1).astype(np.float32),
-        size=np.tile(np.array([[4.0, 1.8, 1.5]], np.float32), (41, 1)), yaw=np.zeros(41, np.float32),
+        size=np.tile(np.array([[4.0, 1.8, 1.5]], np.float32), (41, 1)),
+        yaw=np.zeros(41, np.float32),
         velocity=np.tile(np.array([[2.0, 0.0]], np.float32), (41, 1)),
     )
     static = AgentTable(
-        frame=np.zeros(1, np.int32), id=np.array([7], np.int32), cls=np.array([8], np.uint8),
-        center=np.array([[3.0, -3.0, -0.3]], np.float32), size=np.array([[0.4, 0.4, 0.7]], np.float32),
-        yaw=np.zeros(1, np.float32), velocity=np.zeros((1, 2), np.float32),
+        frame=np.zeros(1, np.int32),
+        id=np.array([7], np.int32),
+        cls=np.array([8], np.uint8),
+        center=np.array([[3.0, -3.0, -0.3]], np.float32),
+        size=np.array([[0.4, 0.4, 0.7]], np.float32),
+        yaw=np.zeros(1, np.float32),
+        velocity=np.zeros((1, 2), np.float32),
     )
     expert = np.zeros((8, 3), np.float32)
     expert[:, 0] = np.arange(1, 9) * 0.5
@@ -77,5 +95,7 @@ def make_scenario(clip_id: str = "scn-000") -> Scenario:
         drivable=shapely.box(-4.0, -2.0, 4.0, 2.0).union(shapely.box(2.0, 2.0, 4.0, 4.0)),
         lanes=[shapely.box(-4.0, -2.0, 4.0, 0.0), shapely.box(-4.0, 0.0, 4.0, 2.0)],
         lane_centerlines=[np.array([[-4.0, -1.0], [4.0, -1.0]]), np.array([[-4.0, 1.0], [0.0, 1.0], [4.0, 1.25]])],
-        agent_futures=futures, static_objects=static, expert_trajectory=expert,
+        agent_futures=futures,
+        static_objects=static,
+        expert_trajectory=expert,
     )

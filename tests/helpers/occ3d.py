@@ -10,8 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from adr1.occ3d.layout import Occ3DScene, chain_samples, synthetic_token, write_annotations, write_labels, yaw_quaternion
 from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.layout import Occ3DScene, chain_samples, synthetic_token, write_annotations, write_labels, yaw_quaternion
 from adr1.occupancy import FREE, OCC3D, pose_to_matrix, warp_volume
 
 T0_US = 1_533_151_603_547_590
@@ -23,8 +23,9 @@ def straight_poses(n: int, anchor: int = 3, step: float = 1.2) -> list[tuple[flo
     return [(step * (k - anchor), 0.0, 0.0) for k in range(n)]
 
 
-def static_scene(root: Path, name: str, poses: Sequence[tuple[float, float, float]], sample: Path,
-                 split: str | None = "train") -> Occ3DScene:
+def static_scene(
+    root: Path, name: str, poses: Sequence[tuple[float, float, float]], sample: Path, split: str | None = "train"
+) -> Occ3DScene:
     """Write the labels of scene ``name``: the real frame as a static world, seen from each ego pose (world frame)."""
     world = load_occ3d_labels(sample)
     tokens = [synthetic_token(name, k) for k in range(len(poses))]

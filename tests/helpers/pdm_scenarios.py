@@ -62,8 +62,15 @@ def _table(tracks: list[Track], steps: np.ndarray, frames: np.ndarray) -> AgentT
         cols["size"].append(np.tile(t.size, (n, 1)))
         cols["yaw"].append(np.zeros(n))
         cols["velocity"].append(t.velocity_at(steps))
-    dtypes = {"frame": np.int32, "id": np.int32, "cls": np.uint8, "center": np.float32, "size": np.float32, "yaw": np.float32,
-              "velocity": np.float32}
+    dtypes = {
+        "frame": np.int32,
+        "id": np.int32,
+        "cls": np.uint8,
+        "center": np.float32,
+        "size": np.float32,
+        "yaw": np.float32,
+        "velocity": np.float32,
+    }
     return AgentTable(**{k: np.concatenate(v).astype(dtypes[k]) for k, v in cols.items()})
 
 
@@ -71,8 +78,9 @@ LANE_EGO = shapely.box(-60.0, -1.75, 120.0, 1.75)
 LANE_LEFT = shapely.box(-60.0, 1.75, 120.0, 5.25)
 
 
-def road_scenario(ego_speed: float, tracks: list[Track] = (), cones: list[tuple[float, float]] = (),
-                  lanes: list[shapely.Polygon] | None = None) -> Scenario:
+def road_scenario(
+    ego_speed: float, tracks: list[Track] = (), cones: list[tuple[float, float]] = (), lanes: list[shapely.Polygon] | None = None
+) -> Scenario:
     """A two-lane straight road; the ego at the origin driving +x at ``ego_speed``; agents ``tracks``; cones at ``cones``.
 
     ``lanes`` replaces the two lane polygons (the drivable area stays the same).
@@ -84,25 +92,40 @@ def road_scenario(ego_speed: float, tracks: list[Track] = (), cones: list[tuple[
     ego_x = ego_speed * (frames - (HISTORY - 1)) * FRAME_DT
     poses = np.stack([ego_x, np.zeros(t_frames), np.zeros(t_frames)], axis=1).astype(np.float32)
     clip = Clip(
-        id="hand-built", grid=grid, semantics=np.full((t_frames, *grid.shape), FREE, np.uint8),
-        ego=np.zeros((t_frames, *grid.shape), bool), valid=np.ones((t_frames, *grid.shape), bool),
-        instances=np.zeros((t_frames, *grid.shape), np.int32), ego_poses=poses,
-        ego_speed=np.full(t_frames, ego_speed, np.float32), ego_accel=np.zeros(t_frames, np.float32), command="straight",
-        agents=_table(list(tracks), steps, frames), speed_limit=10.0,
-        route=np.stack([np.arange(-50.0, 111.0), np.zeros(161)], axis=1).astype(np.float32), source="test",
+        id="hand-built",
+        grid=grid,
+        semantics=np.full((t_frames, *grid.shape), FREE, np.uint8),
+        ego=np.zeros((t_frames, *grid.shape), bool),
+        valid=np.ones((t_frames, *grid.shape), bool),
+        instances=np.zeros((t_frames, *grid.shape), np.int32),
+        ego_poses=poses,
+        ego_speed=np.full(t_frames, ego_speed, np.float32),
+        ego_accel=np.zeros(t_frames, np.float32),
+        command="straight",
+        agents=_table(list(tracks), steps, frames),
+        speed_limit=10.0,
+        route=np.stack([np.arange(-50.0, 111.0), np.zeros(161)], axis=1).astype(np.float32),
+        source="test",
     )
     statics = AgentTable(
-        frame=np.zeros(len(cones), np.int32), id=-np.arange(1, len(cones) + 1, dtype=np.int32),
+        frame=np.zeros(len(cones), np.int32),
+        id=-np.arange(1, len(cones) + 1, dtype=np.int32),
         cls=np.full(len(cones), CLASS_ID["traffic_cone"], np.uint8),
         center=np.array([[x, y, -0.2] for x, y in cones], np.float32).reshape(-1, 3),
-        size=np.tile(np.float32([0.5, 0.5, 0.8]), (len(cones), 1)), yaw=np.zeros(len(cones), np.float32),
-        velocity=np.zeros((len(cones), 2), np.float32))
+        size=np.tile(np.float32([0.5, 0.5, 0.8]), (len(cones), 1)),
+        yaw=np.zeros(len(cones), np.float32),
+        velocity=np.zeros((len(cones), 2), np.float32),
+    )
     scoring = np.arange(41)
     scenario = Scenario(
-        clip=clip, drivable=shapely.union(LANE_EGO, LANE_LEFT), lanes=[LANE_EGO, LANE_LEFT] if lanes is None else lanes,
+        clip=clip,
+        drivable=shapely.union(LANE_EGO, LANE_LEFT),
+        lanes=[LANE_EGO, LANE_LEFT] if lanes is None else lanes,
         lane_centerlines=[np.array([[-60.0, 0.0], [120.0, 0.0]]), np.array([[-60.0, 3.5], [120.0, 3.5]])],
-        agent_futures=_table(list(tracks), scoring, scoring), static_objects=statics,
-        expert_trajectory=constant_velocity(ego_speed).astype(np.float32))
+        agent_futures=_table(list(tracks), scoring, scoring),
+        static_objects=statics,
+        expert_trajectory=constant_velocity(ego_speed).astype(np.float32),
+    )
     validate_scenario(scenario, "hand-built scenario")
     return scenario
 

@@ -46,8 +46,9 @@ def straight_poses(xs: list[float]) -> np.ndarray:
     return poses
 
 
-def make_road_clip(clip_id: str, ego_x: list[float], actors: list[Actor], failure: Failure | None = None,
-                   grid: GridSpec = ROAD_GRID) -> Clip:
+def make_road_clip(
+    clip_id: str, ego_x: list[float], actors: list[Actor], failure: Failure | None = None, grid: GridSpec = ROAD_GRID
+) -> Clip:
     """A clip on an all-drivable road: the ego at ``ego_x`` (T positions), the actors' boxes in every frame."""
     semantics = np.full((T, *grid.shape), FREE, np.uint8)
     semantics[..., 0] = 11
@@ -61,8 +62,15 @@ def make_road_clip(clip_id: str, ego_x: list[float], actors: list[Actor], failur
             instances[t, ix, iy, iz] = actor.id
             for name, value in zip(AgentTable.FIELDS, (t, actor.id, actor.cls, actor.centers[t], actor.size, actor.yaw, velocity[t])):
                 rows[name].append(value)
-    dtypes = {"frame": np.int32, "id": np.int32, "cls": np.uint8, "center": np.float32, "size": np.float32,
-              "yaw": np.float32, "velocity": np.float32}
+    dtypes = {
+        "frame": np.int32,
+        "id": np.int32,
+        "cls": np.uint8,
+        "center": np.float32,
+        "size": np.float32,
+        "yaw": np.float32,
+        "velocity": np.float32,
+    }
     if actors:
         agents = AgentTable(**{name: np.array(rows[name], dtype=dtypes[name]) for name in AgentTable.FIELDS})
     else:
@@ -70,10 +78,22 @@ def make_road_clip(clip_id: str, ego_x: list[float], actors: list[Actor], failur
     poses = straight_poses(ego_x)
     speed = np.gradient(poses[:, 0], FRAME_DT).astype(np.float32)
     clip = Clip(
-        id=clip_id, grid=grid, semantics=semantics, ego=stamp_ego(grid, poses), valid=np.ones((T, *grid.shape), bool),
-        instances=instances, ego_poses=poses, ego_speed=speed, ego_accel=np.gradient(speed, FRAME_DT).astype(np.float32),
-        command="straight", agents=agents, speed_limit=8.0,
-        route=np.array([[-8.0, 0.0], [16.0, 0.0]], np.float32), source="test", history=HISTORY, failure=failure,
+        id=clip_id,
+        grid=grid,
+        semantics=semantics,
+        ego=stamp_ego(grid, poses),
+        valid=np.ones((T, *grid.shape), bool),
+        instances=instances,
+        ego_poses=poses,
+        ego_speed=speed,
+        ego_accel=np.gradient(speed, FRAME_DT).astype(np.float32),
+        command="straight",
+        agents=agents,
+        speed_limit=8.0,
+        route=np.array([[-8.0, 0.0], [16.0, 0.0]], np.float32),
+        source="test",
+        history=HISTORY,
+        failure=failure,
     )
     validate_clip(clip, f"hand-built clip {clip_id}")
     return clip
@@ -82,8 +102,9 @@ def make_road_clip(clip_id: str, ego_x: list[float], actors: list[Actor], failur
 def crash_clip() -> Clip:
     """The ego drives at 4 m/s into a car parked ahead of it (x 9..13 m): a dynamic failure from frame 6."""
     parked = Actor(1, 4, car_track(11.0, 0.0, 0.0))
-    return make_road_clip("crash", [-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0], [parked],
-                          failure=Failure("dynamic", HISTORY + 2, (11.0, 0.0)))
+    return make_road_clip(
+        "crash", [-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0], [parked], failure=Failure("dynamic", HISTORY + 2, (11.0, 0.0))
+    )
 
 
 def stop_clip() -> Clip:

@@ -9,7 +9,6 @@ docs/benchmark.md for the definitions; ``adr1 rfb`` runs it from the command lin
 """
 
 from adr1.benchmark.config import DEFAULT_RISK_THRESHOLD, RFBConfig
-from adr1.occupancy.iou import SEMANTIC_CLASSES, BinaryIoU, SemanticIoU, percent
 from adr1.benchmark.intervals import GROUPS, HEADLINE_METRICS, compare_rfb, headline_intervals
 from adr1.benchmark.metrics import (
     GROUND_CLASSES,
@@ -32,14 +31,37 @@ from adr1.benchmark.regions import (
 from adr1.benchmark.report import format_table, per_failure_type_figure, write_outputs
 from adr1.benchmark.result import RFBResult
 from adr1.benchmark.runner import open_store, run_rfb
+from adr1.occupancy.iou import SEMANTIC_CLASSES, BinaryIoU, SemanticIoU, percent
 
 __all__ = [
-    "DEFAULT_RISK_THRESHOLD", "RFBConfig",
-    "SEMANTIC_CLASSES", "BinaryIoU", "SemanticIoU", "percent",
-    "GROUPS", "HEADLINE_METRICS", "compare_rfb", "headline_intervals",
-    "GROUND_CLASSES", "DynamicAgentFidelity", "FailureIoU", "ForecastIoU", "RFBMetrics", "RiskDetection", "SurfaceIoU",
-    "CRITICAL_MARGIN_M", "critical_columns", "critical_columns_per_frame", "critical_volume", "dilated_box_voxels",
-    "footprint_columns_per_frame", "sweep_poses",
-    "format_table", "per_failure_type_figure", "write_outputs", "RFBResult",
-    "open_store", "run_rfb",
+    "DEFAULT_RISK_THRESHOLD",
+    "RFBConfig",
+    "SEMANTIC_CLASSES",
+    "BinaryIoU",
+    "SemanticIoU",
+    "percent",
+    "GROUPS",
+    "HEADLINE_METRICS",
+    "compare_rfb",
+    "headline_intervals",
+    "GROUND_CLASSES",
+    "DynamicAgentFidelity",
+    "FailureIoU",
+    "ForecastIoU",
+    "RFBMetrics",
+    "RiskDetection",
+    "SurfaceIoU",
+    "CRITICAL_MARGIN_M",
+    "critical_columns",
+    "critical_columns_per_frame",
+    "critical_volume",
+    "dilated_box_voxels",
+    "footprint_columns_per_frame",
+    "sweep_poses",
+    "format_table",
+    "per_failure_type_figure",
+    "write_outputs",
+    "RFBResult",
+    "open_store",
+    "run_rfb",
 ]

@@ -28,11 +28,17 @@ from adr1.world_model import load_world_model
 def register(subparsers: Any) -> None:
     """Add the ``rfb`` sub-command."""
     p = subparsers.add_parser(
-        "rfb", help="score a world model on the Risk Foreseeing Benchmark (G-IoU, f-IoU, DAF, forecasting, risk)",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None, formatter_class=RawHelpFormatter,
+        "rfb",
+        help="score a world model on the Risk Foreseeing Benchmark (G-IoU, f-IoU, DAF, forecasting, risk)",
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=RawHelpFormatter,
     )
-    p.add_argument("--world-model", required=True, metavar="NAME_OR_CHECKPOINT",
-                   help="world model name (copy-last, warp-last, constant-velocity, oracle) or checkpoint path")
+    p.add_argument(
+        "--world-model",
+        required=True,
+        metavar="NAME_OR_CHECKPOINT",
+        help="world model name (copy-last, warp-last, constant-velocity, oracle) or checkpoint path",
+    )
     p.add_argument("--data", type=Path, required=True, help="dataset store folder (an RFB pool, or any store: then every clip is safe)")
     p.add_argument("--out", type=Path, required=True, help="output folder for rfb.json, config.json and the chart")
     p.add_argument("--split", choices=SPLITS, default=None, help="only this split (default: every clip)")
@@ -48,8 +54,14 @@ def run_cli(args: argparse.Namespace) -> int:
     model = load_world_model(args.world_model, data=store, frame=config.frame)
     result = run_rfb(model, store, split=args.split, config=config, progress=not args.quiet)
     resolved = {
-        "command": "rfb", "adr1_version": adr1.__version__, "model": args.world_model, "model_name": model.name, "model_frame": model.frame,
-        "data": str(Path(args.data).resolve()), "split": args.split, "rfb": config.to_dict(),
+        "command": "rfb",
+        "adr1_version": adr1.__version__,
+        "model": args.world_model,
+        "model_name": model.name,
+        "model_frame": model.frame,
+        "data": str(Path(args.data).resolve()),
+        "split": args.split,
+        "rfb": config.to_dict(),
     }
     paths = write_outputs(result, resolved, args.out)
     print(format_table(result))

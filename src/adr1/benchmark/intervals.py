@@ -63,9 +63,16 @@ def clip_counts(records: Sequence[dict[str, Any]], threshold: float, where: str 
         ids.append(str(_field(r, "id", at)))
         logs.append(str(_field(r, "log", at)))
         types.append(str(_field(r, "failure_type", at)))
-        for key, path in (("gi", "g_iou.intersection"), ("gu", "g_iou.union"), ("fi", "f_iou.intersection"),
-                          ("fu", "f_iou.union"), ("ds", "daf.iou_sum"), ("dn", "daf.instances"),
-                          ("si", "surface.intersection"), ("su", "surface.union")):
+        for key, path in (
+            ("gi", "g_iou.intersection"),
+            ("gu", "g_iou.union"),
+            ("fi", "f_iou.intersection"),
+            ("fu", "f_iou.union"),
+            ("ds", "daf.iou_sum"),
+            ("dn", "daf.instances"),
+            ("si", "surface.intersection"),
+            ("su", "surface.union"),
+        ):
             cols[key].append(_field(r, path, at))
         penalty = _field(r, "safety_penalty", at)
         cols["flag"].append(0.0 if penalty is None else float(float(penalty) > threshold))
@@ -76,8 +83,13 @@ def clip_counts(records: Sequence[dict[str, Any]], threshold: float, where: str 
         a = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
     except ValueError as err:
         raise ValueError(f"{where}: counts of unequal length ({err})") from None
-    sums = {"g_iou": (a["gi"], a["gu"]), "f_iou": (a["fi"], a["fu"]), "daf": (a["ds"], a["dn"]),
-            "surface": (a["si"], a["su"]), "risk_flagged": (a["flag"], a["scored"])}
+    sums = {
+        "g_iou": (a["gi"], a["gu"]),
+        "f_iou": (a["fi"], a["fu"]),
+        "daf": (a["ds"], a["dn"]),
+        "surface": (a["si"], a["su"]),
+        "risk_flagged": (a["flag"], a["scored"]),
+    }
     return ClipCounts(ids, logs, np.asarray(types), sums)
 
 
@@ -191,8 +203,10 @@ def compare_rfb(a: dict[str, Any], b: dict[str, Any], labels: tuple[str, str] | 
     rows_b = np.array([m for _, m in common])
     for n, m in common:
         if ka.logs[n] != kb.logs[m] or ka.types[n] != kb.types[m]:
-            raise ValueError(f"{both}: clip {ka.ids[n]!r} has log/failure type {ka.logs[n]}/{ka.types[n]} in one and "
-                             f"{kb.logs[m]}/{kb.types[m]} in the other")
+            raise ValueError(
+                f"{both}: clip {ka.ids[n]!r} has log/failure type {ka.logs[n]}/{ka.types[n]} in one and "
+                f"{kb.logs[m]}/{kb.types[m]} in the other"
+            )
     types = ka.types[rows_a]
     groups: dict[str, dict[str, Any]] = {}
     for group in GROUPS:
@@ -212,5 +226,12 @@ def compare_rfb(a: dict[str, Any], b: dict[str, Any], labels: tuple[str, str] | 
         else:
             entry.update(dict.fromkeys(HEADLINE_METRICS))
         groups[group] = entry
-    return {"a": la, "b": lb, "frame": a.get("frame"), "clips": len(common),
-            "logs": len({ka.logs[n] for n in rows_a}), "difference": "a - b, percentage points", "groups": groups}
+    return {
+        "a": la,
+        "b": lb,
+        "frame": a.get("frame"),
+        "clips": len(common),
+        "logs": len({ka.logs[n] for n in rows_a}),
+        "difference": "a - b, percentage points",
+        "groups": groups,
+    }

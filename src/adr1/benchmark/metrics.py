@@ -19,7 +19,6 @@ import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from adr1.benchmark.config import RFBConfig
-from adr1.occupancy.iou import BinaryIoU, SemanticIoU, percent
 from adr1.benchmark.intervals import headline_intervals
 from adr1.benchmark.regions import (
     CRITICAL_MARGIN_M,
@@ -32,6 +31,7 @@ from adr1.data.frames import FrameWindow
 from adr1.occupancy.classes import DYNAMIC, FREE, GROUND, OBSTACLE, class_mask
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.grid import GridSpec
+from adr1.occupancy.iou import BinaryIoU, SemanticIoU, percent
 
 OBSTACLE_TABLE = class_mask(OBSTACLE)
 """bool[18]: the f-IoU's "occupied": any class but free and ground."""
@@ -56,8 +56,16 @@ class FailureIoU:
         self.margin = margin
         self.iou = BinaryIoU()
 
-    def update(self, prediction: np.ndarray, truth: np.ndarray, grid: GridSpec, trajectory: np.ndarray,
-               start: np.ndarray | None = None, valid: np.ndarray | None = None, frame: str = "anchor") -> None:
+    def update(
+        self,
+        prediction: np.ndarray,
+        truth: np.ndarray,
+        grid: GridSpec,
+        trajectory: np.ndarray,
+        start: np.ndarray | None = None,
+        valid: np.ndarray | None = None,
+        frame: str = "anchor",
+    ) -> None:
         """Add one clip's F frames, counted only inside its V_crit (and where valid)."""
         grid.check_array(prediction, "f-IoU prediction", leading=1)
         grid.check_array(truth, "f-IoU truth", leading=1)
@@ -90,8 +98,16 @@ class DynamicAgentFidelity:
         self.margin = margin
         self.scores: list[float] = []
 
-    def update(self, prediction: np.ndarray, instances: np.ndarray, agents: AgentTable, frames: Sequence[int],
-               grid: GridSpec, where: str = "clip", valid: np.ndarray | None = None) -> None:
+    def update(
+        self,
+        prediction: np.ndarray,
+        instances: np.ndarray,
+        agents: AgentTable,
+        frames: Sequence[int],
+        grid: GridSpec,
+        where: str = "clip",
+        valid: np.ndarray | None = None,
+    ) -> None:
         """Add the instances of one clip.
 
         ``prediction`` class ids and ``instances`` true instance ids, both [F, X, Y, Z];
@@ -158,8 +174,15 @@ class SurfaceIoU:
         self.spec = spec
         self.iou = SemanticIoU(GROUND_CLASSES)
 
-    def update(self, prediction: np.ndarray, truth: np.ndarray, grid: GridSpec, trajectory: np.ndarray,
-               valid: np.ndarray | None = None, frame: str = "anchor") -> None:
+    def update(
+        self,
+        prediction: np.ndarray,
+        truth: np.ndarray,
+        grid: GridSpec,
+        trajectory: np.ndarray,
+        valid: np.ndarray | None = None,
+        frame: str = "anchor",
+    ) -> None:
         """Add one clip's F frames, counted under the commanded footprints (and where valid)."""
         grid.check_array(prediction, "surface prediction", leading=1)
         region = np.broadcast_to(footprint_columns_per_frame(grid, trajectory, frame, self.spec)[..., None], prediction.shape)
@@ -239,7 +262,10 @@ class RiskDetection:
         return {
             "recall": percent(int(np.count_nonzero(flagged & labels)), n_fail),
             "false_alarm": percent(int(np.count_nonzero(flagged & ~labels)), n_safe),
-            "auroc": auroc, "threshold": self.threshold, "failure_clips": n_fail, "safe_clips": n_safe,
+            "auroc": auroc,
+            "threshold": self.threshold,
+            "failure_clips": n_fail,
+            "safe_clips": n_safe,
         }
 
 
@@ -264,18 +290,25 @@ class _ScenePart:
         self.scored += other.scored
 
     def summary(self) -> dict[str, Any]:
-        return {"g_iou": self.g_iou.result(), "f_iou": self.f_iou.result(), "daf": self.daf.result(),
-                "surface": self.surface.result(), "count": self.count, "daf_instances": self.daf.count,
-                "risk_flagged": percent(self.flagged, self.scored)}
+        return {
+            "g_iou": self.g_iou.result(),
+            "f_iou": self.f_iou.result(),
+            "daf": self.daf.result(),
+            "surface": self.surface.result(),
+            "count": self.count,
+            "daf_instances": self.daf.count,
+            "risk_flagged": percent(self.flagged, self.scored),
+        }
 
     def record(self) -> dict[str, Any]:
         """This part's counts, the sufficient statistics of its intervals (one clip's, in ``per_clip``)."""
         g, s = self.g_iou, self.surface.iou
-        return {"g_iou": {"intersection": g.intersection[:FREE].tolist(), "union": g.union[:FREE].tolist()},
-                "f_iou": {"intersection": self.f_iou.iou.intersection, "union": self.f_iou.iou.union},
-                "daf": {"iou_sum": float(np.sum(self.daf.scores)), "instances": self.daf.count},
-                "surface": {"intersection": s.intersection[list(GROUND_CLASSES)].tolist(),
-                            "union": s.union[list(GROUND_CLASSES)].tolist()}}
+        return {
+            "g_iou": {"intersection": g.intersection[:FREE].tolist(), "union": g.union[:FREE].tolist()},
+            "f_iou": {"intersection": self.f_iou.iou.intersection, "union": self.f_iou.iou.union},
+            "daf": {"iou_sum": float(np.sum(self.daf.scores)), "instances": self.daf.count},
+            "surface": {"intersection": s.intersection[list(GROUND_CLASSES)].tolist(), "union": s.union[list(GROUND_CLASSES)].tolist()},
+        }
 
 
 class RFBMetrics:
@@ -308,8 +341,9 @@ class RFBMetrics:
         self.records: list[dict[str, Any]] = []
         self._ids: set[str] = set()
 
-    def update(self, clip: Clip, prediction: np.ndarray, trajectory: np.ndarray, safety_penalty: float | None = None,
-               log: str | None = None) -> None:
+    def update(
+        self, clip: Clip, prediction: np.ndarray, trajectory: np.ndarray, safety_penalty: float | None = None, log: str | None = None
+    ) -> None:
         """Add one clip: truth from ``clip`` frames H..H+F-1, F = ``prediction.shape[0]``, in ``config.frame``."""
         h, f = clip.history, prediction.shape[0]
         where = f"clip {clip.id!r}"
@@ -330,8 +364,13 @@ class RFBMetrics:
         part.surface.update(prediction, truth.semantics, grid, trajectory, valid, frame)
         part.forecast.update(prediction, truth.semantics, valid)
         part.count = 1
-        record = {"id": clip.id, "log": clip.id if log is None else str(log), "failure_type": clip.failure_type,
-                  **part.record(), "safety_penalty": None if safety_penalty is None else float(safety_penalty)}
+        record = {
+            "id": clip.id,
+            "log": clip.id if log is None else str(log),
+            "failure_type": clip.failure_type,
+            **part.record(),
+            "safety_penalty": None if safety_penalty is None else float(safety_penalty),
+        }
         self.leaving_grid += int(not grid.contains_xy(trajectory[:, :2]).all())
         if safety_penalty is not None:
             self.risk.update(safety_penalty, clip.failure is not None)
@@ -349,16 +388,24 @@ class RFBMetrics:
         safe = self.by_type["none"]
         headline = failures.summary()
         return {
-            "frame": self.config.frame, "headline": "failure clips",
-            "g_iou": headline["g_iou"], "g_iou_per_class": failures.g_iou.per_class(),
-            "f_iou": headline["f_iou"], "daf": headline["daf"], "daf_instances": headline["daf_instances"],
-            "surface": headline["surface"], "surface_per_class": failures.surface.iou.per_class(),
+            "frame": self.config.frame,
+            "headline": "failure clips",
+            "g_iou": headline["g_iou"],
+            "g_iou_per_class": failures.g_iou.per_class(),
+            "f_iou": headline["f_iou"],
+            "daf": headline["daf"],
+            "daf_instances": headline["daf_instances"],
+            "surface": headline["surface"],
+            "surface_per_class": failures.surface.iou.per_class(),
             "forecast": failures.forecast.result(),
             "safe": {**safe.summary(), "g_iou_per_class": safe.g_iou.per_class(), "forecast": safe.forecast.result()},
             "risk": self.risk.result(),
             "per_failure_type": {t: part.summary() for t, part in self.by_type.items()},
             "intervals": headline_intervals(self.records, self.config.risk_threshold),
-            "clips": len(self.records), "failure_clips": failures.count, "safe_clips": safe.count,
-            "logs": len({r["log"] for r in self.records}), "clips_leaving_grid": self.leaving_grid,
+            "clips": len(self.records),
+            "failure_clips": failures.count,
+            "safe_clips": safe.count,
+            "logs": len({r["log"] for r in self.records}),
+            "clips_leaving_grid": self.leaving_grid,
             "per_clip": self.records,
         }

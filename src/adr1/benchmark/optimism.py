@@ -43,8 +43,13 @@ def _share(part: int, whole: int) -> float | None:
     return None if whole == 0 else part / whole
 
 
-def path_clearing(model: WorldModel, pairs: Iterable[tuple[Clip, Clip]], spec: EgoSpec = NAVSIM_EGO,
-                  margin: float = CRITICAL_MARGIN_M, progress: bool = True) -> dict[str, object]:
+def path_clearing(
+    model: WorldModel,
+    pairs: Iterable[tuple[Clip, Clip]],
+    spec: EgoSpec = NAVSIM_EGO,
+    margin: float = CRITICAL_MARGIN_M,
+    progress: bool = True,
+) -> dict[str, object]:
     """Imagine each failure clip under its unsafe and its original's logged trajectory and count obstacles in V_crit.
 
     Returns ``pairs``, ``path_clearing`` (``None`` when the logged command leaves no obstacle
@@ -65,8 +70,13 @@ def path_clearing(model: WorldModel, pairs: Iterable[tuple[Clip, Clip]], spec: E
         columns = critical_columns(failure.grid, trajectories[0], None, spec, margin)
         unsafe, logged = (OBSTACLE_TABLE[imagined[g][:, columns]] for g in (0, 1))
         truth = OBSTACLE_TABLE[failure.semantics[h:][:, columns]]
-        counts = {"unsafe": int(unsafe.sum()), "logged": int(logged.sum()), "true": int(truth.sum()),
-                  "hit_unsafe": int((unsafe & truth).sum()), "hit_logged": int((logged & truth).sum())}
+        counts = {
+            "unsafe": int(unsafe.sum()),
+            "logged": int(logged.sum()),
+            "true": int(truth.sum()),
+            "hit_unsafe": int((unsafe & truth).sum()),
+            "hit_logged": int((logged & truth).sum()),
+        }
         for key, value in counts.items():
             totals[key] += value
         kind = per_type.setdefault(failure.failure_type, {"pairs": 0, "unsafe": 0, "logged": 0})
@@ -83,6 +93,7 @@ def path_clearing(model: WorldModel, pairs: Iterable[tuple[Clip, Clip]], spec: E
         "obstacles_true": totals["true"],
         "recall_unsafe": _share(totals["hit_unsafe"], totals["true"]),
         "recall_logged": _share(totals["hit_logged"], totals["true"]),
-        "per_failure_type": {k: {"pairs": v["pairs"], "path_clearing": _share(v["logged"] - v["unsafe"], v["logged"])}
-                             for k, v in sorted(per_type.items())},
+        "per_failure_type": {
+            k: {"pairs": v["pairs"], "path_clearing": _share(v["logged"] - v["unsafe"], v["logged"])} for k, v in sorted(per_type.items())
+        },
     }

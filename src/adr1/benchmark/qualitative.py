@@ -9,8 +9,8 @@ all future frames side by side. Everything is drawn in the clip's anchor frame.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -25,11 +25,18 @@ FAILURES = ("offroad", "static", "dynamic")
 
 def imagined_sequence(model: WorldModel, clip: Clip, label: str) -> FrameSequence:
     """``model``'s imagined future frames of ``clip`` under the clip's own future ego trajectory, in the anchor frame."""
-    trajectory = clip.ego_poses[clip.history:].astype(np.float64)[None]
+    trajectory = clip.ego_poses[clip.history :].astype(np.float64)[None]
     imagined = imagine_in_frame(model, History.from_clip(clip), trajectory, "anchor")
-    return FrameSequence(semantics=imagined.semantics[0], grid=clip.grid, ego=imagined.ego[0],
-                         ego_poses=clip.ego_poses[clip.history:], route=clip.route, start=clip.history,
-                         history=clip.history, name=label)
+    return FrameSequence(
+        semantics=imagined.semantics[0],
+        grid=clip.grid,
+        ego=imagined.ego[0],
+        ego_poses=clip.ego_poses[clip.history :],
+        route=clip.route,
+        start=clip.history,
+        history=clip.history,
+        name=label,
+    )
 
 
 def failure_examples(rfb: DatasetStore) -> dict[str, Clip]:
@@ -37,8 +44,9 @@ def failure_examples(rfb: DatasetStore) -> dict[str, Clip]:
     return {mode: rfb.load_clip(entries[0]["id"]) for mode in FAILURES if (entries := rfb.entries(failure=mode))}
 
 
-def imagination_figures(rfb: DatasetStore, models: Mapping[str, WorldModel], out_dir: str | os.PathLike[str],
-                        gif: bool = True) -> list[Path]:
+def imagination_figures(
+    rfb: DatasetStore, models: Mapping[str, WorldModel], out_dir: str | os.PathLike[str], gif: bool = True
+) -> list[Path]:
     """Write ``<mode>.png`` (and ``<mode>.gif``) per failure type into ``out_dir``; returns the files."""
     out, written = Path(out_dir), []
     for mode, clip in failure_examples(rfb).items():

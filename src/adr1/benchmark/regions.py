@@ -43,8 +43,9 @@ def sweep_poses(trajectory: np.ndarray, start: np.ndarray, spacing: float) -> np
     return sweep
 
 
-def critical_columns(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray | None = None,
-                     spec: EgoSpec = NAVSIM_EGO, margin: float = CRITICAL_MARGIN_M) -> np.ndarray:
+def critical_columns(
+    grid: GridSpec, trajectory: np.ndarray, start: np.ndarray | None = None, spec: EgoSpec = NAVSIM_EGO, margin: float = CRITICAL_MARGIN_M
+) -> np.ndarray:
     """bool[X, Y]: the columns of V_crit, the ego footprint swept along ``trajectory`` dilated by ``margin``.
 
     ``trajectory`` float[F, 3] are the commanded future poses; the sweep starts at ``start``
@@ -63,9 +64,14 @@ def critical_columns(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray |
     return mask
 
 
-def critical_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray | None = None,
-                               frame: str = "anchor", spec: EgoSpec = NAVSIM_EGO,
-                               margin: float = CRITICAL_MARGIN_M) -> np.ndarray:
+def critical_columns_per_frame(
+    grid: GridSpec,
+    trajectory: np.ndarray,
+    start: np.ndarray | None = None,
+    frame: str = "anchor",
+    spec: EgoSpec = NAVSIM_EGO,
+    margin: float = CRITICAL_MARGIN_M,
+) -> np.ndarray:
     """bool[F, X, Y]: V_crit's columns at each of the F future frames of ``trajectory`` float[F, 3] (anchor frame).
 
     Anchor frame: :func:`critical_columns` at every frame. Ego-centred: at frame k, the same
@@ -76,12 +82,12 @@ def critical_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, start: np
     start = np.zeros(3) if start is None else np.asarray(start, dtype=np.float64)
     if check_frame(frame, "V_crit frame") == "anchor":
         return np.broadcast_to(critical_columns(grid, traj, start, spec, margin), (traj.shape[0], *grid.bev_shape)).copy()
-    return np.stack([critical_columns(grid, poses_in_ego_frame(traj, pose), poses_in_ego_frame(start, pose), spec, margin)
-                     for pose in traj])
+    return np.stack(
+        [critical_columns(grid, poses_in_ego_frame(traj, pose), poses_in_ego_frame(start, pose), spec, margin) for pose in traj]
+    )
 
 
-def footprint_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, frame: str = "anchor",
-                                spec: EgoSpec = NAVSIM_EGO) -> np.ndarray:
+def footprint_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, frame: str = "anchor", spec: EgoSpec = NAVSIM_EGO) -> np.ndarray:
     """bool[F, X, Y]: the columns under the ego footprint at commanded pose k, for each frame k.
 
     Anchor frame: the footprint at ``trajectory[k]``; ego-centred: at the origin of every frame.
@@ -94,14 +100,16 @@ def footprint_columns_per_frame(grid: GridSpec, trajectory: np.ndarray, frame: s
     return mask
 
 
-def critical_volume(grid: GridSpec, trajectory: np.ndarray, start: np.ndarray | None = None,
-                    spec: EgoSpec = NAVSIM_EGO, margin: float = CRITICAL_MARGIN_M) -> np.ndarray:
+def critical_volume(
+    grid: GridSpec, trajectory: np.ndarray, start: np.ndarray | None = None, spec: EgoSpec = NAVSIM_EGO, margin: float = CRITICAL_MARGIN_M
+) -> np.ndarray:
     """bool[X, Y, Z]: V_crit, the :func:`critical_columns` at all heights."""
     columns = critical_columns(grid, trajectory, start, spec, margin)
     return np.broadcast_to(columns[:, :, None], grid.shape).copy()
 
 
-def dilated_box_voxels(grid: GridSpec, center: np.ndarray, size: np.ndarray, yaw: float,
-                       margin: float = CRITICAL_MARGIN_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dilated_box_voxels(
+    grid: GridSpec, center: np.ndarray, size: np.ndarray, yaw: float, margin: float = CRITICAL_MARGIN_M
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Voxel indices ``(ix, iy, iz)`` of a box (centre m, size lwh m, yaw rad) grown by ``margin`` on every side."""
     return box_voxels(grid, np.asarray(center, dtype=np.float64), np.asarray(size, dtype=np.float64) + 2 * margin, yaw)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from adr1.data.clip import FAILURE_TYPES
 from adr1.benchmark.result import RFB_TYPE_COLUMNS, RFBResult
+from adr1.data.clip import FAILURE_TYPES
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.fields import json_bytes
 from adr1.table import Table
@@ -16,7 +16,10 @@ RESULT_FILE = "rfb.json"
 CONFIG_FILE = "config.json"
 CHART_FILE = "rfb_per_failure_type.png"
 BAR_METRICS: tuple[tuple[str, str, str], ...] = (
-    ("g_iou", "G-IoU", "#4c72b0"), ("f_iou", "f-IoU", "#dd8452"), ("daf", "DAF", "#55a868"), ("surface", "surface", "#8172b3"),
+    ("g_iou", "G-IoU", "#4c72b0"),
+    ("f_iou", "f-IoU", "#dd8452"),
+    ("daf", "DAF", "#55a868"),
+    ("surface", "surface", "#8172b3"),
 )
 
 
@@ -45,8 +48,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"  G-IoU {_num(result['g_iou'])}{_ci(ci['g_iou'])}   f-IoU {_num(result['f_iou'])}{_ci(ci['f_iou'])}"
         f"   DAF {_num(result['daf'])}{_ci(ci['daf'])} ({result['daf_instances']} instances)"
         f"   surface {_num(result['surface'])}{_ci(ci['surface'])}",
-        "  forecast (failure clips) " + "   ".join(
-            f"{h}: mIoU {_num(result['forecast']['miou'][h])} / IoU {_num(result['forecast']['iou'][h])}" for h in horizons),
+        "  forecast (failure clips) "
+        + "   ".join(f"{h}: mIoU {_num(result['forecast']['miou'][h])} / IoU {_num(result['forecast']['iou'][h])}" for h in horizons),
         f"  risk (safety penalty > {risk['threshold']:g}): recall {_num(risk['recall'])} on {risk['failure_clips']} failure clips,"
         f" false alarm {_num(risk['false_alarm'])} on {risk['safe_clips']} safe clips, AUROC {_num(risk['auroc'])}",
     ]
@@ -87,8 +90,11 @@ def per_failure_type_figure(result: dict[str, Any]) -> Any:
     ax.set_axisbelow(True)
     ax.legend(handles=[Patch(color=color, label=label) for _, label, color in BAR_METRICS], loc="upper center", ncols=4, fontsize=9)
     ds = result["dataset"]
-    ax.set_title(f"RFB per failure type: {result['model']} on {Path(ds['path']).name}"
-                 f" ({result['clips']} clips{', ' + ds['split'] if ds['split'] else ''}, {result['frame']} frame)", fontsize=11)
+    ax.set_title(
+        f"RFB per failure type: {result['model']} on {Path(ds['path']).name}"
+        f" ({result['clips']} clips{', ' + ds['split'] if ds['split'] else ''}, {result['frame']} frame)",
+        fontsize=11,
+    )
     return fig
 
 

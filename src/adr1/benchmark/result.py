@@ -95,7 +95,7 @@ class RFBResult:
     config: dict[str, Any]
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "rfb.json", clips: bool = True) -> "RFBResult":
+    def from_dict(cls, d: dict[str, Any], where: str = "rfb.json", clips: bool = True) -> RFBResult:
         """A result from its JSON form; ``clips=False`` reads one kept without ``per_clip`` (or drops it)."""
         ds = field(d, "dataset", dict, where)
         risk = field(d, "risk", dict, where)
@@ -113,32 +113,64 @@ class RFBResult:
             return None if value is None else float(value)
 
         return cls(
-            model=field(d, "model", str, where), model_frame=field(d, "model_frame", str, where),
-            dataset=RFBDataset(field(ds, "path", str, f"{where}: dataset"), field(ds, "name", str, f"{where}: dataset"),
-                               field(ds, "split", str, f"{where}: dataset", optional=True)),
-            units=field(d, "units", str, where), frame=field(d, "frame", str, where), headline=field(d, "headline", str, where),
-            g_iou=metric("g_iou"), g_iou_per_class=field(d, "g_iou_per_class", dict, where),
-            f_iou=metric("f_iou"), daf=metric("daf"), daf_instances=field(d, "daf_instances", int, where),
-            surface=metric("surface"), surface_per_class=field(d, "surface_per_class", dict, where),
-            forecast=forecast, safe=_check_row(field(d, "safe", dict, where), f"{where}: safe"), risk=risk,
+            model=field(d, "model", str, where),
+            model_frame=field(d, "model_frame", str, where),
+            dataset=RFBDataset(
+                field(ds, "path", str, f"{where}: dataset"),
+                field(ds, "name", str, f"{where}: dataset"),
+                field(ds, "split", str, f"{where}: dataset", optional=True),
+            ),
+            units=field(d, "units", str, where),
+            frame=field(d, "frame", str, where),
+            headline=field(d, "headline", str, where),
+            g_iou=metric("g_iou"),
+            g_iou_per_class=field(d, "g_iou_per_class", dict, where),
+            f_iou=metric("f_iou"),
+            daf=metric("daf"),
+            daf_instances=field(d, "daf_instances", int, where),
+            surface=metric("surface"),
+            surface_per_class=field(d, "surface_per_class", dict, where),
+            forecast=forecast,
+            safe=_check_row(field(d, "safe", dict, where), f"{where}: safe"),
+            risk=risk,
             per_failure_type=per_type,
             intervals=_check_intervals(field(d, "intervals", dict, where), f"{where}: intervals"),
-            clips=field(d, "clips", int, where), failure_clips=field(d, "failure_clips", int, where),
-            safe_clips=field(d, "safe_clips", int, where), logs=field(d, "logs", int, where),
+            clips=field(d, "clips", int, where),
+            failure_clips=field(d, "failure_clips", int, where),
+            safe_clips=field(d, "safe_clips", int, where),
+            logs=field(d, "logs", int, where),
             clips_leaving_grid=field(d, "clips_leaving_grid", int, where),
             per_clip=field(d, "per_clip", list, where) if clips else None,
-            config=field(d, "config", dict, where))
+            config=field(d, "config", dict, where),
+        )
 
     def to_dict(self, clips: bool = True) -> dict[str, Any]:
         """The JSON form, key for key as ``adr1 rfb`` writes it; ``clips=False`` leaves out ``per_clip``."""
         out: dict[str, Any] = {
-            "model": self.model, "model_frame": self.model_frame, "dataset": self.dataset.to_dict(), "units": self.units,
-            "frame": self.frame, "headline": self.headline, "g_iou": self.g_iou, "g_iou_per_class": self.g_iou_per_class,
-            "f_iou": self.f_iou, "daf": self.daf, "daf_instances": self.daf_instances, "surface": self.surface,
-            "surface_per_class": self.surface_per_class, "forecast": self.forecast, "safe": self.safe, "risk": self.risk,
-            "per_failure_type": self.per_failure_type, "intervals": self.intervals, "clips": self.clips,
-            "failure_clips": self.failure_clips, "safe_clips": self.safe_clips, "logs": self.logs,
-            "clips_leaving_grid": self.clips_leaving_grid}
+            "model": self.model,
+            "model_frame": self.model_frame,
+            "dataset": self.dataset.to_dict(),
+            "units": self.units,
+            "frame": self.frame,
+            "headline": self.headline,
+            "g_iou": self.g_iou,
+            "g_iou_per_class": self.g_iou_per_class,
+            "f_iou": self.f_iou,
+            "daf": self.daf,
+            "daf_instances": self.daf_instances,
+            "surface": self.surface,
+            "surface_per_class": self.surface_per_class,
+            "forecast": self.forecast,
+            "safe": self.safe,
+            "risk": self.risk,
+            "per_failure_type": self.per_failure_type,
+            "intervals": self.intervals,
+            "clips": self.clips,
+            "failure_clips": self.failure_clips,
+            "safe_clips": self.safe_clips,
+            "logs": self.logs,
+            "clips_leaving_grid": self.clips_leaving_grid,
+        }
         if clips:
             if self.per_clip is None:
                 raise ValueError(f"RFB result of {self.model}: read without its per-clip counts; an rfb.json needs them")
@@ -147,7 +179,7 @@ class RFBResult:
         return out
 
     @classmethod
-    def from_json(cls, path: str | os.PathLike[str], clips: bool = True) -> "RFBResult":
+    def from_json(cls, path: str | os.PathLike[str], clips: bool = True) -> RFBResult:
         """Read an ``rfb.json``; a missing or malformed field is a :class:`ResultFileError` naming the file and field."""
         path = Path(path)
         return cls.from_dict(read_json_object(path, ResultFileError, f"no rfb.json at {path}"), str(path), clips)
@@ -161,23 +193,38 @@ class RFBResult:
 RFB_HEADLINE: tuple[tuple[str, str], ...] = (("G-IoU", "g_iou"), ("f-IoU", "f_iou"), ("DAF", "daf"), ("surface", "surface"))
 """``(header, key)`` of the RFB's headline metrics on failure clips."""
 RFB_COLUMNS: tuple[Column, ...] = (
-    *(c for header, key in RFB_HEADLINE
-      for c in (Column(header, key, highlight="higher"),
-                Column(f"{header} 95 % CI", f"intervals.failure.{key}", shown="interval"))),
-    Column("risk recall", "risk.recall"), Column("false alarm", "risk.false_alarm"), Column("AUROC", "risk.auroc"),
-    *(Column(f"{name} {h} s", f"forecast.{key}.{h}s") for name, key in (("mIoU", "miou"), ("IoU", "iou")) for h in (1, 2, 3)))
+    *(
+        c
+        for header, key in RFB_HEADLINE
+        for c in (Column(header, key, highlight="higher"), Column(f"{header} 95 % CI", f"intervals.failure.{key}", shown="interval"))
+    ),
+    Column("risk recall", "risk.recall"),
+    Column("false alarm", "risk.false_alarm"),
+    Column("AUROC", "risk.auroc"),
+    *(Column(f"{name} {h} s", f"forecast.{key}.{h}s") for name, key in (("mIoU", "miou"), ("IoU", "iou")) for h in (1, 2, 3)),
+)
 """The columns of a table of ``rfb.json`` results (percent), one row per world model: the headline with intervals."""
-RFB_TYPE_COLUMNS: tuple[Column, ...] = (Column("count", "count"),
-                                        *(Column(header, key, digits=2) for header, key in RFB_HEADLINE),
-                                        Column("flagged", "risk_flagged", digits=2))
+RFB_TYPE_COLUMNS: tuple[Column, ...] = (
+    Column("count", "count"),
+    *(Column(header, key, digits=2) for header, key in RFB_HEADLINE),
+    Column("flagged", "risk_flagged", digits=2),
+)
 """The columns of a per-failure-type row (``per_failure_type[kind]``, and ``safe``)."""
-RFB_SAFE_COLUMNS: tuple[Column, ...] = (Column("safe clips", "safe.count"),
-                                        *(Column(header, f"safe.{key}") for header, key in RFB_HEADLINE),
-                                        Column("false alarm", "risk.false_alarm"))
+RFB_SAFE_COLUMNS: tuple[Column, ...] = (
+    Column("safe clips", "safe.count"),
+    *(Column(header, f"safe.{key}") for header, key in RFB_HEADLINE),
+    Column("false alarm", "risk.false_alarm"),
+)
 """The same models on the safe originals (reported apart from the headline)."""
 RFB_DIFFERENCE_COLUMNS: tuple[Column, ...] = (
     Column("clips", "groups.failure.clips"),
-    *(c for header, key in RFB_HEADLINE
-      for c in (Column(f"A − B {header}", f"groups.failure.{key}.value", shown="signed"),
-                Column(f"{header} 95 % CI", f"groups.failure.{key}", shown="interval"))))
+    *(
+        c
+        for header, key in RFB_HEADLINE
+        for c in (
+            Column(f"A − B {header}", f"groups.failure.{key}.value", shown="signed"),
+            Column(f"{header} 95 % CI", f"groups.failure.{key}", shown="interval"),
+        )
+    ),
+)
 """The columns of a table of paired comparisons (:func:`~adr1.benchmark.intervals.compare_rfb`) on failure clips."""

@@ -30,14 +30,18 @@ from adr1.reward import compute_rewards
 from adr1.world_model import History, WorldModel, imagination_in_frame, imagine_in_frame, load_world_model
 
 
-
 def open_store(store_or_path: DatasetStore | str | os.PathLike[str]) -> DatasetStore:
     """The store itself, or the one opened at the path."""
     return store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
 
 
-def run_rfb(model: WorldModel | str | os.PathLike[str], store_or_path: DatasetStore | str | os.PathLike[str],
-            split: str | None = None, config: RFBConfig = RFBConfig(), progress: bool = True) -> dict[str, Any]:
+def run_rfb(
+    model: WorldModel | str | os.PathLike[str],
+    store_or_path: DatasetStore | str | os.PathLike[str],
+    split: str | None = None,
+    config: RFBConfig = RFBConfig(),
+    progress: bool = True,
+) -> dict[str, Any]:
     """Benchmark ``model`` (a world model, or a name / checkpoint for :func:`load_world_model`) on a store.
 
     A name is built for ``config.frame`` (copy-last then imagines in it). Returns the numbers of
@@ -65,7 +69,8 @@ def run_rfb(model: WorldModel | str | os.PathLike[str], store_or_path: DatasetSt
         scored = imagination_in_frame(imagination, clip.grid, trajectories, own, config.frame)
         metrics.update(clip, scored.semantics[0], trajectories[0], float(reward.safety_penalty[0]), log_of(entry))
     return {
-        "model": model.name, "model_frame": model.frame,
+        "model": model.name,
+        "model_frame": model.frame,
         "dataset": {"path": str(Path(store.root).resolve()), "name": store.name, "split": split},
         "units": RESULT_UNITS,
         **metrics.result(),

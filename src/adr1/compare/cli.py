@@ -12,10 +12,13 @@ from adr1.io.atomic import atomic_write_bytes
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``compare`` sub-command."""
-    c = sub.add_parser("compare", help="paired difference of two pdm.json or two rfb.json files, with its interval",
-                       description="Compare result A with result B on the scenarios (pdm.json) or clips (rfb.json) both "
-                                   "scored: the mean paired difference A - B of every score with a 95 % bootstrap "
-                                   "interval resampled by log. An interval that holds 0 is reported as noise.")
+    c = sub.add_parser(
+        "compare",
+        help="paired difference of two pdm.json or two rfb.json files, with its interval",
+        description="Compare result A with result B on the scenarios (pdm.json) or clips (rfb.json) both "
+        "scored: the mean paired difference A - B of every score with a 95 % bootstrap "
+        "interval resampled by log. An interval that holds 0 is reported as noise.",
+    )
     c.add_argument("a", metavar="A", help="a pdm.json or rfb.json")
     c.add_argument("b", metavar="B", help="a result file of the same kind, on (partly) the same items")
     c.add_argument("--out", metavar="FILE.json", help="also write the comparison as JSON")

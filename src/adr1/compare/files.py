@@ -40,12 +40,23 @@ def compare_files(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> dict[
 def _rfb_comparison(a: dict[str, Any], b: dict[str, Any], a_name: str, b_name: str) -> dict[str, Any]:
     """:func:`adr1.benchmark.compare_rfb` in the layout of a PDM comparison: ``difference`` keyed ``group.metric``."""
     c = compare_rfb(a, b, (a_name, b_name))
-    difference = {f"{group}.{metric}": entry[metric] for group, entry in c["groups"].items() if entry["clips"]
-                  for metric in HEADLINE_METRICS}
-    return {"kind": "rfb", "a": a_name, "b": b_name, "models": [a.get("model"), b.get("model")], "frame": c["frame"],
-            "clips": c["clips"], "logs": c["logs"], "only_in_a": len(a["per_clip"]) - c["clips"],
-            "only_in_b": len(b["per_clip"]) - c["clips"], "confidence": DEFAULT_CONFIDENCE, "difference": difference,
-            "groups": c["groups"]}
+    difference = {
+        f"{group}.{metric}": entry[metric] for group, entry in c["groups"].items() if entry["clips"] for metric in HEADLINE_METRICS
+    }
+    return {
+        "kind": "rfb",
+        "a": a_name,
+        "b": b_name,
+        "models": [a.get("model"), b.get("model")],
+        "frame": c["frame"],
+        "clips": c["clips"],
+        "logs": c["logs"],
+        "only_in_a": len(a["per_clip"]) - c["clips"],
+        "only_in_b": len(b["per_clip"]) - c["clips"],
+        "confidence": DEFAULT_CONFIDENCE,
+        "difference": difference,
+        "groups": c["groups"],
+    }
 
 
 def verdict(difference: dict[str, Any], higher_is_better: bool = True) -> str:
@@ -72,12 +83,19 @@ def format_comparison(comparison: dict[str, Any]) -> str:
     scale = 100.0 if comparison["kind"] == "pdm" else 1.0
     unit = "×100" if comparison["kind"] == "pdm" else "percentage points"
     items = "scenarios" if comparison["kind"] == "pdm" else "clips"
-    frame = f" ({comparison['frame']}-centred frames)" if comparison.get("frame") == "ego" else (
-        f" ({comparison['frame']} frame)" if comparison.get("frame") else "")
-    lines = [f"A = {comparison['a']}", f"B = {comparison['b']}",
-             f"{comparison[items]} common {items}{frame} from {comparison['logs']} logs "
-             f"(only in A: {comparison['only_in_a']}, only in B: {comparison['only_in_b']}); "
-             f"A − B in {unit}, {100 * comparison['confidence']:.0f} % interval resampled by log", ""]
+    frame = (
+        f" ({comparison['frame']}-centred frames)"
+        if comparison.get("frame") == "ego"
+        else (f" ({comparison['frame']} frame)" if comparison.get("frame") else "")
+    )
+    lines = [
+        f"A = {comparison['a']}",
+        f"B = {comparison['b']}",
+        f"{comparison[items]} common {items}{frame} from {comparison['logs']} logs "
+        f"(only in A: {comparison['only_in_a']}, only in B: {comparison['only_in_b']}); "
+        f"A − B in {unit}, {100 * comparison['confidence']:.0f} % interval resampled by log",
+        "",
+    ]
     head = f"{'score':<22s}{'A − B':>9s}{'interval':>20s}  verdict"
     lines += [head, "-" * len(head)]
     for name, d in comparison["difference"].items():

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,8 +27,7 @@ from adr1.data.clip import FRAME_DT, Clip
 from adr1.data.store import DatasetStore
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES, PALETTE
-from adr1.viz import (FrameSequence, classes_in_view, draw_frame, figure_to_array, save_figure_png, views_figure,
-                       write_gif, zoom_to_points)
+from adr1.viz import FrameSequence, classes_in_view, draw_frame, figure_to_array, save_figure_png, views_figure, write_gif, zoom_to_points
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -43,8 +42,9 @@ PANEL_INCHES = 4.2
 def _zoom(ax: Axes, cf: Clip, original: Clip, margin: float = 6.0, min_half: float = 12.0) -> None:
     """Limit a map axis (x up, y left) to the square around both future paths and the failure point."""
     t = cf.history - 1
-    pts = np.concatenate([cf.ego_poses[t:, :2], original.ego_poses[t:, :2]]
-                         + ([np.asarray([cf.failure.target])] if cf.failure is not None else []))
+    pts = np.concatenate(
+        [cf.ego_poses[t:, :2], original.ego_poses[t:, :2]] + ([np.asarray([cf.failure.target])] if cf.failure is not None else [])
+    )
     zoom_to_points(ax, pts, cf.grid, margin, min_half)
 
 
@@ -59,8 +59,16 @@ def _panel(ax: Axes, cf: Clip, original: Clip) -> list[int]:
         (original.ego_poses[t:], ORIGINAL_COLOR, "original (logged)", "none"),
         (cf.ego_poses[t:], CF_COLOR, "counterfactual", "both"),
     ]
-    draw_frame(ax, cf.semantics[t], cf.grid, ego=cf.ego[t], agents=agents, trajectories=trajectories,
-               ego_pose=cf.ego_poses[failure.frame], legend=False)
+    draw_frame(
+        ax,
+        cf.semantics[t],
+        cf.grid,
+        ego=cf.ego[t],
+        agents=agents,
+        trajectories=trajectories,
+        ego_pose=cf.ego_poses[failure.frame],
+        legend=False,
+    )
     hit = cf.agents.at_frame(failure.frame)
     if failure.type == "dynamic" and len(hit):
         ids = np.unique(cf.instances[failure.frame][cf.ego[failure.frame]])
@@ -93,10 +101,11 @@ def gallery_figure(examples: Sequence[tuple[Clip, Clip]], mode: str, columns: in
     classes: set[int] = set()
     for ax, (cf, original) in zip(axes.ravel(), examples):
         classes.update(_panel(ax, cf, original))
-    for ax in axes.ravel()[len(examples):]:
+    for ax in axes.ravel()[len(examples) :]:
         ax.set_axis_off()
-    handles: list[Patch | Line2D] = [Patch(facecolor=PALETTE[c] / 255.0, edgecolor="0.4", label=CLASS_NAMES[c]) for c in sorted(classes)
-               if c < NUM_CLASSES and c != FREE]
+    handles: list[Patch | Line2D] = [
+        Patch(facecolor=PALETTE[c] / 255.0, edgecolor="0.4", label=CLASS_NAMES[c]) for c in sorted(classes) if c < NUM_CLASSES and c != FREE
+    ]
     handles += [
         Line2D([], [], color=CF_COLOR, marker="o", ms=3, label="counterfactual"),
         Line2D([], [], color=ORIGINAL_COLOR, marker="o", ms=3, label="original (logged)"),
@@ -108,8 +117,9 @@ def gallery_figure(examples: Sequence[tuple[Clip, Clip]], mode: str, columns: in
     ]
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=8, frameon=False)
     fig.suptitle(f"Counterfactual synthesis — {MODE_TITLES.get(mode, mode)}", fontsize=12)
-    fig.subplots_adjust(left=0.06, right=0.98, top=1 - 0.7 / (PANEL_INCHES * rows + 1.5),
-                        bottom=1.3 / (PANEL_INCHES * rows + 1.5), hspace=0.35, wspace=0.3)
+    fig.subplots_adjust(
+        left=0.06, right=0.98, top=1 - 0.7 / (PANEL_INCHES * rows + 1.5), bottom=1.3 / (PANEL_INCHES * rows + 1.5), hspace=0.35, wspace=0.3
+    )
     return fig
 
 
@@ -117,9 +127,19 @@ def _future_sequence(clip: Clip, name: str) -> FrameSequence:
     """The current and future frames of a clip as a sequence starting at the current frame."""
     t = clip.history - 1
     failure = "" if clip.failure is None else f"{clip.failure.type} at frame {clip.failure.frame}"
-    return FrameSequence(semantics=clip.semantics[t:], grid=clip.grid, ego=clip.ego[t:], valid=clip.valid[t:],
-                         ego_poses=np.asarray(clip.ego_poses[t:]), agents=clip.agents, route=clip.route, start=t,
-                         history=clip.history, name=name, failure=failure)
+    return FrameSequence(
+        semantics=clip.semantics[t:],
+        grid=clip.grid,
+        ego=clip.ego[t:],
+        valid=clip.valid[t:],
+        ego_poses=np.asarray(clip.ego_poses[t:]),
+        agents=clip.agents,
+        route=clip.route,
+        start=t,
+        history=clip.history,
+        name=name,
+        failure=failure,
+    )
 
 
 def future_gif(cf: Clip, original: Clip, path: str | os.PathLike[str], fps: float = 2.0) -> Path:
@@ -151,8 +171,9 @@ def pool_examples(pool: DatasetStore, sources: DatasetStore, mode: str, count: i
     return out
 
 
-def render_gallery(pool: DatasetStore, sources: DatasetStore, out: str | os.PathLike[str], per_mode: int = 6,
-                   columns: int = 3, gif: bool = True) -> list[Path]:
+def render_gallery(
+    pool: DatasetStore, sources: DatasetStore, out: str | os.PathLike[str], per_mode: int = 6, columns: int = 3, gif: bool = True
+) -> list[Path]:
     """Write ``<mode>.png`` (and ``<mode>.gif``) for each failure mode present in ``pool``; returns the files."""
     out = Path(out)
     written = []

@@ -93,8 +93,15 @@ def intercept_positions(state: EgoState, aim: np.ndarray, impact_frame: int, hor
     return p0[None, :] + frac[:, None] * (np.asarray(aim, dtype=np.float64)[None, :2] - p0[None, :])
 
 
-def blend_positions(state: EgoState, aim: np.ndarray, impact_frame: int, horizon: int, dt: float,
-                    noise_sigma: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+def blend_positions(
+    state: EgoState,
+    aim: np.ndarray,
+    impact_frame: int,
+    horizon: int,
+    dt: float,
+    noise_sigma: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
     """The blended future positions float64[K, 2] (see the module docstring)."""
     g = blend_weights(horizon)[:, None]
     p = (1.0 - g) * inertial_positions(state, horizon, dt) + g * intercept_positions(state, aim, impact_frame, horizon)
@@ -123,8 +130,15 @@ def path_headings(start: EgoState, positions: np.ndarray) -> np.ndarray:
     return yaw
 
 
-def blend_trajectory(state: EgoState, aim: np.ndarray, impact_frame: int, horizon: int, dt: float,
-                     noise_sigma: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+def blend_trajectory(
+    state: EgoState,
+    aim: np.ndarray,
+    impact_frame: int,
+    horizon: int,
+    dt: float,
+    noise_sigma: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
     """Future rear-axle poses float64[K, 3] ``(x, y, yaw)`` of the blending model."""
     positions = blend_positions(state, aim, impact_frame, horizon, dt, noise_sigma, rng)
     return np.concatenate([positions, path_headings(state, positions)[:, None]], axis=1)

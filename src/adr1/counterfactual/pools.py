@@ -69,19 +69,38 @@ def source_groups(store: DatasetStore, splits: dict[str, tuple[str, ...]] = DEFA
         if unknown:
             raise ValueError(f"pool {pool}: unknown source splits {unknown}; choose from {SPLITS}")
     if set(splits["train"]) & set(splits["rfb"]):
-        raise ValueError(f"the training pool and the RFB draw on the same source splits {sorted(set(splits['train']) & set(splits['rfb']))}")
+        raise ValueError(
+            f"the training pool and the RFB draw on the same source splits {sorted(set(splits['train']) & set(splits['rfb']))}"
+        )
     groups = {pool: [e for e in store.entries(failure="none") if e["split"] in splits[pool]] for pool in POOLS}
     shared = {log_of(e) for e in groups["train"]} & {log_of(e) for e in groups["rfb"]}
     if shared:
-        raise StoreError(f"source store {store.root}: logs {sorted(shared)[:5]} appear in both the training splits "
-                         f"{splits['train']} and the held-out splits {splits['rfb']}; the pools would not be disjoint")
+        raise StoreError(
+            f"source store {store.root}: logs {sorted(shared)[:5]} appear in both the training splits "
+            f"{splits['train']} and the held-out splits {splits['rfb']}; the pools would not be disjoint"
+        )
     return groups
 
 
-def _settings(pool: str, store: DatasetStore, seed: int, mix: tuple[float, float, float], config: SynthesisConfig,
-              splits: tuple[str, ...], spec: EgoSpec) -> dict[str, Any]:
-    return {"synthesizer": "adr1.counterfactual", "pool": pool, "seed": seed, "mix": dict(zip(FAILURE_MODES, mix)),
-            "config": config.to_dict(), "ego": spec.to_dict(), "source_name": store.name, "source_splits": list(splits)}
+def _settings(
+    pool: str,
+    store: DatasetStore,
+    seed: int,
+    mix: tuple[float, float, float],
+    config: SynthesisConfig,
+    splits: tuple[str, ...],
+    spec: EgoSpec,
+) -> dict[str, Any]:
+    return {
+        "synthesizer": "adr1.counterfactual",
+        "pool": pool,
+        "seed": seed,
+        "mix": dict(zip(FAILURE_MODES, mix)),
+        "config": config.to_dict(),
+        "ego": spec.to_dict(),
+        "source_name": store.name,
+        "source_splits": list(splits),
+    }
 
 
 def _open_pool(root: Path, source: DatasetStore, settings: dict[str, Any]) -> DatasetStore:
@@ -92,8 +111,10 @@ def _open_pool(root: Path, source: DatasetStore, settings: dict[str, Any]) -> Da
         store.grid.require_same(source.grid, f"pool {root} (dataset.json) against source {source.root}")
         stored = store.config.get("settings")
         if stored != settings:
-            raise StoreError(f"{root}: was synthesised with different settings ({root / 'dataset.json'} key 'config.settings');"
-                             " rerun with the same seed, mix and config, or choose a new --out")
+            raise StoreError(
+                f"{root}: was synthesised with different settings ({root / 'dataset.json'} key 'config.settings');"
+                " rerun with the same seed, mix and config, or choose a new --out"
+            )
         return store
     return DatasetStore.create(root, source.grid, name, {"settings": settings, "source_path": str(Path(source.root).resolve())})
 
@@ -107,8 +128,19 @@ def _by_deficit(quota: dict[str, int], counts: Counter[str]) -> list[str]:
 class _PoolFiller:
     """Fills one pool store; holds its running counts (see the module docstring for the policy)."""
 
-    def __init__(self, pool: str, store: DatasetStore, source: DatasetStore, entries: list[dict[str, Any]], total: int,
-                 mix: tuple[float, float, float], seed: int, config: SynthesisConfig, spec: EgoSpec, progress: bool) -> None:
+    def __init__(
+        self,
+        pool: str,
+        store: DatasetStore,
+        source: DatasetStore,
+        entries: list[dict[str, Any]],
+        total: int,
+        mix: tuple[float, float, float],
+        seed: int,
+        config: SynthesisConfig,
+        spec: EgoSpec,
+        progress: bool,
+    ) -> None:
         self.pool, self.store, self.source, self.total = pool, store, source, total
         self.seed, self.config, self.spec = seed, config, spec
         self.quota = quotas(total, mix)
@@ -202,10 +234,15 @@ class _PoolFiller:
         assert attempt.target is not None and attempt.frames is not None and attempt.clip is not None
         h = attempt.clip.history
         return {
-            "log": log_of(entry), "role": "failure", "source_id": entry["id"],
-            "planned_frame": h - 1 + attempt.target.impact_frame, "target_label": attempt.target.label,
-            "agent_id": attempt.target.agent_id, "offroad_frame": -1 if attempt.frames.offroad is None else attempt.frames.offroad,
-            "rejected": dict(sorted(attempt.rejections.items())), "limit_violations": dict(sorted(attempt.limit_violations.items())),
+            "log": log_of(entry),
+            "role": "failure",
+            "source_id": entry["id"],
+            "planned_frame": h - 1 + attempt.target.impact_frame,
+            "target_label": attempt.target.label,
+            "agent_id": attempt.target.agent_id,
+            "offroad_frame": -1 if attempt.frames.offroad is None else attempt.frames.offroad,
+            "rejected": dict(sorted(attempt.rejections.items())),
+            "limit_violations": dict(sorted(attempt.limit_violations.items())),
             "candidates_tried": attempt.candidates_tried,
         }
 
@@ -215,16 +252,20 @@ class _PoolFiller:
         timed = sum(steps.values())
         logs = {log_of(e) for e in self.order if e["id"] in self.used}
         summary = {
-            "pool": self.pool, "requested": self.total, "quota": dict(self.quota),
-            "accepted": {m: self.counts[m] for m in FAILURE_MODES}, "accepted_total": accepted,
+            "pool": self.pool,
+            "requested": self.total,
+            "quota": dict(self.quota),
+            "accepted": {m: self.counts[m] for m in FAILURE_MODES},
+            "accepted_total": accepted,
             "mix": {m: round(self.counts[m] / accepted, 4) if accepted else 0.0 for m in FAILURE_MODES},
             "shortfall": {m: self.quota[m] - self.counts[m] for m in FAILURE_MODES if self.counts[m] < self.quota[m]},
             "rejected": {r: int(self.rejected.get(r, 0)) for r in REJECTION_REASONS},
-            "limit_violations": dict(sorted(self.limits.items())), "candidates_tried": self.candidates,
+            "limit_violations": dict(sorted(self.limits.items())),
+            "candidates_tried": self.candidates,
             "collisions_with_offroad_lead_in": self.lead_in,
-            "sources": {"available": len(self.order), "used": len(self.used), "skipped_unsafe": len(self.unsafe),
-                        "logs_used": len(logs)},
-            "new_clips": self.new, "seconds": round(seconds, 2),
+            "sources": {"available": len(self.order), "used": len(self.used), "skipped_unsafe": len(self.unsafe), "logs_used": len(logs)},
+            "new_clips": self.new,
+            "seconds": round(seconds, 2),
             "clips_per_second": round(self.new / seconds, 3) if seconds > 0 and self.new else None,
             "step_seconds": steps,
             "step_share": {s: round(v / timed, 4) if timed else 0.0 for s, v in steps.items()},
@@ -234,10 +275,19 @@ class _PoolFiller:
         return summary
 
 
-def synthesize(data: PathLike, out: PathLike, train_clips: int = PAPER_TRAIN_CLIPS, rfb_clips: int = PAPER_RFB_CLIPS,
-               seed: int = 0, mix: tuple[float, float, float] = PAPER_MIX, config: SynthesisConfig = SynthesisConfig(),
-               preset: str | None = None, splits: dict[str, tuple[str, ...]] = DEFAULT_SPLITS, progress: bool = True,
-               spec: EgoSpec = NAVSIM_EGO) -> dict[str, dict[str, Any]]:
+def synthesize(
+    data: PathLike,
+    out: PathLike,
+    train_clips: int = PAPER_TRAIN_CLIPS,
+    rfb_clips: int = PAPER_RFB_CLIPS,
+    seed: int = 0,
+    mix: tuple[float, float, float] = PAPER_MIX,
+    config: SynthesisConfig = SynthesisConfig(),
+    preset: str | None = None,
+    splits: dict[str, tuple[str, ...]] = DEFAULT_SPLITS,
+    progress: bool = True,
+    spec: EgoSpec = NAVSIM_EGO,
+) -> dict[str, dict[str, Any]]:
     """Write (or resume) ``out/train`` and ``out/rfb`` from the source store ``data``; returns each pool's summary.
 
     ``preset`` (optional) is the grid preset the source must be on. A pool of size 0 is not written.
@@ -256,8 +306,9 @@ def synthesize(data: PathLike, out: PathLike, train_clips: int = PAPER_TRAIN_CLI
         if sizes[pool] < 0:
             raise ValueError(f"--{pool}-clips must be >= 0, got {sizes[pool]}")
         if sizes[pool] > 0 and not groups[pool]:
-            raise StoreError(f"source store {data}: no safe clips in splits {splits[pool]} for the {pool} pool "
-                             f"(splits present: {source.splits()})")
+            raise StoreError(
+                f"source store {data}: no safe clips in splits {splits[pool]} for the {pool} pool (splits present: {source.splits()})"
+            )
     summaries: dict[str, dict[str, Any]] = {}
     for pool in POOLS:
         if sizes[pool] == 0:
@@ -277,9 +328,12 @@ def format_summary(summary: dict[str, Any], root: PathLike) -> str:
         f"pool {summary['pool']} ({root}): {summary['accepted_total']} of {summary['requested']} counterfactual clips"
         f" ({summary['new_clips']} new in {summary['seconds']} s"
         + (f", {summary['clips_per_second']} clips/s)" if summary["clips_per_second"] else ")"),
-        "  accepted: " + ", ".join(f"{m} {acc[m]}/{quota[m]}" for m in FAILURE_MODES)
-        + "   mix: " + ", ".join(f"{m} {100 * summary['mix'][m]:.1f} %" for m in FAILURE_MODES),
-        "  rejected candidates: " + ", ".join(f"{r} {n}" for r, n in summary["rejected"].items())
+        "  accepted: "
+        + ", ".join(f"{m} {acc[m]}/{quota[m]}" for m in FAILURE_MODES)
+        + "   mix: "
+        + ", ".join(f"{m} {100 * summary['mix'][m]:.1f} %" for m in FAILURE_MODES),
+        "  rejected candidates: "
+        + ", ".join(f"{r} {n}" for r, n in summary["rejected"].items())
         + f" (of {summary['candidates_tried']} candidates tried; no_target counts searches without any candidate)",
         "  limit violations: " + (", ".join(f"{k} {v}" for k, v in summary["limit_violations"].items()) or "none"),
         f"  collisions with an off-road lead-in: {summary['collisions_with_offroad_lead_in']}",
@@ -290,6 +344,9 @@ def format_summary(summary: dict[str, Any], root: PathLike) -> str:
     timed = summary["step_share"]
     lines.append("  time share: " + ", ".join(f"{s} {100 * v:.1f} %" for s, v in timed.items()))
     if summary["shortfall"]:
-        lines.append("  WARNING: sources ran out before the quota of " + ", ".join(f"{m} (short by {n})" for m, n in summary["shortfall"].items())
-                     + "; use a larger source store")
+        lines.append(
+            "  WARNING: sources ran out before the quota of "
+            + ", ".join(f"{m} (short by {n})" for m, n in summary["shortfall"].items())
+            + "; use a larger source store"
+        )
     return "\n".join(lines)

@@ -33,8 +33,9 @@ from adr1.occupancy.grid import GridSpec
 _DRIVABLE_TABLE = class_mask(DRIVABLE)
 
 
-def drivable_base_z(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, start: float = FLAT_GROUND_TOP_Z,
-                    spec: EgoSpec = NAVSIM_EGO) -> np.ndarray:
+def drivable_base_z(
+    semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, start: float = FLAT_GROUND_TOP_Z, spec: EgoSpec = NAVSIM_EGO
+) -> np.ndarray:
     """Base heights float64[T] (m) of the ego body at poses float[T, 3] over semantics uint8[T, X, Y, Z].
 
     ``start`` is the base used until a frame has a drivable column under the footprint.
@@ -56,8 +57,7 @@ def drivable_base_z(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, st
     return base
 
 
-def counterfactual_clip(source: Clip, state: EgoState, future_poses: np.ndarray, clip_id: str,
-                        spec: EgoSpec = NAVSIM_EGO) -> Clip:
+def counterfactual_clip(source: Clip, state: EgoState, future_poses: np.ndarray, clip_id: str, spec: EgoSpec = NAVSIM_EGO) -> Clip:
     """``source`` with its future ego replaced by ``future_poses`` float[F, 3] (no failure label yet).
 
     ``state`` is the source's ego at the current frame (its speed is ``v_0`` of the profile).

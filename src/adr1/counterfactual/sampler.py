@@ -33,8 +33,9 @@ class MixedSampler(Sampler[int]):
     epoch is reproducible (and different from the others).
     """
 
-    def __init__(self, real_size: int, cf_size: int, ratio: float = DEFAULT_REAL_RATIO, num_samples: int | None = None,
-                 seed: int = 0) -> None:
+    def __init__(
+        self, real_size: int, cf_size: int, ratio: float = DEFAULT_REAL_RATIO, num_samples: int | None = None, seed: int = 0
+    ) -> None:
         if not 0.0 <= ratio <= 1.0:
             raise ValueError(f"MixedSampler: the real ratio must be in [0, 1], got {ratio!r}")
         if real_size < 0 or cf_size < 0:
@@ -78,9 +79,14 @@ class MixedSampler(Sampler[int]):
         return self.num_samples
 
 
-def mixed_dataset(real: DatasetStore | str | os.PathLike[str], counterfactual: DatasetStore | str | os.PathLike[str],
-                  ratio: float = DEFAULT_REAL_RATIO, seed: int = 0, real_split: str | None = "train",
-                  num_samples: int | None = None) -> tuple[ConcatDataset, MixedSampler]:
+def mixed_dataset(
+    real: DatasetStore | str | os.PathLike[str],
+    counterfactual: DatasetStore | str | os.PathLike[str],
+    ratio: float = DEFAULT_REAL_RATIO,
+    seed: int = 0,
+    real_split: str | None = "train",
+    num_samples: int | None = None,
+) -> tuple[ConcatDataset, MixedSampler]:
     """The concatenated dataset of a real store's ``real_split`` and a counterfactual pool, and its sampler.
 
     Pass both to ``DataLoader(dataset, sampler=sampler, collate_fn=adr1.data.collate)``.

@@ -12,10 +12,10 @@ import dataclasses
 import time
 import zlib
 from collections import Counter
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import cast
-from collections.abc import Iterator
 
 import numpy as np
 
@@ -83,9 +83,15 @@ class Attempt:
         return sum(n for reason, n in self.rejections.items() if reason != "no_target") + (self.clip is not None)
 
 
-def synthesize_clip(source: Clip, mode: str, seed: int, config: SynthesisConfig = SynthesisConfig(),
-                    spec: EgoSpec = NAVSIM_EGO, timer: StepTimer | None = None,
-                    decomposition: SceneDecomposition | None = None) -> Attempt:
+def synthesize_clip(
+    source: Clip,
+    mode: str,
+    seed: int,
+    config: SynthesisConfig = SynthesisConfig(),
+    spec: EgoSpec = NAVSIM_EGO,
+    timer: StepTimer | None = None,
+    decomposition: SceneDecomposition | None = None,
+) -> Attempt:
     """Search for a ``mode`` counterfactual of the safe clip ``source``; see the module docstring.
 
     ``decomposition`` lets a caller reuse one :func:`decompose` across modes.
@@ -108,8 +114,9 @@ def synthesize_clip(source: Clip, mode: str, seed: int, config: SynthesisConfig 
     for n in rng.permutation(len(targets))[: config.max_candidates]:
         target = targets[int(n)]
         with timer("trajectory"):
-            poses = blend_trajectory(state, np.asarray(target.aim), target.impact_frame, horizon, FRAME_DT,
-                                     config.noise_sigma, rng).astype(np.float32)
+            poses = blend_trajectory(state, np.asarray(target.aim), target.impact_frame, horizon, FRAME_DT, config.noise_sigma, rng).astype(
+                np.float32
+            )
             violation = limit_violation(motion_profile(state, poses, FRAME_DT), config.limits)
             inside = bool(source.grid.contains_xy(spec.footprint_corners(poses)).all())
         if violation is not None:
@@ -132,7 +139,9 @@ def synthesize_clip(source: Clip, mode: str, seed: int, config: SynthesisConfig 
         tags = [t for t in source.tags if t not in _SOURCE_ONLY_TAGS] + [COUNTERFACTUAL_TAG, f"cf-{mode}"]
         if mode != "offroad" and frames.offroad is not None and frames.offroad <= frame:
             tags.append(OFFROAD_LEAD_IN_TAG)
-        attempt.clip = dataclasses.replace(clip, failure=Failure(type=cast(FailureType, mode), frame=int(frame), target=target.point), tags=tuple(tags))
+        attempt.clip = dataclasses.replace(
+            clip, failure=Failure(type=cast(FailureType, mode), frame=int(frame), target=target.point), tags=tuple(tags)
+        )
         attempt.target, attempt.frames = target, frames
         return attempt
     return attempt

@@ -93,8 +93,18 @@ def _plausible(state: EgoState, points: np.ndarray, config: SynthesisConfig) -> 
     return (bearing <= config.max_bearing) & (curvature <= lim.max_curvature) & (state.speed**2 * curvature <= lim.max_lat_accel)
 
 
-def _pairs(state: EgoState, mode: str, point: np.ndarray, label: str, frames: range, horizon: int, dt: float,
-           config: SynthesisConfig, spec: EgoSpec, agent_id: int = 0) -> list[Target]:
+def _pairs(
+    state: EgoState,
+    mode: str,
+    point: np.ndarray,
+    label: str,
+    frames: range,
+    horizon: int,
+    dt: float,
+    config: SynthesisConfig,
+    spec: EgoSpec,
+    agent_id: int = 0,
+) -> list[Target]:
     """The target at ``point`` paired with every impact frame whose pace to the aim point is plausible."""
     p0 = state.position
     offset = aim_offset(mode, spec)
@@ -112,8 +122,9 @@ def _pairs(state: EgoState, mode: str, point: np.ndarray, label: str, frames: ra
     return out
 
 
-def dynamic_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisConfig, horizon: int, dt: float,
-                    spec: EgoSpec = NAVSIM_EGO) -> list[Target]:
+def dynamic_targets(
+    dec: SceneDecomposition, grid: GridSpec, config: SynthesisConfig, horizon: int, dt: float, spec: EgoSpec = NAVSIM_EGO
+) -> list[Target]:
     """(agent, k*) pairs: each nearby agent's constant-velocity centre at frame k*."""
     agents, state = dec.agents, dec.ego
     if len(agents) == 0:
@@ -130,8 +141,9 @@ def dynamic_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisCo
                 continue
             if np.hypot(*(point - state.position)) > reach(state, config, k * dt) + aim_offset("dynamic", spec):
                 continue
-            found += _pairs(state, "dynamic", point, CLASS_NAMES[int(agents.cls[n])], range(k, k + 1), horizon, dt, config, spec,
-                            int(agents.id[n]))
+            found += _pairs(
+                state, "dynamic", point, CLASS_NAMES[int(agents.cls[n])], range(k, k + 1), horizon, dt, config, spec, int(agents.id[n])
+            )
         if found:
             out += found
             used += 1
@@ -140,8 +152,9 @@ def dynamic_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisCo
     return out
 
 
-def _reachable(state: EgoState, config: SynthesisConfig, horizon: int, dt: float, mode: str, spec: EgoSpec,
-               cx: np.ndarray, cy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _reachable(
+    state: EgoState, config: SynthesisConfig, horizon: int, dt: float, mode: str, spec: EgoSpec, cx: np.ndarray, cy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """bool mask of column centres ahead and within reach of the horizon, and their distances."""
     dist = np.hypot(cx - state.x, cy - state.y)
     ok = dist <= reach(state, config, horizon * dt) + aim_offset(mode, spec)
@@ -150,8 +163,15 @@ def _reachable(state: EgoState, config: SynthesisConfig, horizon: int, dt: float
     return ok, dist
 
 
-def static_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisConfig, horizon: int, dt: float,
-                   rng: np.random.Generator, spec: EgoSpec = NAVSIM_EGO) -> list[Target]:
+def static_targets(
+    dec: SceneDecomposition,
+    grid: GridSpec,
+    config: SynthesisConfig,
+    horizon: int,
+    dt: float,
+    rng: np.random.Generator,
+    spec: EgoSpec = NAVSIM_EGO,
+) -> list[Target]:
     """(obstacle point, k*) pairs inside the nearest static obstacles that reach into the body's height."""
     state = dec.ego
     solid = body_obstacle_columns(dec.static, grid, spec)
@@ -179,8 +199,9 @@ def static_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisCon
     return out
 
 
-def offroad_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisConfig, horizon: int, dt: float,
-                    spec: EgoSpec = NAVSIM_EGO) -> list[Target]:
+def offroad_targets(
+    dec: SceneDecomposition, grid: GridSpec, config: SynthesisConfig, horizon: int, dt: float, spec: EgoSpec = NAVSIM_EGO
+) -> list[Target]:
     """(off-road point, k*) pairs just outside the nearest drivable boundary, at least ``min_boundary_spacing`` apart."""
     state = dec.ego
     surface = surface_class(dec.static)
@@ -203,13 +224,30 @@ def offroad_targets(dec: SceneDecomposition, grid: GridSpec, config: SynthesisCo
                 break
     out: list[Target] = []
     for i, j in chosen:
-        out += _pairs(state, "offroad", np.array([cx[i, j], cy[i, j]]), CLASS_NAMES[int(surface[i, j])], range(1, horizon + 1),
-                      horizon, dt, config, spec)
+        out += _pairs(
+            state,
+            "offroad",
+            np.array([cx[i, j], cy[i, j]]),
+            CLASS_NAMES[int(surface[i, j])],
+            range(1, horizon + 1),
+            horizon,
+            dt,
+            config,
+            spec,
+        )
     return out
 
 
-def candidate_targets(dec: SceneDecomposition, mode: str, grid: GridSpec, config: SynthesisConfig, horizon: int, dt: float,
-                      rng: np.random.Generator, spec: EgoSpec = NAVSIM_EGO) -> list[Target]:
+def candidate_targets(
+    dec: SceneDecomposition,
+    mode: str,
+    grid: GridSpec,
+    config: SynthesisConfig,
+    horizon: int,
+    dt: float,
+    rng: np.random.Generator,
+    spec: EgoSpec = NAVSIM_EGO,
+) -> list[Target]:
     """Every (target, impact frame) candidate of one failure mode, nearest objects first."""
     if mode == "dynamic":
         return dynamic_targets(dec, grid, config, horizon, dt, spec)

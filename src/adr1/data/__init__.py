@@ -27,7 +27,6 @@ from adr1.data.clip import (
     driving_command,
 )
 from adr1.data.clip_io import CLIP_SCHEMA_VERSION, load_clip, load_scenario, save_clip, save_scenario
-from adr1.io.npz import ClipFileError
 from adr1.data.store import SPLITS, STORE_SCHEMA_VERSION, DatasetStore, StoreError, write_item
 from adr1.data.validation import (
     SCENARIO_FUTURE_STEPS,
@@ -36,6 +35,8 @@ from adr1.data.validation import (
     validate_clip,
     validate_scenario,
 )
+from adr1.io.npz import ClipFileError
+
 _TORCH_NAMES = ("ClipDataset", "clip_tensors", "collate")
 
 
@@ -47,10 +48,37 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "COMMAND_LATERAL_THRESHOLD_M", "COMMANDS", "FAILURE_TYPES", "FRAME_DT", "FUTURE", "HISTORY", "PLAN_POSES",
-    "SIM_DT", "AgentTable", "Clip", "Failure", "FailureType", "Scenario", "driving_command",
-    "CLIP_SCHEMA_VERSION", "load_clip", "load_scenario", "save_clip", "save_scenario", "ClipFileError",
-    "SPLITS", "STORE_SCHEMA_VERSION", "DatasetStore", "StoreError", "write_item",
-    "ClipDataset", "clip_tensors", "collate",
-    "SCENARIO_FUTURE_STEPS", "ClipValidationError", "validate_agent_table", "validate_clip", "validate_scenario",
+    "COMMAND_LATERAL_THRESHOLD_M",
+    "COMMANDS",
+    "FAILURE_TYPES",
+    "FRAME_DT",
+    "FUTURE",
+    "HISTORY",
+    "PLAN_POSES",
+    "SIM_DT",
+    "AgentTable",
+    "Clip",
+    "Failure",
+    "FailureType",
+    "Scenario",
+    "driving_command",
+    "CLIP_SCHEMA_VERSION",
+    "load_clip",
+    "load_scenario",
+    "save_clip",
+    "save_scenario",
+    "ClipFileError",
+    "SPLITS",
+    "STORE_SCHEMA_VERSION",
+    "DatasetStore",
+    "StoreError",
+    "write_item",
+    "ClipDataset",
+    "clip_tensors",
+    "collate",
+    "SCENARIO_FUTURE_STEPS",
+    "ClipValidationError",
+    "validate_agent_table",
+    "validate_clip",
+    "validate_scenario",
 ]

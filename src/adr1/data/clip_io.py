@@ -44,9 +44,9 @@ import numpy as np
 import shapely
 
 from adr1.data.clip import AgentTable, Clip, Failure, Scenario
+from adr1.data.validation import validate_clip, validate_scenario
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
-from adr1.data.validation import validate_clip, validate_scenario
 from adr1.occupancy.grid import grid_from_name_and_array
 
 CLIP_SCHEMA_VERSION = 1
@@ -72,9 +72,16 @@ def _clip_arrays(clip: Clip, kind: str) -> dict[str, np.ndarray]:
     if clip.failure is not None:
         failure = {"type": clip.failure.type, "frame": int(clip.failure.frame), "target": [float(v) for v in clip.failure.target]}
     meta = {
-        "schema_version": CLIP_SCHEMA_VERSION, "kind": kind, "id": clip.id, "source": clip.source,
-        "command": clip.command, "speed_limit": float(clip.speed_limit), "history": int(clip.history),
-        "failure": failure, "tags": list(clip.tags), "grid_name": clip.grid.name,
+        "schema_version": CLIP_SCHEMA_VERSION,
+        "kind": kind,
+        "id": clip.id,
+        "source": clip.source,
+        "command": clip.command,
+        "speed_limit": float(clip.speed_limit),
+        "history": int(clip.history),
+        "failure": failure,
+        "tags": list(clip.tags),
+        "grid_name": clip.grid.name,
     }
     arrays = {"meta": _meta_array(meta), "grid": clip.grid.to_array()}
     for name in ("semantics", "ego", "valid", "instances", "ego_poses", "ego_speed", "ego_accel", "route"):
@@ -155,20 +162,36 @@ def _read_clip(reader: NpzReader, meta: dict[str, Any]) -> Clip:
         except (KeyError, TypeError) as err:
             raise ClipFileError(f"file {reader.path}: field 'meta' has a malformed failure {failure!r}: {err}") from None
     return Clip(
-        id=meta["id"], grid=grid,
-        semantics=reader.get("semantics"), ego=reader.get("ego"), valid=reader.get("valid"),
-        instances=reader.get("instances"), ego_poses=reader.get("ego_poses"),
-        ego_speed=reader.get("ego_speed"), ego_accel=reader.get("ego_accel"),
-        command=meta["command"], agents=_read_table(reader, "agents"), speed_limit=meta["speed_limit"],
-        route=reader.get("route"), source=meta["source"], history=meta["history"], failure=failure,
+        id=meta["id"],
+        grid=grid,
+        semantics=reader.get("semantics"),
+        ego=reader.get("ego"),
+        valid=reader.get("valid"),
+        instances=reader.get("instances"),
+        ego_poses=reader.get("ego_poses"),
+        ego_speed=reader.get("ego_speed"),
+        ego_accel=reader.get("ego_accel"),
+        command=meta["command"],
+        agents=_read_table(reader, "agents"),
+        speed_limit=meta["speed_limit"],
+        route=reader.get("route"),
+        source=meta["source"],
+        history=meta["history"],
+        failure=failure,
         tags=tuple(meta["tags"]) if isinstance(meta["tags"], list) else meta["tags"],
     )
 
 
 def _split(reader: NpzReader, key: str, flat: np.ndarray) -> list[np.ndarray]:
     offsets = reader.get(f"{key}_offsets")
-    if (offsets.dtype != np.int64 or offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0
-            or offsets[-1] != len(flat) or (np.diff(offsets) < 0).any()):
+    if (
+        offsets.dtype != np.int64
+        or offsets.ndim != 1
+        or offsets.size < 1
+        or offsets[0] != 0
+        or offsets[-1] != len(flat)
+        or (np.diff(offsets) < 0).any()
+    ):
         raise ClipFileError(f"file {reader.path}: field '{key}_offsets' does not partition '{key}' ({len(flat)} rows)")
     return [flat[a:b] for a, b in pairwise(offsets)]
 

@@ -46,8 +46,9 @@ def agents_in_frame(agents: AgentTable, poses: np.ndarray, start: int, src: str,
         return agents
     offset = agents.frame.astype(np.int64) - start
     if (offset < 0).any() or (offset >= len(poses)).any():
-        raise ValueError(f"agent rows of frames {sorted(set(agents.frame.tolist()))} lie outside the window "
-                         f"{start}..{start + len(poses) - 1}")
+        raise ValueError(
+            f"agent rows of frames {sorted(set(agents.frame.tolist()))} lie outside the window {start}..{start + len(poses) - 1}"
+        )
     frame_pose = np.asarray(poses, dtype=np.float64)[offset]
     box = np.column_stack([agents.center[:, 0], agents.center[:, 1], agents.yaw]).astype(np.float64)
     if dst == "ego":
@@ -58,8 +59,12 @@ def agents_in_frame(agents: AgentTable, poses: np.ndarray, start: int, src: str,
         velocity = rotate_to_ego_frame(agents.velocity, -frame_pose[:, 2])
     center = agents.center.copy()
     center[:, :2] = moved[:, :2]
-    return replace(agents, center=center.astype(agents.center.dtype), yaw=moved[:, 2].astype(agents.yaw.dtype),
-                   velocity=velocity.astype(agents.velocity.dtype))
+    return replace(
+        agents,
+        center=center.astype(agents.center.dtype),
+        yaw=moved[:, 2].astype(agents.yaw.dtype),
+        velocity=velocity.astype(agents.velocity.dtype),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,8 +97,17 @@ class FrameWindow:
             raise ValueError(f"clip {clip.id!r}: frames {start}..{stop - 1} are not inside 0..{clip.num_frames - 1}")
         p = clip.ego_poses[start:stop] if poses is None else poses
         rows = clip.agents.select((clip.agents.frame >= start) & (clip.agents.frame < stop))
-        return cls(clip.grid, "anchor", start, np.asarray(p, dtype=np.float64), clip.semantics[start:stop],
-                   clip.ego[start:stop], clip.valid[start:stop], clip.instances[start:stop], rows)
+        return cls(
+            clip.grid,
+            "anchor",
+            start,
+            np.asarray(p, dtype=np.float64),
+            clip.semantics[start:stop],
+            clip.ego[start:stop],
+            clip.valid[start:stop],
+            clip.instances[start:stop],
+            rows,
+        )
 
     @property
     def num_frames(self) -> int:

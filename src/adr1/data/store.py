@@ -34,8 +34,8 @@ from typing import Any
 from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
 from adr1.errors import Adr1Error
-from adr1.io.json_file import read_json_object
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import read_json_object
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 
 STORE_SCHEMA_VERSION = 1
@@ -86,8 +86,7 @@ def _check_entry(entry: Any, where: str) -> dict[str, Any]:
     return entry
 
 
-def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str,
-               extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Validate ``item`` and write its file atomically under store folder ``root``.
 
     Returns the manifest entry to pass to :meth:`DatasetStore.commit`. Safe to call from
@@ -114,8 +113,15 @@ def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str
         raise ValueError(f"store {root}: extra keys {clash} are reserved manifest keys")
     relative = f"{kind}s/{clip.id}.npz"
     entry = {
-        "id": clip.id, "split": split, "source": clip.source, "failure": clip.failure_type,
-        "file": relative, "sha256": "", "kind": kind, "tags": list(clip.tags), **extra,
+        "id": clip.id,
+        "split": split,
+        "source": clip.source,
+        "failure": clip.failure_type,
+        "file": relative,
+        "sha256": "",
+        "kind": kind,
+        "tags": list(clip.tags),
+        **extra,
     }
     _json_bytes(entry, f"store {root}: manifest entry for {clip.id!r}")
     entry["sha256"] = save_scenario(root / relative, item) if isinstance(item, Scenario) else save_clip(root / relative, item)
@@ -250,10 +256,7 @@ class DatasetStore:
             raise ValueError(f"unknown split {split!r}; choose one of {SPLITS}")
         if failure is not None and failure not in FAILURE_TYPES:
             raise ValueError(f"unknown failure type {failure!r}; choose one of {FAILURE_TYPES}")
-        return [
-            dict(e) for e in self._entries
-            if (split is None or e["split"] == split) and (failure is None or e["failure"] == failure)
-        ]
+        return [dict(e) for e in self._entries if (split is None or e["split"] == split) and (failure is None or e["failure"] == failure)]
 
     def splits(self) -> dict[str, int]:
         """Number of items per split (every split listed, zeros included)."""

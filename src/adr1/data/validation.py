@@ -171,7 +171,11 @@ def validate_clip(clip: Any, where: str) -> None:
             raise _fail(where, "failure", f"must be None or a Failure, got {type(failure).__name__}")
         if failure.type not in FAILURE_TYPES[1:]:
             raise _fail(where, "failure.type", f"must be one of {FAILURE_TYPES[1:]} (a safe clip has failure=None), got {failure.type!r}")
-        if isinstance(failure.frame, bool) or not isinstance(failure.frame, (int, np.integer)) or not clip.history <= failure.frame <= t - 1:
+        if (
+            isinstance(failure.frame, bool)
+            or not isinstance(failure.frame, (int, np.integer))
+            or not clip.history <= failure.frame <= t - 1
+        ):
             raise _fail(where, "failure.frame", f"must be a future frame in {clip.history}..{t - 1}, got {failure.frame!r}")
         if not isinstance(failure.target, (tuple, list)) or len(failure.target) != 2:
             raise _fail(where, "failure.target", f"must be an (x, y) pair in metres, got {failure.target!r}")

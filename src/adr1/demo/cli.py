@@ -10,21 +10,30 @@ from adr1.demo.config import DEMO_PRESETS, DemoConfig, demo_preset
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` sub-command."""
-    p = sub.add_parser("demo", help="run the whole pipeline on the built-in world and write an HTML report",
-                       description="Generate, synthesise counterfactuals, train the tokenizer and both world models, "
-                                   "benchmark them (RFB), pre-train and refine the planners with GRPO, evaluate (PDM score) "
-                                   "and write DIR/results.json and DIR/index.html. Reruns resume stage by stage. The "
-                                   "settings are --preset, then the fields of --config FILE over it, then each flag of "
-                                   "the demo settings below.")
+    p = sub.add_parser(
+        "demo",
+        help="run the whole pipeline on the built-in world and write an HTML report",
+        description="Generate, synthesise counterfactuals, train the tokenizer and both world models, "
+        "benchmark them (RFB), pre-train and refine the planners with GRPO, evaluate (PDM score) "
+        "and write DIR/results.json and DIR/index.html. Reruns resume stage by stage. The "
+        "settings are --preset, then the fields of --config FILE over it, then each flag of "
+        "the demo settings below.",
+    )
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder")
     p.add_argument("--seed", type=int, default=0, help="seed of every stage")
-    p.add_argument("--preset", choices=sorted(DEMO_PRESETS), default="main",
-                   help="the settings to start from: main (the README's main job) or minimal (every stage at the smallest "
-                        "size, a smoke test of minutes)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(DEMO_PRESETS),
+        default="main",
+        help="the settings to start from: main (the README's main job) or minimal (every stage at the smallest "
+        "size, a smoke test of minutes)",
+    )
     p.add_argument("--minimal", dest="preset", action="store_const", const="minimal", help="the same as --preset minimal")
-    p.add_argument("--config", metavar="FILE",
-                   help="JSON object of DemoConfig fields (results.json's 'config' has that form) over the preset; "
-                        "an unknown key is an error")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="JSON object of DemoConfig fields (results.json's 'config' has that form) over the preset; an unknown key is an error",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_config_flags(p.add_argument_group("demo settings (DemoConfig; default: the main preset's)"), DemoConfig)
     p.set_defaults(run=_run)

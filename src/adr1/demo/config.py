@@ -60,8 +60,11 @@ class DemoConfig(Config):
     refine_batch: int = 2
     """B: observations per GRPO step."""
     refinements: tuple[tuple[str, str], ...] = (
-        ("diffusion-drive", "optimistic"), ("diffusion-drive", "iwm"), ("diffusion-drive", "oracle"),
-        ("dit-ddim", "iwm"), ("dit-ddim", "oracle"),
+        ("diffusion-drive", "optimistic"),
+        ("diffusion-drive", "iwm"),
+        ("diffusion-drive", "oracle"),
+        ("dit-ddim", "iwm"),
+        ("dit-ddim", "oracle"),
     )
     """(planner kind, variant) pairs refined with GRPO, variants being keys of REFINE_CRITICS."""
 
@@ -81,9 +84,23 @@ class DemoConfig(Config):
     @classmethod
     def minimal(cls) -> DemoConfig:
         """Every stage at the smallest useful size (a few minutes on a CPU)."""
-        return cls(logs=3, test_logs=1, workers=1, train_clips=6, rfb_clips=4, tokenizer_steps=2, tokenizer_batch=2, world_model_steps=2,
-                   world_model_batch=2, mlp_steps=5, policy_steps=3, refine_steps=1, refine_group=2, refine_batch=1,
-                   refinements=(("diffusion-drive", "iwm"), ("dit-ddim", "oracle")))
+        return cls(
+            logs=3,
+            test_logs=1,
+            workers=1,
+            train_clips=6,
+            rfb_clips=4,
+            tokenizer_steps=2,
+            tokenizer_batch=2,
+            world_model_steps=2,
+            world_model_batch=2,
+            mlp_steps=5,
+            policy_steps=3,
+            refine_steps=1,
+            refine_group=2,
+            refine_batch=1,
+            refinements=(("diffusion-drive", "iwm"), ("dit-ddim", "oracle")),
+        )
 
 
 DEMO_PRESETS: dict[str, DemoConfig] = {"main": DemoConfig(), "minimal": DemoConfig.minimal()}

@@ -5,9 +5,9 @@ Shared by the stages (:mod:`adr1.demo.pipeline`) and the report (:mod:`adr1.demo
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
 from adr1.planning.reference import ProgressReferences

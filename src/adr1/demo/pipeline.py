@@ -25,9 +25,9 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.report import write_outputs
@@ -38,18 +38,18 @@ from adr1.data.store import DatasetStore
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
 from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.demo.results import write_results
+from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
 from adr1.planning.curate import curate
 from adr1.planning.evaluate import RESULT_FILE, evaluate
 from adr1.planning.registry import trainer
 from adr1.rl.config import RefineConfig
 from adr1.rl.refine import refine
+from adr1.train.run import differing_fields
 from adr1.world.generate import generate
 from adr1.world_model.presets import forecaster_preset
 from adr1.world_model.train_tokenizer import train_tokenizer
 from adr1.world_model.train_world_model import TrainingSettings, train_world_model
-from adr1.train.run import differing_fields
-from adr1.errors import Adr1Error
 
 STATE_FILE = "demo.json"
 RFB_FRAME = "ego"
@@ -61,32 +61,58 @@ class DemoError(Adr1Error, RuntimeError):
 
 
 def generate_stage(demo: Demo) -> None:
-    generate(demo.data, "tiny", logs=demo.config.logs, seed=demo.seed, workers=demo.config.workers, progress=demo.progress,
-             test_logs=demo.config.test_logs)
+    generate(
+        demo.data,
+        "tiny",
+        logs=demo.config.logs,
+        seed=demo.seed,
+        workers=demo.config.workers,
+        progress=demo.progress,
+        test_logs=demo.config.test_logs,
+    )
     curate(DatasetStore.open(demo.data), progress=demo.progress, announce=demo.say, references=demo.references)
 
 
 def synthesize_stage(demo: Demo) -> None:
-    synthesize(demo.data, demo.counterfactual, train_clips=demo.config.train_clips, rfb_clips=demo.config.rfb_clips,
-               seed=demo.seed, progress=demo.progress)
-    render_gallery(DatasetStore.open(demo.counterfactual / "train"), DatasetStore.open(demo.data),
-                   demo.pictures / "counterfactual", per_mode=3)
+    synthesize(
+        demo.data,
+        demo.counterfactual,
+        train_clips=demo.config.train_clips,
+        rfb_clips=demo.config.rfb_clips,
+        seed=demo.seed,
+        progress=demo.progress,
+    )
+    render_gallery(
+        DatasetStore.open(demo.counterfactual / "train"), DatasetStore.open(demo.data), demo.pictures / "counterfactual", per_mode=3
+    )
 
 
 def tokenizer_stage(demo: Demo) -> None:
-    train_tokenizer(demo.data, demo.tokenizer, "tiny", steps=demo.config.tokenizer_steps,
-                    batch_size=demo.config.tokenizer_batch, seed=demo.seed, progress=demo.progress)
+    train_tokenizer(
+        demo.data,
+        demo.tokenizer,
+        "tiny",
+        steps=demo.config.tokenizer_steps,
+        batch_size=demo.config.tokenizer_batch,
+        seed=demo.seed,
+        progress=demo.progress,
+    )
 
 
 def world_models_stage(demo: Demo) -> None:
     c = demo.config
-    variants = {"optimistic": (forecaster_preset("tiny", tag=False, fidelity_weight=0.0), False),
-                "iwm": (forecaster_preset("tiny"), True)}
+    variants = {"optimistic": (forecaster_preset("tiny", tag=False, fidelity_weight=0.0), False), "iwm": (forecaster_preset("tiny"), True)}
     for name, (forecaster, counterfactual) in variants.items():
-        settings = TrainingSettings(steps=c.world_model_steps, batch_size=c.world_model_batch, counterfactual=counterfactual,
-                                    warmup_steps=min(20, c.world_model_steps), seed=demo.seed)
-        train_world_model(demo.data, demo.tokenizer, demo.world_model(name), demo.counterfactual / "train", forecaster, settings,
-                          progress=demo.progress)
+        settings = TrainingSettings(
+            steps=c.world_model_steps,
+            batch_size=c.world_model_batch,
+            counterfactual=counterfactual,
+            warmup_steps=min(20, c.world_model_steps),
+            seed=demo.seed,
+        )
+        train_world_model(
+            demo.data, demo.tokenizer, demo.world_model(name), demo.counterfactual / "train", forecaster, settings, progress=demo.progress
+        )
 
 
 def rfb_stage(demo: Demo) -> None:
@@ -97,8 +123,7 @@ def rfb_stage(demo: Demo) -> None:
         model = str(demo.world_model(name)) if name in ("optimistic", "iwm") else name
         result = run_rfb(model, demo.counterfactual / "rfb", config=config, progress=demo.progress)
         result["model"] = name
-        write_outputs(result, {"model": model, "data": str(demo.counterfactual / "rfb"), "rfb": result["config"]},
-                      demo.rfb(name))
+        write_outputs(result, {"model": model, "data": str(demo.counterfactual / "rfb"), "rfb": result["config"]}, demo.rfb(name))
 
 
 def pretrain_stage(demo: Demo) -> None:
@@ -112,8 +137,14 @@ def refine_stage(demo: Demo) -> None:
     c = demo.config
     for planner, variant in c.refinements:
         switches = {k: v for k, v in REFINE_CRITICS[variant].items() if k != "world_model"}
-        config = RefineConfig(group=c.refine_group, batch_size=c.refine_batch, steps=c.refine_steps, seed=demo.seed,
-                              checkpoint_every=max(1, c.refine_steps // 2), **switches)
+        config = RefineConfig(
+            group=c.refine_group,
+            batch_size=c.refine_batch,
+            steps=c.refine_steps,
+            seed=demo.seed,
+            checkpoint_every=max(1, c.refine_steps // 2),
+            **switches,
+        )
         demo.say(f"refine {planner} with critic {variant}")
         refine(demo.policy(planner), demo.critic(variant), demo.data, demo.refined(planner, variant), config, progress=demo.progress)
 
@@ -126,12 +157,13 @@ def evaluate_stage(demo: Demo) -> None:
     for name, planner, split, out in runs:
         if (out / RESULT_FILE).is_file():
             continue
-        result = evaluate(planner, store, out, split=split, progress=demo.progress, announce=lambda _: None,
-                          references=demo.references)
+        result = evaluate(planner, store, out, split=split, progress=demo.progress, announce=lambda _: None, references=demo.references)
         iv = result["intervals"]["pdms"]
         ci = "" if iv["low"] is None else f" [{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
-        demo.say(f"{name} on {result['split']}{' curated' if result['curated'] else ' uncurated'}: PDMS "
-                 f"{100 * result['pdms']:.1f}{ci}, collisions {result['collision_rate']:.1f} %")
+        demo.say(
+            f"{name} on {result['split']}{' curated' if result['curated'] else ' uncurated'}: PDMS "
+            f"{100 * result['pdms']:.1f}{ci}, collisions {result['collision_rate']:.1f} %"
+        )
 
 
 def results_stage(demo: Demo) -> None:
@@ -140,17 +172,28 @@ def results_stage(demo: Demo) -> None:
 
 
 STAGES: dict[str, Callable[[Demo], None]] = {
-    "generate": generate_stage, "synthesize": synthesize_stage, "tokenizer": tokenizer_stage,
-    "world-models": world_models_stage, "rfb": rfb_stage, "pretrain": pretrain_stage, "refine": refine_stage,
-    "evaluate": evaluate_stage, "results": results_stage,
+    "generate": generate_stage,
+    "synthesize": synthesize_stage,
+    "tokenizer": tokenizer_stage,
+    "world-models": world_models_stage,
+    "rfb": rfb_stage,
+    "pretrain": pretrain_stage,
+    "refine": refine_stage,
+    "evaluate": evaluate_stage,
+    "results": results_stage,
 }
 
 
 STAGE_FIELDS: dict[str, tuple[str, ...]] = {
-    "generate": ("logs", "test_logs", "workers"), "synthesize": ("train_clips", "rfb_clips"),
-    "tokenizer": ("tokenizer_steps", "tokenizer_batch"), "world-models": ("world_model_steps", "world_model_batch"),
-    "rfb": (), "pretrain": ("mlp_steps", "policy_steps", "planners"),
-    "refine": ("refine_steps", "refine_group", "refine_batch", "refinements"), "evaluate": (), "results": (),
+    "generate": ("logs", "test_logs", "workers"),
+    "synthesize": ("train_clips", "rfb_clips"),
+    "tokenizer": ("tokenizer_steps", "tokenizer_batch"),
+    "world-models": ("world_model_steps", "world_model_batch"),
+    "rfb": (),
+    "pretrain": ("mlp_steps", "policy_steps", "planners"),
+    "refine": ("refine_steps", "refine_group", "refine_batch", "refinements"),
+    "evaluate": (),
+    "results": (),
 }
 """The config fields each stage reads. A rerun may change the fields of stages not yet finished (say, add refinements
 after the world models are trained); changing a finished stage's field is refused."""
@@ -173,14 +216,17 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
     if diffs:
         changed = {k for k in read if old.get(k) != new[k]}
         touched = [stage for stage in state["stages"] if set(STAGE_FIELDS[stage]) & changed]
-        raise DemoError(f"{path}: finished stages {touched} were run with other settings: field {'; field '.join(diffs)}; "
-                        "use another --out or the same settings")
+        raise DemoError(
+            f"{path}: finished stages {touched} were run with other settings: field {'; field '.join(diffs)}; "
+            "use another --out or the same settings"
+        )
     state["config"] = new
     return state
 
 
-def run_demo(out: str | os.PathLike[str], seed: int = 0, config: DemoConfig = DemoConfig(), progress: bool = True,
-             say: Callable[[str], None] = print) -> Path:
+def run_demo(
+    out: str | os.PathLike[str], seed: int = 0, config: DemoConfig = DemoConfig(), progress: bool = True, say: Callable[[str], None] = print
+) -> Path:
     """Run (or resume) every stage into ``out``; returns the path of the HTML report."""
     demo = Demo(Path(out).resolve(), config, seed, progress, say)
     demo.out.mkdir(parents=True, exist_ok=True)

@@ -36,8 +36,7 @@ from adr1.viz.plans import plan_comparison_png
 from adr1.viz.report import Figure, Section, write_html_report
 from adr1.world_model import load_world_model
 
-RFB_PAIRS = (("iwm", "optimistic"), ("iwm", "copy-last"), ("iwm", "warp-last"), ("optimistic", "copy-last"),
-             ("warp-last", "copy-last"))
+RFB_PAIRS = (("iwm", "optimistic"), ("iwm", "copy-last"), ("iwm", "warp-last"), ("optimistic", "copy-last"), ("warp-last", "copy-last"))
 """``(A, B)`` rows of the paired RFB table."""
 
 
@@ -48,13 +47,21 @@ def collect(demo: Demo) -> dict[str, Any]:
     full = {name: PDMEvaluation.from_json(demo.pdm(name) / "pdm.json").to_dict() for name in demo.evaluated_planners()}
     rfb = {name: {k: v for k, v in result.items() if k != "per_clip"} for name, result in full_rfb.items()}
     pdm = {name: {k: v for k, v in result.items() if k != "per_scenario"} for name, result in full.items()}
-    uncurated = {name: PDMEvaluation.from_json(demo.pdm_uncurated(name) / "pdm.json", rows=False).to_dict(rows=False)
-                 for name in UNCURATED_ROWS}
+    uncurated = {
+        name: PDMEvaluation.from_json(demo.pdm_uncurated(name) / "pdm.json", rows=False).to_dict(rows=False) for name in UNCURATED_ROWS
+    }
     comparisons = [compare_pdm(full[a], full[b], a, b) for a, b in planner_pairs(demo)]
-    return {"seed": demo.seed, "config": demo.config.to_dict(), "stages": state["stages"], "rfb": rfb, "pdm": pdm,
-            "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
-            "pdm_uncurated": uncurated, "pdm_comparisons": comparisons,
-            "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, demo.config.planners)}
+    return {
+        "seed": demo.seed,
+        "config": demo.config.to_dict(),
+        "stages": state["stages"],
+        "rfb": rfb,
+        "pdm": pdm,
+        "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
+        "pdm_uncurated": uncurated,
+        "pdm_comparisons": comparisons,
+        "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, demo.config.planners),
+    }
 
 
 def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
@@ -62,8 +69,7 @@ def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
     pairs = [(f"{p}+{v}", p) for p, v in demo.config.refinements]
     for planner in demo.config.planners:
         variants = {v for p, v in demo.config.refinements if p == planner}
-        pairs += [(f"{planner}+{a}", f"{planner}+{b}") for a, b in (("iwm", "optimistic"), ("oracle", "iwm"))
-                  if {a, b} <= variants]
+        pairs += [(f"{planner}+{a}", f"{planner}+{b}") for a, b in (("iwm", "optimistic"), ("oracle", "iwm")) if {a, b} <= variants]
     return pairs
 
 
@@ -73,8 +79,10 @@ def curation_text(result: dict[str, Any]) -> str:
     if not c["curated"]:
         return f"NOT curated ({c['note']}); intervals resampled by log"
     reasons = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in c["dropped_by_reason"].items())
-    return (f"NAVSIM's rule kept {c['kept']} of {c['windows']} windows (dropped: {reasons}; "
-            f"{c['dropped_for_both']} for both); intervals resampled by log")
+    return (
+        f"NAVSIM's rule kept {c['kept']} of {c['windows']} windows (dropped: {reasons}; "
+        f"{c['dropped_for_both']} for both); intervals resampled by log"
+    )
 
 
 def pdm_result_table(results: dict[str, Any], caption: str) -> Table:
@@ -91,23 +99,44 @@ def result_tables(results: dict[str, Any]) -> dict[str, Table]:
     ``pdm_uncurated`` and ``checks``: the report shows them as HTML, ``benchmarks/main_results.py`` as Markdown."""
     frame = next(iter(results["rfb"].values()))["frame"]
     return {
-        "rfb": Table.of(results["rfb"], RFB_COLUMNS, "world model",
-                        f"Risk Foreseeing Benchmark on the failure clips of held-out logs ({frame}-centred frames, percent); "
-                        "intervals resampled by log; risk detection uses the safe originals too"),
-        "rfb_safe": Table.of(results["rfb"], RFB_SAFE_COLUMNS, "world model",
-                             "The same models on the safe originals of the failure clips (reported apart from the headline)"),
-        "rfb_paired": Table.of(_pairs(results["rfb_comparisons"]), RFB_DIFFERENCE_COLUMNS, "A − B",
-                               "Paired differences A − B on the same failure clips (percentage points): an interval that "
-                               "holds 0 is noise"),
-        "pdm": pdm_result_table(results["pdm"], "PDM score (×100) on the curated test split, against the true future; "
-                                + curation_text(next(iter(results["pdm"].values())))),
-        "pdm_paired": Table.of(_pairs(results["pdm_comparisons"]), PDM_DIFFERENCE_COLUMNS, "A − B",
-                               "Paired differences on the same test scenarios (×100): an interval that holds 0 is noise, "
-                               "not a result"),
-        "pdm_uncurated": pdm_result_table(results["pdm_uncurated"], "The baselines on every test window (uncurated), to "
-                                          "show what curation changes"),
-        "checks": Table.of({b["check"]: b for b in results["bars"]}, CHECK_COLUMNS, "check",
-                           "Checks (ratios or differences in points for the RFB, paired PDMS points for the planners)"),
+        "rfb": Table.of(
+            results["rfb"],
+            RFB_COLUMNS,
+            "world model",
+            f"Risk Foreseeing Benchmark on the failure clips of held-out logs ({frame}-centred frames, percent); "
+            "intervals resampled by log; risk detection uses the safe originals too",
+        ),
+        "rfb_safe": Table.of(
+            results["rfb"],
+            RFB_SAFE_COLUMNS,
+            "world model",
+            "The same models on the safe originals of the failure clips (reported apart from the headline)",
+        ),
+        "rfb_paired": Table.of(
+            _pairs(results["rfb_comparisons"]),
+            RFB_DIFFERENCE_COLUMNS,
+            "A − B",
+            "Paired differences A − B on the same failure clips (percentage points): an interval that holds 0 is noise",
+        ),
+        "pdm": pdm_result_table(
+            results["pdm"],
+            "PDM score (×100) on the curated test split, against the true future; " + curation_text(next(iter(results["pdm"].values()))),
+        ),
+        "pdm_paired": Table.of(
+            _pairs(results["pdm_comparisons"]),
+            PDM_DIFFERENCE_COLUMNS,
+            "A − B",
+            "Paired differences on the same test scenarios (×100): an interval that holds 0 is noise, not a result",
+        ),
+        "pdm_uncurated": pdm_result_table(
+            results["pdm_uncurated"], "The baselines on every test window (uncurated), to show what curation changes"
+        ),
+        "checks": Table.of(
+            {b["check"]: b for b in results["bars"]},
+            CHECK_COLUMNS,
+            "check",
+            "Checks (ratios or differences in points for the RFB, paired PDMS points for the planners)",
+        ),
     }
 
 
@@ -123,8 +152,10 @@ def failure_case_pictures(demo: Demo, results: dict[str, Any], limit: int = 3) -
         refined = [v for p, v in demo.config.refinements if p == planner]
         rows = PDMEvaluation.from_json(demo.pdm(planner) / "pdm.json").per_scenario or {}
         failing = [sid for sid, row in rows.items() if row["nc"] < 1 or row["dac"] < 1][:limit]
-        planners = {planner: planner_by_name(str(demo.policy(planner))),
-                    **{f"+{v}": planner_by_name(str(demo.refined(planner, v))) for v in refined}}
+        planners = {
+            planner: planner_by_name(str(demo.policy(planner))),
+            **{f"+{v}": planner_by_name(str(demo.refined(planner, v))) for v in refined},
+        }
         for sid in failing:
             scenario = store.load_scenario(sid)
             inp = PlannerInput.from_scenario(scenario)
@@ -142,29 +173,52 @@ def write_results(demo: Demo) -> Path:
     models = {name: load_world_model(str(demo.world_model(name))) for name in ("optimistic", "iwm")}
     imagined = imagination_figures(DatasetStore.open(demo.counterfactual / "rfb"), models, demo.pictures / "imagination")
     tables = result_tables(results)
-    curves = [Figure(demo.tokenizer / "loss_curve.png", "tokenizer"),
-              *(Figure(demo.world_model(n) / "loss_curve.png", f"world model {n}") for n in ("optimistic", "iwm"))]
+    curves = [
+        Figure(demo.tokenizer / "loss_curve.png", "tokenizer"),
+        *(Figure(demo.world_model(n) / "loss_curve.png", f"world model {n}") for n in ("optimistic", "iwm")),
+    ]
     refine_curves = [Figure(demo.refined(p, v) / "refine_curves.png", f"GRPO {p} with {v}") for p, v in demo.config.refinements]
     c = demo.config
     sections = [
-        Section("Pipeline", f"{c.logs} procedural logs (seed {demo.seed}), {c.train_clips} counterfactual training clips and "
-                "an RFB pool from held-out logs; every stage's wall time below.",
-                tables=[Table(["stage", "seconds"], [[k, v] for k, v in results["stages"].items()], digits=0)]),
-        Section("Counterfactual failures", "Unsafe trajectories synthesised from safe logs (off-road, static, dynamic).",
-                figures=_figures(demo.pictures / "counterfactual", "*.png", "gallery")
-                + _figures(demo.pictures / "counterfactual", "*.gif", "future")),
-        Section("World models", "The optimistic baseline is the same model trained on real data only, without TAG and the "
-                "fidelity loss; the IWM adds counterfactual data (80:20), TAG and the fidelity loss.",
-                tables=[tables["rfb"], tables["rfb_safe"], tables["rfb_paired"]],
-                figures=[Figure(p, f"imagined vs true future: {p.stem}") for p in imagined]
-                + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS] + curves),
-        Section("Planning", "IL planners, and the same planners refined by GRPO with each critic, scored against the true "
-                "future.", tables=[tables[k] for k in ("pdm", "pdm_paired", "checks", "pdm_uncurated")],
-                figures=failure_case_pictures(demo, results) + refine_curves),
+        Section(
+            "Pipeline",
+            f"{c.logs} procedural logs (seed {demo.seed}), {c.train_clips} counterfactual training clips and "
+            "an RFB pool from held-out logs; every stage's wall time below.",
+            tables=[Table(["stage", "seconds"], [[k, v] for k, v in results["stages"].items()], digits=0)],
+        ),
+        Section(
+            "Counterfactual failures",
+            "Unsafe trajectories synthesised from safe logs (off-road, static, dynamic).",
+            figures=_figures(demo.pictures / "counterfactual", "*.png", "gallery")
+            + _figures(demo.pictures / "counterfactual", "*.gif", "future"),
+        ),
+        Section(
+            "World models",
+            "The optimistic baseline is the same model trained on real data only, without TAG and the "
+            "fidelity loss; the IWM adds counterfactual data (80:20), TAG and the fidelity loss.",
+            tables=[tables["rfb"], tables["rfb_safe"], tables["rfb_paired"]],
+            figures=[Figure(p, f"imagined vs true future: {p.stem}") for p in imagined]
+            + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS]
+            + curves,
+        ),
+        Section(
+            "Planning",
+            "IL planners, and the same planners refined by GRPO with each critic, scored against the true future.",
+            tables=[tables[k] for k in ("pdm", "pdm_paired", "checks", "pdm_uncurated")],
+            figures=failure_case_pictures(demo, results) + refine_curves,
+        ),
     ]
     elapsed = sum(results["stages"].values())
-    return write_html_report(demo.out / "index.html", "adr1 demo: AD-R1 on the procedural world", sections,
-                             meta={"seed": str(demo.seed), "output": str(demo.out), "results": "results.json",
-                                   "written": datetime.now().isoformat(timespec="seconds"),
-                                   "stages before this page": f"{elapsed / 60:.1f} min",
-                                   "command": f"adr1 demo --seed {demo.seed} --out {demo.out}"})
+    return write_html_report(
+        demo.out / "index.html",
+        "adr1 demo: AD-R1 on the procedural world",
+        sections,
+        meta={
+            "seed": str(demo.seed),
+            "output": str(demo.out),
+            "results": "results.json",
+            "written": datetime.now().isoformat(timespec="seconds"),
+            "stages before this page": f"{elapsed / 60:.1f} min",
+            "command": f"adr1 demo --seed {demo.seed} --out {demo.out}",
+        },
+    )

@@ -9,8 +9,16 @@ from __future__ import annotations
 import numpy as np
 
 
-def idm_acceleration(v: np.ndarray, v_desired: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, accel_max: float,
-                     decel: float, headway: float, min_gap: float) -> np.ndarray:
+def idm_acceleration(
+    v: np.ndarray,
+    v_desired: np.ndarray,
+    gap: np.ndarray,
+    v_lead: np.ndarray,
+    accel_max: float,
+    decel: float,
+    headway: float,
+    min_gap: float,
+) -> np.ndarray:
     """Intelligent Driver Model acceleration float[C] (m/s²) of C followers against M candidate leaders each.
 
     ``v``, ``v_desired`` float[C] (m/s); ``gap`` float[C, M] bumper-to-bumper (m, ``inf``
@@ -25,8 +33,17 @@ def idm_acceleration(v: np.ndarray, v_desired: np.ndarray, gap: np.ndarray, v_le
     return accel_max * (1.0 - free_term - worst)
 
 
-def idm_accel(v: float, v_desired: float, gap: np.ndarray, v_lead: np.ndarray, a_max: float, b: float,
-              headway: float, s0: float) -> float:
+def idm_accel(v: float, v_desired: float, gap: np.ndarray, v_lead: np.ndarray, a_max: float, b: float, headway: float, s0: float) -> float:
     """:func:`idm_acceleration` for one follower and its candidate leaders ``gap``, ``v_lead`` float[M]."""
-    return float(idm_acceleration(np.array([v]), np.array([v_desired]), np.asarray(gap, dtype=np.float64)[None],
-                                  np.asarray(v_lead, dtype=np.float64)[None], a_max, b, headway, s0)[0])
+    return float(
+        idm_acceleration(
+            np.array([v]),
+            np.array([v_desired]),
+            np.asarray(gap, dtype=np.float64)[None],
+            np.asarray(v_lead, dtype=np.float64)[None],
+            a_max,
+            b,
+            headway,
+            s0,
+        )[0]
+    )

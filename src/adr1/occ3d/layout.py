@@ -36,8 +36,8 @@ from typing import Any, cast
 import numpy as np
 
 from adr1.errors import Adr1Error
-from adr1.io.json_file import read_json_object
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import read_json_object
 from adr1.io.npz import npz_bytes
 from adr1.occupancy.classes import check_class_ids
 from adr1.occupancy.grid import OCC3D
@@ -128,8 +128,11 @@ def _check_name(path: Path, where: str, name: Any, what: str) -> str:
 
 
 def _numbers(path: Path, where: str, value: Any, count: int, what: str) -> tuple[float, ...]:
-    if (not isinstance(value, list) or len(value) != count
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+    if (
+        not isinstance(value, list)
+        or len(value) != count
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
         raise Occ3DFormatError(f"{path}: field {where} must be a list of {count} numbers ({what}), got {value!r}")
     if not all(math.isfinite(v) for v in value):
         raise Occ3DFormatError(f"{path}: field {where} contains NaN or infinite values: {value!r}")
@@ -171,9 +174,15 @@ def _parse_sample(path: Path, scene: str, token: str, raw: Any) -> Occ3DSample:
     rel = PurePosixPath(gt_path) if isinstance(gt_path, str) else None
     if rel is None or not gt_path or rel.is_absolute() or ".." in rel.parts:
         raise Occ3DFormatError(f"{path}: field {where}['gt_path'] must be a path relative to the Occ3D root, got {gt_path!r}")
-    return Occ3DSample(token=token, timestamp_us=_timestamp(path, f"{where}['timestamp']", raw["timestamp"]),
-                       translation=cast(tuple[float, float, float], translation),
-                       rotation=cast(tuple[float, float, float, float], rotation), prev=links["prev"], next=links["next"], gt_path=str(rel))
+    return Occ3DSample(
+        token=token,
+        timestamp_us=_timestamp(path, f"{where}['timestamp']", raw["timestamp"]),
+        translation=cast(tuple[float, float, float], translation),
+        rotation=cast(tuple[float, float, float, float], rotation),
+        prev=links["prev"],
+        next=links["next"],
+        gt_path=str(rel),
+    )
 
 
 def _order_chain(path: Path, scene: str, samples: dict[str, Occ3DSample]) -> tuple[Occ3DSample, ...]:
@@ -195,16 +204,20 @@ def _order_chain(path: Path, scene: str, samples: dict[str, Occ3DSample]) -> tup
         if samples[nxt].prev != current.token:
             raise Occ3DFormatError(
                 f"{path}: field {where}[{nxt!r}]['prev'] is {samples[nxt].prev!r}, but {current.token!r} names it as next;"
-                " the chain does not point back")
+                " the chain does not point back"
+            )
         if samples[nxt].timestamp_us <= current.timestamp_us:
             raise Occ3DFormatError(
                 f"{path}: field {where}[{nxt!r}]['timestamp'] ({samples[nxt].timestamp_us}) is not after that of the"
-                f" previous sample {current.token!r} ({current.timestamp_us})")
+                f" previous sample {current.token!r} ({current.timestamp_us})"
+            )
         order.append(samples[nxt])
         seen.add(nxt)
     if len(order) != len(samples):
         stray = [t for t in samples if t not in seen]
-        raise Occ3DFormatError(f"{path}: field {where}: samples {stray[:3]} ({len(stray)} in all) are not on the prev/next chain that starts at {heads[0]!r}")
+        raise Occ3DFormatError(
+            f"{path}: field {where}: samples {stray[:3]} ({len(stray)} in all) are not on the prev/next chain that starts at {heads[0]!r}"
+        )
     return tuple(order)
 
 
@@ -222,13 +235,16 @@ def read_annotations(root: PathLike) -> Occ3DIndex:
     """
     root = Path(root)
     path = root / ANNOTATIONS_FILE
-    doc = read_json_object(path, Occ3DFormatError,
-                           f"no {ANNOTATIONS_FILE} (an Occ3D-nuScenes root holds {ANNOTATIONS_FILE} beside {GTS_DIR}/)")
+    doc = read_json_object(
+        path, Occ3DFormatError, f"no {ANNOTATIONS_FILE} (an Occ3D-nuScenes root holds {ANNOTATIONS_FILE} beside {GTS_DIR}/)"
+    )
     if "scene_infos" not in doc:
         raise Occ3DFormatError(f"{path}: missing field 'scene_infos'")
     infos = doc["scene_infos"]
     if not isinstance(infos, dict):
-        raise Occ3DFormatError(f"{path}: field 'scene_infos' must be an object {{scene_name: {{sample_token: ...}}}}, got {type(infos).__name__}")
+        raise Occ3DFormatError(
+            f"{path}: field 'scene_infos' must be an object {{scene_name: {{sample_token: ...}}}}, got {type(infos).__name__}"
+        )
     split_of: dict[str, str] = {}
     missing: list[str] = []
     for key, split in SPLIT_KEYS:
@@ -266,7 +282,9 @@ def write_labels(path: PathLike, semantics: np.ndarray, mask_lidar: np.ndarray, 
     arrays = {"semantics": semantics, "mask_lidar": mask_lidar, "mask_camera": mask_camera}
     for key, array in arrays.items():
         if not isinstance(array, np.ndarray) or array.shape != OCC3D.shape:
-            raise ValueError(f"write_labels {path}: {key} must be an array of shape {OCC3D.shape}, got {getattr(array, 'shape', type(array).__name__)}")
+            raise ValueError(
+                f"write_labels {path}: {key} must be an array of shape {OCC3D.shape}, got {getattr(array, 'shape', type(array).__name__)}"
+            )
     if semantics.dtype != np.uint8:
         raise ValueError(f"write_labels {path}: semantics must be uint8, got {semantics.dtype}")
     check_class_ids(semantics, f"write_labels {path}: semantics")
@@ -294,9 +312,14 @@ def annotations_document(scenes: Iterable[Occ3DScene]) -> dict[str, Any]:
         if scene.split is not None:
             doc[_KEY_OF_SPLIT[scene.split]].append(scene.name)
         infos[scene.name] = {
-            s.token: {"timestamp": str(s.timestamp_us), "camera_sensor": {},
-                      "ego_pose": {"translation": list(s.translation), "rotation": list(s.rotation)},
-                      "gt_path": s.gt_path, "prev": s.prev, "next": s.next}
+            s.token: {
+                "timestamp": str(s.timestamp_us),
+                "camera_sensor": {},
+                "ego_pose": {"translation": list(s.translation), "rotation": list(s.rotation)},
+                "gt_path": s.gt_path,
+                "prev": s.prev,
+                "next": s.next,
+            }
             for s in scene.samples
         }
     if not doc["test_split"]:
@@ -313,8 +336,13 @@ def write_annotations(root: PathLike, scenes: Iterable[Occ3DScene]) -> Path:
     return path
 
 
-def chain_samples(scene: str, tokens: list[str], timestamps_us: list[int], poses: list[tuple[tuple[float, float, float], tuple[float, float, float, float]]],
-                  gt_paths: list[str] | None = None) -> tuple[Occ3DSample, ...]:
+def chain_samples(
+    scene: str,
+    tokens: list[str],
+    timestamps_us: list[int],
+    poses: list[tuple[tuple[float, float, float], tuple[float, float, float, float]]],
+    gt_paths: list[str] | None = None,
+) -> tuple[Occ3DSample, ...]:
     """Samples of one scene linked by ``prev`` / ``next`` in the given order.
 
     ``poses`` holds each sample's ``(translation xyz, rotation wxyz)``, ego to global;
@@ -324,8 +352,14 @@ def chain_samples(scene: str, tokens: list[str], timestamps_us: list[int], poses
     if not (len(timestamps_us) == len(poses) == n) or (gt_paths is not None and len(gt_paths) != n):
         raise ValueError(f"chain_samples {scene!r}: tokens, timestamps, poses and gt_paths must have one entry per sample")
     return tuple(
-        Occ3DSample(token=tokens[i], timestamp_us=int(timestamps_us[i]), translation=cast(tuple[float, float, float], tuple(float(v) for v in poses[i][0])),
-                    rotation=cast(tuple[float, float, float, float], tuple(float(v) for v in poses[i][1])), prev=tokens[i - 1] if i else "",
-                    next=tokens[i + 1] if i + 1 < n else "", gt_path=gt_paths[i] if gt_paths else default_gt_path(scene, tokens[i]))
+        Occ3DSample(
+            token=tokens[i],
+            timestamp_us=int(timestamps_us[i]),
+            translation=cast(tuple[float, float, float], tuple(float(v) for v in poses[i][0])),
+            rotation=cast(tuple[float, float, float, float], tuple(float(v) for v in poses[i][1])),
+            prev=tokens[i - 1] if i else "",
+            next=tokens[i + 1] if i + 1 < n else "",
+            gt_path=gt_paths[i] if gt_paths else default_gt_path(scene, tokens[i]),
+        )
         for i in range(n)
     )

@@ -107,7 +107,8 @@ def open_nuscenes(root: str | os.PathLike[str], version: str | None = None) -> A
         raise NuScenesExtraMissing(
             f"--nuscenes needs nuscenes-devkit ({err}). Install the optional extra, pip install 'adr1[nuscenes]'; the devkit"
             " pins numpy < 2, so give it its own environment (see docs/occ3d.md), or import without --nuscenes to take"
-            " instances from DBSCAN instead") from None
+            " instances from DBSCAN instead"
+        ) from None
     root = Path(root)
     if version is None:
         found = [v for v in NUSCENES_VERSIONS if (root / v).is_dir()]
@@ -145,8 +146,10 @@ def sample_boxes(nusc: Any, sample_token: str, where: str) -> SampleBoxes:
     try:
         sample = nusc.get("sample", sample_token)
     except KeyError:
-        raise ValueError(f"{where}: sample {sample_token!r} is not in nuScenes {nusc.version} at {nusc.dataroot}"
-                         " (is it the same nuScenes version as the Occ3D annotations?)") from None
+        raise ValueError(
+            f"{where}: sample {sample_token!r} is not in nuScenes {nusc.version} at {nusc.dataroot}"
+            " (is it the same nuScenes version as the Occ3D annotations?)"
+        ) from None
     rows = []
     for ann_token in sample["anns"]:
         ann = nusc.get("sample_annotation", ann_token)
@@ -154,13 +157,20 @@ def sample_boxes(nusc: Any, sample_token: str, where: str) -> SampleBoxes:
         if cls not in DYNAMIC:
             continue
         width, length, height = (float(v) for v in ann["size"])
-        rows.append((ann["instance_token"], cls, ann["translation"], (length, width, height), ann["rotation"],
-                     annotation_velocity(nusc, ann)))
+        rows.append(
+            (ann["instance_token"], cls, ann["translation"], (length, width, height), ann["rotation"], annotation_velocity(nusc, ann))
+        )
     if not rows:
         return SampleBoxes((), np.zeros(0, np.uint8), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 3)))
     inst, classes, center, size, rotation, velocity = zip(*rows)
-    return SampleBoxes(tuple(inst), np.array(classes, np.uint8), np.array(center, np.float64), np.array(size, np.float64),
-                       np.array(rotation, np.float64), np.array(velocity, np.float64))
+    return SampleBoxes(
+        tuple(inst),
+        np.array(classes, np.uint8),
+        np.array(center, np.float64),
+        np.array(size, np.float64),
+        np.array(rotation, np.float64),
+        np.array(velocity, np.float64),
+    )
 
 
 def annotation_instances(
@@ -194,8 +204,17 @@ def annotation_instances(
             ident = ids.setdefault(frame_boxes.instance[n], len(ids) + 1)
             box = a @ matrix_from_quaternion(frame_boxes.center[n], frame_boxes.rotation[n])
             if (box[:2, 3] > low).all() and (box[:2, 3] < reach).all():
-                rows.append((k, ident, int(frame_boxes.cls[n]), box[:3, 3], frame_boxes.size[n],
-                             math.atan2(box[1, 0], box[0, 0]), (a[:3, :3] @ frame_boxes.velocity[n])[:2]))
+                rows.append(
+                    (
+                        k,
+                        ident,
+                        int(frame_boxes.cls[n]),
+                        box[:3, 3],
+                        frame_boxes.size[n],
+                        math.atan2(box[1, 0], box[0, 0]),
+                        (a[:3, :3] @ frame_boxes.velocity[n])[:2],
+                    )
+                )
     table = AgentTable.from_rows(rows)
     instances = np.zeros(semantics.shape, dtype=np.int32)
     for k, ident, centre, size, yaw in zip(table.frame, table.id, table.center, table.size, table.yaw):

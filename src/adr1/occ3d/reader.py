@@ -49,19 +49,18 @@ from tqdm import tqdm
 
 from adr1.config import Config, ConfigError, choices, to_dict
 from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
-from adr1.io.atomic import atomic_write_bytes
-from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
-from adr1.occ3d.layout import Occ3DScene, read_annotations
-from adr1.occ3d.frame import load_occ3d_labels
-from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, open_nuscenes, sample_boxes
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
+from adr1.io.atomic import atomic_write_bytes
+from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
+from adr1.occ3d.frame import load_occ3d_labels
+from adr1.occ3d.layout import Occ3DScene, read_annotations
+from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, open_nuscenes, sample_boxes
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
 from adr1.occupancy.convert import convert_mask, convert_semantics
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, stamp_ego
-from adr1.occupancy.grid import OCC3D, GridSpec, grid_preset
+from adr1.occupancy.grid import GRID_PRESETS, OCC3D, GridSpec, grid_preset
 from adr1.occupancy.instances import decompose_instances
-from adr1.occupancy.grid import GRID_PRESETS
 from adr1.occupancy.warp import anchor_transforms, invert_transform, matrix_to_pose, warp_sequence
 
 SOURCE = "occ3d-nuscenes"
@@ -239,8 +238,10 @@ def window_clip(
     h, f = config.history, config.future
     first, last = max(h - 1, 1), len(world_from_ego) - f - 1
     if not first <= anchor <= last:
-        raise ValueError(f"window_clip: scene {scene!r} has no window anchored at sample {anchor}"
-                         f" (with history {h} and future {f}, anchors run from {first} to {last})")
+        raise ValueError(
+            f"window_clip: scene {scene!r} has no window anchored at sample {anchor}"
+            f" (with history {h} and future {f}, anchors run from {first} to {last})"
+        )
     idx = np.arange(anchor - h + 1, anchor + f + 1)
     warped, valid = warp_sequence(frames[idx], OCC3D, anchor_transforms(world_from_ego[idx], h - 1), fill=FREE)
     semantics = warped & np.uint8((1 << _LIDAR_BIT) - 1)
@@ -257,8 +258,9 @@ def window_clip(
     poses = matrix_to_pose(anchor_from_scene[idx])
     ego = stamp_ego(grid, poses, base_z=FLAT_GROUND_TOP_Z + anchor_from_scene[idx, 2, 3])
     if boxes is None:
-        instances, agents = decompose_instances(semantics, grid, eps_m=config.eps_m, min_samples=config.min_samples,
-                                                gate_m=config.gate_m, frame_dt=FRAME_DT)
+        instances, agents = decompose_instances(
+            semantics, grid, eps_m=config.eps_m, min_samples=config.min_samples, gate_m=config.gate_m, frame_dt=FRAME_DT
+        )
     else:
         instances, agents = annotation_instances(semantics, grid, [boxes[i] for i in idx], anchor_from_world)
     times = np.asarray(timestamps_us, dtype=np.float64) * 1e-6
@@ -270,10 +272,22 @@ def window_clip(
     if (np.abs(np.diff(times[idx]) - FRAME_DT) > DT_TOLERANCE_S).any():
         tags.append("irregular_frame_dt")
     clip = Clip(
-        id=clip_id_for(scene, anchor), grid=grid, semantics=semantics, ego=ego, valid=valid, instances=instances,
-        ego_poses=poses.astype(np.float32), ego_speed=speed[idx].astype(np.float32), ego_accel=accel[idx].astype(np.float32),
-        command=driving_command(float(target[1])), agents=agents, speed_limit=float(config.speed_limit),
-        route=past_route(anchor_from_scene, anchor, grid), source=SOURCE, history=h, tags=tuple(tags),
+        id=clip_id_for(scene, anchor),
+        grid=grid,
+        semantics=semantics,
+        ego=ego,
+        valid=valid,
+        instances=instances,
+        ego_poses=poses.astype(np.float32),
+        ego_speed=speed[idx].astype(np.float32),
+        ego_accel=accel[idx].astype(np.float32),
+        command=driving_command(float(target[1])),
+        agents=agents,
+        speed_limit=float(config.speed_limit),
+        route=past_route(anchor_from_scene, anchor, grid),
+        source=SOURCE,
+        history=h,
+        tags=tuple(tags),
     )
     return clip, lidar, camera
 
@@ -307,10 +321,16 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
         relative = f"{VISIBILITY_DIR}/{clip.id}.npz"
         data = npz_bytes({"mask_lidar": lidar, "mask_camera": camera})
         atomic_write_bytes(root / relative, data)
-        samples = job.scene.samples[anchor - h + 1:anchor + f + 1]
-        extra = {"log": job.scene.name, "anchor_keyframe": anchor, "tokens": [s.token for s in samples],
-                 "timestamps_us": [s.timestamp_us for s in samples], "instances_from": "dbscan" if job.boxes is None else "nuscenes",
-                 "visibility": relative, "visibility_sha256": hashlib.sha256(data).hexdigest()}
+        samples = job.scene.samples[anchor - h + 1 : anchor + f + 1]
+        extra = {
+            "log": job.scene.name,
+            "anchor_keyframe": anchor,
+            "tokens": [s.token for s in samples],
+            "timestamps_us": [s.timestamp_us for s in samples],
+            "instances_from": "dbscan" if job.boxes is None else "nuscenes",
+            "visibility": relative,
+            "visibility_sha256": hashlib.sha256(data).hexdigest(),
+        }
         entries.append(write_item(root, job.grid, clip, job.split, extra))
         tags.update(clip.tags)
         hist += np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES)
@@ -361,11 +381,18 @@ def import_occ3d(
             raise ValueError(f"import-occ3d: scenes {owner[first]!r} and {scene.name!r} give the same clip ids ({first}); rename one")
         for sample in scene.samples:
             if not index.labels_path(sample).is_file():
-                raise FileNotFoundError(errno.ENOENT, f"labels of sample {sample.token!r} of scene {scene.name!r}"
-                                        f" (listed in {index.path}) not found", str(index.labels_path(sample)))
-    run_config = {"importer": "adr1.occ3d.reader", "occ3d_root": str(Path(root).resolve()),
-                  "nuscenes_root": None if nuscenes_root is None else str(Path(nuscenes_root).resolve()),
-                  "nuscenes_version": nuscenes_version, **to_dict(config)}
+                raise FileNotFoundError(
+                    errno.ENOENT,
+                    f"labels of sample {sample.token!r} of scene {scene.name!r} (listed in {index.path}) not found",
+                    str(index.labels_path(sample)),
+                )
+    run_config = {
+        "importer": "adr1.occ3d.reader",
+        "occ3d_root": str(Path(root).resolve()),
+        "nuscenes_root": None if nuscenes_root is None else str(Path(nuscenes_root).resolve()),
+        "nuscenes_version": nuscenes_version,
+        **to_dict(config),
+    }
     nusc = open_nuscenes(nuscenes_root, nuscenes_version) if nuscenes_root is not None else None
     store = DatasetStore.create(out, grid, "occ3d-nuscenes", run_config)
     pending = [(scene, split, [a for a in anchors if not store.has(clip_id_for(scene.name, a))]) for scene, split, anchors in plan]
@@ -394,11 +421,20 @@ def import_occ3d(
     bar.close()
     seconds = time.perf_counter() - start
     summary = {
-        "scenes_in_annotations": len(index.scenes), "scenes_selected": len(chosen), "scenes_imported": len(plan),
-        "scenes_too_short": too_short, "scenes_in_no_split": unsplit, "split_scenes_missing": len(index.split_scenes_missing),
-        "windows": sum(len(p[2]) for p in plan), "clips": len(store.entries()), "new_clips": new, "splits": store.splits(),
-        "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan", "tags_new_clips": dict(tags),
-        "seconds": round(seconds, 2), "clips_per_second": round(new / seconds, 3) if new and seconds > 0 else None,
+        "scenes_in_annotations": len(index.scenes),
+        "scenes_selected": len(chosen),
+        "scenes_imported": len(plan),
+        "scenes_too_short": too_short,
+        "scenes_in_no_split": unsplit,
+        "split_scenes_missing": len(index.split_scenes_missing),
+        "windows": sum(len(p[2]) for p in plan),
+        "clips": len(store.entries()),
+        "new_clips": new,
+        "splits": store.splits(),
+        "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan",
+        "tags_new_clips": dict(tags),
+        "seconds": round(seconds, 2),
+        "clips_per_second": round(new / seconds, 3) if new and seconds > 0 else None,
         "class_fractions_current_frame": {CLASS_NAMES[c]: float(hist[c] / hist.sum()) for c in range(NUM_CLASSES)} if hist.sum() else {},
     }
     store.update_summary(summary)
@@ -442,6 +478,7 @@ def load_visibility(store: DatasetStore, entry: dict[str, Any]) -> tuple[np.ndar
         masks = reader.get("mask_lidar"), reader.get("mask_camera")
     for key, mask in zip(("mask_lidar", "mask_camera"), masks):
         if mask.dtype != np.bool_ or mask.ndim != 4 or tuple(mask.shape[1:]) != store.grid.shape:
-            raise ClipFileError(f"file {path}: field {key!r} must be bool[T, {', '.join(map(str, store.grid.shape))}],"
-                                f" got {mask.dtype}{list(mask.shape)}")
+            raise ClipFileError(
+                f"file {path}: field {key!r} must be bool[T, {', '.join(map(str, store.grid.shape))}], got {mask.dtype}{list(mask.shape)}"
+            )
     return masks

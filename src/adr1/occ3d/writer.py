@@ -46,6 +46,7 @@ import numpy as np
 from tqdm import tqdm
 
 from adr1.data.clip import FRAME_DT, Clip
+from adr1.data.store import DatasetStore
 from adr1.occ3d.layout import (
     ANNOTATIONS_FILE,
     GTS_DIR,
@@ -58,7 +59,6 @@ from adr1.occ3d.layout import (
     yaw_quaternion,
 )
 from adr1.occ3d.reader import load_visibility
-from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import FREE
 from adr1.occupancy.convert import conversion_factors, convert_mask, convert_semantics
 from adr1.occupancy.grid import OCC3D, GridMismatchError
@@ -93,8 +93,12 @@ def _packed_anchor_volumes(store: DatasetStore, entry: dict[str, Any], clip: Cli
     if not grid.same_as(OCC3D):
         semantics = convert_semantics(semantics, grid, OCC3D)
         valid, lidar, camera = (convert_mask(m, grid, OCC3D) for m in (valid, lidar, camera))
-    return (semantics | (valid.astype(np.uint8) << _VALID_BIT) | ((valid & lidar).astype(np.uint8) << _LIDAR_BIT)
-            | ((valid & camera).astype(np.uint8) << _CAMERA_BIT))
+    return (
+        semantics
+        | (valid.astype(np.uint8) << _VALID_BIT)
+        | ((valid & lidar).astype(np.uint8) << _LIDAR_BIT)
+        | ((valid & camera).astype(np.uint8) << _CAMERA_BIT)
+    )
 
 
 def _write_ego_frame(path: Path, packed_anchor: np.ndarray, pose: np.ndarray) -> None:
@@ -151,8 +155,17 @@ class _SceneWriter:
             pose = window.log_pose(j)
             gt_path = default_gt_path(self.name, token)
             _write_ego_frame(self.out / gt_path, window.packed[k], window.clip.ego_poses[k].astype(np.float64))
-            self.samples.append(Occ3DSample(token=token, timestamp_us=stamp, translation=(float(pose[0]), float(pose[1]), 0.0),
-                                            rotation=yaw_quaternion(float(pose[2])), prev="", next="", gt_path=gt_path))
+            self.samples.append(
+                Occ3DSample(
+                    token=token,
+                    timestamp_us=stamp,
+                    translation=(float(pose[0]), float(pose[1]), 0.0),
+                    rotation=yaw_quaternion(float(pose[2])),
+                    prev="",
+                    next="",
+                    gt_path=gt_path,
+                )
+            )
             self.next_keyframe = j + 1
 
     def scene(self) -> Occ3DScene:
@@ -160,16 +173,31 @@ class _SceneWriter:
         tokens = [s.token for s in self.samples]
         if len(set(tokens)) != len(tokens):
             raise ValueError(f"export-occ3d: scene {self.name!r} would hold a sample token twice; the windows' 'tokens' disagree")
-        linked = tuple(Occ3DSample(s.token, s.timestamp_us, s.translation, s.rotation, tokens[i - 1] if i else "",
-                                   tokens[i + 1] if i + 1 < len(tokens) else "", s.gt_path) for i, s in enumerate(self.samples))
+        linked = tuple(
+            Occ3DSample(
+                s.token,
+                s.timestamp_us,
+                s.translation,
+                s.rotation,
+                tokens[i - 1] if i else "",
+                tokens[i + 1] if i + 1 < len(tokens) else "",
+                s.gt_path,
+            )
+            for i, s in enumerate(self.samples)
+        )
         return Occ3DScene(self.name, self.split, linked)
 
 
 def _own_tokens(entry: dict[str, Any], clip: Clip) -> bool:
     """Whether a window carries its own Occ3D tokens and timestamps (an imported one) for all its frames."""
     tokens, times = entry.get("tokens"), entry.get("timestamps_us")
-    return (isinstance(tokens, list) and isinstance(times, list) and len(tokens) == len(times) == clip.num_frames
-            and all(isinstance(t, str) and t for t in tokens) and all(isinstance(t, int) for t in times))
+    return (
+        isinstance(tokens, list)
+        and isinstance(times, list)
+        and len(tokens) == len(times) == clip.num_frames
+        and all(isinstance(t, str) and t for t in tokens)
+        and all(isinstance(t, int) for t in times)
+    )
 
 
 def _chain(prev: _Window, clip: Clip, anchor: int) -> np.ndarray | None:
@@ -196,8 +224,10 @@ def _check_out(out: Path, store: DatasetStore) -> None:
             raise ValueError(f"export-occ3d: {out} exists and is not a folder")
         other = sorted(set(os.listdir(out)) - {GTS_DIR, ANNOTATIONS_FILE})
         if other:
-            raise ValueError(f"export-occ3d: {out} holds {other[:3]}; refusing to write an Occ3D layout into a folder"
-                             f" that is neither empty nor an earlier export ({ANNOTATIONS_FILE} and {GTS_DIR}/ only)")
+            raise ValueError(
+                f"export-occ3d: {out} holds {other[:3]}; refusing to write an Occ3D layout into a folder"
+                f" that is neither empty nor an earlier export ({ANNOTATIONS_FILE} and {GTS_DIR}/ only)"
+            )
 
 
 def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progress: bool = True) -> dict[str, Any]:
@@ -245,8 +275,9 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
                 scenes.append(writer.scene())
                 part += 1
                 writer = new_writer(f"{log}-part{part}", split)
-            window = _Window(entry, clip, _packed_anchor_volumes(store, entry, clip), anchor,
-                             np.zeros(3) if log_from_anchor is None else log_from_anchor)
+            window = _Window(
+                entry, clip, _packed_anchor_volumes(store, entry, clip), anchor, np.zeros(3) if log_from_anchor is None else log_from_anchor
+            )
             if prev is not None and log_from_anchor is not None:
                 writer.write(prev, max((prev.anchor + anchor) // 2 + 1, window.start), prev_own)
             prev, prev_own = window, own
@@ -257,23 +288,31 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
     for entry in singles:
         clip = store.load_clip(entry["id"])
         writer = new_writer(entry["id"], entry["split"])
-        writer.write(_Window(entry, clip, _packed_anchor_volumes(store, entry, clip), clip.history - 1, np.zeros(3)),
-                     clip.num_frames, False)
+        writer.write(
+            _Window(entry, clip, _packed_anchor_volumes(store, entry, clip), clip.history - 1, np.zeros(3)), clip.num_frames, False
+        )
         scenes.append(writer.scene())
         bar.update(1)
     bar.close()
     path = write_annotations(out, scenes)
     split_counts = Counter(s.split for s in scenes)
-    return {"clips": len(store.entries()), "scenes": len(scenes), "frames": sum(len(s.samples) for s in scenes),
-            "scenes_per_split": {k: split_counts.get(k, 0) for k in ("train", "val", "test")},
-            "seconds": round(time.perf_counter() - start, 2), "annotations": str(path)}
+    return {
+        "clips": len(store.entries()),
+        "scenes": len(scenes),
+        "frames": sum(len(s.samples) for s in scenes),
+        "scenes_per_split": {k: split_counts.get(k, 0) for k in ("train", "val", "test")},
+        "seconds": round(time.perf_counter() - start, 2),
+        "annotations": str(path),
+    }
 
 
 def format_export_summary(summary: dict[str, Any], out: str | os.PathLike[str]) -> str:
     """A human-readable summary of an export run."""
-    return "\n".join([
-        f"Occ3D layout {out}: {summary['scenes']} scenes, {summary['frames']} frames from {summary['clips']} clips"
-        f" in {summary['seconds']} s",
-        "scenes per split: " + ", ".join(f"{k} {v}" for k, v in summary["scenes_per_split"].items()),
-        f"annotations: {summary['annotations']}",
-    ])
+    return "\n".join(
+        [
+            f"Occ3D layout {out}: {summary['scenes']} scenes, {summary['frames']} frames from {summary['clips']} clips"
+            f" in {summary['seconds']} s",
+            "scenes per split: " + ", ".join(f"{k} {v}" for k, v in summary["scenes_per_split"].items()),
+            f"annotations: {summary['annotations']}",
+        ]
+    )

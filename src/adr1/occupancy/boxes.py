@@ -23,8 +23,9 @@ from adr1.occupancy.grid import GridSpec
 _EPS = 1e-6
 
 
-def rectangle_corners(cx: np.ndarray | float, cy: np.ndarray | float, yaw: np.ndarray | float, length: np.ndarray | float,
-                      width: np.ndarray | float) -> np.ndarray:
+def rectangle_corners(
+    cx: np.ndarray | float, cy: np.ndarray | float, yaw: np.ndarray | float, length: np.ndarray | float, width: np.ndarray | float
+) -> np.ndarray:
     """Corners float[..., 4, 2] of rectangles, counter-clockwise from front-left."""
     cx, cy, yaw, length, width = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (cx, cy, yaw, length, width)))
     c, s = np.cos(yaw), np.sin(yaw)
@@ -72,8 +73,9 @@ class BoxColumns:
         return np.bincount(self.box, weights=values, minlength=self.starts.size - 1)
 
 
-def box_columns_batch(grid: GridSpec, centers: np.ndarray, yaws: np.ndarray, lengths: np.ndarray | float,
-                      widths: np.ndarray | float) -> BoxColumns:
+def box_columns_batch(
+    grid: GridSpec, centers: np.ndarray, yaws: np.ndarray, lengths: np.ndarray | float, widths: np.ndarray | float
+) -> BoxColumns:
     """The grid columns of N rectangles at once, each exactly as :func:`box_columns` gives them.
 
     ``centers`` float[N, 2] (m), ``yaws`` float[N] (rad), ``lengths`` and ``widths`` float[N]
@@ -139,8 +141,7 @@ def box_columns(grid: GridSpec, cx: float, cy: float, yaw: float, length: float,
     return ii[inside].ravel(), jj[inside].ravel()
 
 
-def _inside(px: np.ndarray, py: np.ndarray, yaw: np.ndarray | float, length: np.ndarray | float,
-            width: np.ndarray | float) -> np.ndarray:
+def _inside(px: np.ndarray, py: np.ndarray, yaw: np.ndarray | float, length: np.ndarray | float, width: np.ndarray | float) -> np.ndarray:
     """Whether column centres at offsets ``(px, py)`` (m) from a box centre lie in its half-open rectangle (broadcast)."""
     c, s = np.cos(yaw), np.sin(yaw)
     along = c * px + s * py

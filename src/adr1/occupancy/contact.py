@@ -48,8 +48,9 @@ def footprint_surface(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, 
     return [surface[a:b] for a, b in zip(fp.starts[:-1], fp.starts[1:])]
 
 
-def offroad_fraction(semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, spec: EgoSpec = NAVSIM_EGO,
-                     non_drivable: frozenset[int] = NON_DRIVABLE) -> np.ndarray:
+def offroad_fraction(
+    semantics: np.ndarray, grid: GridSpec, poses: np.ndarray, spec: EgoSpec = NAVSIM_EGO, non_drivable: frozenset[int] = NON_DRIVABLE
+) -> np.ndarray:
     """Per frame, the fraction of footprint columns whose surface is in ``non_drivable``: float64[T].
 
     A footprint that lies wholly outside the grid counts as 0 (nothing is known there).

@@ -174,8 +174,10 @@ def decompose_instances(
     check_class_ids(semantics, "decompose_instances semantics")
     eps = 2.0 * max(grid.voxel) if eps_m is None else float(eps_m)
     if not eps > 0 or min_samples < 1 or not gate_m > 0 or max_missed < 0 or not frame_dt > 0:
-        raise ValueError(f"decompose_instances: need eps_m > 0, min_samples >= 1, gate_m > 0, max_missed >= 0 and frame_dt > 0,"
-                         f" got {eps}, {min_samples}, {gate_m}, {max_missed}, {frame_dt}")
+        raise ValueError(
+            f"decompose_instances: need eps_m > 0, min_samples >= 1, gate_m > 0, max_missed >= 0 and frame_dt > 0,"
+            f" got {eps}, {min_samples}, {gate_m}, {max_missed}, {frame_dt}"
+        )
     clusters = [_clusters(frame, t, grid, eps, min_samples) for t, frame in enumerate(semantics)]
     track_of = _track(clusters, gate_m, max_missed)
     instances = np.zeros(semantics.shape, dtype=np.int32)

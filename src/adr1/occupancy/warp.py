@@ -53,9 +53,7 @@ def se2_matrix(pose: np.ndarray) -> np.ndarray:
     return m
 
 
-def pose_to_matrix(
-    x: np.ndarray | float, y: np.ndarray | float, yaw: np.ndarray | float, z: np.ndarray | float = 0.0
-) -> np.ndarray:
+def pose_to_matrix(x: np.ndarray | float, y: np.ndarray | float, yaw: np.ndarray | float, z: np.ndarray | float = 0.0) -> np.ndarray:
     """Homogeneous SE(3) matrices float64[..., 4, 4] of planar poses (metres, radians).
 
     The rotation is ``yaw`` about +z; the arguments broadcast against each other. Each

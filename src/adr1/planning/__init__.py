@@ -20,8 +20,8 @@ from adr1.planning.comfort import COMFORT_CHECKS, comfort_checks
 from adr1.planning.constant_velocity import ConstantVelocityPlanner
 from adr1.planning.interface import PLAN_TIMES, Planner, PlannerInput, SequentialPlanner, check_trajectories
 from adr1.planning.pdm import SUB_SCORES, PDMConfig, PDMResult, scene_progress, score_scene, score_trajectories
-from adr1.planning.registry import planner_by_name, trainer
 from adr1.planning.reference import ProgressReferences
+from adr1.planning.registry import planner_by_name, trainer
 from adr1.planning.rule_based import RuleBasedConfig, RuleBasedPlanner
 from adr1.planning.scene import PDMScene
 from adr1.planning.tracking import TrackerConfig, track_trajectories
@@ -38,10 +38,34 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "COMFORT_CHECKS", "comfort_checks", "ConstantVelocityPlanner",
-    "PLAN_TIMES", "Planner", "PlannerInput", "SequentialPlanner", "check_trajectories",
-    "SUB_SCORES", "PDMConfig", "PDMResult", "scene_progress", "score_scene", "score_trajectories",
-    "planner_by_name", "trainer", "ProgressReferences", "RuleBasedConfig", "RuleBasedPlanner", "PDMScene",
-    "TrackerConfig", "track_trajectories", "NUM_STATES", "STATE_TIMES", "EgoStates", "reference_poses",
-    "EgoMLP", "EgoMLPConfig", "EgoMLPPlanner", "train_ego_mlp",
+    "COMFORT_CHECKS",
+    "comfort_checks",
+    "ConstantVelocityPlanner",
+    "PLAN_TIMES",
+    "Planner",
+    "PlannerInput",
+    "SequentialPlanner",
+    "check_trajectories",
+    "SUB_SCORES",
+    "PDMConfig",
+    "PDMResult",
+    "scene_progress",
+    "score_scene",
+    "score_trajectories",
+    "planner_by_name",
+    "trainer",
+    "ProgressReferences",
+    "RuleBasedConfig",
+    "RuleBasedPlanner",
+    "PDMScene",
+    "TrackerConfig",
+    "track_trajectories",
+    "NUM_STATES",
+    "STATE_TIMES",
+    "EgoStates",
+    "reference_poses",
+    "EgoMLP",
+    "EgoMLPConfig",
+    "EgoMLPPlanner",
+    "train_ego_mlp",
 ]

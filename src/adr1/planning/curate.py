@@ -9,9 +9,9 @@ are in :mod:`adr1.planning.curation`.
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable, Sequence
 
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import (
@@ -31,9 +31,15 @@ CONSTANT_VELOCITY = "constant-velocity"
 DEFAULT_SPLITS: tuple[str, ...] = ("val", "test")
 
 
-def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: CurationRule = CurationRule(),
-           batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print,
-           references: ProgressReferences | None = None) -> dict[str, Any]:
+def curate(
+    store: DatasetStore,
+    splits: Sequence[str] = DEFAULT_SPLITS,
+    rule: CurationRule = CurationRule(),
+    batch_size: int = 16,
+    progress: bool = True,
+    announce: Callable[[str], None] = print,
+    references: ProgressReferences | None = None,
+) -> dict[str, Any]:
     """Curate ``splits`` of ``store`` by ``rule`` and write ``curation.json``; returns the document.
 
     Splits without scenarios are left out. A ``curation.json`` already up to date (same
@@ -47,8 +53,11 @@ def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: Cu
     references = ProgressReferences() if references is None else references
     scoring = references.scoring
     old = read_curation(store)
-    if old is not None and set(old["splits"]) == set(scenario_splits) and all(
-            stale_reason(old, store, s, scoring, rule) is None for s in scenario_splits):
+    if (
+        old is not None
+        and set(old["splits"]) == set(scenario_splits)
+        and all(stale_reason(old, store, s, scoring, rule) is None for s in scenario_splits)
+    ):
         announce(f"{store.root / CURATION_FILE} is up to date")
         return old
     split_of: dict[str, str] = {}
@@ -56,8 +65,16 @@ def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: Cu
     with tempfile.TemporaryDirectory() as tmp:
         for split in scenario_splits:
             for name in rows:
-                result = evaluate(name, store, Path(tmp) / f"{split}-{name}", split=split + UNCURATED, batch_size=batch_size,
-                                  progress=progress, announce=announce, references=references)
+                result = evaluate(
+                    name,
+                    store,
+                    Path(tmp) / f"{split}-{name}",
+                    split=split + UNCURATED,
+                    batch_size=batch_size,
+                    progress=progress,
+                    announce=announce,
+                    references=references,
+                )
                 rows[name].update(result["per_scenario"])
                 split_of.update(dict.fromkeys(result["per_scenario"], result["split"]))
     log_of = {e["id"]: str(e.get("log", e["id"])) for e in store.entries()}
@@ -69,10 +86,11 @@ def curate(store: DatasetStore, splits: Sequence[str] = DEFAULT_SPLITS, rule: Cu
 def format_curation(document: dict[str, Any]) -> str:
     """One line per curated split: windows, kept, dropped by reason, logs."""
     rule = document["rule"]
-    lines = [f"rule: keep when constant velocity PDMS < {rule['constant_velocity_below']} "
-             f"and expert PDMS >= {rule['expert_at_least']}"]
+    lines = [f"rule: keep when constant velocity PDMS < {rule['constant_velocity_below']} and expert PDMS >= {rule['expert_at_least']}"]
     for split, info in document["splits"].items():
         reasons = ", ".join(f"{r} {info['dropped_by_reason'][r]}" for r in REASONS)
-        lines.append(f"{split}: kept {info['kept']} of {info['windows']} windows ({info['kept_logs']} of {info['logs']} logs); "
-                     f"dropped {info['dropped']} ({reasons}; both {info['dropped_for_both']})")
+        lines.append(
+            f"{split}: kept {info['kept']} of {info['windows']} windows ({info['kept_logs']} of {info['logs']} logs); "
+            f"dropped {info['dropped']} ({reasons}; both {info['dropped_for_both']})"
+        )
     return "\n".join(lines)

@@ -28,14 +28,14 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
-from collections.abc import Callable
 
-from adr1.io.json_file import read_json_object
-from adr1.io.atomic import atomic_write_bytes
 from adr1.data.store import SPLITS, DatasetStore
 from adr1.errors import Adr1Error
+from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import read_json_object
 from adr1.planning.pdm import SUB_SCORES
 
 CURATION_FILE = "curation.json"
@@ -79,8 +79,14 @@ def parse_split(name: str) -> tuple[str, bool]:
     return (name[: -len(UNCURATED)], False) if name.endswith(UNCURATED) else (name, True)
 
 
-def curation_document(rule: CurationRule, scoring: dict[str, Any], split_of: dict[str, str], log_of: dict[str, str],
-                      constant_velocity: dict[str, dict[str, Any]], expert: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def curation_document(
+    rule: CurationRule,
+    scoring: dict[str, Any],
+    split_of: dict[str, str],
+    log_of: dict[str, str],
+    constant_velocity: dict[str, dict[str, Any]],
+    expert: dict[str, dict[str, Any]],
+) -> dict[str, Any]:
     """The ``curation.json`` object for scenarios ``split_of`` (id → split), from both rows' per-scenario scores.
 
     ``constant_velocity`` and ``expert`` map id → an ``evaluate`` per-scenario row (at least the
@@ -90,22 +96,29 @@ def curation_document(rule: CurationRule, scoring: dict[str, Any], split_of: dic
     scenarios: dict[str, dict[str, Any]] = {}
     for sid, split in split_of.items():
         cv, ex = constant_velocity[sid], expert[sid]
-        scenarios[sid] = {"split": split, "log": log_of[sid], "reasons": rule.reasons(cv["pdms"], ex["pdms"]),
-                          "constant_velocity": {k: cv[k] for k in SUB_SCORES}, "expert": {k: ex[k] for k in SUB_SCORES}}
+        scenarios[sid] = {
+            "split": split,
+            "log": log_of[sid],
+            "reasons": rule.reasons(cv["pdms"], ex["pdms"]),
+            "constant_velocity": {k: cv[k] for k in SUB_SCORES},
+            "expert": {k: ex[k] for k in SUB_SCORES},
+        }
     splits = {}
     for split in sorted(set(split_of.values()), key=SPLITS.index):
         rows = {sid: r for sid, r in scenarios.items() if r["split"] == split}
         kept = [sid for sid, r in rows.items() if not r["reasons"]]
         by_reason = Counter(reason for r in rows.values() for reason in r["reasons"])
         splits[split] = {
-            "windows": len(rows), "kept": len(kept), "dropped": len(rows) - len(kept),
+            "windows": len(rows),
+            "kept": len(kept),
+            "dropped": len(rows) - len(kept),
             "dropped_by_reason": {reason: by_reason.get(reason, 0) for reason in REASONS},
             "dropped_for_both": sum(1 for r in rows.values() if len(r["reasons"]) == len(REASONS)),
-            "logs": len({r["log"] for r in rows.values()}), "kept_logs": len({rows[sid]["log"] for sid in kept}),
+            "logs": len({r["log"] for r in rows.values()}),
+            "kept_logs": len({rows[sid]["log"] for sid in kept}),
             "kept_ids": kept,
         }
-    return {"schema_version": CURATION_SCHEMA_VERSION, "rule": rule.to_dict(), "scoring": scoring, "splits": splits,
-            "scenarios": scenarios}
+    return {"schema_version": CURATION_SCHEMA_VERSION, "rule": rule.to_dict(), "scoring": scoring, "splits": splits, "scenarios": scenarios}
 
 
 def write_curation(store: DatasetStore, document: dict[str, Any]) -> None:
@@ -134,8 +147,9 @@ def read_curation(store: DatasetStore) -> dict[str, Any] | None:
     return doc
 
 
-def stale_reason(doc: dict[str, Any], store: DatasetStore, split: str, scoring: dict[str, Any],
-                 rule: CurationRule | None = None) -> str | None:
+def stale_reason(
+    doc: dict[str, Any], store: DatasetStore, split: str, scoring: dict[str, Any], rule: CurationRule | None = None
+) -> str | None:
     """Why ``doc`` cannot stand for ``split`` of ``store`` under ``scoring`` (and ``rule``, if given); ``None`` if it can.
 
     It cannot when it was made with other scorer or reference-planner settings, another rule,
@@ -154,8 +168,9 @@ def stale_reason(doc: dict[str, Any], store: DatasetStore, split: str, scoring: 
     return None
 
 
-def split_entries(store: DatasetStore, split: str, curated: bool, scoring: dict[str, Any],
-                  announce: Callable[[str], None] = print) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def split_entries(
+    store: DatasetStore, split: str, curated: bool, scoring: dict[str, Any], announce: Callable[[str], None] = print
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The scenario entries an evaluation of ``split`` scores, and what ``pdm.json`` records about the choice.
 
     Uncurated: every scenario of the split. Curated: the split's kept scenarios in
@@ -184,4 +199,3 @@ def split_entries(store: DatasetStore, split: str, curated: bool, scoring: dict[
         note = f"the curation in {path} keeps none of the {info['windows']} {split} scenarios"
     announce(f"note: {note}; evaluating the uncurated {split} split instead")
     return entries, {"curated": False, "note": note}
-

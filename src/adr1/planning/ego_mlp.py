@@ -12,10 +12,10 @@ fixes the run and a resumed run continues exactly where it stopped (:mod:`adr1.t
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -97,8 +97,9 @@ def ego_features(inputs: Sequence[PlannerInput], config: EgoMLPConfig) -> np.nda
     for inp in inputs:
         hist = np.asarray(inp.history_poses, dtype=np.float64)
         if hist.shape != (config.history, 3):
-            raise ValueError(f"planner input {inp.id}: field 'history_poses' must be float[{config.history}, 3] for this "
-                             f"ego-mlp, got shape {hist.shape}")
+            raise ValueError(
+                f"planner input {inp.id}: field 'history_poses' must be float[{config.history}, 3] for this ego-mlp, got shape {hist.shape}"
+            )
         onehot = np.zeros(len(COMMANDS))
         onehot[inp.command_index] = 1.0
         scaled = hist / np.array([config.position_scale, config.position_scale, config.yaw_scale])
@@ -187,8 +188,12 @@ class _EgoMLPTrainer:
             if val_x.shape[0]:
                 with torch.no_grad():
                     self.val_l1 = float((self.model.eval()(torch.from_numpy(val_x)) - torch.from_numpy(val_y)).abs().mean())
-        return {"target_steps": int(self.steps), "train_examples": int(self.x.shape[0]), "final_loss": record["loss"],
-                "val_l1": self.val_l1 if final else None}
+        return {
+            "target_steps": int(self.steps),
+            "train_examples": int(self.x.shape[0]),
+            "final_loss": record["loss"],
+            "val_l1": self.val_l1 if final else None,
+        }
 
     def postfix(self, record: dict[str, Any]) -> dict[str, str]:
         return {"l1": f"{record['loss']:.3f}"}
@@ -197,8 +202,14 @@ class _EgoMLPTrainer:
         plot_training_curves(records, {"L1 to the expert (m, rad)": ("loss",)}, out / CURVE_FILE, log_scale=("L1 to the expert (m, rad)",))
 
 
-def train_ego_mlp(store: DatasetStore, out_dir: str | os.PathLike[str], steps: int, seed: int,
-                  config: EgoMLPConfig = EgoMLPConfig(), progress: bool = True) -> dict[str, Any]:
+def train_ego_mlp(
+    store: DatasetStore,
+    out_dir: str | os.PathLike[str],
+    steps: int,
+    seed: int,
+    config: EgoMLPConfig = EgoMLPConfig(),
+    progress: bool = True,
+) -> dict[str, Any]:
     """Train (or resume) an ego-status MLP to ``steps`` steps; returns a summary with the loss history.
 
     Runs through :func:`adr1.train.loop.fit` (Adam, constant ``config.lr``): ``out_dir``
@@ -215,10 +226,19 @@ def train_ego_mlp(store: DatasetStore, out_dir: str | os.PathLike[str], steps: i
     if feats.shape[0] == 0:
         raise ValueError(f"dataset {store.root}: the train split holds no scenarios to learn from")
     trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), steps, seed, config)
-    settings = TrainSettings(steps=steps, batch_size=config.batch_size, lr=config.lr, optimizer="adam", seed=seed,
-                             checkpoint_every=config.save_every)
+    settings = TrainSettings(
+        steps=steps, batch_size=config.batch_size, lr=config.lr, optimizer="adam", seed=seed, checkpoint_every=config.save_every
+    )
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]
     val_l1 = result.config.get("val_l1") if result.config else None
-    return {"planner": KIND, "out": str(out), "steps": result.step, "resumed_from": result.resumed_from, "losses": losses,
-            "final_loss": losses[-1] if losses else None, "val_l1": val_l1, "train_examples": int(feats.shape[0])}
+    return {
+        "planner": KIND,
+        "out": str(out),
+        "steps": result.step,
+        "resumed_from": result.resumed_from,
+        "losses": losses,
+        "final_loss": losses[-1] if losses else None,
+        "val_l1": val_l1,
+        "train_examples": int(feats.shape[0]),
+    }

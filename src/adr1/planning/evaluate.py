@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -40,6 +40,7 @@ RESULT_FILE = "pdm.json"
 
 def scenario_split(store: DatasetStore, split: str, announce: Callable[[str], None] = print) -> str:
     """``split``, or ``val`` (announced) when ``split`` is ``test`` and holds no scenarios."""
+
     def count(name: str) -> int:
         return sum(1 for e in store.entries(name) if e["kind"] == "scenario")
 
@@ -51,9 +52,16 @@ def scenario_split(store: DatasetStore, split: str, announce: Callable[[str], No
     raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios (splits: {store.splits()})")
 
 
-def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.PathLike[str], split: str = "test",
-             batch_size: int = 16, progress: bool = True, announce: Callable[[str], None] = print,
-             references: ProgressReferences | None = None) -> dict[str, Any]:
+def evaluate(
+    planner: str | Planner,
+    store: DatasetStore,
+    out_dir: str | os.PathLike[str],
+    split: str = "test",
+    batch_size: int = 16,
+    progress: bool = True,
+    announce: Callable[[str], None] = print,
+    references: ProgressReferences | None = None,
+) -> dict[str, Any]:
     """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
 
     ``planner`` is a planner name, a checkpoint folder, ``expert`` (the logged expert
@@ -86,7 +94,7 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     start = time.perf_counter()
     bar = tqdm(total=len(entries), desc=f"evaluate {planner_name}", unit="scenario", disable=not progress)
     for lo in range(0, len(entries), batch_size):
-        scenarios = [store.load_scenario(e["id"]) for e in entries[lo:lo + batch_size]]
+        scenarios = [store.load_scenario(e["id"]) for e in entries[lo : lo + batch_size]]
         inputs = [PlannerInput.from_scenario(s) for s in scenarios]
         if model is None:
             plans = np.stack([s.expert_trajectory for s in scenarios]).astype(np.float64)
@@ -109,11 +117,16 @@ def evaluate(planner: str | Planner, store: DatasetStore, out_dir: str | os.Path
     result = PDMEvaluation(
         planner=planner_name,
         planner_class="expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
-        dataset=str(Path(store.root).resolve()), split=used, requested_split=split, curated=curation["curated"],
-        curation=curation, scenarios=len(per_scenario), summary=PDMSummary.from_dict(summary, f"evaluation of {planner_name}"),
+        dataset=str(Path(store.root).resolve()),
+        split=used,
+        requested_split=split,
+        curated=curation["curated"],
+        curation=curation,
+        scenarios=len(per_scenario),
+        summary=PDMSummary.from_dict(summary, f"evaluation of {planner_name}"),
         config={
             "scores": "sub-scores and pdms are means over scenarios in [0, 1]; collision_rate is a percentage; "
-                      "intervals are 95 % bootstrap intervals resampled by log (collision as a share in [0, 1])",
+            "intervals are 95 % bootstrap intervals resampled by log (collision as a share in [0, 1])",
             **scoring,
             "tracking": TRACKER,
             "batch_size": batch_size,

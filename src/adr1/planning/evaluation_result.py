@@ -43,25 +43,33 @@ class PDMSummary:
     intervals: dict[str, Interval]
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str) -> "PDMSummary":
+    def from_dict(cls, d: dict[str, Any], where: str) -> PDMSummary:
         """The summary fields of ``d`` (a ``pdm.json`` or :func:`~adr1.planning.pdm_summary.summarise` output)."""
         checks = field(d, "comfort_checks", dict, where)
         intervals = field(d, "intervals", dict, where)
-        return cls(scores={k: float(field(d, k, float, where)) for k in SUB_SCORES},
-                   collision_rate=float(field(d, "collision_rate", float, where)),
-                   comfort_checks={c: float(field(checks, c, float, f"{where}: comfort_checks")) for c in COMFORT_CHECKS},
-                   logs=field(d, "logs", int, where),
-                   intervals={k: parsed(Interval.from_dict, field(intervals, k, dict, f"{where}: intervals"),
-                                                f"{where}: intervals.{k}") for k in SUMMARY_SCORES})
+        return cls(
+            scores={k: float(field(d, k, float, where)) for k in SUB_SCORES},
+            collision_rate=float(field(d, "collision_rate", float, where)),
+            comfort_checks={c: float(field(checks, c, float, f"{where}: comfort_checks")) for c in COMFORT_CHECKS},
+            logs=field(d, "logs", int, where),
+            intervals={
+                k: parsed(Interval.from_dict, field(intervals, k, dict, f"{where}: intervals"), f"{where}: intervals.{k}")
+                for k in SUMMARY_SCORES
+            },
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The summary as ``pdm.json`` lays it out (sub-scores first, intervals last)."""
-        return {**self.scores, "collision_rate": self.collision_rate, "comfort_checks": dict(self.comfort_checks),
-                "logs": self.logs, "intervals": {k: v.to_dict() for k, v in self.intervals.items()}}
+        return {
+            **self.scores,
+            "collision_rate": self.collision_rate,
+            "comfort_checks": dict(self.comfort_checks),
+            "logs": self.logs,
+            "intervals": {k: v.to_dict() for k, v in self.intervals.items()},
+        }
 
 
-_ROW_FIELDS: tuple[tuple[str, type], ...] = (*((k, float) for k in SUB_SCORES), ("collision", bool), ("log", str),
-                                             ("comfort_checks", dict))
+_ROW_FIELDS: tuple[tuple[str, type], ...] = (*((k, float) for k in SUB_SCORES), ("collision", bool), ("log", str), ("comfort_checks", dict))
 
 
 def _check_rows(rows: Any, where: str) -> dict[str, dict[str, Any]]:
@@ -95,20 +103,36 @@ class PDMEvaluation:
         return self.summary.scores["pdms"]
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], where: str = "pdm.json", rows: bool = True) -> "PDMEvaluation":
+    def from_dict(cls, d: dict[str, Any], where: str = "pdm.json", rows: bool = True) -> PDMEvaluation:
         """An evaluation from its JSON form; ``rows=False`` reads one stored without ``per_scenario`` (or drops it)."""
-        return cls(planner=field(d, "planner", str, where), planner_class=field(d, "planner_class", str, where),
-                   dataset=field(d, "dataset", str, where), split=field(d, "split", str, where),
-                   requested_split=field(d, "requested_split", str, where), curated=field(d, "curated", bool, where),
-                   curation=field(d, "curation", dict, where), scenarios=field(d, "scenarios", int, where),
-                   summary=PDMSummary.from_dict(d, where), config=field(d, "config", dict, where),
-                   per_scenario=_check_rows(field(d, "per_scenario", dict, where), where) if rows else None)
+        return cls(
+            planner=field(d, "planner", str, where),
+            planner_class=field(d, "planner_class", str, where),
+            dataset=field(d, "dataset", str, where),
+            split=field(d, "split", str, where),
+            requested_split=field(d, "requested_split", str, where),
+            curated=field(d, "curated", bool, where),
+            curation=field(d, "curation", dict, where),
+            scenarios=field(d, "scenarios", int, where),
+            summary=PDMSummary.from_dict(d, where),
+            config=field(d, "config", dict, where),
+            per_scenario=_check_rows(field(d, "per_scenario", dict, where), where) if rows else None,
+        )
 
     def to_dict(self, rows: bool = True) -> dict[str, Any]:
         """The JSON form, key for key as ``adr1 evaluate`` writes it; ``rows=False`` leaves out ``per_scenario``."""
-        out = {"planner": self.planner, "planner_class": self.planner_class, "dataset": self.dataset, "split": self.split,
-               "requested_split": self.requested_split, "curated": self.curated, "curation": self.curation,
-               "scenarios": self.scenarios, **self.summary.to_dict(), "config": self.config}
+        out = {
+            "planner": self.planner,
+            "planner_class": self.planner_class,
+            "dataset": self.dataset,
+            "split": self.split,
+            "requested_split": self.requested_split,
+            "curated": self.curated,
+            "curation": self.curation,
+            "scenarios": self.scenarios,
+            **self.summary.to_dict(),
+            "config": self.config,
+        }
         if rows:
             if self.per_scenario is None:
                 raise ValueError(f"evaluation of {self.planner}: read without its per-scenario rows; a pdm.json needs them")
@@ -116,7 +140,7 @@ class PDMEvaluation:
         return out
 
     @classmethod
-    def from_json(cls, path: str | os.PathLike[str], rows: bool = True) -> "PDMEvaluation":
+    def from_json(cls, path: str | os.PathLike[str], rows: bool = True) -> PDMEvaluation:
         """Read a ``pdm.json``; a missing or malformed field is a :class:`ResultFileError` naming the file and field."""
         path = Path(path)
         return cls.from_dict(read_json_object(path, ResultFileError, f"no pdm.json at {path}"), str(path), rows)
@@ -128,18 +152,23 @@ class PDMEvaluation:
 
 
 PDM_SUB_SCORE_COLUMNS: tuple[Column, ...] = tuple(
-    Column(header, key, 100.0) for header, key in (("NC", "nc"), ("DAC", "dac"), ("TTC", "ttc"), ("C", "comfort"), ("EP", "ep")))
+    Column(header, key, 100.0) for header, key in (("NC", "nc"), ("DAC", "dac"), ("TTC", "ttc"), ("C", "comfort"), ("EP", "ep"))
+)
 """NAVSIM's sub-scores of a ``pdm.json`` (×100)."""
-PDMS_COLUMNS: tuple[Column, ...] = (Column("PDMS", "pdms", 100.0, highlight="higher"),
-                                    Column("PDMS 95 % CI", "intervals.pdms", 100.0, shown="interval"),
-                                    Column("collision %", "collision_rate", highlight="lower"))
+PDMS_COLUMNS: tuple[Column, ...] = (
+    Column("PDMS", "pdms", 100.0, highlight="higher"),
+    Column("PDMS 95 % CI", "intervals.pdms", 100.0, shown="interval"),
+    Column("collision %", "collision_rate", highlight="lower"),
+)
 """PDMS (×100) with its 95 % log-bootstrap interval and the collision rate (percent)."""
 PDM_COLUMNS: tuple[Column, ...] = (*PDM_SUB_SCORE_COLUMNS, *PDMS_COLUMNS, Column("scenarios", "scenarios"), Column("logs", "logs"))
 """The columns of a table of ``pdm.json`` results, one row per planner."""
 PDM_DIFFERENCE_COLUMNS: tuple[Column, ...] = (
-    Column("scenarios", "scenarios"), Column("logs", "logs"),
+    Column("scenarios", "scenarios"),
+    Column("logs", "logs"),
     Column("A − B PDMS", "difference.pdms.value", 100.0, shown="signed"),
     Column("PDMS 95 % CI", "difference.pdms", 100.0, shown="interval"),
     Column("A − B collisions (pp)", "difference.collision.value", 100.0, shown="signed"),
-    Column("collisions 95 % CI", "difference.collision", 100.0, shown="interval"))
+    Column("collisions 95 % CI", "difference.collision", 100.0, shown="interval"),
+)
 """The columns of a table of paired comparisons (:func:`~adr1.planning.pdm_summary.compare_pdm`), one row per pair (×100)."""

@@ -10,9 +10,9 @@ from +x). Nothing after t enters a :class:`PlannerInput`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -121,8 +121,9 @@ def check_trajectories(trajectories: object, where: str = "trajectories") -> np.
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (PLAN_POSES, 3):
-        raise ValueError(f"{where}: must be float[{PLAN_POSES}, 3] or float[B, {PLAN_POSES}, 3] poses (x, y, yaw) at "
-                         f"0.5 s steps, got shape {given}")
+        raise ValueError(
+            f"{where}: must be float[{PLAN_POSES}, 3] or float[B, {PLAN_POSES}, 3] poses (x, y, yaw) at 0.5 s steps, got shape {given}"
+        )
     if not np.isfinite(arr).all():
         b, k, c = (int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ValueError(f"{where}: trajectory {b} pose {k} field {'xy'[c] if c < 2 else 'yaw'} is NaN or infinite")

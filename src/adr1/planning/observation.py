@@ -12,8 +12,8 @@ as the ego-status MLP baseline (:class:`~adr1.planning.ego_mlp.EgoMLPConfig` def
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -53,8 +53,10 @@ class Observation:
     def __post_init__(self) -> None:
         b = self.occupancy.shape[0] if self.occupancy.ndim else -1
         if self.occupancy.dtype != torch.int64 or tuple(self.occupancy.shape[1:]) != self.grid.shape or self.occupancy.ndim != 4:
-            raise ValueError(f"Observation: occupancy must be int64[B, {', '.join(map(str, self.grid.shape))}] on grid "
-                             f"{self.grid.name!r}, got {self.occupancy.dtype}{list(self.occupancy.shape)}")
+            raise ValueError(
+                f"Observation: occupancy must be int64[B, {', '.join(map(str, self.grid.shape))}] on grid "
+                f"{self.grid.name!r}, got {self.occupancy.dtype}{list(self.occupancy.shape)}"
+            )
         if self.ego_status.dtype != torch.float32 or self.ego_status.ndim != 2 or self.ego_status.shape[0] != b:
             raise ValueError(f"Observation: ego_status must be float32[{b}, S], got {self.ego_status.dtype}{list(self.ego_status.shape)}")
         if self.command.dtype != torch.int64 or tuple(self.command.shape) != (b,):
@@ -83,8 +85,9 @@ class Observation:
 
     def repeat_interleave(self, n: int) -> Observation:
         """Each row ``n`` times in a row: rows ``0, 0, .., 1, 1, ..`` (B·n rows)."""
-        return Observation(self.occupancy.repeat_interleave(n, 0), self.ego_status.repeat_interleave(n, 0),
-                           self.command.repeat_interleave(n, 0), self.grid)
+        return Observation(
+            self.occupancy.repeat_interleave(n, 0), self.ego_status.repeat_interleave(n, 0), self.command.repeat_interleave(n, 0), self.grid
+        )
 
 
 def ego_status(inp: PlannerInput) -> np.ndarray:
@@ -92,8 +95,9 @@ def ego_status(inp: PlannerInput) -> np.ndarray:
     hist = np.asarray(inp.history_poses, dtype=np.float64)
     if hist.shape != (HISTORY, 3):
         raise ValueError(f"planner input {inp.id}: field 'history_poses' must be float[{HISTORY}, 3], got shape {hist.shape}")
-    values = np.concatenate([[inp.ego_speed / SPEED_SCALE, inp.ego_accel / ACCEL_SCALE],
-                             (hist / np.array([POSITION_SCALE, POSITION_SCALE, YAW_SCALE])).ravel()])
+    values = np.concatenate(
+        [[inp.ego_speed / SPEED_SCALE, inp.ego_accel / ACCEL_SCALE], (hist / np.array([POSITION_SCALE, POSITION_SCALE, YAW_SCALE])).ravel()]
+    )
     if not np.isfinite(values).all():
         raise ValueError(f"planner input {inp.id}: ego status (ego_speed, ego_accel, history_poses) holds NaN or infinity")
     return values.astype(np.float32)
@@ -104,8 +108,9 @@ def occupancy_ids(inp: PlannerInput, grid: GridSpec) -> np.ndarray:
     grid.require_same(inp.grid, f"planner input {inp.id}")
     occ = np.asarray(inp.occupancy)
     if occ.shape != grid.shape:
-        raise ValueError(f"planner input {inp.id}: field 'occupancy' must be [{', '.join(map(str, grid.shape))}] on its grid, "
-                         f"got shape {occ.shape}")
+        raise ValueError(
+            f"planner input {inp.id}: field 'occupancy' must be [{', '.join(map(str, grid.shape))}] on its grid, got shape {occ.shape}"
+        )
     check_class_ids(occ, f"planner input {inp.id}: field 'occupancy'")
     return occ.astype(np.uint8, copy=False)
 
@@ -118,9 +123,19 @@ def observations(inputs: Sequence[PlannerInput], device: torch.device | str = "c
     occupancy = np.stack([occupancy_ids(inp, grid) for inp in inputs])
     status = np.stack([ego_status(inp) for inp in inputs])
     command = np.array([inp.command_index for inp in inputs], dtype=np.int64)
-    return Observation(torch.from_numpy(occupancy).to(device).long(), torch.from_numpy(status).to(device),
-                       torch.from_numpy(command).to(device), grid)
+    return Observation(
+        torch.from_numpy(occupancy).to(device).long(), torch.from_numpy(status).to(device), torch.from_numpy(command).to(device), grid
+    )
 
 
-__all__ = ["Observation", "observations", "ego_status", "occupancy_ids", "EGO_STATUS_SIZE", "SPEED_SCALE", "ACCEL_SCALE",
-           "POSITION_SCALE", "YAW_SCALE"]
+__all__ = [
+    "Observation",
+    "observations",
+    "ego_status",
+    "occupancy_ids",
+    "EGO_STATUS_SIZE",
+    "SPEED_SCALE",
+    "ACCEL_SCALE",
+    "POSITION_SCALE",
+    "YAW_SCALE",
+]

@@ -80,8 +80,17 @@ class PDMConfig(Config):
     """The LQR tracker and motion model that turn a plan into 10 Hz states."""
 
     def __post_init__(self) -> None:
-        require_non_negative(self, "progress_weight", "ttc_weight", "comfort_weight", "progress_distance_threshold", "ttc_stopped_speed", "collision_stopped_speed",
-                             "ahead_angle_deg", "behind_angle_deg")
+        require_non_negative(
+            self,
+            "progress_weight",
+            "ttc_weight",
+            "comfort_weight",
+            "progress_distance_threshold",
+            "ttc_stopped_speed",
+            "collision_stopped_speed",
+            "ahead_angle_deg",
+            "behind_angle_deg",
+        )
 
 
 @dataclass(frozen=True)
@@ -114,9 +123,13 @@ class PDMResult:
     def row(self, i: int) -> dict[str, Any]:
         """Trajectory ``i``'s scores as a JSON-ready dict."""
         out: dict[str, Any] = {k: float(getattr(self, k)[i]) for k in SUB_SCORES}
-        out.update(progress_m=float(self.progress[i]), collision=bool(self.collision[i]),
-                   collision_step=int(self.collision_step[i]), ttc_step=int(self.ttc_step[i]),
-                   comfort_checks={name: bool(v) for name, v in zip(COMFORT_CHECKS, self.comfort_checks[i])})
+        out.update(
+            progress_m=float(self.progress[i]),
+            collision=bool(self.collision[i]),
+            collision_step=int(self.collision_step[i]),
+            ttc_step=int(self.ttc_step[i]),
+            comfort_checks={name: bool(v) for name, v in zip(COMFORT_CHECKS, self.comfort_checks[i])},
+        )
         return out
 
 
@@ -151,8 +164,9 @@ def _off_lane(scene: PDMScene, corners: np.ndarray) -> tuple[np.ndarray, np.ndar
     return off_drivable, multiple | off_drivable
 
 
-def _contacts(corners: np.ndarray, step_of: np.ndarray, objects: SceneObjects,
-              ego_radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _contacts(
+    corners: np.ndarray, step_of: np.ndarray, objects: SceneObjects, ego_radius: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(b, k, j)``: the ego box with ``corners[b, k]`` float[4, 2] overlaps object ``j`` at step ``step_of[k]``.
 
     Sorted by ``k``: the order in which the rules visit contacts. Only pairs whose
@@ -171,8 +185,9 @@ def _contacts(corners: np.ndarray, step_of: np.ndarray, objects: SceneObjects,
     return b[order], k[order], j[order]
 
 
-def _no_collision(scene: PDMScene, states: EgoStates, corners: np.ndarray, off_lane: np.ndarray,
-                  config: PDMConfig) -> tuple[np.ndarray, np.ndarray]:
+def _no_collision(
+    scene: PDMScene, states: EgoStates, corners: np.ndarray, off_lane: np.ndarray, config: PDMConfig
+) -> tuple[np.ndarray, np.ndarray]:
     b = len(states)
     nc = np.ones(b)
     first = np.full(b, -1, dtype=np.int64)
@@ -202,8 +217,9 @@ def _no_collision(scene: PDMScene, states: EgoStates, corners: np.ndarray, off_l
     return nc, first
 
 
-def _time_to_collision(scene: PDMScene, states: EgoStates, corners: np.ndarray, off_lane: np.ndarray,
-                       config: PDMConfig) -> tuple[np.ndarray, np.ndarray]:
+def _time_to_collision(
+    scene: PDMScene, states: EgoStates, corners: np.ndarray, off_lane: np.ndarray, config: PDMConfig
+) -> tuple[np.ndarray, np.ndarray]:
     b = len(states)
     ttc = np.ones(b)
     first = np.full(b, -1, dtype=np.int64)
@@ -241,8 +257,15 @@ def _metrics(scene: PDMScene, trajectories: np.ndarray, config: PDMConfig) -> _M
     centers = config.ego.box_centers(states.poses[:, [0, -1]])
     s, _ = scene.route.project(centers.reshape(-1, 2))
     s = s.reshape(-1, 2)
-    return _Metrics(nc=nc, dac=(~np.any(off_drivable, axis=1)).astype(np.float64), ttc=ttc, comfort_checks=comfort_checks(states),
-                    progress=np.maximum(s[:, 1] - s[:, 0], 0.0), collision_step=collision_step, ttc_step=ttc_step)
+    return _Metrics(
+        nc=nc,
+        dac=(~np.any(off_drivable, axis=1)).astype(np.float64),
+        ttc=ttc,
+        comfort_checks=comfort_checks(states),
+        progress=np.maximum(s[:, 1] - s[:, 0], 0.0),
+        collision_step=collision_step,
+        ttc_step=ttc_step,
+    )
 
 
 def masked_progress(progress: np.ndarray, nc: np.ndarray, dac: np.ndarray) -> np.ndarray:
@@ -269,13 +292,25 @@ def _aggregate(m: _Metrics, reference_progress: float | None, config: PDMConfig)
     comfort = np.all(m.comfort_checks, axis=1).astype(np.float64)
     weights = config.progress_weight + config.ttc_weight + config.comfort_weight
     pdms = multiplier * (config.ttc_weight * m.ttc + config.progress_weight * ep + config.comfort_weight * comfort) / weights
-    return PDMResult(nc=m.nc, dac=m.dac, ttc=m.ttc, comfort=comfort, ep=ep, pdms=pdms, progress=m.progress,
-                     collision=m.nc < 1.0, collision_step=m.collision_step, ttc_step=m.ttc_step,
-                     comfort_checks=m.comfort_checks, reference_progress=reference)
+    return PDMResult(
+        nc=m.nc,
+        dac=m.dac,
+        ttc=m.ttc,
+        comfort=comfort,
+        ep=ep,
+        pdms=pdms,
+        progress=m.progress,
+        collision=m.nc < 1.0,
+        collision_step=m.collision_step,
+        ttc_step=m.ttc_step,
+        comfort_checks=m.comfort_checks,
+        reference_progress=reference,
+    )
 
 
-def score_scene(scene: PDMScene, trajectories: np.ndarray, reference_progress: float | None = None,
-                config: PDMConfig = PDMConfig()) -> PDMResult:
+def score_scene(
+    scene: PDMScene, trajectories: np.ndarray, reference_progress: float | None = None, config: PDMConfig = PDMConfig()
+) -> PDMResult:
     """Score trajectories float[B, 8, 3] (or one float[8, 3]) against ``scene``.
 
     ``reference_progress`` (m) is the reference planner's masked progress; each trajectory's
@@ -288,8 +323,9 @@ def score_scene(scene: PDMScene, trajectories: np.ndarray, reference_progress: f
     return _aggregate(_metrics(scene, traj, config), reference_progress, config)
 
 
-def score_trajectories(scenario: Scenario, trajectories: np.ndarray, reference_progress: float,
-                       config: PDMConfig = PDMConfig(), scene: PDMScene | None = None) -> PDMResult:
+def score_trajectories(
+    scenario: Scenario, trajectories: np.ndarray, reference_progress: float, config: PDMConfig = PDMConfig(), scene: PDMScene | None = None
+) -> PDMResult:
     """Score trajectories float[B, 8, 3] against ``scenario``'s true, non-reactive future.
 
     ``reference_progress`` (m) is EP's reference for this scenario, computed once per

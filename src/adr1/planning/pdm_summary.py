@@ -24,13 +24,13 @@ def _values(rows: list[dict[str, Any]], key: str) -> np.ndarray:
 def _logs(rows: list[dict[str, Any]], where: str) -> list[str]:
     missing = [i for i, r in enumerate(rows) if "log" not in r]
     if missing:
-        raise ValueError(f"{where}: per-scenario row {missing[0]} has no 'log' field (written before intervals existed; "
-                         "re-run the evaluation)")
+        raise ValueError(
+            f"{where}: per-scenario row {missing[0]} has no 'log' field (written before intervals existed; re-run the evaluation)"
+        )
     return [str(r["log"]) for r in rows]
 
 
-def summarise(rows: list[dict[str, Any]], where: str = "evaluation", resamples: int = DEFAULT_RESAMPLES,
-              seed: int = 0) -> dict[str, Any]:
+def summarise(rows: list[dict[str, Any]], where: str = "evaluation", resamples: int = DEFAULT_RESAMPLES, seed: int = 0) -> dict[str, Any]:
     """Means of every sub-score over ``rows``, ``collision_rate`` (%), comfort check rates, and ``intervals``.
 
     ``intervals[k]`` is the 95 % log-bootstrap interval of the mean of ``k`` (``collision`` as a
@@ -48,8 +48,9 @@ def summarise(rows: list[dict[str, Any]], where: str = "evaluation", resamples: 
     return out
 
 
-def compare_pdm(a: dict[str, Any], b: dict[str, Any], a_name: str = "A", b_name: str = "B",
-                resamples: int = DEFAULT_RESAMPLES, seed: int = 0) -> dict[str, Any]:
+def compare_pdm(
+    a: dict[str, Any], b: dict[str, Any], a_name: str = "A", b_name: str = "B", resamples: int = DEFAULT_RESAMPLES, seed: int = 0
+) -> dict[str, Any]:
     """The paired difference A − B of every summary score over the scenarios both evaluations scored.
 
     ``a`` and ``b`` are ``pdm.json`` contents. Refused (``ValueError`` naming both) when they share no
@@ -72,8 +73,18 @@ def compare_pdm(a: dict[str, Any], b: dict[str, Any], a_name: str = "A", b_name:
     clash = next((i for i, la, lb in zip(common, logs, other) if la != lb), None)
     if clash is not None:
         raise ValueError(f"{pair} disagree on the log of scenario {clash!r}: not the same dataset")
-    diffs = {k: paired_mean_difference(_values(rows_a, k), _values(rows_b, k), logs, resamples, seed=seed).to_dict()
-             for k in SUMMARY_SCORES}
-    return {"kind": "pdm", "a": a_name, "b": b_name, "planners": [a.get("planner"), b.get("planner")], "scenarios": len(common),
-            "logs": len(set(logs)), "only_in_a": len(a["per_scenario"]) - len(common),
-            "only_in_b": len(b["per_scenario"]) - len(common), "confidence": DEFAULT_CONFIDENCE, "difference": diffs}
+    diffs = {
+        k: paired_mean_difference(_values(rows_a, k), _values(rows_b, k), logs, resamples, seed=seed).to_dict() for k in SUMMARY_SCORES
+    }
+    return {
+        "kind": "pdm",
+        "a": a_name,
+        "b": b_name,
+        "planners": [a.get("planner"), b.get("planner")],
+        "scenarios": len(common),
+        "logs": len(set(logs)),
+        "only_in_a": len(a["per_scenario"]) - len(common),
+        "only_in_b": len(b["per_scenario"]) - len(common),
+        "confidence": DEFAULT_CONFIDENCE,
+        "difference": diffs,
+    }

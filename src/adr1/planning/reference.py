@@ -43,13 +43,11 @@ class ProgressReferences:
     @property
     def scoring(self) -> dict[str, Any]:
         """The scorer and reference-planner settings as JSON (what ``pdm.json`` and ``curation.json`` record)."""
-        return {"scorer": self.config.to_dict(),
-                "reference_planner": {"name": self.planner.name, **self.planner.config.to_dict()}}
+        return {"scorer": self.config.to_dict(), "reference_planner": {"name": self.planner.name, **self.planner.config.to_dict()}}
 
     def plans_like(self, planner: Planner | None) -> bool:
         """Whether ``planner`` plans exactly as the reference planner does (its trajectories are then the reference's)."""
-        return (isinstance(planner, RuleBasedPlanner) and planner.config == self.planner.config
-                and planner.scorer == self.config)
+        return isinstance(planner, RuleBasedPlanner) and planner.config == self.planner.config and planner.scorer == self.config
 
     def of(self, scenario: Scenario, scene: PDMScene | None = None, reference_plan: np.ndarray | None = None) -> float:
         """The reference progress (m) of ``scenario``, computed on first use.
@@ -66,7 +64,7 @@ class ProgressReferences:
             self.progress[sid] = scene_progress(scene, reference_plan, self.config)
         return self.progress[sid]
 
-    def compute(self, scenarios: Iterable[Scenario]) -> "ProgressReferences":
+    def compute(self, scenarios: Iterable[Scenario]) -> ProgressReferences:
         """Fill the references of ``scenarios`` (an iterable, so a store can stream them); returns ``self``."""
         for scenario in scenarios:
             self.of(scenario)

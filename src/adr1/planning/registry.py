@@ -11,12 +11,12 @@ imported when a learned planner is actually used; a new planner kind adds one li
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
-from adr1.train.checkpoint import CheckpointError, read_config
 from adr1.planning.interface import Planner
+from adr1.train.checkpoint import CheckpointError, read_config
 
 BUILTIN_PLANNERS: dict[str, str] = {
     "constant-velocity": "adr1.planning.constant_velocity:ConstantVelocityPlanner",
@@ -55,8 +55,10 @@ def planner_by_name(name_or_checkpoint: str) -> Planner:
     if name in BUILTIN_PLANNERS:
         return _resolve(BUILTIN_PLANNERS[name])()
     if name in CHECKPOINT_PLANNERS:
-        raise ValueError(f"planner {name!r} is trained: pass its checkpoint folder instead "
-                         f"(make one with: adr1 pretrain-policy --planner {name} --data DATASET --out DIR)")
+        raise ValueError(
+            f"planner {name!r} is trained: pass its checkpoint folder instead "
+            f"(make one with: adr1 pretrain-policy --planner {name} --data DATASET --out DIR)"
+        )
     folder = Path(name)
     if not folder.is_dir():
         known = [*sorted(BUILTIN_PLANNERS), f"a checkpoint folder ({', '.join(sorted(CHECKPOINT_PLANNERS))})"]

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adr1.config import Config, ConfigError, require_non_negative, require_positive
 from adr1.data.clip import SIM_DT
 from adr1.motion.blend import smoothstep
 from adr1.motion.idm import idm_acceleration
 from adr1.motion.paths import Path
-from adr1.config import Config, ConfigError, require_non_negative, require_positive
 from adr1.planning.interface import PlannerInput, SequentialPlanner
 from adr1.planning.pdm import PDMConfig, PDMResult, score_scene
 from adr1.planning.scene import PDMScene
@@ -62,10 +62,21 @@ class RuleBasedConfig(Config):
 
     def __post_init__(self) -> None:
         if not self.lateral_offsets or not self.speed_fractions or any(not 0 < f <= 1 for f in self.speed_fractions):
-            raise ConfigError(f"RuleBasedConfig: lateral_offsets must be non-empty and speed_fractions in (0, 1], "
-                             f"got {self.lateral_offsets}, {self.speed_fractions}")
-        require_positive(self, "accel_max", "comfortable_decel", "max_decel", "headway", "min_gap", "lateral_blend",
-                         "max_lateral_accel", "lane_match_distance")
+            raise ConfigError(
+                f"RuleBasedConfig: lateral_offsets must be non-empty and speed_fractions in (0, 1], "
+                f"got {self.lateral_offsets}, {self.speed_fractions}"
+            )
+        require_positive(
+            self,
+            "accel_max",
+            "comfortable_decel",
+            "max_decel",
+            "headway",
+            "min_gap",
+            "lateral_blend",
+            "max_lateral_accel",
+            "lane_match_distance",
+        )
         require_non_negative(self, "corridor_margin")
 
 
@@ -143,8 +154,7 @@ class RuleBasedPlanner(SequentialPlanner):
         along = np.where(sn > 0.5, 0.0, np.maximum(along, 0.0))
         return s, d, half_length, half_width, along
 
-    def _simulate(self, inp: PlannerInput, route: Path, s0: float, d0: float, d_target: np.ndarray,
-                  v_target: np.ndarray) -> np.ndarray:
+    def _simulate(self, inp: PlannerInput, route: Path, s0: float, d0: float, d_target: np.ndarray, v_target: np.ndarray) -> np.ndarray:
         """Rear-axle poses float[C, 41, 3] of each proposal at 10 Hz (state 0 is the current pose)."""
         cfg, ego = self.config, self.scorer.ego
         obs_s, obs_d, obs_hl, obs_hw, obs_v = self._obstacles(inp, route)

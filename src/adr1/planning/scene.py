@@ -57,15 +57,29 @@ class SceneObjects:
     polygons: np.ndarray
 
     @classmethod
-    def from_tracks(cls, tokens: np.ndarray, cls_ids: np.ndarray, size: np.ndarray, present: np.ndarray, centers: np.ndarray,
-                    yaw: np.ndarray, speed: np.ndarray) -> SceneObjects:
+    def from_tracks(
+        cls,
+        tokens: np.ndarray,
+        cls_ids: np.ndarray,
+        size: np.ndarray,
+        present: np.ndarray,
+        centers: np.ndarray,
+        yaw: np.ndarray,
+        speed: np.ndarray,
+    ) -> SceneObjects:
         """Build from per-object ``tokens``, class ids, sizes float[M, 3] and per-step arrays [S, M] (centres [S, M, 2])."""
         corners = rectangle_corners(centers[..., 0], centers[..., 1], yaw, size[None, :, 0], size[None, :, 1])
         first_seen = np.argmax(present, axis=0)
-        return cls(tokens=tokens.astype(np.int64), agent=np.isin(cls_ids, list(DYNAMIC)),
-                   radius=0.5 * np.hypot(size[:, 0], size[:, 1]), present=present, centers=centers, speed=speed,
-                   stopped=speed[first_seen, np.arange(speed.shape[1])] <= STOPPED_SPEED,
-                   polygons=shapely.polygons(corners))
+        return cls(
+            tokens=tokens.astype(np.int64),
+            agent=np.isin(cls_ids, list(DYNAMIC)),
+            radius=0.5 * np.hypot(size[:, 0], size[:, 1]),
+            present=present,
+            centers=centers,
+            speed=speed,
+            stopped=speed[first_seen, np.arange(speed.shape[1])] <= STOPPED_SPEED,
+            polygons=shapely.polygons(corners),
+        )
 
 
 class PDMScene:
@@ -77,8 +91,9 @@ class PDMScene:
     trajectories start from; ``where`` names the scene in errors.
     """
 
-    def __init__(self, objects: SceneObjects, drivable: object, lanes: list, route: np.ndarray, ego_speed: float,
-                 ego_accel: float, where: str) -> None:
+    def __init__(
+        self, objects: SceneObjects, drivable: object, lanes: list, route: np.ndarray, ego_speed: float, ego_accel: float, where: str
+    ) -> None:
         if objects.present.shape[0] != SCENE_STEPS:
             raise ValueError(f"{where}: a scene needs {SCENE_STEPS} object steps, got {objects.present.shape[0]}")
         route = np.asarray(route, dtype=np.float64)
@@ -117,13 +132,19 @@ class PDMScene:
         velocity[futures.frame, column] = futures.velocity
         size[column], cls_ids[column] = futures.size, futures.cls
         later = np.arange(1, SCENE_STEPS - last)[:, None, None] * SIM_DT
-        present[last + 1:] = present[last]
-        centers[last + 1:] = centers[last] + later * velocity[last]
-        yaw[last + 1:], velocity[last + 1:] = yaw[last], velocity[last]
+        present[last + 1 :] = present[last]
+        centers[last + 1 :] = centers[last] + later * velocity[last]
+        yaw[last + 1 :], velocity[last + 1 :] = yaw[last], velocity[last]
         clip = scenario.clip
-        return cls(_with_statics(ids, cls_ids, size, present, centers, yaw, velocity, statics), scenario.drivable,
-                   list(scenario.lanes), clip.route, float(clip.ego_speed[clip.history - 1]),
-                   float(clip.ego_accel[clip.history - 1]), f"scenario {clip.id}")
+        return cls(
+            _with_statics(ids, cls_ids, size, present, centers, yaw, velocity, statics),
+            scenario.drivable,
+            list(scenario.lanes),
+            clip.route,
+            float(clip.ego_speed[clip.history - 1]),
+            float(clip.ego_accel[clip.history - 1]),
+            f"scenario {clip.id}",
+        )
 
     @classmethod
     def from_planner_input(cls, inp: PlannerInput) -> PDMScene:
@@ -131,17 +152,33 @@ class PDMScene:
         a = inp.agents
         steps = np.arange(SCENE_STEPS)[:, None, None] * SIM_DT
         m = len(a)
-        objects = _with_statics(a.id, a.cls, a.size.astype(np.float64), np.ones((SCENE_STEPS, m), bool),
-                                a.center[None, :, :2] + steps * a.velocity[None], np.broadcast_to(a.yaw, (SCENE_STEPS, m)),
-                                np.broadcast_to(a.velocity, (SCENE_STEPS, m, 2)), inp.static_objects)
+        objects = _with_statics(
+            a.id,
+            a.cls,
+            a.size.astype(np.float64),
+            np.ones((SCENE_STEPS, m), bool),
+            a.center[None, :, :2] + steps * a.velocity[None],
+            np.broadcast_to(a.yaw, (SCENE_STEPS, m)),
+            np.broadcast_to(a.velocity, (SCENE_STEPS, m, 2)),
+            inp.static_objects,
+        )
         return cls(objects, inp.drivable, list(inp.lanes), inp.route, inp.ego_speed, inp.ego_accel, f"planner input {inp.id}")
 
 
-def _with_statics(ids: np.ndarray, cls_ids: np.ndarray, size: np.ndarray, present: np.ndarray, centers: np.ndarray,
-                  yaw: np.ndarray, velocity: np.ndarray, statics: AgentTable) -> SceneObjects:
+def _with_statics(
+    ids: np.ndarray,
+    cls_ids: np.ndarray,
+    size: np.ndarray,
+    present: np.ndarray,
+    centers: np.ndarray,
+    yaw: np.ndarray,
+    velocity: np.ndarray,
+    statics: AgentTable,
+) -> SceneObjects:
     n = len(statics)
     return SceneObjects.from_tracks(
-        np.concatenate([ids, statics.id]), np.concatenate([cls_ids, statics.cls]),
+        np.concatenate([ids, statics.id]),
+        np.concatenate([cls_ids, statics.cls]),
         np.concatenate([size, statics.size]).astype(np.float64),
         np.concatenate([present, np.ones((SCENE_STEPS, n), bool)], axis=1),
         np.concatenate([centers, np.broadcast_to(statics.center[None, :, :2], (SCENE_STEPS, n, 2))], axis=1),

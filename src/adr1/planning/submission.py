@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
@@ -38,12 +38,15 @@ class TrajectoryFile(SequentialPlanner):
         known_set = set(known)
         unknown = sorted(set(self.trajectories) - known_set)
         if unknown:
-            raise ValueError(f"{self.path}: id {unknown[0]!r} is not a scenario of the dataset"
-                             + (f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else ""))
+            raise ValueError(
+                f"{self.path}: id {unknown[0]!r} is not a scenario of the dataset"
+                + (f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else "")
+            )
         missing = [i for i in scored if i not in self.trajectories]
         if missing:
-            raise ValueError(f"{self.path}: no trajectory for scenario {missing[0]!r}"
-                             + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+            raise ValueError(
+                f"{self.path}: no trajectory for scenario {missing[0]!r}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+            )
 
     def plan(self, inp: PlannerInput) -> np.ndarray:
         """float[8, 3]: the file's trajectory for scenario ``inp.id``."""
@@ -75,8 +78,9 @@ def _read(path: Path) -> dict[str, np.ndarray]:
         if ids.dtype.kind != "U" or ids.ndim != 1:
             raise ValueError(f"{path}: field 'ids' must be a 1-D string array, got dtype {ids.dtype} shape {ids.shape}")
         if trajs.ndim != 3 or trajs.shape[0] != ids.shape[0]:
-            raise ValueError(f"{path}: field 'trajectories' must be float[{ids.shape[0]}, {PLAN_POSES}, 3] (one per id), "
-                             f"got shape {trajs.shape}")
+            raise ValueError(
+                f"{path}: field 'trajectories' must be float[{ids.shape[0]}, {PLAN_POSES}, 3] (one per id), got shape {trajs.shape}"
+            )
         items = list(zip(ids.tolist(), trajs))
     else:
         raise ValueError(f"{path}: a trajectory file must end in .json or .npz")

@@ -60,8 +60,10 @@ from adr1.data.clip import SIM_DT
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.planning.trajectory import NUM_STATES, EgoStates, reference_poses
 
-TRACKER = ("nuPlan v1.2 / NAVSIM v1.1 simulation: LQR tracker (longitudinal + lateral) on a kinematic bicycle model "
-           "at 10 Hz, reference poses linear in time between the plan's poses")
+TRACKER = (
+    "nuPlan v1.2 / NAVSIM v1.1 simulation: LQR tracker (longitudinal + lateral) on a kinematic bicycle model "
+    "at 10 Hz, reference poses linear in time between the plan's poses"
+)
 """One-line description of :func:`track_trajectories`, recorded in result files."""
 
 
@@ -97,8 +99,17 @@ class TrackerConfig(Config):
     """s: first-order lag of the steering command."""
 
     def __post_init__(self) -> None:
-        require_positive(self, "q_longitudinal", "r_longitudinal", "r_lateral", "tracking_horizon", "stopping_gain",
-                         "max_steering_angle", "accel_time_constant", "steering_time_constant")
+        require_positive(
+            self,
+            "q_longitudinal",
+            "r_longitudinal",
+            "r_lateral",
+            "tracking_horizon",
+            "stopping_gain",
+            "max_steering_angle",
+            "accel_time_constant",
+            "steering_time_constant",
+        )
         require_non_negative(self, "jerk_penalty", "curvature_rate_penalty", "initial_curvature_penalty", "stopping_speed")
         if len(self.q_lateral) != 3 or any(not q >= 0 for q in self.q_lateral):
             raise ConfigError(f"TrackerConfig.q_lateral must be three weights >= 0, got {self.q_lateral}")
@@ -120,8 +131,9 @@ def _regularised_least_squares(a: np.ndarray, y: np.ndarray, penalty: np.ndarray
     return np.linalg.solve(at @ a + penalty, (at @ y[..., None]))[..., 0]
 
 
-def fit_speed_and_curvature(poses: np.ndarray, config: TrackerConfig = TrackerConfig(),
-                            dt: float = SIM_DT) -> tuple[np.ndarray, np.ndarray]:
+def fit_speed_and_curvature(
+    poses: np.ndarray, config: TrackerConfig = TrackerConfig(), dt: float = SIM_DT
+) -> tuple[np.ndarray, np.ndarray]:
     """``(speed, curvature)`` float[B, M] (m/s, 1/m) fitted to ``poses`` float[B, M+1, 3] sampled every ``dt`` s.
 
     Entry ``j`` belongs to the displacement from pose ``j`` to ``j + 1`` (see the module
@@ -134,7 +146,7 @@ def fit_speed_and_curvature(poses: np.ndarray, config: TrackerConfig = TrackerCo
     direction = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1).reshape(b, 2 * m)
     rows = np.repeat(np.arange(m), 2)
     lower = np.arange(m)[None, :] <= rows[:, None]
-    design = np.where(lower, direction[..., None] * dt ** 2, 0.0)
+    design = np.where(lower, direction[..., None] * dt**2, 0.0)
     design[..., 0] = direction * dt
     penalised = np.zeros((m - 2, m))
     penalised[np.arange(m - 2), np.arange(1, m - 1)] = -1.0
@@ -143,7 +155,7 @@ def fit_speed_and_curvature(poses: np.ndarray, config: TrackerConfig = TrackerCo
     speed = _integrate(x[:, 0], x[:, 1:], dt)
 
     dyaw = _wrap(np.diff(poses[..., 2], axis=1))
-    design = np.where(np.tri(m, dtype=bool)[None], speed[:, :, None] * dt ** 2, 0.0)
+    design = np.where(np.tri(m, dtype=bool)[None], speed[:, :, None] * dt**2, 0.0)
     design[..., 0] = speed * dt
     penalty = config.curvature_rate_penalty * np.eye(m)
     penalty[0, 0] = config.initial_curvature_penalty
@@ -151,9 +163,17 @@ def fit_speed_and_curvature(poses: np.ndarray, config: TrackerConfig = TrackerCo
     return speed, _integrate(x[:, 0], x[:, 1:], dt)
 
 
-def _lateral_steering_rate(lateral: np.ndarray, heading: np.ndarray, steering: np.ndarray, speeds: np.ndarray,
-                           curvatures: np.ndarray, wheelbase: float, config: TrackerConfig, dt: float,
-                           later: np.ndarray) -> np.ndarray:
+def _lateral_steering_rate(
+    lateral: np.ndarray,
+    heading: np.ndarray,
+    steering: np.ndarray,
+    speeds: np.ndarray,
+    curvatures: np.ndarray,
+    wheelbase: float,
+    config: TrackerConfig,
+    dt: float,
+    later: np.ndarray,
+) -> np.ndarray:
     """float[B]: the lateral LQR's steering rate (rad/s) for the error state (m, rad, rad; float[B] each) along
     the horizon's speeds and curvatures float[B, N]; ``later`` float[N, N] sums what follows a
     step (``(v @ later)_j = Σ_{i>j} v_i``).
@@ -170,20 +190,30 @@ def _lateral_steering_rate(lateral: np.ndarray, heading: np.ndarray, steering: n
     coupled = speeds * after
     turning = speeds * curvatures
     steps = np.arange(n, dtype=np.float64)
-    lat = lateral + dt * speeds.sum(axis=1) * heading + beta_scale * dt * coupled.sum(axis=1) * steering \
+    lat = (
+        lateral
+        + dt * speeds.sum(axis=1) * heading
+        + beta_scale * dt * coupled.sum(axis=1) * steering
         - dt * dt * (turning * after).sum(axis=1)
+    )
     head = _wrap(heading + beta_scale * speeds.sum(axis=1) * steering - dt * turning.sum(axis=1))
     steer = _wrap(steering)
     b_lat = dt * beta_scale * dt * (coupled @ steps)
     b_head = dt * beta_scale * (speeds @ steps)
     b_steer = dt * n
     q_lat, q_head, q_steer = config.q_lateral
-    return -(q_lat * b_lat * lat + q_head * b_head * head + q_steer * b_steer * steer) \
-        / (q_lat * b_lat * b_lat + q_head * b_head * b_head + q_steer * b_steer * b_steer + config.r_lateral)
+    return -(q_lat * b_lat * lat + q_head * b_head * head + q_steer * b_steer * steer) / (
+        q_lat * b_lat * b_lat + q_head * b_head * b_head + q_steer * b_steer * b_steer + config.r_lateral
+    )
 
 
-def track_trajectories(trajectories: np.ndarray, ego_speed: float | np.ndarray, ego_accel: float | np.ndarray = 0.0,
-                       wheelbase: float = NAVSIM_EGO.wheelbase, config: TrackerConfig = TrackerConfig()) -> EgoStates:
+def track_trajectories(
+    trajectories: np.ndarray,
+    ego_speed: float | np.ndarray,
+    ego_accel: float | np.ndarray = 0.0,
+    wheelbase: float = NAVSIM_EGO.wheelbase,
+    config: TrackerConfig = TrackerConfig(),
+) -> EgoStates:
     """The 41 tracked states of each of ``trajectories`` float[B, 8, 3] (or one float[8, 3]).
 
     ``ego_speed`` (m/s) and ``ego_accel`` (m/s²) are the current speed and acceleration
@@ -221,8 +251,17 @@ def track_trajectories(trajectories: np.ndarray, ego_speed: float | np.ndarray, 
         lqr = -lon_gain * speed_error
         accel_cmd = np.where(stopping, -config.stopping_gain * speed_error, lqr)
         dx, dy = x - ref_x[:, k], y - ref_y[:, k]
-        rate_cmd = _lateral_steering_rate(-dx * ref_sin[:, k] + dy * ref_cos[:, k], _wrap(yaw - ref_yaw[:, k]), steer,
-                                          v[:, None] + offsets * lqr[:, None], curvatures[:, k], wheelbase, config, dt, later)
+        rate_cmd = _lateral_steering_rate(
+            -dx * ref_sin[:, k] + dy * ref_cos[:, k],
+            _wrap(yaw - ref_yaw[:, k]),
+            steer,
+            v[:, None] + offsets * lqr[:, None],
+            curvatures[:, k],
+            wheelbase,
+            config,
+            dt,
+            later,
+        )
         a = a + accel_gain * (accel_cmd - a)
         rate = np.where(stopping, 0.0, steer_gain * rate_cmd)
         x, y, yaw = x + v * np.cos(yaw) * dt, y + v * np.sin(yaw) * dt, yaw + v * np.tan(steer) / wheelbase * dt
@@ -230,5 +269,11 @@ def track_trajectories(trajectories: np.ndarray, ego_speed: float | np.ndarray, 
         steer = np.clip(steer + rate * dt, -config.max_steering_angle, config.max_steering_angle)
         states.append((x, y, yaw, v, a, steer))
     x, y, yaw, v, a, steer = (np.stack(s, axis=1) for s in zip(*states))
-    return EgoStates(poses=np.stack([x, y, yaw], axis=-1), velocity=v[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1),
-                     speed=np.abs(v), lon_accel=a, lat_accel=np.zeros_like(a), steering=steer)
+    return EgoStates(
+        poses=np.stack([x, y, yaw], axis=-1),
+        velocity=v[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1),
+        speed=np.abs(v),
+        lon_accel=a,
+        lat_accel=np.zeros_like(a),
+        steering=steer,
+    )

@@ -15,9 +15,22 @@ from adr1.reward.reference import reference_rewards
 from adr1.reward.task import pose_speeds, progress_reward, route_arclength, velocity_reward
 
 __all__ = [
-    "RewardBreakdown", "FRAME_DETAIL", "RewardConfig", "COMPONENTS", "GROUPS", "MANMADE", "PAPER_NON_DRIVABLE", "PENALTIES",
-    "compute_rewards", "reference_rewards",
-    "CROP_MARGIN_M", "collision_penalty", "touching_components",
+    "RewardBreakdown",
+    "FRAME_DETAIL",
+    "RewardConfig",
+    "COMPONENTS",
+    "GROUPS",
+    "MANMADE",
+    "PAPER_NON_DRIVABLE",
+    "PENALTIES",
+    "compute_rewards",
+    "reference_rewards",
+    "CROP_MARGIN_M",
+    "collision_penalty",
+    "touching_components",
     "ego_levels",
-    "pose_speeds", "progress_reward", "route_arclength", "velocity_reward",
+    "pose_speeds",
+    "progress_reward",
+    "route_arclength",
+    "velocity_reward",
 ]

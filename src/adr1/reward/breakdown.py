@@ -8,8 +8,14 @@ import numpy as np
 
 from adr1.reward.config import COMPONENTS, GROUPS, RewardConfig
 
-FRAME_DETAIL: tuple[str, ...] = ("collision_frames", "offroad_frames", "clearance_frames", "stability_frames", "collision_hits",
-                                  "footprint_columns")
+FRAME_DETAIL: tuple[str, ...] = (
+    "collision_frames",
+    "offroad_frames",
+    "clearance_frames",
+    "stability_frames",
+    "collision_hits",
+    "footprint_columns",
+)
 """Per-frame arrays [G, F] kept for logging."""
 
 
@@ -44,8 +50,7 @@ class RewardBreakdown:
     footprint_columns: np.ndarray
 
     @classmethod
-    def assemble(cls, frames: dict[str, np.ndarray], progress: np.ndarray, velocity: np.ndarray,
-                 config: RewardConfig) -> RewardBreakdown:
+    def assemble(cls, frames: dict[str, np.ndarray], progress: np.ndarray, velocity: np.ndarray, config: RewardConfig) -> RewardBreakdown:
         """Sum the per-frame terms over frames and weight everything with ``config``.
 
         ``frames`` holds the four ``*_frames`` arrays float64[G, F], ``collision_hits`` and ``footprint_columns``.
@@ -57,8 +62,12 @@ class RewardBreakdown:
         total = sum(weights[name] * values[name] for name in COMPONENTS)
         raw = config.weights
         safety = sum(abs(raw[name]) * values[name] for name in GROUPS["safety"])
-        return cls(**values, total=np.asarray(total, dtype=np.float64), safety_penalty=np.asarray(safety, dtype=np.float64),
-                   **{name: frames[name] for name in FRAME_DETAIL})
+        return cls(
+            **values,
+            total=np.asarray(total, dtype=np.float64),
+            safety_penalty=np.asarray(safety, dtype=np.float64),
+            **{name: frames[name] for name in FRAME_DETAIL},
+        )
 
     def __len__(self) -> int:
         return int(self.total.shape[0])

@@ -31,8 +31,9 @@ def collision_penalty(intersections: np.ndarray, sizes: np.ndarray, ego_size: in
     return float(c_base * int(touching.sum()) + c_iou * iou[touching].sum())
 
 
-def touching_components(obstacles: frozenset[int], semantics: np.ndarray, ix: np.ndarray, iy: np.ndarray, k0: int, k1: int,
-                        margin: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def touching_components(
+    obstacles: frozenset[int], semantics: np.ndarray, ix: np.ndarray, iy: np.ndarray, k0: int, k1: int, margin: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
     """``(|C_j ∩ E|, |C_j|)`` int64[n] of the obstacle components touching the ego box E of one frame.
 
     ``obstacles`` are the obstacle class ids, ``semantics`` is the frame int[X, Y, Z];
@@ -43,13 +44,14 @@ def touching_components(obstacles: frozenset[int], semantics: np.ndarray, ix: np
     lo = [max(int(ix.min()) - margin[0], 0), max(int(iy.min()) - margin[1], 0)]
     hi = [min(int(ix.max()) + 1 + margin[0], X), min(int(iy.max()) + 1 + margin[1], Y)]
     while True:
-        labels, count = connected_components(in_classes(semantics[lo[0]:hi[0], lo[1]:hi[1]], obstacles))
+        labels, count = connected_components(in_classes(semantics[lo[0] : hi[0], lo[1] : hi[1]], obstacles))
         inter = np.bincount(labels[ix - lo[0], iy - lo[1], k0:k1].ravel(), minlength=count + 1)
         inter[0] = 0
         touched = inter > 0
         faces = ((0, 0, labels[0]), (0, 1, labels[-1]), (1, 0, labels[:, 0]), (1, 1, labels[:, -1]))
-        grow = [(axis, side) for axis, side, face in faces
-                if (lo[axis] > 0 if side == 0 else hi[axis] < (X, Y)[axis]) and touched[face].any()]
+        grow = [
+            (axis, side) for axis, side, face in faces if (lo[axis] > 0 if side == 0 else hi[axis] < (X, Y)[axis]) and touched[face].any()
+        ]
         if not grow:
             ids = np.nonzero(touched)[0]
             return inter[ids], np.bincount(labels.ravel(), minlength=count + 1)[ids]

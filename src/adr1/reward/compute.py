@@ -25,9 +25,18 @@ from adr1.reward.surface import clearance_terms, column_surfaces, level_span, of
 from adr1.reward.task import progress_reward, velocity_reward
 
 
-def compute_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, grid: GridSpec, route: np.ndarray,
-                    speed_limit: float, config: RewardConfig = RewardConfig(), ego_base_z: float | np.ndarray | None = None,
-                    *, check_ids: bool = True, crop_margin_m: float = CROP_MARGIN_M) -> RewardBreakdown:
+def compute_rewards(
+    future_semantics: np.ndarray,
+    trajectories: np.ndarray,
+    grid: GridSpec,
+    route: np.ndarray,
+    speed_limit: float,
+    config: RewardConfig = RewardConfig(),
+    ego_base_z: float | np.ndarray | None = None,
+    *,
+    check_ids: bool = True,
+    crop_margin_m: float = CROP_MARGIN_M,
+) -> RewardBreakdown:
     """The 4D reward of G rollouts in one call.
 
     ``future_semantics`` uint8[G, F, X, Y, Z]: the (imagined or true) world of the F future

@@ -100,7 +100,9 @@ class RewardConfig(Config):
         for name in ("clearance_margin", "frame_dt"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"RewardConfig.{name} must be a positive number of {'metres' if 'margin' in name else 'seconds'}, got {v}")
+                raise ConfigError(
+                    f"RewardConfig.{name} must be a positive number of {'metres' if 'margin' in name else 'seconds'}, got {v}"
+                )
         if self.horizon_s is not None and not (math.isfinite(self.horizon_s) and self.horizon_s > 0):
             raise ConfigError(f"RewardConfig.horizon_s must be None or a positive number of seconds, got {self.horizon_s}")
         for name in ("non_drivable", "drivable", "clearance_classes"):
@@ -139,8 +141,9 @@ class RewardConfig(Config):
             elif name in COMPONENTS:
                 off.add(name)
             else:
-                raise ConfigError(f"RewardConfig.without: unknown group or component {name!r}; "
-                                 f"choose from {sorted(GROUPS)} or {list(COMPONENTS)}")
+                raise ConfigError(
+                    f"RewardConfig.without: unknown group or component {name!r}; choose from {sorted(GROUPS)} or {list(COMPONENTS)}"
+                )
         return replace(self, disabled=frozenset(off))
 
     @classmethod

@@ -41,8 +41,16 @@ def _check_ids(semantics: np.ndarray, where: str) -> None:
     check_class_ids(semantics, where)
 
 
-def check_inputs(where: str, future_semantics: np.ndarray, trajectories: np.ndarray, grid: GridSpec, route: np.ndarray,
-                 speed_limit: float, ego_base_z: float | np.ndarray | None, check_ids: bool = True) -> RewardInputs:
+def check_inputs(
+    where: str,
+    future_semantics: np.ndarray,
+    trajectories: np.ndarray,
+    grid: GridSpec,
+    route: np.ndarray,
+    speed_limit: float,
+    ego_base_z: float | np.ndarray | None,
+    check_ids: bool = True,
+) -> RewardInputs:
     """Validate the arguments of :func:`adr1.reward.compute_rewards`; ``where`` prefixes every message.
 
     ``check_ids=False`` skips the scan of every voxel for class ids outside 0..17.
@@ -58,14 +66,18 @@ def check_inputs(where: str, future_semantics: np.ndarray, trajectories: np.ndar
         raise ValueError(f"{where}: trajectories must be float[G, F, 3] (x, y, yaw), got {traj.dtype}{list(traj.shape)}")
     traj = traj.astype(np.float64, copy=False)
     if traj.shape[:2] != future_semantics.shape[:2]:
-        raise ValueError(f"{where}: future_semantics has [G, F] = {list(future_semantics.shape[:2])} but trajectories has"
-                         f" {list(traj.shape[:2])}; each rollout needs one pose per future frame")
+        raise ValueError(
+            f"{where}: future_semantics has [G, F] = {list(future_semantics.shape[:2])} but trajectories has"
+            f" {list(traj.shape[:2])}; each rollout needs one pose per future frame"
+        )
     if traj.shape[0] == 0 or traj.shape[1] == 0:
         raise ValueError(f"{where}: need at least one rollout and one future frame, got [G, F] = {list(traj.shape[:2])}")
     finite = np.isfinite(traj).all(axis=2)
     if not finite.all():
         g, k = (int(v) for v in np.argwhere(~finite)[0])
-        raise ValueError(f"{where}: trajectories contain NaN or infinite values ({int((~finite).sum())} poses, first at rollout {g}, frame {k})")
+        raise ValueError(
+            f"{where}: trajectories contain NaN or infinite values ({int((~finite).sum())} poses, first at rollout {g}, frame {k})"
+        )
     rt = np.asarray(route)
     if rt.ndim != 2 or rt.shape[1] != 2 or rt.shape[0] < 2 or rt.dtype.kind not in "fiu":
         raise ValueError(f"{where}: route must be a polyline float[N, 2] with N >= 2, got {rt.dtype}{list(rt.shape)}")
@@ -84,8 +96,10 @@ def check_inputs(where: str, future_semantics: np.ndarray, trajectories: np.ndar
     try:
         base = np.broadcast_to(base, traj.shape[:2])
     except ValueError:
-        raise ValueError(f"{where}: ego_base_z must be a height (m) or an array broadcastable to [G, F] ="
-                         f" {list(traj.shape[:2])}, got shape {list(base.shape)}") from None
+        raise ValueError(
+            f"{where}: ego_base_z must be a height (m) or an array broadcastable to [G, F] ="
+            f" {list(traj.shape[:2])}, got shape {list(base.shape)}"
+        ) from None
     if not np.isfinite(base).all():
         raise ValueError(f"{where}: ego_base_z contains NaN or infinite values")
     if check_ids:

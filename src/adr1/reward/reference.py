@@ -24,9 +24,15 @@ from adr1.reward.levels import ego_levels
 from adr1.reward.task import progress_reward, velocity_reward
 
 
-def reference_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, grid: GridSpec, route: np.ndarray,
-                      speed_limit: float, config: RewardConfig = RewardConfig(),
-                      ego_base_z: float | np.ndarray | None = None) -> RewardBreakdown:
+def reference_rewards(
+    future_semantics: np.ndarray,
+    trajectories: np.ndarray,
+    grid: GridSpec,
+    route: np.ndarray,
+    speed_limit: float,
+    config: RewardConfig = RewardConfig(),
+    ego_base_z: float | np.ndarray | None = None,
+) -> RewardBreakdown:
     """The same reward as :func:`adr1.reward.compute_rewards` (same arguments), computed on full grids."""
     inp = check_inputs("reference_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z)
     G, F = inp.rollouts, inp.frames
@@ -48,8 +54,9 @@ def reference_rewards(future_semantics: np.ndarray, trajectories: np.ndarray, gr
             labels, count = connected_components(obstacle_of[world])
             inter = np.bincount(labels[ego[k]], minlength=count + 1)[1:]
             touching = inter > 0
-            out["collision_frames"][g, k] = collision_penalty(inter[touching], component_sizes(labels, count)[touching],
-                                                              int(ego[k].sum()), config.c_base, config.c_iou)
+            out["collision_frames"][g, k] = collision_penalty(
+                inter[touching], component_sizes(labels, count)[touching], int(ego[k].sum()), config.c_base, config.c_iou
+            )
             out["collision_hits"][g, k] = int(touching.sum())
 
             ix, iy = ego_columns(grid, poses[k], spec)

@@ -20,10 +20,16 @@ from adr1.rl.config import ADVANTAGE_EPS, BC_MODES, RefineConfig
 
 _LAZY = {
     "group_advantages": "adr1.rl.advantages",
-    "NO_4D_COMPONENTS": "adr1.rl.critics", "WorldModelCritic": "adr1.rl.critics", "critic_reward_config": "adr1.rl.critics",
+    "NO_4D_COMPONENTS": "adr1.rl.critics",
+    "WorldModelCritic": "adr1.rl.critics",
+    "critic_reward_config": "adr1.rl.critics",
     "load_critic": "adr1.rl.critics",
-    "bc_loss": "adr1.rl.losses", "grpo_loss": "adr1.rl.losses", "rl_loss": "adr1.rl.losses",
-    "RefineResult": "adr1.rl.refine", "grpo_step": "adr1.rl.refine", "load_policy": "adr1.rl.refine",
+    "bc_loss": "adr1.rl.losses",
+    "grpo_loss": "adr1.rl.losses",
+    "rl_loss": "adr1.rl.losses",
+    "RefineResult": "adr1.rl.refine",
+    "grpo_step": "adr1.rl.refine",
+    "load_policy": "adr1.rl.refine",
     "sample_groups": "adr1.rl.refine",
 }
 
@@ -36,7 +42,19 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "ADVANTAGE_EPS", "BC_MODES", "RefineConfig", "group_advantages", "NO_4D_COMPONENTS", "WorldModelCritic",
-    "critic_reward_config", "load_critic", "bc_loss", "grpo_loss", "rl_loss", "RefineResult", "grpo_step", "load_policy",
+    "ADVANTAGE_EPS",
+    "BC_MODES",
+    "RefineConfig",
+    "group_advantages",
+    "NO_4D_COMPONENTS",
+    "WorldModelCritic",
+    "critic_reward_config",
+    "load_critic",
+    "bc_loss",
+    "grpo_loss",
+    "rl_loss",
+    "RefineResult",
+    "grpo_step",
+    "load_policy",
     "sample_groups",
 ]

@@ -31,5 +31,5 @@ def group_advantages(rewards: torch.Tensor | np.ndarray, eps: float = ADVANTAGE_
         raise ValueError(f"group_advantages: eps must be >= 0, got {eps}")
     mean = r.mean(dim=1, keepdim=True)
     std = r.std(dim=1, unbiased=False, keepdim=True)
-    flat = (r.amax(dim=1, keepdim=True) == r.amin(dim=1, keepdim=True))
+    flat = r.amax(dim=1, keepdim=True) == r.amin(dim=1, keepdim=True)
     return torch.where(flat, torch.zeros_like(r), (r - mean) / (std + eps))

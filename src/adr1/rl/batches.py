@@ -61,8 +61,7 @@ class ScenarioSampler:
         self.seed = int(seed)
         self.ids = [e["id"] for e in store.entries(split) if e["kind"] == "scenario"]
         if not self.ids:
-            raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios to refine on "
-                             f"(items per split: {store.splits()})")
+            raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios to refine on (items per split: {store.splits()})")
         self.item = lru_cache(maxsize=cache)(self._prepare)
         self.order = EpochBatches(len(self.ids), self._epoch_order)
 
@@ -74,8 +73,12 @@ class ScenarioSampler:
 
     def _prepare(self, item_id: str) -> TrainItem:
         scenario = self.store.load_scenario(item_id)
-        return TrainItem(id=item_id, input=PlannerInput.from_scenario(scenario), history=History.from_clip(scenario.clip),
-                         expert=np.asarray(scenario.expert_trajectory, dtype=np.float32))
+        return TrainItem(
+            id=item_id,
+            input=PlannerInput.from_scenario(scenario),
+            history=History.from_clip(scenario.clip),
+            expert=np.asarray(scenario.expert_trajectory, dtype=np.float32),
+        )
 
     def batch_ids(self, step: int, size: int) -> list[str]:
         """The scenario ids of step ``step`` (0-based) for batches of ``size``."""

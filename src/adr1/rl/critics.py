@@ -12,8 +12,8 @@ measured on the first F poses only (the reward is defined on the imagined frames
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 
@@ -76,15 +76,17 @@ class WorldModelCritic:
         """
         where = f"critic {self.name}: clip {history.clip_id!r}"
         plans = check_trajectories(trajectories, where=f"{where}: candidate trajectories")
-        scored = np.ascontiguousarray(plans[:, :self.frames])
+        scored = np.ascontiguousarray(plans[:, : self.frames])
         imagination = imagine_in_frame(self.world_model, history, scored, "anchor", where)
         # Imagination validated every class id when it was built, so compute_rewards need not scan them again.
-        return compute_rewards(imagination.semantics, scored, history.grid, history.route, history.speed_limit,
-                               self.reward, check_ids=False)
+        return compute_rewards(
+            imagination.semantics, scored, history.grid, history.route, history.speed_limit, self.reward, check_ids=False
+        )
 
 
-def load_critic(world_model: str | os.PathLike[str], data: DatasetStore, without: Iterable[str] = (),
-                no_4d: bool = False, frames: int = FUTURE) -> WorldModelCritic:
+def load_critic(
+    world_model: str | os.PathLike[str], data: DatasetStore, without: Iterable[str] = (), no_4d: bool = False, frames: int = FUTURE
+) -> WorldModelCritic:
     """A critic from a world-model name (``oracle``, ``constant-velocity``, ``copy-last``) or checkpoint path.
 
     ``data`` is the dataset the critic will score (the oracle answers with its true futures).

@@ -7,7 +7,8 @@ denoising chain (plus the anchor choice where there is one), see
 
 from __future__ import annotations
 
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import torch
 
@@ -30,8 +31,14 @@ def rl_loss(log_probs: torch.Tensor, advantages: torch.Tensor) -> torch.Tensor:
     return -(log_probs * advantages.detach().to(log_probs)).mean()
 
 
-def bc_loss(policy: DiffusionPlanner, obs: Observation, mode: BCMode, reference_chains: Chains | None = None,
-            expert: torch.Tensor | None = None, generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
+def bc_loss(
+    policy: DiffusionPlanner,
+    obs: Observation,
+    mode: BCMode,
+    reference_chains: Chains | None = None,
+    expert: torch.Tensor | None = None,
+    generators: Sequence[torch.Generator] | None = None,
+) -> torch.Tensor:
     """The behaviour-cloning regulariser L_BC (a scalar, differentiable in the policy's parameters).
 
     ``reference-chains``: ``-mean log π_θ(reference_chains | obs)``, the chains float[B, G', S+1,
@@ -48,8 +55,9 @@ def bc_loss(policy: DiffusionPlanner, obs: Observation, mode: BCMode, reference_
     if mode == "expert-denoising":
         if expert is None or generators is None or len(generators) != len(obs) or expert.shape[0] != len(obs):
             raise ValueError("bc_loss: mode 'expert-denoising' needs the expert trajectories and one generator per observation")
-        return torch.stack([policy.imitation_loss(obs.index(slice(i, i + 1)), expert[i:i + 1], g)
-                            for i, g in enumerate(generators)]).mean()
+        return torch.stack(
+            [policy.imitation_loss(obs.index(slice(i, i + 1)), expert[i : i + 1], g) for i, g in enumerate(generators)]
+        ).mean()
     raise ValueError(f"bc_loss: unknown mode {mode!r}; choose one of {BC_MODES}")
 
 

@@ -19,9 +19,9 @@ whatever the number of ranks. Keys:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
 
 import torch
 
@@ -33,8 +33,18 @@ LOGGED_COMPONENTS: tuple[str, ...] = (*COMPONENTS, "safety_penalty")
 """Reward breakdown fields logged per step, in this order (the columns of ``components`` in :func:`step_record`)."""
 
 
-def step_record(step: int, lr: float, loss: float, l_rl: float, l_bc: float | None, grad_norm: float, rewards: torch.Tensor,
-                components: torch.Tensor, advantages: torch.Tensor, log_probs: torch.Tensor) -> dict[str, Any]:
+def step_record(
+    step: int,
+    lr: float,
+    loss: float,
+    l_rl: float,
+    l_bc: float | None,
+    grad_norm: float,
+    rewards: torch.Tensor,
+    components: torch.Tensor,
+    advantages: torch.Tensor,
+    log_probs: torch.Tensor,
+) -> dict[str, Any]:
     """The metrics record of one step from the full batch.
 
     ``rewards``, ``advantages``, ``log_probs`` float[B, G]; ``components`` float[B, G, C] with the
@@ -42,10 +52,16 @@ def step_record(step: int, lr: float, loss: float, l_rl: float, l_bc: float | No
     """
     r = rewards.double()
     record: dict[str, Any] = {
-        "step": int(step), "lr": float(lr), "loss": float(loss), "l_rl": float(l_rl),
-        "l_bc": None if l_bc is None else float(l_bc), "grad_norm": float(grad_norm),
-        "reward_mean": float(r.mean()), "reward_std": float(r.std(unbiased=False)),
-        "reward_min": float(r.min()), "reward_max": float(r.max()),
+        "step": int(step),
+        "lr": float(lr),
+        "loss": float(loss),
+        "l_rl": float(l_rl),
+        "l_bc": None if l_bc is None else float(l_bc),
+        "grad_norm": float(grad_norm),
+        "reward_mean": float(r.mean()),
+        "reward_std": float(r.std(unbiased=False)),
+        "reward_min": float(r.min()),
+        "reward_max": float(r.max()),
         "reward_group_std": float(r.std(dim=1, unbiased=False).mean()),
     }
     for k, name in enumerate(LOGGED_COMPONENTS):
@@ -74,5 +90,5 @@ def plot_curves(records: Sequence[dict[str, Any]], path: Path, title: str) -> Pa
     """Losses, reward (raw and trailing mean) and collision / off-road / flat-group shares per step, as a PNG at ``path``."""
     smooth = f"reward_mean, mean of last {SMOOTHING} steps"
     rewards = [r["reward_mean"] for r in records]
-    shown = [{**r, smooth: sum(rewards[max(0, n + 1 - SMOOTHING):n + 1]) / min(n + 1, SMOOTHING)} for n, r in enumerate(records)]
+    shown = [{**r, smooth: sum(rewards[max(0, n + 1 - SMOOTHING) : n + 1]) / min(n + 1, SMOOTHING)} for n, r in enumerate(records)]
     return plot_training_curves(shown, CURVE_PANELS, path, suptitle=title)

@@ -19,10 +19,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
-from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -70,8 +70,10 @@ def load_policy(checkpoint: str | os.PathLike[str]) -> DiffusionPlanner:
     """The planner of a checkpoint folder, refused unless it is a :class:`DiffusionPlanner` (a stochastic policy)."""
     planner = planner_by_name(os.fspath(checkpoint))
     if not isinstance(planner, DiffusionPlanner):
-        raise ValueError(f"{checkpoint}: planner {planner.name!r} cannot be refined by GRPO: it needs a diffusion planner "
-                         "with a stochastic sampler and log_prob (kinds diffusion-drive, dit-ddim)")
+        raise ValueError(
+            f"{checkpoint}: planner {planner.name!r} cannot be refined by GRPO: it needs a diffusion planner "
+            "with a stochastic sampler and log_prob (kinds diffusion-drive, dit-ddim)"
+        )
     return planner
 
 
@@ -79,15 +81,18 @@ def checkpoint_fingerprint(folder: str | os.PathLike[str]) -> dict[str, Any]:
     """``path`` (resolved), ``kind``, ``step`` and ``model_sha256`` of a planner checkpoint folder."""
     meta = read_config(folder)
     weights = Path(folder) / meta["files"][MODEL]
-    return {"path": str(Path(folder).resolve()), "kind": meta["planner"], "step": meta["step"],
-            "model_sha256": hashlib.sha256(weights.read_bytes()).hexdigest()}
+    return {
+        "path": str(Path(folder).resolve()),
+        "kind": meta["planner"],
+        "step": meta["step"],
+        "model_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+    }
 
 
 def concat_chains(parts: Sequence[Chains]) -> Chains:
     """Chains of several observations stacked along B."""
     choices = None if parts[0].choices is None else torch.cat([cast(torch.Tensor, c.choices) for c in parts])
-    return Chains(states=torch.cat([c.states for c in parts]), choices=choices,
-                  trajectories=torch.cat([c.trajectories for c in parts]))
+    return Chains(states=torch.cat([c.states for c in parts]), choices=choices, trajectories=torch.cat([c.trajectories for c in parts]))
 
 
 def sample_groups(policy: DiffusionPlanner, obs: Observation, group: int, seeds: Sequence[int], where: str) -> Chains:
@@ -110,19 +115,27 @@ def sample_groups(policy: DiffusionPlanner, obs: Observation, group: int, seeds:
     return chains
 
 
-def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, reference: DiffusionPlanner,
-              critic: WorldModelCritic, optimizer: torch.optim.Optimizer, config: RefineConfig, ranks: DistributedContext,
-              device: torch.device) -> dict[str, Any]:
+def grpo_step(
+    step: int,
+    items: Sequence[TrainItem],
+    policy: DiffusionPlanner,
+    reference: DiffusionPlanner,
+    critic: WorldModelCritic,
+    optimizer: torch.optim.Optimizer,
+    config: RefineConfig,
+    ranks: DistributedContext,
+    device: torch.device,
+) -> dict[str, Any]:
     """One GRPO update on the step's whole batch ``items`` (this rank takes its shard); returns the metrics record."""
     rows = ranks.shard(len(items))
-    mine, share = items[rows.start:rows.stop], len(rows) / len(items)
+    mine, share = items[rows.start : rows.stop], len(rows) / len(items)
     where = f"refine step {step + 1}: policy {policy.name} sampling scenarios {[it.id for it in mine]}"
     obs = observations([it.input for it in mine], device)
     chains = sample_groups(policy, obs, config.group, [stream_seed(config.seed, step, i, POLICY_STREAM) for i in rows], where)
     scores = [critic.score(it.history, chains.trajectories[j].double().cpu().numpy()) for j, it in enumerate(mine)]
-    rewards = torch.from_numpy(np.stack([s.total for s in scores]))                            # [b, G]
-    advantages = group_advantages(rewards, config.advantage_eps)                               # [b, G]
-    log_probs = policy.log_prob(obs, chains)                                                   # [b, G], differentiable
+    rewards = torch.from_numpy(np.stack([s.total for s in scores]))  # [b, G]
+    advantages = group_advantages(rewards, config.advantage_eps)  # [b, G]
+    log_probs = policy.log_prob(obs, chains)  # [b, G], differentiable
     if tuple(log_probs.shape) != tuple(rewards.shape) or not bool(torch.isfinite(log_probs).all()):
         raise ValueError(f"{where}: log_prob() returned {list(log_probs.shape)} values, not finite float[{len(mine)}, {config.group}]")
     l_rl = rl_loss(log_probs, advantages)
@@ -130,11 +143,20 @@ def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, r
     if config.bc_weight > 0:
         seeds = [stream_seed(config.seed, step, i, BC_STREAM) for i in rows]
         if config.bc == "reference-chains":
-            l_bc = bc_loss(policy, obs, "reference-chains", reference_chains=sample_groups(reference, obs, config.bc_group, seeds,
-                                                                                  where + " (reference policy)"))
+            l_bc = bc_loss(
+                policy,
+                obs,
+                "reference-chains",
+                reference_chains=sample_groups(reference, obs, config.bc_group, seeds, where + " (reference policy)"),
+            )
         else:
-            l_bc = bc_loss(policy, obs, "expert-denoising", expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
-                           generators=[torch.Generator(device=device).manual_seed(s) for s in seeds])
+            l_bc = bc_loss(
+                policy,
+                obs,
+                "expert-denoising",
+                expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
+                generators=[torch.Generator(device=device).manual_seed(s) for s in seeds],
+            )
     loss = grpo_loss(l_rl, l_bc, config.bc_weight)
     params = [p for p in policy.parameters() if p.requires_grad]
     # shard mean x share, summed over ranks = full-batch mean
@@ -145,17 +167,31 @@ def grpo_step(step: int, items: Sequence[TrainItem], policy: DiffusionPlanner, r
     total = len(items)
     parts = [loss, l_rl, torch.zeros(()) if l_bc is None else l_bc]
     sums = ranks.sum(torch.stack([p.detach().double().cpu() for p in parts]) * share)
-    return step_record(step + 1, optimizer.param_groups[0]["lr"], float(sums[0]), float(sums[1]),
-                       None if l_bc is None else float(sums[2]), float(grad_norm),
-                       ranks.gather_rows(rewards, rows, total), ranks.gather_rows(components, rows, total),
-                       ranks.gather_rows(advantages, rows, total), ranks.gather_rows(log_probs.detach().double().cpu(), rows, total))
+    return step_record(
+        step + 1,
+        optimizer.param_groups[0]["lr"],
+        float(sums[0]),
+        float(sums[1]),
+        None if l_bc is None else float(sums[2]),
+        float(grad_norm),
+        ranks.gather_rows(rewards, rows, total),
+        ranks.gather_rows(components, rows, total),
+        ranks.gather_rows(advantages, rows, total),
+        ranks.gather_rows(log_probs.detach().double().cpu(), rows, total),
+    )
 
 
-def run_settings(policy: str | os.PathLike[str], world_model: str | os.PathLike[str], store: DatasetStore,
-                 config: RefineConfig) -> dict[str, Any]:
+def run_settings(
+    policy: str | os.PathLike[str], world_model: str | os.PathLike[str], store: DatasetStore, config: RefineConfig
+) -> dict[str, Any]:
     """What a run is made of; a resumed run must match it exactly (``config.json`` key ``refine``)."""
-    return {"policy": checkpoint_fingerprint(policy), "world_model": world_model_fingerprint(world_model),
-            "data": str(Path(store.root).resolve()), "split": "train", "config": config.identity()}
+    return {
+        "policy": checkpoint_fingerprint(policy),
+        "world_model": world_model_fingerprint(world_model),
+        "data": str(Path(store.root).resolve()),
+        "split": "train",
+        "config": config.identity(),
+    }
 
 
 def world_model_fingerprint(world_model: str | os.PathLike[str]) -> str | dict[str, str]:
@@ -170,8 +206,14 @@ def world_model_fingerprint(world_model: str | os.PathLike[str]) -> str | dict[s
     return {"path": str(path.resolve()), "sha256": digest}
 
 
-def refine(policy: str | os.PathLike[str], world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore,
-           out_dir: str | os.PathLike[str], config: RefineConfig = RefineConfig(), progress: bool = True) -> RefineResult:
+def refine(
+    policy: str | os.PathLike[str],
+    world_model: str | os.PathLike[str],
+    data: str | os.PathLike[str] | DatasetStore,
+    out_dir: str | os.PathLike[str],
+    config: RefineConfig = RefineConfig(),
+    progress: bool = True,
+) -> RefineResult:
     """Refine the pre-trained planner checkpoint ``policy`` with GRPO to ``config.steps`` steps.
 
     ``world_model`` is a registered world-model name (``oracle``, ``constant-velocity``,
@@ -194,9 +236,19 @@ class _RefineTrainer:
     kind_key = "planner"
     generators: dict[str, torch.Generator] = {}
 
-    def __init__(self, policy: DiffusionPlanner, reference: DiffusionPlanner, critic: WorldModelCritic, sampler: ScenarioSampler,
-                 config: RefineConfig, settings: dict[str, Any], resolved: dict[str, Any], out: Path, ctx: DistributedContext,
-                 device: torch.device) -> None:
+    def __init__(
+        self,
+        policy: DiffusionPlanner,
+        reference: DiffusionPlanner,
+        critic: WorldModelCritic,
+        sampler: ScenarioSampler,
+        config: RefineConfig,
+        settings: dict[str, Any],
+        resolved: dict[str, Any],
+        out: Path,
+        ctx: DistributedContext,
+        device: torch.device,
+    ) -> None:
         self.model, self.kind, self.name = policy, policy.kind, f"refine ({critic.name})"
         self.reference, self.critic, self.sampler, self.config = reference, critic, sampler, config
         self.settings, self.resolved, self.out, self.ctx, self.device = settings, resolved, out, ctx, device
@@ -212,8 +264,17 @@ class _RefineTrainer:
             atomic_write_bytes(self.out / REFINE_FILE, (json.dumps(self.resolved, indent=2, sort_keys=True) + "\n").encode("utf-8"))
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        return grpo_step(step, self.sampler.batch(step, self.config.batch_size), self.model, self.reference, self.critic, optimizer,
-                         self.config, self.ctx, self.device)
+        return grpo_step(
+            step,
+            self.sampler.batch(step, self.config.batch_size),
+            self.model,
+            self.reference,
+            self.critic,
+            optimizer,
+            self.config,
+            self.ctx,
+            self.device,
+        )
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
         return {"model": self.model.config.to_dict()}
@@ -223,12 +284,23 @@ class _RefineTrainer:
 
     def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
         c = self.config
-        plot_curves(list(records), out / CURVES_FILE, f"GRPO refinement of {self.settings['policy']['kind']}, critic "
-                                                      f"{self.critic.name} (G={c.group}, B={c.batch_size}, λ={c.bc_weight}, {c.bc})")
+        plot_curves(
+            list(records),
+            out / CURVES_FILE,
+            f"GRPO refinement of {self.settings['policy']['kind']}, critic "
+            f"{self.critic.name} (G={c.group}, B={c.batch_size}, λ={c.bc_weight}, {c.bc})",
+        )
 
 
-def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | os.PathLike[str] | DatasetStore, out: Path,
-            config: RefineConfig, progress: bool, ctx: DistributedContext) -> RefineResult:
+def _refine(
+    pretrained: Path,
+    world_model: str | os.PathLike[str],
+    data: str | os.PathLike[str] | DatasetStore,
+    out: Path,
+    config: RefineConfig,
+    progress: bool,
+    ctx: DistributedContext,
+) -> RefineResult:
     if out.resolve() == pretrained.resolve():
         raise ValueError(f"--out {out} is the --policy checkpoint: refining would overwrite the pre-trained policy")
     if config.batch_size < ctx.world:
@@ -239,16 +311,40 @@ def _refine(pretrained: Path, world_model: str | os.PathLike[str], data: str | o
     settings = run_settings(pretrained, world_model, store, config)
     device = ctx.device(config.device)
     reference = load_policy(pretrained).to(device).eval().requires_grad_(False)
-    policy = load_policy(pretrained).to(device).eval()   # eval: log_prob is the density the sampler drew from
-    resolved = {**settings, "reward": critic.reward.to_dict(), "critic": critic.name, "steps": config.steps,
-                "checkpoint_every": config.checkpoint_every, "device": str(device), "world_size": ctx.world}
+    policy = load_policy(pretrained).to(device).eval()  # eval: log_prob is the density the sampler drew from
+    resolved = {
+        **settings,
+        "reward": critic.reward.to_dict(),
+        "critic": critic.name,
+        "steps": config.steps,
+        "checkpoint_every": config.checkpoint_every,
+        "device": str(device),
+        "world_size": ctx.world,
+    }
     trainer = _RefineTrainer(policy, reference, critic, sampler, config, settings, resolved, out, ctx, device)
-    train = TrainSettings(steps=config.steps, batch_size=config.batch_size, lr=config.lr, grad_clip=config.max_grad_norm,
-                          optimizer="adamw", weight_decay=config.weight_decay, seed=config.seed,
-                          checkpoint_every=config.checkpoint_every)
+    train = TrainSettings(
+        steps=config.steps,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        grad_clip=config.max_grad_norm,
+        optimizer="adamw",
+        weight_decay=config.weight_decay,
+        seed=config.seed,
+        checkpoint_every=config.checkpoint_every,
+    )
     result = fit(trainer, out, train, ctx, progress=progress)
     return RefineResult(policy=policy, out=out, step=result.step, resumed_from=result.resumed_from, records=result.records)
 
 
-__all__ = ["REFINE_FILE", "RefineResult", "checkpoint_fingerprint", "concat_chains", "grpo_step", "load_policy", "refine",
-           "run_settings", "sample_groups", "world_model_fingerprint"]
+__all__ = [
+    "REFINE_FILE",
+    "RefineResult",
+    "checkpoint_fingerprint",
+    "concat_chains",
+    "grpo_step",
+    "load_policy",
+    "refine",
+    "run_settings",
+    "sample_groups",
+    "world_model_fingerprint",
+]

@@ -18,6 +18,13 @@ from adr1.stats.bootstrap import (
 )
 
 __all__ = [
-    "DEFAULT_CONFIDENCE", "DEFAULT_RESAMPLES", "Interval", "bootstrap_interval", "mean_interval",
-    "paired_mean_difference", "ratio_interval", "unit_index", "unit_weights",
+    "DEFAULT_CONFIDENCE",
+    "DEFAULT_RESAMPLES",
+    "Interval",
+    "bootstrap_interval",
+    "mean_interval",
+    "paired_mean_difference",
+    "ratio_interval",
+    "unit_index",
+    "unit_weights",
 ]

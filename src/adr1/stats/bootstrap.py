@@ -33,8 +33,7 @@ class Interval:
 
     def scaled(self, factor: float) -> Interval:
         """The same interval in other units (say ×100 for percent)."""
-        return Interval(self.value * factor, self.low * factor, self.high * factor, self.units, self.confidence,
-                        self.resamples)
+        return Interval(self.value * factor, self.low * factor, self.high * factor, self.units, self.confidence, self.resamples)
 
     def excludes_zero(self) -> bool:
         """Whether the whole interval lies on one side of 0 (a paired difference that is not noise); never without bounds."""
@@ -43,18 +42,24 @@ class Interval:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: ``value``, ``low``, ``high`` (``None`` without bounds), ``units``, ``confidence``, ``resamples``."""
         bound = {k: (v if np.isfinite(v) else None) for k, v in (("low", self.low), ("high", self.high))}
-        return {"value": self.value, **bound, "units": self.units, "confidence": self.confidence,
-                "resamples": self.resamples}
+        return {"value": self.value, **bound, "units": self.units, "confidence": self.confidence, "resamples": self.resamples}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "interval") -> Interval:
         """The inverse of :meth:`to_dict`; a missing or non-numeric field is a ``ValueError`` naming it."""
+
         def bound(key: str) -> float:
             return float("nan") if d[key] is None else float(d[key])
 
         try:
-            return cls(float(d["value"]), bound("low"), bound("high"), int(d["units"]),
-                       float(d.get("confidence", DEFAULT_CONFIDENCE)), int(d.get("resamples", DEFAULT_RESAMPLES)))
+            return cls(
+                float(d["value"]),
+                bound("low"),
+                bound("high"),
+                int(d["units"]),
+                float(d.get("confidence", DEFAULT_CONFIDENCE)),
+                int(d.get("resamples", DEFAULT_RESAMPLES)),
+            )
         except (KeyError, TypeError, ValueError) as err:
             raise ValueError(f"{where}: not an interval ({err!r}); expected value, low, high, units") from None
 
@@ -76,9 +81,13 @@ def unit_weights(n_units: int, resamples: int = DEFAULT_RESAMPLES, seed: int = 0
     return rng.multinomial(n_units, np.full(n_units, 1.0 / n_units), size=resamples).astype(np.float64)
 
 
-def bootstrap_interval(statistic: Callable[[np.ndarray], np.ndarray], n_units: int,
-                       resamples: int = DEFAULT_RESAMPLES, confidence: float = DEFAULT_CONFIDENCE,
-                       seed: int = 0) -> Interval:
+def bootstrap_interval(
+    statistic: Callable[[np.ndarray], np.ndarray],
+    n_units: int,
+    resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+    seed: int = 0,
+) -> Interval:
     """The percentile interval of ``statistic`` (weights float[R, U] → float[R]) over log resamples.
 
     The point value is the statistic at weight 1 for every unit (the data as observed).
@@ -103,11 +112,17 @@ def _ratio(numerators: np.ndarray, denominators: np.ndarray) -> Callable[[np.nda
         den = weights @ denominators
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(den > 0, (weights @ numerators) / np.where(den > 0, den, 1.0), np.nan)
+
     return statistic
 
 
-def ratio_interval(numerators: np.ndarray, denominators: np.ndarray, resamples: int = DEFAULT_RESAMPLES,
-                   confidence: float = DEFAULT_CONFIDENCE, seed: int = 0) -> Interval:
+def ratio_interval(
+    numerators: np.ndarray,
+    denominators: np.ndarray,
+    resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+    seed: int = 0,
+) -> Interval:
     """Σ numerators / Σ denominators over resampled units, from per-unit float[U] sums (an IoU: ∩ over ∪)."""
     num, den = np.asarray(numerators, dtype=np.float64), np.asarray(denominators, dtype=np.float64)
     if num.shape != den.shape or num.ndim != 1:
@@ -115,8 +130,13 @@ def ratio_interval(numerators: np.ndarray, denominators: np.ndarray, resamples: 
     return bootstrap_interval(_ratio(num, den), num.size, resamples, confidence, seed)
 
 
-def mean_interval(values: Sequence[float] | np.ndarray, units: Sequence[str], resamples: int = DEFAULT_RESAMPLES,
-                  confidence: float = DEFAULT_CONFIDENCE, seed: int = 0) -> Interval:
+def mean_interval(
+    values: Sequence[float] | np.ndarray,
+    units: Sequence[str],
+    resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+    seed: int = 0,
+) -> Interval:
     """The mean of per-item ``values`` with its interval, items grouped by their ``units`` (log names)."""
     v = np.asarray(values, dtype=np.float64)
     if v.ndim != 1 or v.size != len(units) or v.size == 0:
@@ -124,13 +144,19 @@ def mean_interval(values: Sequence[float] | np.ndarray, units: Sequence[str], re
     if not np.isfinite(v).all():
         raise ValueError("values must be finite")
     index, names = unit_index(units)
-    return ratio_interval(np.bincount(index, v, len(names)), np.bincount(index, None, len(names)).astype(np.float64),
-                          resamples, confidence, seed)
+    return ratio_interval(
+        np.bincount(index, v, len(names)), np.bincount(index, None, len(names)).astype(np.float64), resamples, confidence, seed
+    )
 
 
-def paired_mean_difference(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, units: Sequence[str],
-                           resamples: int = DEFAULT_RESAMPLES, confidence: float = DEFAULT_CONFIDENCE,
-                           seed: int = 0) -> Interval:
+def paired_mean_difference(
+    a: Sequence[float] | np.ndarray,
+    b: Sequence[float] | np.ndarray,
+    units: Sequence[str],
+    resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = DEFAULT_CONFIDENCE,
+    seed: int = 0,
+) -> Interval:
     """Mean of ``a − b`` over paired items (the same scenario scored twice), resampled by unit."""
     da, db = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if da.shape != db.shape:

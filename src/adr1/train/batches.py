@@ -12,8 +12,9 @@ Two kinds of batches, kept apart because they draw differently (and a run's batc
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
-from typing import Any, Callable
+from typing import Any
 
 import torch
 

@@ -78,13 +78,19 @@ def read_config(folder: str | os.PathLike[str], kind_key: str = "planner") -> di
         raise CheckpointError(f"{path}: key 'files' must name {MODEL!r} and optionally {TRAIN_STATE!r}, got {sorted(files)}")
     for part, name in files.items():
         if name != step_file(part, config["step"]):
-            raise CheckpointError(f"{path}: key 'files'.{part!r} must be {step_file(part, config['step'])!r} "
-                                  f"(step {config['step']}), got {name!r}")
+            raise CheckpointError(
+                f"{path}: key 'files'.{part!r} must be {step_file(part, config['step'])!r} (step {config['step']}), got {name!r}"
+            )
     return config
 
 
-def save_checkpoint(folder: str | os.PathLike[str], config: dict[str, Any], weights: dict[str, Any],
-                    train_state: dict[str, Any] | None = None, kind_key: str = "planner") -> Path:
+def save_checkpoint(
+    folder: str | os.PathLike[str],
+    config: dict[str, Any],
+    weights: dict[str, Any],
+    train_state: dict[str, Any] | None = None,
+    kind_key: str = "planner",
+) -> Path:
     """Write a checkpoint of ``config`` (must hold ``kind_key`` and ``step``) and torch tensors; returns the folder.
 
     The folder's previous checkpoint stays readable until ``config.json`` is replaced; its
@@ -104,8 +110,9 @@ def save_checkpoint(folder: str | os.PathLike[str], config: dict[str, Any], weig
         if name in previous and (folder / name).is_file():
             # Re-saving the step the folder already holds: the committed file must not change under its config.
             if (folder / name).read_bytes() != data:
-                raise CheckpointError(f"{folder / name}: step {step} is already checkpointed with other {part} tensors; "
-                                      "a step must name one training state")
+                raise CheckpointError(
+                    f"{folder / name}: step {step} is already checkpointed with other {part} tensors; a step must name one training state"
+                )
         else:
             atomic_write_bytes(folder / name, data)
         files[part] = name
@@ -143,8 +150,10 @@ def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: s
     except (SafetensorError, OSError, ValueError) as err:
         raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from None
     if meta.get("step") != str(config["step"]):
-        raise CheckpointError(f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {config['step']}; "
-                              "the file does not belong to this checkpoint")
+        raise CheckpointError(
+            f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {config['step']}; "
+            "the file does not belong to this checkpoint"
+        )
     return tensors
 
 
@@ -152,8 +161,11 @@ def optimizer_tensors(optimizer: Any) -> dict[str, Any]:
     """The optimiser's per-parameter state as flat tensors ``optim.<index>.<slot>`` (on the CPU), for a train-state file."""
     import torch
 
-    return {f"{OPTIMIZER_PREFIX}.{index}.{key}": torch.as_tensor(value).detach().cpu()
-            for index, slots in optimizer.state_dict()["state"].items() for key, value in slots.items()}
+    return {
+        f"{OPTIMIZER_PREFIX}.{index}.{key}": torch.as_tensor(value).detach().cpu()
+        for index, slots in optimizer.state_dict()["state"].items()
+        for key, value in slots.items()
+    }
 
 
 def restore_optimizer(optimizer: Any, tensors: dict[str, Any]) -> None:
@@ -170,8 +182,10 @@ def rng_tensors(generators: dict[str, Any]) -> dict[str, Any]:
     """``rng.torch`` (torch's global generator) and ``rng.<name>`` for each named generator, for a train-state file."""
     import torch
 
-    return {f"{RNG_PREFIX}.{GLOBAL_RNG}": torch.get_rng_state(),
-            **{f"{RNG_PREFIX}.{name}": g.get_state() for name, g in generators.items()}}
+    return {
+        f"{RNG_PREFIX}.{GLOBAL_RNG}": torch.get_rng_state(),
+        **{f"{RNG_PREFIX}.{name}": g.get_state() for name, g in generators.items()},
+    }
 
 
 def restore_rng(tensors: dict[str, Any], generators: dict[str, Any], where: str) -> None:
@@ -180,8 +194,10 @@ def restore_rng(tensors: dict[str, Any], generators: dict[str, Any], where: str)
 
     missing = sorted(n for n in [GLOBAL_RNG, *generators] if f"{RNG_PREFIX}.{n}" not in tensors)
     if missing:
-        raise CheckpointError(f"{where}: holds no state of the generators {missing} (keys 'rng.<name>'; a train state "
-                              "of an older adr1 cannot be resumed: use another --out)")
+        raise CheckpointError(
+            f"{where}: holds no state of the generators {missing} (keys 'rng.<name>'; a train state "
+            "of an older adr1 cannot be resumed: use another --out)"
+        )
     torch.set_rng_state(tensors[f"{RNG_PREFIX}.{GLOBAL_RNG}"])
     for name, g in generators.items():
         g.set_state(tensors[f"{RNG_PREFIX}.{name}"])

@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
-from collections.abc import Mapping, Sequence
 
 from adr1.io.atomic import atomic_write_bytes
 
 DPI = 100
 
 
-def plot_training_curves(records: Sequence[Mapping[str, Any]], panels: Mapping[str, Sequence[str]], path: Path | str,
-                         log_scale: Sequence[str] = (), suptitle: str | None = None) -> Path:
+def plot_training_curves(
+    records: Sequence[Mapping[str, Any]],
+    panels: Mapping[str, Sequence[str]],
+    path: Path | str,
+    log_scale: Sequence[str] = (),
+    suptitle: str | None = None,
+) -> Path:
     """One panel per ``panels`` item (title → metric keys), each key's value against ``step``; returns ``path``.
 
     Panels named in ``log_scale`` use a logarithmic y axis (values are floored at 1e-6).

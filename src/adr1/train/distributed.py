@@ -10,8 +10,8 @@ that is not a module's ``forward``, such as a policy's ``log_prob``). Rank 0 wri
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import torch
 import torch.distributed as dist
@@ -26,7 +26,7 @@ class DistributedContext:
     owns_group: bool = False
 
     @classmethod
-    def setup(cls, backend: str | None = None) -> "DistributedContext":
+    def setup(cls, backend: str | None = None) -> DistributedContext:
         """Join the process group: the one already initialised, else torchrun's (``WORLD_SIZE`` > 1), else none.
 
         ``backend`` defaults to NCCL when CUDA is available, gloo otherwise.
@@ -90,13 +90,13 @@ class DistributedContext:
         offset = 0
         for g in grads:
             n = g.numel()
-            g.copy_(flat[offset:offset + n].view_as(g))
+            g.copy_(flat[offset : offset + n].view_as(g))
             offset += n
 
     def gather_rows(self, local: torch.Tensor, rows: range, total: int) -> torch.Tensor:
         """The full [total, ...] tensor of which this rank holds ``local`` = rows ``rows`` (others' rows summed in)."""
         full = torch.zeros((total, *local.shape[1:]), dtype=local.dtype, device=local.device)
-        full[rows.start:rows.stop] = local
+        full[rows.start : rows.stop] = local
         if self.world > 1:
             dist.all_reduce(full, op=dist.ReduceOp.SUM)
         return full

@@ -20,15 +20,27 @@ depend only on ``(seed, step)`` or on its named generators.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Protocol, Sequence
+from typing import Any, Protocol
 
 import torch
 from tqdm import tqdm
 
-from adr1.train.checkpoint import (CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, optimizer_tensors, read_config,
-                                   restore_optimizer, restore_rng, rng_tensors, save_checkpoint)
+from adr1.train.checkpoint import (
+    CONFIG_FILE,
+    MODEL,
+    TRAIN_STATE,
+    CheckpointError,
+    load_tensors,
+    optimizer_tensors,
+    read_config,
+    restore_optimizer,
+    restore_rng,
+    rng_tensors,
+    save_checkpoint,
+)
 from adr1.train.distributed import DistributedContext
 from adr1.train.metrics import append_metrics, read_metrics, write_metrics
 from adr1.train.run import require_same_run
@@ -49,6 +61,7 @@ class Trainer(Protocol):
     @property
     def model(self) -> torch.nn.Module:
         """What the checkpoint's model file holds (its ``state_dict``)."""
+
     name: str
     """Shown on the progress bar."""
 
@@ -86,8 +99,13 @@ class FitResult:
     config: dict[str, Any] | None
 
 
-def apply_update(loss: torch.Tensor, optimizer: torch.optim.Optimizer, parameters: Sequence[torch.nn.Parameter],
-                 grad_clip: float | None, reduce: Callable[[Sequence[torch.nn.Parameter]], None] | None = None) -> float | None:
+def apply_update(
+    loss: torch.Tensor,
+    optimizer: torch.optim.Optimizer,
+    parameters: Sequence[torch.nn.Parameter],
+    grad_clip: float | None,
+    reduce: Callable[[Sequence[torch.nn.Parameter]], None] | None = None,
+) -> float | None:
     """Back-propagate ``loss``, combine gradients over ranks with ``reduce`` (if given), clip their global norm at
     ``grad_clip`` (if set) and take the optimiser step; returns the norm before clipping (``None`` unclipped)."""
     optimizer.zero_grad(set_to_none=True)
@@ -121,8 +139,14 @@ def resume(out: Path, trainer: Trainer, optimizer: torch.optim.Optimizer) -> int
     return int(config["step"])
 
 
-def fit(trainer: Trainer, out: Path, settings: TrainSettings, ctx: DistributedContext = DistributedContext(),
-        stop: int | None = None, progress: bool = True) -> FitResult:
+def fit(
+    trainer: Trainer,
+    out: Path,
+    settings: TrainSettings,
+    ctx: DistributedContext = DistributedContext(),
+    stop: int | None = None,
+    progress: bool = True,
+) -> FitResult:
     """Train (or resume) ``trainer`` to ``settings.steps`` (or ``stop``, if smaller) with checkpoints in ``out``."""
     out = Path(out)
     parameters = list(trainer.parameters())
@@ -136,8 +160,9 @@ def fit(trainer: Trainer, out: Path, settings: TrainSettings, ctx: DistributedCo
         write_metrics(out, records)
     ctx.broadcast_parameters(trainer.model)
     trainer.begin(start)
-    bar = tqdm(total=settings.steps, initial=min(start, settings.steps), desc=trainer.name, unit="step",
-               disable=not (progress and ctx.is_main))
+    bar = tqdm(
+        total=settings.steps, initial=min(start, settings.steps), desc=trainer.name, unit="step", disable=not (progress and ctx.is_main)
+    )
     for step in range(start, stop):
         lr = learning_rate(settings, step)
         for group in optimizer.param_groups:
@@ -151,8 +176,9 @@ def fit(trainer: Trainer, out: Path, settings: TrainSettings, ctx: DistributedCo
             if due:
                 meta = {**extra, **trainer.fingerprint(), trainer.kind_key: trainer.kind, "step": step + 1}
                 weights = {k: v.detach().cpu() for k, v in trainer.model.state_dict().items()}
-                save_checkpoint(out, meta, weights, {**optimizer_tensors(optimizer), **rng_tensors(trainer.generators)},
-                                kind_key=trainer.kind_key)
+                save_checkpoint(
+                    out, meta, weights, {**optimizer_tensors(optimizer), **rng_tensors(trainer.generators)}, kind_key=trainer.kind_key
+                )
         if due:
             ctx.barrier()
         bar.update(1)

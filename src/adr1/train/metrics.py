@@ -8,9 +8,9 @@ log always agrees with the checkpoint.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
 
 from adr1.io.atomic import atomic_write_bytes
 

@@ -27,8 +27,8 @@ reaching into the body).
 
 from __future__ import annotations
 
-from typing import Any
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -256,8 +256,11 @@ def draw_frame(
 
     if agents is not None and len(agents):
         corners = rectangle_corners(
-            np.asarray(agents.center)[:, 0], np.asarray(agents.center)[:, 1], np.asarray(agents.yaw),
-            np.asarray(agents.size)[:, 0], np.asarray(agents.size)[:, 1],
+            np.asarray(agents.center)[:, 0],
+            np.asarray(agents.center)[:, 1],
+            np.asarray(agents.yaw),
+            np.asarray(agents.size)[:, 0],
+            np.asarray(agents.size)[:, 1],
         )
         for n in range(corners.shape[0]):
             cid = int(agents.cls[n])
@@ -308,6 +311,12 @@ def draw_frame(
     if INVALID_CLASS in present:
         class_handles.append(Patch(facecolor=_rgb01(INVALID_COLORS[0]), edgecolor="0.4", label="unknown"))
     return ax.legend(
-        handles=class_handles + handles, loc="upper center", bbox_to_anchor=(0.5, -0.1),
-        ncol=legend_ncol, fontsize=7, frameon=False, handlelength=1.4, columnspacing=1.0,
+        handles=class_handles + handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.1),
+        ncol=legend_ncol,
+        fontsize=7,
+        frameon=False,
+        handlelength=1.4,
+        columnspacing=1.0,
     )

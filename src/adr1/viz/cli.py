@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from adr1.config import RawHelpFormatter
 from adr1.data.clip_io import load_clip
 from adr1.data.store import DatasetStore
 from adr1.occ3d.frame import load_occ3d_labels
-from adr1.config import RawHelpFormatter
 from adr1.occupancy.grid import OCC3D
 from adr1.viz.clip_views import FrameSequence, side_by_side_gif, side_by_side_png
 
@@ -72,8 +72,13 @@ def _occ3d_sequence(path: Path, camera_mask: bool) -> FrameSequence:
     name = f"Occ3D {path.parent.name}" + (" (camera-visible)" if camera_mask else "")
     # A single frame in its own ego frame: it is "the current frame" (history 1).
     return FrameSequence(
-        semantics=semantics, grid=OCC3D, valid=valid, ego_poses=np.zeros((1, 3)),
-        history=1, name=name, ego_track=False,
+        semantics=semantics,
+        grid=OCC3D,
+        valid=valid,
+        ego_poses=np.zeros((1, 3)),
+        history=1,
+        name=name,
+        ego_track=False,
     )
 
 

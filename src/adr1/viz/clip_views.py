@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -97,7 +97,9 @@ class FrameSequence:
             if a is not None:
                 self.grid.check_array(np.asarray(a), f"FrameSequence {self.name!r} {attr}", leading=1)
                 if np.asarray(a).shape[0] != self.semantics.shape[0]:
-                    raise ValueError(f"FrameSequence {self.name!r}: {attr} has {np.asarray(a).shape[0]} frames, semantics {self.semantics.shape[0]}")
+                    raise ValueError(
+                        f"FrameSequence {self.name!r}: {attr} has {np.asarray(a).shape[0]} frames, semantics {self.semantics.shape[0]}"
+                    )
 
     @property
     def num_frames(self) -> int:
@@ -116,9 +118,17 @@ class FrameSequence:
         if clip.failure is not None:
             failure = f"failure: {clip.failure.type} at frame {clip.failure.frame}"
         return cls(
-            semantics=clip.semantics, grid=clip.grid, ego=clip.ego, valid=clip.valid,
-            ego_poses=np.asarray(clip.ego_poses), agents=clip.agents, route=clip.route,
-            start=0, history=clip.history, name=clip.id, failure=failure,
+            semantics=clip.semantics,
+            grid=clip.grid,
+            ego=clip.ego,
+            valid=clip.valid,
+            ego_poses=np.asarray(clip.ego_poses),
+            agents=clip.agents,
+            route=clip.route,
+            start=0,
+            history=clip.history,
+            name=clip.id,
+            failure=failure,
         )
 
     def phase(self, frame: int) -> str:
@@ -162,16 +172,21 @@ class FrameSequence:
                     ends = "start" if cut < len(poses) else "both"
                     track.append((poses[: min(cut, len(poses))], EGO_HISTORY_COLOR, "ego history", ends))
                 if cut < len(poses):
-                    fut = poses[max(cut - 1, 0):]
+                    fut = poses[max(cut - 1, 0) :]
                     track.append((fut, EGO_FUTURE_COLOR, "ego future", "end" if cut > 0 else "both"))
                 trajectories = track + trajectories
         agents = self.agents.at_frame(frame) if self.agents is not None else None
         return FrameView(
-            semantics=self.semantics[k], grid=self.grid,
+            semantics=self.semantics[k],
+            grid=self.grid,
             ego=None if self.ego is None else self.ego[k],
             valid=None if self.valid is None else self.valid[k],
-            agents=agents, trajectories=trajectories, ego_pose=pose, route=self.route,
-            title=self.frame_title(frame, label), legend_classes=legend_classes,
+            agents=agents,
+            trajectories=trajectories,
+            ego_pose=pose,
+            route=self.route,
+            title=self.frame_title(frame, label),
+            legend_classes=legend_classes,
         )
 
 
@@ -224,6 +239,7 @@ def as_view(item: FrameLike, grid: GridSpec | None = None) -> FrameView:
 
 # --------------------------------------------------------------------------- figures
 
+
 def _new_figure(panels: int, suptitle: str | None = None) -> tuple[Any, list[Any]]:
     """A Figure on an Agg canvas with ``panels`` equal map axes side by side, fixed layout."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -253,8 +269,16 @@ def _draw_view(ax: Any, view: FrameView | None, missing_title: str = "") -> None
             ax.set_title(missing_title, fontsize=10)
         return
     draw_frame(
-        ax, view.semantics, view.grid, ego=view.ego, agents=view.agents, trajectories=view.trajectories,
-        ego_pose=view.ego_pose, title=view.title, valid=view.valid, route=view.route,
+        ax,
+        view.semantics,
+        view.grid,
+        ego=view.ego,
+        agents=view.agents,
+        trajectories=view.trajectories,
+        ego_pose=view.ego_pose,
+        title=view.title,
+        valid=view.valid,
+        route=view.route,
         legend_classes=view.legend_classes,
     )
 
@@ -388,4 +412,3 @@ def side_by_side_png(
             renamed.append(replace(v, title=f"{t}\n{tail}" if tail else t))
         views = renamed
     return save_figure_png(views_figure(views), path)
-

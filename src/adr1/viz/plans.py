@@ -39,11 +39,11 @@ from adr1.viz.clip_views import DPI, figure_to_array, save_figure_png, write_gif
 PLAN_COLORS: tuple[tuple[float, float, float], ...] = (
     (0.85, 0.10, 0.10),  # red
     (0.05, 0.15, 0.75),  # dark blue
-    (1.00, 0.55, 0.0),   # orange
+    (1.00, 0.55, 0.0),  # orange
     (0.10, 0.10, 0.10),  # black
     (0.55, 0.15, 0.70),  # purple
     (1.00, 0.90, 0.10),  # yellow
-    (0.0, 0.45, 0.20),   # dark green
+    (0.0, 0.45, 0.20),  # dark green
     (0.55, 0.30, 0.05),  # brown
 )
 """Plan colours in order of the ``plans`` mapping, chosen to stand out on the nuScenes palette
@@ -91,8 +91,7 @@ def check_plans(plans: Mapping[str, Any]) -> dict[str, np.ndarray]:
             raise ValueError(f"plan comparison: plan labels must be non-empty strings, got {label!r}")
         shape = np.shape(plan)
         if len(shape) != 2:
-            raise ValueError(f"plan {label!r}: must be float[{PLAN_POSES}, 3] poses (x, y, yaw) in the anchor frame, "
-                             f"got shape {shape}")
+            raise ValueError(f"plan {label!r}: must be float[{PLAN_POSES}, 3] poses (x, y, yaw) in the anchor frame, got shape {shape}")
         out[label] = check_trajectories(plan, f"plan {label!r}")[0]
     return out
 
@@ -143,8 +142,9 @@ def _check_frame(scenario: Scenario, frame: int) -> int:
     clip = scenario.clip
     lo, hi = clip.history - 1, clip.num_frames - 1
     if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)) or not lo <= int(frame) <= hi:
-        raise ValueError(f"scenario {clip.id}: frame must be a clip frame index {lo} (t) .. {hi} (t+{(hi - lo) * FRAME_DT:.1f} s), "
-                         f"got {frame!r}")
+        raise ValueError(
+            f"scenario {clip.id}: frame must be a clip frame index {lo} (t) .. {hi} (t+{(hi - lo) * FRAME_DT:.1f} s), got {frame!r}"
+        )
     return int(frame)
 
 
@@ -153,8 +153,9 @@ def _with_origin(poses: np.ndarray) -> np.ndarray:
     return np.concatenate([np.zeros((1, 3)), poses], axis=0)
 
 
-def _outline(ax: Any, pose: np.ndarray, colour: Any, lw: float, alpha: float = 1.0, ls: str = "-",
-             fill: float = 0.0, zorder: float = 5) -> None:
+def _outline(
+    ax: Any, pose: np.ndarray, colour: Any, lw: float, alpha: float = 1.0, ls: str = "-", fill: float = 0.0, zorder: float = 5
+) -> None:
     """The ego footprint at rear-axle ``pose`` (x, y, yaw); bold outlines get a white halo and a ``fill`` tint."""
     from matplotlib import patheffects
 
@@ -166,8 +167,15 @@ def _outline(ax: Any, pose: np.ndarray, colour: Any, lw: float, alpha: float = 1
         ax.fill(loop[:, 1], loop[:, 0], color=colour, alpha=fill, lw=0, zorder=zorder - 0.5)
 
 
-def _draw(ax: Any, scenario: Scenario, plans: dict[str, np.ndarray], failures: Mapping[str, PlanFailure | None],
-          frame: int, title: str, legend_classes: list[int] | None) -> None:
+def _draw(
+    ax: Any,
+    scenario: Scenario,
+    plans: dict[str, np.ndarray],
+    failures: Mapping[str, PlanFailure | None],
+    frame: int,
+    title: str,
+    legend_classes: list[int] | None,
+) -> None:
     """Draw the comparison at clip ``frame`` on a map axis (legend: ``legend_classes``, default those in view)."""
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
@@ -175,17 +183,29 @@ def _draw(ax: Any, scenario: Scenario, plans: dict[str, np.ndarray], failures: M
     clip = scenario.clip
     j = frame - (clip.history - 1)  # 0.5 s steps after t; pose j - 1 of a plan is at that time
     expert = np.asarray(scenario.expert_trajectory, dtype=np.float64)
-    labels = {label: label if failures[label] is None else f"{label} — {failures[label].describe()}"  # type: ignore[union-attr]
-              for label in plans}
+    labels = {
+        label: label if failures[label] is None else f"{label} — {failures[label].describe()}"  # type: ignore[union-attr]
+        for label in plans
+    }
     trajectories = [(_with_origin(expert), EXPERT_COLOR, "expert (logged)")]
     trajectories += [(_with_origin(p), PLAN_COLORS[n], labels[label]) for n, (label, p) in enumerate(plans.items())]
-    legend = draw_frame(ax, clip.semantics[frame], clip.grid, valid=clip.valid[frame],
-                        agents=true_boxes(scenario, j * STEPS_PER_FRAME), trajectories=trajectories,
-                        route=clip.route, mark_ends=False, legend_classes=legend_classes, legend_ncol=3)
+    legend = draw_frame(
+        ax,
+        clip.semantics[frame],
+        clip.grid,
+        valid=clip.valid[frame],
+        agents=true_boxes(scenario, j * STEPS_PER_FRAME),
+        trajectories=trajectories,
+        route=clip.route,
+        mark_ends=False,
+        legend_classes=legend_classes,
+        legend_ncol=3,
+    )
     drawn = [(EXPERT_COLOR, expert, None)] + [(PLAN_COLORS[n], p, failures[label]) for n, (label, p) in enumerate(plans.items())]
     thin = [np.vstack([c, c[:1]])[:, ::-1] for _, poses, _ in drawn for c in NAVSIM_EGO.footprint_corners(poses)]
-    ax.add_collection(LineCollection(thin, colors=[colour for colour, poses, _ in drawn for _ in poses], linewidths=0.6,
-                                     alpha=0.4, zorder=4))
+    ax.add_collection(
+        LineCollection(thin, colors=[colour for colour, poses, _ in drawn for _ in poses], linewidths=0.6, alpha=0.4, zorder=4)
+    )
     for colour, poses, failure in drawn:
         _outline(ax, _with_origin(poses)[j], colour, lw=2.2, fill=0.18, zorder=7)
         if failure is not None:
@@ -199,16 +219,31 @@ def _draw(ax: Any, scenario: Scenario, plans: dict[str, np.ndarray], failures: M
         handles = list(legend.legend_handles) + extra
         texts = [t.get_text() for t in legend.get_texts()] + [h.get_label() for h in extra]
         legend.remove()
-        ax.legend(handles=handles, labels=texts, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=8,
-                  frameon=False, handlelength=1.8, columnspacing=1.2)
+        ax.legend(
+            handles=handles,
+            labels=texts,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.08),
+            ncol=3,
+            fontsize=8,
+            frameon=False,
+            handlelength=1.8,
+            columnspacing=1.2,
+        )
     points = np.concatenate([expert[:, :2], *(p[:, :2] for p in plans.values()), np.zeros((1, 2))])
     zoom_to_points(ax, points, clip.grid)
     head = f"{title}\n" if title else ""
     ax.set_title(f"{head}{clip.id} · frame {frame} · t+{j * FRAME_DT:.1f} s (ground truth)", fontsize=10)
 
 
-def _figure(scenario: Scenario, plans: dict[str, np.ndarray], failures: Mapping[str, PlanFailure | None],
-            frame: int, title: str, legend_classes: list[int] | None = None) -> Any:
+def _figure(
+    scenario: Scenario,
+    plans: dict[str, np.ndarray],
+    failures: Mapping[str, PlanFailure | None],
+    frame: int,
+    title: str,
+    legend_classes: list[int] | None = None,
+) -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -229,8 +264,9 @@ def plan_comparison_figure(scenario: Scenario, plans: Mapping[str, Any], frame: 
     return _figure(scenario, checked, failures, k, title)
 
 
-def plan_comparison_png(scenario: Scenario, plans: Mapping[str, Any], path: str | os.PathLike[str],
-                        frame: int | None = None, title: str = "") -> Path:
+def plan_comparison_png(
+    scenario: Scenario, plans: Mapping[str, Any], path: str | os.PathLike[str], frame: int | None = None, title: str = ""
+) -> Path:
     """Write a PNG comparing ``plans`` (``{label: float[8, 3]}`` anchor-frame poses) on ``scenario``; returns ``path``.
 
     ``frame`` is a clip frame index, ``history - 1`` (t) .. ``num_frames - 1`` (t + 3 s);
@@ -240,8 +276,9 @@ def plan_comparison_png(scenario: Scenario, plans: Mapping[str, Any], path: str 
     return save_figure_png(plan_comparison_figure(scenario, plans, frame, title), path)
 
 
-def plan_comparison_gif(scenario: Scenario, plans: Mapping[str, Any], path: str | os.PathLike[str],
-                        fps: float = 2.0, title: str = "") -> Path:
+def plan_comparison_gif(
+    scenario: Scenario, plans: Mapping[str, Any], path: str | os.PathLike[str], fps: float = 2.0, title: str = ""
+) -> Path:
     """Write a GIF of the comparison at every clip frame from t to t + 3 s; returns ``path``.
 
     Frames are 0.5 s apart, so the default ``fps=2`` plays in real time; the zoom and the

@@ -30,8 +30,7 @@ IMAGE_SUFFIXES = (".png", ".gif", ".jpg", ".jpeg")
 FIGURE_MAX_WIDTH_PX = 760
 """The widest a figure is shown (it shrinks with the page; click it for full size)."""
 _RESERVED_IDS = frozenset({"top", "contents"})
-__all__ = ["NOT_AVAILABLE", "Cell", "Column", "Figure", "Section", "Table", "render_html", "rows_from_results",
-           "write_html_report"]
+__all__ = ["NOT_AVAILABLE", "Cell", "Column", "Figure", "Section", "Table", "render_html", "rows_from_results", "write_html_report"]
 
 
 @dataclass
@@ -47,8 +46,10 @@ class Figure:
     def __post_init__(self) -> None:
         self.path = Path(self.path)
         if self.path.suffix.lower() not in IMAGE_SUFFIXES:
-            raise ValueError(f"figure {self.path}: the report shows {', '.join(IMAGE_SUFFIXES)} files, "
-                             f"not {self.path.suffix or 'files without a suffix'}")
+            raise ValueError(
+                f"figure {self.path}: the report shows {', '.join(IMAGE_SUFFIXES)} files, "
+                f"not {self.path.suffix or 'files without a suffix'}"
+            )
 
 
 @dataclass
@@ -65,6 +66,7 @@ class Section:
 
 
 # --------------------------------------------------------------------------- rendering
+
 
 def _image_size(path: Path) -> tuple[int, int] | None:
     """``(width, height)`` in pixels from a PNG or GIF header (``None`` for JPEG); errors name the file."""
@@ -91,8 +93,10 @@ def _figure_source(figure: Figure, folder: Path) -> tuple[str, tuple[int, int] |
     try:
         relative = resolved.relative_to(folder.resolve())
     except ValueError:
-        raise ValueError(f"figure {figure.path}: lies outside the report folder {folder}; "
-                         "copy or write it into that folder so the report stays self-contained") from None
+        raise ValueError(
+            f"figure {figure.path}: lies outside the report folder {folder}; "
+            "copy or write it into that folder so the report stays self-contained"
+        ) from None
     if not resolved.is_file():
         raise FileNotFoundError(f"figure {figure.path}: no such file ({resolved}) for the report in {folder}")
     return quote(relative.as_posix()), _image_size(resolved)
@@ -152,14 +156,17 @@ def _figure_html(figure: Figure, folder: Path) -> str:
     src, size = _figure_source(figure, folder)
     dims = f' width="{size[0]}" height="{size[1]}"' if size else ""
     caption = _esc(figure.caption)
-    return (f'<figure><a href="{src}"><img src="{src}" alt="{caption}"{dims} loading="lazy"></a>'
-            f"<figcaption>{caption}</figcaption></figure>\n")
+    return (
+        f'<figure><a href="{src}"><img src="{src}" alt="{caption}"{dims} loading="lazy"></a><figcaption>{caption}</figcaption></figure>\n'
+    )
 
 
 def _section_html(section: Section, level: int, anchor: str, anchors: dict[int, str], folder: Path) -> str:
     h = min(level, 6)
-    parts = [f'<section id="{anchor}">\n<h{h}>{_esc(section.title)} <a class="anchor" href="#{anchor}">#</a></h{h}>\n',
-             _paragraphs(section.text)]
+    parts = [
+        f'<section id="{anchor}">\n<h{h}>{_esc(section.title)} <a class="anchor" href="#{anchor}">#</a></h{h}>\n',
+        _paragraphs(section.text),
+    ]
     parts.extend(_table_html(t) for t in section.tables)
     if section.figures:
         parts.append('<div class="figures">\n' + "".join(_figure_html(f, folder) for f in section.figures) + "</div>\n")
@@ -239,16 +246,15 @@ def render_html(title: str, sections: Sequence[Section], folder: Path, meta: Map
         meta_html = '<dl class="meta">' + "".join(f"<dt>{_esc(k)}</dt><dd>{_esc(v)}</dd>" for k, v in meta.items()) + "</dl>\n"
     toc = f'<nav class="toc" id="contents"><h2>Contents</h2>{_toc_html(sections, anchors)}</nav>\n' if sections else ""
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
-        f"<title>{_esc(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n<main id=\"top\">\n"
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+        f'<title>{_esc(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n<main id="top">\n'
         f"<header><h1>{_esc(title)}</h1>\n{meta_html}</header>\n{toc}{body}"
-        "<footer>Written by adr1 · <a href=\"#top\">back to top</a></footer>\n</main>\n</body>\n</html>\n"
+        '<footer>Written by adr1 · <a href="#top">back to top</a></footer>\n</main>\n</body>\n</html>\n'
     )
 
 
-def write_html_report(path: str | os.PathLike[str], title: str, sections: Sequence[Section],
-                      meta: Mapping[str, str] | None = None) -> Path:
+def write_html_report(path: str | os.PathLike[str], title: str, sections: Sequence[Section], meta: Mapping[str, str] | None = None) -> Path:
     """Write the report to ``path`` (an ``.html`` file, usually ``<folder>/index.html``) atomically; returns it.
 
     Every figure must already exist inside ``path``'s folder (errors name the file);

@@ -122,9 +122,21 @@ def gipps_safe_speed(gap: np.ndarray, v_lead: np.ndarray, reaction: float, b: fl
     return float(np.min(-b * reaction + np.sqrt(np.maximum(term, 0.0))))
 
 
-def constraints(path: Path, s: float, d: float, v: float, length: float, width: float, obstacles: Obstacles,
-                exclude: int, horizon: float, margin_moving: float, margin_static: float, height: float,
-                lookahead: float = 70.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def constraints(
+    path: Path,
+    s: float,
+    d: float,
+    v: float,
+    length: float,
+    width: float,
+    obstacles: Obstacles,
+    exclude: int,
+    horizon: float,
+    margin_moving: float,
+    margin_static: float,
+    height: float,
+    lookahead: float = 70.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Obstacles ahead in an actor's corridor, now and as predicted at constant velocity.
 
     Returns ``(gap, lead_speed, is_static)``: bumper-to-bumper distance along the path (m),
@@ -133,8 +145,7 @@ def constraints(path: Path, s: float, d: float, v: float, length: float, width: 
     actor, keeping its speed, would be there by then.
     """
     here = path.point_at(s, d)
-    near = np.nonzero((np.linalg.norm(obstacles.xy - here, axis=1) < lookahead) & (obstacles.ids != exclude)
-                      & (obstacles.height > 0))[0]
+    near = np.nonzero((np.linalg.norm(obstacles.xy - here, axis=1) < lookahead) & (obstacles.ids != exclude) & (obstacles.height > 0))[0]
     empty = np.zeros(0)
     if near.size == 0:
         return empty, empty, np.zeros(0, dtype=bool)
@@ -161,15 +172,17 @@ def constraints(path: Path, s: float, d: float, v: float, length: float, width: 
     return gap[ti, mi], lead[ti, mi], obstacles.static[near][mi]
 
 
-def snapshot(actors: list[Actor], extra: list[tuple[int, tuple[float, float, float], tuple[float, float, float], np.ndarray]],
-             blockers: list[tuple[tuple[float, float], tuple[float, float, float], float]]) -> Obstacles:
+def snapshot(
+    actors: list[Actor],
+    extra: list[tuple[int, tuple[float, float, float], tuple[float, float, float], np.ndarray]],
+    blockers: list[tuple[tuple[float, float], tuple[float, float, float], float]],
+) -> Obstacles:
     """Collect the obstacles seen by traffic: active actors, ``extra`` (id, pose, size, velocity) and static blockers."""
     rows = []
     for a in actors:
         if a.active:
             x, y, h = a.pose()
-            rows.append((x, y, h, *a.velocity(), *a.size, a.id, a.route is None,
-                         a.is_pedestrian))
+            rows.append((x, y, h, *a.velocity(), *a.size, a.id, a.route is None, a.is_pedestrian))
     for eid, (x, y, h), size, vel in extra:
         rows.append((x, y, h, vel[0], vel[1], *size, eid, False, False))
     for k, ((x, y), size, yaw) in enumerate(blockers):

@@ -12,19 +12,25 @@ from adr1.world.simulate import WorldConfig
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``generate`` sub-command."""
-    p = sub.add_parser("generate", help="simulate procedural driving logs into a dataset of Scenarios",
-                       description="Simulate procedural driving logs (10 Hz, keyframes at 2 Hz) and store every "
-                                   "window (H=4, F=6) as a Scenario. Reruns resume.")
+    p = sub.add_parser(
+        "generate",
+        help="simulate procedural driving logs into a dataset of Scenarios",
+        description="Simulate procedural driving logs (10 Hz, keyframes at 2 Hz) and store every "
+        "window (H=4, F=6) as a Scenario. Reruns resume.",
+    )
     p.add_argument("--preset", choices=sorted(GRID_PRESETS), default="tiny", help="voxel grid preset")
     p.add_argument("--logs", type=int, required=True, help="number of logs to simulate")
     p.add_argument("--seed", type=int, default=0, help="run seed; each log's seed derives from it")
     p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--stride", type=int, default=2, help="keyframes between window anchors of train and val logs")
-    p.add_argument("--test-logs", type=int, default=0,
-                   help="held-out test logs beyond the 1 in 10 of --logs")
-    p.add_argument("--test-stride", type=int, default=TEST_STRIDE,
-                   help=f"keyframes between window anchors of test logs ({TEST_STRIDE}: windows share no keyframe)")
+    p.add_argument("--test-logs", type=int, default=0, help="held-out test logs beyond the 1 in 10 of --logs")
+    p.add_argument(
+        "--test-stride",
+        type=int,
+        default=TEST_STRIDE,
+        help=f"keyframes between window anchors of test logs ({TEST_STRIDE}: windows share no keyframe)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_flags(p.add_argument_group("world settings (WorldConfig)"), WorldConfig)
     p.set_defaults(run=_run)
@@ -32,8 +38,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     config = config_from_args(WorldConfig, args)
-    summary = generate(args.out, args.preset, args.logs, args.seed, args.workers, args.stride, config, progress=not args.quiet,
-                       test_logs=args.test_logs, test_stride=args.test_stride)
+    summary = generate(
+        args.out,
+        args.preset,
+        args.logs,
+        args.seed,
+        args.workers,
+        args.stride,
+        config,
+        progress=not args.quiet,
+        test_logs=args.test_logs,
+        test_stride=args.test_stride,
+    )
     print(format_summary(summary, args.out))
     print(f"wrote {args.out}")
     return 0

@@ -48,8 +48,9 @@ def expert_trajectory(log: Log, anchor_kf: int) -> np.ndarray:
     n_a = anchor_kf * KEYFRAME_STEPS
     anchor = log.ego_poses[n_a]
     future_steps = n_a + np.arange(1, PLAN_POSES + 1) * KEYFRAME_STEPS
-    return np.concatenate([world_to_anchor(anchor, log.ego_poses[future_steps, :2]),
-                           _wrap(log.ego_poses[future_steps, 2:3] - anchor[2])], axis=1)
+    return np.concatenate(
+        [world_to_anchor(anchor, log.ego_poses[future_steps, :2]), _wrap(log.ego_poses[future_steps, 2:3] - anchor[2])], axis=1
+    )
 
 
 def _to_anchor_table(log: Log, steps: np.ndarray, frame_of: np.ndarray, anchor: np.ndarray, reach: np.ndarray) -> AgentTable:
@@ -66,15 +67,29 @@ def _to_anchor_table(log: Log, steps: np.ndarray, frame_of: np.ndarray, anchor: 
         idx = np.nonzero(ok)[0][keep]
         c, s = np.cos(anchor[2]), np.sin(anchor[2])
         vel = np.stack([c * st[idx, 4] + s * st[idx, 5], -s * st[idx, 4] + c * st[idx, 5]], axis=1)
-        rows.append((np.full(idx.size, frame), log.actor_ids[idx], log.actor_cls[idx],
-                     np.concatenate([xy[keep], st[idx, 2:3]], axis=1), log.actor_size[idx],
-                     _wrap(st[idx, 3] - anchor[2]), vel))
+        rows.append(
+            (
+                np.full(idx.size, frame),
+                log.actor_ids[idx],
+                log.actor_cls[idx],
+                np.concatenate([xy[keep], st[idx, 2:3]], axis=1),
+                log.actor_size[idx],
+                _wrap(st[idx, 3] - anchor[2]),
+                vel,
+            )
+        )
     if not rows:
         return AgentTable.empty()
     cols = [np.concatenate(parts) for parts in zip(*rows)]
-    return AgentTable(frame=cols[0].astype(np.int32), id=cols[1].astype(np.int32), cls=cols[2].astype(np.uint8),
-                      center=cols[3].astype(np.float32), size=cols[4].astype(np.float32), yaw=cols[5].astype(np.float32),
-                      velocity=cols[6].astype(np.float32))
+    return AgentTable(
+        frame=cols[0].astype(np.int32),
+        id=cols[1].astype(np.int32),
+        cls=cols[2].astype(np.uint8),
+        center=cols[3].astype(np.float32),
+        size=cols[4].astype(np.float32),
+        yaw=cols[5].astype(np.float32),
+        velocity=cols[6].astype(np.float32),
+    )
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -97,8 +112,14 @@ def lane_polygons(log: Log) -> list[tuple[shapely.Polygon, np.ndarray]]:
     return out
 
 
-def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes: list[tuple[shapely.Polygon, np.ndarray]],
-                 prism_tree: shapely.STRtree | None = None) -> Scenario:
+def cut_scenario(
+    log: Log,
+    log_name: str,
+    anchor_kf: int,
+    grid: GridSpec,
+    lanes: list[tuple[shapely.Polygon, np.ndarray]],
+    prism_tree: shapely.STRtree | None = None,
+) -> Scenario:
     """The Scenario (with its Clip) anchored at keyframe ``anchor_kf`` of ``log``."""
     T = HISTORY + FUTURE
     kf = np.arange(anchor_kf - HISTORY + 1, anchor_kf + FUTURE + 1)
@@ -113,8 +134,9 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
     dynamic = np.isin(agents.cls, list(DYNAMIC))
     for t in range(T):
         rows = (agents.frame == t) & dynamic
-        render_agents(semantics[t], instances[t], grid, agents.center[rows], agents.size[rows], agents.yaw[rows],
-                      agents.cls[rows], agents.id[rows])
+        render_agents(
+            semantics[t], instances[t], grid, agents.center[rows], agents.size[rows], agents.yaw[rows], agents.cls[rows], agents.id[rows]
+        )
     poses = np.concatenate([world_to_anchor(anchor, log.ego_poses[steps, :2]), _wrap(log.ego_poses[steps, 2:3] - anchor[2])], axis=1)
     ego = stamp_ego(grid, poses, base_z=log.ego_base_z[steps])
     expert = expert_trajectory(log, anchor_kf)
@@ -124,10 +146,21 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
     if not grid.contains_xy(poses[HISTORY:, :2]).all():
         tags.append("future_leaves_grid")
     clip = Clip(
-        id=clip_id(log_name, anchor_kf), grid=grid, semantics=semantics, ego=ego, valid=np.ones((T, *grid.shape), dtype=bool),
-        instances=instances, ego_poses=poses.astype(np.float32), ego_speed=log.ego_speed[steps].astype(np.float32),
-        ego_accel=log.ego_accel[steps].astype(np.float32), command=driving_command(float(expert[-1, 1])), agents=agents,
-        speed_limit=float(log.speed_limit), route=route_pts.astype(np.float32), source="procedural", history=HISTORY,
+        id=clip_id(log_name, anchor_kf),
+        grid=grid,
+        semantics=semantics,
+        ego=ego,
+        valid=np.ones((T, *grid.shape), dtype=bool),
+        instances=instances,
+        ego_poses=poses.astype(np.float32),
+        ego_speed=log.ego_speed[steps].astype(np.float32),
+        ego_accel=log.ego_accel[steps].astype(np.float32),
+        command=driving_command(float(expert[-1, 1])),
+        agents=agents,
+        speed_limit=float(log.speed_limit),
+        route=route_pts.astype(np.float32),
+        source="procedural",
+        history=HISTORY,
         tags=tuple(tags),
     )
     box = shapely.box(-reach[0], -reach[1], reach[0], reach[1])
@@ -139,10 +172,14 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
         keep = (np.abs(xy[:, 0]) < reach[0]) & (np.abs(xy[:, 1]) < reach[1])
         idx = np.nonzero(keep)[0]
         static_table = AgentTable(
-            frame=np.zeros(idx.size, np.int32), id=-(idx.astype(np.int32) + 1), cls=np.array([statics[i].cls for i in idx], np.uint8),
+            frame=np.zeros(idx.size, np.int32),
+            id=-(idx.astype(np.int32) + 1),
+            cls=np.array([statics[i].cls for i in idx], np.uint8),
             center=np.array([[*xy[i], -0.6 + 0.5 * statics[i].size[2]] for i in idx], np.float32).reshape(-1, 3),
             size=np.array([statics[i].size for i in idx], np.float32).reshape(-1, 3),
-            yaw=np.array([_wrap(statics[i].yaw - anchor[2]) for i in idx], np.float32), velocity=np.zeros((idx.size, 2), np.float32))
+            yaw=np.array([_wrap(statics[i].yaw - anchor[2]) for i in idx], np.float32),
+            velocity=np.zeros((idx.size, 2), np.float32),
+        )
     else:
         static_table = AgentTable.empty()
     lane_polys, centerlines = [], []
@@ -156,6 +193,12 @@ def cut_scenario(log: Log, log_name: str, anchor_kf: int, grid: GridSpec, lanes:
             continue
         lane_polys.append(local)
         centerlines.append(pts)
-    return Scenario(clip=clip, drivable=_anchor_geometry(log.road_map.drivable, anchor, box), lanes=lane_polys,
-                    lane_centerlines=centerlines, agent_futures=futures, static_objects=static_table,
-                    expert_trajectory=expert.astype(np.float32))
+    return Scenario(
+        clip=clip,
+        drivable=_anchor_geometry(log.road_map.drivable, anchor, box),
+        lanes=lane_polys,
+        lane_centerlines=centerlines,
+        agent_futures=futures,
+        static_objects=static_table,
+        expert_trajectory=expert.astype(np.float32),
+    )

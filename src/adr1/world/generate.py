@@ -52,8 +52,9 @@ def held_out_name(seed: int, index: int) -> str:
 
 def planned_logs(seed: int, logs: int, test_logs: int) -> list[tuple[str, str, tuple[int, ...]]]:
     """``(name, split, entropy)`` of every log of a run: ``logs`` block logs, then ``test_logs`` held-out test logs."""
-    return ([(log_name(seed, i), log_split(seed, i), (seed, i)) for i in range(logs)]
-            + [(held_out_name(seed, j), "test", (seed, HELD_OUT, j)) for j in range(test_logs)])
+    return [(log_name(seed, i), log_split(seed, i), (seed, i)) for i in range(logs)] + [
+        (held_out_name(seed, j), "test", (seed, HELD_OUT, j)) for j in range(test_logs)
+    ]
 
 
 def log_split(seed: int, index: int) -> str:
@@ -90,8 +91,13 @@ def _one_log(job: tuple[str, GridSpec, str, str, tuple[int, ...], WorldConfig, i
     log, log_seed, attempts = simulate_drawn_log(name, entropy, config)
     lanes = lane_polygons(log)
     tree = shapely.STRtree([p.polygon for p in log.scenery.prisms]) if log.scenery.prisms else None
-    extra = {"log": name, "log_seed": log_seed, "topology": log.topology, "long_tail": log.families[0] if log.families else "none",
-             "rejected_draws": attempts - 1}
+    extra = {
+        "log": name,
+        "log_seed": log_seed,
+        "topology": log.topology,
+        "long_tail": log.families[0] if log.families else "none",
+        "rejected_draws": attempts - 1,
+    }
     entries, histograms = [], []
     for a in anchor_keyframes(log, stride):
         scenario = cut_scenario(log, name, a, grid, lanes, tree)
@@ -101,9 +107,18 @@ def _one_log(job: tuple[str, GridSpec, str, str, tuple[int, ...], WorldConfig, i
     return {"entries": entries, "histograms": histograms}
 
 
-def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, workers: int | None = None, stride: int = 2,
-             config: WorldConfig = WorldConfig(), progress: bool = True, test_logs: int = 0,
-             test_stride: int = TEST_STRIDE) -> dict[str, Any]:
+def generate(
+    out: str | os.PathLike[str],
+    preset: str,
+    logs: int,
+    seed: int,
+    workers: int | None = None,
+    stride: int = 2,
+    config: WorldConfig = WorldConfig(),
+    progress: bool = True,
+    test_logs: int = 0,
+    test_stride: int = TEST_STRIDE,
+) -> dict[str, Any]:
     """Generate (or resume) a procedural dataset at ``out``; returns the run summary.
 
     ``logs`` block logs are split 8 / 1 / 1 (train / val / test) per block of ten and
@@ -118,8 +133,14 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
         if value < 1:
             raise ValueError(f"{flag} must be at least 1, got {value}")
     grid = grid_preset(preset)
-    run_config = {"generator": "adr1.world", "preset": preset, "seed": seed, "stride": stride, "test_stride": test_stride,
-                  "world": config.to_dict()}
+    run_config = {
+        "generator": "adr1.world",
+        "preset": preset,
+        "seed": seed,
+        "stride": stride,
+        "test_stride": test_stride,
+        "world": config.to_dict(),
+    }
     root = Path(out)
     if (root / "dataset.json").exists():
         store = DatasetStore.open(root)
@@ -150,7 +171,9 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
     seconds = time.perf_counter() - start
     per_log = {e["log"]: e for e in store.entries()}.values()
     stored = {
-        "logs": len(per_log), "clips": len(store.entries()), "splits": store.splits(),
+        "logs": len(per_log),
+        "clips": len(store.entries()),
+        "splits": store.splits(),
         "logs_per_split": dict(Counter(e["split"] for e in per_log)),
         "rejected_expert_draws": sum(e["rejected_draws"] for e in per_log),
         "topologies": dict(sorted(Counter(e["topology"] for e in per_log).items())),
@@ -159,17 +182,24 @@ def generate(out: str | os.PathLike[str], preset: str, logs: int, seed: int, wor
         "class_fractions_current_frame": {CLASS_NAMES[c]: float(hist[c] / hist.sum()) for c in range(NUM_CLASSES)} if hist.sum() else {},
     }
     store.update_summary(stored)
-    return {**stored, "new_logs": len(jobs), "new_clips": new_clips, "seconds": round(seconds, 2),
-            "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None}
+    return {
+        **stored,
+        "new_logs": len(jobs),
+        "new_clips": new_clips,
+        "seconds": round(seconds, 2),
+        "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None,
+    }
 
 
 def format_summary(summary: dict[str, Any], root: str | os.PathLike[str]) -> str:
     """A human-readable summary of a generation run."""
-    lines = [f"dataset {root}: {summary['clips']} windows from {summary['logs']} logs ({summary['new_clips']} new from"
-             f" {summary['new_logs']} logs simulated in {summary['seconds']} s)",
-             "splits: " + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
-             "logs per split: " + ", ".join(f"{k} {summary['logs_per_split'].get(k, 0)}" for k in summary["splits"]),
-             f"expert draws rejected: {summary['rejected_expert_draws']}"]
+    lines = [
+        f"dataset {root}: {summary['clips']} windows from {summary['logs']} logs ({summary['new_clips']} new from"
+        f" {summary['new_logs']} logs simulated in {summary['seconds']} s)",
+        "splits: " + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
+        "logs per split: " + ", ".join(f"{k} {summary['logs_per_split'].get(k, 0)}" for k in summary["splits"]),
+        f"expert draws rejected: {summary['rejected_expert_draws']}",
+    ]
     if summary["topologies"]:
         lines.append("topologies (logs): " + ", ".join(f"{k} {v}" for k, v in summary["topologies"].items()))
         lines.append("long-tail events (logs): " + ", ".join(f"{k} {v}" for k, v in summary["long_tail"].items()))

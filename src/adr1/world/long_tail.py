@@ -51,8 +51,17 @@ def _ahead(route: Route, ego: Actor, rng: np.random.Generator, lo_s: float, hi_s
     return s
 
 
-def _box(scn: Scenery, route: Route, cls_name: str, s: float, d: float, size: tuple[float, float, float],
-         taken: list[Polygon], blocks: bool = True, yaw_offset: float = 0.0) -> None:
+def _box(
+    scn: Scenery,
+    route: Route,
+    cls_name: str,
+    s: float,
+    d: float,
+    size: tuple[float, float, float],
+    taken: list[Polygon],
+    blocks: bool = True,
+    yaw_offset: float = 0.0,
+) -> None:
     xy = route.path.point_at(s, d)
     yaw = float(route.path.heading_at(s)) + yaw_offset
     box = StaticBox(CLASS_ID[cls_name], (float(xy[0]), float(xy[1])), size, yaw)
@@ -66,13 +75,17 @@ def _lane_blockers(scn: Scenery, route: Route, s0: float, s1: float, d: float, w
         xy = route.path.point_at(s, d)
         yaw = float(route.path.heading_at(s))
         scn.blockers.append(StaticBox(CLASS_ID["barrier"], (float(xy[0]), float(xy[1])), (3.0, width, 2.0), yaw))
-    poly = Polygon(np.concatenate([route.path.polyline(s0 - 15.0, s1 + 5.0, d - width / 2),
-                                   route.path.polyline(s0 - 15.0, s1 + 5.0, d + width / 2)[::-1]]))
+    poly = Polygon(
+        np.concatenate(
+            [route.path.polyline(s0 - 15.0, s1 + 5.0, d - width / 2), route.path.polyline(s0 - 15.0, s1 + 5.0, d + width / 2)[::-1]]
+        )
+    )
     taken.append(poly)
 
 
-def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Route, rng: np.random.Generator,
-               ids: count, taken: list[Polygon]) -> list[Actor] | None:
+def add_family(
+    family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Route, rng: np.random.Generator, ids: count, taken: list[Polygon]
+) -> list[Actor] | None:
     """Set up ``family`` ahead of the ego; returns its actors, or ``None`` if this road cannot host it."""
     cw = route.carriageway
     lw = cw.lane_width
@@ -87,8 +100,12 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         car = vehicle_on_route(ids, "car", other, s_other, rng, lane)
         car.v = ego.v
         car.v_desired = min(ego.v_desired, route.speed_limit) * float(rng.uniform(0.9, 1.0))
-        car.script["cut_in"] = {"t_min": float(rng.choice(onset_times(rng, 2.0, 10.0))), "to_d": -side * lw, "duration": float(rng.uniform(1.8, 2.6)),
-                                "brake_after": bool(rng.random() < 0.5)}
+        car.script["cut_in"] = {
+            "t_min": float(rng.choice(onset_times(rng, 2.0, 10.0))),
+            "to_d": -side * lw,
+            "duration": float(rng.uniform(1.8, 2.6)),
+            "brake_after": bool(rng.random() < 0.5),
+        }
         car.lane_change_zone = (0.0, 0.0)
         taken.append(footprint(car))
         return [car]
@@ -97,8 +114,11 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         car = vehicle_on_route(ids, "car", route, ego.s + 0.5 * NAVSIM_EGO.length + gap, rng)
         car.v, car.v_desired = ego.v, min(ego.v_desired, route.speed_limit)
         car.lane_change_zone = (0.0, 0.0)
-        car.script["hard_brake"] = {"t": float(rng.choice(onset_times(rng, 3.0, 12.0))), "decel": float(rng.uniform(5.0, 7.0)),
-                                    "hold": float(rng.uniform(1.5, 3.0))}
+        car.script["hard_brake"] = {
+            "t": float(rng.choice(onset_times(rng, 3.0, 12.0))),
+            "decel": float(rng.uniform(5.0, 7.0)),
+            "hold": float(rng.uniform(1.5, 3.0)),
+        }
         taken.append(footprint(car))
         return [car]
     if family == "stop_and_go":
@@ -112,7 +132,8 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         car.lane_change_zone = (0.0, 0.0)
         car.script["brake_schedule"] = [
             {"t": t, "decel": float(rng.uniform(3.5, 5.0)), "release": t + WINDOW_PERIOD - float(rng.uniform(1.0, 2.5))}
-            for t in onset_times(rng, 1.0, 60.0)[::2]]
+            for t in onset_times(rng, 1.0, 60.0)[::2]
+        ]
         taken.append(footprint(car))
         return [car]
     if family == "ped_step_out":
@@ -130,8 +151,15 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         far = (road.half_width_left + road.half_width_right) + 1.0
         a = route.path.point_at(front, d_park)
         b = route.path.point_at(front, d_park + far)
-        ped = Actor(id=next(ids), cls=CLASS_ID["pedestrian"], size=random_size("pedestrian", rng), route=Path(np.stack([a, b])),
-                    v=0.0, v_desired=float(rng.uniform(1.4, 2.0)), is_pedestrian=True)
+        ped = Actor(
+            id=next(ids),
+            cls=CLASS_ID["pedestrian"],
+            size=random_size("pedestrian", rng),
+            route=Path(np.stack([a, b])),
+            v=0.0,
+            v_desired=float(rng.uniform(1.4, 2.0)),
+            is_pedestrian=True,
+        )
         ped.script["wait_for_ego"] = {"s_cross": front}
         return [car, ped]
     if family == "construction":
@@ -154,8 +182,14 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         size = random_size("construction_vehicle", rng)
         cv = Actor(id=next(ids), cls=CLASS_ID["construction_vehicle"], size=size, route=None, fixed_pose=(float(xy[0]), float(xy[1]), yaw))
         wxy = route.path.point_at(s + 0.5 * length, -0.3 * inner)
-        worker = Actor(id=next(ids), cls=CLASS_ID["pedestrian"], size=random_size("pedestrian", rng), route=None,
-                       fixed_pose=(float(wxy[0]), float(wxy[1]), yaw + float(rng.uniform(-3, 3))), is_pedestrian=True)
+        worker = Actor(
+            id=next(ids),
+            cls=CLASS_ID["pedestrian"],
+            size=random_size("pedestrian", rng),
+            route=None,
+            fixed_pose=(float(wxy[0]), float(wxy[1]), yaw + float(rng.uniform(-3, 3))),
+            is_pedestrian=True,
+        )
         _lane_blockers(scn, route, s, s + length, 0.0, 0.8 * lw, taken)
         return [cv, worker]
     if family == "narrow_gap":
@@ -173,8 +207,13 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
                 size = random_size("car", rng)
                 d = -(half + 0.5 * size[1])
                 xy = route.path.point_at(x, d)
-                car = Actor(id=next(ids), cls=CLASS_ID["car"], size=size, route=None,
-                            fixed_pose=(float(xy[0]), float(xy[1]), float(route.path.heading_at(x))))
+                car = Actor(
+                    id=next(ids),
+                    cls=CLASS_ID["car"],
+                    size=size,
+                    route=None,
+                    fixed_pose=(float(xy[0]), float(xy[1]), float(route.path.heading_at(x))),
+                )
                 actors.append(car)
                 taken.append(footprint(car))
                 x += size[0] + float(rng.uniform(1.0, 2.5))
@@ -196,8 +235,14 @@ def add_family(family: str, rmap: RoadMap, scn: Scenery, ego: Actor, route: Rout
         slab = Polygon(np.concatenate([route.path.polyline(s, s + along, d_out), route.path.polyline(s, s + along, d_in)[::-1]]))
         scn.prisms.append(Prism(slab, CLASS_ID["manmade"], clearance, clearance + 0.8))
         pxy = route.path.point_at(s + 0.5 * along, d_out - 0.8)
-        scn.prisms.append(Prism(Polygon(rectangle_corners(pxy[0], pxy[1], float(route.path.heading_at(s)), 0.6, 0.6)),
-                                CLASS_ID["manmade"], 0.0, clearance + 0.8))
+        scn.prisms.append(
+            Prism(
+                Polygon(rectangle_corners(pxy[0], pxy[1], float(route.path.heading_at(s)), 0.6, 0.6)),
+                CLASS_ID["manmade"],
+                0.0,
+                clearance + 0.8,
+            )
+        )
         _lane_blockers(scn, route, s, s + along, 0.5 * (d_in + d_out), d_in - d_out, taken)
         return []
     raise ValueError(f"unknown long-tail family {family!r}; choose one of {FAMILIES}")

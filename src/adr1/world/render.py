@@ -54,10 +54,19 @@ def render_static(scenery: Scenery, grid: GridSpec, anchor: np.ndarray, tree: sh
     sem = np.where(surface, ground_cls[:, None], FREE).astype(np.uint8)
     if scenery.prisms:
         tree = tree if tree is not None else shapely.STRtree([p.polygon for p in scenery.prisms])
-        view = shapely.Polygon(anchor_to_world(anchor, np.array([[grid.range_min[0], grid.range_min[1]],
-                                                                 [grid.range_max[0], grid.range_min[1]],
-                                                                 [grid.range_max[0], grid.range_max[1]],
-                                                                 [grid.range_min[0], grid.range_max[1]]])))
+        view = shapely.Polygon(
+            anchor_to_world(
+                anchor,
+                np.array(
+                    [
+                        [grid.range_min[0], grid.range_min[1]],
+                        [grid.range_max[0], grid.range_min[1]],
+                        [grid.range_max[0], grid.range_max[1]],
+                        [grid.range_min[0], grid.range_max[1]],
+                    ]
+                ),
+            )
+        )
         cols = np.arange(n_cols)
         for k in tree.query(view, predicate="intersects"):
             prism = scenery.prisms[int(k)]
@@ -85,8 +94,16 @@ def _centroid_column(polygon: shapely.Geometry, grid: GridSpec, anchor: np.ndarr
     return (i * grid.shape[1] + j)[inside]
 
 
-def render_agents(semantics: np.ndarray, instances: np.ndarray, grid: GridSpec, centers: np.ndarray, sizes: np.ndarray,
-                  yaws: np.ndarray, classes: np.ndarray, ids: np.ndarray) -> None:
+def render_agents(
+    semantics: np.ndarray,
+    instances: np.ndarray,
+    grid: GridSpec,
+    centers: np.ndarray,
+    sizes: np.ndarray,
+    yaws: np.ndarray,
+    classes: np.ndarray,
+    ids: np.ndarray,
+) -> None:
     """Write agent boxes (anchor frame, metres) into one frame's semantics and instance ids, in place.
 
     Agents stand on the ground: a box fills the levels above the voxel holding its bottom.

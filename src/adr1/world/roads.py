@@ -128,8 +128,9 @@ def _curve_centerline(rng: np.random.Generator) -> np.ndarray:
     return np.concatenate([pre, arc[1:], post[1:]], axis=0)
 
 
-def _make_road(rid: int, centerline: np.ndarray, rng: np.random.Generator, lanes: tuple[int, int], median: float,
-               speed_limit: float) -> Road:
+def _make_road(
+    rid: int, centerline: np.ndarray, rng: np.random.Generator, lanes: tuple[int, int], median: float, speed_limit: float
+) -> Road:
     path = Path(centerline)
     back = Path(centerline[::-1])
     lane_width = float(rng.uniform(3.3, 3.7))
@@ -197,8 +198,7 @@ def _surfaces(topology: str, roads: list[Road], junction: np.ndarray | None) -> 
 def _junction_half(roads: list[Road]) -> np.ndarray:
     """Half extent (x, y) of the junction box: the other road's half width plus a margin."""
     main, cross = roads[0], roads[1]
-    return np.array([max(cross.half_width_left, cross.half_width_right) + 2.0,
-                     max(main.half_width_left, main.half_width_right) + 2.0])
+    return np.array([max(cross.half_width_left, cross.half_width_right) + 2.0, max(main.half_width_left, main.half_width_right) + 2.0])
 
 
 def _crosswalks(roads: list[Road], junction: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -237,8 +237,11 @@ def turning_route(rmap: RoadMap, cw: Carriageway, lane: int, turn: str) -> Route
     other = rmap.roads[1] if cw.road == 0 else rmap.roads[0]
     heading_in = float(cw.path.heading_at(cw.path.project(rmap.junction[None])[0][0]))
     target_heading = heading_in + (np.pi / 2 if turn == "left" else -np.pi / 2)
-    exits = [c for c in (other.forward, other.backward)
-             if abs(_wrap(float(c.path.heading_at(c.path.project(rmap.junction[None])[0][0])) - target_heading)) < 0.5]
+    exits = [
+        c
+        for c in (other.forward, other.backward)
+        if abs(_wrap(float(c.path.heading_at(c.path.project(rmap.junction[None])[0][0])) - target_heading)) < 0.5
+    ]
     if not exits:
         return lane_route(cw, lane)
     out = exits[0]

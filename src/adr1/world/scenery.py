@@ -110,8 +110,11 @@ def _tree(scn: Scenery, xy: np.ndarray, rng: np.random.Generator, canopy_scale: 
     trunk = float(rng.uniform(0.4, 0.7))
     base = float(rng.uniform(1.8, 3.0))
     radius = float(rng.uniform(1.8, 3.2)) * canopy_scale
-    scn.prisms.append(Prism(shapely.box(xy[0] - trunk / 2, xy[1] - trunk / 2, xy[0] + trunk / 2, xy[1] + trunk / 2),
-                            CLASS_ID["vegetation"], 0.0, base + 0.5))
+    scn.prisms.append(
+        Prism(
+            shapely.box(xy[0] - trunk / 2, xy[1] - trunk / 2, xy[0] + trunk / 2, xy[1] + trunk / 2), CLASS_ID["vegetation"], 0.0, base + 0.5
+        )
+    )
     scn.prisms.append(Prism(Point(xy).buffer(radius, quad_segs=6), CLASS_ID["vegetation"], base, base + rng.uniform(1.5, 3.5)))
 
 
@@ -132,7 +135,7 @@ def build_scenery(rmap: RoadMap, rng: np.random.Generator, s_range: tuple[float,
     shapely.prepare(forbid_solid)
     shapely.prepare(forbid_road)
     for road in rmap.roads:
-        lo, hi = (s_range if road.id == 0 else (0.0, road.centerline.length))
+        lo, hi = s_range if road.id == 0 else (0.0, road.centerline.length)
         lo, hi = max(lo, 0.0), min(hi, road.centerline.length)
         for side in (-1, +1):
             _furnish_side(scn, rmap, road, side, lo, hi, rng, forbid_solid, forbid_road)
@@ -145,8 +148,17 @@ def build_scenery(rmap: RoadMap, rng: np.random.Generator, s_range: tuple[float,
     return scn
 
 
-def _furnish_side(scn: Scenery, rmap: RoadMap, road: Road, side: int, lo: float, hi: float,
-                  rng: np.random.Generator, forbid_solid: BaseGeometry, forbid_road: BaseGeometry) -> None:
+def _furnish_side(
+    scn: Scenery,
+    rmap: RoadMap,
+    road: Road,
+    side: int,
+    lo: float,
+    hi: float,
+    rng: np.random.Generator,
+    forbid_solid: BaseGeometry,
+    forbid_road: BaseGeometry,
+) -> None:
     path = road.centerline
     curb = road.half_width_left if side > 0 else road.half_width_right
     walk_out = curb + road.sidewalk_width
@@ -205,8 +217,17 @@ def _tree_if_clear(scn: Scenery, xy: np.ndarray, rng: np.random.Generator, forbi
         _tree(scn, xy, rng)
 
 
-def _sidewalk_furniture(scn: Scenery, path: Path, side: int, curb: float, width: float, s0: float, s1: float,
-                        rng: np.random.Generator, forbid_road: BaseGeometry) -> None:
+def _sidewalk_furniture(
+    scn: Scenery,
+    path: Path,
+    side: int,
+    curb: float,
+    width: float,
+    s0: float,
+    s1: float,
+    rng: np.random.Generator,
+    forbid_road: BaseGeometry,
+) -> None:
     """Tree pits, poles and small objects on the outer part of the sidewalk."""
     d = side * (curb + width - 0.45)
     for x in np.arange(s0 + rng.uniform(1.0, 6.0), s1, rng.uniform(7.0, 14.0)):
@@ -222,8 +243,9 @@ def _sidewalk_furniture(scn: Scenery, path: Path, side: int, curb: float, width:
             scn.prisms.append(Prism(Point(xy).buffer(0.35, quad_segs=3), CLASS_ID["others"], 0.0, float(rng.uniform(0.6, 1.2))))
 
 
-def _furnish_median(scn: Scenery, road: Road, lo: float, hi: float, rng: np.random.Generator,
-                    forbid_road: BaseGeometry, rmap: RoadMap) -> None:
+def _furnish_median(
+    scn: Scenery, road: Road, lo: float, hi: float, rng: np.random.Generator, forbid_road: BaseGeometry, rmap: RoadMap
+) -> None:
     """A greenbelt (hedges and trees) or a line of jersey barriers along the median."""
     half = 0.5 * road.forward.median_width
     path = road.centerline
@@ -244,8 +266,7 @@ def _furnish_median(scn: Scenery, road: Road, lo: float, hi: float, rng: np.rand
             scn.prisms.append(Prism(poly, CLASS_ID["barrier"], 0.0, 0.9))
 
 
-def _overpass(scn: Scenery, rmap: RoadMap, rng: np.random.Generator, s_range: tuple[float, float],
-              forbid_road: BaseGeometry) -> None:
+def _overpass(scn: Scenery, rmap: RoadMap, rng: np.random.Generator, s_range: tuple[float, float], forbid_road: BaseGeometry) -> None:
     """A bridge deck across the whole corridor, well above the ego, on pillars off the road."""
     road = rmap.roads[0]
     s = float(rng.uniform(s_range[0] + 40.0, s_range[1] - 20.0))

@@ -16,13 +16,13 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from adr1.motion.blend import smoothstep
-from adr1.motion.idm import idm_accel
 from adr1.config import Config, ConfigError, choices
 from adr1.errors import Adr1Error
+from adr1.motion.blend import smoothstep
+from adr1.motion.idm import idm_accel
 from adr1.occupancy.boxes import rectangle_corners
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, NAVSIM_EGO
-from adr1.world.agents import Actor, constraints, gipps_safe_speed, snapshot
+from adr1.world.agents import Actor, Obstacles, constraints, gipps_safe_speed, snapshot
 from adr1.world.long_tail import FAMILIES, add_family
 from adr1.world.roads import TOPOLOGIES, RoadMap, Route, build_road_map, lane_route, turning_route
 from adr1.world.scenery import Scenery, build_scenery
@@ -100,10 +100,22 @@ def _ego_actor(route: Route, s: float, rng: np.random.Generator) -> Actor:
     spec = NAVSIM_EGO
     lane = route.lane
     return Actor(
-        id=EGO_ID, cls=-1, size=(spec.length, spec.width, spec.height), route=route.path, s=s,
-        v=route.speed_limit * float(rng.uniform(0.5, 0.95)), v_desired=route.speed_limit, a_max=1.5, b_comfort=2.5,
-        headway=1.6, s0=4.0, lanes_left=lane, lanes_right=route.carriageway.lanes - 1 - lane,
-        lane_width=route.carriageway.lane_width, lane_change_zone=route.lane_change_zone, speed_limit=route.speed_limit,
+        id=EGO_ID,
+        cls=-1,
+        size=(spec.length, spec.width, spec.height),
+        route=route.path,
+        s=s,
+        v=route.speed_limit * float(rng.uniform(0.5, 0.95)),
+        v_desired=route.speed_limit,
+        a_max=1.5,
+        b_comfort=2.5,
+        headway=1.6,
+        s0=4.0,
+        lanes_left=lane,
+        lanes_right=route.carriageway.lanes - 1 - lane,
+        lane_width=route.carriageway.lane_width,
+        lane_change_zone=route.lane_change_zone,
+        speed_limit=route.speed_limit,
     )
 
 
@@ -173,16 +185,38 @@ def simulate_log(seed: int, config: WorldConfig = WorldConfig()) -> Log:
                 a.s, a.v, a.d, a.d_dot, a.active = lead.s - a.follow_gap, lead.v, lead.d, lead.d_dot, lead.active
                 a.moved()
     ego_base = _ego_base_z(ego_poses, scenery)
-    log = Log(seed, rmap.topology, rmap, scenery, route, families, np.arange(n_steps) * SIM_DT, ego_poses, ego_speed,
-              ego_accel, ego_base, np.array([a.id for a in actors], dtype=np.int32),
-              np.array([a.cls for a in actors], dtype=np.uint8), np.array([a.size for a in actors], dtype=np.float64).reshape(-1, 3),
-              states, route.speed_limit)
+    log = Log(
+        seed,
+        rmap.topology,
+        rmap,
+        scenery,
+        route,
+        families,
+        np.arange(n_steps) * SIM_DT,
+        ego_poses,
+        ego_speed,
+        ego_accel,
+        ego_base,
+        np.array([a.id for a in actors], dtype=np.int32),
+        np.array([a.cls for a in actors], dtype=np.uint8),
+        np.array([a.size for a in actors], dtype=np.float64).reshape(-1, 3),
+        states,
+        route.speed_limit,
+    )
     verify_expert(log)
     return log
 
 
-def _record(n: int, ego: Actor, actors: list[Actor], ego_poses: np.ndarray, ego_speed: np.ndarray, ego_accel: np.ndarray,
-            states: np.ndarray, scenery: Scenery) -> None:
+def _record(
+    n: int,
+    ego: Actor,
+    actors: list[Actor],
+    ego_poses: np.ndarray,
+    ego_speed: np.ndarray,
+    ego_accel: np.ndarray,
+    states: np.ndarray,
+    scenery: Scenery,
+) -> None:
     x, y, h = ego.pose()
     back = NAVSIM_EGO.rear_axle_to_center
     ego_poses[n] = (x - back * np.cos(h), y - back * np.sin(h), h)

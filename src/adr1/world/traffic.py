@@ -28,8 +28,7 @@ def _pick(rng: np.random.Generator, mix: tuple[tuple[str, float], ...]) -> str:
     return str(rng.choice(names, p=np.asarray(p) / sum(p)))
 
 
-def vehicle_on_route(ids: count, cls_name: str, route: Route, s: float, rng: np.random.Generator,
-                     lane: int | None = None) -> Actor:
+def vehicle_on_route(ids: count, cls_name: str, route: Route, s: float, rng: np.random.Generator, lane: int | None = None) -> Actor:
     """A lane-following vehicle of ``cls_name`` at arc length ``s`` on ``route``."""
     size = random_size(cls_name, rng)
     cw = route.carriageway
@@ -43,16 +42,27 @@ def vehicle_on_route(ids: count, cls_name: str, route: Route, s: float, rng: np.
     elif cls_name in ("bus", "truck"):
         v_des = limit * float(rng.uniform(0.75, 0.95))
     return Actor(
-        id=next(ids), cls=CLASS_ID[cls_name], size=size, route=route.path, s=s, v=v_des * float(rng.uniform(0.8, 1.0)), d=d,
-        v_desired=v_des, a_max=float(rng.uniform(1.2, 2.0)), b_comfort=float(rng.uniform(2.0, 3.0)),
-        headway=float(rng.uniform(1.2, 1.8)), s0=float(rng.uniform(2.5, 4.0)),
-        lanes_left=lane, lanes_right=cw.lanes - 1 - lane, lane_width=cw.lane_width,
-        lane_change_zone=route.lane_change_zone, speed_limit=limit,
+        id=next(ids),
+        cls=CLASS_ID[cls_name],
+        size=size,
+        route=route.path,
+        s=s,
+        v=v_des * float(rng.uniform(0.8, 1.0)),
+        d=d,
+        v_desired=v_des,
+        a_max=float(rng.uniform(1.2, 2.0)),
+        b_comfort=float(rng.uniform(2.0, 3.0)),
+        headway=float(rng.uniform(1.2, 1.8)),
+        s0=float(rng.uniform(2.5, 4.0)),
+        lanes_left=lane,
+        lanes_right=cw.lanes - 1 - lane,
+        lane_width=cw.lane_width,
+        lane_change_zone=route.lane_change_zone,
+        speed_limit=limit,
     )
 
 
-def parked_vehicle(ids: count, cw: Carriageway, s: float, rng: np.random.Generator, cls_name: str = "car",
-                   extra_d: float = 0.0) -> Actor:
+def parked_vehicle(ids: count, cw: Carriageway, s: float, rng: np.random.Generator, cls_name: str = "car", extra_d: float = 0.0) -> Actor:
     """A vehicle parked in ``cw``'s parking strip at arc length ``s`` (optionally pushed ``extra_d`` into the lane)."""
     size = random_size(cls_name, rng)
     xy = cw.path.point_at(s, cw.parking_offset + extra_d)
@@ -66,8 +76,16 @@ def footprint(actor: Actor) -> Polygon:
     return Polygon(rectangle_corners(x, y, h, actor.size[0], actor.size[1]))
 
 
-def populate(rmap: RoadMap, ego: Actor, ego_route: Route, rng: np.random.Generator, ids: count,
-             density: float, s_window: tuple[float, float], taken: list[Polygon]) -> list[Actor]:
+def populate(
+    rmap: RoadMap,
+    ego: Actor,
+    ego_route: Route,
+    rng: np.random.Generator,
+    ids: count,
+    density: float,
+    s_window: tuple[float, float],
+    taken: list[Polygon],
+) -> list[Actor]:
     """Vehicles, parked cars and pedestrians around the ego's drive.
 
     ``density`` is moving vehicles per 100 m of lane; ``taken`` holds footprints already
@@ -125,8 +143,7 @@ def populate(rmap: RoadMap, ego: Actor, ego_route: Route, rng: np.random.Generat
     return actors
 
 
-def _pedestrians(rmap: RoadMap, ego_xy: np.ndarray, rng: np.random.Generator, ids: count,
-                 s_window: tuple[float, float]) -> list[Actor]:
+def _pedestrians(rmap: RoadMap, ego_xy: np.ndarray, rng: np.random.Generator, ids: count, s_window: tuple[float, float]) -> list[Actor]:
     """Sidewalk walkers on both sides, crosswalk users and the odd jaywalker."""
     peds: list[Actor] = []
     for road in rmap.roads:
@@ -175,5 +192,14 @@ def _pedestrians(rmap: RoadMap, ego_xy: np.ndarray, rng: np.random.Generator, id
 
 def _pedestrian(ids: count, path: Path, s: float, d: float, rng: np.random.Generator) -> Actor:
     speed = float(rng.uniform(0.9, 1.6))
-    return Actor(id=next(ids), cls=CLASS_ID["pedestrian"], size=random_size("pedestrian", rng), route=path, s=s, d=d,
-                 v=speed, v_desired=speed, is_pedestrian=True)
+    return Actor(
+        id=next(ids),
+        cls=CLASS_ID["pedestrian"],
+        size=random_size("pedestrian", rng),
+        route=path,
+        s=s,
+        d=d,
+        v=speed,
+        v_desired=speed,
+        is_pedestrian=True,
+    )

@@ -32,7 +32,6 @@ from adr1.world_model.protocol import (
 )
 
 
-
 def _load_iwm_checkpoint(path: Path) -> "WorldModel | None":
     # Imported here: it loads torch, and `import adr1.world_model` (the CLI's parsers) stays without torch.
     from adr1.world_model.checkpoint import checkpoint_loader
@@ -43,8 +42,22 @@ def _load_iwm_checkpoint(path: Path) -> "WorldModel | None":
 register_checkpoint_loader(_load_iwm_checkpoint)
 
 __all__ = [
-    "ConstantVelocityWorldModel", "CopyLastWorldModel", "OracleWorldModel", "WarpLastWorldModel", "occupancy_velocities",
-    "stamp_rollouts", "imagination_in_frame", "imagine_in_frame",
-    "History", "Imagination", "WorldModel", "check_imagination", "check_trajectories", "load_world_model",
-    "register_checkpoint_loader", "register_world_model", "world_model_by_name", "world_model_names",
+    "ConstantVelocityWorldModel",
+    "CopyLastWorldModel",
+    "OracleWorldModel",
+    "WarpLastWorldModel",
+    "occupancy_velocities",
+    "stamp_rollouts",
+    "imagination_in_frame",
+    "imagine_in_frame",
+    "History",
+    "Imagination",
+    "WorldModel",
+    "check_imagination",
+    "check_trajectories",
+    "load_world_model",
+    "register_checkpoint_loader",
+    "register_world_model",
+    "world_model_by_name",
+    "world_model_names",
 ]

@@ -55,8 +55,10 @@ def _checked(model: WorldModel, history: History, trajectories: np.ndarray) -> n
     """The trajectories as float64[G, F, 3], after checking the history is in the model's frame."""
     where = f"{model.name}: clip {history.clip_id!r}"
     if history.frame != model.frame:
-        raise ValueError(f"{where}: the history is in the {history.frame} frame but this model imagines in the "
-                         f"{model.frame} frame (convert it with History.in_frame, or use imagine_in_frame)")
+        raise ValueError(
+            f"{where}: the history is in the {history.frame} frame but this model imagines in the "
+            f"{model.frame} frame (convert it with History.in_frame, or use imagine_in_frame)"
+        )
     return check_trajectories(trajectories, where=f"{where}: trajectories")
 
 
@@ -166,7 +168,7 @@ class ConstantVelocityWorldModel:
             shifts = np.rint(steps).astype(np.int64)  # [F, N, 2] voxels
             bounds = np.append(starts, vox.shape[0])
             for n in range(ids.size):
-                part, cls = vox[bounds[n]:bounds[n + 1]], classes[bounds[n]:bounds[n + 1]]
+                part, cls = vox[bounds[n] : bounds[n + 1]], classes[bounds[n] : bounds[n + 1]]
                 for k in range(frames):
                     x, y = part[:, 0] + shifts[k, n, 0], part[:, 1] + shifts[k, n, 1]
                     keep = (x >= 0) & (x < grid.shape[0]) & (y >= 0) & (y < grid.shape[1])
@@ -214,12 +216,15 @@ class OracleWorldModel:
         clip = self._clip(history.clip_id)
         clip.grid.require_same(history.grid, f"{where}: history grid")
         h = history.num_frames
-        if clip.history != h or not np.array_equal(clip.ego_poses[:h], history.ego_poses) \
-                or not np.array_equal(clip.semantics[h - 1], history.semantics[-1]):
+        if (
+            clip.history != h
+            or not np.array_equal(clip.ego_poses[:h], history.ego_poses)
+            or not np.array_equal(clip.semantics[h - 1], history.semantics[-1])
+        ):
             raise ValueError(f"{where}: the history given is not the history of the stored clip of that id")
         if traj.shape[1] > clip.future:
             raise ValueError(f"{where}: asked for F = {traj.shape[1]} frames but the clip holds only {clip.future} future frames")
-        return _rollouts(clip.semantics[h:h + traj.shape[1]], traj, history.grid, self.ego_spec, self.frame)
+        return _rollouts(clip.semantics[h : h + traj.shape[1]], traj, history.grid, self.ego_spec, self.frame)
 
 
 register_world_model(CopyLastWorldModel.name, lambda data, frame: CopyLastWorldModel(frame=frame))

@@ -49,8 +49,9 @@ def load_weights(folder: str | os.PathLike[str], config: dict[str, Any], model: 
     try:
         model.load_state_dict(tensors, strict=True)
     except RuntimeError as err:
-        raise WorldModelCheckpointError(f"{Path(folder) / config['files'][MODEL]}: weights do not fit the configs in "
-                                        f"{Path(folder) / CONFIG_FILE}: {err}") from None
+        raise WorldModelCheckpointError(
+            f"{Path(folder) / config['files'][MODEL]}: weights do not fit the configs in {Path(folder) / CONFIG_FILE}: {err}"
+        ) from None
 
 
 def load_iwm(folder: str | os.PathLike[str], device: str | torch.device = "cpu", name: str | None = None) -> ImpartialWorldModel:

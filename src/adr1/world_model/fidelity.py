@@ -14,6 +14,7 @@ import torch
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.grid import GridSpec
 
+
 def ego_centroid(ego_logits: torch.Tensor, grid: GridSpec) -> torch.Tensor:
     """float[N, 2]: the soft centroid ``(x, y)`` (m, anchor frame) of decoded ego logits float[N, X, Y, Z].
 
@@ -47,4 +48,4 @@ def fidelity_loss(ego_logits: torch.Tensor, poses: torch.Tensor, grid: GridSpec,
     if poses.shape != (ego_logits.shape[0], 3):
         raise ValueError(f"fidelity_loss: poses must be [{ego_logits.shape[0]}, 3] (one per decoded frame), got {list(poses.shape)}")
     error = ego_centroid(ego_logits, grid) - commanded_centers(poses.to(ego_logits.dtype), spec)
-    return (error ** 2).sum(dim=-1).mean()
+    return (error**2).sum(dim=-1).mean()

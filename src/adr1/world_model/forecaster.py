@@ -85,8 +85,9 @@ class Forecaster(nn.Module):
 
     token_centres: torch.Tensor
 
-    def __init__(self, config: ForecasterConfig, latent_dim: int, latent_shape: tuple[int, int], codebook_size: int,
-                 grid: GridSpec) -> None:
+    def __init__(
+        self, config: ForecasterConfig, latent_dim: int, latent_shape: tuple[int, int], codebook_size: int, grid: GridSpec
+    ) -> None:
         super().__init__()
         self.config, self.grid = config, grid
         self.latent_dim, self.latent_shape, self.codebook_size = latent_dim, (latent_shape[0], latent_shape[1]), codebook_size
@@ -100,10 +101,12 @@ class Forecaster(nn.Module):
         self.step_embedding = nn.Parameter(0.02 * torch.randn(config.future, d))
         self.trajectory_embedding = _mlp(4, d)
         self.relative_pose_embedding = _mlp(4, d)
-        self.encoder = nn.ModuleList(FactorisedBlock(d, config.heads, config.mlp_ratio, causal=False, cross=False)
-                                     for _ in range(config.encoder_layers))
-        self.decoder = nn.ModuleList(FactorisedBlock(d, config.heads, config.mlp_ratio, causal=True, cross=True)
-                                     for _ in range(config.decoder_layers))
+        self.encoder = nn.ModuleList(
+            FactorisedBlock(d, config.heads, config.mlp_ratio, causal=False, cross=False) for _ in range(config.encoder_layers)
+        )
+        self.decoder = nn.ModuleList(
+            FactorisedBlock(d, config.heads, config.mlp_ratio, causal=True, cross=True) for _ in range(config.decoder_layers)
+        )
         self.gate = TrajectoryAwareGate(config.tag_channels, p) if config.tag else None
         self.head_norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, p * p * codebook_size)
@@ -146,8 +149,10 @@ class Forecaster(nn.Module):
         self._check("history", history)
         c = self.config
         if history.shape[1] != c.history or poses.shape[1:] != (c.future, 3) or poses.shape[0] != history.shape[0]:
-            raise ValueError(f"Forecaster.encode: expected {c.history} history frames and poses [B, {c.future}, 3], "
-                             f"got history {list(history.shape)} and poses {list(poses.shape)}")
+            raise ValueError(
+                f"Forecaster.encode: expected {c.history} history frames and poses [B, {c.future}, 3], "
+                f"got history {list(history.shape)} and poses {list(poses.shape)}"
+            )
         b, h = history.shape[:2]
         scene = self._tokens(history) + self.spatial_position + self.history_time[:, None]
         trajectory = self.trajectory_embedding(_pose_features(poses, c.pose_scale)) + self.step_embedding

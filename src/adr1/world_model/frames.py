@@ -22,7 +22,6 @@ from adr1.occupancy.frames import check_frame, to_anchor_frame, to_ego_frames
 from adr1.occupancy.grid import GridSpec
 from adr1.world_model.protocol import History, Imagination, WorldModel, check_imagination, check_trajectories
 
-
 Warp = Callable[[np.ndarray, GridSpec, np.ndarray, Any], tuple[np.ndarray, np.ndarray]]
 
 
@@ -51,8 +50,7 @@ def imagination_in_frame(imagination: Imagination, grid: GridSpec, trajectories:
     return Imagination(sem, ego, prob)
 
 
-def imagine_in_frame(model: WorldModel, history: History, trajectories: np.ndarray, frame: str,
-                     where: str | None = None) -> Imagination:
+def imagine_in_frame(model: WorldModel, history: History, trajectories: np.ndarray, frame: str, where: str | None = None) -> Imagination:
     """``model``'s imagination for ``trajectories`` float[G, F, 3], read in convention ``frame``.
 
     The model gets ``history`` in its own ``frame`` (converted if need be); its answer is

@@ -35,8 +35,9 @@ class ImpartialWorldModel(nn.Module):
 
     frame = "anchor"
 
-    def __init__(self, tokenizer: SceneTokenizer, config: ForecasterConfig, name: str = "iwm",
-                 rollout_batch: int = 16, decode_batch: int = 16) -> None:
+    def __init__(
+        self, tokenizer: SceneTokenizer, config: ForecasterConfig, name: str = "iwm", rollout_batch: int = 16, decode_batch: int = 16
+    ) -> None:
         super().__init__()
         if config.future != FUTURE:
             raise ValueError(f"ForecasterConfig.future is {config.future}; clips hold F = {FUTURE} future frames")
@@ -63,9 +64,15 @@ class ImpartialWorldModel(nn.Module):
         """The expected codebook vector ``float[N, D, h, w]`` under ``softmax(logits [N, h, w, K])`` (differentiable)."""
         return torch.einsum("nhwk,kd->ndhw", logits.softmax(dim=-1), self.tokenizer.quantizer.codebook.to(logits.dtype))
 
-    def training_losses(self, tokens: torch.Tensor, poses: torch.Tensor, scheduled_sampling: float,
-                        generators: list[torch.Generator], forecaster: nn.Module | None = None,
-                        fidelity_weight: float | None = None) -> dict[str, torch.Tensor]:
+    def training_losses(
+        self,
+        tokens: torch.Tensor,
+        poses: torch.Tensor,
+        scheduled_sampling: float,
+        generators: list[torch.Generator],
+        forecaster: nn.Module | None = None,
+        fidelity_weight: float | None = None,
+    ) -> dict[str, torch.Tensor]:
         """The loss of one batch and its parts.
 
         ``tokens`` int64[B, H + F, h, w]: the code indices of every frame of B clips;
@@ -83,10 +90,12 @@ class ImpartialWorldModel(nn.Module):
         c = self.config
         h = c.history
         if tokens.ndim != 4 or tokens.shape[1] != h + c.future or poses.shape != (tokens.shape[0], c.future, 3):
-            raise ValueError(f"training_losses: tokens must be [B, {h + c.future}, h, w] and poses [B, {c.future}, 3], "
-                             f"got {list(tokens.shape)} and {list(poses.shape)}")
+            raise ValueError(
+                f"training_losses: tokens must be [B, {h + c.future}, h, w] and poses [B, {c.future}, 3], "
+                f"got {list(tokens.shape)} and {list(poses.shape)}"
+            )
         history, future = self.latents(tokens[:, :h]), tokens[:, h:]
-        inputs = self.latents(tokens[:, h - 1: h - 1 + c.future])
+        inputs = self.latents(tokens[:, h - 1 : h - 1 + c.future])
         if scheduled_sampling > 0 and c.future > 1:
             with torch.no_grad():
                 predicted = self.forecaster(history, inputs, poses).argmax(dim=-1)
@@ -139,8 +148,9 @@ class ImpartialWorldModel(nn.Module):
         """Code indices int64[H, h, w] of the history frames (the tokenizer in eval mode: the codebook does not move)."""
         self.grid.require_same(history.grid, f"world model {self.name!r} against clip {history.clip_id!r}")
         if history.num_frames != self.config.history:
-            raise ValueError(f"world model {self.name!r} reads {self.config.history} history frames; clip {history.clip_id!r} "
-                             f"has {history.num_frames}")
+            raise ValueError(
+                f"world model {self.name!r} reads {self.config.history} history frames; clip {history.clip_id!r} has {history.num_frames}"
+            )
         device = self.forecaster.head.weight.device
         semantics = torch.from_numpy(np.array(history.semantics)).to(device)
         ego = torch.from_numpy(np.array(history.ego)).to(device)
@@ -150,8 +160,10 @@ class ImpartialWorldModel(nn.Module):
         """G imagined futures (class ids and ego) for trajectories float[G, F, 3]; see the module docstring."""
         poses_np = check_trajectories(trajectories, self.config.future, f"world model {self.name!r} trajectories")
         if history.frame != self.frame:
-            raise ValueError(f"world model {self.name!r} reads anchor-frame histories; clip {history.clip_id!r} came "
-                             f"in the {history.frame} frame (use imagine_in_frame)")
+            raise ValueError(
+                f"world model {self.name!r} reads anchor-frame histories; clip {history.clip_id!r} came "
+                f"in the {history.frame} frame (use imagine_in_frame)"
+            )
         was_training = self.training
         self.eval()
         try:

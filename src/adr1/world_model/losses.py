@@ -19,8 +19,13 @@ def _valid_rows(class_logits: torch.Tensor, valid: torch.Tensor | None) -> tuple
     return rows, None if valid is None else valid.reshape(-1).bool()
 
 
-def focal_loss(class_logits: torch.Tensor, labels: torch.Tensor, valid: torch.Tensor | None = None,
-               gamma: float = 2.0, class_weights: torch.Tensor | None = None) -> torch.Tensor:
+def focal_loss(
+    class_logits: torch.Tensor,
+    labels: torch.Tensor,
+    valid: torch.Tensor | None = None,
+    gamma: float = 2.0,
+    class_weights: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Mean over valid voxels of ``-w_y (1 - p_y)^gamma log p_y`` (Lin et al. 2017).
 
     ``class_logits`` float[B, C, X, Y, Z], ``labels`` int[B, X, Y, Z]; ``class_weights``
@@ -80,8 +85,7 @@ def lovasz_softmax(class_logits: torch.Tensor, labels: torch.Tensor, valid: torc
     return (errors_sorted * lovasz_grad(foreground.gather(1, order))).sum(1).mean()
 
 
-def ego_loss(ego_logits: torch.Tensor, ego: torch.Tensor, valid: torch.Tensor | None = None,
-             pos_weight: float = 1.0) -> torch.Tensor:
+def ego_loss(ego_logits: torch.Tensor, ego: torch.Tensor, valid: torch.Tensor | None = None, pos_weight: float = 1.0) -> torch.Tensor:
     """Binary cross-entropy of ego logits float[B, X, Y, Z] against the ego body, mean over valid voxels.
 
     ``pos_weight`` multiplies the term of ego voxels: the ego is a few dozen of a frame's tens of
@@ -95,9 +99,15 @@ def ego_loss(ego_logits: torch.Tensor, ego: torch.Tensor, valid: torch.Tensor | 
     return loss[keep].mean() if bool(keep.any()) else ego_logits.sum() * 0.0
 
 
-def tokenizer_loss(class_logits: torch.Tensor, ego_logits: torch.Tensor, vq_loss: torch.Tensor,
-                   semantics: torch.Tensor, ego: torch.Tensor, valid: torch.Tensor | None,
-                   config: TokenizerConfig) -> dict[str, torch.Tensor]:
+def tokenizer_loss(
+    class_logits: torch.Tensor,
+    ego_logits: torch.Tensor,
+    vq_loss: torch.Tensor,
+    semantics: torch.Tensor,
+    ego: torch.Tensor,
+    valid: torch.Tensor | None,
+    config: TokenizerConfig,
+) -> dict[str, torch.Tensor]:
     """The tokenizer's training loss and its parts: ``{"total", "class", "lovasz", "ego", "vq"}``.
 
     ``total = class + lovasz_weight * lovasz + ego_weight * ego + vq_weight * vq``, with ``class``
@@ -112,7 +122,9 @@ def tokenizer_loss(class_logits: torch.Tensor, ego_logits: torch.Tensor, vq_loss
         "ego": ego_loss(ego_logits, ego, valid, config.ego_pos_weight),
         "vq": vq_loss.reshape(()),
     }
-    parts["total"] = parts["class"] + config.lovasz_weight * parts["lovasz"] + config.ego_weight * parts["ego"] + config.vq_weight * parts["vq"]
+    parts["total"] = (
+        parts["class"] + config.lovasz_weight * parts["lovasz"] + config.ego_weight * parts["ego"] + config.vq_weight * parts["vq"]
+    )
     return parts
 
 

@@ -177,8 +177,7 @@ class ForecasterConfig(Config):
     """Share of training over which that probability grows from 0."""
 
     def __post_init__(self) -> None:
-        for name in ("history", "future", "patch", "d_model", "heads", "encoder_layers", "decoder_layers", "mlp_ratio",
-                      "tag_channels"):
+        for name in ("history", "future", "patch", "d_model", "heads", "encoder_layers", "decoder_layers", "mlp_ratio", "tag_channels"):
             if int(getattr(self, name)) <= 0:
                 raise ConfigError(f"ForecasterConfig.{name} must be positive, got {getattr(self, name)}")
         if self.d_model % self.heads:
@@ -192,8 +191,10 @@ class ForecasterConfig(Config):
         if not 0.0 < self.fidelity_ramp <= 1.0:
             raise ConfigError(f"ForecasterConfig.fidelity_ramp must be in (0, 1], got {self.fidelity_ramp}")
         if not 0.0 <= self.scheduled_sampling_max <= 1.0 or not 0.0 < self.scheduled_sampling_ramp <= 1.0:
-            raise ConfigError("ForecasterConfig: scheduled_sampling_max must be in [0, 1] and scheduled_sampling_ramp in (0, 1], "
-                             f"got {self.scheduled_sampling_max}, {self.scheduled_sampling_ramp}")
+            raise ConfigError(
+                "ForecasterConfig: scheduled_sampling_max must be in [0, 1] and scheduled_sampling_ramp in (0, 1], "
+                f"got {self.scheduled_sampling_max}, {self.scheduled_sampling_ramp}"
+            )
 
     @property
     def fidelity(self) -> bool:
@@ -207,8 +208,9 @@ class ForecasterConfig(Config):
 
 FORECASTER_PRESETS: dict[str, ForecasterConfig] = {
     "tiny": ForecasterConfig(name="tiny"),
-    "paper": ForecasterConfig(name="paper", d_model=1024, heads=16, encoder_layers=12, decoder_layers=12,
-                              tag_channels=64, fidelity_frames=0),
+    "paper": ForecasterConfig(
+        name="paper", d_model=1024, heads=16, encoder_layers=12, decoder_layers=12, tag_channels=64, fidelity_frames=0
+    ),
 }
 
 

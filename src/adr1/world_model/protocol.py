@@ -19,9 +19,10 @@ loader, by checkpoint path) with :func:`world_model_by_name` / :func:`load_world
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -83,23 +84,35 @@ class History:
             raise ValueError(f"clip {clip.id!r}: history {h} must lie in 1..{clip.num_frames - 1} (T = {clip.num_frames})")
         window = FrameWindow.of_clip(clip, 0, h).in_frame(check_frame(frame, f"clip {clip.id!r}: history frame"), spec)
         return cls(
-            clip_id=clip.id, grid=clip.grid, ego_poses=_frozen_copy(clip.ego_poses[:h]),
-            ego_speed=_frozen_copy(clip.ego_speed[:h]), ego_accel=_frozen_copy(clip.ego_accel[:h]),
-            command=clip.command, route=_frozen_copy(clip.route), speed_limit=float(clip.speed_limit),
-            source=clip.source, **cls._window_fields(window),
+            clip_id=clip.id,
+            grid=clip.grid,
+            ego_poses=_frozen_copy(clip.ego_poses[:h]),
+            ego_speed=_frozen_copy(clip.ego_speed[:h]),
+            ego_accel=_frozen_copy(clip.ego_accel[:h]),
+            command=clip.command,
+            route=_frozen_copy(clip.route),
+            speed_limit=float(clip.speed_limit),
+            source=clip.source,
+            **cls._window_fields(window),
         )
 
     @staticmethod
     def _window_fields(window: FrameWindow) -> dict[str, Any]:
         agents = AgentTable(**{f: _frozen_copy(getattr(window.agents, f)) for f in AgentTable.FIELDS})
-        return {"semantics": _frozen_copy(window.semantics), "ego": _frozen_copy(window.ego),
-                "valid": _frozen_copy(window.valid), "instances": _frozen_copy(window.instances), "agents": agents,
-                "frame": window.frame}
+        return {
+            "semantics": _frozen_copy(window.semantics),
+            "ego": _frozen_copy(window.ego),
+            "valid": _frozen_copy(window.valid),
+            "instances": _frozen_copy(window.instances),
+            "agents": agents,
+            "frame": window.frame,
+        }
 
     def window(self) -> FrameWindow:
         """The history frames as a :class:`~adr1.data.frames.FrameWindow` (read-only views)."""
-        return FrameWindow(self.grid, self.frame, 0, self.ego_poses.astype(np.float64), self.semantics, self.ego,
-                           self.valid, self.instances, self.agents)
+        return FrameWindow(
+            self.grid, self.frame, 0, self.ego_poses.astype(np.float64), self.semantics, self.ego, self.valid, self.instances, self.agents
+        )
 
     def in_frame(self, frame: str, spec: EgoSpec = NAVSIM_EGO) -> History:
         """This history in convention ``frame`` (itself if already in it); see :mod:`adr1.data.frames`.
@@ -254,8 +267,7 @@ def world_model_by_name(name: str, data: DatasetStore | None = None, frame: str 
     return factory(data, check_frame(frame, f"world model {name!r}"))
 
 
-def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: DatasetStore | None = None,
-                     frame: str = "anchor") -> WorldModel:
+def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: DatasetStore | None = None, frame: str = "anchor") -> WorldModel:
     """A world model by registered name, else from a checkpoint file or folder.
 
     A name wins over a path of the same spelling; ``frame`` goes to a named model's factory
@@ -267,10 +279,14 @@ def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: DatasetSt
         return world_model_by_name(text, data, frame)
     path = Path(text)
     if not path.exists():
-        raise FileNotFoundError(2, f"not a registered world model name ({', '.join(world_model_names())}) and no checkpoint at that path", text)
+        raise FileNotFoundError(
+            2, f"not a registered world model name ({', '.join(world_model_names())}) and no checkpoint at that path", text
+        )
     for loader in _CHECKPOINT_LOADERS:
         model = loader(path)
         if model is not None:
             return model
-    raise ValueError(f"{path}: no registered checkpoint loader recognises this world model checkpoint "
-                     f"(registered names: {', '.join(world_model_names())})")
+    raise ValueError(
+        f"{path}: no registered checkpoint loader recognises this world model checkpoint "
+        f"(registered names: {', '.join(world_model_names())})"
+    )

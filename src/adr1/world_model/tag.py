@@ -56,8 +56,10 @@ class TrajectoryAwareGate(nn.Module):
     def __init__(self, channels: int, stride: int) -> None:
         super().__init__()
         self.net = nn.Sequential(
-            nn.Conv2d(1, channels, 3, padding=1), nn.SiLU(),
-            nn.Conv2d(channels, channels, 3, stride=stride, padding=1), nn.SiLU(),
+            nn.Conv2d(1, channels, 3, padding=1),
+            nn.SiLU(),
+            nn.Conv2d(channels, channels, 3, stride=stride, padding=1),
+            nn.SiLU(),
             nn.Conv2d(channels, 1, 1),
         )
         head = self.net[-1]

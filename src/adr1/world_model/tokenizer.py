@@ -25,8 +25,12 @@ class ResBlock(nn.Module):
     def __init__(self, width: int, groups: int) -> None:
         super().__init__()
         self.body = nn.Sequential(
-            nn.GroupNorm(groups, width), nn.SiLU(), nn.Conv2d(width, width, 3, padding=1),
-            nn.GroupNorm(groups, width), nn.SiLU(), nn.Conv2d(width, width, 3, padding=1),
+            nn.GroupNorm(groups, width),
+            nn.SiLU(),
+            nn.Conv2d(width, width, 3, padding=1),
+            nn.GroupNorm(groups, width),
+            nn.SiLU(),
+            nn.Conv2d(width, width, 3, padding=1),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -126,8 +130,10 @@ class SceneTokenizer(nn.Module):
         """
         z = self.config.grid.shape[2]
         if tuple(class_frequency.shape) != (NUM_CLASSES, z) or tuple(ego_frequency.shape) != (z,):
-            raise ValueError(f"init_output_bias: expected class_frequency [{NUM_CLASSES}, {z}] and ego_frequency [{z}], "
-                             f"got {list(class_frequency.shape)} and {list(ego_frequency.shape)}")
+            raise ValueError(
+                f"init_output_bias: expected class_frequency [{NUM_CLASSES}, {z}] and ego_frequency [{z}], "
+                f"got {list(class_frequency.shape)} and {list(ego_frequency.shape)}"
+            )
         head = self.decoder[-1]
         assert isinstance(head, nn.Conv2d) and head.bias is not None  # _decoder ends in a biased 1x1 convolution
         with torch.no_grad():
@@ -137,7 +143,9 @@ class SceneTokenizer(nn.Module):
     def _check_frame(self, name: str, tensor: torch.Tensor) -> None:
         expected = self.config.grid.shape
         if tensor.ndim != 4 or tuple(tensor.shape[1:]) != expected:
-            raise ValueError(f"SceneTokenizer: {name} must be [B, X, Y, Z] = [B, {', '.join(map(str, expected))}], got {list(tensor.shape)}")
+            raise ValueError(
+                f"SceneTokenizer: {name} must be [B, X, Y, Z] = [B, {', '.join(map(str, expected))}], got {list(tensor.shape)}"
+            )
 
     def encode(self, semantics: torch.Tensor, ego: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Quantise frames into tokens.

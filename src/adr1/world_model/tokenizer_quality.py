@@ -16,8 +16,8 @@ from collections.abc import Iterable
 import numpy as np
 import torch
 
-from adr1.occupancy.iou import BinaryIoU, SemanticIoU
 from adr1.occupancy.classes import DYNAMIC, OBSTACLE, class_mask
+from adr1.occupancy.iou import BinaryIoU, SemanticIoU
 from adr1.world_model.fidelity import ego_centroid
 from adr1.world_model.tokenizer import SceneTokenizer
 

@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from adr1.data.store import DatasetStore
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import npz_bytes
-from adr1.data.store import DatasetStore
 from adr1.world_model.tokenizer import SceneTokenizer
 
 
@@ -56,8 +56,14 @@ def _read_cache(path: Path) -> TokenTable:
 
 
 @torch.no_grad()
-def tokenize_store(tokenizer: SceneTokenizer, store: DatasetStore, split: str | None, cache_dir: str | os.PathLike[str],
-                   batch_frames: int = 32, progress: bool = True) -> TokenTable:
+def tokenize_store(
+    tokenizer: SceneTokenizer,
+    store: DatasetStore,
+    split: str | None,
+    cache_dir: str | os.PathLike[str],
+    batch_frames: int = 32,
+    progress: bool = True,
+) -> TokenTable:
     """The token table of ``store``'s clips in ``split`` (``None``: all), read from or written to ``cache_dir``.
 
     The tokenizer's grid must be the store's. Every clip must have the same number of frames.

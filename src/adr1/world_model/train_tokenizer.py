@@ -22,17 +22,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
 from adr1.data.store import DatasetStore
 from adr1.io.atomic import atomic_write_bytes
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.train.batches import EpochBatches
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.train.curves import plot_training_curves
 from adr1.train.loop import apply_update, fit
 from adr1.train.run import differing_fields
@@ -87,22 +88,25 @@ class FrameSampler:
         items = self.order.indices(step, size)
         arrays = [self._load(i // self.frames) for i in items]
         frames = [i % self.frames for i in items]
-        return {key: torch.from_numpy(np.stack([a[k][f] for a, f in zip(arrays, frames)]))
-                for k, key in enumerate(("semantics", "ego", "valid"))}
+        return {
+            key: torch.from_numpy(np.stack([a[k][f] for a, f in zip(arrays, frames)]))
+            for k, key in enumerate(("semantics", "ego", "valid"))
+        }
 
 
 def save_tokenizer(folder: str | os.PathLike[str], model: SceneTokenizer, step: int = 0) -> Path:
     """Write ``model`` as a tokenizer checkpoint without a train state (loadable, not resumable); returns the folder."""
     weights = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    return save_checkpoint(folder, {KIND_KEY: KIND, "step": int(step), "config": model.config.to_dict()}, weights,
-                           kind_key=KIND_KEY)
+    return save_checkpoint(folder, {KIND_KEY: KIND, "step": int(step), "config": model.config.to_dict()}, weights, kind_key=KIND_KEY)
 
 
 def refuse_old_format(folder: Path) -> None:
     """Raise :class:`~adr1.train.checkpoint.CheckpointError` for a tokenizer folder of the format before (no ``config.json``)."""
     if not (folder / CONFIG_FILE).is_file() and (folder / OLD_FORMAT_FILES[0]).is_file():
-        raise CheckpointError(f"{folder}: a tokenizer of an older adr1 ({' + '.join(OLD_FORMAT_FILES)}), which this adr1 no "
-                              "longer reads; retrain it: adr1 train-tokenizer --data DATA --out NEW_FOLDER")
+        raise CheckpointError(
+            f"{folder}: a tokenizer of an older adr1 ({' + '.join(OLD_FORMAT_FILES)}), which this adr1 no "
+            "longer reads; retrain it: adr1 train-tokenizer --data DATA --out NEW_FOLDER"
+        )
 
 
 def read_tokenizer_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
@@ -138,10 +142,14 @@ def load_tokenizer(folder: str | os.PathLike[str], expected: TokenizerConfig | N
         raise CheckpointError(str(err)) from None
     if expected is not None and config != expected:
         if not config.grid.same_as(expected.grid):
-            raise CheckpointError(f"{where}: field 'config.grid' is {config.grid.shape} ({config.grid.name}); "
-                                  f"this run uses grid {expected.grid.shape} ({expected.grid.name})")
-        raise CheckpointError(f"{where}: tokenizer config (preset {config.name!r}) differs from the expected one "
-                              f"(preset {expected.name!r}): field {'; field '.join(differing_fields(config.to_dict(), expected.to_dict()))}")
+            raise CheckpointError(
+                f"{where}: field 'config.grid' is {config.grid.shape} ({config.grid.name}); "
+                f"this run uses grid {expected.grid.shape} ({expected.grid.name})"
+            )
+        raise CheckpointError(
+            f"{where}: tokenizer config (preset {config.name!r}) differs from the expected one "
+            f"(preset {expected.name!r}): field {'; field '.join(differing_fields(config.to_dict(), expected.to_dict()))}"
+        )
     model = SceneTokenizer(config)
     try:
         model.load_state_dict(load_tensors(folder, meta, MODEL), strict=True)
@@ -152,10 +160,17 @@ def load_tokenizer(folder: str | os.PathLike[str], expected: TokenizerConfig | N
 
 def plot_loss_curve(records: Sequence[dict[str, Any]], path: Path) -> Path:
     """Loss parts (log scale), codebook usage and perplexity per step, as a PNG at ``path``."""
-    return plot_training_curves(records, {"tokenizer losses": ("total", "class", "lovasz", "ego", "vq"),
-                                          "codebook used (fraction)": ("codebook_usage",), "codebook perplexity": ("perplexity",),
-                                          "validation reconstruction IoU (%)": ("val_miou", "val_obstacle_iou", "val_dynamic_iou", "val_ego_iou")},
-                                path, log_scale=("tokenizer losses",))
+    return plot_training_curves(
+        records,
+        {
+            "tokenizer losses": ("total", "class", "lovasz", "ego", "vq"),
+            "codebook used (fraction)": ("codebook_usage",),
+            "codebook perplexity": ("perplexity",),
+            "validation reconstruction IoU (%)": ("val_miou", "val_obstacle_iou", "val_dynamic_iou", "val_ego_iou"),
+        },
+        path,
+        log_scale=("tokenizer losses",),
+    )
 
 
 def _validation_batches(store: DatasetStore, split: str, frames: int, batch_size: int, seed: int) -> list[dict[str, torch.Tensor]]:
@@ -176,13 +191,17 @@ class _TokenizerTrainer:
     kind_key, kind, name = KIND_KEY, KIND, "train-tokenizer"
     generators: dict[str, torch.Generator] = {}
 
-    def __init__(self, config: TokenizerConfig, sampler: FrameSampler, validation: list[dict[str, torch.Tensor]],
-                 training: dict[str, Any], out: Path) -> None:
+    def __init__(
+        self, config: TokenizerConfig, sampler: FrameSampler, validation: list[dict[str, torch.Tensor]], training: dict[str, Any], out: Path
+    ) -> None:
         self.config, self.sampler, self.validation, self.training, self.out = config, sampler, validation, training, out
         torch.manual_seed(training["seed"])
         self.model = SceneTokenizer(config)
-        self.model.init_output_bias(*class_frequencies((sampler.batch(step, training["batch_size"]) for step in range(PRIOR_BATCHES)),
-                                                       self.model.num_classes, config.grid.shape[2]))
+        self.model.init_output_bias(
+            *class_frequencies(
+                (sampler.batch(step, training["batch_size"]) for step in range(PRIOR_BATCHES)), self.model.num_classes, config.grid.shape[2]
+            )
+        )
         self.quality: dict[str, Any] | None = None
 
     def parameters(self) -> Any:
@@ -203,8 +222,7 @@ class _TokenizerTrainer:
         with torch.no_grad():
             valid = batch["valid"]
             accuracy = float((class_logits.argmax(1) == batch["semantics"])[valid].float().mean()) if bool(valid.any()) else 0.0
-        return {**{k: float(v.detach()) for k, v in parts.items()}, "accuracy": accuracy, "codebook_usage": usage,
-                "perplexity": perplexity}
+        return {**{k: float(v.detach()) for k, v in parts.items()}, "accuracy": accuracy, "codebook_usage": usage, "perplexity": perplexity}
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
         if self.validation:
@@ -220,10 +238,20 @@ class _TokenizerTrainer:
         plot_loss_curve(records, out / CURVE_FILE)
 
 
-def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_dir: str | os.PathLike[str],
-                    preset: str | TokenizerConfig = "tiny", steps: int = 1000, batch_size: int = 8, lr: float = 1e-3,
-                    seed: int = 0, progress: bool = True, checkpoint_every: int = 100, split: str = "train",
-                    validation_frames: int = 16, validation_split: str = "val") -> dict[str, Any]:
+def train_tokenizer(
+    store_or_path: DatasetStore | str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    preset: str | TokenizerConfig = "tiny",
+    steps: int = 1000,
+    batch_size: int = 8,
+    lr: float = 1e-3,
+    seed: int = 0,
+    progress: bool = True,
+    checkpoint_every: int = 100,
+    split: str = "train",
+    validation_frames: int = 16,
+    validation_split: str = "val",
+) -> dict[str, Any]:
     """Train (or resume) a tokenizer to ``steps`` total steps (AdamW, constant ``lr``); returns a summary dict.
 
     ``preset`` is a preset name or a :class:`TokenizerConfig`; its grid must be the store's.
@@ -245,8 +273,8 @@ def train_tokenizer(store_or_path: DatasetStore | str | os.PathLike[str], out_di
     training = {"batch_size": batch_size, "lr": lr, "seed": seed, "split": split}
     validation = _validation_batches(store, validation_split, validation_frames, batch_size, seed)
     trainer = _TokenizerTrainer(config, sampler, validation, training, out)
-    settings = TrainSettings(steps=steps, batch_size=batch_size, lr=lr, optimizer="adamw", weight_decay=0.01, seed=seed,
-                             checkpoint_every=checkpoint_every)
+    settings = TrainSettings(
+        steps=steps, batch_size=batch_size, lr=lr, optimizer="adamw", weight_decay=0.01, seed=seed, checkpoint_every=checkpoint_every
+    )
     result = fit(trainer, out, settings, progress=progress)
-    return {"step": result.step, "last": result.records[-1] if result.records else None, "quality": trainer.quality,
-            "out": str(out)}
+    return {"step": result.step, "last": result.records[-1] if result.records else None, "quality": trainer.quality, "out": str(out)}

@@ -28,9 +28,10 @@ from __future__ import annotations
 import json
 import os
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -76,11 +77,13 @@ class TrainingSettings:
 
     def __post_init__(self) -> None:
         if self.steps < 0 or self.batch_size < 1 or self.warmup_steps < 0:
-            raise ValueError(f"steps must be >= 0, batch_size >= 1, warmup_steps >= 0; got {self.steps}, {self.batch_size}, "
-                             f"{self.warmup_steps}")
+            raise ValueError(
+                f"steps must be >= 0, batch_size >= 1, warmup_steps >= 0; got {self.steps}, {self.batch_size}, {self.warmup_steps}"
+            )
         if not (self.lr > 0 and self.grad_clip > 0 and self.weight_decay >= 0):
-            raise ValueError(f"lr and grad_clip must be positive and weight_decay >= 0; got {self.lr}, {self.grad_clip}, "
-                             f"{self.weight_decay}")
+            raise ValueError(
+                f"lr and grad_clip must be positive and weight_decay >= 0; got {self.lr}, {self.grad_clip}, {self.weight_decay}"
+            )
         if not 0.0 <= self.real_ratio <= 1.0:
             raise ValueError(f"real_ratio must be in [0, 1], got {self.real_ratio}")
         if not self.counterfactual and self.real_ratio != 1.0:
@@ -88,9 +91,19 @@ class TrainingSettings:
 
     def harness(self, checkpoint_every: int) -> TrainSettings:
         """These settings as the harness's (AdamW with betas (0.9, 0.95), warm-up then cosine to 10 %)."""
-        return TrainSettings(steps=self.steps, batch_size=self.batch_size, lr=self.lr, schedule="warmup-cosine",
-                             warmup_steps=self.warmup_steps, grad_clip=self.grad_clip, optimizer="adamw",
-                             weight_decay=self.weight_decay, betas=(0.9, 0.95), seed=self.seed, checkpoint_every=checkpoint_every)
+        return TrainSettings(
+            steps=self.steps,
+            batch_size=self.batch_size,
+            lr=self.lr,
+            schedule="warmup-cosine",
+            warmup_steps=self.warmup_steps,
+            grad_clip=self.grad_clip,
+            optimizer="adamw",
+            weight_decay=self.weight_decay,
+            betas=(0.9, 0.95),
+            seed=self.seed,
+            checkpoint_every=checkpoint_every,
+        )
 
 
 class TrainingData:
@@ -117,7 +130,7 @@ class TrainingData:
             table, row = (self.real, i) if i < len(self.real) else (self.counterfactual, i - len(self.real))
             assert table is not None  # indices past the real clips exist only with a counterfactual table
             tokens.append(table.tokens[row, : history + future])
-            poses.append(table.poses[row, history: history + future])
+            poses.append(table.poses[row, history : history + future])
         return torch.from_numpy(np.stack(tokens).astype(np.int64)), torch.from_numpy(np.stack(poses))
 
 
@@ -142,9 +155,17 @@ def _generators(seed: int, step: int, draws: range) -> list[torch.Generator]:
 
 def plot_losses(records: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
     """Losses (log scale), future-token accuracy and the schedules per step, as a PNG at ``path``."""
-    return plot_training_curves(records, {"losses": ("total", "tokens", "fidelity"), "future-token accuracy": ("accuracy",),
-                                          "schedule": ("lr", "scheduled_sampling", "fidelity_weight")}, path,
-                                log_scale=("losses",), suptitle=title)
+    return plot_training_curves(
+        records,
+        {
+            "losses": ("total", "tokens", "fidelity"),
+            "future-token accuracy": ("accuracy",),
+            "schedule": ("lr", "scheduled_sampling", "fidelity_weight"),
+        },
+        path,
+        log_scale=("losses",),
+        suptitle=title,
+    )
 
 
 def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> dict[str, Any] | None:
@@ -161,9 +182,11 @@ def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> di
         error = None if quality is None else quality.get("ego_centroid_m")
         if error is None or error > FIDELITY_TOKENIZER_LIMIT_M:
             measured = "is not measured" if error is None else f"is {error:.1f} m"
-            warnings.warn(f"{path}: the tokenizer's ego-centroid error {measured} (limit {FIDELITY_TOKENIZER_LIMIT_M} m); "
-                          "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)",
-                          stacklevel=4)
+            warnings.warn(
+                f"{path}: the tokenizer's ego-centroid error {measured} (limit {FIDELITY_TOKENIZER_LIMIT_M} m); "
+                "the fidelity loss will be noise until the tokenizer draws the ego (train it longer, or --no-fidelity)",
+                stacklevel=4,
+            )
     return quality
 
 
@@ -173,8 +196,17 @@ class _ForecasterTrainer:
     kind_key, kind = KIND_KEY, KIND
     generators: dict[str, torch.Generator] = {}
 
-    def __init__(self, model: ImpartialWorldModel, config: ForecasterConfig, settings: TrainingSettings, training: TrainingData,
-                 meta: dict[str, Any], ctx: DistributedContext, device: torch.device, name: str) -> None:
+    def __init__(
+        self,
+        model: ImpartialWorldModel,
+        config: ForecasterConfig,
+        settings: TrainingSettings,
+        training: TrainingData,
+        meta: dict[str, Any],
+        ctx: DistributedContext,
+        device: torch.device,
+        name: str,
+    ) -> None:
         self.model, self.config, self.settings, self.training, self.meta = model, config, settings, training, meta
         self.ctx, self.device, self.name = ctx, device, f"train-world-model {name}"
         self.rows = ctx.shard(settings.batch_size)
@@ -192,17 +224,23 @@ class _ForecasterTrainer:
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
         steps, mine = self.settings.steps, self.rows
-        draws = self.training.draws(step, self.settings.batch_size)[mine.start: mine.stop]
+        draws = self.training.draws(step, self.settings.batch_size)[mine.start : mine.stop]
         tokens, poses = (t.to(self.device) for t in self.training.rows(draws, self.config.history, self.config.future))
         ss = scheduled_sampling_probability(self.config, step, steps)
         fidelity_weight = fidelity_weight_at(self.config, step, steps)
         with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
-            parts = self.model.training_losses(tokens, poses, ss, _generators(self.settings.seed, step, mine), self.forecaster,
-                                               fidelity_weight)
+            parts = self.model.training_losses(
+                tokens, poses, ss, _generators(self.settings.seed, step, mine), self.forecaster, fidelity_weight
+            )
         apply_update(parts["total"], optimizer, list(self.model.forecaster.parameters()), self.settings.grad_clip)
         logged = self.ctx.mean({k: float(v.detach()) for k, v in parts.items()}, self.device)
-        return {**logged, "lr": optimizer.param_groups[0]["lr"], "scheduled_sampling": ss, "fidelity_weight": fidelity_weight,
-                "real_share": float(np.mean(draws < len(self.training.real)))}
+        return {
+            **logged,
+            "lr": optimizer.param_groups[0]["lr"],
+            "scheduled_sampling": ss,
+            "fidelity_weight": fidelity_weight,
+            "real_share": float(np.mean(draws < len(self.training.real))),
+        }
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
         return {"tokenizer_quality": self.meta["tokenizer_quality"]}
@@ -214,10 +252,17 @@ class _ForecasterTrainer:
         plot_losses(records, out / CURVE_FILE, out.name)
 
 
-def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir: str | os.PathLike[str],
-                      out_dir: str | os.PathLike[str], counterfactual: DatasetStore | str | os.PathLike[str] | None = None,
-                      preset: str | ForecasterConfig = "tiny", settings: TrainingSettings = TrainingSettings(),
-                      checkpoint_every: int = 50, until: int | None = None, progress: bool = True) -> dict[str, Any]:
+def train_world_model(
+    data: DatasetStore | str | os.PathLike[str],
+    tokenizer_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    counterfactual: DatasetStore | str | os.PathLike[str] | None = None,
+    preset: str | ForecasterConfig = "tiny",
+    settings: TrainingSettings = TrainingSettings(),
+    checkpoint_every: int = 50,
+    until: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Train (or resume) the forecaster to ``settings.steps``; returns ``step``, ``last`` (metrics record), ``out``.
 
     ``until`` stops after that many steps in total with a checkpoint (a later call resumes to
@@ -235,10 +280,18 @@ def train_world_model(data: DatasetStore | str | os.PathLike[str], tokenizer_dir
         ctx.close()
 
 
-def _train(ctx: DistributedContext, data: DatasetStore | str | os.PathLike[str], tokenizer_dir: str | os.PathLike[str],
-           out_dir: str | os.PathLike[str], counterfactual: DatasetStore | str | os.PathLike[str] | None,
-           preset: str | ForecasterConfig, settings: TrainingSettings, checkpoint_every: int, until: int | None,
-           progress: bool) -> dict[str, Any]:
+def _train(
+    ctx: DistributedContext,
+    data: DatasetStore | str | os.PathLike[str],
+    tokenizer_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    counterfactual: DatasetStore | str | os.PathLike[str] | None,
+    preset: str | ForecasterConfig,
+    settings: TrainingSettings,
+    checkpoint_every: int,
+    until: int | None,
+    progress: bool,
+) -> dict[str, Any]:
     device = ctx.device()
     config = forecaster_preset(preset) if isinstance(preset, str) else preset
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
@@ -264,11 +317,16 @@ def _train(ctx: DistributedContext, data: DatasetStore | str | os.PathLike[str],
     training = TrainingData(tables["real"], tables["cf"], settings)
     out = Path(out_dir)
     meta = {
-        "forecaster": config.to_dict(), "tokenizer": tokenizer.config.to_dict(), "training": asdict(settings),
-        "data": {"real": str(Path(store.root).resolve()), "real_clips": len(tables["real"]),
-                 "counterfactual": None if cf_store is None else str(Path(cf_store.root).resolve()),
-                 "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"]),
-                 "tokenizer_weights_sha256": weights_sha256(tokenizer_dir)},
+        "forecaster": config.to_dict(),
+        "tokenizer": tokenizer.config.to_dict(),
+        "training": asdict(settings),
+        "data": {
+            "real": str(Path(store.root).resolve()),
+            "real_clips": len(tables["real"]),
+            "counterfactual": None if cf_store is None else str(Path(cf_store.root).resolve()),
+            "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"]),
+            "tokenizer_weights_sha256": weights_sha256(tokenizer_dir),
+        },
         "tokenizer_quality": tokenizer_quality_for_fidelity(Path(tokenizer_dir), config.fidelity and ctx.is_main),
     }
     torch.manual_seed(settings.seed)

@@ -22,5 +22,16 @@ from adr1.planning.diffusion.dit import DiTConfig, DiTPlanner
 from adr1.planning.diffusion.scheduler import DDIMScheduler
 from adr1.planning.diffusion.train import train_diffusion_drive, train_diffusion_planner, train_dit_ddim
 
-__all__ = ["DiffusionPlanner", "Chains", "DiffusionConfig", "DiffusionDriveConfig", "DiffusionDrivePlanner", "DiTConfig",
-           "DiTPlanner", "DDIMScheduler", "train_diffusion_drive", "train_diffusion_planner", "train_dit_ddim"]
+__all__ = [
+    "DiffusionPlanner",
+    "Chains",
+    "DiffusionConfig",
+    "DiffusionDriveConfig",
+    "DiffusionDrivePlanner",
+    "DiTConfig",
+    "DiTPlanner",
+    "DDIMScheduler",
+    "train_diffusion_drive",
+    "train_diffusion_planner",
+    "train_dit_ddim",
+]

@@ -20,16 +20,15 @@ from __future__ import annotations
 import math
 import os
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
-from collections.abc import Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
 from adr1.data.clip import PLAN_POSES
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.encoder import Context, ContextEncoder
@@ -38,6 +37,7 @@ from adr1.planning.diffusion.scheduler import DDIMScheduler
 from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation, observations
 from adr1.planning.registry import planner_by_name
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
 
 RESERVED_KEYS = ("planner", "step", "model", "format", "files")
 """``config.json`` keys :meth:`DiffusionPlanner.save` writes itself; ``extra`` may not set them."""
@@ -81,8 +81,9 @@ class DiffusionPlanner(nn.Module, ABC):
         self.name = self.kind
         self.context_encoder = ContextEncoder(config)
         self.normalizer = TrajectoryNormalizer()
-        self.scheduler = DDIMScheduler(config.diffusion_timesteps, config.beta_schedule, self.prediction, config.eta,
-                                       config.min_std, config.clip_sample)
+        self.scheduler = DDIMScheduler(
+            config.diffusion_timesteps, config.beta_schedule, self.prediction, config.eta, config.min_std, config.clip_sample
+        )
         t, t_prev = self.scheduler.timesteps(config.inference_steps, self.start_step)
         self.register_buffer("step_t", t, persistent=False)
         self.register_buffer("step_t_prev", t_prev, persistent=False)
@@ -140,8 +141,7 @@ class DiffusionPlanner(nn.Module, ABC):
         return expert.to(device=self.device, dtype=torch.float32)
 
     @torch.no_grad()
-    def sample(self, obs: Observation, group: int, generator: torch.Generator | None = None,
-               stochastic: bool = True) -> Chains:
+    def sample(self, obs: Observation, group: int, generator: torch.Generator | None = None, stochastic: bool = True) -> Chains:
         """G = ``group`` chains per observation; ``stochastic=False`` is the deterministic plan (η = 0, no noise, G copies).
 
         Stochastic sampling draws every random number from ``generator`` (required), so the
@@ -174,11 +174,16 @@ class DiffusionPlanner(nn.Module, ABC):
         if b != len(obs):
             raise ValueError(f"{self.kind}: chains hold {b} observations, obs has {len(obs)}")
         if s != self.num_steps or chains.states.shape[-1] != STATE_DIM:
-            raise ValueError(f"{self.kind}: chains must have {self.num_steps} steps of {STATE_DIM} values per pose, "
-                             f"got states {list(chains.states.shape)}")
+            raise ValueError(
+                f"{self.kind}: chains must have {self.num_steps} steps of {STATE_DIM} values per pose, "
+                f"got states {list(chains.states.shape)}"
+            )
         if (chains.choices is not None) != self.has_choices:
-            raise ValueError(f"{self.kind}: chains of this planner must carry their choices" if self.has_choices else
-                             f"{self.kind}: this planner makes no categorical choice, so chains must have choices=None")
+            raise ValueError(
+                f"{self.kind}: chains of this planner must carry their choices"
+                if self.has_choices
+                else f"{self.kind}: this planner makes no categorical choice, so chains must have choices=None"
+            )
         ctx = self.encode(obs)
         states = chains.states.to(self.device)
         x_in = states[:, :, :-1].reshape(b, g * s, PLAN_POSES, STATE_DIM)
@@ -206,8 +211,13 @@ class DiffusionPlanner(nn.Module, ABC):
 
     # -- checkpoints ----------------------------------------------------------------------
 
-    def save(self, folder: str | os.PathLike[str], step: int, train_state: dict[str, torch.Tensor] | None = None,
-             extra: dict[str, Any] | None = None) -> None:
+    def save(
+        self,
+        folder: str | os.PathLike[str],
+        step: int,
+        train_state: dict[str, torch.Tensor] | None = None,
+        extra: dict[str, Any] | None = None,
+    ) -> None:
         """Write a planner checkpoint (:mod:`adr1.train.checkpoint`): config.json holds ``planner``, ``step``,
         ``model`` (the config) and the ``extra`` keys; the weights include the normaliser (and anchors)."""
         extra = dict(extra or {})

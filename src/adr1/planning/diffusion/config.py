@@ -76,13 +76,13 @@ class DiffusionConfig(Config):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoder_widths", tuple(int(w) for w in self.encoder_widths))
-        for name in ("patch_size", "d_model", "heads", "layers", "inference_steps", "batch_size", "noise_samples",
-                     "save_every"):
+        for name in ("patch_size", "d_model", "heads", "layers", "inference_steps", "batch_size", "noise_samples", "save_every"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"{type(self).__name__}.{name} must be at least 1, got {getattr(self, name)}")
         if not self.encoder_widths or any(w < 8 or w % 8 for w in self.encoder_widths):
-            raise ConfigError(f"{type(self).__name__}.encoder_widths must be multiples of 8 (GroupNorm of 8 groups), "
-                             f"got {self.encoder_widths}")
+            raise ConfigError(
+                f"{type(self).__name__}.encoder_widths must be multiples of 8 (GroupNorm of 8 groups), got {self.encoder_widths}"
+            )
         if any(s % self.patch_size for s in self.grid.bev_shape):
             raise ConfigError(f"{type(self).__name__}.patch_size={self.patch_size} must divide the grid's X, Y = {self.grid.bev_shape}")
         if self.d_model % self.heads:

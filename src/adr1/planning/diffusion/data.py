@@ -45,18 +45,21 @@ class ExpertSet:
             command.append(inp.command_index)
             expert.append(check_trajectories(scenario.expert_trajectory, f"{store.path_of(e['id'])}: field 'expert_trajectory'")[0])
         n = len(ids)
-        return cls(ids=ids,
-                   occupancy=torch.from_numpy(np.stack(occupancy) if n else np.zeros((0, *grid.shape), np.uint8)),
-                   ego_status=torch.from_numpy(np.stack(status) if n else np.zeros((0, EGO_STATUS_SIZE), np.float32)),
-                   command=torch.tensor(command, dtype=torch.int64),
-                   expert=torch.from_numpy(np.stack(expert).astype(np.float32) if n else np.zeros((0, 8, 3), np.float32)),
-                   grid=grid)
+        return cls(
+            ids=ids,
+            occupancy=torch.from_numpy(np.stack(occupancy) if n else np.zeros((0, *grid.shape), np.uint8)),
+            ego_status=torch.from_numpy(np.stack(status) if n else np.zeros((0, EGO_STATUS_SIZE), np.float32)),
+            command=torch.tensor(command, dtype=torch.int64),
+            expert=torch.from_numpy(np.stack(expert).astype(np.float32) if n else np.zeros((0, 8, 3), np.float32)),
+            grid=grid,
+        )
 
     def __len__(self) -> int:
         return len(self.ids)
 
     def batch(self, rows: torch.Tensor | slice, device: torch.device | str = "cpu") -> tuple[Observation, torch.Tensor]:
         """``(observation, expert float32[B, 8, 3])`` of ``rows`` on ``device``."""
-        obs = Observation(self.occupancy[rows].to(device).long(), self.ego_status[rows].to(device),
-                          self.command[rows].to(device), self.grid)
+        obs = Observation(
+            self.occupancy[rows].to(device).long(), self.ego_status[rows].to(device), self.command[rows].to(device), self.grid
+        )
         return obs, self.expert[rows].to(device)

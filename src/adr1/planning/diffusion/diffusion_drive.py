@@ -65,8 +65,17 @@ class DiffusionDriveConfig(DiffusionConfig):
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         "tiny": {},
-        "paper": {"grid": OCC3D, "patch_size": 2, "encoder_widths": (64, 128, 256, 256), "d_model": 256, "heads": 8,
-                  "layers": 4, "batch_size": 64, "lr": 3e-4, "save_every": 1000},
+        "paper": {
+            "grid": OCC3D,
+            "patch_size": 2,
+            "encoder_widths": (64, 128, 256, 256),
+            "d_model": 256,
+            "heads": 8,
+            "layers": 4,
+            "batch_size": 64,
+            "lr": 3e-4,
+            "save_every": 1000,
+        },
     }
 
     def __post_init__(self) -> None:
@@ -74,8 +83,10 @@ class DiffusionDriveConfig(DiffusionConfig):
         if self.num_anchors < 1:
             raise ValueError(f"DiffusionDriveConfig.num_anchors must be at least 1, got {self.num_anchors}")
         if not 0 <= self.truncation_step < self.diffusion_timesteps or self.inference_steps > self.truncation_step + 1:
-            raise ValueError(f"DiffusionDriveConfig: truncation_step={self.truncation_step} must lie in 0..diffusion_timesteps-1="
-                             f"{self.diffusion_timesteps - 1} and allow inference_steps={self.inference_steps} steps")
+            raise ValueError(
+                f"DiffusionDriveConfig: truncation_step={self.truncation_step} must lie in 0..diffusion_timesteps-1="
+                f"{self.diffusion_timesteps - 1} and allow inference_steps={self.inference_steps} steps"
+            )
 
 
 class TrajectoryQuery(nn.Module):

@@ -27,8 +27,7 @@ from adr1.occupancy.grid import OCC3D
 from adr1.planning.diffusion.base import DiffusionPlanner, gaussian, random_steps
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.encoder import Context
-from adr1.planning.diffusion.layers import (Attention, StateTokens, TimestepEmbedding, cross_attend, feed_forward, modulate,
-                                            self_attend)
+from adr1.planning.diffusion.layers import Attention, StateTokens, TimestepEmbedding, cross_attend, feed_forward, modulate, self_attend
 from adr1.planning.diffusion.normalization import STATE_DIM
 from adr1.planning.observation import Observation
 
@@ -43,8 +42,17 @@ class DiTConfig(DiffusionConfig):
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         "tiny": {},
-        "paper": {"grid": OCC3D, "patch_size": 2, "encoder_widths": (64, 128, 256, 384), "d_model": 384, "heads": 6,
-                  "layers": 12, "batch_size": 64, "lr": 2e-4, "save_every": 1000},
+        "paper": {
+            "grid": OCC3D,
+            "patch_size": 2,
+            "encoder_widths": (64, 128, 256, 384),
+            "d_model": 384,
+            "heads": 6,
+            "layers": 12,
+            "batch_size": 64,
+            "lr": 2e-4,
+            "save_every": 1000,
+        },
     }
 
 

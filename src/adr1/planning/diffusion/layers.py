@@ -20,8 +20,7 @@ from adr1.attention import Attention, feed_forward
 from adr1.data.clip import PLAN_POSES
 from adr1.planning.diffusion.normalization import STATE_DIM
 
-__all__ = ["Attention", "StateTokens", "TimestepEmbedding", "cross_attend", "feed_forward", "modulate", "self_attend",
-           "timestep_embedding"]
+__all__ = ["Attention", "StateTokens", "TimestepEmbedding", "cross_attend", "feed_forward", "modulate", "self_attend", "timestep_embedding"]
 
 
 def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10_000.0) -> torch.Tensor:

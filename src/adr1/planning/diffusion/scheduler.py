@@ -51,8 +51,9 @@ def _like(values: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
 class DDIMScheduler:
     """The noise schedule and the DDIM step (module docstring); tensors of steps are int64, -1 = clean."""
 
-    def __init__(self, num_timesteps: int, beta_schedule: str, prediction: str, eta: float, min_std: float,
-                 clip_sample: float | None) -> None:
+    def __init__(
+        self, num_timesteps: int, beta_schedule: str, prediction: str, eta: float, min_std: float, clip_sample: float | None
+    ) -> None:
         if prediction not in PREDICTIONS:
             raise ValueError(f"prediction must be one of {PREDICTIONS}, got {prediction!r}")
         if not eta >= 0.0 or not min_std > 0.0:
@@ -95,8 +96,9 @@ class DDIMScheduler:
             x0 = (sample - (1 - a).sqrt() * model_output) / a.sqrt()
         return x0 if self.clip_sample is None else x0.clamp(-self.clip_sample, self.clip_sample)
 
-    def transition(self, model_output: torch.Tensor, sample: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor,
-                   stochastic: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    def transition(
+        self, model_output: torch.Tensor, sample: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, stochastic: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(μ, σ)`` of ``x_t_prev`` given ``x_t = sample``: μ like ``sample``, σ float[*lead] (0 when deterministic)."""
         a_t, a_prev = self.alpha_bar(t), self.alpha_bar(t_prev)
         if self.prediction == "epsilon":
@@ -106,13 +108,14 @@ class DDIMScheduler:
         x0 = self.predict_x0(model_output, sample, t)
         eta = self.eta if stochastic else 0.0
         sigma_eta = eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)).clamp(min=0).sqrt()
-        direction = (1 - a_prev - sigma_eta ** 2).clamp(min=0).sqrt()
+        direction = (1 - a_prev - sigma_eta**2).clamp(min=0).sqrt()
         mean = _like(a_prev.sqrt(), sample) * x0 + _like(direction, sample) * eps
         std = sigma_eta.clamp(min=self.min_std) if stochastic else torch.zeros_like(sigma_eta)
         return mean, std.to(device=sample.device, dtype=sample.dtype)
 
-    def step(self, model_output: torch.Tensor, sample: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor,
-             noise: torch.Tensor | None = None) -> torch.Tensor:
+    def step(
+        self, model_output: torch.Tensor, sample: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """The next sample ``x_t_prev``: ``μ + σ · noise`` (stochastic) or ``μ`` with η = 0 when ``noise`` is None."""
         mean, std = self.transition(model_output, sample, t, t_prev, stochastic=noise is not None)
         return mean if noise is None else mean + _like(std, mean) * noise

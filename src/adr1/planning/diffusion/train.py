@@ -15,9 +15,10 @@ stopped and ends bit-identical to an uninterrupted run.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import torch
 
@@ -68,10 +69,18 @@ def build_planner(kind: str, config: DiffusionConfig, train: ExpertSet, seed: in
     return planner
 
 
-def train_diffusion_planner(kind: str, store: DatasetStore, out_dir: str | os.PathLike[str], steps: int, seed: int,
-                            preset: str = "tiny", progress: bool = True, device: str = "cpu",
-                            config: DiffusionConfig | None = None,
-                            announce: Callable[[str], None] = print) -> dict[str, Any]:
+def train_diffusion_planner(
+    kind: str,
+    store: DatasetStore,
+    out_dir: str | os.PathLike[str],
+    steps: int,
+    seed: int,
+    preset: str = "tiny",
+    progress: bool = True,
+    device: str = "cpu",
+    config: DiffusionConfig | None = None,
+    announce: Callable[[str], None] = print,
+) -> dict[str, Any]:
     """Train (or resume) a ``kind`` planner to ``steps`` steps on ``store``'s train split; returns a summary.
 
     The model sizes are the ``preset``'s (or ``config``'s) on the dataset's grid; for
@@ -94,18 +103,38 @@ def train_diffusion_planner(kind: str, store: DatasetStore, out_dir: str | os.Pa
     if isinstance(config, DiffusionDriveConfig):
         distinct = distinct_trajectories(train.expert.numpy())
         if distinct < config.num_anchors:
-            announce(f"note: the train split of {store.root} has {distinct} distinct expert trajectories; "
-                     f"using {distinct} anchors instead of {config.num_anchors}")
+            announce(
+                f"note: the train split of {store.root} has {distinct} distinct expert trajectories; "
+                f"using {distinct} anchors instead of {config.num_anchors}"
+            )
             config = replace(config, num_anchors=distinct)
     trainer = _DiffusionTrainer(kind, store, train, config, preset, steps, seed, device)
-    settings = TrainSettings(steps=steps, batch_size=config.batch_size, lr=config.lr, schedule="warmup",
-                             warmup_steps=config.warmup_steps, grad_clip=config.grad_clip or None, optimizer="adamw",
-                             weight_decay=config.weight_decay, seed=seed, checkpoint_every=config.save_every)
+    settings = TrainSettings(
+        steps=steps,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        schedule="warmup",
+        warmup_steps=config.warmup_steps,
+        grad_clip=config.grad_clip or None,
+        optimizer="adamw",
+        weight_decay=config.weight_decay,
+        seed=seed,
+        checkpoint_every=config.save_every,
+    )
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]
-    return {"planner": kind, "out": str(out), "steps": result.step, "resumed_from": result.resumed_from, "losses": losses,
-            "final_loss": losses[-1] if losses else None, "val_l1": result.config.get("val_l1") if result.config else None,
-            "train_examples": len(train), "preset": preset, "parameters": trainer.count}
+    return {
+        "planner": kind,
+        "out": str(out),
+        "steps": result.step,
+        "resumed_from": result.resumed_from,
+        "losses": losses,
+        "final_loss": losses[-1] if losses else None,
+        "val_l1": result.config.get("val_l1") if result.config else None,
+        "train_examples": len(train),
+        "preset": preset,
+        "parameters": trainer.count,
+    }
 
 
 class _DiffusionTrainer:
@@ -114,11 +143,19 @@ class _DiffusionTrainer:
 
     kind_key = "planner"
 
-    def __init__(self, kind: str, store: DatasetStore, train: ExpertSet, config: DiffusionConfig, preset: str, steps: int,
-                 seed: int, device: str) -> None:
+    def __init__(
+        self, kind: str, store: DatasetStore, train: ExpertSet, config: DiffusionConfig, preset: str, steps: int, seed: int, device: str
+    ) -> None:
         self.kind, self.name = kind, f"pretrain {kind}"
         self.store, self.train, self.config, self.preset, self.steps, self.seed, self.device = (
-            store, train, config, preset, steps, seed, device)
+            store,
+            train,
+            config,
+            preset,
+            steps,
+            seed,
+            device,
+        )
         self.model = build_planner(kind, config, train, seed).to(device)
         self.generators = {"batches": torch.Generator().manual_seed(2 * seed), "noise": torch.Generator().manual_seed(2 * seed + 1)}
         self.count = parameter_count(self.model)
@@ -128,15 +165,21 @@ class _DiffusionTrainer:
         return self.model.parameters()
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"data": str(Path(self.store.root).resolve()), "split": "train", "seed": int(self.seed), "preset": self.preset,
-                "model": self.config.to_dict()}
+        return {
+            "data": str(Path(self.store.root).resolve()),
+            "split": "train",
+            "seed": int(self.seed),
+            "preset": self.preset,
+            "model": self.config.to_dict(),
+        }
 
     def begin(self, start: int) -> None:
         self.model.train()
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        obs, expert = self.train.batch(draw_with_replacement(len(self.train), self.config.batch_size, self.generators["batches"]),
-                                       self.device)
+        obs, expert = self.train.batch(
+            draw_with_replacement(len(self.train), self.config.batch_size, self.generators["batches"]), self.device
+        )
         loss = self.model.imitation_loss(obs, expert, generator=self.generators["noise"])
         apply_update(loss, optimizer, list(self.model.parameters()), self.config.grad_clip or None)
         return {"loss": float(loss.detach())}
@@ -145,8 +188,13 @@ class _DiffusionTrainer:
         if final:
             self.model.eval()
             self.val_l1 = plan_l1(self.model, ExpertSet.load(self.store, "val", progress=False))
-        return {"target_steps": int(self.steps), "train_examples": len(self.train), "parameters": self.count,
-                "final_loss": record["loss"], "val_l1": self.val_l1 if final else None}
+        return {
+            "target_steps": int(self.steps),
+            "train_examples": len(self.train),
+            "parameters": self.count,
+            "final_loss": record["loss"],
+            "val_l1": self.val_l1 if final else None,
+        }
 
     def postfix(self, record: dict[str, Any]) -> dict[str, str]:
         return {"loss": f"{record['loss']:.3f}"}
@@ -155,13 +203,29 @@ class _DiffusionTrainer:
         plot_training_curves(records, {"imitation loss": ("loss",)}, out / CURVE_FILE, log_scale=("imitation loss",))
 
 
-def train_diffusion_drive(store: DatasetStore, out_dir: str | os.PathLike[str], steps: int, seed: int, progress: bool = True,
-                          preset: str = "tiny", device: str = "cpu", config: DiffusionConfig | None = None) -> dict[str, Any]:
+def train_diffusion_drive(
+    store: DatasetStore,
+    out_dir: str | os.PathLike[str],
+    steps: int,
+    seed: int,
+    progress: bool = True,
+    preset: str = "tiny",
+    device: str = "cpu",
+    config: DiffusionConfig | None = None,
+) -> dict[str, Any]:
     """``pretrain-policy --planner diffusion-drive``: :func:`train_diffusion_planner` of that kind."""
     return train_diffusion_planner(DiffusionDrivePlanner.kind, store, out_dir, steps, seed, preset, progress, device, config)
 
 
-def train_dit_ddim(store: DatasetStore, out_dir: str | os.PathLike[str], steps: int, seed: int, progress: bool = True,
-                   preset: str = "tiny", device: str = "cpu", config: DiffusionConfig | None = None) -> dict[str, Any]:
+def train_dit_ddim(
+    store: DatasetStore,
+    out_dir: str | os.PathLike[str],
+    steps: int,
+    seed: int,
+    progress: bool = True,
+    preset: str = "tiny",
+    device: str = "cpu",
+    config: DiffusionConfig | None = None,
+) -> dict[str, Any]:
     """``pretrain-policy --planner dit-ddim``: :func:`train_diffusion_planner` of that kind."""
     return train_diffusion_planner(DiTPlanner.kind, store, out_dir, steps, seed, preset, progress, device, config)
