@@ -16,6 +16,7 @@ import argparse
 import sys
 import time
 from collections import Counter
+from itertools import pairwise
 from pathlib import Path
 
 from adr1.data.store import DatasetStore
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         "(navtest: constant velocity < ego-status MLP < PDM-Closed < human). Intervals are 95 % bootstrap intervals "
         "resampled by log. Each step of navtest's order as a paired difference on the same windows (PDMS ×100):",
         "",
-        paired_table(results, [(a, b) for b, a in zip(navtest_order, navtest_order[1:])]),
+        paired_table(results, [(a, b) for b, a in pairwise(navtest_order)]),
         "",
         "Driving-command mix of the windows (NAVSIM's rule, share left / straight / right):",
         "",

@@ -250,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "## Per failure type (f-IoU / DAF)",
         "",
-        "| world model | " + " | ".join(("none",) + FAILURES) + " |",
+        "| world model | " + " | ".join(("none", *FAILURES)) + " |",
         "|---|" + "---|" * (len(FAILURES) + 1),
     ]
     for name, label in ROWS.items():

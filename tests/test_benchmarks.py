@@ -33,7 +33,7 @@ def test_splice_replaces_only_the_marked_block_and_marked_reads_it() -> None:
     assert report.marked(spliced, MARKERS) == "\nnew\n"
     assert report.marked("no markers", MARKERS) is None
     assert report.marked(f"{MARKERS[1]} then {MARKERS[0]}", MARKERS) is None
-    with pytest.raises(ValueError, match="doc.md: no <!-- x:begin --> ... <!-- x:end --> block"):
+    with pytest.raises(ValueError, match=r"doc.md: no <!-- x:begin --> ... <!-- x:end --> block"):
         report.splice("no markers", MARKERS, "x", "doc.md")
 
 
@@ -109,7 +109,7 @@ def test_main_results_page_holds_the_numbers_and_keeps_the_reading(tmp_path: Pat
 
 def test_refine_ablation_tables_one_row_per_refinement() -> None:
     refine_ablation = load("refine_ablation")
-    pdm = {name: _pdm(name, 0.5) for name in refine_ablation.BASELINES + ("p",)}
+    pdm = {name: _pdm(name, 0.5) for name in (*refine_ablation.BASELINES, "p")}
     pdm.update({f"p+{c}": _pdm(c, 0.75) for c in refine_ablation.CRITICS + refine_ablation.ABLATIONS})
     lines = "\n".join(refine_ablation.tables(pdm, ("p",))).splitlines()
     assert "| p (IL) | 100.0 | 100.0 | 100.0 | 100.0 | 50.0 | 50.0 | [50.0, 50.0] | **0.0** | 4 | 2 |" in lines

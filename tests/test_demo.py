@@ -73,7 +73,7 @@ def test_results_json_values_agree_with_the_result_files_and_the_report(demo_dir
     for table in ("pdm", "pdm_uncurated"):
         rows = results[table]
         assert rows["expert"]["pdms"] >= rows["constant-velocity"]["pdms"], table
-        for name, row in rows.items():
+        for row in rows.values():
             iv = row["intervals"]["pdms"]
             assert iv["value"] == pytest.approx(row["pdms"]) and (iv["low"] is None or iv["low"] <= iv["value"] <= iv["high"])
     expert = PDMEvaluation.from_json(demo_dir / "pdm" / "expert" / "pdm.json")

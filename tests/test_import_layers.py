@@ -24,7 +24,7 @@ SOURCE = Path(adr1.__file__).resolve().parents[1]
 def _python(code: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
     """Run ``code`` in a fresh interpreter that imports this checkout's ``adr1``."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(SOURCE), os.environ.get("PYTHONPATH", "")]))
-    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=300, check=False)
 
 
 def test_the_import_layer_contract_holds() -> None:

@@ -81,7 +81,7 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_ends(tmp_path):
 
 def test_a_checkpoint_of_another_fingerprint_or_kind_is_refused(tmp_path):
     fit(Toy(), tmp_path, SETTINGS, stop=1, progress=False)
-    with pytest.raises(RunMismatchError, match="holds a checkpoint of other settings: field model.width is 1 there, 2 now"):
+    with pytest.raises(RunMismatchError, match=r"holds a checkpoint of other settings: field model.width is 1 there, 2 now"):
         fit(Toy(width=2), tmp_path, SETTINGS, progress=False)
     other = Toy()
     other.kind = "other"

@@ -321,11 +321,11 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
 
 def test_a_checkpoint_of_other_settings_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
     train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), progress=False)
-    with pytest.raises(RunMismatchError, match="field forecaster.tag is True there, False now"):
+    with pytest.raises(RunMismatchError, match=r"field forecaster.tag is True there, False now"):
         train_world_model(
             tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(tag=False), settings=_settings(steps=1), progress=False
         )
-    with pytest.raises(RunMismatchError, match="field training.lr is 0.001 there, 0.1 now"):
+    with pytest.raises(RunMismatchError, match=r"field training.lr is 0.001 there, 0.1 now"):
         train_world_model(
             tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1), progress=False
         )
@@ -339,7 +339,7 @@ def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_di
     )
     config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
     train_tokenizer(tiny_dataset, tokenizer, config, steps=2, batch_size=2, progress=False)
-    with pytest.raises(RunMismatchError, match="field data.tokenizer_weights_sha256 is '[0-9a-f]+' there"):
+    with pytest.raises(RunMismatchError, match=r"field data.tokenizer_weights_sha256 is '[0-9a-f]+' there"):
         train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), progress=False)
 
 

@@ -87,7 +87,7 @@ def test_presets_round_trip_and_build():
     assert tokenizer_preset("paper").latent_shape == (50, 50)
     with pytest.raises(ValueError, match="divisible"):
         small_config(grid=GridSpec(shape=(18, 16, 4), voxel=(1, 1, 1), range_min=(0, 0, 0)))
-    with pytest.raises(ValueError, match="unknown key .depth."):
+    with pytest.raises(ValueError, match=r"unknown key .depth."):
         TokenizerConfig.from_dict({**small_config().to_dict(), "depth": 3})
 
 

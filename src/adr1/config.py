@@ -31,6 +31,7 @@ import textwrap
 import types
 import typing
 from collections.abc import Iterable, Mapping
+from itertools import pairwise
 from pathlib import Path
 from typing import Any, ClassVar, Literal, TypeVar, Union
 
@@ -281,7 +282,7 @@ def field_docs(cls: type) -> dict[str, str]:
         except (OSError, TypeError, SyntaxError):
             continue
         body = next(node for node in ast.walk(tree) if isinstance(node, ast.ClassDef)).body
-        for node, after in zip(body, body[1:]):
+        for node, after in pairwise(body):
             if (
                 isinstance(node, ast.AnnAssign)
                 and isinstance(node.target, ast.Name)
@@ -368,13 +369,13 @@ def add_config_flags(
 ) -> None:
     """Add one flag per field of the dataclass ``cls`` (see :func:`flag_fields`) to ``parser``.
 
-    The flag is :func:`flag_name` of the field, its ``dest`` the field name, its help the
-    field's attribute docstring followed by its value in ``defaults`` (an instance of ``cls``;
-    default: the field's default; a field without one gets a required flag). A flag left out
-    leaves no attribute, so :func:`config_from_args` keeps the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get
-    ``choices``; a tuple field takes its items after the flag (``--horizons-s 1 2 3``; a
-    variable-length one also collects repeats, ``--without safety --without comfort``); a bool
-    field takes ``true`` or ``false``, and alone means ``true`` (``--no-4d``).
+    The flag is :func:`flag_name` of the field, its ``dest`` the field name, its help the field's attribute
+    docstring followed by its value in ``defaults`` (an instance of ``cls``; default: the field's default; a
+    field without one gets a required flag). A flag left out leaves no attribute, so :func:`config_from_args`
+    keeps the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get ``choices``; a
+    tuple field takes its items after the flag (``--horizons-s 1 2 3``; a variable-length one also collects
+    repeats, ``--without safety --without comfort``); a bool field takes ``true`` or ``false``, and alone
+    means ``true`` (``--no-4d``).
     """
     docs, hints = field_docs(cls), _type_hints(cls)
     for f in flag_fields(cls, exclude):

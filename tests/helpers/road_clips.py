@@ -71,10 +71,7 @@ def make_road_clip(
         "yaw": np.float32,
         "velocity": np.float32,
     }
-    if actors:
-        agents = AgentTable(**{name: np.array(rows[name], dtype=dtypes[name]) for name in AgentTable.FIELDS})
-    else:
-        agents = AgentTable.empty()
+    agents = AgentTable(**{name: np.array(rows[name], dtype=dtypes[name]) for name in AgentTable.FIELDS}) if actors else AgentTable.empty()
     poses = straight_poses(ego_x)
     speed = np.gradient(poses[:, 0], FRAME_DT).astype(np.float32)
     clip = Clip(

@@ -30,7 +30,8 @@ class RFBConfig(Config):
     reward: RewardConfig = field(default_factory=RewardConfig)
     """The reward whose safety penalty is the risk score (its ego also sweeps V_crit)."""
     frame: str = field(default="ego", metadata=choices(FRAMES))
-    """Frame the future is scored in: ego (each future frame in the ego frame at its commanded pose) or anchor (the clip's storage frame)."""
+    """Frame the future is scored in: ego (each future frame in the ego frame at its commanded pose) or anchor (the clip's storage
+    frame)."""
 
     def __post_init__(self) -> None:
         check_frame(self.frame, "RFBConfig.frame")
@@ -47,4 +48,4 @@ class RFBConfig(Config):
     @property
     def horizon_frames(self) -> dict[str, int]:
         """Label (``"1s"``) to 1-based future frame index (frame 2 for 1 s at 2 Hz)."""
-        return {f"{h:g}s": int(round(h / FRAME_DT)) for h in self.horizons_s}
+        return {f"{h:g}s": round(h / FRAME_DT) for h in self.horizons_s}

@@ -61,7 +61,8 @@ class SynthesisConfig(Config):
     noise_sigma: float = 0.05
     """m: standard deviation of the i.i.d. Gaussian noise added to each coordinate of each future position (seeded)."""
     offroad_threshold: float = 0.10
-    """The ego is off-road at a frame when at least this fraction of its footprint columns has a non-drivable surface (classes 12, 13, 14, 16)."""
+    """The ego is off-road at a frame when at least this fraction of its footprint columns has a non-drivable surface (classes 12, 13,
+    14, 16)."""
     offroad_depth: tuple[float, float] = (0.4, 1.6)
     """m (low, high): off-road targets lie this far outside the drivable area (distance from the nearest drivable column centre)."""
     max_targets: int = 8
@@ -73,7 +74,8 @@ class SynthesisConfig(Config):
     max_bearing: float = math.radians(90.0)
     """rad: targets lie within this angle of the current heading."""
     allow_offroad_before_collision: bool = True
-    """A static or dynamic collision may be preceded by an off-road excursion (mounting a curb on the way to a building or a pedestrian on a sidewalk); false demands that the collision is the very first failure."""
+    """A static or dynamic collision may be preceded by an off-road excursion (mounting a curb on the way to a building or a pedestrian
+    on a sidewalk); false demands that the collision is the very first failure."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.noise_sigma) and self.noise_sigma >= 0):

@@ -82,10 +82,10 @@ def evaluate(
         planner_name = planner
         model = None if planner == EXPERT else planner_by_name(planner)
     else:
-        planner_name = planner.name
+        planner_name, model = planner.name, planner
     references = ProgressReferences() if references is None else references
     config, scoring = references.config, references.scoring
-    same_as_reference = references.plans_like(planner)
+    same_as_reference = references.plans_like(model)
     entries, curation = split_entries(store, used, curated, scoring, announce)
     if isinstance(model, TrajectoryFile):
         model.check_ids([e["id"] for e in entries], [e["id"] for e in store.entries() if e["kind"] == "scenario"])

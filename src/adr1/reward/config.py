@@ -69,7 +69,8 @@ class RewardConfig(Config):
     static_obstacles_collide: bool = True
     """Obstacle voxels are the dynamic classes plus the static obstacles (false: dynamic classes only, the paper's literal wording)."""
     non_drivable: frozenset[int] = NON_DRIVABLE
-    """Surface classes that count as off-road (default {12, 13, 14, 16}; PAPER_NON_DRIVABLE is the paper's {13, 16}; add 17 to count empty columns as off-road too)."""
+    """Surface classes that count as off-road (default {12, 13, 14, 16}; PAPER_NON_DRIVABLE is the paper's {13, 16}; add 17 to count
+    empty columns as off-road too)."""
     drivable: frozenset[int] = DRIVABLE
     """Surface classes whose heights enter the stability variance."""
     clearance_classes: frozenset[int] = MANMADE

@@ -43,7 +43,8 @@ class RefineConfig(Config):
     max_grad_norm: float = 1.0
     """Gradients are clipped to this global L2 norm."""
     bc: str = field(default="reference-chains", metadata=choices(BC_MODES))
-    """L_BC: -log π of chains sampled from the frozen pre-trained policy (reference-chains), or the policy's pre-training loss on the expert trajectories (expert-denoising)."""
+    """L_BC: -log π of chains sampled from the frozen pre-trained policy (reference-chains), or the policy's pre-training loss on the
+    expert trajectories (expert-denoising)."""
     bc_weight: float = 0.1
     """λ, the weight of the behaviour-cloning term (0 switches it off)."""
     bc_group: int = 4

@@ -234,7 +234,6 @@ class _RefineTrainer:
     """GRPO on a diffusion policy as a :class:`~adr1.train.loop.Trainer` (every draw seeded by ``(seed, step)``)."""
 
     kind_key = "planner"
-    generators: dict[str, torch.Generator] = {}
 
     def __init__(
         self,
@@ -249,6 +248,7 @@ class _RefineTrainer:
         ctx: DistributedContext,
         device: torch.device,
     ) -> None:
+        self.generators: dict[str, torch.Generator] = {}
         self.model, self.kind, self.name = policy, policy.kind, f"refine ({critic.name})"
         self.reference, self.critic, self.sampler, self.config = reference, critic, sampler, config
         self.settings, self.resolved, self.out, self.ctx, self.device = settings, resolved, out, ctx, device

@@ -52,7 +52,8 @@ class DistributedContext:
         if name is None:
             name = "cuda" if torch.cuda.is_available() else "cpu"
         device = torch.device(name)
-        if device.type == "cuda" and device.index is None:
+        index: int | None = device.index  # None for a bare "cuda" (torch's stubs say int)
+        if device.type == "cuda" and index is None:
             device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", self.rank if self.world > 1 else 0)))
         if device.type == "cuda":
             torch.cuda.set_device(device)

@@ -141,8 +141,8 @@ def _table_html(table: Table) -> str:
     parts.append("<thead><tr>" + "".join(head) + "</tr></thead>\n<tbody>\n")
     for row, shown in zip(table.rows, table.shown_rows()):
         cells = []
-        for cell, (text, bold) in zip(row, shown):
-            text = f"<strong>{_esc(text)}</strong>" if bold else _esc(text)
+        for cell, (shown_text, bold) in zip(row, shown):
+            text = f"<strong>{_esc(shown_text)}</strong>" if bold else _esc(shown_text)
             numeric = isinstance(cell, (int, float)) and not isinstance(cell, bool)
             cells.append(f'<td class="num">{text}</td>' if numeric or cell is None else f"<td>{text}</td>")
         parts.append("<tr>" + "".join(cells) + "</tr>\n")

@@ -76,7 +76,8 @@ class TokenizerConfig(Config):
     ego_weight: float = 1.0
     """Weight of the ego BCE."""
     ego_pos_weight: float = 100.0
-    """The ego BCE weighs ego voxels this many times (the ego is about 40 of a tiny frame's 80,000 voxels; at 20 the decoder still drew no ego after 150 steps)."""
+    """The ego BCE weighs ego voxels this many times (the ego is about 40 of a tiny frame's 80,000 voxels; at 20 the decoder still drew
+    no ego after 150 steps)."""
     vq_weight: float = 1.0
     """Weight of the VQ loss."""
 
@@ -166,11 +167,15 @@ class ForecasterConfig(Config):
     tag_channels: int = 16
     """Channels of TAG's CNN."""
     fidelity_weight: float = 0.001
-    """λ of the ego-trajectory fidelity loss (0 switches it off). 0.001 because the fidelity gradient is 10 to 8,000 times the token loss's per unit λ (measured at tiny): at 0.02 it set the direction of every clipped step and the token accuracy fell from 0.63 to 0.34 after 300 steps."""
+    """λ of the ego-trajectory fidelity loss (0 switches it off). 0.001 because the fidelity gradient is 10 to 8,000 times the token
+    loss's per unit λ (measured at tiny): at 0.02 it set the direction of every clipped step and the token accuracy fell from 0.63 to
+    0.34 after 300 steps."""
     fidelity_frames: int = 1
-    """How many of each sample's F future frames are decoded for the fidelity loss per step (0 = all F; the tokenizer decoder is the costly part on a CPU)."""
+    """How many of each sample's F future frames are decoded for the fidelity loss per step (0 = all F; the tokenizer decoder is the
+    costly part on a CPU)."""
     fidelity_ramp: float = 0.5
-    """λ ramps linearly from 0 over this share of training (the untrained forecaster's expected codes decode to no ego at all, and its first fidelity terms of about 1,000 m² would otherwise swamp the token loss)."""
+    """λ ramps linearly from 0 over this share of training (the untrained forecaster's expected codes decode to no ego at all, and its
+    first fidelity terms of about 1,000 m² would otherwise swamp the token loss)."""
     scheduled_sampling_max: float = 0.5
     """Final probability of feeding a future frame the model's own prediction."""
     scheduled_sampling_ramp: float = 0.5

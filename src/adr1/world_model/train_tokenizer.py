@@ -189,11 +189,11 @@ class _TokenizerTrainer:
     """The scene tokenizer as a :class:`~adr1.train.loop.Trainer`: reconstruction of sampled frames, validation at checkpoints."""
 
     kind_key, kind, name = KIND_KEY, KIND, "train-tokenizer"
-    generators: dict[str, torch.Generator] = {}
 
     def __init__(
         self, config: TokenizerConfig, sampler: FrameSampler, validation: list[dict[str, torch.Tensor]], training: dict[str, Any], out: Path
     ) -> None:
+        self.generators: dict[str, torch.Generator] = {}
         self.config, self.sampler, self.validation, self.training, self.out = config, sampler, validation, training, out
         torch.manual_seed(training["seed"])
         self.model = SceneTokenizer(config)

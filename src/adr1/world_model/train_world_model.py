@@ -194,7 +194,6 @@ class _ForecasterTrainer:
     """The forecaster (tokenizer frozen) as a :class:`~adr1.train.loop.Trainer`; this rank trains on its shard of each batch."""
 
     kind_key, kind = KIND_KEY, KIND
-    generators: dict[str, torch.Generator] = {}
 
     def __init__(
         self,
@@ -207,6 +206,7 @@ class _ForecasterTrainer:
         device: torch.device,
         name: str,
     ) -> None:
+        self.generators: dict[str, torch.Generator] = {}
         self.model, self.config, self.settings, self.training, self.meta = model, config, settings, training, meta
         self.ctx, self.device, self.name = ctx, device, f"train-world-model {name}"
         self.rows = ctx.shard(settings.batch_size)
@@ -308,13 +308,15 @@ def _train(
     cf_store = None
     if settings.counterfactual and settings.real_ratio < 1.0 and counterfactual is not None:
         cf_store = counterfactual if isinstance(counterfactual, DatasetStore) else DatasetStore.open(counterfactual)
-    tables: dict[str, TokenTable] = {}
+    real: TokenTable | None = None
+    cf: TokenTable | None = None
     for turn in ("main", "others"):  # rank 0 fills the cache, the others then read it
         if (turn == "main") == ctx.is_main:
-            tables["real"] = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
-            tables["cf"] = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
+            real = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
+            cf = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
         ctx.barrier()
-    training = TrainingData(tables["real"], tables["cf"], settings)
+    assert real is not None  # every rank took one of the two turns
+    training = TrainingData(real, cf, settings)
     out = Path(out_dir)
     meta = {
         "forecaster": config.to_dict(),
@@ -322,9 +324,9 @@ def _train(
         "training": asdict(settings),
         "data": {
             "real": str(Path(store.root).resolve()),
-            "real_clips": len(tables["real"]),
+            "real_clips": len(real),
             "counterfactual": None if cf_store is None else str(Path(cf_store.root).resolve()),
-            "counterfactual_clips": 0 if tables["cf"] is None else len(tables["cf"]),
+            "counterfactual_clips": 0 if cf is None else len(cf),
             "tokenizer_weights_sha256": weights_sha256(tokenizer_dir),
         },
         "tokenizer_quality": tokenizer_quality_for_fidelity(Path(tokenizer_dir), config.fidelity and ctx.is_main),
