@@ -116,7 +116,7 @@ def evaluate(
     summary = summarise(list(per_scenario.values()), f"evaluation of {planner_name} on {store.root}")
     result = PDMEvaluation(
         planner=planner_name,
-        planner_class="expert trajectory" if planner is None else f"{type(planner).__module__}.{type(planner).__name__}",
+        planner_class="expert trajectory" if model is None else f"{type(model).__module__}.{type(model).__name__}",
         dataset=str(Path(store.root).resolve()),
         split=used,
         requested_split=split,
