@@ -14,7 +14,8 @@ alone and work on any dataclass:
 
 :class:`Config` is a mixin giving a dataclass these as ``to_dict`` / ``from_dict`` methods.
 A class may map keys of its older saved form to their current field names in
-``RENAMED_KEYS``; :func:`from_dict` reads the old key as the new one.
+``RENAMED_KEYS``; :func:`from_dict` reads the old key as the new one, and skips the keys named
+in ``LEGACY_KEYS`` (fields that moved elsewhere, e.g. training settings that left a model config).
 """
 
 from __future__ import annotations
@@ -53,6 +54,8 @@ class Config:
 
     RENAMED_KEYS: ClassVar[dict[str, str]] = {}
     """Old saved key -> current field name; :func:`from_dict` reads the old key as the new one."""
+    LEGACY_KEYS: ClassVar[frozenset[str]] = frozenset()
+    """Keys of an older saved form that are no fields any more (they moved to another config); :func:`from_dict` skips them."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (see :func:`to_dict`); :meth:`from_dict` inverts it."""
@@ -104,7 +107,8 @@ def _to_json(value: Any, where: str) -> Any:
 def from_dict(cls: type[_T], data: Any, where: str | None = None, *, base: _T | None = None) -> _T:
     """Build the dataclass ``cls`` from :func:`to_dict` output ``data`` (a JSON object).
 
-    Keys not among ``cls``'s fields are refused by name (after reading ``cls.RENAMED_KEYS``);
+    Keys not among ``cls``'s fields are refused by name (after reading ``cls.RENAMED_KEYS`` and
+    skipping ``cls.LEGACY_KEYS``);
     a missing key takes the field's value in ``base`` if given, else its default, and a missing
     key without a default is refused by name. Each value must fit the field's annotation
     (JSON lists become tuples or frozensets where the field says so, objects become nested
@@ -120,6 +124,8 @@ def from_dict(cls: type[_T], data: Any, where: str | None = None, *, base: _T | 
             if new in values:
                 raise ConfigError(f"{where}: holds both {old!r} and its new name {new!r}")
             values[new] = values.pop(old)
+    for old in getattr(cls, "LEGACY_KEYS", frozenset()):
+        values.pop(old, None)
     known = [f for f in dataclasses.fields(cls) if f.init]  # type: ignore[arg-type]
     names = {f.name for f in known}
     unknown = sorted(set(values) - names)
@@ -364,13 +370,18 @@ def _show(value: Any) -> str:
 
 
 def add_config_flags(
-    parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, defaults: Any = None, exclude: Iterable[str] = ()
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    cls: type,
+    defaults: Any = None,
+    exclude: Iterable[str] = (),
 ) -> None:
     """Add one flag per field of the dataclass ``cls`` (see :func:`flag_fields`) to ``parser``.
 
     The flag is :func:`flag_name` of the field, its ``dest`` the field name, its help the
-    field's attribute docstring followed by its value in ``defaults`` (an instance of ``cls``;
-    default: the field's default; a field without one gets a required flag). A flag left out
+    field's attribute docstring followed by its value in ``defaults`` (an instance of ``cls``, or
+    a mapping label -> instance where the default depends on another flag, shown as
+    ``label value, label value``; default: the field's default; a field without one gets a
+    required flag). A flag left out
     leaves no attribute, so :func:`config_from_args` keeps the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get
     ``choices``; a tuple field takes its items after the flag (``--horizons-s 1 2 3``; a
     variable-length one also collects repeats, ``--without safety --without comfort``); a bool
@@ -380,7 +391,11 @@ def add_config_flags(
     for f in flag_fields(cls, exclude):
         item, nargs = _flag_type(hints[f.name])  # type: ignore[misc]
         kwargs: dict[str, Any] = {"dest": f.name, "default": argparse.SUPPRESS}
-        default = getattr(defaults, f.name) if defaults is not None else _field_default(f)
+        if isinstance(defaults, Mapping):
+            shown = {label: _show(getattr(d, f.name)) for label, d in defaults.items()}
+            default = next(iter(shown.values())) if len(set(shown.values())) == 1 else ", ".join(f"{k} {v}" for k, v in shown.items())
+        else:
+            default = getattr(defaults, f.name) if defaults is not None else _field_default(f)
         allowed = f.metadata.get(CHOICES)
         if typing.get_origin(item) is Literal:
             allowed = typing.get_args(item)

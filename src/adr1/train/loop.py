@@ -5,13 +5,13 @@ generators, its fingerprint and one step; :func:`fit` does the rest, the same fo
 
 1. builds the optimiser of the :class:`~adr1.train.settings.TrainSettings`;
 2. resumes from a checkpoint in ``out`` (:mod:`adr1.train.checkpoint`) after checking that its
-   ``config.json`` holds the trainer's kind and fingerprint (:func:`~adr1.train.run.require_same_run`):
+   ``config.json`` holds the trainer's kind, fingerprint and training settings (:func:`~adr1.train.run.require_same_run`):
    the model's weights, the optimiser's moments, torch's global generator and every named
    generator; ``metrics.jsonl`` is cut back to the checkpoint's step (:mod:`adr1.train.metrics`);
 3. for each step sets the learning rate of :func:`~adr1.train.schedule.learning_rate`, calls
    :meth:`Trainer.train_step` and appends its record to ``metrics.jsonl``;
 4. writes a checkpoint every ``checkpoint_every`` steps and after the last step (the last one
-   step ``stop``), with the trainer's extra ``config.json`` keys;
+   step ``stop``), with the trainer's extra ``config.json`` keys and the settings under ``training``;
 5. draws the curves at the end. Only rank 0 writes; all ranks step.
 
 A resumed run therefore continues exactly as an uninterrupted one, provided the trainer's draws
@@ -117,16 +117,22 @@ def apply_update(
     return norm
 
 
-def resume(out: Path, trainer: Trainer, optimizer: torch.optim.Optimizer) -> int:
+def resume(out: Path, trainer: Trainer, optimizer: torch.optim.Optimizer, settings: TrainSettings) -> int:
     """Load the checkpoint in ``out`` into the trainer's model, ``optimizer`` and generators; returns its step (0 without one).
 
-    A checkpoint of another kind or fingerprint raises :class:`~adr1.train.run.RunMismatchError` naming each field.
+    A checkpoint of another kind, fingerprint or training settings (:meth:`TrainSettings.resume_key`, against
+    ``config.json``'s ``training``) raises :class:`~adr1.train.run.RunMismatchError` naming each field.
     """
     where = out / CONFIG_FILE
     if not where.is_file():
         return 0
     config = read_config(out, trainer.kind_key)
-    require_same_run(config, {trainer.kind_key: trainer.kind, **trainer.fingerprint()}, where, "a checkpoint")
+    wanted = settings.resume_key()
+    stored = config.get("training")
+    stored = {k: stored.get(k) for k in wanted} if isinstance(stored, dict) else stored
+    require_same_run(
+        {**config, "training": stored}, {trainer.kind_key: trainer.kind, **trainer.fingerprint(), "training": wanted}, where, "a checkpoint"
+    )
     try:
         trainer.model.load_state_dict(load_tensors(out, config, MODEL), strict=True)
     except RuntimeError as err:
@@ -151,7 +157,7 @@ def fit(
     out = Path(out)
     parameters = list(trainer.parameters())
     optimizer = settings.make_optimizer(parameters)
-    start = resume(out, trainer, optimizer)
+    start = resume(out, trainer, optimizer, settings)
     stop = settings.steps if stop is None else min(int(stop), settings.steps)
     records: list[dict[str, Any]] = []
     if ctx.is_main:
@@ -174,7 +180,7 @@ def fit(
             extra = trainer.checkpoint_extra(step + 1, record, step + 1 == stop) if due else {}
             append_metrics(out, record)
             if due:
-                meta = {**extra, **trainer.fingerprint(), trainer.kind_key: trainer.kind, "step": step + 1}
+                meta = {**extra, **trainer.fingerprint(), "training": settings.to_dict(), trainer.kind_key: trainer.kind, "step": step + 1}
                 weights = {k: v.detach().cpu() for k, v in trainer.model.state_dict().items()}
                 save_checkpoint(
                     out, meta, weights, {**optimizer_tensors(optimizer), **rng_tensors(trainer.generators)}, kind_key=trainer.kind_key

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+from adr1.config import Config, choices
 from adr1.errors import Adr1Error
 
 SCHEDULES = ("constant", "warmup", "warmup-cosine")
@@ -17,8 +18,14 @@ class SettingsError(Adr1Error, ValueError):
 
 
 @dataclass(frozen=True)
-class TrainSettings:
-    """How a model is optimised: steps, batches, optimiser, schedule, clipping, seed and checkpoints."""
+class TrainSettings(Config):
+    """How a model is optimised: steps, batches, optimiser, schedule, clipping, seed and checkpoints.
+
+    Every trainer takes one beside its architecture config and has its defaults as an instance
+    (``TOKENIZER_TRAINING``, ``WORLD_MODEL_TRAINING``, ...); :func:`adr1.train.loop.fit` saves it
+    as ``config.json``'s ``training`` and refuses to resume a checkpoint of other :meth:`resume_key`
+    values. The training commands' flags are generated from these fields.
+    """
 
     steps: int
     """Optimiser steps in total (a resumed run continues to this step)."""
@@ -26,16 +33,16 @@ class TrainSettings:
     """Examples per step, over all ranks together."""
     lr: float
     """Peak learning rate."""
-    schedule: str = "constant"
-    """One of :data:`SCHEDULES`: a constant rate, a linear warm-up to ``lr``, or a warm-up then cosine decay."""
+    schedule: str = field(default="constant", metadata=choices(SCHEDULES))
+    """constant: lr throughout; warmup: a linear warm-up to lr; warmup-cosine: the warm-up, then a cosine decay to 10 % of lr."""
     warmup_steps: int = 0
-    """Steps of the linear warm-up (schedules ``warmup`` and ``warmup-cosine``; 0: none)."""
+    """Steps of the linear warm-up (schedules warmup and warmup-cosine; 0: none)."""
     grad_clip: float | None = None
-    """Global gradient-norm limit; ``None`` leaves gradients unclipped."""
-    optimizer: str = "adamw"
-    """``adam`` or ``adamw`` (decoupled weight decay)."""
+    """Global gradient-norm limit (None: unclipped)."""
+    optimizer: str = field(default="adamw", metadata=choices(OPTIMIZERS))
+    """adam, or adamw (decoupled weight decay)."""
     weight_decay: float = 0.0
-    """Weight decay (for ``adamw`` decoupled from the gradient)."""
+    """Weight decay (for adamw decoupled from the gradient)."""
     betas: tuple[float, float] = (0.9, 0.999)
     """Adam's moment decay rates."""
     seed: int = 0
@@ -68,9 +75,11 @@ class TrainSettings:
         if problems:
             raise SettingsError("training settings: " + "; ".join(problems))
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return {**asdict(self), "betas": list(self.betas)}
+    def resume_key(self) -> dict[str, Any]:
+        """What a resumed run must share: every field but ``checkpoint_every``, and but ``steps`` unless the
+        schedule depends on it (``warmup-cosine``), so a run can be continued to more steps."""
+        skip = {"checkpoint_every"} | (set() if self.schedule == "warmup-cosine" else {"steps"})
+        return {k: v for k, v in self.to_dict().items() if k not in skip}
 
     def make_optimizer(self, parameters: Any) -> Any:
         """The torch optimiser of these settings over ``parameters``."""

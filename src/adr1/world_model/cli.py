@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from adr1.world_model.presets import FORECASTER_PRESETS, TOKENIZER_PRESETS, forecaster_preset
+from adr1.config import add_config_flags, config_from_args
+from adr1.train.settings import TrainSettings
+from adr1.world_model.presets import (
+    FORECASTER_PRESETS,
+    TOKENIZER_PRESETS,
+    TOKENIZER_TRAINING,
+    WORLD_MODEL_TRAINING,
+    MixingSettings,
+    forecaster_preset,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,11 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="dataset folder (a DatasetStore)")
     p.add_argument("--out", required=True, help="output folder: checkpoint, metrics.jsonl, loss_curve.png")
     p.add_argument("--preset", choices=sorted(TOKENIZER_PRESETS), default="tiny", help="tokenizer preset")
-    p.add_argument("--steps", type=int, default=1000, help="total training steps (a resumed run continues to this)")
-    p.add_argument("--batch-size", type=int, default=8, help="frames per step")
-    p.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the frame order")
-    p.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
+    add_config_flags(p.add_argument_group("training settings"), TrainSettings, TOKENIZER_TRAINING)
     p.add_argument(
         "--validation-frames", type=int, default=16, help="val-split frames whose reconstruction is measured at every checkpoint (0: none)"
     )
@@ -42,41 +47,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--tokenizer", required=True, help="adr1 train-tokenizer output folder")
     w.add_argument("--out", required=True, help="output folder: checkpoint, metrics.jsonl, loss_curve.png")
     w.add_argument("--preset", choices=sorted(FORECASTER_PRESETS), default="tiny", help="forecaster preset")
-    w.add_argument("--steps", type=int, default=400, help="total training steps")
-    w.add_argument("--batch-size", type=int, default=8, help="clips per step over all processes")
-    w.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
-    w.add_argument("--real-ratio", type=float, default=0.8, help="share of draws that are real clips (paper: 0.8)")
-    w.add_argument("--no-counterfactual", action="store_true", help="train on real clips only")
     w.add_argument("--no-tag", action="store_true", help="switch Trajectory-Aware Gating off")
     w.add_argument("--no-fidelity", action="store_true", help="switch the ego-trajectory fidelity loss off")
-    w.add_argument("--seed", type=int, default=0, help="seed of the initial weights and every draw")
-    w.add_argument("--checkpoint-every", type=int, default=50, help="steps between checkpoints")
+    add_config_flags(w.add_argument_group("training settings"), TrainSettings, WORLD_MODEL_TRAINING)
+    add_config_flags(w.add_argument_group("clip mix"), MixingSettings)
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(run=_run_world_model)
 
 
 def _run_world_model(args: argparse.Namespace) -> int:
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
-    from adr1.world_model.train_world_model import TrainingSettings, train_world_model
+    from adr1.world_model.train_world_model import train_world_model
 
     overrides = {**({"tag": False} if args.no_tag else {}), **({"fidelity_weight": 0.0} if args.no_fidelity else {})}
     config = forecaster_preset(args.preset, **overrides)
-    settings = TrainingSettings(
-        steps=args.steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        real_ratio=args.real_ratio,
-        counterfactual=not args.no_counterfactual,
-        seed=args.seed,
-    )
     summary = train_world_model(
         args.data,
         args.tokenizer,
         args.out,
         args.counterfactual,
         config,
-        settings,
-        checkpoint_every=args.checkpoint_every,
+        config_from_args(TrainSettings, args, base=WORLD_MODEL_TRAINING),
+        config_from_args(MixingSettings, args),
         progress=not args.quiet,
     )
     last = summary["last"]
@@ -97,12 +89,8 @@ def _run(args: argparse.Namespace) -> int:
         args.data,
         args.out,
         args.preset,
-        args.steps,
-        args.batch_size,
-        args.lr,
-        args.seed,
+        config_from_args(TrainSettings, args, base=TOKENIZER_TRAINING),
         progress=not args.quiet,
-        checkpoint_every=args.checkpoint_every,
         validation_frames=args.validation_frames,
     )
     last = summary["last"]

@@ -13,6 +13,12 @@ token (``tiny``: 13x13 tokens per frame, ``paper``: 25x25) and factorise attenti
 (within a frame) and time (across frames at one token position), which is what makes the
 ``tiny`` preset trainable on two CPU cores. ``paper`` has the paper's 24 layers (12 encoder
 + 12 decoder), 16 heads and d = 1024.
+
+The training settings are apart from these architectures: :data:`TOKENIZER_TRAINING` and
+:data:`WORLD_MODEL_TRAINING` (:class:`~adr1.train.settings.TrainSettings`, the defaults of
+``adr1 train-tokenizer`` and ``adr1 train-world-model``) and :class:`MixingSettings` (real and
+counterfactual clips). They live here, not beside the torch trainers, so that ``--help`` shows
+them without importing torch.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from typing import Any
 
 from adr1.config import Config, ConfigError, choices
 from adr1.occupancy.grid import OCC3D, TINY, GridSpec
+from adr1.train.settings import TrainSettings
 
 CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
 """Per-voxel class losses :func:`adr1.world_model.losses.tokenizer_loss` knows."""
@@ -221,3 +228,36 @@ def forecaster_preset(name: str, **overrides: Any) -> ForecasterConfig:
     except KeyError:
         raise ConfigError(f"unknown forecaster preset {name!r}; choose one of {sorted(FORECASTER_PRESETS)}") from None
     return replace(config, **overrides) if overrides else config
+
+
+TOKENIZER_TRAINING = TrainSettings(steps=1000, batch_size=8, lr=1e-3, optimizer="adamw", weight_decay=0.01, checkpoint_every=100)
+"""The tokenizer's training defaults: AdamW (weight decay 0.01) at a constant 1e-3, 8 frames per step."""
+WORLD_MODEL_TRAINING = TrainSettings(
+    steps=400,
+    batch_size=8,
+    lr=1e-3,
+    schedule="warmup-cosine",
+    warmup_steps=20,
+    grad_clip=1.0,
+    optimizer="adamw",
+    weight_decay=0.01,
+    betas=(0.9, 0.95),
+    checkpoint_every=50,
+)
+"""The forecaster's training defaults: AdamW (0.9, 0.95), 20 warm-up steps then cosine to 10 %, clipped at norm 1."""
+
+
+@dataclass(frozen=True)
+class MixingSettings(Config):
+    """Which clips the forecaster is trained on: real ones of the dataset and counterfactual ones of the pool."""
+
+    real_ratio: float = 0.8
+    """Share of the draws that are real clips, the rest counterfactual (the paper's 0.8)."""
+    no_counterfactual: bool = False
+    """Train on real clips only (the real ratio becomes 1)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.real_ratio <= 1.0:
+            raise ConfigError(f"MixingSettings.real_ratio must be in [0, 1], got {self.real_ratio}")
+        if self.no_counterfactual and self.real_ratio != 1.0:
+            object.__setattr__(self, "real_ratio", 1.0)

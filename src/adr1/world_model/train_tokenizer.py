@@ -2,7 +2,8 @@
 
 The loop is :func:`adr1.train.loop.fit`. ``out_dir`` holds a checkpoint in the one format of
 :mod:`adr1.train.checkpoint` (``config.json`` with ``tokenizer: "scene-tokenizer"``, the model
-config under ``config`` and the training settings under ``training``; the step-named
+config under ``config``, the training settings (:class:`~adr1.train.settings.TrainSettings`,
+defaults :data:`~adr1.world_model.presets.TOKENIZER_TRAINING`) under ``training`` and the split under ``split``; the step-named
 ``model-*.safetensors`` with the weights and ``train_state-*.safetensors`` with AdamW moments and
 torch's RNG state), ``metrics.jsonl`` (one record per step: step, losses, codebook usage,
 perplexity; at every checkpoint also the reconstruction quality on validation frames, keys
@@ -39,7 +40,7 @@ from adr1.train.loop import apply_update, fit
 from adr1.train.run import differing_fields
 from adr1.train.settings import TrainSettings
 from adr1.world_model.losses import codebook_usage, tokenizer_loss
-from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
+from adr1.world_model.presets import TOKENIZER_TRAINING, TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 
@@ -192,14 +193,14 @@ class _TokenizerTrainer:
     generators: dict[str, torch.Generator] = {}
 
     def __init__(
-        self, config: TokenizerConfig, sampler: FrameSampler, validation: list[dict[str, torch.Tensor]], training: dict[str, Any], out: Path
+        self, config: TokenizerConfig, sampler: FrameSampler, validation: list[dict[str, torch.Tensor]], batch_size: int, split: str, out: Path
     ) -> None:
-        self.config, self.sampler, self.validation, self.training, self.out = config, sampler, validation, training, out
-        torch.manual_seed(training["seed"])
+        self.config, self.sampler, self.validation, self.batch_size, self.split, self.out = config, sampler, validation, batch_size, split, out
+        torch.manual_seed(sampler.seed)
         self.model = SceneTokenizer(config)
         self.model.init_output_bias(
             *class_frequencies(
-                (sampler.batch(step, training["batch_size"]) for step in range(PRIOR_BATCHES)), self.model.num_classes, config.grid.shape[2]
+                (sampler.batch(step, batch_size) for step in range(PRIOR_BATCHES)), self.model.num_classes, config.grid.shape[2]
             )
         )
         self.quality: dict[str, Any] | None = None
@@ -208,13 +209,13 @@ class _TokenizerTrainer:
         return self.model.parameters()
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"config": self.config.to_dict(), "training": self.training}
+        return {"config": self.config.to_dict(), "split": self.split}
 
     def begin(self, start: int) -> None:
         self.model.train()
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        batch = self.sampler.batch(step, self.training["batch_size"])
+        batch = self.sampler.batch(step, self.batch_size)
         class_logits, ego_logits, indices, vq_loss = self.model(batch["semantics"], batch["ego"])
         parts = tokenizer_loss(class_logits, ego_logits, vq_loss, batch["semantics"], batch["ego"], batch["valid"], self.config)
         apply_update(parts["total"], optimizer, list(self.model.parameters()), grad_clip=None)
@@ -242,22 +243,18 @@ def train_tokenizer(
     store_or_path: DatasetStore | str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
     preset: str | TokenizerConfig = "tiny",
-    steps: int = 1000,
-    batch_size: int = 8,
-    lr: float = 1e-3,
-    seed: int = 0,
+    settings: TrainSettings = TOKENIZER_TRAINING,
     progress: bool = True,
-    checkpoint_every: int = 100,
     split: str = "train",
     validation_frames: int = 16,
     validation_split: str = "val",
 ) -> dict[str, Any]:
-    """Train (or resume) a tokenizer to ``steps`` total steps (AdamW, constant ``lr``); returns a summary dict.
+    """Train (or resume) a tokenizer to ``settings.steps`` total steps; returns a summary dict.
 
     ``preset`` is a preset name or a :class:`TokenizerConfig`; its grid must be the store's.
     A checkpoint already in ``out_dir`` is resumed (its config and settings must equal this
     run's, else :class:`~adr1.train.run.RunMismatchError` naming the fields). A checkpoint is
-    written every ``checkpoint_every`` steps and at the end, each with the reconstruction
+    written every ``settings.checkpoint_every`` steps and at the end, each with the reconstruction
     quality on ``validation_frames`` frames of ``validation_split`` (skipped when 0 or the
     store has no such split). Summary keys: ``step``, ``last`` (the final metrics record),
     ``quality`` (the last measurement of this call or ``None``), ``out``.
@@ -265,16 +262,10 @@ def train_tokenizer(
     store = store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
     config = tokenizer_preset(preset) if isinstance(preset, str) else preset
     store.grid.require_same(config.grid, f"tokenizer preset {config.name!r} vs store {store.root}")
-    if steps < 0 or batch_size <= 0 or checkpoint_every <= 0:
-        raise ValueError(f"steps must be >= 0 and batch_size, checkpoint_every positive; got {steps}, {batch_size}, {checkpoint_every}")
     out = Path(out_dir)
     refuse_old_format(out)
-    sampler = FrameSampler(store, split, seed)
-    training = {"batch_size": batch_size, "lr": lr, "seed": seed, "split": split}
-    validation = _validation_batches(store, validation_split, validation_frames, batch_size, seed)
-    trainer = _TokenizerTrainer(config, sampler, validation, training, out)
-    settings = TrainSettings(
-        steps=steps, batch_size=batch_size, lr=lr, optimizer="adamw", weight_decay=0.01, seed=seed, checkpoint_every=checkpoint_every
-    )
+    sampler = FrameSampler(store, split, settings.seed)
+    validation = _validation_batches(store, validation_split, validation_frames, settings.batch_size, settings.seed)
+    trainer = _TokenizerTrainer(config, sampler, validation, settings.batch_size, split, out)
     result = fit(trainer, out, settings, progress=progress)
     return {"step": result.step, "last": result.records[-1] if result.records else None, "quality": trainer.quality, "out": str(out)}

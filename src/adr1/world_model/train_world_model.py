@@ -1,7 +1,7 @@
 """Training of the Impartial World Model's forecaster on real and counterfactual clips.
 
-One loop serves the optimistic baseline and every ablation: ``counterfactual=False`` trains on
-real clips only, ``ForecasterConfig.tag`` / ``fidelity_weight`` switch TAG and the fidelity loss.
+One loop serves the optimistic baseline and every ablation: ``MixingSettings(no_counterfactual=True)``
+trains on real clips only, ``ForecasterConfig.tag`` / ``fidelity_weight`` switch TAG and the fidelity loss.
 The tokenizer is frozen; clips are read as cached token tables (:mod:`adr1.world_model.tokens`).
 
 Batches: step ``s`` takes draws ``s*B .. s*B + B - 1`` of the :class:`MixedSampler`'s epochs laid
@@ -14,7 +14,11 @@ The loop is :func:`adr1.train.loop.fit`: ``out_dir`` holds a checkpoint in the f
 :mod:`adr1.train.checkpoint` (``config.json`` with ``world_model: "iwm"``, the weights of
 tokenizer and forecaster, and a train state of AdamW moments and RNG), ``metrics.jsonl`` and
 ``loss_curve.png``. A rerun with the same settings and tokenizer weights resumes exactly; other
-settings are refused naming the differing field.
+settings are refused naming the differing field. The training settings are a
+:class:`~adr1.train.settings.TrainSettings` (defaults :data:`~adr1.world_model.presets.WORLD_MODEL_TRAINING`:
+AdamW (0.9, 0.95), linear warm-up then cosine to 10 %, clipped gradients), the clip mix a
+:class:`~adr1.world_model.presets.MixingSettings`; ``config.json`` keeps them under ``training``
+and ``mixing``.
 
 The fidelity loss can only steer the imagined ego if the tokenizer's decoder draws one: with the
 loss on, a tokenizer whose measured reconstruction (``quality.json`` of
@@ -29,14 +33,13 @@ import json
 import os
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from adr1.counterfactual.sampler import DEFAULT_REAL_RATIO, MixedSampler
+from adr1.counterfactual.sampler import MixedSampler
 from adr1.data.store import DatasetStore
 from adr1.train.batches import EpochBatches
 from adr1.train.curves import plot_training_curves
@@ -45,7 +48,7 @@ from adr1.train.loop import apply_update, fit
 from adr1.train.settings import TrainSettings
 from adr1.world_model.checkpoint import KIND, KIND_KEY
 from adr1.world_model.iwm import ImpartialWorldModel
-from adr1.world_model.presets import ForecasterConfig, forecaster_preset
+from adr1.world_model.presets import WORLD_MODEL_TRAINING, ForecasterConfig, MixingSettings, forecaster_preset
 from adr1.world_model.tokens import TokenTable, tokenize_store
 from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, weights_sha256
 
@@ -54,65 +57,13 @@ FIDELITY_TOKENIZER_LIMIT_M = 2.0
 """Ego-centroid error (m) of the tokenizer's own reconstruction above which the fidelity loss is noise."""
 
 
-@dataclass(frozen=True)
-class TrainingSettings:
-    """Optimisation and data settings (what, besides the architecture, a resumed run must share).
-
-    ``steps`` in total; ``batch_size`` clips per step over all ranks; AdamW with ``lr``,
-    ``weight_decay``, betas (0.9, 0.95), linear warm-up over ``warmup_steps`` then cosine decay
-    to 10 % of ``lr``; gradient norm clipped at ``grad_clip``; ``real_ratio`` of the draws are
-    real clips, the rest counterfactual (``counterfactual=False`` forces 1.0); ``seed`` fixes
-    the initial weights and every draw.
-    """
-
-    steps: int = 400
-    batch_size: int = 8
-    lr: float = 1e-3
-    weight_decay: float = 0.01
-    warmup_steps: int = 20
-    grad_clip: float = 1.0
-    real_ratio: float = DEFAULT_REAL_RATIO
-    counterfactual: bool = True
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.steps < 0 or self.batch_size < 1 or self.warmup_steps < 0:
-            raise ValueError(
-                f"steps must be >= 0, batch_size >= 1, warmup_steps >= 0; got {self.steps}, {self.batch_size}, {self.warmup_steps}"
-            )
-        if not (self.lr > 0 and self.grad_clip > 0 and self.weight_decay >= 0):
-            raise ValueError(
-                f"lr and grad_clip must be positive and weight_decay >= 0; got {self.lr}, {self.grad_clip}, {self.weight_decay}"
-            )
-        if not 0.0 <= self.real_ratio <= 1.0:
-            raise ValueError(f"real_ratio must be in [0, 1], got {self.real_ratio}")
-        if not self.counterfactual and self.real_ratio != 1.0:
-            object.__setattr__(self, "real_ratio", 1.0)
-
-    def harness(self, checkpoint_every: int) -> TrainSettings:
-        """These settings as the harness's (AdamW with betas (0.9, 0.95), warm-up then cosine to 10 %)."""
-        return TrainSettings(
-            steps=self.steps,
-            batch_size=self.batch_size,
-            lr=self.lr,
-            schedule="warmup-cosine",
-            warmup_steps=self.warmup_steps,
-            grad_clip=self.grad_clip,
-            optimizer="adamw",
-            weight_decay=self.weight_decay,
-            betas=(0.9, 0.95),
-            seed=self.seed,
-            checkpoint_every=checkpoint_every,
-        )
-
-
 class TrainingData:
     """Real and counterfactual token tables behind one index (real ``0..R-1``, counterfactual ``R..R+C-1``)."""
 
-    def __init__(self, real: TokenTable, counterfactual: TokenTable | None, settings: TrainingSettings) -> None:
+    def __init__(self, real: TokenTable, counterfactual: TokenTable | None, real_ratio: float, seed: int) -> None:
         self.real, self.counterfactual = real, counterfactual
         cf_size = 0 if counterfactual is None else len(counterfactual)
-        self.sampler = MixedSampler(len(real), cf_size, ratio=settings.real_ratio, seed=settings.seed)
+        self.sampler = MixedSampler(len(real), cf_size, ratio=real_ratio, seed=seed)
         self.order = EpochBatches(self.sampler.num_samples, self._epoch_indices)
 
     def _epoch_indices(self, epoch: int) -> np.ndarray:
@@ -200,7 +151,7 @@ class _ForecasterTrainer:
         self,
         model: ImpartialWorldModel,
         config: ForecasterConfig,
-        settings: TrainingSettings,
+        settings: TrainSettings,
         training: TrainingData,
         meta: dict[str, Any],
         ctx: DistributedContext,
@@ -216,7 +167,7 @@ class _ForecasterTrainer:
         return self.model.forecaster.parameters()
 
     def fingerprint(self) -> dict[str, Any]:
-        return {key: self.meta[key] for key in ("forecaster", "tokenizer", "training", "data")}
+        return {key: self.meta[key] for key in ("forecaster", "tokenizer", "mixing", "data")}
 
     def begin(self, start: int) -> None:
         self.forecaster = self.ctx.wrap(self.model.forecaster, self.device)
@@ -258,8 +209,8 @@ def train_world_model(
     out_dir: str | os.PathLike[str],
     counterfactual: DatasetStore | str | os.PathLike[str] | None = None,
     preset: str | ForecasterConfig = "tiny",
-    settings: TrainingSettings = TrainingSettings(),
-    checkpoint_every: int = 50,
+    settings: TrainSettings = WORLD_MODEL_TRAINING,
+    mixing: MixingSettings = MixingSettings(),
     until: int | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -270,12 +221,12 @@ def train_world_model(
 
     ``data`` is the store of real clips (its ``train`` split is used), ``counterfactual`` the
     counterfactual training pool (``adr1 synthesize``'s ``train`` store; required unless
-    ``settings.counterfactual`` is off), ``tokenizer_dir`` an ``adr1 train-tokenizer`` output.
+    ``mixing`` has a real ratio of 1), ``tokenizer_dir`` an ``adr1 train-tokenizer`` output.
     Token tables are cached in ``tokenizer_dir/tokens``.
     """
     ctx = DistributedContext.setup()
     try:
-        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, checkpoint_every, until, progress)
+        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, mixing, until, progress)
     finally:
         ctx.close()
 
@@ -287,26 +238,24 @@ def _train(
     out_dir: str | os.PathLike[str],
     counterfactual: DatasetStore | str | os.PathLike[str] | None,
     preset: str | ForecasterConfig,
-    settings: TrainingSettings,
-    checkpoint_every: int,
+    settings: TrainSettings,
+    mixing: MixingSettings,
     until: int | None,
     progress: bool,
 ) -> dict[str, Any]:
     device = ctx.device()
     config = forecaster_preset(preset) if isinstance(preset, str) else preset
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
-    if settings.counterfactual and settings.real_ratio < 1.0 and counterfactual is None:
+    if mixing.real_ratio < 1.0 and counterfactual is None:
         raise ValueError("a counterfactual pool is needed for a real ratio below 1 (pass --counterfactual DIR, or --no-counterfactual)")
     if settings.batch_size % ctx.world:
         raise ValueError(f"batch size {settings.batch_size} must be divisible by the {ctx.world} processes")
-    if checkpoint_every < 1:
-        raise ValueError(f"checkpoint_every must be positive, got {checkpoint_every}")
     tokenizer = load_tokenizer(tokenizer_dir)
     tokenizer.to(device)
     store.grid.require_same(tokenizer.config.grid, f"tokenizer {tokenizer_dir} against store {store.root}")
     cache = Path(tokenizer_dir) / "tokens"
     cf_store = None
-    if settings.counterfactual and settings.real_ratio < 1.0 and counterfactual is not None:
+    if mixing.real_ratio < 1.0 and counterfactual is not None:
         cf_store = counterfactual if isinstance(counterfactual, DatasetStore) else DatasetStore.open(counterfactual)
     tables: dict[str, TokenTable] = {}
     for turn in ("main", "others"):  # rank 0 fills the cache, the others then read it
@@ -314,12 +263,12 @@ def _train(
             tables["real"] = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
             tables["cf"] = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
         ctx.barrier()
-    training = TrainingData(tables["real"], tables["cf"], settings)
+    training = TrainingData(tables["real"], tables["cf"], mixing.real_ratio, settings.seed)
     out = Path(out_dir)
     meta = {
         "forecaster": config.to_dict(),
         "tokenizer": tokenizer.config.to_dict(),
-        "training": asdict(settings),
+        "mixing": mixing.to_dict(),
         "data": {
             "real": str(Path(store.root).resolve()),
             "real_clips": len(tables["real"]),
@@ -332,5 +281,5 @@ def _train(
     torch.manual_seed(settings.seed)
     model = ImpartialWorldModel(tokenizer, config, name=out.name).to(device)
     trainer = _ForecasterTrainer(model, config, settings, training, meta, ctx, device, out.name)
-    result = fit(trainer, out, settings.harness(checkpoint_every), ctx, stop=until, progress=progress)
+    result = fit(trainer, out, settings, ctx, stop=until, progress=progress)
     return {"step": result.step, "last": result.records[-1] if result.records else None, "out": str(out)}
