@@ -380,7 +380,7 @@ def add_config_flags(
     The flag is :func:`flag_name` of the field, its ``dest`` the field name, its help the
     field's attribute docstring followed by its value in ``defaults`` (an instance of ``cls``, or
     a mapping label -> instance where the default depends on another flag, shown as
-    ``label value, label value``; default: the field's default; a field without one gets a
+    ``label, label: value; label: value``; default: the field's default; a field without one gets a
     required flag). A flag left out
     leaves no attribute, so :func:`config_from_args` keeps the base config's value. Literal and enum fields (and ``metadata=choices(...)``) get
     ``choices``; a tuple field takes its items after the flag (``--horizons-s 1 2 3``; a
@@ -391,9 +391,12 @@ def add_config_flags(
     for f in flag_fields(cls, exclude):
         item, nargs = _flag_type(hints[f.name])  # type: ignore[misc]
         kwargs: dict[str, Any] = {"dest": f.name, "default": argparse.SUPPRESS}
+        default: Any
         if isinstance(defaults, Mapping):
-            shown = {label: _show(getattr(d, f.name)) for label, d in defaults.items()}
-            default = next(iter(shown.values())) if len(set(shown.values())) == 1 else ", ".join(f"{k} {v}" for k, v in shown.items())
+            labels: dict[str, list[str]] = {}
+            for label, d in defaults.items():
+                labels.setdefault(_show(getattr(d, f.name)), []).append(label)
+            default = next(iter(labels)) if len(labels) == 1 else "; ".join(f"{', '.join(k)}: {v}" for v, k in labels.items())
         else:
             default = getattr(defaults, f.name) if defaults is not None else _field_default(f)
         allowed = f.metadata.get(CHOICES)

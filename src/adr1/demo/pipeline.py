@@ -26,6 +26,7 @@ import json
 import os
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -42,14 +43,14 @@ from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
 from adr1.planning.curate import curate
 from adr1.planning.evaluate import RESULT_FILE, evaluate
-from adr1.planning.registry import trainer
+from adr1.planning.registry import pretraining, trainer
 from adr1.rl.config import RefineConfig
 from adr1.rl.refine import refine
 from adr1.train.run import differing_fields
 from adr1.world.generate import generate
-from adr1.world_model.presets import forecaster_preset
+from adr1.world_model.presets import TOKENIZER_TRAINING, WORLD_MODEL_TRAINING, MixingSettings, forecaster_preset
 from adr1.world_model.train_tokenizer import train_tokenizer
-from adr1.world_model.train_world_model import TrainingSettings, train_world_model
+from adr1.world_model.train_world_model import train_world_model
 
 STATE_FILE = "demo.json"
 RFB_FRAME = "ego"
@@ -92,9 +93,7 @@ def tokenizer_stage(demo: Demo) -> None:
         demo.data,
         demo.tokenizer,
         "tiny",
-        steps=demo.config.tokenizer_steps,
-        batch_size=demo.config.tokenizer_batch,
-        seed=demo.seed,
+        replace(TOKENIZER_TRAINING, steps=demo.config.tokenizer_steps, batch_size=demo.config.tokenizer_batch, seed=demo.seed),
         progress=demo.progress,
     )
 
@@ -102,16 +101,24 @@ def tokenizer_stage(demo: Demo) -> None:
 def world_models_stage(demo: Demo) -> None:
     c = demo.config
     variants = {"optimistic": (forecaster_preset("tiny", tag=False, fidelity_weight=0.0), False), "iwm": (forecaster_preset("tiny"), True)}
+    settings = replace(
+        WORLD_MODEL_TRAINING,
+        steps=c.world_model_steps,
+        batch_size=c.world_model_batch,
+        warmup_steps=min(WORLD_MODEL_TRAINING.warmup_steps, c.world_model_steps),
+        seed=demo.seed,
+    )
     for name, (forecaster, counterfactual) in variants.items():
-        settings = TrainingSettings(
-            steps=c.world_model_steps,
-            batch_size=c.world_model_batch,
-            counterfactual=counterfactual,
-            warmup_steps=min(20, c.world_model_steps),
-            seed=demo.seed,
-        )
+        mixing = MixingSettings(no_counterfactual=not counterfactual)
         train_world_model(
-            demo.data, demo.tokenizer, demo.world_model(name), demo.counterfactual / "train", forecaster, settings, progress=demo.progress
+            demo.data,
+            demo.tokenizer,
+            demo.world_model(name),
+            demo.counterfactual / "train",
+            forecaster,
+            settings,
+            mixing,
+            progress=demo.progress,
         )
 
 
@@ -128,9 +135,9 @@ def rfb_stage(demo: Demo) -> None:
 
 def pretrain_stage(demo: Demo) -> None:
     store = DatasetStore.open(demo.data)
-    trainer("ego-mlp")(store, demo.policy("ego-mlp"), steps=demo.config.mlp_steps, seed=demo.seed, progress=demo.progress)
-    for kind in demo.config.planners:
-        trainer(kind)(store, demo.policy(kind), steps=demo.config.policy_steps, seed=demo.seed, progress=demo.progress)
+    for kind, steps in (("ego-mlp", demo.config.mlp_steps), *((kind, demo.config.policy_steps) for kind in demo.config.planners)):
+        settings = replace(pretraining(kind), steps=steps, seed=demo.seed)
+        trainer(kind)(store, demo.policy(kind), settings=settings, progress=demo.progress)
 
 
 def refine_stage(demo: Demo) -> None:

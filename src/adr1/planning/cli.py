@@ -6,12 +6,14 @@ import argparse
 import inspect
 from pathlib import Path
 
+from adr1.config import add_config_flags, config_from_args
 from adr1.data.store import DatasetStore
 from adr1.planning.curate import DEFAULT_SPLITS, curate, format_curation
 from adr1.planning.curation import CURATION_FILE, EVALUATION_SPLITS
 from adr1.planning.evaluate import EXPERT, RESULT_FILE, evaluate, format_table
-from adr1.planning.registry import BUILTIN_PLANNERS, TRAINERS, trainer
+from adr1.planning.registry import BUILTIN_PLANNERS, PRETRAINING, TRAINERS, pretraining, trainer
 from adr1.planning.submission import TrajectoryFile
+from adr1.train.settings import TrainSettings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,13 +71,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "pretrain-policy",
         help="train a planner by imitation of the expert",
         description="Train a planner on the expert trajectories of a dataset's train split; reruns "
-        "with the same arguments resume from the checkpoint in DIR.",
+        "with the same arguments resume from the checkpoint in DIR. The training settings' defaults "
+        "depend on the planner (and for the diffusion planners on --preset: KIND/paper).",
     )
     p.add_argument("--planner", required=True, choices=sorted(TRAINERS), help="planner kind to train")
     p.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     p.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder (created, or resumed)")
-    p.add_argument("--steps", type=int, default=2000, help="optimiser steps in total")
-    p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batch order")
     p.add_argument(
         "--preset",
         default=None,
@@ -84,6 +85,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--device", default=None, help="torch device of the diffusion planners (default cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    defaults = {kind if preset == "tiny" else f"{kind}/{preset}": s for kind, by in PRETRAINING.items() for preset, s in by.items()}
+    add_config_flags(p.add_argument_group("training settings"), TrainSettings, defaults)
     p.set_defaults(run=_run_pretrain)
 
 
@@ -111,7 +114,8 @@ def _run_pretrain(args: argparse.Namespace) -> int:
     unknown = sorted(set(options) - set(inspect.signature(train).parameters))
     if unknown:
         raise ValueError(f"planner {args.planner} takes no {', '.join('--' + k for k in unknown)}")
-    summary = train(DatasetStore.open(args.data), args.out, steps=args.steps, seed=args.seed, progress=not args.quiet, **options)
+    settings = config_from_args(TrainSettings, args, base=pretraining(args.planner, args.preset or "tiny"))
+    summary = train(DatasetStore.open(args.data), args.out, settings=settings, progress=not args.quiet, **options)
     val = "n/a" if summary["val_l1"] is None else f"{summary['val_l1']:.3f}"
     print(
         f"{args.planner}: {summary['steps']} steps (resumed from {summary['resumed_from']}), "

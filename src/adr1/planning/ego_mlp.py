@@ -5,8 +5,9 @@ acceleration (m/s²), the driving command one-hot (left, straight, right) and th
 history rear-axle poses ``(x, y, yaw)`` in the anchor frame, each scaled by a fixed
 constant. Output: the 8×3 trajectory. Trained on the expert trajectories of a
 :class:`~adr1.data.DatasetStore`'s ``train`` split with the L1 loss (metres and radians,
-as NAVSIM), Adam, fixed-size random batches drawn from a seeded generator, so a seed
-fixes the run and a resumed run continues exactly where it stopped (:mod:`adr1.train.loop`).
+as NAVSIM), Adam (defaults ``PRETRAINING["ego-mlp"]`` of :mod:`adr1.planning.registry`),
+fixed-size random batches drawn from a seeded generator, so a seed fixes the run and a
+resumed run continues exactly where it stopped (:mod:`adr1.train.loop`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -26,6 +27,7 @@ from adr1.config import Config, require_positive
 from adr1.data.clip import COMMANDS, HISTORY, PLAN_POSES
 from adr1.data.store import DatasetStore
 from adr1.planning.interface import PlannerInput
+from adr1.planning.registry import pretraining
 from adr1.train.batches import draw_with_replacement
 from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config
 from adr1.train.curves import plot_training_curves
@@ -38,7 +40,7 @@ CURVE_FILE = "loss_curve.png"
 
 @dataclass(frozen=True)
 class EgoMLPConfig(Config):
-    """Network size, input scales and training settings."""
+    """Network size and input scales (the training settings are a :class:`~adr1.train.settings.TrainSettings`)."""
 
     hidden: int = 256
     """Units per hidden layer."""
@@ -54,12 +56,9 @@ class EgoMLPConfig(Config):
     """m: history and output positions are divided / multiplied by this."""
     yaw_scale: float = 0.5
     """rad: history and output yaws are divided / multiplied by this."""
-    lr: float = 1e-3
-    """AdamW learning rate."""
-    batch_size: int = 64
-    """Scenarios per optimiser step."""
-    save_every: int = 200
-    """Optimiser steps between checkpoints."""
+
+    LEGACY_KEYS: ClassVar[frozenset[str]] = frozenset({"lr", "batch_size", "save_every"})
+    """Training settings that checkpoints written before :class:`~adr1.train.settings.TrainSettings` kept here."""
 
     def __post_init__(self) -> None:
         require_positive(self, *(f.name for f in fields(self)))
@@ -160,24 +159,24 @@ class _EgoMLPTrainer:
 
     kind_key, kind, name = "planner", KIND, "pretrain ego-mlp"
 
-    def __init__(self, store: DatasetStore, x: torch.Tensor, y: torch.Tensor, steps: int, seed: int, config: EgoMLPConfig) -> None:
-        self.store, self.x, self.y, self.steps, self.seed, self.config = store, x, y, steps, seed, config
-        torch.manual_seed(seed)
+    def __init__(self, store: DatasetStore, x: torch.Tensor, y: torch.Tensor, config: EgoMLPConfig, settings: TrainSettings) -> None:
+        self.store, self.x, self.y, self.config, self.settings = store, x, y, config, settings
+        torch.manual_seed(settings.seed)
         self.model = EgoMLP(config)
-        self.generators = {"batches": torch.Generator().manual_seed(seed)}
+        self.generators = {"batches": torch.Generator().manual_seed(settings.seed)}
         self.val_l1: float | None = None
 
     def parameters(self) -> Any:
         return self.model.parameters()
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"data": str(Path(self.store.root).resolve()), "split": "train", "seed": int(self.seed), "model": self.config.to_dict()}
+        return {"data": str(Path(self.store.root).resolve()), "split": "train", "model": self.config.to_dict()}
 
     def begin(self, start: int) -> None:
         self.model.train()
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        idx = draw_with_replacement(self.x.shape[0], self.config.batch_size, self.generators["batches"])
+        idx = draw_with_replacement(self.x.shape[0], self.settings.batch_size, self.generators["batches"])
         loss = (self.model(self.x[idx]) - self.y[idx]).abs().mean()
         apply_update(loss, optimizer, list(self.model.parameters()), grad_clip=None)
         return {"loss": float(loss.detach())}
@@ -189,7 +188,7 @@ class _EgoMLPTrainer:
                 with torch.no_grad():
                     self.val_l1 = float((self.model.eval()(torch.from_numpy(val_x)) - torch.from_numpy(val_y)).abs().mean())
         return {
-            "target_steps": int(self.steps),
+            "target_steps": int(self.settings.steps),
             "train_examples": int(self.x.shape[0]),
             "final_loss": record["loss"],
             "val_l1": self.val_l1 if final else None,
@@ -205,30 +204,29 @@ class _EgoMLPTrainer:
 def train_ego_mlp(
     store: DatasetStore,
     out_dir: str | os.PathLike[str],
-    steps: int,
-    seed: int,
-    config: EgoMLPConfig = EgoMLPConfig(),
+    config: EgoMLPConfig | None = None,
+    settings: TrainSettings | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Train (or resume) an ego-status MLP to ``steps`` steps; returns a summary with the loss history.
+    """Train (or resume) an ego-status MLP to ``settings.steps`` steps; returns a summary with the loss history.
 
-    Runs through :func:`adr1.train.loop.fit` (Adam, constant ``config.lr``): ``out_dir``
-    receives the checkpoint (see :mod:`adr1.train.checkpoint`) every ``config.save_every``
-    steps and at the end, ``metrics.jsonl`` and ``loss_curve.png``. A folder that already holds
-    a checkpoint of the same data, seed and model continues from its step (after a crash: from
-    the last checkpoint that was written completely) and ends bit-identical to an uninterrupted
+    ``config`` defaults to ``EgoMLPConfig()``, ``settings`` to ``pretraining("ego-mlp")`` (Adam,
+    constant rate). Runs through :func:`adr1.train.loop.fit`: ``out_dir`` receives the
+    checkpoint (see :mod:`adr1.train.checkpoint`) every ``settings.checkpoint_every`` steps and
+    at the end, ``metrics.jsonl`` and ``loss_curve.png``. A folder that already holds a
+    checkpoint of the same data, model and training settings continues from its step (after a
+    crash: from the last checkpoint that was written completely) and ends bit-identical to an uninterrupted
     run; one of other settings is an error naming the differing fields.
     """
-    if steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {steps}")
+    config = EgoMLPConfig() if config is None else config
+    settings = pretraining("ego-mlp") if settings is None else settings
+    if settings.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {settings.steps}")
     out = Path(out_dir)
     feats, targets = expert_examples(store, "train", config, progress)
     if feats.shape[0] == 0:
         raise ValueError(f"dataset {store.root}: the train split holds no scenarios to learn from")
-    trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), steps, seed, config)
-    settings = TrainSettings(
-        steps=steps, batch_size=config.batch_size, lr=config.lr, optimizer="adam", seed=seed, checkpoint_every=config.save_every
-    )
+    trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), config, settings)
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]
     val_l1 = result.config.get("val_l1") if result.config else None

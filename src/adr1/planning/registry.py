@@ -5,18 +5,21 @@ planner is named by its checkpoint folder, whose ``config.json`` key ``planner``
 which class loads it. Entries are ``"module:attribute"`` strings so that torch is only
 imported when a learned planner is actually used; a new planner kind adds one line to
 :data:`CHECKPOINT_PLANNERS` and, if it is trained by ``pretrain-policy``, one to
-:data:`TRAINERS`.
+:data:`TRAINERS` and its training defaults to :data:`PRETRAINING` (here, not beside the torch
+trainer, so that ``--help`` shows them without importing torch).
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from adr1.planning.interface import Planner
 from adr1.train.checkpoint import CheckpointError, read_config
+from adr1.train.settings import TrainSettings
 
 BUILTIN_PLANNERS: dict[str, str] = {
     "constant-velocity": "adr1.planning.constant_velocity:ConstantVelocityPlanner",
@@ -34,7 +37,36 @@ TRAINERS: dict[str, str] = {
     "diffusion-drive": "adr1.planning.diffusion.train:train_diffusion_drive",
     "dit-ddim": "adr1.planning.diffusion.train:train_dit_ddim",
 }
-"""``pretrain-policy --planner`` choices -> ``train(store, out_dir, steps, seed, progress=...) -> summary dict``."""
+"""``pretrain-policy --planner`` choices -> ``train(store, out_dir, config=None, settings=..., progress=...) -> summary dict``."""
+
+_DIFFUSION_TRAINING = TrainSettings(
+    steps=2000,
+    batch_size=32,
+    lr=1e-3,
+    schedule="warmup",
+    warmup_steps=50,
+    grad_clip=1.0,
+    optimizer="adamw",
+    weight_decay=1e-4,
+    checkpoint_every=200,
+)
+PRETRAINING: dict[str, dict[str, TrainSettings]] = {
+    "ego-mlp": {"tiny": TrainSettings(steps=2000, batch_size=64, lr=1e-3, optimizer="adam", checkpoint_every=200)},
+    "diffusion-drive": {"tiny": _DIFFUSION_TRAINING, "paper": replace(_DIFFUSION_TRAINING, batch_size=64, lr=3e-4, checkpoint_every=1000)},
+    "dit-ddim": {"tiny": _DIFFUSION_TRAINING, "paper": replace(_DIFFUSION_TRAINING, batch_size=64, lr=2e-4, checkpoint_every=1000)},
+}
+"""The training defaults of each :data:`TRAINERS` kind per model preset (the ego MLP has only ``tiny``):
+Adam at a constant rate for the ego MLP; AdamW with a linear warm-up and clipping for the diffusion planners."""
+
+
+def pretraining(kind: str, preset: str = "tiny") -> TrainSettings:
+    """The training defaults of planner ``kind`` with model preset ``preset`` (:data:`PRETRAINING`)."""
+    presets = PRETRAINING.get(kind)
+    if presets is None:
+        raise ValueError(f"no trainer for planner {kind!r}; choose one of {sorted(PRETRAINING)}")
+    if preset not in presets:
+        raise ValueError(f"planner {kind!r} has no preset {preset!r}; choose one of {sorted(presets)}")
+    return presets[preset]
 
 
 def _resolve(target: str) -> Any:

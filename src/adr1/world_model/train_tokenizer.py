@@ -193,9 +193,22 @@ class _TokenizerTrainer:
     generators: dict[str, torch.Generator] = {}
 
     def __init__(
-        self, config: TokenizerConfig, sampler: FrameSampler, validation: list[dict[str, torch.Tensor]], batch_size: int, split: str, out: Path
+        self,
+        config: TokenizerConfig,
+        sampler: FrameSampler,
+        validation: list[dict[str, torch.Tensor]],
+        batch_size: int,
+        split: str,
+        out: Path,
     ) -> None:
-        self.config, self.sampler, self.validation, self.batch_size, self.split, self.out = config, sampler, validation, batch_size, split, out
+        self.config, self.sampler, self.validation, self.batch_size, self.split, self.out = (
+            config,
+            sampler,
+            validation,
+            batch_size,
+            split,
+            out,
+        )
         torch.manual_seed(sampler.seed)
         self.model = SceneTokenizer(config)
         self.model.init_output_bias(

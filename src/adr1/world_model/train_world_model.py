@@ -210,7 +210,7 @@ def train_world_model(
     counterfactual: DatasetStore | str | os.PathLike[str] | None = None,
     preset: str | ForecasterConfig = "tiny",
     settings: TrainSettings = WORLD_MODEL_TRAINING,
-    mixing: MixingSettings = MixingSettings(),
+    mixing: MixingSettings | None = None,
     until: int | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -221,12 +221,12 @@ def train_world_model(
 
     ``data`` is the store of real clips (its ``train`` split is used), ``counterfactual`` the
     counterfactual training pool (``adr1 synthesize``'s ``train`` store; required unless
-    ``mixing`` has a real ratio of 1), ``tokenizer_dir`` an ``adr1 train-tokenizer`` output.
+    ``mixing`` (default ``MixingSettings()``) has a real ratio of 1), ``tokenizer_dir`` an ``adr1 train-tokenizer`` output.
     Token tables are cached in ``tokenizer_dir/tokens``.
     """
     ctx = DistributedContext.setup()
     try:
-        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, mixing, until, progress)
+        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, mixing or MixingSettings(), until, progress)
     finally:
         ctx.close()
 

@@ -2,8 +2,9 @@
 
 :class:`DiffusionConfig` holds what both planners share: the grid the BEV encoder reads,
 the encoder and transformer sizes, the DDIM schedule and sampler, the trajectory
-normalisation and the imitation-training settings. Each planner's module subclasses it with
-its own fields and a ``PRESETS`` table (``tiny`` for this 2-core CPU, ``paper`` for a GPU);
+normalisation and the imitation loss's noise draws (the training settings are a
+:class:`~adr1.train.settings.TrainSettings`, defaults in :data:`adr1.planning.registry.PRETRAINING`).
+Each planner's module subclasses it with its own fields and a ``PRESETS`` table (``tiny`` for this 2-core CPU, ``paper`` for a GPU);
 ``adr1 pretrain-policy`` takes the preset's sizes and replaces ``grid`` with the dataset's.
 """
 
@@ -54,29 +55,19 @@ class DiffusionConfig(Config):
     """x̂_0 is clipped to ± this (none: no clip)."""
     range_margin: float = 0.1
     """Share of each pose coordinate's train-split range added on both sides before it maps to [-1, 1]."""
-    lr: float = 1e-3
-    """AdamW learning rate of imitation training."""
-    weight_decay: float = 1e-4
-    """AdamW weight decay."""
-    warmup_steps: int = 50
-    """Optimiser steps of the linear learning-rate warm-up."""
-    grad_clip: float = 1.0
-    """Gradients are clipped to this norm."""
-    batch_size: int = 32
-    """Observations per optimiser step."""
     noise_samples: int = 4
     """Independent noise draws per observation."""
-    save_every: int = 200
-    """Optimiser steps between checkpoints."""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
     """Preset name -> field overrides (subclasses fill it)."""
     RENAMED_KEYS: ClassVar[dict[str, str]] = {"train_steps": "diffusion_timesteps"}
     """Checkpoints written before the rename store the diffusion timesteps as ``train_steps``."""
+    LEGACY_KEYS: ClassVar[frozenset[str]] = frozenset({"lr", "weight_decay", "warmup_steps", "grad_clip", "batch_size", "save_every"})
+    """Training settings that checkpoints written before :class:`~adr1.train.settings.TrainSettings` kept here."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoder_widths", tuple(int(w) for w in self.encoder_widths))
-        for name in ("patch_size", "d_model", "heads", "layers", "inference_steps", "batch_size", "noise_samples", "save_every"):
+        for name in ("patch_size", "d_model", "heads", "layers", "inference_steps", "noise_samples"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"{type(self).__name__}.{name} must be at least 1, got {getattr(self, name)}")
         if not self.encoder_widths or any(w < 8 or w % 8 for w in self.encoder_widths):
@@ -89,10 +80,9 @@ class DiffusionConfig(Config):
             raise ConfigError(f"{type(self).__name__}.d_model={self.d_model} must be divisible by heads={self.heads}")
         if self.beta_schedule not in BETA_SCHEDULES:
             raise ConfigError(f"{type(self).__name__}.beta_schedule must be one of {BETA_SCHEDULES}, got {self.beta_schedule!r}")
-        for name in ("lr", "min_std"):
-            if not float(getattr(self, name)) > 0.0:
-                raise ConfigError(f"{type(self).__name__}.{name} must be positive, got {getattr(self, name)}")
-        for name in ("eta", "range_margin", "weight_decay", "warmup_steps", "grad_clip"):
+        if not self.min_std > 0.0:
+            raise ConfigError(f"{type(self).__name__}.min_std must be positive, got {self.min_std}")
+        for name in ("eta", "range_margin"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ConfigError(f"{type(self).__name__}.{name} must be non-negative, got {getattr(self, name)}")
 

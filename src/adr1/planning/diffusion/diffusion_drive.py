@@ -72,9 +72,6 @@ class DiffusionDriveConfig(DiffusionConfig):
             "d_model": 256,
             "heads": 8,
             "layers": 4,
-            "batch_size": 64,
-            "lr": 3e-4,
-            "save_every": 1000,
         },
     }
 

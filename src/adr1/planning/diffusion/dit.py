@@ -49,9 +49,6 @@ class DiTConfig(DiffusionConfig):
             "d_model": 384,
             "heads": 6,
             "layers": 12,
-            "batch_size": 64,
-            "lr": 2e-4,
-            "save_every": 1000,
         },
     }
 

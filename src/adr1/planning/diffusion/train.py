@@ -3,11 +3,12 @@
 One loop for both kinds, in the manner of :func:`adr1.planning.ego_mlp.train_ego_mlp`: the
 train split in memory, fixed-size random batches from a seeded generator, the planner's
 :meth:`~adr1.planning.diffusion.base.DiffusionPlanner.imitation_loss` with its noise from a
-second seeded generator, AdamW with a linear warm-up, gradient clipping, all through
-:func:`adr1.train.loop.fit`. Before step 0 the
+second seeded generator, the optimiser of a :class:`~adr1.train.settings.TrainSettings` (defaults
+per kind and preset in :data:`adr1.planning.registry.PRETRAINING`: AdamW with a linear warm-up
+and gradient clipping), all through :func:`adr1.train.loop.fit`. Before step 0 the
 trajectory normaliser is fitted to the train experts and, for ``diffusion-drive``, the
 k-means anchors (seeded by ``seed``); both are saved in the weights. A checkpoint every
-``save_every`` steps holds model, optimiser moments and both generators' states (the loss
+``checkpoint_every`` steps holds model, optimiser moments and both generators' states (the loss
 history is ``metrics.jsonl``), so a rerun of the same command resumes exactly where the last complete checkpoint
 stopped and ends bit-identical to an uninterrupted run.
 """
@@ -29,6 +30,7 @@ from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.data import ExpertSet
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.dit import DiTPlanner
+from adr1.planning.registry import pretraining
 from adr1.train.batches import draw_with_replacement
 from adr1.train.curves import plot_training_curves
 from adr1.train.loop import apply_update, fit
@@ -73,25 +75,26 @@ def train_diffusion_planner(
     kind: str,
     store: DatasetStore,
     out_dir: str | os.PathLike[str],
-    steps: int,
-    seed: int,
+    config: DiffusionConfig | None = None,
+    settings: TrainSettings | None = None,
     preset: str = "tiny",
     progress: bool = True,
     device: str = "cpu",
-    config: DiffusionConfig | None = None,
     announce: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Train (or resume) a ``kind`` planner to ``steps`` steps on ``store``'s train split; returns a summary.
+    """Train (or resume) a ``kind`` planner to ``settings.steps`` steps on ``store``'s train split; returns a summary.
 
-    The model sizes are the ``preset``'s (or ``config``'s) on the dataset's grid; for
+    The model sizes are the ``preset``'s (or ``config``'s) on the dataset's grid, the training
+    settings ``settings`` (default: the preset's, ``pretraining(kind, preset)``); for
     ``diffusion-drive`` the anchor count is lowered (and announced) when the train split
     has fewer distinct expert trajectories. ``out_dir`` receives the checkpoint; one of
-    other data, seed, preset or model settings is an error.
+    other data, preset, model or training settings is an error.
     """
     if kind not in PLANNERS:
         raise ValueError(f"unknown diffusion planner {kind!r}; choose one of {sorted(PLANNERS)}")
-    if steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {steps}")
+    settings = pretraining(kind, preset) if settings is None else settings
+    if settings.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {settings.steps}")
     cls = PLANNERS[kind]
     out = Path(out_dir)
     train = ExpertSet.load(store, "train", progress)
@@ -108,19 +111,7 @@ def train_diffusion_planner(
                 f"using {distinct} anchors instead of {config.num_anchors}"
             )
             config = replace(config, num_anchors=distinct)
-    trainer = _DiffusionTrainer(kind, store, train, config, preset, steps, seed, device)
-    settings = TrainSettings(
-        steps=steps,
-        batch_size=config.batch_size,
-        lr=config.lr,
-        schedule="warmup",
-        warmup_steps=config.warmup_steps,
-        grad_clip=config.grad_clip or None,
-        optimizer="adamw",
-        weight_decay=config.weight_decay,
-        seed=seed,
-        checkpoint_every=config.save_every,
-    )
+    trainer = _DiffusionTrainer(kind, store, train, config, settings, preset, device)
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]
     return {
@@ -144,18 +135,11 @@ class _DiffusionTrainer:
     kind_key = "planner"
 
     def __init__(
-        self, kind: str, store: DatasetStore, train: ExpertSet, config: DiffusionConfig, preset: str, steps: int, seed: int, device: str
+        self, kind: str, store: DatasetStore, train: ExpertSet, config: DiffusionConfig, settings: TrainSettings, preset: str, device: str
     ) -> None:
         self.kind, self.name = kind, f"pretrain {kind}"
-        self.store, self.train, self.config, self.preset, self.steps, self.seed, self.device = (
-            store,
-            train,
-            config,
-            preset,
-            steps,
-            seed,
-            device,
-        )
+        self.store, self.train, self.config, self.settings, self.preset, self.device = store, train, config, settings, preset, device
+        seed = settings.seed
         self.model = build_planner(kind, config, train, seed).to(device)
         self.generators = {"batches": torch.Generator().manual_seed(2 * seed), "noise": torch.Generator().manual_seed(2 * seed + 1)}
         self.count = parameter_count(self.model)
@@ -168,7 +152,6 @@ class _DiffusionTrainer:
         return {
             "data": str(Path(self.store.root).resolve()),
             "split": "train",
-            "seed": int(self.seed),
             "preset": self.preset,
             "model": self.config.to_dict(),
         }
@@ -178,10 +161,10 @@ class _DiffusionTrainer:
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
         obs, expert = self.train.batch(
-            draw_with_replacement(len(self.train), self.config.batch_size, self.generators["batches"]), self.device
+            draw_with_replacement(len(self.train), self.settings.batch_size, self.generators["batches"]), self.device
         )
         loss = self.model.imitation_loss(obs, expert, generator=self.generators["noise"])
-        apply_update(loss, optimizer, list(self.model.parameters()), self.config.grad_clip or None)
+        apply_update(loss, optimizer, list(self.model.parameters()), self.settings.grad_clip)
         return {"loss": float(loss.detach())}
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
@@ -189,7 +172,7 @@ class _DiffusionTrainer:
             self.model.eval()
             self.val_l1 = plan_l1(self.model, ExpertSet.load(self.store, "val", progress=False))
         return {
-            "target_steps": int(self.steps),
+            "target_steps": int(self.settings.steps),
             "train_examples": len(self.train),
             "parameters": self.count,
             "final_loss": record["loss"],
@@ -206,26 +189,24 @@ class _DiffusionTrainer:
 def train_diffusion_drive(
     store: DatasetStore,
     out_dir: str | os.PathLike[str],
-    steps: int,
-    seed: int,
+    config: DiffusionConfig | None = None,
+    settings: TrainSettings | None = None,
     progress: bool = True,
     preset: str = "tiny",
     device: str = "cpu",
-    config: DiffusionConfig | None = None,
 ) -> dict[str, Any]:
     """``pretrain-policy --planner diffusion-drive``: :func:`train_diffusion_planner` of that kind."""
-    return train_diffusion_planner(DiffusionDrivePlanner.kind, store, out_dir, steps, seed, preset, progress, device, config)
+    return train_diffusion_planner(DiffusionDrivePlanner.kind, store, out_dir, config, settings, preset, progress, device)
 
 
 def train_dit_ddim(
     store: DatasetStore,
     out_dir: str | os.PathLike[str],
-    steps: int,
-    seed: int,
+    config: DiffusionConfig | None = None,
+    settings: TrainSettings | None = None,
     progress: bool = True,
     preset: str = "tiny",
     device: str = "cpu",
-    config: DiffusionConfig | None = None,
 ) -> dict[str, Any]:
     """``pretrain-policy --planner dit-ddim``: :func:`train_diffusion_planner` of that kind."""
-    return train_diffusion_planner(DiTPlanner.kind, store, out_dir, steps, seed, preset, progress, device, config)
+    return train_diffusion_planner(DiTPlanner.kind, store, out_dir, config, settings, preset, progress, device)
