@@ -190,7 +190,6 @@ class _TokenizerTrainer:
     """The scene tokenizer as a :class:`~adr1.train.loop.Trainer`: reconstruction of sampled frames, validation at checkpoints."""
 
     kind_key, kind, name = KIND_KEY, KIND, "train-tokenizer"
-    generators: dict[str, torch.Generator] = {}
 
     def __init__(
         self,
@@ -201,6 +200,7 @@ class _TokenizerTrainer:
         split: str,
         out: Path,
     ) -> None:
+        self.generators: dict[str, torch.Generator] = {}
         self.config, self.sampler, self.validation, self.batch_size, self.split, self.out = (
             config,
             sampler,
