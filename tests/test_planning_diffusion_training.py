@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from adr1.planning.diffusion.dit import DiTConfig, DiTPlanner
 from adr1.planning.diffusion.train import parameter_count, plan_l1, train_diffusion_planner
 from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation
-from adr1.planning.registry import planner_by_name
+from adr1.planning.registry import planner_by_name, pretraining
 from adr1.train.checkpoint import CheckpointError
 from adr1.train.run import RunMismatchError
 
@@ -28,11 +29,8 @@ SMALL = {
     "d_model": 16,
     "heads": 2,
     "layers": 1,
-    "batch_size": 4,
-    "save_every": 3,
-    "lr": 3e-3,
-    "warmup_steps": 0,
 }
+SMALL_TRAINING = replace(pretraining("dit-ddim"), batch_size=4, checkpoint_every=3, lr=3e-3, warmup_steps=0)
 CONFIGS = {
     "diffusion-drive": DiffusionDriveConfig(**SMALL, num_anchors=4),
     "dit-ddim": DiTConfig(**SMALL, inference_steps=3, noise_samples=4),
@@ -41,7 +39,8 @@ KINDS = sorted(CONFIGS)
 
 
 def train(kind: str, store: DatasetStore, out, steps: int, seed: int = 0) -> dict:
-    return train_diffusion_planner(kind, store, out, steps, seed, config=CONFIGS[kind], progress=False, announce=lambda _: None)
+    settings = replace(SMALL_TRAINING, steps=steps, seed=seed)
+    return train_diffusion_planner(kind, store, out, CONFIGS[kind], settings, progress=False, announce=lambda _: None)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -69,7 +68,7 @@ def test_training_resumes_exactly(kind, tiny_dataset: DatasetStore, tmp_path):
 
 def test_training_refuses_a_checkpoint_of_other_settings(tiny_dataset: DatasetStore, tmp_path):
     train("dit-ddim", tiny_dataset, tmp_path, 2)
-    with pytest.raises(RunMismatchError, match="holds a checkpoint of other settings: field seed is 0 there, 1 now"):
+    with pytest.raises(RunMismatchError, match=r"holds a checkpoint of other settings: field training\.seed is 0 there, 1 now"):
         train("dit-ddim", tiny_dataset, tmp_path, 3, seed=1)
     with pytest.raises(RunMismatchError, match="field planner is 'dit-ddim' there, 'diffusion-drive' now"):
         train("diffusion-drive", tiny_dataset, tmp_path, 3)
@@ -78,7 +77,8 @@ def test_training_refuses_a_checkpoint_of_other_settings(tiny_dataset: DatasetSt
 def test_anchor_count_falls_to_the_distinct_trajectories(tiny_dataset: DatasetStore, tmp_path):
     said: list[str] = []
     config = DiffusionDriveConfig(**SMALL, num_anchors=50)
-    train_diffusion_planner("diffusion-drive", tiny_dataset, tmp_path, 1, 0, config=config, progress=False, announce=said.append)
+    settings = replace(SMALL_TRAINING, steps=1)
+    train_diffusion_planner("diffusion-drive", tiny_dataset, tmp_path, config, settings, progress=False, announce=said.append)
     n = len(tiny_dataset.entries("train"))
     assert said == [f"note: the train split of {tiny_dataset.root} has {n} distinct expert trajectories; using {n} anchors instead of 50"]
     assert DiffusionDrivePlanner.from_checkpoint(tmp_path).anchors.shape == (n, 8, 3)
@@ -157,7 +157,7 @@ def test_pretrain_policy_then_evaluate_through_the_cli(kind, tiny_dataset: Datas
     printed = capsys.readouterr().out
     assert f"{kind}: 2 steps (resumed from 0)" in printed and f"wrote checkpoint {ckpt}" in printed
     meta = json.loads((ckpt / "config.json").read_text())
-    assert meta["preset"] == "tiny" and meta["seed"] == 1 and meta["model"]["d_model"] == 64
+    assert meta["preset"] == "tiny" and meta["training"]["seed"] == 1 and meta["model"]["d_model"] == 64
     assert (
         main(
             [
@@ -221,7 +221,7 @@ def test_paper_preset_builds_and_takes_one_step_on_the_cpu(cls):
     expert = torch.zeros(1, 8, 3)
     expert[0, :, 0] = 5.0 * 0.5 * torch.arange(1, 9)
     planner.normalizer.fit(expert, config.range_margin)
-    optimizer = torch.optim.AdamW(planner.parameters(), lr=config.lr)
+    optimizer = pretraining(cls.kind, "paper").make_optimizer(planner.parameters())
     loss = planner.imitation_loss(obs, expert, torch.Generator().manual_seed(0))
     loss.backward()
     optimizer.step()

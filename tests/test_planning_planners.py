@@ -26,8 +26,14 @@ from adr1.planning.ego_mlp import EgoMLPConfig, EgoMLPPlanner, train_ego_mlp
 from adr1.train import checkpoint
 from adr1.train.checkpoint import CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.train.run import RunMismatchError
+from adr1.train.settings import TrainSettings
 
-SMALL_MLP = EgoMLPConfig(hidden=32, batch_size=8, save_every=5, lr=3e-3)
+SMALL_MLP = EgoMLPConfig(hidden=32)
+
+
+def small_training(steps: int, seed: int) -> TrainSettings:
+    """Adam at 3e-3 on batches of 8, checkpoints every 5 steps."""
+    return TrainSettings(steps=steps, batch_size=8, lr=3e-3, optimizer="adam", seed=seed, checkpoint_every=5)
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +115,7 @@ def test_plan_batch_matches_plan(tiny_dataset: DatasetStore):
 def uninterrupted(tiny_dataset: DatasetStore, tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     """An ego-mlp trained for 30 steps in one go (checkpoints every 5): its summary and folder (read only)."""
     folder = tmp_path_factory.mktemp("ego_mlp_full")
-    return train_ego_mlp(tiny_dataset, folder, steps=30, seed=3, config=SMALL_MLP, progress=False), folder
+    return train_ego_mlp(tiny_dataset, folder, config=SMALL_MLP, settings=small_training(30, 3), progress=False), folder
 
 
 def test_ego_mlp_trains_saves_loads_and_resumes_exactly(tiny_dataset: DatasetStore, tmp_path, uninterrupted):
@@ -118,8 +124,8 @@ def test_ego_mlp_trains_saves_loads_and_resumes_exactly(tiny_dataset: DatasetSto
     assert losses.shape == (30,) and np.isfinite(losses).all()
     assert losses[-5:].mean() < 0.5 * losses[:5].mean()
     # an interrupted run (stopped at 12 steps) resumed to 30 gives the same weights and losses
-    train_ego_mlp(tiny_dataset, tmp_path / "split", steps=12, seed=3, config=SMALL_MLP, progress=False)
-    resumed = train_ego_mlp(tiny_dataset, tmp_path / "split", steps=30, seed=3, config=SMALL_MLP, progress=False)
+    train_ego_mlp(tiny_dataset, tmp_path / "split", config=SMALL_MLP, settings=small_training(12, 3), progress=False)
+    resumed = train_ego_mlp(tiny_dataset, tmp_path / "split", config=SMALL_MLP, settings=small_training(30, 3), progress=False)
     assert resumed["resumed_from"] == 12
     np.testing.assert_array_equal(resumed["losses"], full["losses"])
     a, b = EgoMLPPlanner.from_checkpoint(full_dir), EgoMLPPlanner.from_checkpoint(tmp_path / "split")
@@ -134,13 +140,13 @@ def test_ego_mlp_trains_saves_loads_and_resumes_exactly(tiny_dataset: DatasetSto
     np.testing.assert_array_equal(plans, a.plan_batch(inputs))
     np.testing.assert_allclose(loaded.plan(inputs[2]), plans[2], atol=1e-5)
     config = json.loads((full_dir / "config.json").read_text())
-    assert config["planner"] == "ego-mlp" and config["step"] == 30 and config["seed"] == 3
+    assert config["planner"] == "ego-mlp" and config["step"] == 30 and config["training"]["seed"] == 3
 
 
 def test_ego_mlp_refuses_a_checkpoint_of_other_settings(tiny_dataset: DatasetStore, tmp_path):
-    train_ego_mlp(tiny_dataset, tmp_path, steps=2, seed=0, config=SMALL_MLP, progress=False)
-    with pytest.raises(RunMismatchError, match=r"holds a checkpoint of other settings: field seed is 0 there, 1 now"):
-        train_ego_mlp(tiny_dataset, tmp_path, steps=4, seed=1, config=SMALL_MLP, progress=False)
+    train_ego_mlp(tiny_dataset, tmp_path, config=SMALL_MLP, settings=small_training(2, 0), progress=False)
+    with pytest.raises(RunMismatchError, match=r"holds a checkpoint of other settings: field training.seed is 0 there, 1 now"):
+        train_ego_mlp(tiny_dataset, tmp_path, config=SMALL_MLP, settings=small_training(4, 1), progress=False)
 
 
 class SimulatedCrash(Exception):
@@ -167,13 +173,13 @@ def test_ego_mlp_resumes_after_a_crash_between_checkpoint_writes(
     run = tmp_path / "run"
     monkeypatch.setattr(checkpoint, "atomic_write_bytes", crashing_write)
     with pytest.raises(SimulatedCrash):
-        train_ego_mlp(tiny_dataset, run, steps=30, seed=3, config=SMALL_MLP, progress=False)
+        train_ego_mlp(tiny_dataset, run, config=SMALL_MLP, settings=small_training(30, 3), progress=False)
     monkeypatch.undo()
     # the folder still holds the complete step-10 checkpoint; the stray step-15 files are ignored
     assert "model-000015.safetensors" in _folder_bytes(run)
     assert read_config(run)["step"] == 10 and read_config(run)["files"]["model"] == "model-000010.safetensors"
     assert EgoMLPPlanner.from_checkpoint(run).plan_batch([]).shape == (0, 8, 3)
-    resumed = train_ego_mlp(tiny_dataset, run, steps=30, seed=3, config=SMALL_MLP, progress=False)
+    resumed = train_ego_mlp(tiny_dataset, run, config=SMALL_MLP, settings=small_training(30, 3), progress=False)
     assert resumed["resumed_from"] == 10
     np.testing.assert_array_equal(resumed["losses"], full["losses"])
     # bit-identical to the uninterrupted run, leftovers cleaned: the same three files with the same bytes
@@ -186,7 +192,7 @@ def test_ego_mlp_resumes_after_a_crash_between_checkpoint_writes(
     ]
     assert _folder_bytes(run) == _folder_bytes(full_dir)
     # a rerun with nothing left to train rewrites the same checkpoint
-    again = train_ego_mlp(tiny_dataset, run, steps=30, seed=3, config=SMALL_MLP, progress=False)
+    again = train_ego_mlp(tiny_dataset, run, config=SMALL_MLP, settings=small_training(30, 3), progress=False)
     assert again["resumed_from"] == 30 and again["losses"] == full["losses"]
     assert _folder_bytes(run) == _folder_bytes(full_dir)
 
@@ -213,7 +219,7 @@ def test_checkpoint_save_replaces_the_previous_step_and_cleans_leftovers(tmp_pat
 
 
 def test_ego_mlp_reports_an_inconsistent_checkpoint(tiny_dataset: DatasetStore, tmp_path):
-    train_ego_mlp(tiny_dataset, tmp_path, steps=2, seed=0, config=SMALL_MLP, progress=False)
+    train_ego_mlp(tiny_dataset, tmp_path, config=SMALL_MLP, settings=small_training(2, 0), progress=False)
     config = json.loads((tmp_path / "config.json").read_text())
     (tmp_path / "config.json").write_text(json.dumps({**config, "step": 7}))
     with pytest.raises(CheckpointError, match=r"key 'files'.'model' must be 'model-000007.safetensors' \(step 7\)"):

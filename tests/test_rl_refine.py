@@ -23,7 +23,7 @@ from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, Diffus
 from adr1.planning.diffusion.train import train_diffusion_drive
 from adr1.planning.ego_mlp import EgoMLPConfig, train_ego_mlp
 from adr1.planning.observation import observations
-from adr1.planning.registry import planner_by_name
+from adr1.planning.registry import planner_by_name, pretraining
 from adr1.reward import RewardBreakdown, RewardConfig
 from adr1.rl import RefineConfig, group_advantages, grpo_step, load_critic, load_policy, rl_loss, sample_groups
 from adr1.rl.batches import POLICY_STREAM, ScenarioSampler, stream_seed
@@ -34,7 +34,7 @@ from adr1.train.distributed import DistributedContext
 from adr1.train.metrics import METRICS_FILE
 from helpers.ddp import free_port, leave_rank
 
-SMALL = {"d_model": 32, "heads": 2, "layers": 1, "batch_size": 4, "num_anchors": 4}
+SMALL = {"d_model": 32, "heads": 2, "layers": 1, "num_anchors": 4}
 """A diffusion-drive small enough for a test: the tiny preset's schedule and sampler, fewer and narrower layers."""
 QUICK = RefineConfig(group=3, batch_size=2, steps=2, lr=1e-3, bc_group=2, checkpoint_every=1)
 """Two steps of two observations with three rollouts each."""
@@ -45,7 +45,7 @@ def pretrained(tiny_dataset: DatasetStore, tmp_path_factory: pytest.TempPathFact
     """A small diffusion-drive checkpoint, pre-trained for two imitation steps."""
     out = tmp_path_factory.mktemp("rl_policy") / "dd"
     config = replace(DiffusionDriveConfig.preset("tiny", grid=tiny_dataset.grid), **SMALL)
-    train_diffusion_drive(tiny_dataset, out, steps=2, seed=0, progress=False, config=config)
+    train_diffusion_drive(tiny_dataset, out, config, replace(pretraining("diffusion-drive"), steps=2, batch_size=4), progress=False)
     return out
 
 
@@ -196,7 +196,7 @@ def test_bad_input_is_refused_with_a_clear_error(tiny_dataset: DatasetStore, pre
         refine(pretrained, "oracle", tiny_dataset, pretrained, QUICK, progress=False)
 
     ego_mlp = tmp_path / "ego_mlp"
-    train_ego_mlp(tiny_dataset, ego_mlp, steps=1, seed=0, config=EgoMLPConfig(hidden=8, depth=1), progress=False)
+    train_ego_mlp(tiny_dataset, ego_mlp, EgoMLPConfig(hidden=8, depth=1), replace(pretraining("ego-mlp"), steps=1), progress=False)
     with pytest.raises(ValueError, match=r"planner .ego-mlp. cannot be refined by GRPO: it needs a diffusion planner"):
         refine(ego_mlp, "oracle", tiny_dataset, out, QUICK, progress=False)
 

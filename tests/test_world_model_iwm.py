@@ -21,15 +21,24 @@ from adr1.occupancy.classes import FREE
 from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 from adr1.train.run import RunMismatchError
+from adr1.train.settings import TrainSettings
 from adr1.world_model import History, load_world_model
 from adr1.world_model.checkpoint import WorldModelCheckpointError, load_iwm
 from adr1.world_model.fidelity import ego_centroid, fidelity_loss
 from adr1.world_model.iwm import ImpartialWorldModel
-from adr1.world_model.presets import ForecasterConfig, TokenizerConfig, forecaster_preset, tokenizer_preset
+from adr1.world_model.presets import (
+    TOKENIZER_TRAINING,
+    WORLD_MODEL_TRAINING,
+    ForecasterConfig,
+    MixingSettings,
+    TokenizerConfig,
+    forecaster_preset,
+    tokenizer_preset,
+)
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.train_tokenizer import QUALITY_FILE, save_tokenizer, train_tokenizer
-from adr1.world_model.train_world_model import TrainingSettings, fidelity_weight_at, train_world_model
+from adr1.world_model.train_world_model import fidelity_weight_at, train_world_model
 from helpers.ddp import free_port, leave_rank
 
 GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.0, -1.0), name="micro")
@@ -297,20 +306,29 @@ def test_imagine_rejects_bad_trajectories_and_other_grids():
 def tokenizer_dir(tiny_dataset: DatasetStore, tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("tokenizer")
     config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
-    train_tokenizer(tiny_dataset, out, config, steps=1, batch_size=2, progress=False)
+    train_tokenizer(tiny_dataset, out, config, replace(TOKENIZER_TRAINING, steps=1, batch_size=2), progress=False)
     return out
 
 
-def _settings(**overrides) -> TrainingSettings:
-    return replace(TrainingSettings(steps=3, batch_size=2, warmup_steps=1, counterfactual=False, seed=5), **overrides)
+REAL_ONLY = MixingSettings(no_counterfactual=True)
+
+
+def _settings(**overrides) -> TrainSettings:
+    return replace(WORLD_MODEL_TRAINING, **{"steps": 3, "batch_size": 2, "warmup_steps": 1, "seed": 5, **overrides})
 
 
 def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
     config = micro_config()
-    whole = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "whole", preset=config, settings=_settings(), progress=False)
-    first = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), until=2, progress=False)
+    whole = train_world_model(
+        tiny_dataset, tokenizer_dir, tmp_path / "whole", preset=config, settings=_settings(), mixing=REAL_ONLY, progress=False
+    )
+    first = train_world_model(
+        tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), mixing=REAL_ONLY, until=2, progress=False
+    )
     assert first["step"] == 2
-    rest = train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), progress=False)
+    rest = train_world_model(
+        tiny_dataset, tokenizer_dir, tmp_path / "split", preset=config, settings=_settings(), mixing=REAL_ONLY, progress=False
+    )
     assert rest["last"] == whole["last"]
     a, b = load_iwm(tmp_path / "whole"), load_iwm(tmp_path / "split")
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
@@ -320,14 +338,28 @@ def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
 
 
 def test_a_checkpoint_of_other_settings_is_refused(tiny_dataset, tokenizer_dir, tmp_path):
-    train_world_model(tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), progress=False)
+    train_world_model(
+        tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), mixing=REAL_ONLY, progress=False
+    )
     with pytest.raises(RunMismatchError, match=r"field forecaster.tag is True there, False now"):
         train_world_model(
-            tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(tag=False), settings=_settings(steps=1), progress=False
+            tiny_dataset,
+            tokenizer_dir,
+            tmp_path / "run",
+            preset=micro_config(tag=False),
+            settings=_settings(steps=1),
+            mixing=REAL_ONLY,
+            progress=False,
         )
     with pytest.raises(RunMismatchError, match=r"field training.lr is 0.001 there, 0.1 now"):
         train_world_model(
-            tiny_dataset, tokenizer_dir, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1, lr=0.1), progress=False
+            tiny_dataset,
+            tokenizer_dir,
+            tmp_path / "run",
+            preset=micro_config(),
+            settings=_settings(steps=1, lr=0.1),
+            mixing=REAL_ONLY,
+            progress=False,
         )
 
 
@@ -335,12 +367,21 @@ def test_resume_with_a_retrained_tokenizer_is_refused(tiny_dataset, tokenizer_di
     tokenizer = tmp_path / "tokenizer"
     shutil.copytree(tokenizer_dir, tokenizer)
     train_world_model(
-        tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), until=1, progress=False
+        tiny_dataset,
+        tokenizer,
+        tmp_path / "run",
+        preset=micro_config(),
+        settings=_settings(steps=2),
+        mixing=REAL_ONLY,
+        until=1,
+        progress=False,
     )
     config = tokenizer_preset("tiny", widths=(8, 8), class_embed_dim=2, latent_dim=16, codebook_size=32, vq_kmeans_init=False)
-    train_tokenizer(tiny_dataset, tokenizer, config, steps=2, batch_size=2, progress=False)
+    train_tokenizer(tiny_dataset, tokenizer, config, replace(TOKENIZER_TRAINING, steps=2, batch_size=2), progress=False)
     with pytest.raises(RunMismatchError, match=r"field data.tokenizer_weights_sha256 is '[0-9a-f]+' there"):
-        train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), progress=False)
+        train_world_model(
+            tiny_dataset, tokenizer, tmp_path / "run", preset=micro_config(), settings=_settings(steps=2), mixing=REAL_ONLY, progress=False
+        )
 
 
 @pytest.mark.parametrize(("ego_error", "fidelity", "warns"), [(9.0, True, True), (1.0, True, False), (9.0, False, False)])
@@ -351,7 +392,9 @@ def test_fidelity_warns_about_a_tokenizer_that_draws_no_ego(tiny_dataset, tokeni
     config = micro_config(fidelity_weight=0.02 if fidelity else 0.0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        train_world_model(tiny_dataset, tokenizer, tmp_path / "run", preset=config, settings=_settings(steps=1), progress=False)
+        train_world_model(
+            tiny_dataset, tokenizer, tmp_path / "run", preset=config, settings=_settings(steps=1), mixing=REAL_ONLY, progress=False
+        )
     said = [str(w.message) for w in caught if "ego-centroid error" in str(w.message)]
     assert said == (
         [
@@ -368,7 +411,9 @@ def test_a_tokenizer_of_another_grid_is_refused(tiny_dataset, tmp_path):
     model = micro_tokenizer()
     save_tokenizer(tmp_path, model, 0)
     with pytest.raises(GridMismatchError):
-        train_world_model(tiny_dataset, tmp_path, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), progress=False)
+        train_world_model(
+            tiny_dataset, tmp_path, tmp_path / "run", preset=micro_config(), settings=_settings(steps=1), mixing=REAL_ONLY, progress=False
+        )
 
 
 def test_counterfactual_pool_is_required_below_ratio_one(tiny_dataset, tokenizer_dir, tmp_path):
@@ -378,7 +423,8 @@ def test_counterfactual_pool_is_required_below_ratio_one(tiny_dataset, tokenizer
             tokenizer_dir,
             tmp_path / "run",
             preset=micro_config(),
-            settings=_settings(counterfactual=True, real_ratio=0.8),
+            settings=_settings(),
+            mixing=MixingSettings(real_ratio=0.8),
             progress=False,
         )
 

@@ -16,7 +16,7 @@ from adr1.train.checkpoint import CONFIG_FILE, CheckpointError
 from adr1.train.metrics import METRICS_FILE
 from adr1.train.run import RunMismatchError
 from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
-from adr1.world_model.presets import TokenizerConfig, tokenizer_preset
+from adr1.world_model.presets import TOKENIZER_TRAINING, TokenizerConfig, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 from adr1.world_model.train_tokenizer import (
@@ -200,9 +200,15 @@ def _tiny_grid_config(tiny_dataset) -> TokenizerConfig:
 
 def test_resume_gives_the_same_next_loss(tiny_dataset, tmp_path):
     config = _tiny_grid_config(tiny_dataset)
-    straight = train_tokenizer(tiny_dataset, tmp_path / "a", config, steps=3, batch_size=2, seed=4, progress=False)
-    train_tokenizer(tiny_dataset, tmp_path / "b", config, steps=2, batch_size=2, seed=4, progress=False)
-    resumed = train_tokenizer(tiny_dataset, tmp_path / "b", config, steps=3, batch_size=2, seed=4, progress=False)
+    straight = train_tokenizer(
+        tiny_dataset, tmp_path / "a", config, settings=replace(TOKENIZER_TRAINING, steps=3, batch_size=2, seed=4), progress=False
+    )
+    train_tokenizer(
+        tiny_dataset, tmp_path / "b", config, settings=replace(TOKENIZER_TRAINING, steps=2, batch_size=2, seed=4), progress=False
+    )
+    resumed = train_tokenizer(
+        tiny_dataset, tmp_path / "b", config, settings=replace(TOKENIZER_TRAINING, steps=3, batch_size=2, seed=4), progress=False
+    )
     assert resumed["last"] == straight["last"]
     lines = [json.loads(line) for line in (tmp_path / "b" / METRICS_FILE).read_text().splitlines()]
     assert [r["step"] for r in lines] == [1, 2, 3]
@@ -215,11 +221,19 @@ def test_checkpoint_of_another_grid_or_preset_is_refused(tiny_dataset, tmp_path)
     with pytest.raises(CheckpointError, match=rf"{CONFIG_FILE}: field 'config.grid' is \(16, 16, 4\)"):
         load_tokenizer(tmp_path, expected=tokenizer_preset("tiny"))
     out = tmp_path / "run"
-    train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=1, batch_size=1, progress=False)
+    train_tokenizer(
+        tiny_dataset, out, _tiny_grid_config(tiny_dataset), settings=replace(TOKENIZER_TRAINING, steps=1, batch_size=1), progress=False
+    )
     with pytest.raises(RunMismatchError, match=r"field config.name is 'small' there, 'tiny' now"):
-        train_tokenizer(tiny_dataset, out, "tiny", steps=2, batch_size=1, progress=False)
+        train_tokenizer(tiny_dataset, out, "tiny", settings=replace(TOKENIZER_TRAINING, steps=2, batch_size=1), progress=False)
     with pytest.raises(RunMismatchError, match=r"other settings: field training.seed is 0 there, 1 now; use another"):
-        train_tokenizer(tiny_dataset, out, _tiny_grid_config(tiny_dataset), steps=2, batch_size=1, seed=1, progress=False)
+        train_tokenizer(
+            tiny_dataset,
+            out,
+            _tiny_grid_config(tiny_dataset),
+            settings=replace(TOKENIZER_TRAINING, steps=2, batch_size=1, seed=1),
+            progress=False,
+        )
 
 
 def test_cli_trains_and_says_where(tiny_dataset, tmp_path, capsys):
@@ -293,9 +307,7 @@ def test_training_measures_reconstruction_at_each_checkpoint(tiny_dataset, tmp_p
         tiny_dataset,
         out,
         _tiny_grid_config(tiny_dataset),
-        steps=2,
-        batch_size=2,
-        checkpoint_every=1,
+        replace(TOKENIZER_TRAINING, steps=2, batch_size=2, checkpoint_every=1),
         progress=False,
         validation_frames=3,
         validation_split="train",
@@ -316,4 +328,10 @@ def test_a_tokenizer_folder_of_the_old_format_is_refused_with_the_way_out(tiny_d
     ):
         load_tokenizer(tmp_path)
     with pytest.raises(CheckpointError, match="tokenizer of an older adr1"):
-        train_tokenizer(tiny_dataset, tmp_path, _tiny_grid_config(tiny_dataset), steps=1, batch_size=1, progress=False)
+        train_tokenizer(
+            tiny_dataset,
+            tmp_path,
+            _tiny_grid_config(tiny_dataset),
+            settings=replace(TOKENIZER_TRAINING, steps=1, batch_size=1),
+            progress=False,
+        )
