@@ -453,7 +453,8 @@ def test_cli_trains_and_the_checkpoint_loads_as_a_world_model(tiny_dataset, toke
     assert rc == 0 and str(out) in capsys.readouterr().out
     config = json.loads((out / "config.json").read_text())
     assert config["world_model"] == "iwm" and config["forecaster"]["tag"] is False
-    assert config["forecaster"]["fidelity_weight"] == 0.0 and config["training"]["real_ratio"] == 1.0
+    assert config["forecaster"]["fidelity_weight"] == 0.0 and config["mixing"] == {"real_ratio": 1.0, "no_counterfactual": True}
+    assert config["training"]["schedule"] == "warmup-cosine" and config["training"]["steps"] == 1
     model = load_world_model(out)
     assert isinstance(model, ImpartialWorldModel) and model.name == "iwm"
     clip = tiny_dataset.load_clip(tiny_dataset.entries()[0]["id"])
