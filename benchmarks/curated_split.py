@@ -16,6 +16,7 @@ import argparse
 import sys
 import time
 from collections import Counter
+from dataclasses import replace
 from itertools import pairwise
 from pathlib import Path
 
@@ -25,7 +26,7 @@ from adr1.planning.curation import REASONS, UNCURATED
 from adr1.planning.evaluate import EXPERT, evaluate
 from adr1.planning.evaluation_result import PDM_DIFFERENCE_COLUMNS, PDM_SUB_SCORE_COLUMNS, PDMS_COLUMNS
 from adr1.planning.pdm_summary import compare_pdm
-from adr1.planning.registry import trainer
+from adr1.planning.registry import pretraining, trainer
 from adr1.table import Column, Table
 from adr1.world.generate import generate
 from report import ROOT, command_line, load_average, machine_line, splice, write_report
@@ -111,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     doc = curate(store, progress=False, announce=quiet)
     seconds_curate = time.perf_counter() - start
     start = time.perf_counter()
-    mlp = trainer("ego-mlp")(store, args.work / "ego-mlp", steps=args.mlp_steps, seed=args.seed, progress=False)
+    settings = replace(pretraining("ego-mlp"), steps=args.mlp_steps, seed=args.seed)
+    mlp = trainer("ego-mlp")(store, args.work / "ego-mlp", settings=settings, progress=False)
     seconds_train = time.perf_counter() - start
     planners = {
         "constant-velocity": "constant-velocity",

@@ -23,6 +23,7 @@ import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ import torch
 import adr1.rl.critics as critics
 from adr1.data.store import DatasetStore
 from adr1.planning.diffusion.train import train_diffusion_drive
+from adr1.planning.registry import pretraining
 from adr1.rl import RefineConfig, grpo_step, load_critic, load_policy
 from adr1.rl.batches import ScenarioSampler
 from adr1.train.distributed import DistributedContext
@@ -120,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         policy_dir = args.policy
         if policy_dir is None:
             policy_dir = Path(tmp) / "policy"
-            train_diffusion_drive(store, policy_dir, steps=args.pretrain_steps, seed=args.seed, progress=False)
+            settings = replace(pretraining("diffusion-drive"), steps=args.pretrain_steps, seed=args.seed)
+            train_diffusion_drive(store, policy_dir, settings=settings, progress=False)
         rows = []
         for threads in args.threads:
             torch.set_num_threads(threads)
