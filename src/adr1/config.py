@@ -371,10 +371,7 @@ def _show(value: Any) -> str:
 
 
 def add_config_flags(
-    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
-    cls: type,
-    defaults: Any = None,
-    exclude: Iterable[str] = (),
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: type, defaults: Any = None, exclude: Iterable[str] = ()
 ) -> None:
     """Add one flag per field of the dataclass ``cls`` (see :func:`flag_fields`) to ``parser``.
 
