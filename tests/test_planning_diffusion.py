@@ -22,7 +22,7 @@ from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation, ego_status, observations
 
 GRID = GridSpec(shape=(16, 16, 4), voxel=(5.0, 5.0, 1.6), range_min=(-40.0, -40.0, -1.0), name="test16")
-SMALL = {"grid": GRID, "patch_size": 2, "encoder_widths": (8, 16), "d_model": 16, "heads": 2, "layers": 1, "batch_size": 4}
+SMALL = {"grid": GRID, "patch_size": 2, "encoder_widths": (8, 16), "d_model": 16, "heads": 2, "layers": 1}
 
 
 def straight(speeds: list[float]) -> torch.Tensor:
