@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -186,27 +187,8 @@ class _DiffusionTrainer:
         plot_training_curves(records, {"imitation loss": ("loss",)}, out / CURVE_FILE, log_scale=("imitation loss",))
 
 
-def train_diffusion_drive(
-    store: DatasetStore,
-    out_dir: str | os.PathLike[str],
-    config: DiffusionConfig | None = None,
-    settings: TrainSettings | None = None,
-    progress: bool = True,
-    preset: str = "tiny",
-    device: str = "cpu",
-) -> dict[str, Any]:
-    """``pretrain-policy --planner diffusion-drive``: :func:`train_diffusion_planner` of that kind."""
-    return train_diffusion_planner(DiffusionDrivePlanner.kind, store, out_dir, config, settings, preset, progress, device)
+train_diffusion_drive = partial(train_diffusion_planner, DiffusionDrivePlanner.kind)
+"""``pretrain-policy --planner diffusion-drive``: :func:`train_diffusion_planner` of that kind."""
 
-
-def train_dit_ddim(
-    store: DatasetStore,
-    out_dir: str | os.PathLike[str],
-    config: DiffusionConfig | None = None,
-    settings: TrainSettings | None = None,
-    progress: bool = True,
-    preset: str = "tiny",
-    device: str = "cpu",
-) -> dict[str, Any]:
-    """``pretrain-policy --planner dit-ddim``: :func:`train_diffusion_planner` of that kind."""
-    return train_diffusion_planner(DiTPlanner.kind, store, out_dir, config, settings, preset, progress, device)
+train_dit_ddim = partial(train_diffusion_planner, DiTPlanner.kind)
+"""``pretrain-policy --planner dit-ddim``: :func:`train_diffusion_planner` of that kind."""
