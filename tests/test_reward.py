@@ -28,7 +28,7 @@ from adr1.reward import (
 
 GRID = GridSpec((40, 16, 10), (0.5, 0.5, 0.4), (-5.0, -4.0, -1.0), name="hand")
 EGO = EgoSpec(length=4.0, width=2.0, height=1.6, rear_axle_to_rear=1.0, wheelbase=2.5)
-CFG = RewardConfig(ego=EGO)
+CFG = RewardConfig(ego=EGO, contact_margin=0.0)  # the box as it is: the counts below are exact
 EGO_VOXELS = 32 * 4
 ROUTE = np.array([[-5.0, 0.0], [15.0, 0.0]])
 ROAD, CAR, BARRIER, MANMADE, SIDEWALK, TERRAIN = 11, 4, 1, 15, 13, 14
@@ -52,10 +52,10 @@ def straight(frames: int, speed: float, dt: float = 0.5) -> np.ndarray:
     return np.stack([x, np.zeros(frames), np.zeros(frames)], axis=1)[None]
 
 
-def both(sem, traj, grid=GRID, route=ROUTE, limit=2.0, config=CFG, ego_base_z=None, crop_margin_m=2.0):
+def both(sem, traj, grid=GRID, route=ROUTE, limit=2.0, config=CFG, ego_base_z=None, crop_margin_m=2.0, comfort=None):
     """compute_rewards, after checking it against reference_rewards on the same input."""
-    fast = compute_rewards(sem, traj, grid, route, limit, config, ego_base_z, crop_margin_m=crop_margin_m)
-    ref = reference_rewards(sem, traj, grid, route, limit, config, ego_base_z)
+    fast = compute_rewards(sem, traj, grid, route, limit, config, ego_base_z, comfort, crop_margin_m=crop_margin_m)
+    ref = reference_rewards(sem, traj, grid, route, limit, config, ego_base_z, comfort)
     for name, value in fast.as_dict().items():
         np.testing.assert_allclose(value, ref.as_dict()[name], rtol=1e-12, atol=1e-15, err_msg=name)
     return fast
@@ -70,7 +70,7 @@ def assert_safe(r) -> None:
 def test_clean_drive_scores_only_progress_and_velocity(grid, ego, speed):
     frames = 6
     route = np.array([[-40.0, 0.0], [0.0, 0.0], [39.0, 0.0]])
-    r = both(flat_road(frames, grid), straight(frames, speed), grid, route, speed, RewardConfig(ego=ego))
+    r = both(flat_road(frames, grid), straight(frames, speed), grid, route, speed, RewardConfig(ego=ego, contact_margin=0.0))
     assert_safe(r)
     np.testing.assert_array_equal(r.velocity, [1.0])
     np.testing.assert_allclose(r.progress, [1.0])  # 6 * 0.5 s * speed metres over speed * 3 s
@@ -105,7 +105,7 @@ def test_progress_follows_a_bent_route_and_a_horizon_override():
     np.testing.assert_allclose(route_arclength(route, np.array([[10.5, 4.0], [5.0, -1.0], [-3.0, 0.0]])), [14.0, 5.0, 0.0])
     traj = np.array([[[5.0, 0.0, 0.0], [10.0, 4.0, np.pi / 2]]])
     np.testing.assert_allclose(both(flat_road(2), traj, route=route, limit=20.0).progress, [14.0 / (20.0 * 1.0)])
-    long = RewardConfig(ego=EGO, horizon_s=4.0)
+    long = RewardConfig(ego=EGO, contact_margin=0.0, horizon_s=4.0)
     np.testing.assert_allclose(both(flat_road(2), traj, route=route, limit=20.0, config=long).progress, [14.0 / (20.0 * 4.0)])
 
 
@@ -118,7 +118,7 @@ def test_car_overlapping_the_ego_box():
     np.testing.assert_allclose(r.collision, [1.0 + iou])
     np.testing.assert_array_equal(r.collision_hits, [[0, 1, 0]])
     np.testing.assert_allclose(r.safety_penalty, [20 * (1.0 + iou)])
-    weighted = RewardConfig(ego=EGO, c_base=3.0, c_iou=10.0)
+    weighted = RewardConfig(ego=EGO, contact_margin=0.0, c_base=3.0, c_iou=10.0)
     np.testing.assert_allclose(both(sem, standing(3), config=weighted).collision, [3.0 + 10.0 * iou])
 
 
@@ -142,7 +142,7 @@ def test_static_barrier_counts_by_default_and_not_dynamic_only():
     sem = flat_road(1)
     sem[0, 0, 8:16, 9, 1:3] = BARRIER  # 16 voxels, all inside the ego
     np.testing.assert_allclose(both(sem, standing(1)).collision, [1.0 + 16 / EGO_VOXELS])
-    dynamic_only = RewardConfig(ego=EGO, static_obstacles_collide=False)
+    dynamic_only = RewardConfig(ego=EGO, contact_margin=0.0, static_obstacles_collide=False)
     assert both(sem, standing(1), config=dynamic_only).collision[0] == 0.0
     assert RewardConfig.paper(ego=EGO).collision_classes == dynamic_only.collision_classes
 
@@ -173,14 +173,14 @@ def test_terrain_is_offroad_by_default_but_not_for_the_paper_set():
     sem = flat_road(1)
     sem[..., 8:, 0] = TERRAIN
     np.testing.assert_allclose(both(sem, standing(1)).offroad, [0.5])
-    assert both(sem, standing(1), config=RewardConfig(ego=EGO, non_drivable=PAPER_NON_DRIVABLE)).offroad[0] == 0.0
+    assert both(sem, standing(1), config=RewardConfig(ego=EGO, contact_margin=0.0, non_drivable=PAPER_NON_DRIVABLE)).offroad[0] == 0.0
 
 
 def test_empty_columns_are_not_offroad_unless_free_is_listed():
     sem = flat_road(1)
     sem[..., 8:, 0] = FREE
     assert both(sem, standing(1)).offroad[0] == 0.0
-    strict = RewardConfig(ego=EGO, non_drivable=RewardConfig().non_drivable | {FREE})
+    strict = RewardConfig(ego=EGO, contact_margin=0.0, non_drivable=RewardConfig().non_drivable | {FREE})
     np.testing.assert_allclose(both(sem, standing(1), config=strict).offroad, [0.5])
 
 
@@ -248,7 +248,8 @@ def test_ablation_switches_zero_a_group_but_keep_reporting_it():
     np.testing.assert_array_equal(no_safety.collision, full.collision)
     np.testing.assert_array_equal(no_safety.safety_penalty, full.safety_penalty)
     no_task = both(sem, traj, config=CFG.without("progress"))
-    np.testing.assert_allclose(no_task.total, -20 * full.collision)
+    np.testing.assert_array_equal(full.ttc, [1.0])  # the barrier is in the box at frame 0: its 0 s projection meets it
+    np.testing.assert_allclose(no_task.total, -20 * full.collision - 1.0 * full.ttc)
     everything = CFG.without(*GROUPS)
     assert everything.disabled == frozenset(COMPONENTS)
     assert both(sem, traj, config=everything).total[0] == 0.0
@@ -287,3 +288,69 @@ def test_config_round_trips_through_json():
     back = RewardConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
     assert back == cfg
     assert RewardConfig.from_dict({}) == RewardConfig()
+
+
+def test_ttc_flags_an_obstacle_the_moving_box_reaches_within_0_9_s():
+    # Ego at 2 m/s along +x: poses 0, 1, 2 at x = 1, 2, 3 m, box x in [x - 1, x + 3) m. A barrier column at
+    # x in [6.5, 7) m, in the last frame only. Pose 0 (front at 4 m) moved on 2 m/s x 0.9 s = 1.8 m does not
+    # reach it. Pose 1 (front at 5 m) reaches it with the 0.9 s projection, read in frame 1 + round(0.9 / 0.5)
+    # = 3, clipped to the last frame, 2. Pose 2 (front at 6 m) reaches it with 0.3 s (0.6 m), frame 2 too.
+    sem = flat_road(3)
+    sem[0, 2, 23, 6:10, 1:3] = BARRIER
+    r = both(sem, straight(3, 2.0))
+    np.testing.assert_array_equal(r.ttc_frames, [[0.0, 1.0, 1.0]])
+    late = flat_road(3)
+    late[0, 1, 23, 6:10, 1:3] = BARRIER  # only in frame 1: pose 0 does not reach it, poses 1 and 2 read frame 2
+    np.testing.assert_array_equal(both(late, straight(3, 2.0)).ttc_frames, [[0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(r.ttc, [1.0])
+    np.testing.assert_array_equal(r.collision, [0.0])  # never inside the box itself
+    np.testing.assert_allclose(r.total, r.progress + 0.5 * r.velocity - 1.0)
+
+
+def test_ttc_never_flags_a_standing_ego_nor_an_obstacle_behind():
+    sem = flat_road(2)
+    sem[0, :, 20, 6:10, 1:3] = BARRIER  # 1 m ahead of the standing ego's front edge (x = 3)
+    np.testing.assert_array_equal(both(sem, standing(2)).ttc, [0.0])
+    behind = flat_road(3)
+    behind[0, :, 2:4, 6:10, 1:3] = BARRIER  # x in [-4, -3) m, behind the rear edge
+    np.testing.assert_array_equal(both(behind, straight(3, 2.0)).ttc, [0.0])
+
+
+def test_comfort_is_the_callers_penalty_weighted_and_checked():
+    sem, traj = flat_road(2), straight(2, 2.0)
+    plain = both(sem, traj)
+    rough = both(sem, traj, comfort=np.array([1.0]))
+    np.testing.assert_array_equal(plain.comfort, [0.0])
+    np.testing.assert_allclose(rough.total, plain.total - 0.5)
+    with pytest.raises(ValueError, match="comfort must be float"):
+        compute_rewards(sem, traj, GRID, ROUTE, 2.0, CFG, comfort=np.array([1.5]))
+    with pytest.raises(ValueError, match="comfort must be float"):
+        compute_rewards(sem, traj, GRID, ROUTE, 2.0, CFG, comfort=np.zeros(2))
+
+
+def test_gated_total_zeroes_the_task_part_on_a_collision_like_pdms():
+    gated = RewardConfig(ego=EGO, contact_margin=0.0, aggregation="gated")
+    sem, traj = flat_road(2), straight(2, 2.0)
+    clean = both(sem, traj, config=gated, comfort=np.array([1.0]))
+    # task part: (1 * (1 - ttc) + 0.5 * (1 - comfort) + 1 * progress + 0.5 * velocity) / 3, here ttc 0, comfort 1
+    np.testing.assert_allclose(clean.total, (1.0 + 0.0 + clean.progress + 0.5 * clean.velocity) / 3.0)
+    sem[0, 1, 8:16, 9, 1:3] = BARRIER
+    hit = both(sem, traj, config=gated)
+    assert hit.collision[0] > 0
+    np.testing.assert_allclose(hit.total, [0.0])  # gated to 0; clearance and stability are 0 on a flat open road
+    assert RewardConfig.paper().weights["ttc"] == 0.0 and RewardConfig.paper().weights["comfort"] == 0.0
+    with pytest.raises(ValueError, match="aggregation"):
+        RewardConfig(aggregation="product")
+
+
+def test_contact_margin_grows_the_footprint_by_half_a_voxel_by_default():
+    # A barrier column just beyond the front edge (x = 3 m): the box as it is misses it, 0.3 m more covers the
+    # column whose centre is 0.25 m ahead of the edge.
+    sem = flat_road(1)
+    sem[0, 0, 16, 6:10, 1:3] = BARRIER  # x in [3, 3.5) m, centre 3.25 m
+    assert both(sem, standing(1)).collision[0] == 0.0
+    assert both(sem, standing(1), config=RewardConfig(ego=EGO, contact_margin=0.3)).collision[0] > 0.0
+    assert RewardConfig(ego=EGO).footprint(GRID).length == EGO.length + 0.5
+    assert RewardConfig(ego=EGO, contact_margin=0.1).footprint(GRID).width == pytest.approx(EGO.width + 0.2)
+    with pytest.raises(ValueError, match="contact_margin"):
+        RewardConfig(contact_margin=-0.1)

@@ -1,4 +1,4 @@
-"""The GRPO critic: a world model imagines the first F poses, the 4D reward scores them."""
+"""The GRPO critic: the plan is tracked, a world model imagines the first F poses, the reward scores all 8."""
 
 from __future__ import annotations
 
@@ -6,10 +6,13 @@ import numpy as np
 import pytest
 
 from adr1.data import DatasetStore, Scenario
-from adr1.data.clip import FUTURE
+from adr1.data.clip import FUTURE, PLAN_POSES
+from adr1.planning.comfort import comfort_checks
+from adr1.planning.tracking import track_trajectories
 from adr1.reward import RewardConfig, compute_rewards
 from adr1.rl import NO_4D_COMPONENTS, WorldModelCritic, critic_reward_config, load_critic
 from adr1.world_model import History
+from adr1.world_model.horizon import extend_horizon
 
 
 def _scenario(store: DatasetStore) -> Scenario:
@@ -26,21 +29,46 @@ def _candidates(scenario: Scenario) -> np.ndarray:
     return out
 
 
-def test_oracle_critic_scores_the_true_future_of_the_first_f_poses(tiny_dataset: DatasetStore) -> None:
+def _tracked(clip, plans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The tracked poses at 0.5 .. 4 s float[G, 8, 3] and the comfort penalty float[G] the critic scores."""
+    states = track_trajectories(plans, float(clip.ego_speed[clip.history - 1]), float(clip.ego_accel[clip.history - 1]))
+    return states.poses[:, 5::5], (~comfort_checks(states).all(axis=1)).astype(float)
+
+
+def test_oracle_critic_scores_the_tracked_plan_over_4_s(tiny_dataset: DatasetStore) -> None:
     scenario = _scenario(tiny_dataset)
     clip = scenario.clip
     plans = _candidates(scenario)
     critic = load_critic("oracle", tiny_dataset)
     got = critic.score(History.from_clip(clip), plans)
+    poses, comfort = _tracked(clip, plans)
     future = np.broadcast_to(clip.semantics[clip.history : clip.history + FUTURE], (5, FUTURE, *clip.grid.shape))
-    want = compute_rewards(future, plans[:, :FUTURE], clip.grid, clip.route, clip.speed_limit, RewardConfig())
+    world = extend_horizon(np.ascontiguousarray(future), PLAN_POSES, clip.grid)
+    want = compute_rewards(world, poses, clip.grid, clip.route, clip.speed_limit, RewardConfig(), comfort=comfort)
     for name, value in want.as_dict().items():
         np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)
+    assert got.collision_frames.shape == (5, PLAN_POSES)
     assert len(np.unique(got.total)) > 1  # the shifted plans are told apart
-    # Poses 7 and 8 (3.5 s, 4 s) are not imagined and do not enter the reward.
+    # Poses 7 and 8 (3.5 s, 4 s) are scored: moving them changes every reward.
     moved = plans.copy()
-    moved[:, FUTURE:] += 30.0
+    moved[:, FUTURE:, 1] += 30.0
+    assert np.all(critic.score(History.from_clip(clip), moved).total != got.total)
+
+
+def test_untracked_six_pose_critic_is_the_papers_reading(tiny_dataset: DatasetStore) -> None:
+    scenario = _scenario(tiny_dataset)
+    clip = scenario.clip
+    plans = _candidates(scenario)
+    critic = WorldModelCritic(load_critic("oracle", tiny_dataset).world_model, RewardConfig(), horizon=FUTURE, tracked=False)
+    got = critic.score(History.from_clip(clip), plans)
+    future = np.broadcast_to(clip.semantics[clip.history : clip.history + FUTURE], (5, FUTURE, *clip.grid.shape))
+    want = compute_rewards(future, plans[:, :FUTURE], clip.grid, clip.route, clip.speed_limit, RewardConfig())
+    np.testing.assert_array_equal(got.total, want.total)
+    moved = plans.copy()
+    moved[:, FUTURE:] += 30.0  # poses 7 and 8 are neither imagined nor scored
     np.testing.assert_array_equal(critic.score(History.from_clip(clip), moved).total, got.total)
+    with pytest.raises(ValueError, match="horizon"):
+        WorldModelCritic(critic.world_model, horizon=FUTURE - 1)
 
 
 def test_copy_last_critic_scores_the_world_at_t_held_still(tiny_dataset: DatasetStore) -> None:
@@ -48,8 +76,9 @@ def test_copy_last_critic_scores_the_world_at_t_held_still(tiny_dataset: Dataset
     clip = scenario.clip
     plans = _candidates(scenario)
     got = load_critic("copy-last", tiny_dataset).score(History.from_clip(clip), plans)
-    still = np.broadcast_to(clip.semantics[clip.history - 1], (5, FUTURE, *clip.grid.shape))
-    want = compute_rewards(still, plans[:, :FUTURE], clip.grid, clip.route, clip.speed_limit)
+    still = np.broadcast_to(clip.semantics[clip.history - 1], (5, PLAN_POSES, *clip.grid.shape))  # extrapolated, it stays still
+    poses, comfort = _tracked(clip, plans)
+    want = compute_rewards(still, poses, clip.grid, clip.route, clip.speed_limit, comfort=comfort)
     np.testing.assert_array_equal(got.total, want.total)
     cv = load_critic("constant-velocity", tiny_dataset).score(History.from_clip(clip), plans)
     assert cv.total.shape == (5,) and np.isfinite(cv.total).all()
@@ -59,16 +88,26 @@ def test_switches_zero_exactly_the_named_weights(tiny_dataset: DatasetStore) -> 
     no_4d = critic_reward_config(no_4d=True)
     assert set(NO_4D_COMPONENTS) == {"clearance", "stability"} == set(no_4d.disabled)
     weights = no_4d.effective_weights
-    assert weights == {"collision": -20.0, "offroad": -10.0, "clearance": 0.0, "stability": 0.0, "progress": 1.0, "velocity": 0.5}
-    assert critic_reward_config(["safety", "progress"]).disabled == {"collision", "offroad", "clearance", "progress", "velocity"}
-    assert critic_reward_config(["comfort"], no_4d=True).disabled == {"clearance", "stability"}
+    assert weights == {
+        "collision": -20.0,
+        "offroad": -10.0,
+        "clearance": 0.0,
+        "stability": 0.0,
+        "ttc": -1.0,
+        "comfort": -0.5,
+        "progress": 1.0,
+        "velocity": 0.5,
+    }
+    assert critic_reward_config(["safety", "progress"]).disabled == {"collision", "offroad", "clearance", "ttc", "progress", "velocity"}
+    assert critic_reward_config(["comfort"], no_4d=True).disabled == {"clearance", "stability", "comfort"}
     with pytest.raises(ValueError, match="unknown reward group"):
         critic_reward_config(["speed"])
 
     scenario = _scenario(tiny_dataset)
     plans = _candidates(scenario)
     r = load_critic("oracle", tiny_dataset, no_4d=True).score(History.from_clip(scenario.clip), plans)
-    np.testing.assert_allclose(r.total, -20 * r.collision - 10 * r.offroad + r.progress + 0.5 * r.velocity, rtol=0, atol=1e-12)
+    want = -20 * r.collision - 10 * r.offroad - r.ttc - 0.5 * r.comfort + r.progress + 0.5 * r.velocity
+    np.testing.assert_allclose(r.total, want, rtol=0, atol=1e-12)
 
 
 def test_critic_refuses_bad_input(tiny_dataset: DatasetStore, tmp_path) -> None:

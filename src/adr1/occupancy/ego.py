@@ -7,7 +7,7 @@ Occ3D grid (z in [-1.0, -0.6] m) and the ego body stands on it, from ``FLAT_GROU
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,6 +39,12 @@ class EgoSpec(Config):
         poses = np.asarray(poses, dtype=np.float64)
         d = self.rear_axle_to_center
         return np.stack([poses[..., 0] + d * np.cos(poses[..., 2]), poses[..., 1] + d * np.sin(poses[..., 2])], axis=-1)
+
+    def grown(self, margin: float) -> EgoSpec:
+        """The same vehicle with ``margin`` (m) added on every side of its footprint (height and wheelbase kept)."""
+        return replace(
+            self, length=self.length + 2 * margin, width=self.width + 2 * margin, rear_axle_to_rear=self.rear_axle_to_rear + margin
+        )
 
     def footprint_corners(self, poses: np.ndarray) -> np.ndarray:
         """Footprint corners float[..., 4, 2] (front-left, rear-left, rear-right, front-right)."""

@@ -23,6 +23,7 @@ from adr1.reward.levels import ego_levels
 from adr1.reward.membership import in_classes
 from adr1.reward.surface import clearance_terms, column_surfaces, level_span, offroad_terms, stability_terms
 from adr1.reward.task import progress_reward, velocity_reward
+from adr1.reward.ttc import ttc_terms
 
 
 def compute_rewards(
@@ -33,6 +34,7 @@ def compute_rewards(
     speed_limit: float,
     config: RewardConfig = RewardConfig(),
     ego_base_z: float | np.ndarray | None = None,
+    comfort: np.ndarray | None = None,
     *,
     check_ids: bool = True,
     crop_margin_m: float = CROP_MARGIN_M,
@@ -46,18 +48,23 @@ def compute_rewards(
     ``route`` float[N, 2]: the centreline (m, anchor frame) to progress along;
     ``speed_limit`` m/s. ``ego_base_z``: height (m) the ego stands on, a number or an array
     broadcastable to [G, F]; default flat ground, ``FLAT_GROUND_TOP_Z`` (-0.6 m).
+    ``comfort`` float[G] in [0, 1]: the comfort penalty of each rollout's plan, 1 when it fails
+    one of NAVSIM's comfort checks (the critic measures it on the tracked plan,
+    :mod:`adr1.rl.critics`); a property of the whole plan, not of the frames, so it is given,
+    not computed here. ``None``: not measured, 0 (the RFB scores safety only).
     ``check_ids=False`` skips scanning every voxel for class ids above 17 (an argmax over
     18 classes cannot produce one). ``crop_margin_m`` only tunes speed: the first
     labelling crop's margin around the footprint; the result does not depend on it.
     """
-    inp = check_inputs("compute_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z, check_ids)
+    inp = check_inputs("compute_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z, comfort, check_ids)
     if not (math.isfinite(crop_margin_m) and crop_margin_m >= 0):
         raise ValueError(f"compute_rewards: crop_margin_m must be a non-negative number of metres, got {crop_margin_m}")
     G, F = inp.rollouts, inp.frames
     poses = inp.trajectories.reshape(G * F, 3)
-    fp = ego_footprints(grid, poses, config.ego)
+    spec = config.footprint(grid)
+    fp = ego_footprints(grid, poses, spec)
     columns = fp.gather(inp.semantics)
-    body, bubble = ego_levels(grid, inp.base_z, config.ego, config.clearance_margin)
+    body, bubble = ego_levels(grid, inp.base_z, spec, config.clearance_margin)
 
     obstacles = config.collision_classes
     lo, hi = level_span(body)
@@ -78,9 +85,10 @@ def compute_rewards(
         "offroad_frames": offroad_terms(fp, surface, config.non_drivable).reshape(G, F),
         "clearance_frames": clearance_terms(fp, columns, bubble, config.clearance_classes).reshape(G, F),
         "stability_frames": stability_terms(fp, surface, grid, config.drivable).reshape(G, F),
+        "ttc_frames": ttc_terms(inp.semantics, inp.trajectories, grid, body, config),
         "collision_hits": hits.reshape(G, F),
         "footprint_columns": fp.counts.reshape(G, F),
     }
     progress = progress_reward(inp.trajectories, inp.route, inp.speed_limit, config.horizon(F))
     velocity = velocity_reward(inp.trajectories, inp.speed_limit, config.frame_dt)
-    return RewardBreakdown.assemble(frames, progress, velocity, config)
+    return RewardBreakdown.assemble(frames, inp.comfort, progress, velocity, config)

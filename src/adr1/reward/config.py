@@ -10,21 +10,33 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from adr1.config import Config, ConfigError
+from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FRAME_DT
 from adr1.occupancy.classes import CLASS_ID, DRIVABLE, DYNAMIC, NON_DRIVABLE, NUM_CLASSES, STATIC_OBSTACLE
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
+from adr1.occupancy.grid import GridSpec
 
-COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "progress", "velocity")
-"""The reward components, in the order they are reported."""
-PENALTIES: tuple[str, ...] = ("collision", "offroad", "clearance", "stability")
+COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "ttc", "comfort", "progress", "velocity")
+"""The reward components, in the order they are reported: the paper's six, plus ``ttc`` and ``comfort`` (NAVSIM's sub-scores)."""
+PAPER_COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "progress", "velocity")
+"""The paper's six terms (its Table "Reward Coefficients Configuration")."""
+PENALTIES: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "ttc", "comfort")
 """Components whose weight must be <= 0."""
+RISK_COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance")
+"""The components of the safety penalty, the risk score the RFB ranks clips by."""
 GROUPS: dict[str, tuple[str, ...]] = {
-    "safety": ("collision", "offroad", "clearance"),
-    "comfort": ("stability",),
+    "safety": ("collision", "offroad", "clearance", "ttc"),
+    "comfort": ("stability", "comfort"),
     "progress": ("progress", "velocity"),
 }
-"""The paper's reward-ablation groups (supplementary, "Ablation on Reward Components")."""
+"""The paper's reward-ablation groups (supplementary, "Ablation on Reward Components"), with ``ttc`` among the safety
+terms and ``comfort`` beside stability."""
+AGGREGATIONS: tuple[str, ...] = ("sum", "gated")
+"""How the components make the total: the paper's weighted ``sum``, or PDMS-style ``gated`` (see :class:`RewardConfig`)."""
+TTC_LOOKAHEAD_S: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)
+"""s: NAVSIM's time-to-collision projections (its 10 Hz steps 0, 3, 6, 9)."""
+TTC_STOPPED_SPEED = 5e-3
+"""m/s: NAVSIM's TTC never flags an ego at or below this speed."""
 PAPER_NON_DRIVABLE: frozenset[int] = frozenset({CLASS_ID["sidewalk"], CLASS_ID["vegetation"]})
 """The paper's literal off-road classes, {13 sidewalk, 16 vegetation}."""
 MANMADE: frozenset[int] = frozenset({CLASS_ID["manmade"]})
@@ -62,6 +74,16 @@ class RewardConfig(Config):
     """Weight of the progress reward (>= 0)."""
     velocity_weight: float = 0.5
     """Weight of the velocity reward (>= 0)."""
+    ttc_weight: float = -1.0
+    """Weight of the time-to-collision penalty (<= 0; 0 is the paper's reward). PDMS weighs TTC like ego progress (5 of 12)."""
+    comfort_weight: float = -0.5
+    """Weight of the comfort penalty (<= 0; 0 is the paper's reward). PDMS weighs comfort 2 of 12, 2/5 of progress."""
+    ttc_lookahead_s: tuple[float, ...] = TTC_LOOKAHEAD_S
+    """s: the ego box is moved on at its speed along its heading by each of these; an obstacle in any projection flags the pose."""
+    aggregation: str = field(default="sum", metadata=choices(AGGREGATIONS))
+    """sum: the weighted sum of every component (the paper's). gated: as PDMS, a collision or off-road pose zeroes the task part,
+    ``total = 1(collision = 0) 1(offroad = 0) (Σ_task w (1 - penalty or reward)) / Σ_task |w| + w_clr clearance + w_stab stability``
+    over the task terms ttc, comfort, progress, velocity (each in [0, 1])."""
     c_base: float = 1.0
     """Collision penalty of any contact of a component with the ego in a frame."""
     c_iou: float = 1.0
@@ -83,6 +105,10 @@ class RewardConfig(Config):
     """s between future frames."""
     ego: EgoSpec = NAVSIM_EGO
     """The ego vehicle's dimensions."""
+    contact_margin: float | None = None
+    """m added on every side of the ego footprint for every footprint term (collision, off-road, TTC, clearance, stability);
+    none: half the grid's voxel side. A contact the PDM score's polygons see can lie up to half a voxel inside a voxel whose centre
+    is outside the box; 0 is the box as it is (the paper's)."""
     disabled: frozenset[str] = field(default_factory=frozenset)
     """Components whose weight is taken as 0 (they are still computed and reported)."""
 
@@ -104,6 +130,14 @@ class RewardConfig(Config):
                 raise ConfigError(
                     f"RewardConfig.{name} must be a positive number of {'metres' if 'margin' in name else 'seconds'}, got {v}"
                 )
+        looks = tuple(float(v) for v in self.ttc_lookahead_s)
+        if not looks or not all(math.isfinite(v) and v >= 0 for v in looks):
+            raise ConfigError(f"RewardConfig.ttc_lookahead_s must be one or more non-negative times in s, got {self.ttc_lookahead_s!r}")
+        object.__setattr__(self, "ttc_lookahead_s", looks)
+        if self.aggregation not in AGGREGATIONS:
+            raise ConfigError(f"RewardConfig.aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}")
+        if self.contact_margin is not None and not (math.isfinite(self.contact_margin) and self.contact_margin >= 0):
+            raise ConfigError(f"RewardConfig.contact_margin must be None or a non-negative number of metres, got {self.contact_margin}")
         if self.horizon_s is not None and not (math.isfinite(self.horizon_s) and self.horizon_s > 0):
             raise ConfigError(f"RewardConfig.horizon_s must be None or a positive number of seconds, got {self.horizon_s}")
         for name in ("non_drivable", "drivable", "clearance_classes"):
@@ -129,6 +163,11 @@ class RewardConfig(Config):
         """The weights the total uses: 0 for a disabled component."""
         return {name: 0.0 if name in self.disabled else w for name, w in self.weights.items()}
 
+    def footprint(self, grid: GridSpec) -> EgoSpec:
+        """The ego as the footprint terms see it on ``grid``: grown by ``contact_margin`` (default half a voxel side)."""
+        margin = 0.5 * min(grid.voxel[:2]) if self.contact_margin is None else self.contact_margin
+        return self.ego.grown(margin) if margin else self.ego
+
     def horizon(self, frames: int) -> float:
         """Seconds that progress is normalised by for ``frames`` future frames."""
         return self.horizon_s if self.horizon_s is not None else frames * self.frame_dt
@@ -149,5 +188,12 @@ class RewardConfig(Config):
 
     @classmethod
     def paper(cls, **overrides: Any) -> RewardConfig:
-        """The paper's literal definitions: dynamic-only collisions, off-road = {sidewalk, vegetation}."""
-        return cls(**{"static_obstacles_collide": False, "non_drivable": PAPER_NON_DRIVABLE, **overrides})
+        """The paper's literal reward: its six terms (no TTC, no comfort), dynamic-only collisions, off-road = {sidewalk, vegetation}."""
+        literal = {
+            "static_obstacles_collide": False,
+            "non_drivable": PAPER_NON_DRIVABLE,
+            "ttc_weight": 0.0,
+            "comfort_weight": 0.0,
+            "contact_margin": 0.0,
+        }
+        return cls(**{**literal, **overrides})

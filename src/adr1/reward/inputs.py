@@ -15,13 +15,14 @@ from adr1.occupancy.grid import GridSpec
 @dataclass(frozen=True)
 class RewardInputs:
     """Checked arguments: ``semantics`` int[G, F, X, Y, Z], ``trajectories`` float64[G, F, 3],
-    ``route`` float64[N, 2], ``speed_limit`` m/s, ``base_z`` float64[G, F] (m)."""
+    ``route`` float64[N, 2], ``speed_limit`` m/s, ``base_z`` float64[G, F] (m), ``comfort`` float64[G] in [0, 1]."""
 
     semantics: np.ndarray
     trajectories: np.ndarray
     route: np.ndarray
     speed_limit: float
     base_z: np.ndarray
+    comfort: np.ndarray
 
     @property
     def rollouts(self) -> int:
@@ -49,6 +50,7 @@ def check_inputs(
     route: np.ndarray,
     speed_limit: float,
     ego_base_z: float | np.ndarray | None,
+    comfort: np.ndarray | None = None,
     check_ids: bool = True,
 ) -> RewardInputs:
     """Validate the arguments of :func:`adr1.reward.compute_rewards`; ``where`` prefixes every message.
@@ -102,6 +104,9 @@ def check_inputs(
         ) from None
     if not np.isfinite(base).all():
         raise ValueError(f"{where}: ego_base_z contains NaN or infinite values")
+    penalty = np.zeros(traj.shape[0]) if comfort is None else np.asarray(comfort, dtype=np.float64)
+    if penalty.shape != (traj.shape[0],) or not (np.isfinite(penalty).all() and (penalty >= 0).all() and (penalty <= 1).all()):
+        raise ValueError(f"{where}: comfort must be float[G] = [{traj.shape[0]}] penalties in [0, 1], got {penalty.dtype}{list(penalty.shape)}")
     if check_ids:
         _check_ids(future_semantics, f"{where}: future_semantics")
-    return RewardInputs(semantics=future_semantics, trajectories=traj, route=rt, speed_limit=limit, base_z=base)
+    return RewardInputs(semantics=future_semantics, trajectories=traj, route=rt, speed_limit=limit, base_z=base, comfort=penalty)

@@ -18,10 +18,11 @@ from adr1.occupancy.ego import ego_columns, stamp_ego
 from adr1.occupancy.grid import GridSpec
 from adr1.reward.breakdown import RewardBreakdown
 from adr1.reward.collision import collision_penalty
-from adr1.reward.config import RewardConfig
+from adr1.reward.config import TTC_STOPPED_SPEED, RewardConfig
 from adr1.reward.inputs import check_inputs
 from adr1.reward.levels import ego_levels
-from adr1.reward.task import progress_reward, velocity_reward
+from adr1.reward.task import pose_speeds, progress_reward, velocity_reward
+from adr1.reward.ttc import lookahead_frames, projected_poses
 
 
 def reference_rewards(
@@ -32,17 +33,21 @@ def reference_rewards(
     speed_limit: float,
     config: RewardConfig = RewardConfig(),
     ego_base_z: float | np.ndarray | None = None,
+    comfort: np.ndarray | None = None,
 ) -> RewardBreakdown:
     """The same reward as :func:`adr1.reward.compute_rewards` (same arguments), computed on full grids."""
-    inp = check_inputs("reference_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z)
+    inp = check_inputs("reference_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z, comfort)
     G, F = inp.rollouts, inp.frames
-    spec = config.ego
+    spec = config.footprint(grid)
     obstacle_of = class_mask(config.collision_classes)
     drivable_of = class_mask(config.drivable)
     clear_of = class_mask(config.clearance_classes)
     _, bubble_levels = ego_levels(grid, inp.base_z, spec, config.clearance_margin)
     bubble_levels = bubble_levels.reshape(G, F, -1)
-    out = {name: np.zeros((G, F)) for name in ("collision_frames", "offroad_frames", "clearance_frames", "stability_frames")}
+    out = {name: np.zeros((G, F)) for name in ("collision_frames", "offroad_frames", "clearance_frames", "stability_frames", "ttc_frames")}
+    projected = projected_poses(inp.trajectories, config.frame_dt, config.ttc_lookahead_s)
+    ahead = lookahead_frames(F, config.frame_dt, config.ttc_lookahead_s)
+    moving = pose_speeds(inp.trajectories, config.frame_dt) > TTC_STOPPED_SPEED
     out["collision_hits"] = np.zeros((G, F), dtype=np.int64)
     out["footprint_columns"] = np.zeros((G, F), dtype=np.int64)
     for g in range(G):
@@ -69,6 +74,10 @@ def reference_rewards(
             top = surface_index(world)[ix, iy]
             levels = top[drivable_of[surface_class(world)[ix, iy]] & (top >= 0)]
             out["stability_frames"][g, k] = float(np.var(levels) * grid.voxel[2] ** 2) if levels.size >= 2 else 0.0
+
+            boxes = stamp_ego(grid, projected[g, k], spec, np.full(len(config.ttc_lookahead_s), inp.base_z[g, k]))
+            met = any(bool((obstacle_of[inp.semantics[g, ahead[k, n]]] & box).any()) for n, box in enumerate(boxes))
+            out["ttc_frames"][g, k] = float(met and moving[g, k])
     progress = progress_reward(inp.trajectories, inp.route, inp.speed_limit, config.horizon(F))
     velocity = velocity_reward(inp.trajectories, inp.speed_limit, config.frame_dt)
-    return RewardBreakdown.assemble(out, progress, velocity, config)
+    return RewardBreakdown.assemble(out, inp.comfort, progress, velocity, config)

@@ -1,28 +1,46 @@
 """The critic of GRPO: a world model imagines each candidate's future, the 4D reward scores it.
 
 A candidate is a planner trajectory float[8, 3] (rear-axle ``(x, y, yaw)`` at t + 0.5 s ..
-t + 4 s, anchor frame of the scenario's clip: x forward, y left, metres, radians). The world
-model imagines the first ``frames`` = F = 6 poses (t + 0.5 .. t + 3 s, the horizon it was
-trained for), all G candidates of one observation in one batched ``imagine`` call, and
-:func:`~adr1.reward.compute_rewards` scores those F frames: progress and velocity too are
-measured on the first F poses only (the reward is defined on the imagined frames), so poses
-7 and 8 (3.5 s, 4 s) never enter the reward.
+t + 4 s, anchor frame of the scenario's clip: x forward, y left, metres, radians). The critic
+judges it as the PDM score does, over the whole 4 s:
+
+1. **Tracked** (``tracked``, default): the plan is executed by the PDM scorer's own LQR tracker
+   on the kinematic bicycle (:func:`~adr1.planning.tracking.track_trajectories`, from the ego's
+   speed and acceleration at t), and the tracked poses at 0.5 .. 4 s are what the world model is
+   commanded with and what the reward scores; the tracked 10 Hz states give the comfort penalty
+   (1 when any of NAVSIM's six comfort checks fails, :func:`~adr1.planning.comfort.comfort_checks`).
+2. **Imagined**: the world model imagines the first ``frames`` = F = 6 poses (t + 0.5 .. 3 s, the
+   horizon it was trained for), all G candidates of one observation in one batched ``imagine``.
+3. **Extended** to ``horizon`` = 8 frames: the last imagined second is extrapolated at constant
+   velocity (:func:`~adr1.world_model.horizon.extend_horizon`), so poses 7 and 8 (3.5 s, 4 s) are
+   scored too, against a world the model did not imagine.
+4. **Rewarded** by :func:`~adr1.reward.compute_rewards` on the ``horizon`` poses.
+
+``tracked=False, horizon=6`` is the critic of the paper's reward as this project had it before:
+the plan's own first six poses, no comfort term.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.data.store import DatasetStore
+from adr1.planning.comfort import comfort_checks
 from adr1.planning.interface import check_trajectories
+from adr1.planning.tracking import TrackerConfig, track_trajectories
+from adr1.planning.trajectory import NUM_STATES
 from adr1.reward import GROUPS, RewardBreakdown, RewardConfig, compute_rewards
 from adr1.world_model.frames import imagine_in_frame
+from adr1.world_model.horizon import extend_horizon
 from adr1.world_model.protocol import History, WorldModel, load_world_model
+
+STATES_PER_POSE = (NUM_STATES - 1) // PLAN_POSES
+"""10 Hz tracked states per 0.5 s plan pose (state ``5 k`` is at pose ``k``'s time)."""
 
 NO_4D_COMPONENTS: tuple[str, ...] = ("clearance", "stability")
 """What ``--no-4d`` switches off: the two terms only a 3D/4D occupancy can see (roof clearance, surface height)."""
@@ -47,21 +65,29 @@ def critic_reward_config(without: Iterable[str] = (), no_4d: bool = False, base:
 
 @dataclass(frozen=True)
 class WorldModelCritic:
-    """Rewards G candidate trajectories of one observation by imagining their futures.
+    """Rewards G candidate trajectories of one observation by imagining their futures (module docstring).
 
     ``world_model`` answers ``imagine(history, trajectories[G, F, 3])``; ``reward`` weights the
-    components; ``frames`` is F, the poses imagined and scored (1 .. 8). The reward works in the
-    anchor frame: a model that imagines ego-centred gets its history converted and its
-    imagination converted back (:func:`~adr1.world_model.frames.imagine_in_frame`).
+    components; ``frames`` is F, the poses imagined (1 .. 8); ``horizon`` the poses scored
+    (``frames`` .. 8; those past ``frames`` against extrapolated frames); ``tracked`` whether the
+    tracked plan is scored (and comfort measured) rather than the plan's own poses; ``tracker``
+    the LQR tracker's settings (the PDM scorer's by default). The reward works in the anchor
+    frame: a model that imagines ego-centred gets its history converted and its imagination
+    converted back (:func:`~adr1.world_model.frames.imagine_in_frame`).
     """
 
     world_model: WorldModel
     reward: RewardConfig = RewardConfig()
     frames: int = FUTURE
+    horizon: int = PLAN_POSES
+    tracked: bool = True
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     def __post_init__(self) -> None:
         if not 1 <= self.frames <= PLAN_POSES:
             raise ValueError(f"critic frames must lie in 1..{PLAN_POSES}, got {self.frames}")
+        if not self.frames <= self.horizon <= PLAN_POSES:
+            raise ValueError(f"critic horizon must lie in frames..{PLAN_POSES} = {self.frames}..{PLAN_POSES}, got {self.horizon}")
 
     @property
     def name(self) -> str:
@@ -76,20 +102,38 @@ class WorldModelCritic:
         """
         where = f"critic {self.name}: clip {history.clip_id!r}"
         plans = check_trajectories(trajectories, where=f"{where}: candidate trajectories")
-        scored = np.ascontiguousarray(plans[:, : self.frames])
-        imagination = imagine_in_frame(self.world_model, history, scored, "anchor", where)
+        comfort = None
+        if self.tracked:
+            states = track_trajectories(
+                plans, float(history.ego_speed[-1]), float(history.ego_accel[-1]), self.reward.ego.wheelbase, self.tracker
+            )
+            plans = states.poses[:, STATES_PER_POSE::STATES_PER_POSE]
+            comfort = (~comfort_checks(states).all(axis=1)).astype(np.float64)
+        scored = np.ascontiguousarray(plans[:, : self.horizon])
+        imagination = imagine_in_frame(self.world_model, history, np.ascontiguousarray(scored[:, : self.frames]), "anchor", where)
+        semantics = extend_horizon(imagination.semantics, self.horizon, history.grid, self.reward.frame_dt)
         # Imagination validated every class id when it was built, so compute_rewards need not scan them again.
         return compute_rewards(
-            imagination.semantics, scored, history.grid, history.route, history.speed_limit, self.reward, check_ids=False
+            semantics, scored, history.grid, history.route, history.speed_limit, self.reward, comfort=comfort, check_ids=False
         )
 
 
 def load_critic(
-    world_model: str | os.PathLike[str], data: DatasetStore, without: Iterable[str] = (), no_4d: bool = False, frames: int = FUTURE
+    world_model: str | os.PathLike[str],
+    data: DatasetStore,
+    without: Iterable[str] = (),
+    no_4d: bool = False,
+    frames: int = FUTURE,
+    horizon: int = PLAN_POSES,
+    tracked: bool = True,
+    base: RewardConfig = RewardConfig(),
 ) -> WorldModelCritic:
     """A critic from a world-model name (``oracle``, ``constant-velocity``, ``copy-last``) or checkpoint path.
 
     ``data`` is the dataset the critic will score (the oracle answers with its true futures).
     Named models are built for the anchor frame, the reward's (copy-last then imagines in it).
+    ``base`` is the reward before the ablation switches; the other arguments are
+    :class:`WorldModelCritic`'s.
     """
-    return WorldModelCritic(load_world_model(world_model, data=data, frame="anchor"), critic_reward_config(without, no_4d), frames)
+    model = load_world_model(world_model, data=data, frame="anchor")
+    return WorldModelCritic(model, critic_reward_config(without, no_4d, base), frames, horizon, tracked)
