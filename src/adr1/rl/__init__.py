@@ -1,7 +1,7 @@
 """GRPO refinement of a diffusion planner with a world model as critic (paper §3.3).
 
 - :mod:`~adr1.rl.config` — :class:`RefineConfig`, the run's settings.
-- :mod:`~adr1.rl.advantages` — group-standardised advantages.
+- :mod:`~adr1.rl.advantages` — group- or batch-standardised advantages, and the shuffled null control.
 - :mod:`~adr1.rl.losses` — L_RL, L_BC (reference chains or expert denoising), L = L_RL + λ L_BC.
 - :mod:`~adr1.rl.critics` — a world model plus the 4D reward as the critic of G candidates.
 - :mod:`~adr1.rl.batches` — the seeded scenario order and the seeds of every draw.
@@ -20,6 +20,9 @@ from adr1.rl.config import ADVANTAGE_EPS, BC_MODES, RefineConfig
 
 _LAZY = {
     "group_advantages": "adr1.rl.advantages",
+    "batch_advantages": "adr1.rl.advantages",
+    "standardise_advantages": "adr1.rl.advantages",
+    "shuffle_advantages": "adr1.rl.advantages",
     "NO_4D_COMPONENTS": "adr1.rl.critics",
     "WorldModelCritic": "adr1.rl.critics",
     "critic_reward_config": "adr1.rl.critics",
@@ -46,6 +49,9 @@ __all__ = [
     "BC_MODES",
     "RefineConfig",
     "group_advantages",
+    "batch_advantages",
+    "standardise_advantages",
+    "shuffle_advantages",
     "NO_4D_COMPONENTS",
     "WorldModelCritic",
     "critic_reward_config",

@@ -23,6 +23,8 @@ POLICY_STREAM = 0
 """Stream of the chains sampled from the policy being refined."""
 BC_STREAM = 1
 """Stream of the BC term: chains of the frozen reference, or the noise of the expert-denoising loss."""
+SHUFFLE_STREAM = 2
+"""Stream of the null control's permutation of the step's advantages (index 0: one permutation of the whole batch)."""
 
 
 def stream_seed(seed: int, step: int, index: int, stream: int) -> int:

@@ -22,6 +22,9 @@ ADVANTAGE_EPS = 1e-6
 BC_MODES: tuple[str, ...] = ("reference-chains", "expert-denoising")
 """``reference-chains``: L_BC = -mean log π_θ(chains the frozen pre-trained policy sampled), the paper's eq.
 ``expert-denoising``: L_BC = π_θ's own pre-training (imitation) loss on the expert trajectories."""
+ADVANTAGE_NORMS: tuple[str, ...] = ("group", "batch")
+"""``group``: standardise each observation's rewards by its group's mean and std (the paper's GRPO);
+``batch``: by the mean and std over all B·G rewards of the step's batch."""
 RUN_ONLY_FIELDS: tuple[str, ...] = ("steps", "checkpoint_every", "device")
 """Fields that do not change what a step computes: a resumed run may change them."""
 
@@ -51,6 +54,27 @@ class RefineConfig(Config):
     """Chains sampled from the frozen reference per observation for reference-chains."""
     advantage_eps: float = ADVANTAGE_EPS
     """ε added to the group std (reward units) in the group standardisation."""
+    advantage_norm: str = field(default="group", metadata=choices(ADVANTAGE_NORMS))
+    """Advantage standardisation: per group (group) or over all B·G rewards of the step's batch (batch)."""
+    advantage_std_floor: float = 0.0
+    """Floor (reward units) on the std the advantages divide by: max(std, floor) + ε; caps |A| at (max r - min r) / floor."""
+    shuffle_advantages: bool = False
+    """Null control: permute the advantages over all B·G candidates of the step's batch (seeded by seed, step), so no
+    candidate is credited for its own reward."""
+    anchor_temperature: float = 1.0
+    """τ of the categorical anchor choice (diffusion-drive): training draws from and scores softmax(logits / τ); the evaluated
+    argmax plan does not depend on it."""
+    entropy_weight: float = 0.0
+    """β: adds -β · H(softmax(logits / τ)), the mean anchor-choice entropy (nats) over the batch's observations, to the loss
+    (no effect on planners without a choice)."""
+    start_noise_scale: float = 1.0
+    """Scale of the start noise of a training chain: diffusion-drive's noise added to the anchor at the truncation step,
+    dit-ddim's pure-noise start (a prior N(0, scale²))."""
+    eta: float | None = None
+    """DDIM η of the training chains and their log π; None: the policy's own config eta."""
+    include_deterministic: bool = False
+    """Add each observation's deterministic plan (the one adr1 evaluate scores) to its group as member G+1 for the advantages
+    and L_RL."""
     frames: int = FUTURE
     """F: the poses the world model imagines and the reward scores."""
     without: tuple[str, ...] = field(default=(), metadata=choices(sorted(GROUPS)))
@@ -75,14 +99,23 @@ class RefineConfig(Config):
                 raise ConfigError(f"refine config: field {name!r} must be an integer >= {low}, got {value!r}")
         if not isinstance(self.frames, int) or not 1 <= self.frames <= PLAN_POSES:
             raise ConfigError(f"refine config: field 'frames' must be an integer in 1..{PLAN_POSES}, got {self.frames!r}")
-        for name in ("lr", "max_grad_norm"):
+        for name in ("lr", "max_grad_norm", "anchor_temperature"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"refine config: field {name!r} must be a positive number, got {value!r}")
-        for name in ("weight_decay", "bc_weight", "advantage_eps"):
+        for name in ("weight_decay", "bc_weight", "advantage_eps", "advantage_std_floor", "entropy_weight", "start_noise_scale"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"refine config: field {name!r} must be a number >= 0, got {value!r}")
+        if self.eta is not None and not (
+            isinstance(self.eta, (int, float)) and not isinstance(self.eta, bool) and math.isfinite(self.eta) and self.eta >= 0
+        ):
+            raise ConfigError(f"refine config: field 'eta' must be null (the policy's own) or a number >= 0, got {self.eta!r}")
+        for name in ("shuffle_advantages", "include_deterministic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"refine config: field {name!r} must be true or false, got {getattr(self, name)!r}")
+        if self.advantage_norm not in ADVANTAGE_NORMS:
+            raise ConfigError(f"refine config: field 'advantage_norm' must be one of {ADVANTAGE_NORMS}, got {self.advantage_norm!r}")
         if self.bc not in BC_MODES:
             raise ConfigError(f"refine config: field 'bc' must be one of {BC_MODES}, got {self.bc!r}")
         unknown = sorted(set(self.without) - set(GROUPS))

@@ -61,10 +61,16 @@ def bc_loss(
     raise ValueError(f"bc_loss: unknown mode {mode!r}; choose one of {BC_MODES}")
 
 
-def grpo_loss(l_rl: torch.Tensor, l_bc: torch.Tensor | None, bc_weight: float) -> torch.Tensor:
-    """``L = L_RL + λ L_BC`` (``l_bc`` may be ``None`` when λ = 0 and it was not computed)."""
-    if l_bc is None:
-        if bc_weight != 0:
-            raise ValueError(f"grpo_loss: bc_weight is {bc_weight} but no L_BC was given")
-        return l_rl
-    return l_rl + bc_weight * l_bc
+def grpo_loss(
+    l_rl: torch.Tensor,
+    l_bc: torch.Tensor | None,
+    bc_weight: float,
+    entropy: torch.Tensor | None = None,
+    entropy_weight: float = 0.0,
+) -> torch.Tensor:
+    """``L = L_RL + λ L_BC - β H`` (``l_bc`` may be ``None`` when λ = 0 and it was not computed; ``entropy`` H, the mean
+    anchor-choice entropy in nats, may be ``None`` when β = 0 or the planner makes no choice, and then adds nothing)."""
+    if l_bc is None and bc_weight != 0:
+        raise ValueError(f"grpo_loss: bc_weight is {bc_weight} but no L_BC was given")
+    loss = l_rl if l_bc is None else l_rl + bc_weight * l_bc
+    return loss if entropy is None or entropy_weight == 0 else loss - entropy_weight * entropy

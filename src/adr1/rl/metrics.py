@@ -14,7 +14,15 @@ whatever the number of ranks. Keys:
 - ``collision_share`` / ``offroad_share``: share of candidates with a collision (offroad) term > 0;
 - ``advantage_range``: mean over groups of max A − min A; ``flat_groups``: share of groups
   whose rewards are all equal (their advantages are zero, they teach nothing);
-- ``log_prob_mean``: mean log π_θ of the sampled chains (before the update).
+- ``log_prob_mean``: mean log π_θ of the sampled chains (before the update);
+- ``deterministic_reward``: mean over the batch's observations of the critic's reward of the
+  deterministic plan (η = 0 from the argmax anchor: the plan ``adr1 evaluate`` scores);
+- planners with a categorical choice (diffusion-drive) only: ``anchor_entropy``, mean over
+  observations of the entropy (nats) of the tempered choice softmax(logits / τ), and
+  ``distinct_anchors``, mean over groups of the number of distinct anchors the G chains drew.
+
+With ``include_deterministic`` the groups have G+1 members (the deterministic plan last), and
+the reward, component, advantage and log π statistics are over those G+1.
 """
 
 from __future__ import annotations
@@ -44,11 +52,17 @@ def step_record(
     components: torch.Tensor,
     advantages: torch.Tensor,
     log_probs: torch.Tensor,
+    *,
+    deterministic_rewards: torch.Tensor | None = None,
+    anchor_entropy: torch.Tensor | None = None,
+    distinct_anchors: torch.Tensor | None = None,
 ) -> dict[str, Any]:
     """The metrics record of one step from the full batch.
 
     ``rewards``, ``advantages``, ``log_probs`` float[B, G]; ``components`` float[B, G, C] with the
-    C = len(:data:`LOGGED_COMPONENTS`) breakdown fields in that order.
+    C = len(:data:`LOGGED_COMPONENTS`) breakdown fields in that order. ``deterministic_rewards``,
+    ``anchor_entropy`` (nats) and ``distinct_anchors`` float[B], one per observation; a key whose
+    values are ``None`` is left out of the record.
     """
     r = rewards.double()
     record: dict[str, Any] = {
@@ -72,6 +86,13 @@ def step_record(
     record["advantage_range"] = float((a.amax(dim=1) - a.amin(dim=1)).mean())
     record["flat_groups"] = float((r.amax(dim=1) == r.amin(dim=1)).double().mean())
     record["log_prob_mean"] = float(log_probs.double().mean())
+    for name, values in (
+        ("deterministic_reward", deterministic_rewards),
+        ("anchor_entropy", anchor_entropy),
+        ("distinct_anchors", distinct_anchors),
+    ):
+        if values is not None:
+            record[name] = float(values.double().mean())
     return record
 
 
@@ -80,7 +101,7 @@ SMOOTHING = 10
 CURVE_PANELS: dict[str, tuple[str, ...]] = {
     "GRPO loss L_RL": ("l_rl",),
     "BC loss L_BC (before λ)": ("l_bc",),
-    "critic reward of the sampled candidates": ("reward_mean", f"reward_mean, mean of last {SMOOTHING} steps", "reward_group_std"),
+    "critic reward": ("reward_mean", f"reward_mean, mean of last {SMOOTHING} steps", "reward_group_std", "deterministic_reward"),
     "share of candidates / groups": ("collision_share", "offroad_share", "flat_groups"),
 }
 """The panels of ``refine_curves.png``: title -> metrics keys."""

@@ -1,9 +1,11 @@
 """GRPO refinement of a diffusion planner with a world model as critic (paper §3.3; docs/refine.md).
 
 One step (:func:`grpo_step`): take the step's batch of B train scenarios, sample G stochastic
-denoising chains per observation from the policy, let the critic imagine and reward each
-chain's trajectory, standardise the rewards per group into advantages, and take one AdamW
-step on ``L = L_RL + λ L_BC`` (gradients clipped to a global norm). The BC term reads a
+denoising chains per observation from the policy (under the run's
+:class:`~adr1.planning.diffusion.base.Exploration`), let the critic imagine and reward each
+chain's trajectory together with the observation's deterministic plan, standardise the rewards
+per group (or over the batch) into advantages, and take one AdamW step on
+``L = L_RL + λ L_BC - β H`` (gradients clipped to a global norm). The BC term reads a
 frozen copy of the pre-trained policy. :func:`refine` runs the steps through
 :func:`adr1.train.loop.fit`, which logs, checkpoints and resumes.
 
@@ -29,13 +31,13 @@ import torch
 
 from adr1.data.store import DatasetStore
 from adr1.io.atomic import atomic_write_bytes
-from adr1.planning.diffusion.base import DiffusionPlanner
+from adr1.planning.diffusion.base import DiffusionPlanner, Exploration
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.interface import check_trajectories
 from adr1.planning.observation import Observation, observations
 from adr1.planning.registry import planner_by_name
-from adr1.rl.advantages import group_advantages
-from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
+from adr1.rl.advantages import shuffle_advantages, standardise_advantages
+from adr1.rl.batches import BC_STREAM, POLICY_STREAM, SHUFFLE_STREAM, ScenarioSampler, TrainItem, stream_seed
 from adr1.rl.config import RefineConfig
 from adr1.rl.critics import WorldModelCritic, load_critic
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
@@ -89,30 +91,47 @@ def checkpoint_fingerprint(folder: str | os.PathLike[str]) -> dict[str, Any]:
     }
 
 
-def concat_chains(parts: Sequence[Chains]) -> Chains:
-    """Chains of several observations stacked along B."""
-    choices = None if parts[0].choices is None else torch.cat([cast(torch.Tensor, c.choices) for c in parts])
-    return Chains(states=torch.cat([c.states for c in parts]), choices=choices, trajectories=torch.cat([c.trajectories for c in parts]))
+def concat_chains(parts: Sequence[Chains], dim: int = 0) -> Chains:
+    """Chains stacked along B (``dim=0``: several observations) or G (``dim=1``: more members of the same groups)."""
+    choices = None if parts[0].choices is None else torch.cat([cast(torch.Tensor, c.choices) for c in parts], dim)
+    return Chains(
+        states=torch.cat([c.states for c in parts], dim), choices=choices, trajectories=torch.cat([c.trajectories for c in parts], dim)
+    )
 
 
-def sample_groups(policy: DiffusionPlanner, obs: Observation, group: int, seeds: Sequence[int], where: str) -> Chains:
+def exploration_of(config: RefineConfig) -> Exploration:
+    """The behaviour policy of a run's training chains (its τ, start-noise scale and η)."""
+    return Exploration(config.anchor_temperature, config.start_noise_scale, config.eta)
+
+
+def _checked(chains: Chains, batch: int, group: int, where: str) -> Chains:
+    want = (batch, group, 8, 3)
+    if tuple(chains.trajectories.shape) != want:
+        raise ValueError(f"{where}: sample() returned trajectories of shape {list(chains.trajectories.shape)}, expected {list(want)}")
+    for i in range(batch):
+        check_trajectories(chains.trajectories[i].detach().double().cpu().numpy(), where=f"{where}, observation {i}")
+    return chains
+
+
+def sample_groups(
+    policy: DiffusionPlanner, obs: Observation, group: int, seeds: Sequence[int], where: str, exploration: Exploration | None = None
+) -> Chains:
     """G stochastic chains for each of the B observations, observation ``i`` drawn from a generator seeded ``seeds[i]``.
 
-    One ``sample`` call per observation, so its draws do not depend on which other
-    observations share the batch (or the rank). Raises ``ValueError`` naming ``where`` for
-    chains of the wrong shape or with a non-finite trajectory.
+    One ``sample`` call per observation (under ``exploration``; ``None``: the policy's own), so
+    its draws do not depend on which other observations share the batch (or the rank). Raises
+    ``ValueError`` naming ``where`` for chains of the wrong shape or with a non-finite trajectory.
     """
     parts = []
     for i, seed in enumerate(seeds):
         generator = torch.Generator(device=obs.device).manual_seed(seed)
-        parts.append(policy.sample(obs.index(slice(i, i + 1)), group, generator, stochastic=True))
-    chains = concat_chains(parts)
-    want = (len(obs), group, 8, 3)
-    if tuple(chains.trajectories.shape) != want:
-        raise ValueError(f"{where}: sample() returned trajectories of shape {list(chains.trajectories.shape)}, expected {list(want)}")
-    for i in range(len(obs)):
-        check_trajectories(chains.trajectories[i].detach().double().cpu().numpy(), where=f"{where}, observation {i}")
-    return chains
+        parts.append(policy.sample(obs.index(slice(i, i + 1)), group, generator, stochastic=True, exploration=exploration))
+    return _checked(concat_chains(parts), len(obs), group, where)
+
+
+def deterministic_chains(policy: DiffusionPlanner, obs: Observation, where: str) -> Chains:
+    """float[B, 1, ...]: each observation's deterministic chain, whose trajectory is the plan ``adr1 evaluate`` scores."""
+    return _checked(policy.sample(obs, 1, stochastic=False), len(obs), 1, where + " (deterministic plan)")
 
 
 def grpo_step(
@@ -126,19 +145,42 @@ def grpo_step(
     ranks: DistributedContext,
     device: torch.device,
 ) -> dict[str, Any]:
-    """One GRPO update on the step's whole batch ``items`` (this rank takes its shard); returns the metrics record."""
+    """One GRPO update on the step's whole batch ``items`` (this rank takes its shard); returns the metrics record.
+
+    The critic scores each observation's G chains and its deterministic plan in one call; the
+    plan joins the group as member G+1 only with ``include_deterministic``. Advantages are
+    standardised (and, for the null control, permuted) on the full batch's rewards, the same on
+    every rank, and each rank takes its rows.
+    """
     rows = ranks.shard(len(items))
-    mine, share = items[rows.start : rows.stop], len(rows) / len(items)
+    mine, share, total = items[rows.start : rows.stop], len(rows) / len(items), len(items)
     where = f"refine step {step + 1}: policy {policy.name} sampling scenarios {[it.id for it in mine]}"
     obs = observations([it.input for it in mine], device)
-    chains = sample_groups(policy, obs, config.group, [stream_seed(config.seed, step, i, POLICY_STREAM) for i in rows], where)
-    scores = [critic.score(it.history, chains.trajectories[j].double().cpu().numpy()) for j, it in enumerate(mine)]
-    rewards = torch.from_numpy(np.stack([s.total for s in scores]))  # [b, G]
-    advantages = group_advantages(rewards, config.advantage_eps)  # [b, G]
-    log_probs = policy.log_prob(obs, chains)  # [b, G], differentiable
+    explore = exploration_of(config)
+    chains = sample_groups(policy, obs, config.group, [stream_seed(config.seed, step, i, POLICY_STREAM) for i in rows], where, explore)
+    plans = deterministic_chains(policy, obs, where)
+    members = config.group + int(config.include_deterministic)
+    scores = [
+        critic.score(it.history, torch.cat([chains.trajectories[j], plans.trajectories[j]]).double().cpu().numpy())
+        for j, it in enumerate(mine)
+    ]
+    rewards = torch.from_numpy(np.stack([s.total[:members] for s in scores]))  # [b, G or G+1]
+    plan_rewards = torch.from_numpy(np.stack([s.total[config.group] for s in scores]))  # [b]
+    full_rewards = ranks.gather_rows(rewards, rows, total)
+    full_advantages = standardise_advantages(full_rewards, config.advantage_norm, config.advantage_eps, config.advantage_std_floor)
+    if config.shuffle_advantages:
+        permutation = torch.Generator().manual_seed(stream_seed(config.seed, step, 0, SHUFFLE_STREAM))
+        full_advantages = shuffle_advantages(full_advantages, permutation)
+    advantages = full_advantages[rows.start : rows.stop]  # [b, G or G+1]
+    trained = concat_chains([chains, plans], dim=1) if config.include_deterministic else chains
+    log_probs = policy.log_prob(obs, trained, explore)  # [b, G or G+1], differentiable
     if tuple(log_probs.shape) != tuple(rewards.shape) or not bool(torch.isfinite(log_probs).all()):
-        raise ValueError(f"{where}: log_prob() returned {list(log_probs.shape)} values, not finite float[{len(mine)}, {config.group}]")
+        raise ValueError(f"{where}: log_prob() returned {list(log_probs.shape)} values, not finite float[{len(mine)}, {members}]")
     l_rl = rl_loss(log_probs, advantages)
+    entropy = None
+    if policy.has_choices:
+        with torch.set_grad_enabled(config.entropy_weight > 0):
+            entropy = policy.choice_entropy(obs, config.anchor_temperature)  # [b], nats
     l_bc = None
     if config.bc_weight > 0:
         seeds = [stream_seed(config.seed, step, i, BC_STREAM) for i in rows]
@@ -157,16 +199,19 @@ def grpo_step(
                 expert=torch.from_numpy(np.stack([it.expert for it in mine])).to(device),
                 generators=[torch.Generator(device=device).manual_seed(s) for s in seeds],
             )
-    loss = grpo_loss(l_rl, l_bc, config.bc_weight)
+    loss = grpo_loss(l_rl, l_bc, config.bc_weight, None if entropy is None else entropy.mean(), config.entropy_weight)
     params = [p for p in policy.parameters() if p.requires_grad]
     # shard mean x share, summed over ranks = full-batch mean
     grad_norm = apply_update(loss * share, optimizer, params, config.max_grad_norm, reduce=ranks.sum_gradients)
     assert grad_norm is not None  # max_grad_norm is positive (RefineConfig), so the norm is measured
 
-    components = torch.from_numpy(np.stack([np.stack([getattr(s, c) for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
-    total = len(items)
+    components = torch.from_numpy(np.stack([np.stack([getattr(s, c)[:members] for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
     parts = [loss, l_rl, torch.zeros(()) if l_bc is None else l_bc]
     sums = ranks.sum(torch.stack([p.detach().double().cpu() for p in parts]) * share)
+    choices = None
+    if entropy is not None and chains.choices is not None:
+        distinct = torch.tensor([float(len(torch.unique(c))) for c in chains.choices], dtype=torch.float64)
+        choices = (ranks.gather_rows(entropy.detach().double().cpu(), rows, total), ranks.gather_rows(distinct, rows, total))
     return step_record(
         step + 1,
         optimizer.param_groups[0]["lr"],
@@ -174,10 +219,13 @@ def grpo_step(
         float(sums[1]),
         None if l_bc is None else float(sums[2]),
         float(grad_norm),
-        ranks.gather_rows(rewards, rows, total),
+        full_rewards,
         ranks.gather_rows(components, rows, total),
-        ranks.gather_rows(advantages, rows, total),
+        full_advantages,
         ranks.gather_rows(log_probs.detach().double().cpu(), rows, total),
+        deterministic_rewards=ranks.gather_rows(plan_rewards, rows, total),
+        anchor_entropy=None if choices is None else choices[0],
+        distinct_anchors=None if choices is None else choices[1],
     )
 
 
@@ -280,7 +328,12 @@ class _RefineTrainer:
         return {"model": self.model.config.to_dict()}
 
     def postfix(self, record: dict[str, Any]) -> dict[str, str]:
-        return {"reward": f"{record['reward_mean']:.2f}", "coll": f"{record['collision_share']:.2f}", "l_rl": f"{record['l_rl']:.3f}"}
+        return {
+            "reward": f"{record['reward_mean']:.2f}",
+            "det": f"{record['deterministic_reward']:.2f}",
+            "coll": f"{record['collision_share']:.2f}",
+            "l_rl": f"{record['l_rl']:.3f}",
+        }
 
     def plot(self, records: Sequence[dict[str, Any]], out: Path) -> None:
         c = self.config
@@ -341,6 +394,8 @@ __all__ = [
     "RefineResult",
     "checkpoint_fingerprint",
     "concat_chains",
+    "deterministic_chains",
+    "exploration_of",
     "grpo_step",
     "load_policy",
     "refine",

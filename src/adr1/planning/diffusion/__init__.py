@@ -14,7 +14,7 @@ Shared pieces: :mod:`.encoder` (BEV tokens and the condition vector), :mod:`.lay
 :mod:`.data`. See docs/diffusion_planners.md.
 """
 
-from adr1.planning.diffusion.base import DiffusionPlanner
+from adr1.planning.diffusion.base import DiffusionPlanner, Exploration
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
@@ -24,6 +24,7 @@ from adr1.planning.diffusion.train import train_diffusion_drive, train_diffusion
 
 __all__ = [
     "DiffusionPlanner",
+    "Exploration",
     "Chains",
     "DiffusionConfig",
     "DiffusionDriveConfig",

@@ -9,7 +9,11 @@ noised anchor, or pure noise), S DDIM steps of the shared
     log π_θ(chain | obs) = Σ_{s=0}^{S-1} log N(states[s+1]; μ_θ(states[s], t_s, obs), σ_s² I)
                            + log p_θ(choice | obs)     (DiffusionDrive's anchor choice only)
 
-summed over the 8·D coordinates of every step. :meth:`log_prob` recomputes every μ_θ of a
+summed over the 8·D coordinates of every step. The start state x_S is not part of log π: its
+density (the anchor's noise, or the pure-noise prior) does not depend on θ given the choice.
+An :class:`Exploration` changes the behaviour policy of the stochastic chains (the anchor
+temperature, the scale of the start noise, η); :meth:`sample` and :meth:`log_prob` take the same
+one, so the density is the one the chains were drawn from. :meth:`log_prob` recomputes every μ_θ of a
 chain in one batched pass with the same code the sampler used, so a freshly sampled chain
 gets exactly the density it was drawn from. Subclasses give the network (:meth:`denoise`),
 the start (:meth:`start`), the categorical choice if any, and the imitation loss.
@@ -21,6 +25,7 @@ import math
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -42,6 +47,37 @@ from adr1.train.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointErr
 RESERVED_KEYS = ("planner", "step", "model", "format", "files")
 """``config.json`` keys :meth:`DiffusionPlanner.save` writes itself; ``extra`` may not set them."""
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+
+@dataclass(frozen=True)
+class Exploration:
+    """How the stochastic chains of :meth:`DiffusionPlanner.sample` explore; the default is the planner's own policy.
+
+    ``anchor_temperature`` τ > 0: a planner with a categorical choice draws it from
+    ``softmax(logits / τ)`` and ``log_prob`` scores it with ``log_softmax(logits / τ)`` (the
+    deterministic plan takes the argmax, whatever τ). ``start_noise_scale`` ≥ 0 multiplies the
+    noise of the start x_S: diffusion-drive's ``x_S = sqrt(ā) anchor + sqrt(1 - ā) · scale · ε``,
+    dit-ddim's ``x_S = scale · ε`` (a prior N(0, scale² I); 0 is the deterministic zero start).
+    ``eta``: DDIM η of every step of the chain and of its density (``None``: the planner config's
+    ``eta``); σ stays floored at ``min_std``, so the density is finite for η = 0 too.
+    """
+
+    anchor_temperature: float = 1.0
+    start_noise_scale: float = 1.0
+    eta: float | None = None
+
+    def __post_init__(self) -> None:
+        t, s, e = self.anchor_temperature, self.start_noise_scale, self.eta
+        if not (math.isfinite(t) and t > 0):
+            raise ValueError(f"Exploration.anchor_temperature must be a positive number, got {t}")
+        if not (math.isfinite(s) and s >= 0):
+            raise ValueError(f"Exploration.start_noise_scale must be a number >= 0, got {s}")
+        if e is not None and not (math.isfinite(e) and e >= 0):
+            raise ValueError(f"Exploration.eta must be None or a number >= 0, got {e}")
+
+
+DEFAULT_EXPLORATION = Exploration()
+"""The planner's own policy: τ = 1, unscaled start noise, the config's η."""
 
 
 def gaussian(shape: Sequence[int], generator: torch.Generator | None, device: torch.device) -> torch.Tensor:
@@ -100,16 +136,34 @@ class DiffusionPlanner(nn.Module, ABC):
         """The network output (ε̂ or x̂_0, per ``prediction``) float[B, R, 8, D] for states [B, R, 8, D] at steps int[B, R]."""
 
     @abstractmethod
-    def start(self, ctx: Context, group: int, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """``(x_S float[B, G, 8, D], choices int64[B, G] or None)``; ``generator=None`` is the deterministic start."""
+    def start(
+        self, ctx: Context, group: int, generator: torch.Generator | None, exploration: Exploration = DEFAULT_EXPLORATION
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(x_S float[B, G, 8, D], choices int64[B, G] or None)``; ``generator=None`` is the deterministic start.
+
+        A stochastic start draws the choice at ``exploration.anchor_temperature`` and scales its
+        noise by ``exploration.start_noise_scale``; the deterministic start ignores ``exploration``.
+        """
 
     @abstractmethod
     def imitation_loss(self, obs: Observation, expert: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """The pre-training loss float[] on expert trajectories float[B, 8, 3] (noise from ``generator`` or the global RNG)."""
 
-    def choice_log_prob(self, ctx: Context, choices: torch.Tensor) -> torch.Tensor:
-        """``log p_θ(choices | obs)`` float[B, G] (planners with ``has_choices`` only)."""
+    def choice_logits(self, ctx: Context) -> torch.Tensor:
+        """float[B, K]: the logits of the categorical choice (planners with ``has_choices`` only)."""
         raise NotImplementedError(f"{self.kind} makes no categorical choice")
+
+    def choice_log_prob(self, ctx: Context, choices: torch.Tensor, temperature: float = 1.0) -> torch.Tensor:
+        """``log softmax(logits / temperature)`` of ``choices`` int64[B, G]: float[B, G] (planners with ``has_choices`` only)."""
+        logits = self.choice_logits(ctx)
+        if choices.min() < 0 or choices.max() >= logits.shape[1]:
+            raise ValueError(f"{self.kind}: choices must be indices 0..{logits.shape[1] - 1}")
+        return (logits / temperature).log_softmax(-1).gather(1, choices)
+
+    def choice_entropy(self, obs: Observation, temperature: float = 1.0) -> torch.Tensor:
+        """float[B]: the entropy (nats) of ``softmax(logits / temperature)``, differentiable (planners with ``has_choices`` only)."""
+        log_p = (self.choice_logits(self.encode(obs)) / temperature).log_softmax(-1)
+        return -(log_p.exp() * log_p).sum(-1)
 
     # -- shared machinery -----------------------------------------------------------------
 
@@ -141,25 +195,34 @@ class DiffusionPlanner(nn.Module, ABC):
         return expert.to(device=self.device, dtype=torch.float32)
 
     @torch.no_grad()
-    def sample(self, obs: Observation, group: int, generator: torch.Generator | None = None, stochastic: bool = True) -> Chains:
+    def sample(
+        self,
+        obs: Observation,
+        group: int,
+        generator: torch.Generator | None = None,
+        stochastic: bool = True,
+        exploration: Exploration | None = None,
+    ) -> Chains:
         """G = ``group`` chains per observation; ``stochastic=False`` is the deterministic plan (η = 0, no noise, G copies).
 
         Stochastic sampling draws every random number from ``generator`` (required), so the
-        same generator state gives the same chains.
+        same generator state gives the same chains, under ``exploration`` (``None``: the
+        planner's own policy; the deterministic plan ignores it).
         """
         if group < 1:
             raise ValueError(f"{self.kind}: group must be at least 1, got {group}")
         if stochastic and generator is None:
             raise ValueError(f"{self.kind}: stochastic sampling needs a torch.Generator")
+        explore = DEFAULT_EXPLORATION if exploration is None else exploration
         ctx = self.encode(obs)
         chains = group if stochastic else 1
-        x, choices = self.start(ctx, chains, generator if stochastic else None)
+        x, choices = self.start(ctx, chains, generator if stochastic else None, explore)
         states = [x]
         shape = (len(obs), chains)
         for t, t_prev in zip(self.step_t.tolist(), self.step_t_prev.tolist()):
             tt, tt_prev = torch.full(shape, t, device=x.device), torch.full(shape, t_prev, device=x.device)
             noise = gaussian(x.shape, generator, x.device) if stochastic else None
-            x = self.scheduler.step(self.denoise(ctx, x, tt), x, tt, tt_prev, noise)
+            x = self.scheduler.step(self.denoise(ctx, x, tt), x, tt, tt_prev, noise, explore.eta)
             states.append(x)
         stacked = torch.stack(states, 2)
         if not stochastic:
@@ -168,8 +231,9 @@ class DiffusionPlanner(nn.Module, ABC):
         stacked = stacked.contiguous()
         return Chains(stacked, None if choices is None else choices.contiguous(), self.normalizer.decode(stacked[:, :, -1]))
 
-    def log_prob(self, obs: Observation, chains: Chains) -> torch.Tensor:
-        """float[B, G]: ``log π_θ`` of each chain (module docstring), differentiable in the parameters."""
+    def log_prob(self, obs: Observation, chains: Chains, exploration: Exploration | None = None) -> torch.Tensor:
+        """float[B, G]: ``log π_θ`` of each chain (module docstring) under ``exploration`` (``None``: the planner's own
+        policy), differentiable in the parameters. ``start_noise_scale`` does not enter: x_S is not part of log π."""
         b, g, s = chains.batch, chains.group, chains.steps
         if b != len(obs):
             raise ValueError(f"{self.kind}: chains hold {b} observations, obs has {len(obs)}")
@@ -184,17 +248,18 @@ class DiffusionPlanner(nn.Module, ABC):
                 if self.has_choices
                 else f"{self.kind}: this planner makes no categorical choice, so chains must have choices=None"
             )
+        explore = DEFAULT_EXPLORATION if exploration is None else exploration
         ctx = self.encode(obs)
         states = chains.states.to(self.device)
         x_in = states[:, :, :-1].reshape(b, g * s, PLAN_POSES, STATE_DIM)
         x_out = states[:, :, 1:].reshape(b, g * s, PLAN_POSES, STATE_DIM)
         t, t_prev = self.step_t.repeat(g).expand(b, -1), self.step_t_prev.repeat(g).expand(b, -1)
-        mean, std = self.scheduler.transition(self.denoise(ctx, x_in, t), x_in, t, t_prev, stochastic=True)
+        mean, std = self.scheduler.transition(self.denoise(ctx, x_in, t), x_in, t, t_prev, True, explore.eta)
         std = std[..., None, None]
         density = -0.5 * ((x_out - mean) / std) ** 2 - std.log() - _HALF_LOG_2PI
         total = density.sum((-2, -1)).view(b, g, s).sum(-1)
         if chains.choices is not None:
-            total = total + self.choice_log_prob(ctx, chains.choices.to(self.device))
+            total = total + self.choice_log_prob(ctx, chains.choices.to(self.device), explore.anchor_temperature)
         return total
 
     @torch.no_grad()

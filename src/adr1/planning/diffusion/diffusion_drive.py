@@ -16,7 +16,9 @@ chain's denoising does not depend on the other chains sampled with it.
 Policy: the anchor logits are the confidence head's output for the K anchors at the
 truncation step without noise; a stochastic chain draws its anchor from their softmax (the
 chain's ``choices``), noises it with fresh noise and denoises with η > 0; the deterministic
-plan takes the most confident anchor, no noise, η = 0.
+plan takes the most confident anchor, no noise, η = 0. An
+:class:`~adr1.planning.diffusion.base.Exploration` tempers that softmax (τ), scales the start
+noise and sets η of the stochastic chains.
 
 Imitation loss (DiffusionDrive's): the anchor nearest the expert (mean position distance)
 is the classification target (cross-entropy over the K logits), and that anchor, noised
@@ -37,7 +39,7 @@ from torch import nn
 from adr1.data.clip import PLAN_POSES
 from adr1.occupancy.grid import OCC3D
 from adr1.planning.diffusion.anchors import nearest_anchor
-from adr1.planning.diffusion.base import DiffusionPlanner, gaussian, random_steps
+from adr1.planning.diffusion.base import DEFAULT_EXPLORATION, DiffusionPlanner, Exploration, gaussian, random_steps
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.encoder import Context, sample_points
 from adr1.planning.diffusion.layers import Attention, TimestepEmbedding, cross_attend, feed_forward, modulate
@@ -166,22 +168,22 @@ class DiffusionDrivePlanner(DiffusionPlanner):
         t = torch.full(a.shape[:2], self.config.truncation_step, device=a.device)
         return self.predict(ctx, self.scheduler.add_noise(a, torch.zeros_like(a), t), t)[1]
 
-    def start(self, ctx: Context, group: int, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def choice_logits(self, ctx: Context) -> torch.Tensor:
+        return self.anchor_logits(ctx)
+
+    def start(
+        self, ctx: Context, group: int, generator: torch.Generator | None, exploration: Exploration = DEFAULT_EXPLORATION
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         logits = self.anchor_logits(ctx)
         b = logits.shape[0]
         if generator is None:
             choices = logits.argmax(1, keepdim=True).expand(b, group)
         else:
-            probs = logits.softmax(-1).to(generator.device)
+            probs = (logits / exploration.anchor_temperature).softmax(-1).to(generator.device)
             choices = torch.multinomial(probs, group, replacement=True, generator=generator).to(logits.device)
         a = self.anchor_states()[choices]
-        noise = torch.zeros_like(a) if generator is None else gaussian(a.shape, generator, a.device)
+        noise = torch.zeros_like(a) if generator is None else gaussian(a.shape, generator, a.device) * exploration.start_noise_scale
         return self.scheduler.add_noise(a, noise, torch.full(choices.shape, self.config.truncation_step, device=a.device)), choices
-
-    def choice_log_prob(self, ctx: Context, choices: torch.Tensor) -> torch.Tensor:
-        if choices.min() < 0 or choices.max() >= self.config.num_anchors:
-            raise ValueError(f"{self.kind}: choices must be anchor indices 0..{self.config.num_anchors - 1}")
-        return self.anchor_logits(ctx).log_softmax(-1).gather(1, choices)
 
     def imitation_loss(self, obs: Observation, expert: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """``classification_weight · CE(anchor logits, nearest anchor) + regression_weight · L1(denoised nearest anchor, expert)``."""

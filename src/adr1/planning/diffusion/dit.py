@@ -24,7 +24,7 @@ from torch import nn
 
 from adr1.data.clip import PLAN_POSES
 from adr1.occupancy.grid import OCC3D
-from adr1.planning.diffusion.base import DiffusionPlanner, gaussian, random_steps
+from adr1.planning.diffusion.base import DEFAULT_EXPLORATION, DiffusionPlanner, Exploration, gaussian, random_steps
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.encoder import Context
 from adr1.planning.diffusion.layers import Attention, StateTokens, TimestepEmbedding, cross_attend, feed_forward, modulate, self_attend
@@ -110,10 +110,14 @@ class DiTPlanner(DiffusionPlanner):
         shift, scale = self.final_modulation(cond).unsqueeze(-2).chunk(2, dim=-1)
         return self.head(modulate(self.final_norm(tokens), shift, scale))
 
-    def start(self, ctx: Context, group: int, generator: torch.Generator | None) -> tuple[torch.Tensor, None]:
+    def start(
+        self, ctx: Context, group: int, generator: torch.Generator | None, exploration: Exploration = DEFAULT_EXPLORATION
+    ) -> tuple[torch.Tensor, None]:
         shape = (ctx.cond.shape[0], group, PLAN_POSES, STATE_DIM)
         device = ctx.cond.device
-        return (torch.zeros(shape, device=device) if generator is None else gaussian(shape, generator, device)), None
+        if generator is None:
+            return torch.zeros(shape, device=device), None
+        return gaussian(shape, generator, device) * exploration.start_noise_scale, None
 
     def imitation_loss(self, obs: Observation, expert: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """ε-prediction MSE at uniform steps ``0 .. diffusion_timesteps-1``, ``noise_samples`` draws per observation."""

@@ -97,16 +97,27 @@ class DDIMScheduler:
         return x0 if self.clip_sample is None else x0.clamp(-self.clip_sample, self.clip_sample)
 
     def transition(
-        self, model_output: torch.Tensor, sample: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, stochastic: bool = True
+        self,
+        model_output: torch.Tensor,
+        sample: torch.Tensor,
+        t: torch.Tensor,
+        t_prev: torch.Tensor,
+        stochastic: bool = True,
+        eta: float | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(μ, σ)`` of ``x_t_prev`` given ``x_t = sample``: μ like ``sample``, σ float[*lead] (0 when deterministic)."""
+        """``(μ, σ)`` of ``x_t_prev`` given ``x_t = sample``: μ like ``sample``, σ float[*lead] (0 when deterministic).
+
+        ``eta`` overrides the scheduler's η for a stochastic step (``None``: the scheduler's own).
+        """
         a_t, a_prev = self.alpha_bar(t), self.alpha_bar(t_prev)
         if self.prediction == "epsilon":
             eps = model_output  # as diffusers: clipping x̂_0 leaves the network's ε̂ as it is
         else:
             eps = (sample - _like(a_t.sqrt(), sample) * model_output) / _like((1 - a_t).sqrt(), sample)
         x0 = self.predict_x0(model_output, sample, t)
-        eta = self.eta if stochastic else 0.0
+        if eta is not None and not eta >= 0.0:
+            raise ValueError(f"DDIM needs eta >= 0, got eta={eta}")
+        eta = (self.eta if eta is None else float(eta)) if stochastic else 0.0
         sigma_eta = eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)).clamp(min=0).sqrt()
         direction = (1 - a_prev - sigma_eta**2).clamp(min=0).sqrt()
         mean = _like(a_prev.sqrt(), sample) * x0 + _like(direction, sample) * eps
@@ -114,8 +125,15 @@ class DDIMScheduler:
         return mean, std.to(device=sample.device, dtype=sample.dtype)
 
     def step(
-        self, model_output: torch.Tensor, sample: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, noise: torch.Tensor | None = None
+        self,
+        model_output: torch.Tensor,
+        sample: torch.Tensor,
+        t: torch.Tensor,
+        t_prev: torch.Tensor,
+        noise: torch.Tensor | None = None,
+        eta: float | None = None,
     ) -> torch.Tensor:
-        """The next sample ``x_t_prev``: ``μ + σ · noise`` (stochastic) or ``μ`` with η = 0 when ``noise`` is None."""
-        mean, std = self.transition(model_output, sample, t, t_prev, stochastic=noise is not None)
+        """The next sample ``x_t_prev``: ``μ + σ · noise`` (stochastic, η = ``eta`` or the scheduler's) or ``μ`` with η = 0
+        when ``noise`` is None."""
+        mean, std = self.transition(model_output, sample, t, t_prev, stochastic=noise is not None, eta=eta)
         return mean if noise is None else mean + _like(std, mean) * noise
