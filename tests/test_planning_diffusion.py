@@ -10,7 +10,7 @@ import torch
 
 from adr1.occupancy.grid import TINY, GridMismatchError, GridSpec
 from adr1.planning.diffusion.anchors import fit_anchors, nearest_anchor
-from adr1.planning.diffusion.base import DiffusionPlanner
+from adr1.planning.diffusion.base import DiffusionPlanner, Exploration
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.diffusion.config import DiffusionConfig
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
@@ -113,8 +113,9 @@ def test_sigma_floor_is_respected_on_every_step():
 # -- the chain log-probability ----------------------------------------------------------------
 
 
-def hand_log_prob(planner: DiffusionPlanner, obs: Observation, chains: Chains) -> torch.Tensor:
-    """Step by step, with the DDIM formula written out and torch.distributions doing the densities."""
+def hand_log_prob(planner: DiffusionPlanner, obs: Observation, chains: Chains, eta: float | None = None, tau: float = 1.0) -> torch.Tensor:
+    """Step by step, with the DDIM formula written out and torch.distributions doing the densities (η: the config's by default)."""
+    eta = planner.config.eta if eta is None else eta
     ctx = planner.encode(obs)
     s = planner.scheduler
     total = torch.zeros(chains.batch, chains.group)
@@ -128,12 +129,12 @@ def hand_log_prob(planner: DiffusionPlanner, obs: Observation, chains: Chains) -
         else:
             eps, x0 = (x - math.sqrt(a) * out) / math.sqrt(1 - a), out
         x0 = x0.clamp(-planner.config.clip_sample, planner.config.clip_sample)
-        sigma = planner.config.eta * math.sqrt((1 - ap) / (1 - a) * (1 - a / ap))
+        sigma = eta * math.sqrt((1 - ap) / (1 - a) * (1 - a / ap))
         mean = math.sqrt(ap) * x0 + math.sqrt(max(1 - ap - sigma**2, 0.0)) * eps
         step = torch.distributions.Normal(mean, max(sigma, planner.config.min_std))
         total = total + step.log_prob(chains.states[:, :, k + 1]).sum((-2, -1))
     if chains.choices is not None:
-        total = total + torch.distributions.Categorical(logits=planner.anchor_logits(ctx)[:, None]).log_prob(chains.choices)
+        total = total + torch.distributions.Categorical(logits=planner.anchor_logits(ctx)[:, None] / tau).log_prob(chains.choices)
     return total
 
 
@@ -224,6 +225,85 @@ def test_observation_rows_are_planned_independently(kind):
     torch.testing.assert_close(part, whole[[2, 0]], rtol=1e-5, atol=1e-5)
     repeated = obs.repeat_interleave(2)
     assert len(repeated) == 8 and repeated.command.tolist() == obs.command.repeat_interleave(2).tolist()
+
+
+# -- exploration ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", PLANNERS)
+def test_default_exploration_is_the_planners_own_policy_bit_for_bit(kind):
+    planner = make(kind)
+    obs = random_obs(2)
+    plain = planner.sample(obs, 4, torch.Generator().manual_seed(3))
+    for exploration in (Exploration(), Exploration(eta=planner.config.eta)):
+        explored = planner.sample(obs, 4, torch.Generator().manual_seed(3), exploration=exploration)
+        assert torch.equal(plain.states, explored.states) and torch.equal(plain.trajectories, explored.trajectories)
+        assert plain.choices is None or torch.equal(plain.choices, explored.choices)
+        assert torch.equal(planner.log_prob(obs, plain).detach(), planner.log_prob(obs, plain, exploration).detach())
+
+
+@pytest.mark.parametrize("kind", PLANNERS)
+def test_log_prob_is_the_density_the_explored_chains_were_drawn_from(kind):
+    planner = make(kind)
+    obs = random_obs(2)
+    for eta, tau in ((0.0, 1.0), (0.5, 3.0), (2.0, 0.5)):
+        exploration = Exploration(anchor_temperature=tau, start_noise_scale=0.5, eta=eta)
+        chains = planner.sample(obs, 4, torch.Generator().manual_seed(5), exploration=exploration)
+        with torch.no_grad():
+            expected = hand_log_prob(planner, obs, chains, eta=eta, tau=tau)
+            got = planner.log_prob(obs, chains, exploration)
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-3)
+        assert bool(torch.isfinite(got).all())
+    # η = 0 draws every step with σ at the floor: the chain of a zero network output moves by min_std-sized steps only.
+    s = planner.scheduler
+    t, tp = planner.step_t, planner.step_t_prev
+    _, std = s.transition(torch.zeros(len(t), 8, 3), torch.zeros(len(t), 8, 3), t, tp, eta=0.0)
+    assert torch.allclose(std, torch.full_like(std, planner.config.min_std))
+
+
+def test_the_anchor_temperature_tempers_the_choice_and_its_log_prob():
+    planner = make("diffusion-drive")
+    obs = random_obs(2)
+    with torch.no_grad():
+        ctx = planner.encode(obs)
+        logits = planner.anchor_logits(ctx)
+        chains = planner.sample(obs, 16, torch.Generator().manual_seed(0), exploration=Exploration(anchor_temperature=4.0))
+        torch.testing.assert_close(
+            planner.choice_log_prob(ctx, chains.choices, 4.0), torch.log_softmax(logits / 4.0, -1).gather(1, chains.choices)
+        )
+        p = torch.softmax(logits / 4.0, -1)
+        torch.testing.assert_close(planner.choice_entropy(obs, 4.0), -(p * p.log()).sum(-1))
+        assert planner.choice_entropy(obs, 1e6).tolist() == pytest.approx([math.log(3)] * 2, abs=1e-5)  # K = 3: uniform
+        # A cold choice is the argmax, which the deterministic plan takes at any τ.
+        cold = planner.sample(obs, 16, torch.Generator().manual_seed(0), exploration=Exploration(anchor_temperature=1e-4))
+        assert bool((cold.choices == logits.argmax(1, keepdim=True)).all())
+        det = planner.sample(obs, 1, stochastic=False, exploration=Exploration(anchor_temperature=9.0))
+        assert det.choices[:, 0].tolist() == logits.argmax(1).tolist()
+    with pytest.raises(NotImplementedError, match="makes no categorical choice"):
+        make("dit-ddim").choice_entropy(obs)
+
+
+@pytest.mark.parametrize("kind", PLANNERS)
+def test_start_noise_scale_scales_the_start_noise(kind):
+    planner = make(kind)
+    obs = random_obs(2)
+
+    def noise_free(chains: Chains) -> torch.Tensor:
+        """The start without noise: sqrt(ā) times the chosen anchor (diffusion-drive), the zero state (dit-ddim)."""
+        if chains.choices is None:
+            return torch.zeros_like(chains.states[:, :, 0])
+        a = planner.anchor_states()[chains.choices]
+        return planner.scheduler.add_noise(a, torch.zeros_like(a), torch.full(chains.choices.shape, planner.start_step))
+
+    still = planner.sample(obs, 8, torch.Generator().manual_seed(1), exploration=Exploration(start_noise_scale=0.0))
+    assert torch.equal(still.states[:, :, 0], noise_free(still))
+    full = planner.sample(obs, 8, torch.Generator().manual_seed(1))
+    half = planner.sample(obs, 8, torch.Generator().manual_seed(1), exploration=Exploration(start_noise_scale=0.5))
+    torch.testing.assert_close(half.states[:, :, 0] - noise_free(half), 0.5 * (full.states[:, :, 0] - noise_free(full)))
+    with pytest.raises(ValueError, match="start_noise_scale"):
+        Exploration(start_noise_scale=-1.0)
+    with pytest.raises(ValueError, match="anchor_temperature"):
+        Exploration(anchor_temperature=0.0)
 
 
 # -- anchors, normalisation, encoder ----------------------------------------------------------
