@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from adr1.rl.config import ADVANTAGE_EPS, ADVANTAGE_NORMS
+from adr1.rl.batches import SHUFFLE_STREAM, stream_seed
+from adr1.rl.config import ADVANTAGE_EPS, ADVANTAGE_NORMS, RefineConfig
 
 
 def _checked(rewards: torch.Tensor | np.ndarray, eps: float, floor: float, where: str) -> torch.Tensor:
@@ -71,3 +72,17 @@ def shuffle_advantages(advantages: torch.Tensor, generator: torch.Generator) -> 
     flat = advantages.reshape(-1)
     order = torch.randperm(flat.numel(), generator=generator).to(flat.device)
     return flat[order].view(advantages.shape)
+
+
+def step_advantages(rewards: torch.Tensor | np.ndarray, config: RefineConfig, step: int) -> torch.Tensor:
+    """The advantages float64[B, G] of step ``step`` (0-based) from the whole batch's rewards float[B, G].
+
+    Standardised per ``config.advantage_norm`` with ``advantage_eps`` and ``advantage_std_floor``;
+    with ``shuffle_advantages`` permuted by a generator seeded ``(seed, step)`` on the
+    :data:`~adr1.rl.batches.SHUFFLE_STREAM`. A function of the full batch and ``(seed, step)``
+    only, so under DDP every rank computes the same tensor and takes its rows.
+    """
+    a = standardise_advantages(rewards, config.advantage_norm, config.advantage_eps, config.advantage_std_floor)
+    if not config.shuffle_advantages:
+        return a
+    return shuffle_advantages(a, torch.Generator().manual_seed(stream_seed(config.seed, step, 0, SHUFFLE_STREAM)))

@@ -36,8 +36,8 @@ from adr1.planning.diffusion.chains import Chains
 from adr1.planning.interface import check_trajectories
 from adr1.planning.observation import Observation, observations
 from adr1.planning.registry import planner_by_name
-from adr1.rl.advantages import shuffle_advantages, standardise_advantages
-from adr1.rl.batches import BC_STREAM, POLICY_STREAM, SHUFFLE_STREAM, ScenarioSampler, TrainItem, stream_seed
+from adr1.rl.advantages import step_advantages
+from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
 from adr1.rl.config import RefineConfig
 from adr1.rl.critics import WorldModelCritic, load_critic
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
@@ -167,10 +167,7 @@ def grpo_step(
     rewards = torch.from_numpy(np.stack([s.total[:members] for s in scores]))  # [b, G or G+1]
     plan_rewards = torch.from_numpy(np.stack([s.total[config.group] for s in scores]))  # [b]
     full_rewards = ranks.gather_rows(rewards, rows, total)
-    full_advantages = standardise_advantages(full_rewards, config.advantage_norm, config.advantage_eps, config.advantage_std_floor)
-    if config.shuffle_advantages:
-        permutation = torch.Generator().manual_seed(stream_seed(config.seed, step, 0, SHUFFLE_STREAM))
-        full_advantages = shuffle_advantages(full_advantages, permutation)
+    full_advantages = step_advantages(full_rewards, config, step)
     advantages = full_advantages[rows.start : rows.stop]  # [b, G or G+1]
     trained = concat_chains([chains, plans], dim=1) if config.include_deterministic else chains
     log_probs = policy.log_prob(obs, trained, explore)  # [b, G or G+1], differentiable
