@@ -28,7 +28,7 @@ from adr1.reward import RewardBreakdown, RewardConfig
 from adr1.rl import RefineConfig, group_advantages, grpo_step, load_critic, load_policy, rl_loss, sample_groups
 from adr1.rl.batches import POLICY_STREAM, ScenarioSampler, stream_seed
 from adr1.rl.metrics import CURVES_FILE
-from adr1.rl.refine import REFINE_FILE, refine
+from adr1.rl.refine import REFINE_FILE, concat_chains, deterministic_chains, exploration_of, refine
 from adr1.train.checkpoint import read_config
 from adr1.train.distributed import DistributedContext
 from adr1.train.metrics import METRICS_FILE
@@ -53,6 +53,8 @@ class HandReward:
     """A critic whose reward is the final lateral position y (m) of the candidate: further left is better."""
 
     name = "hand-made"
+    flat = False
+    """A flat critic rewards every candidate 0: every advantage is 0."""
 
     def score(self, history: object, trajectories: np.ndarray) -> RewardBreakdown:
         g = trajectories.shape[0]
@@ -66,7 +68,12 @@ class HandReward:
             "footprint_columns": zeros.astype(np.int64),
         }
         # Every penalty term is 0 and velocity weighs 0, so the total is the "progress" given: the final y.
-        return RewardBreakdown.assemble(frames, trajectories[:, -1, 1], np.zeros(g), RewardConfig(velocity_weight=0.0))
+        progress = np.zeros(g) if self.flat else trajectories[:, -1, 1]
+        return RewardBreakdown.assemble(frames, progress, np.zeros(g), RewardConfig(velocity_weight=0.0))
+
+
+class FlatReward(HandReward):
+    flat = True
 
 
 def _step_inputs(store: DatasetStore, pretrained: Path, config: RefineConfig) -> tuple:
@@ -111,6 +118,62 @@ def test_the_loss_reads_the_policys_log_prob(tiny_dataset: DatasetStore, pretrai
     assert record["reward_mean"] == pytest.approx(float(rewards.mean()), rel=1e-12)
     assert record["l_rl"] == pytest.approx(float(rl_loss(log_probs, group_advantages(rewards))), rel=1e-5, abs=1e-6)
     assert record["loss"] == record["l_rl"] and record["l_bc"] is None
+
+
+def test_every_step_scores_the_deterministic_plan_and_logs_the_anchor_choice(tiny_dataset: DatasetStore, pretrained: Path) -> None:
+    config = replace(QUICK, bc_weight=0.0, anchor_temperature=2.0, eta=0.5, start_noise_scale=0.5)
+    policy, reference, optimizer, items, obs, seeds = _step_inputs(tiny_dataset, pretrained, config)
+    critic = load_critic("oracle", tiny_dataset)
+    plans = policy.plan_batch([it.input for it in items])
+    plan_rewards = [critic.score(it.history, plans[i : i + 1]).total[0] for i, it in enumerate(items)]
+    chains = sample_groups(policy, obs, config.group, seeds, "test", exploration_of(config))
+    distinct = [len(set(c.tolist())) for c in chains.choices]
+    with torch.no_grad():
+        entropy = policy.choice_entropy(obs, 2.0)
+        log_probs = policy.log_prob(obs, chains, exploration_of(config))
+    record = grpo_step(0, items, policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
+    assert record["deterministic_reward"] == pytest.approx(float(np.mean(plan_rewards)), rel=1e-9)
+    assert record["anchor_entropy"] == pytest.approx(float(entropy.mean()), rel=1e-5)
+    assert record["distinct_anchors"] == float(np.mean(distinct))
+    assert record["log_prob_mean"] == pytest.approx(float(log_probs.mean()), rel=1e-5)  # scored at the τ and η drawn with
+
+
+def test_include_deterministic_makes_the_plan_member_g_plus_one(tiny_dataset: DatasetStore, pretrained: Path) -> None:
+    config = replace(QUICK, bc_weight=0.0, include_deterministic=True, anchor_temperature=3.0, eta=1.5)
+    policy, reference, optimizer, items, obs, seeds = _step_inputs(tiny_dataset, pretrained, config)
+    critic = load_critic("oracle", tiny_dataset)
+    explore = exploration_of(config)
+    group = concat_chains(
+        [sample_groups(policy, obs, config.group, seeds, "test", explore), deterministic_chains(policy, obs, "test")], dim=1
+    )
+    assert group.group == config.group + 1
+    with torch.no_grad():
+        log_probs = policy.log_prob(obs, group, explore).double()
+    assert bool(torch.isfinite(log_probs).all())  # the η = 0 chain has a finite density under η = 1.5: σ is floored
+    rewards = np.stack([critic.score(it.history, group.trajectories[i].double().numpy()).total for i, it in enumerate(items)])
+    record = grpo_step(0, items, policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
+    assert record["reward_mean"] == pytest.approx(float(rewards.mean()), rel=1e-12)
+    assert record["deterministic_reward"] == pytest.approx(float(rewards[:, -1].mean()), rel=1e-12)
+    assert record["log_prob_mean"] == pytest.approx(float(log_probs.mean()), rel=1e-5)
+    assert record["l_rl"] == pytest.approx(float(rl_loss(log_probs, group_advantages(rewards))), rel=1e-5, abs=1e-6)
+
+
+def test_the_entropy_bonus_alone_widens_the_anchor_choice(tiny_dataset: DatasetStore, pretrained: Path) -> None:
+    # A flat critic gives every advantage 0, so L = -β H is all the step follows; the briefly pre-trained choice is
+    # nearly uniform (H ≈ log 4), so its logits are spread first, to leave the entropy room to grow. Plain gradient
+    # descent with a small step, so that the first-order change (+β |∇H|² lr) is what the step makes.
+    config = replace(QUICK, bc_weight=0.0, entropy_weight=0.5, anchor_temperature=0.5)
+    policy, reference, _, items, obs, _ = _step_inputs(tiny_dataset, pretrained, config)
+    optimizer = torch.optim.SGD(policy.parameters(), lr=1e-4)
+    with torch.no_grad():
+        policy.confidence_head[2].weight.mul_(100.0)
+        before = float(policy.choice_entropy(obs, 0.5).mean())
+    record = grpo_step(0, items, policy, reference, FlatReward(), optimizer, config, DistributedContext(), torch.device("cpu"))
+    assert record["l_rl"] == 0.0 and record["flat_groups"] == 1.0
+    assert record["anchor_entropy"] == pytest.approx(before, rel=1e-6)
+    assert record["loss"] == pytest.approx(-0.5 * before, rel=1e-6)
+    with torch.no_grad():
+        assert float(policy.choice_entropy(obs, 0.5).mean()) > before
 
 
 def test_refine_writes_an_evaluable_checkpoint_and_resumes_exactly(tiny_dataset: DatasetStore, pretrained: Path, tmp_path: Path) -> None:
@@ -233,27 +296,44 @@ def test_refine_runs_from_the_command_line(
     from adr1.cli import main
 
     out = tmp_path / "cli"
-    code = main(
-        [
-            "refine",
-            "--policy",
-            str(pretrained),
-            "--world-model",
-            "constant-velocity",
-            "--data",
-            str(tiny_dataset.root),
-            "--out",
-            str(out),
-            "--steps",
-            "1",
-            "--group",
-            "2",
-            "--batch-size",
-            "1",
-            "--quiet",
-        ]
-    )
-    assert code == 0
+    common = ["--policy", str(pretrained), "--world-model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out)]
+    small = ["--group", "2", "--batch-size", "1", "--anchor-temperature", "2", "--shuffle-advantages", "--quiet"]
+    assert main(["refine", *common, "--steps", "2", *small]) == 0
     printed = capsys.readouterr().out
     assert f"wrote refined planner checkpoint {out}" in printed and str(out / METRICS_FILE) in printed
-    assert [json.loads(line)["step"] for line in (out / METRICS_FILE).read_text().splitlines()] == [1]
+    assert "resumed from" not in printed
+    for name in ("config.json", METRICS_FILE, REFINE_FILE, CURVES_FILE):
+        assert (out / name).is_file(), name
+    records = [json.loads(line) for line in (out / METRICS_FILE).read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2] and all("deterministic_reward" in r and "anchor_entropy" in r for r in records)
+    settings = json.loads((out / REFINE_FILE).read_text())["config"]
+    assert settings["anchor_temperature"] == 2.0 and settings["shuffle_advantages"] is True and settings["eta"] is None
+
+    assert main(["refine", *common, "--steps", "3", *small]) == 0
+    printed = capsys.readouterr().out
+    assert "resumed from step 2" in printed and f"wrote refined planner checkpoint {out}" in printed
+    assert [json.loads(line)["step"] for line in (out / METRICS_FILE).read_text().splitlines()] == [1, 2, 3]
+
+    with pytest.raises(SystemExit) as exited:
+        main(["refine", "--help"])
+    assert exited.value.code == 0
+    help_text = capsys.readouterr().out
+    shown = " ".join(help_text[help_text.index("GRPO settings (RefineConfig):") :].split())  # argparse wraps the help text
+    for flag, default in (
+        ("--shuffle-advantages", "False"),
+        ("--advantage-norm {group,batch}", "group"),
+        ("--advantage-std-floor", "0.0"),
+        ("--anchor-temperature", "1.0"),
+        ("--entropy-weight", "0.0"),
+        ("--start-noise-scale", "1.0"),
+        ("--eta X", "None"),
+        ("--include-deterministic", "False"),
+    ):
+        assert flag in shown, flag
+        after = shown[shown.index(flag) :]
+        assert f"(default: {default})" in after[: after.index("--", 2)], flag
+
+    assert main(["refine", *common, "--steps", "1", "--anchor-temperature", "0", "--quiet"]) == 2
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "--anchor-temperature" in lines[0] and "positive" in lines[0], captured.err
