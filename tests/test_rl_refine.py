@@ -205,19 +205,34 @@ def test_refine_writes_an_evaluable_checkpoint_and_resumes_exactly(tiny_dataset:
         refine(pretrained, "copy-last", tiny_dataset, tmp_path / "resumed", QUICK, progress=False)
 
 
-BC_MODES = ("reference-chains", "expert-denoising")
+DDP_RUNS: dict[str, dict] = {
+    "reference-chains": {"bc": "reference-chains"},
+    "expert-denoising": {"bc": "expert-denoising"},
+    # Every option that reads the whole batch (batch standardisation, the shuffled null control) or changes the groups.
+    "explore": {
+        "shuffle_advantages": True,
+        "advantage_norm": "batch",
+        "advantage_std_floor": 0.1,
+        "include_deterministic": True,
+        "entropy_weight": 0.1,
+        "anchor_temperature": 2.0,
+        "eta": 0.5,
+        "start_noise_scale": 0.5,
+    },
+}
+"""The runs of the DDP test: overrides of its config."""
 
 
 def _ddp_worker(rank: int, world: int, port: int, pretrained: str, data: str, out: str, config: dict) -> None:
-    """One rank as torchrun starts it (its environment variables), refining once per BC mode; saves its final parameters."""
+    """One rank as torchrun starts it (its environment variables), refining once per run of DDP_RUNS; saves its final parameters."""
     import torch.distributed as dist
 
     torch.set_num_threads(1)
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     dist.init_process_group("gloo")
     try:
-        for bc in BC_MODES:
-            result = refine(pretrained, "oracle", data, Path(out) / bc, RefineConfig.from_dict({**config, "bc": bc}), progress=False)
+        for bc, overrides in DDP_RUNS.items():
+            result = refine(pretrained, "oracle", data, Path(out) / bc, RefineConfig.from_dict({**config, **overrides}), progress=False)
             torch.save({k: v.detach().clone() for k, v in result.policy.state_dict().items()}, Path(out) / bc / f"rank{rank}.pt")
     finally:
         dist.destroy_process_group()
@@ -229,8 +244,8 @@ def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_datase
     config = replace(QUICK, batch_size=3, lr=1e-5, checkpoint_every=2)
     out = tmp_path / "ddp"
     mp.spawn(_ddp_worker, args=(2, free_port(), str(pretrained), str(tiny_dataset.root), str(out), config.to_dict()), nprocs=2)
-    for bc in BC_MODES:
-        single = refine(pretrained, "oracle", tiny_dataset, tmp_path / f"single-{bc}", replace(config, bc=bc), progress=False)
+    for bc, overrides in DDP_RUNS.items():
+        single = refine(pretrained, "oracle", tiny_dataset, tmp_path / f"single-{bc}", replace(config, **overrides), progress=False)
         ranks = [torch.load(out / bc / f"rank{r}.pt") for r in range(2)]
         for name, value in single.policy.state_dict().items():
             assert torch.equal(ranks[0][name], ranks[1][name]), (bc, name)
