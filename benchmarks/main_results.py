@@ -64,13 +64,21 @@ def page(results: dict[str, Any], run: Path, command: str, kept_reading: str) ->
         "",
         f"The curated test split: {curation_text(next(iter(results['pdm'].values())))}. ×100 as in NAVSIM tables; "
         f"plans tracked by NAVSIM's LQR controller. Diffusion planners pre-trained {c['policy_steps']} steps; GRPO "
-        f"{c['refine_steps']} steps of {c['refine_batch']} scenarios × G = {c['refine_group']}.",
+        f"{c['refine_steps']} steps of {c['refine_batch']} {c['refine_scenarios']} train scenarios × G = {c['refine_group']} "
+        f"(the learned critics, and the `-short` oracle and null control beside them: {c['short_refine_steps']} steps of "
+        f"{c['short_refine_batch']} × G = {c['short_refine_group']}); `null` is the null control, the same run with its "
+        "advantages shuffled.",
         "",
         tables["pdm"],
         "",
         "Paired differences on the same curated scenarios (PDMS ×100, collision share in points):",
         "",
         tables["pdm_paired"],
+        "",
+        "What each GRPO run logged (its train batches; PDMS ×100 against the true future) and how its critic's reward "
+        "agreed with PDMS on every candidate it scored:",
+        "",
+        tables["refinements"],
         "",
         "The baselines on every test window (uncurated):",
         "",

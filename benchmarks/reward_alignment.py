@@ -112,7 +112,8 @@ def cell(per_log: dict[str, AlignmentCounts], part: str, whole: str) -> str:
 def table(counts: dict[str, dict[str, AlignmentCounts]]) -> list[str]:
     """One Markdown row per variant."""
     lines = [
-        "| reward | collision recall % | DA recall % | collision false alarms % | DA false alarms % | Spearman | collisions / DA failures / plans |",
+        "| reward | collision recall % | DA recall % | collision false alarms % | DA false alarms % | Spearman | "
+        "collisions / DA failures / plans |",
         "|---|---|---|---|---|---|---|",
     ]
     for name, per_log in counts.items():

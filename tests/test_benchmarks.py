@@ -59,9 +59,10 @@ def _results() -> dict:
         "expert": _pdm("expert", 1.0),
         "dit-ddim": _pdm("dit-ddim", 0.5, collide_every=2),
         "dit-ddim+iwm": _pdm("dit-ddim+iwm", 0.75),
+        "dit-ddim+null": _pdm("dit-ddim+null", 0.5),
     }
     pdm = {name: {k: v for k, v in r.items() if k != "per_scenario"} for name, r in full.items()}
-    comparisons = [compare_pdm(full["dit-ddim+iwm"], full["dit-ddim"], "dit-ddim+iwm", "dit-ddim")]
+    comparisons = [compare_pdm(full[f"dit-ddim+{v}"], full["dit-ddim"], f"dit-ddim+{v}", "dit-ddim") for v in ("iwm", "null")]
     return {
         "seed": 0,
         "stages": {"world": 60.0, "results": 60.0},
@@ -75,13 +76,29 @@ def _results() -> dict:
             "refine_steps": 6,
             "refine_batch": 7,
             "refine_group": 8,
+            "short_refine_steps": 3,
+            "short_refine_batch": 2,
+            "short_refine_group": 4,
+            "refine_scenarios": "curated",
         },
         "rfb": {n: {k: v for k, v in r.items() if k != "per_clip"} for n, r in rfb.items()},
         "rfb_comparisons": [compare_rfb(rfb["iwm"], rfb["optimistic"], ("iwm", "optimistic"))],
         "pdm": pdm,
         "pdm_uncurated": {n: pdm[n] for n in ("constant-velocity", "expert")},
         "pdm_comparisons": comparisons,
-        "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, ["dit-ddim"]),
+        "refinements": {
+            "dit-ddim+iwm": {
+                "steps": 6,
+                "batch_size": 7,
+                "group": 8,
+                "deterministic_pdms_first": 0.5,
+                "deterministic_pdms_last": 0.75,
+                "sampled_pdms_last": 0.25,
+                "anchor_entropy_last": None,
+                "alignment": {"collision_recall": 0.5, "offroad_recall": 1.0, "collision_false_alarms": 0.0, "spearman": 0.25},
+            }
+        },
+        "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, ["dit-ddim"], ["dit-ddim+null"]),
     }
 
 
@@ -98,6 +115,10 @@ def test_main_results_page_holds_the_numbers_and_keeps_the_reading(tmp_path: Pat
     assert "| IWM f-IoU >= 2x optimistic | 2.50 | n/a | yes |" in rows
     assert "| IWM G-IoU not below optimistic | 1.00 | n/a | yes |" in rows
     assert any(r.startswith("| dit-ddim+iwm beats its IL start dit-ddim") and r.endswith("| 25.00 | [25.0, 25.0] | yes |") for r in rows)
+    # the null control ties its IL start on every scenario: its interval is [0, 0], not above 0, so the check is met
+    assert any(r.startswith("| null control dit-ddim+null does not beat") and r.endswith("| 0.00 | [0.0, 0.0] | yes |") for r in rows)
+    # the refinement's log: steps, B, G, det. PDMS first and last 10, sampled, entropy, recalls, false alarms, Spearman
+    assert "| dit-ddim+iwm | 6 | 7 | 8 | 50.0 | 75.0 | 25.0 | n/a | 50 | 100 | 0 | 0.25 |" in rows
     # paired f-IoU on the failure clips: (3 + 2) / 20 - (1 + 1) / 20 = 15 points; resampling log a twice gives
     # 6 / 20 - 2 / 20 = 20 points, log b twice 4 / 20 - 2 / 20 = 10 points
     assert any(r.startswith("| iwm − optimistic | 2 | n/a | n/a | +15.0 | [10.0, 20.0] |") for r in rows)

@@ -44,6 +44,7 @@ def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
         "diffusion-drive",
         "dit-ddim",
         "diffusion-drive+iwm",
+        "diffusion-drive+null",
         "dit-ddim+oracle",
     }
     assert results["rfb"]["oracle"]["f_iou"] == pytest.approx(100.0)
@@ -52,9 +53,17 @@ def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
     assert {b["check"] for b in results["bars"]} >= {
         "IWM f-IoU >= 2x optimistic",
         "diffusion-drive+iwm beats its IL start diffusion-drive (paired PDMS interval above 0) with fewer collisions",
+        "null control diffusion-drive+null does not beat its IL start diffusion-drive (paired PDMS interval not above 0)",
     }
     paired = {(c["a"], c["b"]): c for c in results["pdm_comparisons"]}
-    assert set(paired) == {("diffusion-drive+iwm", "diffusion-drive"), ("dit-ddim+oracle", "dit-ddim")}
+    assert set(paired) == {
+        ("diffusion-drive+iwm", "diffusion-drive"),
+        ("diffusion-drive+null", "diffusion-drive"),
+        ("dit-ddim+oracle", "dit-ddim"),
+    }
+    # every refinement's log is summarised: its budget, the judge's view of its train plans, its critic's alignment
+    assert set(results["refinements"]) == {"diffusion-drive+iwm", "diffusion-drive+null", "dit-ddim+oracle"}
+    assert all(r["steps"] == 1 and r["group"] == 2 and "collision_recall" in r["alignment"] for r in results["refinements"].values())
     for c in paired.values():
         d = c["difference"]["pdms"]
         assert c["scenarios"] == results["pdm"][c["b"]]["scenarios"]
@@ -90,8 +99,12 @@ def test_results_json_values_agree_with_the_result_files_and_the_report(demo_dir
         assert ratio["value"] == pytest.approx(rfb["iwm"]["f_iou"] / rfb["optimistic"]["f_iou"])
     assert ratio["met"] == (ratio["value"] is not None and ratio["value"] >= 2)
     for c in results["pdm_comparisons"]:
-        check = next(b for b in results["bars"] if b["check"].startswith(f"{c['a']} beats"))
         d = c["difference"]["pdms"]
+        if c["a"].endswith("+null"):  # the null control's check is met when it does not beat its IL start
+            check = next(b for b in results["bars"] if b["check"].startswith(f"null control {c['a']} does not beat"))
+            assert check["met"] == (d["low"] is not None and not d["low"] > 0)
+            continue
+        check = next(b for b in results["bars"] if b["check"].startswith(f"{c['a']} beats"))
         assert check["value"] == pytest.approx(100 * d["value"])
         fewer = results["pdm"][c["a"]]["collision_rate"] < results["pdm"][c["b"]]["collision_rate"]
         assert check["met"] == (d["low"] is not None and d["low"] > 0 and fewer)

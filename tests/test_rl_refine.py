@@ -64,12 +64,13 @@ class HandReward:
             "offroad_frames": zeros,
             "clearance_frames": zeros,
             "stability_frames": zeros,
+            "ttc_frames": zeros,
             "collision_hits": zeros.astype(np.int64),
             "footprint_columns": zeros.astype(np.int64),
         }
         # Every penalty term is 0 and velocity weighs 0, so the total is the "progress" given: the final y.
         progress = np.zeros(g) if self.flat else trajectories[:, -1, 1]
-        return RewardBreakdown.assemble(frames, progress, np.zeros(g), RewardConfig(velocity_weight=0.0))
+        return RewardBreakdown.assemble(frames, np.zeros(g), progress, np.zeros(g), RewardConfig(velocity_weight=0.0))
 
 
 class FlatReward(HandReward):
@@ -261,6 +262,9 @@ def test_two_gloo_ranks_end_where_one_process_on_the_full_batch_ends(tiny_datase
         for a, b in zip(ddp_records, single.records):
             assert a.keys() == b.keys()
             for key in a:
+                if a[key] is None or b[key] is None:  # a diagnostic undefined on this batch (no group to rank)
+                    assert a[key] is b[key], (bc, key)
+                    continue
                 # Losses are sums of float32 log-densities of order 100: they agree to about 1e-5 of that.
                 assert a[key] == pytest.approx(b[key], rel=1e-5, abs=1e-4), (bc, key)
 

@@ -51,12 +51,17 @@ def risk_check(iwm: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def planner_checks(
-    comparisons: Sequence[Mapping[str, Any]], pdm: Mapping[str, Mapping[str, Any]], il_planners: Collection[str]
+    comparisons: Sequence[Mapping[str, Any]],
+    pdm: Mapping[str, Mapping[str, Any]],
+    il_planners: Collection[str],
+    null_controls: Collection[str] = (),
 ) -> list[dict[str, Any]]:
     """One check per paired comparison A − B: met when the paired PDMS interval lies above 0.
 
     Against an IL planner (``B`` in ``il_planners``) the refined planner must also collide less
-    often (``pdm`` holds both evaluations' ``collision_rate``).
+    often (``pdm`` holds both evaluations' ``collision_rate``). A null control (``A`` in
+    ``null_controls``: the run with shuffled advantages) is checked the other way: met when it
+    does *not* beat its IL start, its paired interval reaching 0 or below.
     """
     out = []
     for comparison in comparisons:
@@ -67,7 +72,12 @@ def planner_checks(
             "interval": [100 * d["low"], 100 * d["high"]] if bounded else None,
             "met": bounded and d["low"] > 0,
         }
-        if b in il_planners:
+        if b in il_planners and a in null_controls:
+            check.update(
+                check=f"null control {a} does not beat its IL start {b} (paired PDMS interval not above 0)",
+                met=bounded and not d["low"] > 0,
+            )
+        elif b in il_planners:
             fewer = pdm[a]["collision_rate"] < pdm[b]["collision_rate"]
             check.update(
                 check=f"{a} beats its IL start {b} (paired PDMS interval above 0) with fewer collisions",

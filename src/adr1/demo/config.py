@@ -12,17 +12,28 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from adr1.config import Config, ConfigError
+from adr1.rl.config import TRAIN_SCENARIOS
 
 REFINE_CRITICS: dict[str, dict[str, Any]] = {
-    "optimistic": {"world_model": "optimistic"},
-    "iwm-no-4d": {"world_model": "iwm", "no_4d": True},
-    "iwm": {"world_model": "iwm"},
     "oracle": {"world_model": "oracle"},
-    "iwm-without-safety": {"world_model": "iwm", "without": ("safety",)},
-    "iwm-without-comfort": {"world_model": "iwm", "without": ("comfort",)},
-    "iwm-without-progress": {"world_model": "iwm", "without": ("progress",)},
+    "null": {"world_model": "oracle", "shuffle_advantages": True},
+    "optimistic": {"world_model": "optimistic", "budget": "short"},
+    "iwm": {"world_model": "iwm", "budget": "short"},
+    "oracle-short": {"world_model": "oracle", "budget": "short"},
+    "null-short": {"world_model": "oracle", "shuffle_advantages": True, "budget": "short"},
+    "iwm-no-4d": {"world_model": "iwm", "no_4d": True, "budget": "short"},
+    "iwm-without-safety": {"world_model": "iwm", "without": ("safety",), "budget": "short"},
+    "iwm-without-comfort": {"world_model": "iwm", "without": ("comfort",), "budget": "short"},
+    "iwm-without-progress": {"world_model": "iwm", "without": ("progress",), "budget": "short"},
 }
-"""Refinement variants by name: the critic's world model (a demo world model or a registered name) and reward switches."""
+"""Refinement variants by name: the critic's world model (a demo world model or a registered name), RefineConfig switches and
+the ``budget`` (``full``, the default, or ``short``: the learned critics', whose imagination costs seconds per observation).
+``null`` is the null control: the oracle run with its advantages shuffled over the batch; ``oracle-short`` and
+``null-short`` are the oracle and its null control at the short budget, the learned critics' like-for-like references."""
+NULL_VARIANTS: frozenset[str] = frozenset({"null", "null-short"})
+"""The variants that are null controls."""
+REFINE_EXPLORATION: dict[str, Any] = {"anchor_temperature": 2.0, "start_noise_scale": 0.5}
+"""The demo's GRPO exploration (docs/benchmarks/grpo_choices.md): the anchor drawn at τ = 2, the start noise halved."""
 
 
 @dataclass(frozen=True)
@@ -53,18 +64,29 @@ class DemoConfig(Config):
     """Imitation steps of each diffusion planner."""
     planners: tuple[str, ...] = ("diffusion-drive", "dit-ddim")
     """Diffusion planner kinds pre-trained by imitation."""
-    refine_steps: int = 10
-    """GRPO steps of each refinement."""
-    refine_group: int = 8
-    """G: rollouts per observation in GRPO."""
-    refine_batch: int = 2
-    """B: observations per GRPO step."""
+    refine_steps: int = 100
+    """GRPO steps of each refinement at the full budget (the oracle and its null control)."""
+    refine_group: int = 16
+    """G: rollouts per observation in GRPO at the full budget."""
+    refine_batch: int = 4
+    """B: observations per GRPO step at the full budget."""
+    short_refine_steps: int = 30
+    """GRPO steps at the short budget (the learned critics, and the oracle and null control beside them)."""
+    short_refine_group: int = 8
+    """G at the short budget."""
+    short_refine_batch: int = 2
+    """B at the short budget."""
+    refine_scenarios: str = "curated"
+    """Train scenarios GRPO samples: curated (those NAVSIM's rule keeps) or all."""
     refinements: tuple[tuple[str, str], ...] = (
+        ("diffusion-drive", "oracle"),
+        ("diffusion-drive", "null"),
         ("diffusion-drive", "optimistic"),
         ("diffusion-drive", "iwm"),
-        ("diffusion-drive", "oracle"),
-        ("dit-ddim", "iwm"),
+        ("diffusion-drive", "oracle-short"),
+        ("diffusion-drive", "null-short"),
         ("dit-ddim", "oracle"),
+        ("dit-ddim", "null"),
     )
     """(planner kind, variant) pairs refined with GRPO, variants being keys of REFINE_CRITICS."""
 
@@ -80,6 +102,8 @@ class DemoConfig(Config):
                 raise ConfigError(f"DemoConfig.refinements: planner {planner!r} is not pre-trained (planners: {self.planners})")
             if variant not in REFINE_CRITICS:
                 raise ConfigError(f"DemoConfig.refinements: unknown variant {variant!r}; choose from {sorted(REFINE_CRITICS)}")
+        if self.refine_scenarios not in TRAIN_SCENARIOS:
+            raise ConfigError(f"DemoConfig.refine_scenarios must be one of {TRAIN_SCENARIOS}, got {self.refine_scenarios!r}")
 
     @classmethod
     def minimal(cls) -> DemoConfig:
@@ -99,7 +123,11 @@ class DemoConfig(Config):
             refine_steps=1,
             refine_group=2,
             refine_batch=1,
-            refinements=(("diffusion-drive", "iwm"), ("dit-ddim", "oracle")),
+            short_refine_steps=1,
+            short_refine_group=2,
+            short_refine_batch=1,
+            refine_scenarios="all",
+            refinements=(("diffusion-drive", "iwm"), ("diffusion-drive", "null"), ("dit-ddim", "oracle")),
         )
 
 

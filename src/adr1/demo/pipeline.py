@@ -36,7 +36,7 @@ from adr1.benchmark.runner import run_rfb
 from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import synthesize
 from adr1.data.store import DatasetStore
-from adr1.demo.config import REFINE_CRITICS, DemoConfig
+from adr1.demo.config import REFINE_CRITICS, REFINE_EXPLORATION, DemoConfig
 from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.demo.results import write_results
 from adr1.errors import Adr1Error
@@ -140,19 +140,28 @@ def pretrain_stage(demo: Demo) -> None:
         trainer(kind)(store, demo.policy(kind), settings=settings, progress=demo.progress)
 
 
-def refine_stage(demo: Demo) -> None:
+def refine_config(demo: Demo, variant: str) -> RefineConfig:
+    """The GRPO settings of refinement ``variant`` (:data:`~adr1.demo.config.REFINE_CRITICS`) in this demo."""
     c = demo.config
-    for planner, variant in c.refinements:
-        switches = {k: v for k, v in REFINE_CRITICS[variant].items() if k != "world_model"}
-        config = RefineConfig(
-            group=c.refine_group,
-            batch_size=c.refine_batch,
-            steps=c.refine_steps,
-            seed=demo.seed,
-            checkpoint_every=max(1, c.refine_steps // 2),
-            **switches,
-        )
+    switches = {k: v for k, v in REFINE_CRITICS[variant].items() if k not in ("world_model", "budget")}
+    short = REFINE_CRITICS[variant].get("budget") == "short"
+    steps = c.short_refine_steps if short else c.refine_steps
+    return RefineConfig(
+        group=c.short_refine_group if short else c.refine_group,
+        batch_size=c.short_refine_batch if short else c.refine_batch,
+        steps=steps,
+        seed=demo.seed,
+        checkpoint_every=max(1, steps // 2),
+        train_scenarios=c.refine_scenarios,
+        **REFINE_EXPLORATION,
+        **switches,
+    )
+
+
+def refine_stage(demo: Demo) -> None:
+    for planner, variant in demo.config.refinements:
         demo.say(f"refine {planner} with critic {variant}")
+        config = refine_config(demo, variant)
         refine(demo.policy(planner), demo.critic(variant), demo.data, demo.refined(planner, variant), config, progress=demo.progress)
 
 
@@ -198,7 +207,16 @@ STAGE_FIELDS: dict[str, tuple[str, ...]] = {
     "world-models": ("world_model_steps", "world_model_batch"),
     "rfb": (),
     "pretrain": ("mlp_steps", "policy_steps", "planners"),
-    "refine": ("refine_steps", "refine_group", "refine_batch", "refinements"),
+    "refine": (
+        "refine_steps",
+        "refine_group",
+        "refine_batch",
+        "short_refine_steps",
+        "short_refine_group",
+        "short_refine_batch",
+        "refine_scenarios",
+        "refinements",
+    ),
     "evaluate": (),
     "results": (),
 }

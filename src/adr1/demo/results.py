@@ -7,7 +7,9 @@ planners are ``<planner>+<variant>``; the curated test split), ``pdm_uncurated``
 every test window), ``rfb_comparisons`` (paired RFB differences on the same
 clips, :data:`RFB_PAIRS`), ``pdm_comparisons`` (paired differences on the same test scenarios:
 each refined planner against its IL start, the critics against each other), all with intervals
-resampled by log, and ``bars``: the checks the report states, each with the numbers it compares
+resampled by log, ``refinements`` (each GRPO run's budget, what its log says about the PDM
+score of its train plans, and its reward's alignment with PDMS, :func:`adr1.rl.metrics.run_summary`),
+and ``bars``: the checks the report states, each with the numbers it compares
 (:mod:`adr1.benchmark.checks`). :func:`result_tables` makes every table of it, for this report and for
 ``docs/results.md``.
 """
@@ -25,13 +27,17 @@ from adr1.benchmark.qualitative import imagination_figures
 from adr1.benchmark.report import CHART_FILE
 from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFB_SAFE_COLUMNS, RFBResult
 from adr1.data.store import DatasetStore
+from adr1.demo.config import NULL_VARIANTS
 from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.io.atomic import atomic_write_bytes
 from adr1.planning.evaluation_result import PDM_COLUMNS, PDM_DIFFERENCE_COLUMNS, PDMEvaluation
 from adr1.planning.interface import PlannerInput
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.planning.registry import planner_by_name
+from adr1.rl.metrics import REFINE_COLUMNS, run_summary
+from adr1.rl.refine import REFINE_FILE
 from adr1.table import Table
+from adr1.train.metrics import METRICS_FILE
 from adr1.viz.plans import plan_comparison_png
 from adr1.viz.report import Figure, Section, write_html_report
 from adr1.world_model import load_world_model
@@ -51,6 +57,13 @@ def collect(demo: Demo) -> dict[str, Any]:
         name: PDMEvaluation.from_json(demo.pdm_uncurated(name) / "pdm.json", rows=False).to_dict(rows=False) for name in UNCURATED_ROWS
     }
     comparisons = [compare_pdm(full[a], full[b], a, b) for a, b in planner_pairs(demo)]
+    refinements = {}
+    for planner, variant in demo.config.refinements:
+        folder = demo.refined(planner, variant)
+        settings = json.loads((folder / REFINE_FILE).read_text())
+        records = [json.loads(line) for line in (folder / METRICS_FILE).read_text().splitlines()]
+        config = settings["config"]
+        refinements[f"{planner}+{variant}"] = {"batch_size": config["batch_size"], "group": config["group"], **run_summary(records)}
     return {
         "seed": demo.seed,
         "config": demo.config.to_dict(),
@@ -60,8 +73,20 @@ def collect(demo: Demo) -> dict[str, Any]:
         "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
         "pdm_uncurated": uncurated,
         "pdm_comparisons": comparisons,
-        "bars": rfb_checks(rfb["optimistic"], rfb["iwm"]) + planner_checks(comparisons, pdm, demo.config.planners),
+        "refinements": refinements,
+        "bars": rfb_checks(rfb["optimistic"], rfb["iwm"])
+        + planner_checks(comparisons, pdm, demo.config.planners, [f"{p}+{v}" for p, v in demo.config.refinements if v in NULL_VARIANTS]),
     }
+
+
+CRITIC_PAIRS: tuple[tuple[str, str], ...] = (
+    ("oracle", "null"),
+    ("iwm", "optimistic"),
+    ("oracle-short", "iwm"),
+    ("iwm", "null-short"),
+    ("oracle-short", "null-short"),
+)
+"""Refinement variants compared with each other for the same planner (A − B), when both were run."""
 
 
 def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
@@ -69,7 +94,7 @@ def planner_pairs(demo: Demo) -> list[tuple[str, str]]:
     pairs = [(f"{p}+{v}", p) for p, v in demo.config.refinements]
     for planner in demo.config.planners:
         variants = {v for p, v in demo.config.refinements if p == planner}
-        pairs += [(f"{planner}+{a}", f"{planner}+{b}") for a, b in (("iwm", "optimistic"), ("oracle", "iwm")) if {a, b} <= variants]
+        pairs += [(f"{planner}+{a}", f"{planner}+{b}") for a, b in CRITIC_PAIRS if {a, b} <= variants]
     return pairs
 
 
@@ -96,7 +121,7 @@ def _pairs(comparisons: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 def result_tables(results: dict[str, Any]) -> dict[str, Table]:
     """Every table of ``results.json``, keyed ``rfb``, ``rfb_safe``, ``rfb_paired``, ``pdm``, ``pdm_paired``,
-    ``pdm_uncurated`` and ``checks``: the report shows them as HTML, ``benchmarks/main_results.py`` as Markdown."""
+    ``pdm_uncurated``, ``refinements`` and ``checks``: the report shows them as HTML, ``benchmarks/main_results.py`` as Markdown."""
     frame = next(iter(results["rfb"].values()))["frame"]
     return {
         "rfb": Table.of(
@@ -130,6 +155,13 @@ def result_tables(results: dict[str, Any]) -> dict[str, Table]:
         ),
         "pdm_uncurated": pdm_result_table(
             results["pdm_uncurated"], "The baselines on every test window (uncurated), to show what curation changes"
+        ),
+        "refinements": Table.of(
+            results["refinements"],
+            REFINE_COLUMNS,
+            "refinement",
+            "What each GRPO run logged: the PDM score (×100, true future) of the deterministic plan and of the sampled chains on "
+            "its train batches, and how well its critic's reward agreed with PDMS on every candidate it scored",
         ),
         "checks": Table.of(
             {b["check"]: b for b in results["bars"]},
@@ -204,7 +236,7 @@ def write_results(demo: Demo) -> Path:
         Section(
             "Planning",
             "IL planners, and the same planners refined by GRPO with each critic, scored against the true future.",
-            tables=[tables[k] for k in ("pdm", "pdm_paired", "checks", "pdm_uncurated")],
+            tables=[tables[k] for k in ("pdm", "pdm_paired", "checks", "refinements", "pdm_uncurated")],
             figures=failure_case_pictures(demo, results) + refine_curves,
         ),
     ]

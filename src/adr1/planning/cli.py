@@ -55,11 +55,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     c = sub.add_parser(
         "curate",
-        help="curate a dataset's held-out splits by NAVSIM's rule",
-        description="PDM-score constant velocity and the logged expert on every window of the held-out "
+        help="curate a dataset's splits by NAVSIM's rule",
+        description="PDM-score constant velocity and the logged expert on every window of the "
         "splits and keep a window when constant velocity scores < 0.8 and the expert >= 0.8 "
         f"(NAVSIM's navtest rule); writes DATASET/{CURATION_FILE} with the kept ids and why "
-        "the rest were dropped. adr1 evaluate then scores the curated split by default.",
+        "the rest were dropped. adr1 evaluate then scores the curated split by default, and "
+        "adr1 refine --train-scenarios curated refines on the curated train split.",
     )
     c.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     c.add_argument("--splits", nargs="+", default=list(DEFAULT_SPLITS), choices=("train", "val", "test"), help="splits to curate")

@@ -28,7 +28,8 @@ from adr1.planning.evaluate import EXPERT, evaluate
 from adr1.planning.reference import ProgressReferences
 
 CONSTANT_VELOCITY = "constant-velocity"
-DEFAULT_SPLITS: tuple[str, ...] = ("val", "test")
+DEFAULT_SPLITS: tuple[str, ...] = ("train", "val", "test")
+"""Curated by default: the held-out splits (what is evaluated) and train (what GRPO refines on, `--train-scenarios curated`)."""
 
 
 def curate(

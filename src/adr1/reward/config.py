@@ -197,3 +197,20 @@ class RewardConfig(Config):
             "contact_margin": 0.0,
         }
         return cls(**{**literal, **overrides})
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> RewardConfig:
+        """The named reward of :data:`REWARD_PRESETS` (with ``overrides``)."""
+        if name not in REWARD_PRESETS:
+            raise ConfigError(f"unknown reward preset {name!r}; choose one of {list(REWARD_PRESETS)}")
+        return replace(REWARD_PRESETS[name](), **overrides)
+
+
+REWARD_PRESETS: dict[str, Any] = {
+    "aligned": RewardConfig,
+    "six-terms": lambda: RewardConfig(ttc_weight=0.0, comfort_weight=0.0, contact_margin=0.0),
+    "paper": RewardConfig.paper,
+}
+"""Named rewards: ``aligned`` (the default: the paper's six terms with its weights, plus TTC and comfort, a half-voxel contact
+margin), ``six-terms`` (the six terms, the box as it is: this project's reward before TTC and comfort were added) and ``paper``
+(the paper's literal definitions)."""

@@ -106,7 +106,9 @@ def check_inputs(
         raise ValueError(f"{where}: ego_base_z contains NaN or infinite values")
     penalty = np.zeros(traj.shape[0]) if comfort is None else np.asarray(comfort, dtype=np.float64)
     if penalty.shape != (traj.shape[0],) or not (np.isfinite(penalty).all() and (penalty >= 0).all() and (penalty <= 1).all()):
-        raise ValueError(f"{where}: comfort must be float[G] = [{traj.shape[0]}] penalties in [0, 1], got {penalty.dtype}{list(penalty.shape)}")
+        raise ValueError(
+            f"{where}: comfort must be float[G] = [{traj.shape[0]}] penalties in [0, 1], got {penalty.dtype}{list(penalty.shape)}"
+        )
     if check_ids:
         _check_ids(future_semantics, f"{where}: future_semantics")
     return RewardInputs(semantics=future_semantics, trajectories=traj, route=rt, speed_limit=limit, base_z=base, comfort=penalty)

@@ -102,8 +102,8 @@ class AlignmentCounts:
     @classmethod
     def from_vector(cls, values: np.ndarray) -> AlignmentCounts:
         """The inverse of :meth:`as_vector`."""
-        names = [f.name for f in fields(cls)]
-        return cls(**{n: (float(v) if n == "spearman_sum" else int(round(float(v)))) for n, v in zip(names, values)})
+        counts = {f.name: round(float(v)) for f, v in zip(fields(cls), values) if f.name != "spearman_sum"}
+        return cls(**counts, spearman_sum=float(values[-1]))
 
     def summary(self) -> dict[str, Any]:
         """Recall, false-alarm shares and mean within-group Spearman (``None`` where nothing was there to count), plus the counts."""

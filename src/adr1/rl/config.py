@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.reward import GROUPS
+from adr1.reward.config import AGGREGATIONS, REWARD_PRESETS
 
 ADVANTAGE_EPS = 1e-6
 """Default ε added to the group std (reward units), so a near-flat group does not divide by zero."""
@@ -25,6 +26,8 @@ BC_MODES: tuple[str, ...] = ("reference-chains", "expert-denoising")
 ADVANTAGE_NORMS: tuple[str, ...] = ("group", "batch")
 """``group``: standardise each observation's rewards by its group's mean and std (the paper's GRPO);
 ``batch``: by the mean and std over all B·G rewards of the step's batch."""
+TRAIN_SCENARIOS: tuple[str, ...] = ("all", "curated")
+"""Which train scenarios GRPO samples: all of them, or those the curation rule keeps."""
 RUN_ONLY_FIELDS: tuple[str, ...] = ("steps", "checkpoint_every", "device")
 """Fields that do not change what a step computes: a resumed run may change them."""
 
@@ -76,9 +79,22 @@ class RefineConfig(Config):
     """Add each observation's deterministic plan (the one adr1 evaluate scores) to its group as member G+1 for the advantages
     and L_RL."""
     frames: int = FUTURE
-    """F: the poses the world model imagines and the reward scores."""
+    """F: the poses the world model imagines (its trained horizon)."""
+    horizon: int = PLAN_POSES
+    """Poses the reward scores (frames .. 8): those past F against the last imagined second extrapolated (docs/refine.md)."""
+    tracked: bool = True
+    """Score the plan as the PDM scorer's LQR tracker executes it (and its comfort), not its raw poses."""
+    reward: str = field(default="aligned", metadata=choices(tuple(REWARD_PRESETS)))
+    """The reward: aligned (the paper's six terms and weights plus TTC and comfort, half-voxel contact margin), six-terms (the
+    six, the box as it is) or paper (the paper's literal definitions); docs/reward.md."""
+    aggregation: str = field(default="sum", metadata=choices(AGGREGATIONS))
+    """How the reward's components make its total: sum (the paper's weighted sum) or gated (PDMS-style; docs/reward.md)."""
+    train_scenarios: str = field(default="all", metadata=choices(TRAIN_SCENARIOS))
+    """all: every train scenario; curated: those NAVSIM's rule keeps (constant velocity < 0.8, expert >= 0.8), from the dataset's
+    curation.json (adr1 curate --splits train ...), as navtrain is filtered like navtest."""
     without: tuple[str, ...] = field(default=(), metadata=choices(sorted(GROUPS)))
-    """Reward groups switched off: safety (collision, off-road, clearance), comfort (stability), progress (progress, velocity)."""
+    """Reward groups switched off: safety (collision, off-road, clearance, ttc), comfort (stability, comfort), progress (progress,
+    velocity)."""
     no_4d: bool = False
     """Switch off the two terms only 3D/4D occupancy can see (clearance, stability)."""
     seed: int = 0
@@ -99,6 +115,14 @@ class RefineConfig(Config):
                 raise ConfigError(f"refine config: field {name!r} must be an integer >= {low}, got {value!r}")
         if not isinstance(self.frames, int) or not 1 <= self.frames <= PLAN_POSES:
             raise ConfigError(f"refine config: field 'frames' must be an integer in 1..{PLAN_POSES}, got {self.frames!r}")
+        if not isinstance(self.horizon, int) or not self.frames <= self.horizon <= PLAN_POSES:
+            raise ConfigError(f"refine config: field 'horizon' must be an integer in frames..{PLAN_POSES}, got {self.horizon!r}")
+        if self.reward not in REWARD_PRESETS:
+            raise ConfigError(f"refine config: field 'reward' must be one of {tuple(REWARD_PRESETS)}, got {self.reward!r}")
+        if self.aggregation not in AGGREGATIONS:
+            raise ConfigError(f"refine config: field 'aggregation' must be one of {AGGREGATIONS}, got {self.aggregation!r}")
+        if self.train_scenarios not in TRAIN_SCENARIOS:
+            raise ConfigError(f"refine config: field 'train_scenarios' must be one of {TRAIN_SCENARIOS}, got {self.train_scenarios!r}")
         for name in ("lr", "max_grad_norm", "anchor_temperature"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -111,7 +135,7 @@ class RefineConfig(Config):
             isinstance(self.eta, (int, float)) and not isinstance(self.eta, bool) and math.isfinite(self.eta) and self.eta >= 0
         ):
             raise ConfigError(f"refine config: field 'eta' must be null (the policy's own) or a number >= 0, got {self.eta!r}")
-        for name in ("shuffle_advantages", "include_deterministic"):
+        for name in ("shuffle_advantages", "include_deterministic", "tracked"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"refine config: field {name!r} must be true or false, got {getattr(self, name)!r}")
         if self.advantage_norm not in ADVANTAGE_NORMS:

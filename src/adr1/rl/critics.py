@@ -102,13 +102,13 @@ class WorldModelCritic:
         """
         where = f"critic {self.name}: clip {history.clip_id!r}"
         plans = check_trajectories(trajectories, where=f"{where}: candidate trajectories")
-        comfort = None
+        comfort: np.ndarray | None = None
         if self.tracked:
             states = track_trajectories(
                 plans, float(history.ego_speed[-1]), float(history.ego_accel[-1]), self.reward.ego.wheelbase, self.tracker
             )
             plans = states.poses[:, STATES_PER_POSE::STATES_PER_POSE]
-            comfort = (~comfort_checks(states).all(axis=1)).astype(np.float64)
+            comfort = np.asarray(~comfort_checks(states).all(axis=1), dtype=np.float64)
         scored = np.ascontiguousarray(plans[:, : self.horizon])
         imagination = imagine_in_frame(self.world_model, history, np.ascontiguousarray(scored[:, : self.frames]), "anchor", where)
         semantics = extend_horizon(imagination.semantics, self.horizon, history.grid, self.reward.frame_dt)

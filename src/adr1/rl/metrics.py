@@ -19,7 +19,14 @@ whatever the number of ranks. Keys:
   deterministic plan (η = 0 from the argmax anchor: the plan ``adr1 evaluate`` scores);
 - planners with a categorical choice (diffusion-drive) only: ``anchor_entropy``, mean over
   observations of the entropy (nats) of the tempered choice softmax(logits / τ), and
-  ``distinct_anchors``, mean over groups of the number of distinct anchors the G chains drew.
+  ``distinct_anchors``, mean over groups of the number of distinct anchors the G chains drew;
+- ``pdms_mean`` / ``deterministic_pdms``: the PDM score (×1, true future, NAVSIM v1 with its
+  tracker) of the sampled chains / of the deterministic plans — what the judge says, logged
+  beside what the critic says and never trained on;
+- ``align_*``: the alignment diagnostic of the step's G + 1 candidates per observation
+  (:mod:`adr1.rl.alignment`): ``align_collision_recall``, ``align_offroad_recall``, the two
+  ``align_*_false_alarms`` shares, ``align_spearman`` (``null`` where undefined) and the counts
+  they come from; :func:`run_alignment` sums a run's.
 
 With ``include_deterministic`` the groups have G+1 members (the deterministic plan last), and
 the reward, component, advantage and log π statistics are over those G+1.
@@ -28,15 +35,20 @@ the reward, component, advantage and log π statistics are over those G+1.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from adr1.reward import COMPONENTS
+from adr1.rl.alignment import AlignmentCounts
+from adr1.table import Column
 from adr1.train.curves import plot_training_curves
 
 CURVES_FILE = "refine_curves.png"
+ALIGNMENT_PREFIX = "align_"
+"""Prefix of the alignment diagnostic's keys in a metrics record."""
 LOGGED_COMPONENTS: tuple[str, ...] = (*COMPONENTS, "safety_penalty")
 """Reward breakdown fields logged per step, in this order (the columns of ``components`` in :func:`step_record`)."""
 
@@ -56,13 +68,17 @@ def step_record(
     deterministic_rewards: torch.Tensor | None = None,
     anchor_entropy: torch.Tensor | None = None,
     distinct_anchors: torch.Tensor | None = None,
+    pdms: torch.Tensor | None = None,
+    alignment: AlignmentCounts | None = None,
 ) -> dict[str, Any]:
     """The metrics record of one step from the full batch.
 
     ``rewards``, ``advantages``, ``log_probs`` float[B, G]; ``components`` float[B, G, C] with the
     C = len(:data:`LOGGED_COMPONENTS`) breakdown fields in that order. ``deterministic_rewards``,
-    ``anchor_entropy`` (nats) and ``distinct_anchors`` float[B], one per observation; a key whose
-    values are ``None`` is left out of the record.
+    ``anchor_entropy`` (nats) and ``distinct_anchors`` float[B], one per observation; ``pdms``
+    float[B, G + 1] the PDM score of each chain, then of the deterministic plan; ``alignment`` the
+    step's :class:`~adr1.rl.alignment.AlignmentCounts` (its shares and counts are logged under
+    ``align_``). A key whose values are ``None`` is left out of the record.
     """
     r = rewards.double()
     record: dict[str, Any] = {
@@ -93,7 +109,58 @@ def step_record(
     ):
         if values is not None:
             record[name] = float(values.double().mean())
+    if pdms is not None:
+        record["pdms_mean"] = float(pdms[:, :-1].double().mean())
+        record["deterministic_pdms"] = float(pdms[:, -1].double().mean())
+    if alignment is not None:
+        record.update({f"{ALIGNMENT_PREFIX}{k}": v for k, v in alignment.summary().items()})
     return record
+
+
+def run_summary(records: Sequence[dict[str, Any]], last: int = 10) -> dict[str, Any]:
+    """What a run's log says in a few numbers: ``steps``; the means over its first and last ``last`` steps of the
+    deterministic plan's PDMS (``deterministic_pdms_first`` / ``_last``), the sampled chains' PDMS and the anchor entropy
+    over the last steps (``None`` where not logged); and the run's ``alignment`` (:func:`run_alignment`'s summary)."""
+
+    def mean(key: str, part: Sequence[dict[str, Any]]) -> float | None:
+        values = [float(r[key]) for r in part if r.get(key) is not None]
+        return sum(values) / len(values) if values else None
+
+    head, tail = records[:last], records[-last:]
+    return {
+        "steps": len(records),
+        "deterministic_pdms_first": mean("deterministic_pdms", head),
+        "deterministic_pdms_last": mean("deterministic_pdms", tail),
+        "sampled_pdms_last": mean("pdms_mean", tail),
+        "anchor_entropy_last": mean("anchor_entropy", tail),
+        "alignment": run_alignment(records).summary(),
+    }
+
+
+REFINE_COLUMNS: tuple[Column, ...] = (
+    Column("steps", "steps", digits=0),
+    Column("B", "batch_size", digits=0),
+    Column("G", "group", digits=0),
+    Column("train det. PDMS first 10", "deterministic_pdms_first", 100.0),
+    Column("train det. PDMS last 10", "deterministic_pdms_last", 100.0),
+    Column("train sampled PDMS last 10", "sampled_pdms_last", 100.0),
+    Column("anchor entropy (nats)", "anchor_entropy_last", digits=2),
+    Column("collision recall %", "alignment.collision_recall", 100.0, digits=0),
+    Column("DA recall %", "alignment.offroad_recall", 100.0, digits=0),
+    Column("collision false alarms %", "alignment.collision_false_alarms", 100.0, digits=0),
+    Column("Spearman reward–PDMS", "alignment.spearman", digits=2),
+)
+"""The columns of a table of refinement runs (:func:`run_summary` plus the run's ``batch_size`` and ``group``), one row per run."""
+
+
+def run_alignment(records: Sequence[dict[str, Any]]) -> AlignmentCounts:
+    """The alignment counts of a whole run: the sum of every step's ``align_`` counts (steps logged before it existed count 0)."""
+    total = AlignmentCounts()
+    for record in records:
+        counts = {f.name: record.get(f"{ALIGNMENT_PREFIX}{f.name}", 0) for f in fields(AlignmentCounts) if f.name != "spearman_sum"}
+        rho, ranked = record.get(f"{ALIGNMENT_PREFIX}spearman"), counts["ranked_groups"]
+        total = total + AlignmentCounts(**counts, spearman_sum=float(rho) * ranked if rho is not None else 0.0)
+    return total
 
 
 SMOOTHING = 10
@@ -102,6 +169,12 @@ CURVE_PANELS: dict[str, tuple[str, ...]] = {
     "GRPO loss L_RL": ("l_rl",),
     "BC loss L_BC (before λ)": ("l_bc",),
     "critic reward": ("reward_mean", f"reward_mean, mean of last {SMOOTHING} steps", "reward_group_std", "deterministic_reward"),
+    "PDM score of the candidates (true future)": ("pdms_mean", "deterministic_pdms"),
+    "reward alignment with PDM": (
+        f"{ALIGNMENT_PREFIX}collision_recall",
+        f"{ALIGNMENT_PREFIX}offroad_recall",
+        f"{ALIGNMENT_PREFIX}spearman",
+    ),
     "share of candidates / groups": ("collision_share", "offroad_share", "flat_groups"),
 }
 """The panels of ``refine_curves.png``: title -> metrics keys."""

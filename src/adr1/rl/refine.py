@@ -35,8 +35,11 @@ from adr1.planning.diffusion.base import DiffusionPlanner, Exploration
 from adr1.planning.diffusion.chains import Chains
 from adr1.planning.interface import check_trajectories
 from adr1.planning.observation import Observation, observations
+from adr1.planning.pdm import score_scene
 from adr1.planning.registry import planner_by_name
+from adr1.reward import RewardConfig
 from adr1.rl.advantages import step_advantages
+from adr1.rl.alignment import AlignmentCounts
 from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
 from adr1.rl.config import RefineConfig
 from adr1.rl.critics import WorldModelCritic, load_critic
@@ -160,10 +163,8 @@ def grpo_step(
     chains = sample_groups(policy, obs, config.group, [stream_seed(config.seed, step, i, POLICY_STREAM) for i in rows], where, explore)
     plans = deterministic_chains(policy, obs, where)
     members = config.group + int(config.include_deterministic)
-    scores = [
-        critic.score(it.history, torch.cat([chains.trajectories[j], plans.trajectories[j]]).double().cpu().numpy())
-        for j, it in enumerate(mine)
-    ]
+    trajectories = [torch.cat([chains.trajectories[j], plans.trajectories[j]]).double().cpu().numpy() for j in range(len(mine))]
+    scores = [critic.score(it.history, trajectories[j]) for j, it in enumerate(mine)]
     rewards = torch.from_numpy(np.stack([s.total[:members] for s in scores]))  # [b, G or G+1]
     plan_rewards = torch.from_numpy(np.stack([s.total[config.group] for s in scores]))  # [b]
     full_rewards = ranks.gather_rows(rewards, rows, total)
@@ -202,6 +203,10 @@ def grpo_step(
     grad_norm = apply_update(loss * share, optimizer, params, config.max_grad_norm, reduce=ranks.sum_gradients)
     assert grad_norm is not None  # max_grad_norm is positive (RefineConfig), so the norm is measured
 
+    judged = [score_scene(it.scene, trajectories[j], it.reference_progress) for j, it in enumerate(mine)]
+    alignment = sum((AlignmentCounts().add_group(s, pdm) for s, pdm in zip(scores, judged)), AlignmentCounts())
+    alignment = AlignmentCounts.from_vector(ranks.sum(torch.from_numpy(alignment.as_vector())).numpy())
+    pdms = torch.from_numpy(np.stack([pdm.pdms for pdm in judged]))  # [b, G + 1]: the chains, then the plan
     components = torch.from_numpy(np.stack([np.stack([getattr(s, c)[:members] for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
     parts = [loss, l_rl, torch.zeros(()) if l_bc is None else l_bc]
     sums = ranks.sum(torch.stack([p.detach().double().cpu() for p in parts]) * share)
@@ -221,6 +226,8 @@ def grpo_step(
         full_advantages,
         ranks.gather_rows(log_probs.detach().double().cpu(), rows, total),
         deterministic_rewards=ranks.gather_rows(plan_rewards, rows, total),
+        pdms=ranks.gather_rows(pdms, rows, total),
+        alignment=alignment,
         anchor_entropy=None if choices is None else choices[0],
         distinct_anchors=None if choices is None else choices[1],
     )
@@ -356,8 +363,17 @@ def _refine(
     if config.batch_size < ctx.world:
         raise ValueError(f"--batch-size {config.batch_size} is smaller than the {ctx.world} ranks: every rank needs an observation")
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
-    sampler = ScenarioSampler(store, "train", config.seed)
-    critic = load_critic(world_model, store, config.without, config.no_4d, config.frames)
+    sampler = ScenarioSampler(store, "train", config.seed, curated=config.train_scenarios == "curated")
+    critic = load_critic(
+        world_model,
+        store,
+        config.without,
+        config.no_4d,
+        config.frames,
+        config.horizon,
+        config.tracked,
+        RewardConfig.preset(config.reward, aggregation=config.aggregation),
+    )
     settings = run_settings(pretrained, world_model, store, config)
     device = ctx.device(config.device)
     reference = load_policy(pretrained).to(device).eval().requires_grad_(False)
