@@ -53,6 +53,8 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("curated train scenarios", CURATED, "aligned reward"),
     Variant("null control of it", {**CURATED, "shuffle_advantages": True}, "curated train scenarios"),
     Variant("std floor 1", {**CURATED, "advantage_std_floor": 1.0}, "curated train scenarios"),
+    Variant("batch normalisation", {**CURATED, "advantage_norm": "batch"}, "curated train scenarios"),
+    Variant("entropy bonus β = 0.1", {**CURATED, "entropy_weight": 0.1}, "curated train scenarios"),
     Variant("deterministic plan in the group", {**CURATED, "include_deterministic": True}, "curated train scenarios"),
     Variant("anchor τ = 2", TAU, "curated train scenarios"),
     Variant("τ = 2, start noise × 0.5", {**TAU, "start_noise_scale": 0.5}, "anchor τ = 2"),

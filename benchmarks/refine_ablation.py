@@ -1,6 +1,6 @@
 """The full refinement table (every critic for every planner) and the reward ablation, on a finished demo.
 
-    python benchmarks/refine_ablation.py --demo runs/demo --out docs/refine_results.md
+    python benchmarks/refine_ablation.py --demo runs/demo --out docs/benchmarks/refine_ablation.md
 
 Runs, with the demo's own settings (seed, steps, group, batch), the refinements the demo did not:
 each IL planner refined with the optimistic world model, the IWM without the 3D/4D terms, the
@@ -49,7 +49,7 @@ def tables(pdm: dict[str, dict], planners: tuple[str, ...]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--demo", type=Path, default=Path("runs/demo"))
-    parser.add_argument("--out", type=Path, default=Path("docs/refine_results.md"))
+    parser.add_argument("--out", type=Path, default=Path("docs/benchmarks/refine_ablation.md"))
     args = parser.parse_args(argv)
     state = json.loads((args.demo / "demo.json").read_text())
     base = DemoConfig.from_dict(state["config"], f"{args.demo / 'demo.json'}: key 'config'")

@@ -18,6 +18,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from adr1.data.store import DatasetStore
 from adr1.demo.config import DemoConfig
 from adr1.demo.folder import Demo
@@ -26,6 +28,7 @@ from adr1.planning.evaluate import RESULT_FILE, evaluate
 from adr1.planning.evaluation_result import PDMEvaluation
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.rl.refine import refine
+from adr1.stats.bootstrap import paired_mean_difference
 from report import command_line, write_report
 
 PLANNER = "diffusion-drive"
@@ -56,6 +59,23 @@ def verdict(comparison: dict[str, Any]) -> str:
     return "above 0" if d["low"] > 0 else ("below 0" if d["high"] < 0 else "noise")
 
 
+def pooled(per_seed: list[tuple[dict[str, Any], dict[str, Any]]], il: dict[str, Any]) -> list[str]:
+    """The three paired differences (oracle − IL, null − IL, oracle − null) of the per-scenario PDMS averaged over the seeds."""
+    ids = sorted(il["per_scenario"])
+    logs = [il["per_scenario"][i]["log"] for i in ids]
+
+    def mean(k: int) -> np.ndarray:
+        return np.mean([[run[k]["per_scenario"][i]["pdms"] for i in ids] for run in per_seed], axis=0)
+
+    base = np.array([il["per_scenario"][i]["pdms"] for i in ids])
+    cells = []
+    for a, b in ((mean(0), base), (mean(1), base), (mean(0), mean(1))):
+        iv = paired_mean_difference(a, b, logs).scaled(100.0)
+        verdict = "above 0" if iv.low > 0 else ("below 0" if iv.high < 0 else "noise")
+        cells.append(f"{iv.value:+.1f} [{iv.low:+.1f}, {iv.high:+.1f}] ({verdict})")
+    return cells
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--demo", type=Path, default=Path("runs/demo"))
@@ -66,14 +86,16 @@ def main(argv: list[str] | None = None) -> int:
     demo = Demo(args.demo.resolve(), DemoConfig.from_dict(state["config"], f"{args.demo / 'demo.json'}: key 'config'"), state["seed"])
     load = lambda path: PDMEvaluation.from_json(path).to_dict()  # noqa: E731
     il = load(demo.pdm(PLANNER) / RESULT_FILE)
-    rows = []
+    rows, per_seed = [], []
     for seed in args.seeds:
         oracle, null = (load(run(demo, v, seed)) for v in VARIANTS)
+        per_seed.append((oracle, null))
         pairs = [compare_pdm(oracle, il, "oracle", "IL"), compare_pdm(null, il, "null", "IL"), compare_pdm(oracle, null, "oracle", "null")]
         rows.append(
             f"| {seed} | {100 * oracle['pdms']:.1f} | {oracle['collision_rate']:.1f} | {100 * null['pdms']:.1f} | "
             f"{null['collision_rate']:.1f} | " + " | ".join(f"{pdms_row(c)} ({verdict(c)})" for c in pairs) + " |"
         )
+    rows.append(f"| mean of the {len(args.seeds)} seeds | | | | | " + " | ".join(pooled(per_seed, il)) + " |")
     c = demo.config
     lines = [
         "# GRPO refinement with the oracle critic against its null control, over seeds",
@@ -83,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         f"scenarios from {il['logs']} logs). Every refinement: {c.refine_steps} GRPO steps of {c.refine_batch} curated "
         f"train scenarios × G = {c.refine_group}, the demo's settings; the null control is the same run with the "
         "advantages shuffled over the batch. PDMS ×100 and collision rate (%) on the curated test split; differences are "
-        "paired on the same scenarios, 95 % intervals resampled by log.",
+        "paired on the same scenarios, 95 % intervals resampled by log. The last row averages each scenario's difference over "
+        "the seeds before resampling the logs.",
         "",
         "| GRPO seed | oracle PDMS | oracle coll. % | null PDMS | null coll. % | oracle − IL | null − IL | oracle − null |",
         "|---|---|---|---|---|---|---|---|",

@@ -8,6 +8,7 @@ a second here.
 from __future__ import annotations
 
 import json
+import shutil
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -18,9 +19,11 @@ import torch
 import torch.multiprocessing as mp
 
 from adr1.data import DatasetStore
+from adr1.config import ConfigError
 from adr1.data.clip import FUTURE
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.train import train_diffusion_drive
+from adr1.planning.curate import curate
 from adr1.planning.ego_mlp import EgoMLPConfig, train_ego_mlp
 from adr1.planning.observation import observations
 from adr1.planning.registry import planner_by_name, pretraining
@@ -356,3 +359,34 @@ def test_refine_runs_from_the_command_line(
     captured = capsys.readouterr()
     lines = [line for line in captured.err.splitlines() if line.strip()]
     assert len(lines) == 1 and "--anchor-temperature" in lines[0] and "positive" in lines[0], captured.err
+
+
+def test_curated_train_scenarios_are_those_the_curation_keeps(tiny_dataset: DatasetStore, tmp_path: Path) -> None:
+    root = tmp_path / "data"
+    shutil.copytree(tiny_dataset.root, root)
+    store = DatasetStore.open(root)
+    with pytest.raises(ValueError, match=r"no curation of split 'train'.*adr1 curate --data .* --splits train"):
+        ScenarioSampler(store, "train", curated=True)
+    kept = curate(store, ("train",), progress=False, announce=lambda _: None)["splits"]["train"]["kept_ids"]
+    if kept:
+        assert ScenarioSampler(store, "train", curated=True).ids == kept
+    else:  # the rule may keep nothing of three small logs: then there is nothing to refine on, and it says so
+        with pytest.raises(ValueError, match="holds no scenarios"):
+            ScenarioSampler(store, "train", curated=True)
+    assert len(ScenarioSampler(store, "train").ids) == sum(e["kind"] == "scenario" for e in store.entries("train"))
+
+
+def test_the_critic_fields_of_a_refine_config_are_checked() -> None:
+    for fields, name in (
+        ({"horizon": 5}, "horizon"),
+        ({"frames": 8, "horizon": 7}, "horizon"),
+        ({"reward": "mine"}, "reward"),
+        ({"aggregation": "product"}, "aggregation"),
+        ({"train_scenarios": "hard"}, "train_scenarios"),
+        ({"tracked": "yes"}, "tracked"),
+    ):
+        with pytest.raises(ConfigError, match=name):
+            RefineConfig(**fields)
+    assert RefineConfig(frames=8, horizon=8).horizon == 8
+    assert RewardConfig.preset("six-terms").effective_weights["ttc"] == 0.0 and RewardConfig.preset("six-terms").contact_margin == 0.0
+    assert RewardConfig.preset("paper", aggregation="gated") == RewardConfig.paper(aggregation="gated")

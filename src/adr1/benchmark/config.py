@@ -27,8 +27,10 @@ class RFBConfig(Config):
     """s after t at which the 4D-forecasting numbers are reported (each a multiple of the 0.5 s frame time)."""
     risk_threshold: float = DEFAULT_RISK_THRESHOLD
     """A clip is flagged when the reward's safety penalty on the imagined future exceeds this."""
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    """The reward whose safety penalty is the risk score (its ego also sweeps V_crit)."""
+    reward: RewardConfig = field(default_factory=lambda: RewardConfig(contact_margin=0.0))
+    """The reward whose safety penalty is the risk score (its ego also sweeps V_crit). The box as it is (no contact margin):
+    a counterfactual failure is a true overlap, and an expert's near pass is not one; the margin is for ranking plans as the PDM
+    score does (docs/reward.md)."""
     frame: str = field(default="ego", metadata=choices(FRAMES))
     """Frame the future is scored in: ego (each future frame in the ego frame at its commanded pose) or anchor (the clip's storage
     frame)."""

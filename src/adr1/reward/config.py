@@ -7,6 +7,7 @@ rewards > 0), as in the paper's Table "Reward Coefficients Configuration".
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -18,8 +19,6 @@ from adr1.occupancy.grid import GridSpec
 
 COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "ttc", "comfort", "progress", "velocity")
 """The reward components, in the order they are reported: the paper's six, plus ``ttc`` and ``comfort`` (NAVSIM's sub-scores)."""
-PAPER_COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "progress", "velocity")
-"""The paper's six terms (its Table "Reward Coefficients Configuration")."""
 PENALTIES: tuple[str, ...] = ("collision", "offroad", "clearance", "stability", "ttc", "comfort")
 """Components whose weight must be <= 0."""
 RISK_COMPONENTS: tuple[str, ...] = ("collision", "offroad", "clearance")
@@ -206,7 +205,7 @@ class RewardConfig(Config):
         return replace(REWARD_PRESETS[name](), **overrides)
 
 
-REWARD_PRESETS: dict[str, Any] = {
+REWARD_PRESETS: dict[str, Callable[[], RewardConfig]] = {
     "aligned": RewardConfig,
     "six-terms": lambda: RewardConfig(ttc_weight=0.0, comfort_weight=0.0, contact_margin=0.0),
     "paper": RewardConfig.paper,

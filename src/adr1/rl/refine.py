@@ -37,7 +37,7 @@ from adr1.planning.interface import check_trajectories
 from adr1.planning.observation import Observation, observations
 from adr1.planning.pdm import score_scene
 from adr1.planning.registry import planner_by_name
-from adr1.reward import RewardConfig
+from adr1.reward import RewardBreakdown, RewardConfig
 from adr1.rl.advantages import step_advantages
 from adr1.rl.alignment import AlignmentCounts
 from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
@@ -137,6 +137,17 @@ def deterministic_chains(policy: DiffusionPlanner, obs: Observation, where: str)
     return _checked(policy.sample(obs, 1, stochastic=False), len(obs), 1, where + " (deterministic plan)")
 
 
+def judge(
+    items: Sequence[TrainItem], trajectories: Sequence[np.ndarray], scores: Sequence[RewardBreakdown], ranks: DistributedContext
+) -> tuple[torch.Tensor, AlignmentCounts]:
+    """What the PDM score says of this rank's candidates float[b, G + 1, 8, 3] (chains, then the deterministic plan), beside the
+    critic's ``scores``: their PDMS float[b, G + 1] and the alignment counts of the whole batch (summed over ranks). Only logged."""
+    judged = [score_scene(it.scene, plans, it.reference_progress) for it, plans in zip(items, trajectories)]
+    counts = sum((AlignmentCounts().add_group(s, pdm) for s, pdm in zip(scores, judged)), AlignmentCounts())
+    pdms = torch.from_numpy(np.stack([pdm.pdms for pdm in judged]))
+    return pdms, AlignmentCounts.from_vector(ranks.sum(torch.from_numpy(counts.as_vector())).numpy())
+
+
 def grpo_step(
     step: int,
     items: Sequence[TrainItem],
@@ -203,10 +214,7 @@ def grpo_step(
     grad_norm = apply_update(loss * share, optimizer, params, config.max_grad_norm, reduce=ranks.sum_gradients)
     assert grad_norm is not None  # max_grad_norm is positive (RefineConfig), so the norm is measured
 
-    judged = [score_scene(it.scene, trajectories[j], it.reference_progress) for j, it in enumerate(mine)]
-    alignment = sum((AlignmentCounts().add_group(s, pdm) for s, pdm in zip(scores, judged)), AlignmentCounts())
-    alignment = AlignmentCounts.from_vector(ranks.sum(torch.from_numpy(alignment.as_vector())).numpy())
-    pdms = torch.from_numpy(np.stack([pdm.pdms for pdm in judged]))  # [b, G + 1]: the chains, then the plan
+    pdms, alignment = judge(mine, trajectories, scores, ranks)
     components = torch.from_numpy(np.stack([np.stack([getattr(s, c)[:members] for c in LOGGED_COMPONENTS], axis=-1) for s in scores]))
     parts = [loss, l_rl, torch.zeros(()) if l_bc is None else l_bc]
     sums = ranks.sum(torch.stack([p.detach().double().cpu() for p in parts]) * share)
@@ -410,6 +418,7 @@ __all__ = [
     "deterministic_chains",
     "exploration_of",
     "grpo_step",
+    "judge",
     "load_policy",
     "refine",
     "run_settings",
