@@ -8,8 +8,8 @@ a second here.
 from __future__ import annotations
 
 import json
-import shutil
 import os
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,12 +18,12 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from adr1.data import DatasetStore
 from adr1.config import ConfigError
+from adr1.data import DatasetStore
 from adr1.data.clip import FUTURE
+from adr1.planning.curate import curate
 from adr1.planning.diffusion.diffusion_drive import DiffusionDriveConfig, DiffusionDrivePlanner
 from adr1.planning.diffusion.train import train_diffusion_drive
-from adr1.planning.curate import curate
 from adr1.planning.ego_mlp import EgoMLPConfig, train_ego_mlp
 from adr1.planning.observation import observations
 from adr1.planning.registry import planner_by_name, pretraining
