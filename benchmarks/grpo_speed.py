@@ -5,10 +5,12 @@ planner is pre-trained on it for ``--pretrain-steps`` steps (or ``--policy``: it
 depend on how well it is trained), and :func:`adr1.rl.grpo_step` — the very step ``adr1 refine``
 takes — is run ``--steps`` times per critic and per torch thread count, after one warm-up step.
 The time of each phase is measured inside those real steps by wrapping the functions the
-step calls: the policy's ``sample`` (G chains per observation), the reference's ``sample``
-(the L_BC chains), the world model's ``imagine``, ``compute_rewards``, the policy's
-``log_prob`` (L_RL and L_BC together), ``backward`` and the AdamW ``step``; "other" is the
-rest (observations, advantages, clipping, the metrics record). The baseline, measured in the
+step calls: the policy's ``sample`` (G chains per observation, and the deterministic plan), the
+reference's ``sample`` (the L_BC chains), the critic's tracking of every candidate, the world
+model's ``imagine``, the extrapolation of the last second, ``compute_rewards``, the PDM scoring of
+the candidates for the alignment diagnostic (logged, never trained on), the policy's ``log_prob``
+(L_RL and L_BC together), ``backward`` and the AdamW ``step``; "other" is the rest
+(observations, advantages, clipping, the comfort checks, the metrics record). The baseline, measured in the
 same process, is one deterministic ``plan_batch`` of the same B inputs (what ``adr1
 evaluate`` spends on them). Run from the repository root:
 
@@ -30,17 +32,31 @@ from typing import Any
 import torch
 
 import adr1.rl.critics as critics
+import adr1.rl.refine as refine_module
 from adr1.data.store import DatasetStore
 from adr1.planning.diffusion.train import train_diffusion_drive
 from adr1.planning.registry import pretraining
-from adr1.rl import RefineConfig, grpo_step, load_critic, load_policy
+from adr1.rl import RefineConfig, grpo_step, load_policy
 from adr1.rl.batches import ScenarioSampler
+from adr1.rl.critics import refine_critic
 from adr1.train.distributed import DistributedContext
 from adr1.world.generate import generate
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_time
 
-PHASES = ("sample (policy)", "sample (reference, L_BC)", "imagine", "reward", "log_prob", "backward", "AdamW step", "other")
+PHASES = (
+    "sample (policy)",
+    "sample (reference, L_BC)",
+    "track",
+    "imagine",
+    "extrapolate",
+    "reward",
+    "judge (PDM, logged)",
+    "log_prob",
+    "backward",
+    "AdamW step",
+    "other",
+)
 
 
 class PhaseClock:
@@ -66,7 +82,7 @@ def measure(
     """``(median seconds per step, share of each phase, median seconds of the plan_batch baseline)``."""
     policy = load_policy(policy_dir).eval()
     reference = load_policy(policy_dir).eval().requires_grad_(False)
-    critic = load_critic(world_model, store, frames=config.frames)
+    critic = refine_critic(world_model, store, config)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sampler = ScenarioSampler(store, "train", config.seed)
     clock = PhaseClock()
@@ -75,8 +91,12 @@ def measure(
     policy.log_prob = clock.wrap("log_prob", policy.log_prob)
     critic.world_model.imagine = clock.wrap("imagine", critic.world_model.imagine)
     optimizer.step = clock.wrap("AdamW step", optimizer.step)
-    original_reward, original_backward = critics.compute_rewards, torch.Tensor.backward
-    critics.compute_rewards = clock.wrap("reward", original_reward)
+    originals = (critics.compute_rewards, critics.track_trajectories, critics.extend_horizon, refine_module.score_scene)
+    original_backward = torch.Tensor.backward
+    critics.compute_rewards = clock.wrap("reward", originals[0])
+    critics.track_trajectories = clock.wrap("track", originals[1])
+    critics.extend_horizon = clock.wrap("extrapolate", originals[2])
+    refine_module.score_scene = clock.wrap("judge (PDM, logged)", originals[3])
     torch.Tensor.backward = clock.wrap("backward", original_backward)
     try:
         grpo_step(
@@ -90,7 +110,8 @@ def measure(
             grpo_step(step, items, policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
             totals.append(time.perf_counter() - start)
     finally:
-        critics.compute_rewards, torch.Tensor.backward = original_reward, original_backward
+        critics.compute_rewards, critics.track_trajectories, critics.extend_horizon, refine_module.score_scene = originals
+        torch.Tensor.backward = original_backward
     total = sum(totals)
     shares = {phase: clock.seconds.get(phase, 0.0) / total for phase in PHASES[:-1]}
     shares["other"] = 1.0 - sum(shares.values())
@@ -140,8 +161,9 @@ def main(argv: list[str] | None = None) -> int:
         train = len(ScenarioSampler(store, "train").ids)
     body = [
         f"One `grpo_step` of the default `adr1 refine` settings — B = {config.batch_size} observations, G = {config.group} chains "
-        f"each, L_BC from {config.bc_group} reference chains per observation (λ = {config.bc_weight}), F = {config.frames} "
-        f"imagined frames — on the `tiny` grid, planner {planner}, {train} train scenarios; median of {args.steps} steps "
+        f"each and the deterministic plan, L_BC from {config.bc_group} reference chains per observation (λ = {config.bc_weight}), "
+        f"the tracked plan rewarded over {config.horizon} poses of which F = {config.frames} are imagined — on the `tiny` grid, "
+        f"planner {planner}, {train} train scenarios; median of {args.steps} steps "
         'after a warm-up. "x plan" is a step\'s time over one deterministic `plan_batch` of the same B inputs, measured '
         "in the same process. Phase columns are % of the step. A critic given as a path is a learned world-model "
         "checkpoint (`load_world_model(path)`).",

@@ -35,6 +35,7 @@ from adr1.planning.interface import check_trajectories
 from adr1.planning.tracking import TrackerConfig, track_trajectories
 from adr1.planning.trajectory import NUM_STATES
 from adr1.reward import GROUPS, RewardBreakdown, RewardConfig, compute_rewards
+from adr1.rl.config import RefineConfig
 from adr1.world_model.frames import imagine_in_frame
 from adr1.world_model.horizon import extend_horizon
 from adr1.world_model.protocol import History, WorldModel, load_world_model
@@ -137,3 +138,9 @@ def load_critic(
     """
     model = load_world_model(world_model, data=data, frame="anchor")
     return WorldModelCritic(model, critic_reward_config(without, no_4d, base), frames, horizon, tracked)
+
+
+def refine_critic(world_model: str | os.PathLike[str], data: DatasetStore, config: RefineConfig) -> WorldModelCritic:
+    """The critic a GRPO run with ``config`` uses: its world model, reward preset, aggregation, switches, frames and horizon."""
+    base = RewardConfig.preset(config.reward, aggregation=config.aggregation)
+    return load_critic(world_model, data, config.without, config.no_4d, config.frames, config.horizon, config.tracked, base)

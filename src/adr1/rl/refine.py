@@ -37,12 +37,12 @@ from adr1.planning.interface import check_trajectories
 from adr1.planning.observation import Observation, observations
 from adr1.planning.pdm import score_scene
 from adr1.planning.registry import planner_by_name
-from adr1.reward import RewardBreakdown, RewardConfig
+from adr1.reward import RewardBreakdown
 from adr1.rl.advantages import step_advantages
 from adr1.rl.alignment import AlignmentCounts
 from adr1.rl.batches import BC_STREAM, POLICY_STREAM, ScenarioSampler, TrainItem, stream_seed
 from adr1.rl.config import RefineConfig
-from adr1.rl.critics import WorldModelCritic, load_critic
+from adr1.rl.critics import WorldModelCritic, refine_critic
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
 from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, plot_curves, step_record
 from adr1.train.checkpoint import CONFIG_FILE, MODEL, read_config
@@ -372,16 +372,7 @@ def _refine(
         raise ValueError(f"--batch-size {config.batch_size} is smaller than the {ctx.world} ranks: every rank needs an observation")
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
     sampler = ScenarioSampler(store, "train", config.seed, curated=config.train_scenarios == "curated")
-    critic = load_critic(
-        world_model,
-        store,
-        config.without,
-        config.no_4d,
-        config.frames,
-        config.horizon,
-        config.tracked,
-        RewardConfig.preset(config.reward, aggregation=config.aggregation),
-    )
+    critic = refine_critic(world_model, store, config)
     settings = run_settings(pretrained, world_model, store, config)
     device = ctx.device(config.device)
     reference = load_policy(pretrained).to(device).eval().requires_grad_(False)
