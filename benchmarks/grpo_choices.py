@@ -33,7 +33,9 @@ from adr1.train.metrics import METRICS_FILE
 from report import command_line, write_report
 
 PLANNER = "diffusion-drive"
-BUDGET = {"steps": 100, "batch_size": 4, "group": 16}
+BUDGET = {"steps": 100, "batch_size": 4, "group": 16, "anchor_temperature": 1.0, "start_noise_scale": 1.0}
+"""Every run's settings before its variant's: the budget, and the policy's own sampler (RefineConfig's defaults are the
+measured choices, τ = 2 and the start noise halved)."""
 CURATED = {"train_scenarios": "curated"}
 TAU = {**CURATED, "anchor_temperature": 2.0}
 
@@ -127,8 +129,9 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Measured by `{command_line(__file__, argv)}`. IL start: the demo's {PLANNER}, PDMS {100 * il['pdms']:.1f}, "
         f"collisions {il['collision_rate']:.1f} % on the curated test split ({il['scenarios']} scenarios, {il['logs']} logs). "
-        f"Every run: GRPO seed 0, {BUDGET['steps']} steps of {BUDGET['batch_size']} train scenarios × G = {BUDGET['group']} "
-        "unless its name says otherwise, oracle critic. Differences are paired on the test scenarios (×100, 95 % interval "
+        f"Every run: GRPO seed 0, {BUDGET['steps']} steps of {BUDGET['batch_size']} train scenarios × G = {BUDGET['group']}, "
+        "the policy's own sampler (τ = 1, the start noise unscaled), unless its name says otherwise; oracle critic. "
+        "Differences are paired on the test scenarios (×100, 95 % interval "
         "resampled by log; ** where the interval excludes 0). Training columns are means over the last 10 steps of the "
         "run's own log: the PDM score (true future) of the deterministic plan `adr1 evaluate` scores and of the sampled "
         "chains GRPO learns from, and the anchor-choice entropy (nats). Alignment: the run's collision recall (%), "

@@ -113,9 +113,9 @@ def test_the_loss_reads_the_policys_log_prob(tiny_dataset: DatasetStore, pretrai
     config = replace(QUICK, bc_weight=0.0)
     policy, reference, optimizer, items, obs, seeds = _step_inputs(tiny_dataset, pretrained, config)
     critic = load_critic("oracle", tiny_dataset)
-    chains = sample_groups(policy, obs, config.group, seeds, "test")
+    chains = sample_groups(policy, obs, config.group, seeds, "test", exploration_of(config))
     with torch.no_grad():
-        log_probs = policy.log_prob(obs, chains).double()
+        log_probs = policy.log_prob(obs, chains, exploration_of(config)).double()
     rewards = np.stack([critic.score(it.history, chains.trajectories[i].double().numpy()).total for i, it in enumerate(items)])
     record = grpo_step(0, items, policy, reference, critic, optimizer, config, DistributedContext(), torch.device("cpu"))
     assert record["log_prob_mean"] == pytest.approx(float(log_probs.mean()), rel=1e-6)
@@ -345,9 +345,9 @@ def test_refine_runs_from_the_command_line(
         ("--shuffle-advantages", "False"),
         ("--advantage-norm {group,batch}", "group"),
         ("--advantage-std-floor", "0.0"),
-        ("--anchor-temperature", "1.0"),
+        ("--anchor-temperature", "2.0"),
         ("--entropy-weight", "0.0"),
-        ("--start-noise-scale", "1.0"),
+        ("--start-noise-scale", "0.5"),
         ("--eta X", "None"),
         ("--include-deterministic", "False"),
     ):

@@ -32,8 +32,6 @@ the ``budget`` (``full``, the default, or ``short``: the learned critics', whose
 ``null-short`` are the oracle and its null control at the short budget, the learned critics' like-for-like references."""
 NULL_VARIANTS: frozenset[str] = frozenset({"null", "null-short"})
 """The variants that are null controls."""
-REFINE_EXPLORATION: dict[str, Any] = {"anchor_temperature": 2.0, "start_noise_scale": 0.5}
-"""The demo's GRPO exploration (docs/benchmarks/grpo_choices.md): the anchor drawn at τ = 2, the start noise halved."""
 
 
 @dataclass(frozen=True)

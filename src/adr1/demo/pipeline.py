@@ -36,7 +36,7 @@ from adr1.benchmark.runner import run_rfb
 from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import synthesize
 from adr1.data.store import DatasetStore
-from adr1.demo.config import REFINE_CRITICS, REFINE_EXPLORATION, DemoConfig
+from adr1.demo.config import REFINE_CRITICS, DemoConfig
 from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
 from adr1.demo.results import write_results
 from adr1.errors import Adr1Error
@@ -153,7 +153,6 @@ def refine_config(demo: Demo, variant: str) -> RefineConfig:
         seed=demo.seed,
         checkpoint_every=max(1, steps // 2),
         train_scenarios=c.refine_scenarios,
-        **REFINE_EXPLORATION,
         **switches,
     )
 

@@ -64,15 +64,16 @@ class RefineConfig(Config):
     shuffle_advantages: bool = False
     """Null control: permute the advantages over all B·G candidates of the step's batch (seeded by seed, step), so no
     candidate is credited for its own reward."""
-    anchor_temperature: float = 1.0
+    anchor_temperature: float = 2.0
     """τ of the categorical anchor choice (diffusion-drive): training draws from and scores softmax(logits / τ); the evaluated
-    argmax plan does not depend on it."""
+    argmax plan does not depend on it. 2 keeps the choice open (docs/benchmarks/grpo_choices.md); 1 is the policy's own."""
     entropy_weight: float = 0.0
     """β: adds -β · H(softmax(logits / τ)), the mean anchor-choice entropy (nats) over the batch's observations, to the loss
     (no effect on planners without a choice)."""
-    start_noise_scale: float = 1.0
+    start_noise_scale: float = 0.5
     """Scale of the start noise of a training chain: diffusion-drive's noise added to the anchor at the truncation step,
-    dit-ddim's pure-noise start (a prior N(0, scale²))."""
+    dit-ddim's pure-noise start (a prior N(0, scale²)). 0.5 samples closer to the evaluated plan (measured: +2.6 PDMS with the
+    oracle, docs/benchmarks/grpo_choices.md); 1 is the policy's own sampler."""
     eta: float | None = None
     """DDIM η of the training chains and their log π; None: the policy's own config eta."""
     include_deterministic: bool = False
