@@ -86,11 +86,13 @@ def main(argv: list[str] | None = None) -> int:
     demo = Demo(args.demo.resolve(), DemoConfig.from_dict(state["config"], f"{args.demo / 'demo.json'}: key 'config'"), state["seed"])
     load = lambda path: PDMEvaluation.from_json(path).to_dict()  # noqa: E731
     il = load(demo.pdm(PLANNER) / RESULT_FILE)
-    rows, per_seed = [], []
+    rows, per_seed, null_gains = [], [], []
     for seed in args.seeds:
         oracle, null = (load(run(demo, v, seed)) for v in VARIANTS)
         per_seed.append((oracle, null))
         pairs = [compare_pdm(oracle, il, "oracle", "IL"), compare_pdm(null, il, "null", "IL"), compare_pdm(oracle, null, "oracle", "null")]
+        if verdict(pairs[1]) == "above 0":
+            null_gains.append(f"{seed} ({pdms_row(pairs[1])})")
         rows.append(
             f"| {seed} | {100 * oracle['pdms']:.1f} | {oracle['collision_rate']:.1f} | {100 * null['pdms']:.1f} | "
             f"{null['collision_rate']:.1f} | " + " | ".join(f"{pdms_row(c)} ({verdict(c)})" for c in pairs) + " |"
@@ -111,6 +113,13 @@ def main(argv: list[str] | None = None) -> int:
         "| GRPO seed | oracle PDMS | oracle coll. % | null PDMS | null coll. % | oracle − IL | null − IL | oracle − null |",
         "|---|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        (
+            f"The null control beat its IL start at seed(s) {', '.join(null_gains)}: the BC term and the noise of the updates "
+            "alone moved PDMS there, so only the oracle's margin over its null control is the critic's."
+            if null_gains
+            else "The null control did not beat its IL start at any seed."
+        ),
     ]
     write_report(args.out, "\n".join(lines) + "\n")
     return 0
