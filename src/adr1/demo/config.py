@@ -8,10 +8,10 @@ for ``adr1 demo --preset``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
-from adr1.config import Config, ConfigError
+from adr1.config import Config, ConfigError, choices
 from adr1.rl.config import TRAIN_SCENARIOS
 
 REFINE_CRITICS: dict[str, dict[str, Any]] = {
@@ -74,7 +74,7 @@ class DemoConfig(Config):
     """G at the short budget."""
     short_refine_batch: int = 2
     """B at the short budget."""
-    refine_scenarios: str = "curated"
+    refine_scenarios: str = field(default="curated", metadata=choices(TRAIN_SCENARIOS))
     """Train scenarios GRPO samples: curated (those NAVSIM's rule keeps) or all."""
     refinements: tuple[tuple[str, str], ...] = (
         ("diffusion-drive", "oracle"),
