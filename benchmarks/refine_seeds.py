@@ -115,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         *rows,
         "",
         (
-            f"The null control beat its IL start at seed(s) {', '.join(null_gains)}: the BC term and the noise of the updates "
-            "alone moved PDMS there, so only the oracle's margin over its null control is the critic's."
+            f"The null control beat its IL start at seed(s) {', '.join(null_gains)}: the updates alone, without the critic's "
+            "credit, moved PDMS there, so only the oracle's margin over its null control is the critic's."
             if null_gains
             else "The null control did not beat its IL start at any seed."
         ),
