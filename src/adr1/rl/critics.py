@@ -16,8 +16,8 @@ judges it as the PDM score does, over the whole 4 s:
    scored too, against a world the model did not imagine.
 4. **Rewarded** by :func:`~adr1.reward.compute_rewards` on the ``horizon`` poses.
 
-``tracked=False, horizon=6`` is the critic of the paper's reward as this project had it before:
-the plan's own first six poses, no comfort term.
+``tracked=False, horizon=6`` with the ``six-terms`` reward (:data:`adr1.reward.config.REWARD_PRESETS`) is
+the critic as this project had it before issue 12: the plan's own first six poses, no TTC or comfort term.
 """
 
 from __future__ import annotations
