@@ -11,10 +11,12 @@ from adr1.data import AgentTable, ClipValidationError, Failure, driving_command,
 from helpers.data_clips import GRID, T, make_clip, make_scenario
 
 
-def test_good_clip_and_scenario_pass() -> None:
-    validate_clip(make_clip(), "here")
-    validate_clip(make_clip(failure=Failure("static", 6, (2.0, -1.0))), "here")
-    validate_scenario(make_scenario(), "here")
+def test_good_clip_and_scenario_pass_untouched() -> None:
+    clip, failing, scenario = make_clip(), make_clip(failure=Failure("static", 6, (2.0, -1.0))), make_scenario()
+    before = [item.semantics.copy() for item in (clip, failing, scenario.clip)]
+    assert validate_clip(clip, "here") is None and validate_clip(failing, "here") is None
+    assert validate_scenario(scenario, "here") is None
+    assert all(np.array_equal(item.semantics, b) for item, b in zip((clip, failing, scenario.clip), before))  # validation only reads
 
 
 @pytest.mark.parametrize(
