@@ -102,8 +102,9 @@ class AlignmentCounts:
     @classmethod
     def from_vector(cls, values: np.ndarray) -> AlignmentCounts:
         """The inverse of :meth:`as_vector`."""
-        counts = {f.name: round(float(v)) for f, v in zip(fields(cls), values) if f.name != "spearman_sum"}
-        return cls(**counts, spearman_sum=float(values[-1]))
+        named = {f.name: float(v) for f, v in zip(fields(cls), values)}
+        spearman_sum = named.pop("spearman_sum")
+        return cls(**{name: round(v) for name, v in named.items()}, spearman_sum=spearman_sum)
 
     def summary(self) -> dict[str, Any]:
         """Recall, false-alarm shares and mean within-group Spearman (``None`` where nothing was there to count), plus the counts."""

@@ -27,13 +27,13 @@ MAX_SPEED = 20.0
 """m/s: components of consecutive frames farther apart than this times ``frame_dt`` are not the same agent."""
 
 
-def _centroids(labels: np.ndarray, count: int, grid: GridSpec) -> tuple[np.ndarray, np.ndarray]:
-    """``(voxels int64[N, 3] sorted by component, centroid float64[count, 2] in m)`` of labelled components 1..count."""
+def _centroids(labels: np.ndarray, count: int, grid: GridSpec) -> np.ndarray:
+    """float64[count, 2]: the x, y centroid (m) of each labelled component 1..count."""
     voxels = np.argwhere(labels > 0)
     which = labels[voxels[:, 0], voxels[:, 1], voxels[:, 2]] - 1
     size = np.bincount(which, minlength=count)
     centroid = np.stack([np.bincount(which, voxels[:, c] + 0.5, count) / np.maximum(size, 1) for c in (0, 1)], axis=1)
-    return voxels, np.asarray(grid.range_min[:2]) + centroid * np.asarray(grid.voxel[:2])
+    return np.asarray(grid.range_min[:2]) + centroid * np.asarray(grid.voxel[:2])
 
 
 def displacements(previous: np.ndarray, last: np.ndarray, grid: GridSpec, frame_dt: float = FRAME_DT) -> tuple[np.ndarray, np.ndarray]:
@@ -49,8 +49,7 @@ def displacements(previous: np.ndarray, last: np.ndarray, grid: GridSpec, frame_
     move = np.zeros((count, 2))
     if count == 0 or count_before == 0:
         return labels, move
-    _, now = _centroids(labels, count, grid)
-    _, then = _centroids(before, count_before, grid)
+    now, then = _centroids(labels, count, grid), _centroids(before, count_before, grid)
     distance = np.linalg.norm(now[:, None] - then[None], axis=2)
     gate = MAX_SPEED * frame_dt
     rows, cols = linear_sum_assignment(np.where(distance <= gate, distance, 1e9))
