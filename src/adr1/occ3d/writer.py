@@ -47,6 +47,7 @@ from tqdm import tqdm
 
 from adr1.data.clip import FRAME_DT, Clip
 from adr1.data.store import DatasetStore
+from adr1.occ3d.infos import INFO_FILES, write_infos
 from adr1.occ3d.layout import (
     ANNOTATIONS_FILE,
     GTS_DIR,
@@ -222,11 +223,11 @@ def _check_out(out: Path, store: DatasetStore) -> None:
     if out.exists():
         if not out.is_dir():
             raise ValueError(f"export-occ3d: {out} exists and is not a folder")
-        other = sorted(set(os.listdir(out)) - {GTS_DIR, ANNOTATIONS_FILE})
+        other = sorted(set(os.listdir(out)) - {GTS_DIR, ANNOTATIONS_FILE, *INFO_FILES})
         if other:
             raise ValueError(
                 f"export-occ3d: {out} holds {other[:3]}; refusing to write an Occ3D layout into a folder"
-                f" that is neither empty nor an earlier export ({ANNOTATIONS_FILE} and {GTS_DIR}/ only)"
+                f" that is neither empty nor an earlier export ({ANNOTATIONS_FILE}, {GTS_DIR}/ and the peers' info files only)"
             )
 
 
@@ -294,6 +295,7 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
         scenes.append(writer.scene())
         bar.update(1)
     bar.close()
+    infos = write_infos(out, scenes)
     path = write_annotations(out, scenes)
     split_counts = Counter(s.split for s in scenes)
     return {
@@ -303,6 +305,7 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
         "scenes_per_split": {k: split_counts.get(k, 0) for k in ("train", "val", "test")},
         "seconds": round(time.perf_counter() - start, 2),
         "annotations": str(path),
+        "infos": infos,
     }
 
 
@@ -314,5 +317,8 @@ def format_export_summary(summary: dict[str, Any], out: str | os.PathLike[str]) 
             f" in {summary['seconds']} s",
             "scenes per split: " + ", ".join(f"{k} {v}" for k, v in summary["scenes_per_split"].items()),
             f"annotations: {summary['annotations']}",
+            f"OccWorld / I²-World info files: {', '.join(summary['infos']['files'])}"
+            f" ({summary['infos']['occworld_short_scenes']} scenes shorter than {summary['infos']['occworld_min_samples']}"
+            " samples left out of OccWorld's)",
         ]
     )
