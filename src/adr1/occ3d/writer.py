@@ -317,8 +317,7 @@ def format_export_summary(summary: dict[str, Any], out: str | os.PathLike[str]) 
             f" in {summary['seconds']} s",
             "scenes per split: " + ", ".join(f"{k} {v}" for k, v in summary["scenes_per_split"].items()),
             f"annotations: {summary['annotations']}",
-            f"OccWorld / I²-World info files: {', '.join(summary['infos']['files'])}"
-            f" ({summary['infos']['occworld_short_scenes']} scenes shorter than {summary['infos']['occworld_min_samples']}"
-            " samples left out of OccWorld's)",
+            f"OccWorld / I²-World info files: {', '.join(summary['infos']['files'])}; scenes left out of OccWorld's"
+            f" (fewer than {summary['infos']['occworld_min_samples']} samples): {summary['infos']['occworld_short_scenes']}",
         ]
     )
