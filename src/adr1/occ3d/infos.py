@@ -176,11 +176,8 @@ def sample_infos(scene: Occ3DScene, data_root: str = DATA_ROOT, ego: EgoSpec | N
     speed, rate, accel = _ego_motion(world_from_ego, times)
     infos = []
     for i, s in enumerate(samples):
-
-        def in_lidar(points: np.ndarray, i: int = i) -> np.ndarray:
-            return points @ lidar_from_world[i, :3, :3].T + lidar_from_world[i, :3, 3]
-
-        future = in_lidar(origins[[min(i + j, n - 1) for j in range(FUTURE_STEPS + 1)]])[:, :2]
+        rotation, translation = lidar_from_world[i, :3, :3], lidar_from_world[i, :3, 3]
+        future = (origins[[min(i + j, n - 1) for j in range(FUTURE_STEPS + 1)]] @ rotation.T + translation)[:, :2]
         history = np.zeros((HISTORY_STEPS + 1, 3))
         step = np.zeros(3)
         for m in range(HISTORY_STEPS, -1, -1):
@@ -190,7 +187,7 @@ def sample_infos(scene: Occ3DScene, data_root: str = DATA_ROOT, ego: EgoSpec | N
                 step = origins[k + 1] - origins[k] if k + 1 < n else np.zeros(3)
             else:
                 history[m] = history[m + 1] - step
-        past = in_lidar(history)[:, :2]
+        past = (history @ rotation.T + translation)[:, :2]
         command = np.array(COMMANDS[_command(float(future[-1, 0]))], np.float32)
         v, w = float(speed[i]), float(rate[i])
         lcf = [0.0, v, float(accel[i]), v * w, w, ego.length, ego.width, v, w / v if v >= MIN_CURVATURE_SPEED else 0.0]

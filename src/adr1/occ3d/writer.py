@@ -3,8 +3,9 @@
 Trainers built for Occ3D-nuScenes (OccWorld, I²-World, ...) read
 ``gts/<scene>/<token>/labels.npz``; this module writes those files and an
 ``annotations.json`` (:mod:`adr1.occ3d.layout`) for the clips of a
-:class:`~adr1.data.store.DatasetStore`, so our procedural and counterfactual data can be
-trained on there.
+:class:`~adr1.data.store.DatasetStore`, and beside them the info files those trainers read their
+scenes, poses and ego trajectories from (:mod:`adr1.occ3d.infos`), so our procedural and
+counterfactual data can be trained on there.
 
 Scenes. Safe windows (failure ``none``) of one log and split become one scene, one sample
 per keyframe: the log is the manifest's ``log`` key, a window's place in it the manifest's
