@@ -22,6 +22,7 @@ from adr1.benchmark.report import format_table, write_outputs
 from adr1.benchmark.runner import open_store, run_rfb
 from adr1.config import RawHelpFormatter, add_config_flags, config_from_args
 from adr1.data.store import SPLITS
+from adr1.train.device import add_device_flag, to_device
 from adr1.world_model import load_world_model
 
 
@@ -43,6 +44,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder for rfb.json, config.json and the chart")
     p.add_argument("--split", choices=SPLITS, default=None, help="only this split (default: every clip)")
     add_config_flags(p.add_argument_group("benchmark settings (RFBConfig)"), RFBConfig)
+    add_device_flag(p, "where a learned world model imagines")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run_cli)
 
@@ -51,7 +53,7 @@ def run_cli(args: argparse.Namespace) -> int:
     """Run RFB, write the outputs, print the table and where they went."""
     config = config_from_args(RFBConfig, args)
     store = open_store(args.data)
-    model = load_world_model(args.world_model, data=store, frame=config.frame)
+    model = to_device(load_world_model(args.world_model, data=store, frame=config.frame), args.device)
     result = run_rfb(model, store, split=args.split, config=config, progress=not args.quiet)
     resolved = {
         "command": "rfb",

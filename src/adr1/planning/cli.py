@@ -13,6 +13,7 @@ from adr1.planning.curation import CURATION_FILE, EVALUATION_SPLITS
 from adr1.planning.evaluate import EXPERT, RESULT_FILE, evaluate, format_table
 from adr1.planning.registry import BUILTIN_PLANNERS, PRETRAINING, TRAINERS, pretraining, trainer
 from adr1.planning.submission import TrajectoryFile
+from adr1.train.device import add_device_flag
 from adr1.train.settings import TrainSettings
 
 
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "uncurated split, announced, when the dataset has no curation or it keeps nothing)",
     )
     e.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
+    add_device_flag(e, "where a learned diffusion planner plans")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(run=_run_evaluate)
 
@@ -84,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("tiny", "paper"),
         help="model preset of the diffusion planners (default tiny; paper is for a GPU)",
     )
-    p.add_argument("--device", default=None, help="torch device of the diffusion planners (default cpu)")
+    add_device_flag(p, "where the planner trains")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     defaults = {kind if preset == "tiny" else f"{kind}/{preset}": s for kind, by in PRETRAINING.items() for preset, s in by.items()}
     add_config_flags(p.add_argument_group("training settings"), TrainSettings, defaults)
@@ -93,7 +95,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     planner = TrajectoryFile(args.trajectories) if args.trajectories is not None else args.planner
-    result = evaluate(planner, DatasetStore.open(args.data), args.out, args.split, args.batch_size, progress=not args.quiet)
+    result = evaluate(
+        planner, DatasetStore.open(args.data), args.out, args.split, args.batch_size, progress=not args.quiet, device=args.device
+    )
     kind = "curated" if result["curated"] else "uncurated"
     print(f"{result['scenarios']} scenarios of the {kind} split {result['split']} of {result['dataset']}")
     print(format_table([result]))

@@ -31,6 +31,7 @@ from adr1.planning.registry import pretraining
 from adr1.train.batches import draw_with_replacement
 from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config
 from adr1.train.curves import plot_training_curves
+from adr1.train.device import DEFAULT_DEVICE, autocast, resolve_device
 from adr1.train.loop import apply_update, fit
 from adr1.train.settings import TrainSettings
 
@@ -159,10 +160,12 @@ class _EgoMLPTrainer:
 
     kind_key, kind, name = "planner", KIND, "pretrain ego-mlp"
 
-    def __init__(self, store: DatasetStore, x: torch.Tensor, y: torch.Tensor, config: EgoMLPConfig, settings: TrainSettings) -> None:
-        self.store, self.x, self.y, self.config, self.settings = store, x, y, config, settings
+    def __init__(
+        self, store: DatasetStore, x: torch.Tensor, y: torch.Tensor, config: EgoMLPConfig, settings: TrainSettings, device: torch.device
+    ) -> None:
+        self.store, self.x, self.y, self.config, self.settings, self.device = store, x.to(device), y.to(device), config, settings, device
         torch.manual_seed(settings.seed)
-        self.model = EgoMLP(config)
+        self.model = EgoMLP(config).to(device)
         self.generators = {"batches": torch.Generator().manual_seed(settings.seed)}
         self.val_l1: float | None = None
 
@@ -176,8 +179,10 @@ class _EgoMLPTrainer:
         self.model.train()
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        idx = draw_with_replacement(self.x.shape[0], self.settings.batch_size, self.generators["batches"])
-        loss = (self.model(self.x[idx]) - self.y[idx]).abs().mean()
+        idx = draw_with_replacement(self.x.shape[0], self.settings.batch_size, self.generators["batches"]).to(self.device)
+        with autocast(self.device, self.settings.bf16):
+            plans = self.model(self.x[idx])
+        loss = (plans.float() - self.y[idx]).abs().mean()
         apply_update(loss, optimizer, list(self.model.parameters()), grad_clip=None)
         return {"loss": float(loss.detach())}
 
@@ -186,7 +191,8 @@ class _EgoMLPTrainer:
             val_x, val_y = expert_examples(self.store, "val", self.config, progress=False)
             if val_x.shape[0]:
                 with torch.no_grad():
-                    self.val_l1 = float((self.model.eval()(torch.from_numpy(val_x)) - torch.from_numpy(val_y)).abs().mean())
+                    plans = self.model.eval()(torch.from_numpy(val_x).to(self.device)).cpu()
+                    self.val_l1 = float((plans - torch.from_numpy(val_y)).abs().mean())
         return {
             "target_steps": int(self.settings.steps),
             "train_examples": int(self.x.shape[0]),
@@ -207,8 +213,10 @@ def train_ego_mlp(
     config: EgoMLPConfig | None = None,
     settings: TrainSettings | None = None,
     progress: bool = True,
+    device: str = DEFAULT_DEVICE,
 ) -> dict[str, Any]:
-    """Train (or resume) an ego-status MLP to ``settings.steps`` steps; returns a summary with the loss history.
+    """Train (or resume) an ego-status MLP to ``settings.steps`` steps on ``device`` (:func:`~adr1.train.device.resolve_device`;
+    a GPU runs its forward under bf16 autocast); returns a summary with the loss history.
 
     ``config`` defaults to ``EgoMLPConfig()``, ``settings`` to ``pretraining("ego-mlp")`` (Adam,
     constant rate). Runs through :func:`adr1.train.loop.fit`: ``out_dir`` receives the
@@ -226,7 +234,7 @@ def train_ego_mlp(
     feats, targets = expert_examples(store, "train", config, progress)
     if feats.shape[0] == 0:
         raise ValueError(f"dataset {store.root}: the train split holds no scenarios to learn from")
-    trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), config, settings)
+    trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), config, settings, resolve_device(device))
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]
     val_l1 = result.config.get("val_l1") if result.config else None

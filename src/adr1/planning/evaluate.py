@@ -32,6 +32,7 @@ from adr1.planning.scene import PDMScene
 from adr1.planning.submission import TrajectoryFile
 from adr1.planning.tracking import TRACKER
 from adr1.table import Table
+from adr1.train.device import DEFAULT_DEVICE, to_device
 
 EXPERT = "expert"
 """``--planner expert`` scores the logged expert trajectory: a reference row, not a planner (it sees the future)."""
@@ -61,6 +62,7 @@ def evaluate(
     progress: bool = True,
     announce: Callable[[str], None] = print,
     references: ProgressReferences | None = None,
+    device: str = DEFAULT_DEVICE,
 ) -> dict[str, Any]:
     """Score ``planner`` and write ``out_dir/pdm.json``; returns what it wrote.
 
@@ -72,7 +74,8 @@ def evaluate(
     the same bytes; the wall-clock time is passed to ``announce``. ``references`` holds EP's
     reference of each scenario of ``store`` and takes those it computes: pass one object to
     every evaluation of the same scenarios so that each reference is planned once (default:
-    a new :class:`~adr1.planning.reference.ProgressReferences` with the default settings).
+    a new :class:`~adr1.planning.reference.ProgressReferences` with the default settings). A learned planner
+    named by its checkpoint plans on ``device`` (:func:`~adr1.train.device.to_device`).
     """
     if batch_size < 1:
         raise ValueError(f"--batch-size must be at least 1, got {batch_size}")
@@ -80,7 +83,7 @@ def evaluate(
     used = scenario_split(store, store_split, announce)
     if isinstance(planner, str):
         planner_name = planner
-        model = None if planner == EXPERT else planner_by_name(planner)
+        model = None if planner == EXPERT else to_device(planner_by_name(planner), device)
     else:
         planner_name, model = planner.name, planner
     references = ProgressReferences() if references is None else references

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 
 from adr1.config import add_config_flags, config_from_args
 from adr1.rl.config import RefineConfig
+from adr1.train.device import is_main_process
 from adr1.train.metrics import METRICS_FILE
 
 
@@ -60,7 +60,7 @@ def _run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     config = config_from_args(RefineConfig, args)
     result = refine(args.policy, args.world_model, args.data, args.out, config, progress=not args.quiet)
-    if int(os.environ.get("RANK", "0")) != 0:
+    if not is_main_process():
         return 0  # under torchrun rank 0 reports
     last = result.last
     if last is not None:

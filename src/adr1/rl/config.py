@@ -17,6 +17,7 @@ from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.reward import GROUPS
 from adr1.reward.config import AGGREGATIONS, REWARD_PRESETS
+from adr1.train.device import DEFAULT_DEVICE, device_name
 
 ADVANTAGE_EPS = 1e-6
 """Default ε added to the group std (reward units), so a near-flat group does not divide by zero."""
@@ -102,8 +103,9 @@ class RefineConfig(Config):
     """Seed of the scenario order and every sampled chain."""
     checkpoint_every: int = 10
     """Steps between checkpoints (one is always written at the end)."""
-    device: str = "cpu"
-    """Torch device of the policy (cpu, cuda, cuda:N; under torchrun with CUDA each rank uses cuda:LOCAL_RANK)."""
+    device: str = DEFAULT_DEVICE
+    """Torch device of the policy and of a learned critic: auto (cuda when torch sees a GPU, else cpu), cpu, cuda or cuda:N; under
+    torchrun a bare cuda is cuda:LOCAL_RANK."""
 
     RENAMED_KEYS: ClassVar[dict[str, str]] = {"batch": "batch_size"}
     """refine.json files written before the rename call the batch size ``batch``."""
@@ -148,6 +150,10 @@ class RefineConfig(Config):
             raise ConfigError(f"refine config: field 'without' names unknown reward groups {unknown}; choose from {sorted(GROUPS)}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"refine config: field 'seed' must be an integer >= 0, got {self.seed!r}")
+        try:
+            device_name(self.device)
+        except ValueError as err:
+            raise ConfigError(f"refine config: field 'device': {err}") from None
 
     def identity(self) -> dict[str, Any]:
         """The fields that determine what every step computes (everything but :data:`RUN_ONLY_FIELDS`)."""

@@ -46,6 +46,7 @@ from adr1.rl.critics import WorldModelCritic, refine_critic
 from adr1.rl.losses import bc_loss, grpo_loss, rl_loss
 from adr1.rl.metrics import CURVES_FILE, LOGGED_COMPONENTS, plot_curves, step_record
 from adr1.train.checkpoint import CONFIG_FILE, MODEL, read_config
+from adr1.train.device import to_device
 from adr1.train.distributed import DistributedContext
 from adr1.train.loop import apply_update, fit
 from adr1.train.settings import TrainSettings
@@ -375,6 +376,7 @@ def _refine(
     critic = refine_critic(world_model, store, config)
     settings = run_settings(pretrained, world_model, store, config)
     device = ctx.device(config.device)
+    to_device(critic.world_model, device)
     reference = load_policy(pretrained).to(device).eval().requires_grad_(False)
     policy = load_policy(pretrained).to(device).eval()  # eval: log_prob is the density the sampler drew from
     resolved = {

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from adr1.train.device import DEFAULT_DEVICE, resolve_device
+
 
 @dataclass(frozen=True)
 class DistributedContext:
@@ -46,18 +48,10 @@ class DistributedContext:
         """Rank 0 writes checkpoints, metrics and pictures."""
         return self.rank == 0
 
-    def device(self, name: str | None = None) -> torch.device:
-        """The device this rank computes on: ``name`` (a CUDA device without an index gets ``LOCAL_RANK``'s),
-        or by default the ``LOCAL_RANK``'th GPU when CUDA is available, else the CPU."""
-        if name is None:
-            name = "cuda" if torch.cuda.is_available() else "cpu"
-        device = torch.device(name)
-        index: int | None = device.index  # None for a bare "cuda" (torch's stubs say int)
-        if device.type == "cuda" and index is None:
-            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", self.rank if self.world > 1 else 0)))
-        if device.type == "cuda":
-            torch.cuda.set_device(device)
-        return device
+    def device(self, name: str = DEFAULT_DEVICE) -> torch.device:
+        """The device this rank computes on: :func:`~adr1.train.device.resolve_device` of ``name`` (``auto``: the
+        ``LOCAL_RANK``'th GPU when CUDA is available, else the CPU; a ``cuda`` without an index gets ``LOCAL_RANK``'s)."""
+        return resolve_device(name, self.rank if self.world > 1 else 0)
 
     def shard(self, size: int) -> range:
         """This rank's contiguous rows of a batch of ``size`` (sizes differ by at most one; a rank may get none)."""

@@ -49,6 +49,8 @@ class TrainSettings(Config):
     """Seeds the initial weights and every random draw of the run."""
     checkpoint_every: int = 100
     """Steps between checkpoints; one is always written at the end."""
+    bf16: bool = True
+    """bfloat16 autocast of the training forward pass on a CUDA device (the CPU always computes in float32)."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -72,13 +74,16 @@ class TrainSettings(Config):
             problems.append(f"betas must be two numbers in [0, 1), got {self.betas}")
         if self.checkpoint_every < 1:
             problems.append(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
+        if not isinstance(self.bf16, bool):
+            problems.append(f"bf16 must be true or false, got {self.bf16!r}")
         if problems:
             raise SettingsError("training settings: " + "; ".join(problems))
 
     def resume_key(self) -> dict[str, Any]:
-        """What a resumed run must share: every field but ``checkpoint_every``, and but ``steps`` unless the
+        """What a resumed run must share: every field but ``checkpoint_every`` and ``bf16`` (a run may go on
+        with another precision, and checkpoints from before the field have none), and but ``steps`` unless the
         schedule depends on it (``warmup-cosine``), so a run can be continued to more steps."""
-        skip = {"checkpoint_every"} | (set() if self.schedule == "warmup-cosine" else {"steps"})
+        skip = {"checkpoint_every", "bf16"} | (set() if self.schedule == "warmup-cosine" else {"steps"})
         return {k: v for k, v in self.to_dict().items() if k not in skip}
 
     def make_optimizer(self, parameters: Any) -> Any:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from adr1.config import add_config_flags, config_from_args
+from adr1.train.device import add_device_flag, is_main_process
 from adr1.train.settings import TrainSettings
 from adr1.world_model.presets import (
     FORECASTER_PRESETS,
@@ -22,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "train-tokenizer",
         help="train the VQ scene tokenizer on a dataset's train frames",
         description="Train the scene tokenizer (VQ-VAE over one occupancy frame) on every frame of the "
-        "train split. Reruns with the same --out resume from its checkpoint.",
+        "train split. Runs under torchrun for several processes (docs/training.md); reruns with the same --out "
+        "resume from its checkpoint.",
     )
     p.add_argument("--data", required=True, help="dataset folder (a DatasetStore)")
     p.add_argument("--out", required=True, help="output folder: checkpoint, metrics.jsonl, loss_curve.png")
@@ -31,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--validation-frames", type=int, default=16, help="val-split frames whose reconstruction is measured at every checkpoint (0: none)"
     )
+    add_device_flag(p, "where the tokenizer trains")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_run)
 
@@ -51,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--no-fidelity", action="store_true", help="switch the ego-trajectory fidelity loss off")
     add_config_flags(w.add_argument_group("training settings"), TrainSettings, WORLD_MODEL_TRAINING)
     add_config_flags(w.add_argument_group("clip mix"), MixingSettings)
+    add_device_flag(w, "where the world model trains")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(run=_run_world_model)
 
@@ -70,7 +74,10 @@ def _run_world_model(args: argparse.Namespace) -> int:
         config_from_args(TrainSettings, args, base=WORLD_MODEL_TRAINING),
         config_from_args(MixingSettings, args),
         progress=not args.quiet,
+        device=args.device,
     )
+    if not is_main_process():
+        return 0  # under torchrun rank 0 reports
     last = summary["last"]
     if last is not None:
         print(
@@ -92,7 +99,10 @@ def _run(args: argparse.Namespace) -> int:
         config_from_args(TrainSettings, args, base=TOKENIZER_TRAINING),
         progress=not args.quiet,
         validation_frames=args.validation_frames,
+        device=args.device,
     )
+    if not is_main_process():
+        return 0  # under torchrun rank 0 reports
     last = summary["last"]
     if last is not None:
         print(

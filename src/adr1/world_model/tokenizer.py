@@ -66,10 +66,12 @@ class SceneTokenizer(nn.Module):
 
     A frame of X x Y x Z voxels becomes ``config.latent_shape`` = ``(X/4, Y/4)`` tokens at the
     presets' two stages; each token is one of ``config.codebook_size`` codes of
-    ``config.latent_dim`` channels.
+    ``config.latent_dim`` channels. With ``distributed`` (one replica per rank of a started
+    ``torch.distributed`` group) the codebook's EMA statistics and k-means initialisation are summed
+    over the ranks, so every replica keeps the codebook of the whole batch.
     """
 
-    def __init__(self, config: TokenizerConfig) -> None:
+    def __init__(self, config: TokenizerConfig, distributed: bool = False) -> None:
         super().__init__()
         self.config = config
         self.num_classes = NUM_CLASSES
@@ -107,7 +109,7 @@ class SceneTokenizer(nn.Module):
             straight_through=False,
             rotation_trick=True,
             directional_reparam=False,
-            sync_codebook=False,
+            sync_codebook=distributed,
             ema_update=True,
             learnable_codebook=False,
             manual_ema_update=False,

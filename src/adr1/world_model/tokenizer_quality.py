@@ -34,8 +34,10 @@ def reconstruction_quality(model: SceneTokenizer, batches: Iterable[dict[str, to
     IoUs in percent over all valid voxels of all frames (``None`` where neither side has the
     class), ``ego_centroid_m`` the mean over frames with an ego of the distance in metres between
     the soft-argmax ego centroids of the decoded and of the true body (``None`` without such frames).
-    The model is put in eval mode for the call and restored afterwards.
+    The model is put in eval mode for the call and restored afterwards; it runs on the device of its
+    parameters (the CPU for a model without any).
     """
+    device = next(model.parameters(), torch.empty(0)).device
     was_training = model.training
     model.eval()
     semantic, obstacle, dynamic, ego_iou = SemanticIoU(), BinaryIoU(), BinaryIoU(), BinaryIoU()
@@ -44,7 +46,8 @@ def reconstruction_quality(model: SceneTokenizer, batches: Iterable[dict[str, to
     try:
         for batch in batches:
             semantics, ego, valid = batch["semantics"].long(), batch["ego"].bool(), batch["valid"].bool()
-            class_logits, ego_logits, _, _ = model(semantics, ego)
+            class_logits, ego_logits, _, _ = model(semantics.to(device), ego.to(device))
+            class_logits, ego_logits = class_logits.float().cpu(), ego_logits.float().cpu()
             predicted = class_logits.argmax(1)
             semantic.update(predicted.numpy(), semantics.numpy(), valid.numpy())
             obstacle.update(_OBSTACLE[predicted].numpy(), _OBSTACLE[semantics].numpy(), valid.numpy())

@@ -14,6 +14,16 @@ decoder at the class prior of its first batches
 ``out_dir`` resumes from the checkpoint; the batch order depends only on ``(seed, step)``, so a
 resumed run continues exactly as an uninterrupted one.
 
+The model trains on ``device`` (:func:`~adr1.train.device.resolve_device`; ``auto``: the GPU when
+there is one), its forward under bfloat16 autocast on a GPU (``TrainSettings.bf16``). Under
+``torchrun`` (``WORLD_SIZE`` > 1) rank r reads and trains on its contiguous ``B / world`` frames of
+every batch inside ``DistributedDataParallel`` (gloo on CPUs, NCCL on GPUs), the codebook's EMA sums
+its statistics over the ranks, and the logged metrics are those of the whole batch; rank 0 writes.
+Equal to one process on the whole batch up to float rounding when the loss's parts decompose over
+frames: the focal, ego and VQ terms do when every frame has as many valid voxels (procedural data);
+the Lovász term, computed over all valid voxels of a batch, and the k-means initialisation of the
+codebook (sampled per rank) do not (docs/training.md).
+
 A folder of the format before (``tokenizer.json`` + one ``tokenizer.safetensors``) is refused
 with a message saying so; retrain it into a new folder.
 """
@@ -36,6 +46,8 @@ from adr1.io.atomic import atomic_write_bytes
 from adr1.train.batches import EpochBatches
 from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config, save_checkpoint
 from adr1.train.curves import plot_training_curves
+from adr1.train.device import DEFAULT_DEVICE, autocast
+from adr1.train.distributed import DistributedContext
 from adr1.train.loop import apply_update, fit
 from adr1.train.run import differing_fields
 from adr1.train.settings import TrainSettings
@@ -84,9 +96,12 @@ class FrameSampler:
     def _epoch_order(self, epoch: int) -> torch.Tensor:
         return torch.randperm(len(self), generator=torch.Generator().manual_seed(self.seed * 1_000_003 + epoch))
 
-    def batch(self, step: int, size: int) -> dict[str, torch.Tensor]:
-        """``semantics`` uint8[B, X, Y, Z] class ids, ``ego`` bool[B, X, Y, Z], ``valid`` bool[B, X, Y, Z] of step ``step``."""
+    def batch(self, step: int, size: int, rows: range | None = None) -> dict[str, torch.Tensor]:
+        """``semantics`` uint8[B, X, Y, Z] class ids, ``ego`` bool[B, X, Y, Z], ``valid`` bool[B, X, Y, Z] of step ``step``
+        (only the batch's ``rows``, if given: a rank's shard)."""
         items = self.order.indices(step, size)
+        if rows is not None:
+            items = items[rows.start : rows.stop]
         arrays = [self._load(i // self.frames) for i in items]
         frames = [i % self.frames for i in items]
         return {
@@ -187,7 +202,8 @@ def _validation_batches(store: DatasetStore, split: str, frames: int, batch_size
 
 
 class _TokenizerTrainer:
-    """The scene tokenizer as a :class:`~adr1.train.loop.Trainer`: reconstruction of sampled frames, validation at checkpoints."""
+    """The scene tokenizer as a :class:`~adr1.train.loop.Trainer`: reconstruction of sampled frames (this rank's shard of
+    each batch), validation at checkpoints."""
 
     kind_key, kind, name = KIND_KEY, KIND, "train-tokenizer"
 
@@ -196,26 +212,25 @@ class _TokenizerTrainer:
         config: TokenizerConfig,
         sampler: FrameSampler,
         validation: list[dict[str, torch.Tensor]],
-        batch_size: int,
+        settings: TrainSettings,
         split: str,
         out: Path,
+        ctx: DistributedContext,
+        device: torch.device,
     ) -> None:
         self.generators: dict[str, torch.Generator] = {}
-        self.config, self.sampler, self.validation, self.batch_size, self.split, self.out = (
-            config,
-            sampler,
-            validation,
-            batch_size,
-            split,
-            out,
-        )
+        self.config, self.sampler, self.validation, self.settings = config, sampler, validation, settings
+        self.split, self.out = split, out
+        self.batch_size, self.ctx, self.device, self.rows = settings.batch_size, ctx, device, ctx.shard(settings.batch_size)
         torch.manual_seed(sampler.seed)
-        self.model = SceneTokenizer(config)
+        self.model = SceneTokenizer(config, distributed=ctx.world > 1)
         self.model.init_output_bias(
             *class_frequencies(
-                (sampler.batch(step, batch_size) for step in range(PRIOR_BATCHES)), self.model.num_classes, config.grid.shape[2]
+                (sampler.batch(step, self.batch_size) for step in range(PRIOR_BATCHES)), self.model.num_classes, config.grid.shape[2]
             )
         )
+        self.model.to(device)
+        self.forward: torch.nn.Module = self.model
         self.quality: dict[str, Any] | None = None
 
     def parameters(self) -> Any:
@@ -225,18 +240,23 @@ class _TokenizerTrainer:
         return {"config": self.config.to_dict(), "split": self.split}
 
     def begin(self, start: int) -> None:
+        self.forward = self.ctx.wrap(self.model, self.device)
         self.model.train()
 
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        batch = self.sampler.batch(step, self.batch_size)
-        class_logits, ego_logits, indices, vq_loss = self.model(batch["semantics"], batch["ego"])
+        batch = {k: v.to(self.device) for k, v in self.sampler.batch(step, self.batch_size, self.rows).items()}
+        with autocast(self.device, self.settings.bf16):
+            class_logits, ego_logits, indices, vq_loss = self.forward(batch["semantics"], batch["ego"])
+        class_logits, ego_logits, vq_loss = class_logits.float(), ego_logits.float(), vq_loss.float()
         parts = tokenizer_loss(class_logits, ego_logits, vq_loss, batch["semantics"], batch["ego"], batch["valid"], self.config)
-        apply_update(parts["total"], optimizer, list(self.model.parameters()), grad_clip=None)
-        usage, perplexity = codebook_usage(indices, self.config.codebook_size)
+        apply_update(parts["total"], optimizer, list(self.model.parameters()), self.settings.grad_clip)
+        usage, perplexity = codebook_usage(self.ctx.gather_rows(indices, self.rows, self.batch_size), self.config.codebook_size)
         with torch.no_grad():
             valid = batch["valid"]
-            accuracy = float((class_logits.argmax(1) == batch["semantics"])[valid].float().mean()) if bool(valid.any()) else 0.0
-        return {**{k: float(v.detach()) for k, v in parts.items()}, "accuracy": accuracy, "codebook_usage": usage, "perplexity": perplexity}
+            hits = self.ctx.sum(torch.stack([(class_logits.argmax(1) == batch["semantics"])[valid].sum(), valid.sum()]).double())
+            accuracy = float(hits[0] / hits[1]) if bool(hits[1] > 0) else 0.0
+        logged = self.ctx.mean({k: float(v.detach()) for k, v in parts.items()}, self.device)
+        return {**logged, "accuracy": accuracy, "codebook_usage": usage, "perplexity": perplexity}
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
         if self.validation:
@@ -261,8 +281,9 @@ def train_tokenizer(
     split: str = "train",
     validation_frames: int = 16,
     validation_split: str = "val",
+    device: str = DEFAULT_DEVICE,
 ) -> dict[str, Any]:
-    """Train (or resume) a tokenizer to ``settings.steps`` total steps; returns a summary dict.
+    """Train (or resume) a tokenizer to ``settings.steps`` total steps on ``device``; returns a summary dict.
 
     ``preset`` is a preset name or a :class:`TokenizerConfig`; its grid must be the store's.
     A checkpoint already in ``out_dir`` is resumed (its config and settings must equal this
@@ -270,15 +291,36 @@ def train_tokenizer(
     written every ``settings.checkpoint_every`` steps and at the end, each with the reconstruction
     quality on ``validation_frames`` frames of ``validation_split`` (skipped when 0 or the
     store has no such split). Summary keys: ``step``, ``last`` (the final metrics record),
-    ``quality`` (the last measurement of this call or ``None``), ``out``.
+    ``quality`` (the last measurement of this call or ``None``; rank 0's), ``out``. Under torchrun every rank
+    calls this; the batch size must be divisible by the number of ranks.
     """
+    ctx = DistributedContext.setup()
+    try:
+        return _train(ctx, store_or_path, Path(out_dir), preset, settings, progress, split, validation_frames, validation_split, device)
+    finally:
+        ctx.close()
+
+
+def _train(
+    ctx: DistributedContext,
+    store_or_path: DatasetStore | str | os.PathLike[str],
+    out: Path,
+    preset: str | TokenizerConfig,
+    settings: TrainSettings,
+    progress: bool,
+    split: str,
+    validation_frames: int,
+    validation_split: str,
+    device: str,
+) -> dict[str, Any]:
+    if settings.batch_size % ctx.world:
+        raise ValueError(f"batch size {settings.batch_size} must be divisible by the {ctx.world} processes")
     store = store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
     config = tokenizer_preset(preset) if isinstance(preset, str) else preset
     store.grid.require_same(config.grid, f"tokenizer preset {config.name!r} vs store {store.root}")
-    out = Path(out_dir)
     refuse_old_format(out)
     sampler = FrameSampler(store, split, settings.seed)
     validation = _validation_batches(store, validation_split, validation_frames, settings.batch_size, settings.seed)
-    trainer = _TokenizerTrainer(config, sampler, validation, settings.batch_size, split, out)
-    result = fit(trainer, out, settings, progress=progress)
+    trainer = _TokenizerTrainer(config, sampler, validation, settings, split, out, ctx, ctx.device(device))
+    result = fit(trainer, out, settings, ctx, progress=progress)
     return {"step": result.step, "last": result.records[-1] if result.records else None, "quality": trainer.quality, "out": str(out)}

@@ -8,7 +8,8 @@ Batches: step ``s`` takes draws ``s*B .. s*B + B - 1`` of the :class:`MixedSampl
 end to end, so a batch depends only on ``(seed, step)``. Under ``torchrun`` (``WORLD_SIZE`` > 1)
 rank r trains on its contiguous ``B / world`` share of every batch inside
 ``DistributedDataParallel`` (gloo on CPUs, NCCL on GPUs) and the averaged gradients equal the
-full batch's; rank 0 writes. On a GPU the forward runs under bfloat16 autocast.
+full batch's; rank 0 writes. The device is ``device`` (:func:`~adr1.train.device.resolve_device`; ``auto``: the
+GPU when there is one); on a GPU the forward runs under bfloat16 autocast (``TrainSettings.bf16``).
 
 The loop is :func:`adr1.train.loop.fit`: ``out_dir`` holds a checkpoint in the format of
 :mod:`adr1.train.checkpoint` (``config.json`` with ``world_model: "iwm"``, the weights of
@@ -43,6 +44,7 @@ from adr1.counterfactual.sampler import MixedSampler
 from adr1.data.store import DatasetStore
 from adr1.train.batches import EpochBatches
 from adr1.train.curves import plot_training_curves
+from adr1.train.device import DEFAULT_DEVICE, autocast
 from adr1.train.distributed import DistributedContext
 from adr1.train.loop import apply_update, fit
 from adr1.train.settings import TrainSettings
@@ -179,7 +181,7 @@ class _ForecasterTrainer:
         tokens, poses = (t.to(self.device) for t in self.training.rows(draws, self.config.history, self.config.future))
         ss = scheduled_sampling_probability(self.config, step, steps)
         fidelity_weight = fidelity_weight_at(self.config, step, steps)
-        with torch.autocast(device_type="cuda", dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
+        with autocast(self.device, self.settings.bf16):
             parts = self.model.training_losses(
                 tokens, poses, ss, _generators(self.settings.seed, step, mine), self.forecaster, fidelity_weight
             )
@@ -213,8 +215,9 @@ def train_world_model(
     mixing: MixingSettings | None = None,
     until: int | None = None,
     progress: bool = True,
+    device: str = DEFAULT_DEVICE,
 ) -> dict[str, Any]:
-    """Train (or resume) the forecaster to ``settings.steps``; returns ``step``, ``last`` (metrics record), ``out``.
+    """Train (or resume) the forecaster to ``settings.steps`` on ``device``; returns ``step``, ``last`` (metrics record), ``out``.
 
     ``until`` stops after that many steps in total with a checkpoint (a later call resumes to
     ``settings.steps``; the schedules still span ``settings.steps``).
@@ -226,7 +229,8 @@ def train_world_model(
     """
     ctx = DistributedContext.setup()
     try:
-        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, mixing or MixingSettings(), until, progress)
+        mix = mixing or MixingSettings()
+        return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, mix, until, progress, device)
     finally:
         ctx.close()
 
@@ -242,8 +246,9 @@ def _train(
     mixing: MixingSettings,
     until: int | None,
     progress: bool,
+    device_name: str,
 ) -> dict[str, Any]:
-    device = ctx.device()
+    device = ctx.device(device_name)
     config = forecaster_preset(preset) if isinstance(preset, str) else preset
     store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
     if mixing.real_ratio < 1.0 and counterfactual is None:

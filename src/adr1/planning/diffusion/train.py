@@ -10,7 +10,9 @@ trajectory normaliser is fitted to the train experts and, for ``diffusion-drive`
 k-means anchors (seeded by ``seed``); both are saved in the weights. A checkpoint every
 ``checkpoint_every`` steps holds model, optimiser moments and both generators' states (the loss
 history is ``metrics.jsonl``), so a rerun of the same command resumes exactly where the last complete checkpoint
-stopped and ends bit-identical to an uninterrupted run.
+stopped and ends bit-identical to an uninterrupted run. The planner trains on ``device``
+(:func:`~adr1.train.device.resolve_device`; ``auto``: the GPU when there is one), the loss under bfloat16
+autocast on a GPU (``TrainSettings.bf16``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from adr1.planning.diffusion.dit import DiTPlanner
 from adr1.planning.registry import pretraining
 from adr1.train.batches import draw_with_replacement
 from adr1.train.curves import plot_training_curves
+from adr1.train.device import DEFAULT_DEVICE, autocast, resolve_device
 from adr1.train.loop import apply_update, fit
 from adr1.train.settings import TrainSettings
 
@@ -80,7 +83,7 @@ def train_diffusion_planner(
     settings: TrainSettings | None = None,
     preset: str = "tiny",
     progress: bool = True,
-    device: str = "cpu",
+    device: str = DEFAULT_DEVICE,
     announce: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Train (or resume) a ``kind`` planner to ``settings.steps`` steps on ``store``'s train split; returns a summary.
@@ -112,7 +115,7 @@ def train_diffusion_planner(
                 f"using {distinct} anchors instead of {config.num_anchors}"
             )
             config = replace(config, num_anchors=distinct)
-    trainer = _DiffusionTrainer(kind, store, train, config, settings, preset, device)
+    trainer = _DiffusionTrainer(kind, store, train, config, settings, preset, resolve_device(device))
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]
     return {
@@ -136,7 +139,14 @@ class _DiffusionTrainer:
     kind_key = "planner"
 
     def __init__(
-        self, kind: str, store: DatasetStore, train: ExpertSet, config: DiffusionConfig, settings: TrainSettings, preset: str, device: str
+        self,
+        kind: str,
+        store: DatasetStore,
+        train: ExpertSet,
+        config: DiffusionConfig,
+        settings: TrainSettings,
+        preset: str,
+        device: torch.device,
     ) -> None:
         self.kind, self.name = kind, f"pretrain {kind}"
         self.store, self.train, self.config, self.settings, self.preset, self.device = store, train, config, settings, preset, device
@@ -164,7 +174,8 @@ class _DiffusionTrainer:
         obs, expert = self.train.batch(
             draw_with_replacement(len(self.train), self.settings.batch_size, self.generators["batches"]), self.device
         )
-        loss = self.model.imitation_loss(obs, expert, generator=self.generators["noise"])
+        with autocast(self.device, self.settings.bf16):
+            loss = self.model.imitation_loss(obs, expert, generator=self.generators["noise"]).float()
         apply_update(loss, optimizer, list(self.model.parameters()), self.settings.grad_clip)
         return {"loss": float(loss.detach())}
 
