@@ -74,8 +74,6 @@ class TrainSettings(Config):
             problems.append(f"betas must be two numbers in [0, 1), got {self.betas}")
         if self.checkpoint_every < 1:
             problems.append(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
-        if not isinstance(self.bf16, bool):
-            problems.append(f"bf16 must be true or false, got {self.bf16!r}")
         if problems:
             raise SettingsError("training settings: " + "; ".join(problems))
 
