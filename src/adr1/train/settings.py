@@ -49,6 +49,8 @@ class TrainSettings(Config):
     """Seeds the initial weights and every random draw of the run."""
     checkpoint_every: int = 100
     """Steps between checkpoints; one is always written at the end."""
+    bf16: bool = True
+    """bfloat16 autocast of the training forward pass on a CUDA device (the CPU always computes in float32)."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -76,9 +78,10 @@ class TrainSettings(Config):
             raise SettingsError("training settings: " + "; ".join(problems))
 
     def resume_key(self) -> dict[str, Any]:
-        """What a resumed run must share: every field but ``checkpoint_every``, and but ``steps`` unless the
+        """What a resumed run must share: every field but ``checkpoint_every`` and ``bf16`` (a run may go on
+        with another precision, and checkpoints from before the field have none), and but ``steps`` unless the
         schedule depends on it (``warmup-cosine``), so a run can be continued to more steps."""
-        skip = {"checkpoint_every"} | (set() if self.schedule == "warmup-cosine" else {"steps"})
+        skip = {"checkpoint_every", "bf16"} | (set() if self.schedule == "warmup-cosine" else {"steps"})
         return {k: v for k, v in self.to_dict().items() if k not in skip}
 
     def make_optimizer(self, parameters: Any) -> Any:
