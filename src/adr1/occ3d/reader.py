@@ -1,4 +1,4 @@
-"""``adr1 import-occ3d``: Occ3D-nuScenes scenes cut into Clips in their anchor frames, stored as a DatasetStore.
+"""``adr1 import-occ3d``: Occ3D-nuScenes scenes cut into Scenarios and Clips in their anchor frames, stored as a DatasetStore.
 
 Each scene's samples, in ``prev`` / ``next`` order, are cut into sliding windows of
 ``history + future`` keyframes (4 + 6 at 2 Hz by default), anchored at the last history frame
@@ -25,6 +25,14 @@ given, else from :func:`adr1.occupancy.instances.decompose_instances`; their vel
 are backward differences too. The command is the one field of the history's view that is
 taken from the future, on purpose: it is the intention signal a planner is given.
 
+Scenarios: a window whose scene goes on 8 keyframes (4 s) past its anchor is stored as a
+:class:`~adr1.data.clip.Scenario` — the same clip plus the drivable area, the agents' true
+futures at 10 Hz, static objects and the expert trajectory (:mod:`adr1.occ3d.scenarios` says
+how each is derived) — so that ``adr1 evaluate``, ``curate``, ``pretrain-policy`` and ``refine``
+run on the import; the other windows (up to 2 keyframes, the last 1 s, before a scene's end
+with the default F = 6) stay Clips. A scenario file is a clip file with more fields, so
+everything that reads clips reads both.
+
 Splits: scenes in ``train_split`` go to train, ``val_split`` to val (a ``test_fraction`` of
 them, chosen by a hash of the scene name, to test), ``test_split`` to test; scenes in no
 split list are skipped and counted. Reruns resume: windows already stored are skipped.
@@ -45,10 +53,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from tqdm import tqdm
 
 from adr1.config import Config, ConfigError, choices, to_dict
-from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
+from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, AgentTable, Clip, Scenario, driving_command
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
 from adr1.io.atomic import atomic_write_bytes
@@ -56,6 +65,14 @@ from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occ3d.layout import Occ3DScene, read_annotations
 from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, open_nuscenes, sample_boxes
+from adr1.occ3d.scenarios import (
+    SCENARIO_KEYFRAMES,
+    expert_trajectory,
+    frame_drivable,
+    keyframe_futures,
+    static_objects,
+    window_drivable,
+)
 from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
 from adr1.occupancy.convert import convert_mask, convert_semantics
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, stamp_ego
@@ -81,6 +98,7 @@ VISIBILITY_DIR = "visibility"
 """Folder of the store holding each imported clip's warped Occ3D masks (``<id>.npz``)."""
 _LIDAR_BIT, _CAMERA_BIT = 5, 6
 """Semantics (0..17) use bits 0-4 of a packed voxel; the two masks ride along in bits 5 and 6 through one warp."""
+_CLASS_BITS = np.uint8((1 << _LIDAR_BIT) - 1)
 
 
 @dataclass(frozen=True)
@@ -128,6 +146,11 @@ def window_anchors(n_samples: int, history: int, future: int, stride: int) -> li
     ``history = 1`` only).
     """
     return list(range(max(history - 1, 1), n_samples - future, stride))
+
+
+def has_scenario(n_samples: int, anchor: int) -> bool:
+    """Whether the window anchored at ``anchor`` of a scene of ``n_samples`` keyframes is a Scenario (4 s of future), not only a Clip."""
+    return anchor + SCENARIO_KEYFRAMES < n_samples
 
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
@@ -235,16 +258,77 @@ def window_clip(
     ``(clip, mask_lidar, mask_camera)``, the masks bool[T, X, Y, Z] in the anchor frame on
     ``grid`` (False where not covered).
     """
+    clip, lidar, camera, _ = _window(scene, anchor, frames, world_from_ego, timestamps_us, grid, config, boxes, config.future)
+    return clip, lidar, camera
+
+
+def window_scenario(
+    scene: str,
+    anchor: int,
+    frames: np.ndarray,
+    world_from_ego: np.ndarray,
+    timestamps_us: np.ndarray,
+    grid: GridSpec,
+    config: ImportConfig,
+    boxes: tuple[SampleBoxes, ...] | None = None,
+    drivable_of: dict[int, shapely.Geometry] | None = None,
+) -> tuple[Scenario, np.ndarray, np.ndarray]:
+    """The scenario of ``scene``'s window anchored at ``anchor``: :func:`window_clip`'s clip plus the scoring truth.
+
+    The scene must go on :data:`~adr1.occ3d.scenarios.SCENARIO_KEYFRAMES` keyframes past the
+    anchor; how each field is derived is in :mod:`adr1.occ3d.scenarios`. ``drivable_of`` maps
+    a sample index to its drivable area in its own ego frame
+    (:func:`~adr1.occ3d.scenarios.frame_drivable`), so that a scene's windows share them;
+    missing ones are computed. Returns ``(scenario, mask_lidar, mask_camera)`` as
+    :func:`window_clip` does.
+    """
+    horizon = max(config.future, SCENARIO_KEYFRAMES)
+    clip, lidar, camera, agents = _window(scene, anchor, frames, world_from_ego, timestamps_us, grid, config, boxes, horizon)
+    anchor_from_scene = invert_transform(world_from_ego[anchor]) @ world_from_ego
+    drivable_of = {} if drivable_of is None else drivable_of
+    samples = range(anchor - config.history + 1, anchor + SCENARIO_KEYFRAMES + 1)
+    for k in samples:
+        if k not in drivable_of:
+            drivable_of[k] = frame_drivable(frames[k] & _CLASS_BITS, OCC3D)
+    scenario = Scenario(
+        clip=clip,
+        drivable=window_drivable([drivable_of[k] for k in samples], anchor_from_scene[list(samples)], grid),
+        lanes=[],
+        lane_centerlines=[],
+        agent_futures=keyframe_futures(agents, config.history - 1),
+        static_objects=static_objects(frames[anchor] & _CLASS_BITS, OCC3D),
+        expert_trajectory=expert_trajectory(anchor_from_scene, anchor),
+    )
+    return scenario, lidar, camera
+
+
+def _window(
+    scene: str,
+    anchor: int,
+    frames: np.ndarray,
+    world_from_ego: np.ndarray,
+    timestamps_us: np.ndarray,
+    grid: GridSpec,
+    config: ImportConfig,
+    boxes: tuple[SampleBoxes, ...] | None,
+    horizon: int,
+) -> tuple[Clip, np.ndarray, np.ndarray, AgentTable]:
+    """The clip and masks of the window at ``anchor``, and its agents over ``horizon`` >= F future keyframes.
+
+    Instances and agents are computed over keyframes ``anchor - H + 1 .. anchor + horizon``;
+    both sources are causal (frame ``k`` reads frames up to ``k``), so the clip's first H + F
+    frames are the same for every ``horizon``.
+    """
     h, f = config.history, config.future
-    first, last = max(h - 1, 1), len(world_from_ego) - f - 1
+    first, last = max(h - 1, 1), len(world_from_ego) - horizon - 1
     if not first <= anchor <= last:
         raise ValueError(
             f"window_clip: scene {scene!r} has no window anchored at sample {anchor}"
-            f" (with history {h} and future {f}, anchors run from {first} to {last})"
+            f" (with history {h} and {horizon} future keyframes, anchors run from {first} to {last})"
         )
-    idx = np.arange(anchor - h + 1, anchor + f + 1)
+    idx = np.arange(anchor - h + 1, anchor + horizon + 1)
     warped, valid = warp_sequence(frames[idx], OCC3D, anchor_transforms(world_from_ego[idx], h - 1), fill=FREE)
-    semantics = warped & np.uint8((1 << _LIDAR_BIT) - 1)
+    semantics = warped & _CLASS_BITS
     lidar = (warped >> _LIDAR_BIT & 1).astype(bool)
     camera = (warped >> _CAMERA_BIT & 1).astype(bool)
     if not grid.same_as(OCC3D):
@@ -255,14 +339,16 @@ def window_clip(
         camera = convert_mask(camera, OCC3D, grid, reduce="any")
     anchor_from_world = invert_transform(world_from_ego[anchor])
     anchor_from_scene = anchor_from_world @ world_from_ego
-    poses = matrix_to_pose(anchor_from_scene[idx])
-    ego = stamp_ego(grid, poses, base_z=FLAT_GROUND_TOP_Z + anchor_from_scene[idx, 2, 3])
     if boxes is None:
         instances, agents = decompose_instances(
             semantics, grid, eps_m=config.eps_m, min_samples=config.min_samples, gate_m=config.gate_m, frame_dt=FRAME_DT
         )
     else:
         instances, agents = annotation_instances(semantics, grid, [boxes[i] for i in idx], anchor_from_world)
+    t = h + f
+    idx, semantics, valid, instances, lidar, camera = idx[:t], semantics[:t], valid[:t], instances[:t], lidar[:t], camera[:t]
+    poses = matrix_to_pose(anchor_from_scene[idx])
+    ego = stamp_ego(grid, poses, base_z=FLAT_GROUND_TOP_Z + anchor_from_scene[idx, 2, 3])
     times = np.asarray(timestamps_us, dtype=np.float64) * 1e-6
     speed, accel = ego_motion(world_from_ego, times)
     target, short = command_pose(anchor_from_scene, anchor)
@@ -282,14 +368,14 @@ def window_clip(
         ego_speed=speed[idx].astype(np.float32),
         ego_accel=accel[idx].astype(np.float32),
         command=driving_command(float(target[1])),
-        agents=agents,
+        agents=agents.select(agents.frame < t),
         speed_limit=float(config.speed_limit),
         route=past_route(anchor_from_scene, anchor, grid),
         source=SOURCE,
         history=h,
         tags=tuple(tags),
     )
-    return clip, lidar, camera
+    return clip, lidar, camera, agents
 
 
 # -- the import ------------------------------------------------------------------------------------
@@ -315,9 +401,22 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
     stamps = np.array([s.timestamp_us for s in job.scene.samples], dtype=np.int64)
     entries, hist = [], np.zeros(NUM_CLASSES, dtype=np.int64)
     tags: Counter[str] = Counter()
+    kinds: Counter[str] = Counter()
     h, f = job.config.history, job.config.future
+    drivable_of: dict[int, shapely.Geometry] = {}
     for anchor in job.anchors:
-        clip, lidar, camera = window_clip(job.scene.name, anchor, frames, world, stamps, job.grid, job.config, job.boxes)
+        item: Clip | Scenario
+        if has_scenario(len(frames), anchor):
+            scenario, lidar, camera = window_scenario(
+                job.scene.name, anchor, frames, world, stamps, job.grid, job.config, job.boxes, drivable_of
+            )
+            item, clip = scenario, scenario.clip
+            expert = scenario.expert_trajectory
+            kinds["scenario"] += 1
+            kinds["expert_off_drivable"] += int(not shapely.contains_xy(scenario.drivable, expert[:, 0], expert[:, 1]).all())
+        else:
+            clip, lidar, camera = window_clip(job.scene.name, anchor, frames, world, stamps, job.grid, job.config, job.boxes)
+            item = clip
         relative = f"{VISIBILITY_DIR}/{clip.id}.npz"
         data = npz_bytes({"mask_lidar": lidar, "mask_camera": camera})
         atomic_write_bytes(root / relative, data)
@@ -331,10 +430,10 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
             "visibility": relative,
             "visibility_sha256": hashlib.sha256(data).hexdigest(),
         }
-        entries.append(write_item(root, job.grid, clip, job.split, extra))
+        entries.append(write_item(root, job.grid, item, job.split, extra))
         tags.update(clip.tags)
         hist += np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES)
-    return {"entries": entries, "tags": tags, "histogram": hist}
+    return {"entries": entries, "tags": tags, "histogram": hist, "kinds": kinds}
 
 
 def import_occ3d(
@@ -410,12 +509,14 @@ def import_occ3d(
     start = time.perf_counter()
     hist, new = np.zeros(NUM_CLASSES, dtype=np.int64), 0
     tags: Counter[str] = Counter()
+    kinds: Counter[str] = Counter()
     bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
     for result in ordered_map(_import_scene, jobs(), workers):
         for entry in result["entries"]:
             new += not store.has(entry["id"])
             store.commit(entry)
         tags.update(result["tags"])
+        kinds.update(result["kinds"])
         hist += result["histogram"]
         bar.update(len(result["entries"]))
     bar.close()
@@ -428,8 +529,12 @@ def import_occ3d(
         "scenes_in_no_split": unsplit,
         "split_scenes_missing": len(index.split_scenes_missing),
         "windows": sum(len(p[2]) for p in plan),
+        "windows_without_scenario": sum(not has_scenario(len(p[0].samples), a) for p in plan for a in p[2]),
         "clips": len(store.entries()),
         "new_clips": new,
+        "scenarios": sum(e["kind"] == "scenario" for e in store.entries()),
+        "new_scenarios": kinds["scenario"],
+        "new_scenarios_expert_off_drivable": kinds["expert_off_drivable"],
         "splits": store.splits(),
         "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan",
         "tags_new_clips": dict(tags),
@@ -448,6 +553,9 @@ def format_import_summary(summary: dict[str, Any], out: str | os.PathLike[str]) 
         f"scenes: {summary['scenes_imported']} imported of {summary['scenes_selected']} selected"
         f" ({summary['scenes_in_annotations']} in annotations.json); {summary['scenes_too_short']} too short for a window,"
         f" {summary['scenes_in_no_split']} in no split list; {summary['split_scenes_missing']} split entries name absent scenes",
+        f"scenarios: {summary['scenarios']} of the {summary['clips']} windows stored (map, agent futures and expert for"
+        f" t + 4 s; {summary['new_scenarios_expert_off_drivable']} of the {summary['new_scenarios']} new ones have an expert"
+        f" pose off the drivable area); {summary['windows_without_scenario']} windows stay clips (their scene ends before t + 4 s)",
         "splits: " + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
         f"instances from: {summary['instances_from']}",
     ]

@@ -107,7 +107,7 @@ def _track(clusters: list[list[_Cluster]], gate_m: float, max_missed: int) -> li
     return assigned
 
 
-def _oriented_box(grid: GridSpec, voxels: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, float]:
+def oriented_box(grid: GridSpec, voxels: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, float]:
     """``(centre xyz, size lwh, yaw)`` of the PCA-oriented box spanning a cluster's voxels (metres, radians)."""
     ix, iy, iz = voxels
     columns = np.unique(ix.astype(np.int64) * grid.shape[1] + iy)
@@ -187,7 +187,7 @@ def decompose_instances(
         for cluster, track in zip(frame_clusters, frame_tracks):
             ident = track + 1
             instances[(np.full(cluster.voxels[0].shape, cluster.frame), *cluster.voxels)] = ident
-            observed.setdefault(ident, []).append((cluster.frame, *_oriented_box(grid, cluster.voxels)))
+            observed.setdefault(ident, []).append((cluster.frame, *oriented_box(grid, cluster.voxels)))
             cls_of[ident] = cluster.cls
     rows: list[AgentRow] = []
     for ident, obs in observed.items():
