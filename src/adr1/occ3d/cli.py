@@ -15,10 +15,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``import-occ3d`` and ``export-occ3d`` sub-commands."""
     p = sub.add_parser(
         "import-occ3d",
-        help="cut Occ3D-nuScenes scenes into clips in their anchor frames (a dataset store)",
+        help="cut Occ3D-nuScenes scenes into scenarios and clips in their anchor frames (a dataset store)",
         description="Read OCC3D_ROOT/annotations.json and gts/<scene>/<token>/labels.npz, cut every scene into "
         "sliding windows (H history + F future keyframes), warp each frame into the window's anchor "
-        "frame and store the clips. Reruns resume. See docs/occ3d.md.",
+        "frame and store the windows: as scenarios (with drivable area, agent futures and the expert's "
+        "4 s, for evaluate, curate, pretrain-policy and refine) where the scene goes on 4 s past the "
+        "anchor, else as clips. Reruns resume. See docs/occ3d.md.",
     )
     p.add_argument("--root", required=True, help="Occ3D-nuScenes root (holds annotations.json and gts/)")
     p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")

@@ -123,9 +123,7 @@ def expert_trajectory(anchor_from_scene: np.ndarray, anchor: int) -> np.ndarray:
     """
     end = anchor + SCENARIO_KEYFRAMES + 1
     if end > len(anchor_from_scene):
-        raise ValueError(
-            f"expert_trajectory: the scene has {len(anchor_from_scene)} keyframes; an expert anchored at {anchor} needs {end}"
-        )
+        raise ValueError(f"expert_trajectory: the scene has {len(anchor_from_scene)} keyframes; an expert anchored at {anchor} needs {end}")
     return matrix_to_pose(anchor_from_scene[anchor + 1 : end]).astype(np.float32)
 
 

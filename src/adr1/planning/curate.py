@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from adr1.data.kinds import no_scenarios_message
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import (
     CURATION_FILE,
@@ -50,7 +51,7 @@ def curate(
     """
     scenario_splits = [s for s in dict.fromkeys(splits) if any(e["kind"] == "scenario" for e in store.entries(s))]
     if not scenario_splits:
-        raise ValueError(f"dataset {store.root}: splits {list(splits)} hold no scenarios (splits: {store.splits()})")
+        raise ValueError(no_scenarios_message(store, list(dict.fromkeys(splits))))
     references = ProgressReferences() if references is None else references
     scoring = references.scoring
     old = read_curation(store)

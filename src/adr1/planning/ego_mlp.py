@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from adr1.config import Config, require_positive
 from adr1.data.clip import COMMANDS, HISTORY, PLAN_POSES
+from adr1.data.kinds import no_scenarios_message
 from adr1.data.store import DatasetStore
 from adr1.planning.interface import PlannerInput
 from adr1.planning.registry import pretraining
@@ -225,7 +226,7 @@ def train_ego_mlp(
     out = Path(out_dir)
     feats, targets = expert_examples(store, "train", config, progress)
     if feats.shape[0] == 0:
-        raise ValueError(f"dataset {store.root}: the train split holds no scenarios to learn from")
+        raise ValueError(no_scenarios_message(store, ["train"], " to learn from"))
     trainer = _EgoMLPTrainer(store, torch.from_numpy(feats), torch.from_numpy(targets), config, settings)
     result = fit(trainer, out, settings, progress=progress)
     losses = [r["loss"] for r in result.records]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from adr1.data.kinds import no_scenarios_message
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import parse_split, split_entries
 from adr1.planning.evaluation_result import PDM_COLUMNS, PDMEvaluation, PDMSummary
@@ -49,7 +50,7 @@ def scenario_split(store: DatasetStore, split: str, announce: Callable[[str], No
     if split == "test" and count("val"):
         announce(f"note: dataset {store.root} has no test scenarios; evaluating on the val split instead")
         return "val"
-    raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios (splits: {store.splits()})")
+    raise ValueError(no_scenarios_message(store, [split]))
 
 
 def evaluate(

@@ -14,6 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from adr1.data.kinds import no_scenarios_message
 from adr1.data.store import DatasetStore
 from adr1.planning.curation import CURATION_FILE, read_curation, stale_reason
 from adr1.planning.interface import PlannerInput
@@ -83,8 +84,13 @@ class ScenarioSampler:
         self.split = split
         self.seed = int(seed)
         self.ids = curated_ids(store, split) if curated else [e["id"] for e in store.entries(split) if e["kind"] == "scenario"]
+        if not self.ids and curated:
+            raise ValueError(
+                f"dataset {store.root}: split {split!r} holds no scenarios to refine on that its {CURATION_FILE} keeps;"
+                " refine with --train-scenarios all"
+            )
         if not self.ids:
-            raise ValueError(f"dataset {store.root}: split {split!r} holds no scenarios to refine on (items per split: {store.splits()})")
+            raise ValueError(no_scenarios_message(store, [split], " to refine on"))
         self.references = ProgressReferences()
         self.item = lru_cache(maxsize=cache)(self._prepare)
         self.order = EpochBatches(len(self.ids), self._epoch_order)

@@ -24,6 +24,7 @@ from typing import Any
 
 import torch
 
+from adr1.data.kinds import no_scenarios_message
 from adr1.data.store import DatasetStore
 from adr1.planning.diffusion.anchors import distinct_trajectories, fit_anchors
 from adr1.planning.diffusion.base import DiffusionPlanner
@@ -100,7 +101,7 @@ def train_diffusion_planner(
     out = Path(out_dir)
     train = ExpertSet.load(store, "train", progress)
     if not len(train):
-        raise ValueError(f"dataset {store.root}: the train split holds no scenarios to learn from")
+        raise ValueError(no_scenarios_message(store, ["train"], " to learn from"))
     config = replace(cls.config_class.preset(preset) if config is None else config, grid=store.grid)
     if not isinstance(config, cls.config_class):
         raise ValueError(f"planner {kind!r} needs a {cls.config_class.__name__}, got a {type(config).__name__}")
