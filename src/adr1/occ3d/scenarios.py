@@ -154,7 +154,7 @@ def keyframe_futures(agents: AgentTable, now: int) -> AgentTable:
                         int(track.cls[a]),
                         (1 - u) * track.center[a] + u * track.center[b],
                         (1 - u) * track.size[a] + u * track.size[b],
-                        float(track.yaw[a] + u * wrap_angle(track.yaw[b] - track.yaw[a])),
+                        float(wrap_angle(track.yaw[a] + u * wrap_angle(track.yaw[b] - track.yaw[a]))),
                         (1 - u) * track.velocity[a] + u * track.velocity[b],
                     )
                 )
