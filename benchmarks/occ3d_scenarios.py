@@ -6,10 +6,10 @@ holes, vertices, time to polygonise, median of ``--repeats``), whether the ego's
 the origin lies inside, and the static-object boxes.
 
 Part 2, a scene: the real frame as a static world seen from an ego driving straight along +x
-(the real road's direction) at 2 m/s for 14 keyframes (never reaching the car parked 22 m ahead in its lane), imported on the occ3d preset; per
-scenario window, the drivable area of the anchor frame alone and of the whole window, whether
-the expert's poses and ego corners stay inside it, and the PDM score of the expert and of
-constant velocity. Run from the repository root:
+(the real road's direction) at 2 m/s for 14 keyframes (never reaching the car parked 22 m
+ahead in its lane), imported on the occ3d preset; per scenario window, the drivable area of
+the anchor frame alone and of the whole window, whether the expert's ego corners stay inside
+it, and the PDM score of the expert and of constant velocity. Run from the repository root:
 
     python benchmarks/occ3d_scenarios.py --out docs/benchmarks/occ3d_scenarios.md
 """
@@ -58,7 +58,7 @@ def frame_rows(repeats: int) -> list[str]:
     corners = NAVSIM_EGO.footprint_corners(np.zeros((1, 3)))[0]
     statics = static_objects(semantics, OCC3D)
     kinds = ", ".join(f"{CLASS_NAMES[c]} {n}" for c, n in zip(*np.unique(statics.cls, return_counts=True)))
-    sizes = "; ".join(f"{l:.1f} x {w:.1f} m" for l, w in statics.size[:, :2])
+    sizes = "; ".join(f"{length:.1f} x {width:.1f} m" for length, width in statics.size[:, :2])
     return [
         f"| driveable_surface voxels / columns | {int((semantics == 11).sum())} / {int(road.sum())} ({road.sum() * CELL_M2:.1f} m²) |",
         f"| drivable columns after filling enclosed holes | {int(mask.sum())} (+{int(filled.sum())}: {int((filled & dynamic).sum())}"
