@@ -279,7 +279,7 @@ def window_scenario(
     anchor; how each field is derived is in :mod:`adr1.occ3d.scenarios`. ``drivable_of`` maps
     a sample index to its drivable area in its own ego frame
     (:func:`~adr1.occ3d.scenarios.frame_drivable`), so that a scene's windows share them;
-    missing ones are computed. Returns ``(scenario, mask_lidar, mask_camera)`` as
+    missing ones are computed and added to it. Returns ``(scenario, mask_lidar, mask_camera)`` as
     :func:`window_clip` does.
     """
     horizon = max(config.future, SCENARIO_KEYFRAMES)

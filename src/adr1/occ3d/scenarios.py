@@ -179,10 +179,11 @@ def static_objects(semantics: np.ndarray, grid: GridSpec) -> AgentTable:
         labels, count = connected_components(semantics == cls)
         if count == 0:
             continue
-        voxels = np.nonzero(labels)
-        order = np.argsort(labels[voxels], kind="stable")
-        bounds = np.cumsum(np.bincount(labels[voxels], minlength=count + 1)[1:])[:-1]
+        ix, iy, iz = np.nonzero(labels)
+        label = labels[ix, iy, iz]
+        order = np.argsort(label, kind="stable")
+        bounds = np.cumsum(np.bincount(label, minlength=count + 1)[1:])[:-1]
         for member in np.split(order, bounds):
-            centre, size, yaw = oriented_box(grid, tuple(v[member] for v in voxels))
+            centre, size, yaw = oriented_box(grid, (ix[member], iy[member], iz[member]))
             rows.append((0, -(len(rows) + 1), cls, centre, size, yaw, np.zeros(2)))
     return AgentTable.from_rows(rows)
