@@ -22,8 +22,17 @@ import shapely
 
 from adr1.cli import main
 from adr1.data import AgentTable, DatasetStore
-from adr1.occ3d.layout import Occ3DScene, chain_samples, synthetic_token, write_annotations, write_labels, yaw_quaternion
-from adr1.occ3d.reader import ImportConfig, import_occ3d
+from adr1.occ3d.layout import (
+    Occ3DScene,
+    chain_samples,
+    read_annotations,
+    synthetic_token,
+    write_annotations,
+    write_labels,
+    yaw_quaternion,
+)
+from adr1.occ3d.nuscenes_instances import SampleBoxes
+from adr1.occ3d.reader import ImportConfig, import_occ3d, load_scene_frames, window_clip, window_scenario
 from adr1.occ3d.scenarios import columns_geometry, drivable_columns, keyframe_futures
 from adr1.occupancy import FREE, OCC3D, compose_poses, rasterise_boxes
 from adr1.occupancy.grid import GridSpec
@@ -80,10 +89,17 @@ def write_scene(root: Path, name: str, split: str) -> Occ3DScene:
 
 
 @pytest.fixture(scope="module")
-def imported(tmp_path_factory: pytest.TempPathFactory) -> tuple[DatasetStore, dict]:
-    """Two such scenes (train, and val moved to test) imported on the tiny grid with stride 2 and a 5 m/s speed limit."""
+def occ3d_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An Occ3D root with two such scenes: scene-a (train) and scene-b (val)."""
     root = tmp_path_factory.mktemp("occ3d")
     write_annotations(root, [write_scene(root, "scene-a", "train"), write_scene(root, "scene-b", "val")])
+    return root
+
+
+@pytest.fixture(scope="module")
+def imported(occ3d_root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[DatasetStore, dict]:
+    """Both scenes (val moved to test) imported on the tiny grid with stride 2 and a 5 m/s speed limit."""
+    root = occ3d_root
     out = tmp_path_factory.mktemp("import") / "store"
     config = ImportConfig(preset="tiny", stride=2, test_fraction=1.0, speed_limit=5.0)
     summary = import_occ3d(root, out, config, workers=1, progress=False)
@@ -140,6 +156,44 @@ def test_agents_and_static_objects(imported: tuple[DatasetStore, dict]) -> None:
     statics = scenario.static_objects
     assert statics.cls.tolist() == [CONE] and statics.id.tolist() == [-1] and statics.frame.tolist() == [0]
     np.testing.assert_allclose(statics.center[0, :2], [CONE_S - s_a, -4.5], atol=0.4)
+
+
+def road_boxes(k: int) -> SampleBoxes:
+    """nuScenes-style boxes (global frame) of keyframe ``k``'s three cars, with the velocities of their motion."""
+    cars = [("stopped", STOPPED_S, 0.0, 0.0), ("parked", PARKED_S, -4.5, 0.0), ("passing", passing_s(k), 4.0, 6.0)]
+    poses = [compose_poses(ROAD, np.array([s, y, 0.0])) for _, s, y, _ in cars]
+    heading = np.array([math.cos(ROAD[2]), math.sin(ROAD[2]), 0.0])
+    return SampleBoxes(
+        tuple(name for name, *_ in cars),
+        np.full(3, CAR, np.uint8),
+        np.array([[x, y, -1.0 + 0.5 * CAR_SIZE[2]] for x, y, _ in poses]),
+        np.array([CAR_SIZE] * 3),
+        np.array([yaw_quaternion(float(yaw)) for *_, yaw in poses]),
+        np.array([speed * heading if k else 0.0 * heading for *_, speed in cars]),
+    )
+
+
+def test_annotated_agents_give_exact_futures_and_the_same_clip(occ3d_root: Path) -> None:
+    scene = read_annotations(occ3d_root).scenes["scene-a"]
+    frames = load_scene_frames([read_annotations(occ3d_root).labels_path(s) for s in scene.samples])
+    world = np.stack([s.world_from_ego for s in scene.samples])
+    stamps = np.array([s.timestamp_us for s in scene.samples])
+    boxes = tuple(road_boxes(k) for k in range(N))
+    args = ("scene-a", 3, frames, world, stamps, OCC3D, ImportConfig())
+    scenario = window_scenario(*args, boxes)[0]
+    clip = window_clip(*args, boxes)[0]
+    for name in ("semantics", "instances", "ego_poses", "ego_speed", "route"):
+        np.testing.assert_array_equal(getattr(scenario.clip, name), getattr(clip, name), err_msg=name)
+    for column in AgentTable.FIELDS:
+        np.testing.assert_array_equal(getattr(scenario.clip.agents, column), getattr(clip.agents, column), err_msg=column)
+    # Annotations are exact: the passing car moves 0.6 m per 10 Hz step at 6 m/s, from the anchor frame's x at t.
+    futures = scenario.agent_futures
+    passing = futures.select(futures.center[:, 1] > 2.0)
+    assert passing.frame.tolist() == list(range(41))
+    np.testing.assert_allclose(passing.center[:, 0], passing_s(3) - ego_s(3) + 0.6 * np.arange(41), atol=1e-4)
+    np.testing.assert_allclose(passing.velocity, np.tile([6.0, 0.0], (41, 1)), atol=1e-4)
+    parked = futures.select(futures.center[:, 1] < -2.0)
+    np.testing.assert_allclose(parked.center[:, :2], np.tile([PARKED_S - ego_s(3), -4.5], (41, 1)), atol=1e-4)
 
 
 def test_evaluate_curate_and_one_grpo_step_run_on_the_import(
