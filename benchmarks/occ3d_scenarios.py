@@ -9,7 +9,8 @@ Part 2, a scene: the real frame as a static world seen from an ego driving strai
 (the real road's direction) at 2 m/s for 14 keyframes (never reaching the car parked 22 m
 ahead in its lane), imported on the occ3d preset; per scenario window, the drivable area of
 the anchor frame alone and of the whole window, whether the expert's ego corners stay inside
-it, and the PDM score of the expert and of constant velocity. Run from the repository root:
+it, and the PDM score of the expert and of constant velocity; and the seconds to cut one window
+as a clip and as a scenario (median of ``--repeats``). Run from the repository root:
 
     python benchmarks/occ3d_scenarios.py --out docs/benchmarks/occ3d_scenarios.md
 """
@@ -28,14 +29,14 @@ import shapely
 
 from adr1.data import DatasetStore
 from adr1.occ3d.frame import load_occ3d_labels
-from adr1.occ3d.layout import Occ3DScene, chain_samples, synthetic_token, write_annotations, write_labels, yaw_quaternion
-from adr1.occ3d.reader import ImportConfig, import_occ3d
+from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, synthetic_token, write_annotations, write_labels, yaw_quaternion
+from adr1.occ3d.reader import ImportConfig, import_occ3d, load_scene_frames, window_clip, window_scenario
 from adr1.occ3d.scenarios import ON_ROAD, columns_geometry, drivable_columns, frame_drivable, static_objects
 from adr1.occupancy import FREE, NAVSIM_EGO, OCC3D, pose_to_matrix, warp_volume
 from adr1.occupancy.classes import CLASS_NAMES, DYNAMIC
 from adr1.planning.evaluate import evaluate
 from report import command_line, load_average, machine_line, report_text, write_report
-from timing import median_time
+from timing import median_time, median_times
 
 SHARED = Path(os.environ.get("ADR1_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
 """``../shared`` beside the project, or ``$ADR1_SHARED`` (as the tests read it)."""
@@ -85,12 +86,29 @@ def write_scene(root: Path) -> Occ3DScene:
     return Occ3DScene(name, "val", chain_samples(name, tokens, [1_533_151_603_547_590 + 500_000 * k for k in range(SAMPLES)], poses))
 
 
-def scene_rows() -> tuple[list[str], dict]:
+def cut_times(root: Path, repeats: int) -> tuple[float, float, float]:
+    """Median seconds to cut the scene's first window as a clip, as a scenario with every frame's drivable area cached, and without."""
+    index = read_annotations(root)
+    scene = next(iter(index.scenes.values()))
+    frames = load_scene_frames([index.labels_path(s) for s in scene.samples])
+    world = np.stack([s.world_from_ego for s in scene.samples])
+    stamps = np.array([s.timestamp_us for s in scene.samples])
+    args = (scene.name, 3, frames, world, stamps, OCC3D, ImportConfig())
+    cached: dict[int, shapely.Geometry] = {}
+    window_scenario(*args, None, cached)
+    clip, with_cache, without = median_times(
+        [lambda: window_clip(*args), lambda: window_scenario(*args, None, dict(cached)), lambda: window_scenario(*args)], repeats
+    )
+    return clip, with_cache, without
+
+
+def scene_rows(repeats: int) -> tuple[list[str], dict, tuple[float, float, float]]:
     tmp = Path(tempfile.mkdtemp(prefix="occ3d-scenarios-"))
     try:
         root = tmp / "occ3d"
         write_annotations(root, [write_scene(root)])
         summary = import_occ3d(root, tmp / "store", ImportConfig(), workers=1, progress=False)
+        times = cut_times(root, repeats)
         store = DatasetStore.open(tmp / "store")
         rows_by_planner = {
             p: evaluate(p, store, tmp / p, "val-uncurated", progress=False, announce=lambda _: None)["per_scenario"]
@@ -112,7 +130,7 @@ def scene_rows() -> tuple[list[str], dict]:
                 f" {ex['pdms']:.3f} (NC {ex['nc']:.1f}, DAC {ex['dac']:.0f}, TTC {ex['ttc']:.0f}, EP {ex['ep']:.2f}) |"
                 f" {cv['pdms']:.3f} |"
             )
-        return rows, summary
+        return rows, summary, times
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -127,7 +145,7 @@ def main() -> int:
         return 1
     load_before = load_average()
     frame = frame_rows(args.repeats)
-    scene, summary = scene_rows()
+    scene, summary, (clip_s, cached_s, uncached_s) = scene_rows(args.repeats)
     body = [
         "## The real frame alone",
         "",
@@ -149,6 +167,10 @@ def main() -> int:
         " like the expert here; the rows check that the map, objects and expert of real labels score as they should."
         " EP is below 1 because EP's reference, the rule-based planner at the default 13.9 m/s speed limit, drives"
         " further in 4 s than this slow ego.",
+        "",
+        f"Cutting one window (occ3d preset, medians of {args.repeats}): as a clip {clip_s:.3f} s; as a scenario"
+        f" {cached_s:.3f} s with every frame's drivable area already made (as an import shares them between a scene's"
+        f" windows), {uncached_s:.3f} s making the window's 12 of them.",
     ]
     report = report_text("Occ3D scenarios on the real frame", body, machine_line(load_before), command_line(__file__))
     print(report)
