@@ -2,11 +2,11 @@
 
 The scene is built here in the Occ3D layout: a straight road (driveable_surface for |y| < 6 m,
 sidewalk one voxel up to 9 m, terrain beyond) along a world heading of 0.3 rad, seen from an
-ego on its centreline that brakes at 1 m/s² from 6.5 m/s to a stop 4 m behind a stopped car
-at t = 6.5 s. A parked car on the right and the stopped car stand in the road's z = 0 layer
+ego on its centreline that brakes at 1 m/s² from 6.5 m/s (towards a stop at t = 6.5 s, 4 m
+behind a car standing in its lane; the scene ends at 5.5 s). A parked car on the right and the stopped car stand in the road's z = 0 layer
 (as real Occ3D cars do, so their columns hold no road); a car passes on the left at 6 m/s; a
 traffic cone stands on the road. Constant velocity runs into the stopped car; the expert
-does not, so NAVSIM's curation rule keeps every window.
+does not, so NAVSIM's curation rule keeps every scenario.
 """
 
 from __future__ import annotations
