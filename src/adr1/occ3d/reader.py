@@ -323,7 +323,7 @@ def _window(
     first, last = max(h - 1, 1), len(world_from_ego) - horizon - 1
     if not first <= anchor <= last:
         raise ValueError(
-            f"window_clip: scene {scene!r} has no window anchored at sample {anchor}"
+            f"{'window_clip' if horizon == f else 'window_scenario'}: scene {scene!r} has no window anchored at sample {anchor}"
             f" (with history {h} and {horizon} future keyframes, anchors run from {first} to {last})"
         )
     idx = np.arange(anchor - h + 1, anchor + horizon + 1)
