@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import shutil
 from html.parser import HTMLParser
 from pathlib import Path
@@ -79,29 +80,34 @@ def test_text_is_escaped_everywhere(tmp_path: Path) -> None:
     assert "<p>first &lt;script&gt;" in text and "<br>\nsecond line</p>" in text and "<p>new paragraph &amp; more</p>" in text
 
 
-def test_figures_are_linked_relative_to_the_report_and_survive_a_copy(tmp_path: Path) -> None:
+def test_figures_are_embedded_so_the_page_alone_survives_a_copy(tmp_path: Path) -> None:
     folder = tmp_path / "report"
     a = png(folder / "pics" / "plan comparison.png", h=30, w=40)
     b = folder / "pics" / "clip.gif"
     iio.imwrite(b, np.zeros((2, 8, 6, 3), dtype=np.uint8), extension=".gif", duration=500, loop=0)
-    sections = [Section("Pictures", figures=[Figure(a, "absolute path"), Figure(Path("pics/clip.gif"), "relative path")])]
-    out = write_html_report(folder / "index.html", "r", sections)
-    p = parse(out.read_text(encoding="utf-8"))
-    assert p.attrs("img", "src") == ["pics/plan%20comparison.png", "pics/clip.gif"]
-    assert p.attrs("img", "width") == ["40", "6"] and p.attrs("img", "height") == ["30", "8"]
-    copy = shutil.copytree(folder, tmp_path / "elsewhere")
-    for src in p.attrs("img", "src"):
-        assert (copy / src.replace("%20", " ")).is_file()
-
-
-def test_figures_outside_the_folder_are_refused_and_nothing_is_written(tmp_path: Path) -> None:
     outside = png(tmp_path / "outside.png")
-    folder = tmp_path / "report"
-    folder.mkdir()
-    for fig in (Figure(outside, "abs"), Figure(Path("../outside.png"), "dotdot")):
-        with pytest.raises(ValueError, match="outside the report folder"):
-            write_html_report(folder / "index.html", "r", [Section("s", figures=[fig])])
-    assert list(folder.iterdir()) == []
+    figures = [Figure(a, "absolute path"), Figure(Path("pics/clip.gif"), "relative path"), Figure(Path("../outside.png"), "outside")]
+    out = write_html_report(folder / "index.html", "r", [Section("Pictures", figures=figures)])
+    copy = tmp_path / "elsewhere" / "index.html"
+    copy.parent.mkdir()
+    shutil.copy(out, copy)
+    text = copy.read_text(encoding="utf-8")
+    p = parse(text)
+    sources = p.attrs("img", "src")
+    assert [s.split(",", 1)[0] for s in sources] == ["data:image/png;base64", "data:image/gif;base64", "data:image/png;base64"]
+    assert [base64.b64decode(s.split(",", 1)[1]) for s in sources] == [a.read_bytes(), b.read_bytes(), outside.read_bytes()]
+    assert p.attrs("img", "width") == ["40", "6", "20"] and p.attrs("img", "height") == ["30", "8", "12"]
+    assert not [h for h in p.attrs("a", "href") if not h.startswith("#")]  # no link to a local file
+    # a figure inside the folder names its file there (as text)
+    assert "(pics/plan comparison.png)" in text and "(pics/clip.gif)" in text and "outside.png" not in text
+
+
+def test_warnings_are_boxed_above_the_contents_and_escaped(tmp_path: Path) -> None:
+    out = write_html_report(tmp_path / "index.html", "r", [Section("s")], warnings=["iwm < copy-last", "<b>critic</b>"])
+    text = out.read_text(encoding="utf-8")
+    box = text[text.index('<div class="warnings"') : text.index('<nav class="toc"')]
+    assert "Warnings (2)" in box and "<li>iwm &lt; copy-last</li>" in box and "&lt;b&gt;critic&lt;/b&gt;" in box
+    assert 'class="warnings"' not in write_html_report(tmp_path / "index.html", "r", [Section("s")]).read_text(encoding="utf-8")
 
 
 def test_missing_or_bad_figures_are_clear_errors(tmp_path: Path) -> None:
@@ -205,3 +211,113 @@ def test_one_table_renders_as_markdown_text_and_html() -> None:
     assert p.strong == ["91.2"] and "83.4" in p.cells
     with pytest.raises(ValueError, match="highlight must be one of"):
         Column("CI", "ci", shown="interval", highlight="higher")
+
+
+# --------------------------------------------------------------------------- the demo report's warnings and pictures
+
+
+def _rfb_row(f_iou: float, g_iou: float = 20.0, false_alarm: float | None = 5.0) -> dict:
+    return {"g_iou": g_iou, "f_iou": f_iou, "daf": 5.0, "surface": 40.0, "risk": {"false_alarm": false_alarm}}
+
+
+def _results(**overrides) -> dict:
+    """A hand-made results.json: every learned row above its references, every critic discriminating."""
+    def interval(value: float, low: float, high: float) -> dict:
+        return {"value": value, "low": low, "high": high}
+
+    results = {
+        "rfb": {
+            "copy-last": _rfb_row(10.0),
+            "warp-last": _rfb_row(11.0),
+            "constant-velocity": _rfb_row(12.0),
+            "oracle": _rfb_row(100.0, 100.0),
+            "optimistic": _rfb_row(13.0),
+            "iwm": _rfb_row(14.0),
+        },
+        "rfb_comparisons": [{"a": "iwm", "b": "copy-last", "groups": {"failure": {"f_iou": interval(4.0, 1.0, 7.0)}}}],
+        "pdm": {
+            "constant-velocity": {"pdms": 0.50},
+            "expert": {"pdms": 0.95},
+            "diffusion-drive": {"pdms": 0.70},
+            "diffusion-drive+oracle": {"pdms": 0.80},
+            "diffusion-drive+null": {"pdms": 0.69},
+            "diffusion-drive+iwm": {"pdms": 0.75},
+            "diffusion-drive+null-short": {"pdms": 0.70},
+        },
+        "pdm_comparisons": [
+            {"a": "diffusion-drive+iwm", "b": "diffusion-drive", "difference": {"pdms": interval(0.05, 0.01, 0.09)}},
+        ],
+        "refinements": {
+            "diffusion-drive+iwm": {
+                "steps": 30,
+                "alignment": {"collision_false_alarms": 0.2, "offroad_false_alarms": 0.1},
+                "collision_share": {"min": 0.1, "max": 0.6},
+            },
+        },
+    }
+    for path, value in overrides.items():
+        *keys, last = path.split("__")
+        target = results
+        for key in keys:
+            target = target[key]
+        target[last] = value
+    return results
+
+
+def test_no_warning_when_every_learned_row_beats_its_references() -> None:
+    from adr1.demo.warning_rules import result_warnings
+
+    assert result_warnings(_results()) == []
+
+
+def test_a_learned_world_model_below_copy_last_is_warned_with_its_paired_interval() -> None:
+    from adr1.demo.warning_rules import result_warnings
+
+    results = _results(rfb__iwm=_rfb_row(8.0, g_iou=20.0))
+    results["rfb_comparisons"][0]["groups"]["failure"]["f_iou"] = {"value": -2.0, "low": -3.0, "high": 1.0}
+    found = result_warnings(results)
+    assert [(w["rule"], w["row"]) for w in found] == [("below-reference", "iwm"), ("below-reference", "iwm")]
+    assert "copy-last" in found[0]["message"] and "f-IoU 8.0 < 10.0" in found[0]["message"]
+    assert "paired difference -2.0 [-3.0, +1.0]: within noise" in found[0]["message"]
+    assert "warp-last" in found[1]["message"] and "f-IoU 8.0 < 11.0" in found[1]["message"]
+    # constant velocity and the oracle are references too, not learned rows; a learned row below them alone is no finding
+    assert result_warnings(_results(rfb__optimistic=_rfb_row(11.5))) == []
+
+
+def test_false_alarms_of_half_or_more_are_warned_for_world_models_and_critics() -> None:
+    from adr1.demo.warning_rules import result_warnings
+
+    found = result_warnings(_results(rfb__iwm=_rfb_row(14.0, false_alarm=94.0), rfb__oracle=_rfb_row(100.0, 100.0, false_alarm=90.0)))
+    assert [(w["rule"], w["row"]) for w in found] == [("false-alarms", "iwm")]
+    assert "94 % of the safe clips" in found[0]["message"]
+    assert result_warnings(_results(rfb__iwm=_rfb_row(14.0, false_alarm=49.9))) == []
+    alarms = {"collision_false_alarms": 1.0, "offroad_false_alarms": 0.5}
+    found = result_warnings(_results(**{"refinements__diffusion-drive+iwm__alignment": alarms}))
+    assert [(w["rule"], w["row"]) for w in found] == [("false-alarms", "diffusion-drive+iwm")] * 2
+    assert "100 % of the collision-free candidates colliding" in found[0]["message"]
+    assert "50 % of the on-road candidates off-road" in found[1]["message"]
+
+
+def test_a_critic_whose_collision_share_never_moves_off_0_or_1_is_degenerate() -> None:
+    from adr1.demo.warning_rules import result_warnings
+
+    for share, words in (({"min": 1.0, "max": 1.0}, "every candidate"), ({"min": 0.0, "max": 0.01}, "no candidate")):
+        found = result_warnings(_results(**{"refinements__diffusion-drive+iwm__collision_share": share}))
+        assert [(w["rule"], w["row"]) for w in found] == [("degenerate-critic", "diffusion-drive+iwm")]
+        assert words in found[0]["message"] and "30 steps" in found[0]["message"]
+    assert result_warnings(_results(**{"refinements__diffusion-drive+iwm__collision_share": {"min": 0.0, "max": 1.0}})) == []
+
+
+def test_learned_planners_below_constant_velocity_their_il_start_or_their_null_control_are_warned() -> None:
+    from adr1.demo.warning_rules import result_warnings
+
+    found = result_warnings(_results(**{"pdm__diffusion-drive+iwm": {"pdms": 0.40}}))
+    assert [w["row"] for w in found] == ["diffusion-drive+iwm"] * 3
+    messages = [w["message"] for w in found]
+    assert "below constant-velocity (a trivial reference) at 50.0" in messages[0]
+    assert "below diffusion-drive (its IL start) at 70.0; paired difference +5.0 [+1.0, +9.0]" in messages[1]
+    # the learned critic's null control is the one of its (short) budget
+    assert "below diffusion-drive+null-short (its null control)" in messages[2]
+    # a null control below its IL start is no finding (it is not meant to beat it); the IL planner below constant velocity is
+    found = result_warnings(_results(**{"pdm__diffusion-drive+null": {"pdms": 0.60}, "pdm__diffusion-drive": {"pdms": 0.45}}))
+    assert [w["row"] for w in found] == ["diffusion-drive"]

@@ -5,17 +5,30 @@ Shared by the stages (:mod:`adr1.demo.pipeline`) and the report (:mod:`adr1.demo
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from adr1.demo.config import REFINE_CRITICS, DemoConfig
+from adr1.demo.config import DEMO_PRESETS, REFINE_CRITICS, DemoConfig
 from adr1.planning.reference import ProgressReferences
 
 RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
 BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")
 UNCURATED_ROWS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
 """Rows also scored on every test window, to show what curation changes (docs/pdm.md has NAVSIM's navtest beside them)."""
+
+
+def preset_of(config: dict[str, Any]) -> str | None:
+    """The name of the :data:`~adr1.demo.config.DEMO_PRESETS` entry equal to ``config`` (a ``DemoConfig`` as a dict), if any."""
+    plain = json.loads(json.dumps(config))
+    return next((name for name, preset in DEMO_PRESETS.items() if json.loads(json.dumps(preset.to_dict())) == plain), None)
+
+
+def preset_flag(name: str) -> str:
+    """The ``adr1 demo`` flag that picks preset ``name``."""
+    return "--minimal" if name == "minimal" else f"--preset {name}"
 
 
 @dataclass

@@ -37,7 +37,7 @@ from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import synthesize
 from adr1.data.store import DatasetStore
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
-from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
+from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo, preset_flag, preset_of
 from adr1.demo.results import write_results
 from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
@@ -240,6 +240,13 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
     if diffs:
         changed = {k for k in read if old.get(k) != new[k]}
         touched = [stage for stage in state["stages"] if set(STAGE_FIELDS[stage]) & changed]
+        made_by, asked = preset_of(old), preset_of(new)
+        if made_by is not None and asked is not None:
+            flag = preset_flag(made_by)
+            raise DemoError(
+                f"{out}: this folder was made by `adr1 demo {flag}` (preset {made_by}), this run asks for preset {asked}; "
+                f"rerun with {flag}, or use a new --out"
+            )
         raise DemoError(
             f"{path}: finished stages {touched} were run with other settings: field {'; field '.join(diffs)}; "
             "use another --out or the same settings"

@@ -9,14 +9,18 @@ clips, :data:`RFB_PAIRS`), ``pdm_comparisons`` (paired differences on the same t
 each refined planner against its IL start, the critics against each other), all with intervals
 resampled by log, ``refinements`` (each GRPO run's budget, what its log says about the PDM
 score of its train plans, and its reward's alignment with PDMS, :func:`adr1.rl.metrics.run_summary`),
-and ``bars``: the checks the report states, each with the numbers it compares
-(:mod:`adr1.benchmark.checks`). :func:`result_tables` makes every table of it, for this report and for
+``bars``: the checks the report states, each with the numbers it compares
+(:mod:`adr1.benchmark.checks`), ``warnings`` (what went wrong, :mod:`adr1.demo.warning_rules`; the report
+shows them in a box at its top) and ``provenance`` (git commit, versions, device: :mod:`adr1.provenance`).
+Each refinement also holds ``collision_share``: the least and largest share of candidates its critic gave a
+collision penalty, over its steps. :func:`result_tables` makes every table of it, for this report and for
 ``docs/results.md``.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -25,18 +29,22 @@ from adr1.benchmark import compare_rfb
 from adr1.benchmark.checks import CHECK_COLUMNS, planner_checks, rfb_checks
 from adr1.benchmark.qualitative import imagination_figures
 from adr1.benchmark.report import CHART_FILE
-from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFB_SAFE_COLUMNS, RFBResult
+from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFB_HEADLINE, RFB_SAFE_COLUMNS, RFBResult
+from adr1.data.clip import FAILURE_TYPES
 from adr1.data.store import DatasetStore
 from adr1.demo.config import NULL_VARIANTS
+from adr1.demo.figures import grpo_comparison, tokenizer_reconstructions, world_model_curves
 from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
+from adr1.demo.warning_rules import result_warnings
 from adr1.io.atomic import atomic_write_bytes
 from adr1.planning.evaluation_result import PDM_COLUMNS, PDM_DIFFERENCE_COLUMNS, PDMEvaluation
 from adr1.planning.interface import PlannerInput
 from adr1.planning.pdm_summary import compare_pdm
 from adr1.planning.registry import planner_by_name
+from adr1.provenance import provenance
 from adr1.rl.metrics import REFINE_COLUMNS, run_summary
 from adr1.rl.refine import REFINE_FILE
-from adr1.table import Table
+from adr1.table import Column, Table
 from adr1.train.metrics import METRICS_FILE
 from adr1.viz.plans import plan_comparison_png
 from adr1.viz.report import Figure, Section, write_html_report
@@ -63,8 +71,14 @@ def collect(demo: Demo) -> dict[str, Any]:
         settings = json.loads((folder / REFINE_FILE).read_text())
         records = [json.loads(line) for line in (folder / METRICS_FILE).read_text().splitlines()]
         config = settings["config"]
-        refinements[f"{planner}+{variant}"] = {"batch_size": config["batch_size"], "group": config["group"], **run_summary(records)}
-    return {
+        shares = [float(r["collision_share"]) for r in records if r.get("collision_share") is not None]
+        refinements[f"{planner}+{variant}"] = {
+            "batch_size": config["batch_size"],
+            "group": config["group"],
+            **run_summary(records),
+            "collision_share": {"min": min(shares, default=None), "max": max(shares, default=None)},
+        }
+    results = {
         "seed": demo.seed,
         "config": demo.config.to_dict(),
         "stages": state["stages"],
@@ -76,7 +90,10 @@ def collect(demo: Demo) -> dict[str, Any]:
         "refinements": refinements,
         "bars": rfb_checks(rfb["optimistic"], rfb["iwm"])
         + planner_checks(comparisons, pdm, demo.config.planners, [f"{p}+{v}" for p, v in demo.config.refinements if v in NULL_VARIANTS]),
+        "provenance": provenance(),
     }
+    results["warnings"] = result_warnings(results)
+    return results
 
 
 CRITIC_PAIRS: tuple[tuple[str, str], ...] = (
@@ -119,8 +136,23 @@ def _pairs(comparisons: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return {f"{c['a']} − {c['b']}": c for c in comparisons}
 
 
+FAILURE_KINDS = tuple(kind for kind in FAILURE_TYPES if kind != "none")
+"""The failure types of the RFB's failure clips, in the order of its per-type table."""
+RFB_TYPE_TABLE_COLUMNS: tuple[Column, ...] = tuple(
+    Column(f"{kind} {header}", f"per_failure_type.{kind}.{key}", digits=1)
+    for kind in FAILURE_KINDS
+    for header, key in (*RFB_HEADLINE, ("flagged", "risk_flagged"))
+)
+"""The columns of the models × failure types table: each headline metric and the share flagged risky, per failure type."""
+
+
+def _clip_counts(results: dict[str, Any]) -> str:
+    types = next(iter(results["rfb"].values()))["per_failure_type"]
+    return ", ".join(f"{kind} {types[kind]['count']}" for kind in FAILURE_KINDS if kind in types)
+
+
 def result_tables(results: dict[str, Any]) -> dict[str, Table]:
-    """Every table of ``results.json``, keyed ``rfb``, ``rfb_safe``, ``rfb_paired``, ``pdm``, ``pdm_paired``,
+    """Every table of ``results.json``, keyed ``rfb``, ``rfb_types``, ``rfb_safe``, ``rfb_paired``, ``pdm``, ``pdm_paired``,
     ``pdm_uncurated``, ``refinements`` and ``checks``: the report shows them as HTML, ``benchmarks/main_results.py`` as Markdown."""
     frame = next(iter(results["rfb"].values()))["frame"]
     return {
@@ -130,6 +162,12 @@ def result_tables(results: dict[str, Any]) -> dict[str, Table]:
             "world model",
             f"Risk Foreseeing Benchmark on the failure clips of held-out logs ({frame}-centred frames, percent); "
             "intervals resampled by log; risk detection uses the safe originals too",
+        ),
+        "rfb_types": Table.of(
+            results["rfb"],
+            RFB_TYPE_TABLE_COLUMNS,
+            "world model",
+            f"The same models per failure type (percent; clips: {_clip_counts(results)}); flagged: the share of clips flagged risky",
         ),
         "rfb_safe": Table.of(
             results["rfb"],
@@ -167,13 +205,27 @@ def result_tables(results: dict[str, Any]) -> dict[str, Table]:
             {b["check"]: b for b in results["bars"]},
             CHECK_COLUMNS,
             "check",
-            "Checks (ratios or differences in points for the RFB, paired PDMS points for the planners)",
+            "Checks: what each comparison claims and the value it measured (ratios or differences in points for the RFB, "
+            "paired PDMS points for the planners); met only when the claim holds",
         ),
     }
 
 
-def _figures(folder: Path, pattern: str, caption: str) -> list[Figure]:
-    return [Figure(p, f"{caption}: {p.stem}") for p in sorted(folder.glob(pattern))]
+COUNTERFACTUAL_CAPTIONS = {
+    ".png": "{mode} failures: examples on their current frame, the counterfactual trajectory (start green, end red) beside the "
+    "logged one (grey), the failure point (black cross)",
+    ".gif": "{mode} failure, frame by frame: the original clip beside the counterfactual one (yellow: ego voxels the world also occupies)",
+}
+IMAGINATION_CAPTIONS = {
+    ".png": "{mode}: the true future at the failure frame (left) and what each world model imagines for the same unsafe trajectory",
+    ".gif": "{mode}, frame by frame: the shared history, then the true future beside each model's imagined future",
+}
+
+
+def _captioned(paths: Iterable[Path], captions: dict[str, str]) -> list[Figure]:
+    """Figures of the ``<mode>.png`` / ``<mode>.gif`` files among ``paths``, each captioned by its kind (they show different things)."""
+    shown = sorted((p for p in paths if p.suffix in captions), key=lambda p: (p.stem, p.suffix != ".png"))
+    return [Figure(p, captions[p.suffix].format(mode=p.stem)) for p in shown]
 
 
 def failure_case_pictures(demo: Demo, results: dict[str, Any], limit: int = 3) -> list[Figure]:
@@ -206,10 +258,13 @@ def write_results(demo: Demo) -> Path:
     imagined = imagination_figures(DatasetStore.open(demo.counterfactual / "rfb"), models, demo.pictures / "imagination")
     tables = result_tables(results)
     curves = [
-        Figure(demo.tokenizer / "loss_curve.png", "tokenizer"),
-        *(Figure(demo.world_model(n) / "loss_curve.png", f"world model {n}") for n in ("optimistic", "iwm")),
+        Figure(demo.tokenizer / "loss_curve.png", "Tokenizer: training losses and, at its checkpoints, validation reconstruction"),
+        world_model_curves(demo),
+        *(Figure(demo.world_model(n) / "loss_curve.png", f"World model {n}: every logged curve") for n in ("optimistic", "iwm")),
     ]
-    refine_curves = [Figure(demo.refined(p, v) / "refine_curves.png", f"GRPO {p} with {v}") for p, v in demo.config.refinements]
+    refine_curves = [
+        Figure(demo.refined(p, v) / "refine_curves.png", f"GRPO {p} with {v}: every logged curve") for p, v in demo.config.refinements
+    ]
     c = demo.config
     sections = [
         Section(
@@ -221,23 +276,25 @@ def write_results(demo: Demo) -> Path:
         Section(
             "Counterfactual failures",
             "Unsafe trajectories synthesised from safe logs (off-road, static, dynamic).",
-            figures=_figures(demo.pictures / "counterfactual", "*.png", "gallery")
-            + _figures(demo.pictures / "counterfactual", "*.gif", "future"),
+            figures=_captioned((demo.pictures / "counterfactual").iterdir(), COUNTERFACTUAL_CAPTIONS),
         ),
         Section(
             "World models",
             "The optimistic baseline is the same model trained on real data only, without TAG and the "
-            "fidelity loss; the IWM adds counterfactual data (80:20), TAG and the fidelity loss.",
-            tables=[tables["rfb"], tables["rfb_safe"], tables["rfb_paired"]],
-            figures=[Figure(p, f"imagined vs true future: {p.stem}") for p in imagined]
+            "fidelity loss; the IWM adds counterfactual data (80:20), TAG and the fidelity loss. Copy-last and "
+            "warp-last (the last history frame, kept or moved with the ego) are the trivial references a learned "
+            "model must beat.",
+            tables=[tables["rfb"], tables["rfb_types"], tables["rfb_safe"], tables["rfb_paired"]],
+            figures=_captioned(imagined, IMAGINATION_CAPTIONS)
             + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS]
+            + tokenizer_reconstructions(demo)
             + curves,
         ),
         Section(
             "Planning",
             "IL planners, and the same planners refined by GRPO with each critic, scored against the true future.",
             tables=[tables[k] for k in ("pdm", "pdm_paired", "checks", "refinements", "pdm_uncurated")],
-            figures=failure_case_pictures(demo, results) + refine_curves,
+            figures=failure_case_pictures(demo, results) + grpo_comparison(demo) + refine_curves,
         ),
     ]
     elapsed = sum(results["stages"].values())
@@ -252,5 +309,17 @@ def write_results(demo: Demo) -> Path:
             "written": datetime.now().isoformat(timespec="seconds"),
             "stages before this page": f"{elapsed / 60:.1f} min",
             "command": f"adr1 demo --seed {demo.seed} --out {demo.out}",
+            **provenance_meta(results["provenance"]),
         },
+        warnings=[w["message"] for w in results["warnings"]],
     )
+
+
+def provenance_meta(p: dict[str, Any]) -> dict[str, str]:
+    """The report header's lines of a ``provenance`` dict (:func:`adr1.provenance.provenance`)."""
+    commit = "not a git checkout" if p["git_commit"] is None else p["git_commit"] + (" (uncommitted changes)" if p["git_dirty"] else "")
+    return {
+        "git commit": commit,
+        "versions": f"adr1 {p['adr1']}, python {p['python']}, torch {p['torch']}, numpy {p['numpy']}",
+        "device": p["device"],
+    }

@@ -8,6 +8,7 @@ Layout (step N written as six digits or more)::
     config.json                     {"planner": kind, "format": 2, "step": N,
                                      "files": {"model": "model-00000N.safetensors",
                                                "train_state": "train_state-00000N.safetensors"},
+                                     "provenance": adr1.provenance.provenance(),
                                      ...planner-specific keys}
     model-00000N.safetensors        the weights (metadata: {"step": "N"})
     train_state-00000N.safetensors  optimiser moments ``optim.<param index>.<slot>``, generator states
@@ -34,6 +35,7 @@ from typing import Any
 from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import read_json_object
+from adr1.provenance import provenance
 
 CHECKPOINT_FORMAT = 2
 CONFIG_FILE = "config.json"
@@ -116,7 +118,7 @@ def save_checkpoint(
         else:
             atomic_write_bytes(folder / name, data)
         files[part] = name
-    body = {**config, "format": CHECKPOINT_FORMAT, "files": files}
+    body = {**config, "provenance": provenance(), "format": CHECKPOINT_FORMAT, "files": files}
     atomic_write_bytes(folder / CONFIG_FILE, (json.dumps(body, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8"))
     keep = set(files.values())
     for path in folder.iterdir():

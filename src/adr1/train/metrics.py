@@ -3,18 +3,63 @@
 Every trainer keeps one beside its checkpoints (:func:`adr1.train.loop.fit` appends a record per step). A resumed
 run reads back the records up to its checkpoint's step and rewrites the file with them, so the
 log always agrees with the checkpoint.
+
+With the environment variable ``ADR1_TENSORBOARD=1`` (and the ``tensorboard`` package: ``pip install
+'adr1[tensorboard]'``) every appended record is also written as TensorBoard scalars into
+``<out_dir>/tensorboard/`` (``tensorboard --logdir <out_dir>``). That sink is a view only: nothing reads
+it back, and a resumed run appends the steps it repeats again.
 """
 
 from __future__ import annotations
 
+import atexit
 import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
 
 METRICS_FILE = "metrics.jsonl"
+TENSORBOARD_ENV = "ADR1_TENSORBOARD"
+"""The environment variable that turns the TensorBoard sink on (any value but empty or ``0``)."""
+TENSORBOARD_DIR = "tensorboard"
+_writers: dict[Path, Any] = {}
+
+
+class TensorBoardMissingError(Adr1Error, ModuleNotFoundError):
+    """The TensorBoard sink is on but the ``tensorboard`` package is not installed."""
+
+
+def tensorboard_on() -> bool:
+    """Whether :data:`TENSORBOARD_ENV` asks for the TensorBoard sink."""
+    return os.environ.get(TENSORBOARD_ENV, "") not in ("", "0")
+
+
+def _tensorboard_writer(out_dir: Path) -> Any:
+    folder = Path(out_dir).resolve() / TENSORBOARD_DIR
+    if folder not in _writers:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise TensorBoardMissingError(
+                f"{TENSORBOARD_ENV} is set but the tensorboard package is not installed: pip install 'adr1[tensorboard]', "
+                f"or unset {TENSORBOARD_ENV}"
+            ) from None
+        _writers[folder] = writer = SummaryWriter(log_dir=str(folder))
+        atexit.register(writer.close)
+    return _writers[folder]
+
+
+def log_tensorboard(out_dir: Path, record: dict[str, Any]) -> None:
+    """Write the numeric values of ``record`` as scalars at its ``step`` into ``out_dir/tensorboard`` (flushed)."""
+    writer = _tensorboard_writer(out_dir)
+    for key, value in record.items():
+        if key != "step" and isinstance(value, (int, float)) and not isinstance(value, bool):
+            writer.add_scalar(key, value, record["step"])
+    writer.flush()
 
 
 def read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
@@ -49,7 +94,10 @@ def write_metrics(out_dir: Path, records: Sequence[dict[str, Any]]) -> None:
 
 
 def append_metrics(out_dir: Path, record: dict[str, Any]) -> None:
-    """Append one record to ``out_dir/metrics.jsonl`` (flushed, so a running job can be watched)."""
+    """Append one record to ``out_dir/metrics.jsonl`` (flushed, so a running job can be watched), and to TensorBoard
+    when :func:`tensorboard_on`."""
     with open(Path(out_dir) / METRICS_FILE, "a", encoding="utf-8") as f:
         f.write(json.dumps(record) + "\n")
         f.flush()
+    if tensorboard_on():
+        log_tensorboard(out_dir, record)

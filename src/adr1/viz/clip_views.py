@@ -362,8 +362,12 @@ def side_by_side_gif(
 ) -> Path:
     """A GIF with one panel per clip / sequence, frame by frame (for example truth vs imagined).
 
-    Sequences are aligned on their clip frame index (``FrameSequence.start``); a panel
-    without that frame shows "no frame". ``titles`` name the panels (default: their names).
+    Sequences are aligned on their clip frame index (``FrameSequence.start``). The frames before the
+    first sequence's ``history`` (the history, up to and including t) are the input every panel shares:
+    a panel without such a frame shows that of the first sequence holding it, and these panels are
+    titled "history" rather than by their label (which names a future). A panel without a future
+    frame shows "no frame".
+    ``titles`` name the panels (default: their names).
     """
     seqs = [as_sequence(s, grid) for s in clips_or_sequences]
     if not seqs:
@@ -374,11 +378,17 @@ def side_by_side_gif(
     legend_sets = [s.legend_classes() for s in seqs]
     union = sorted(set().union(*legend_sets))
     lo, hi = min(s.start for s in seqs), max(s.stop for s in seqs)
+    present = seqs[0].history
     pictures = []
     for k in range(lo, hi):
         views: list[FrameView | None] = []
+        holder = next(s for s in seqs if s.start <= k < s.stop)
         for s, label in zip(seqs, labels):
-            views.append(s.view(k, label=label, legend_classes=union) if s.start <= k < s.stop else None)
+            if k < present:
+                shown = s if s.start <= k < s.stop else holder
+                views.append(shown.view(k, label="history", legend_classes=union))
+            else:
+                views.append(s.view(k, label=label, legend_classes=union) if s.start <= k < s.stop else None)
         fig, axes = _new_figure(len(views))
         for ax, view, label in zip(axes, views, labels):
             _draw_view(ax, view, missing_title=f"{label}\nframe {k}")

@@ -1,10 +1,10 @@
 """A small, dependency-free HTML report: sections of text, tables and figures in one ``index.html``.
 
 The report is one self-contained file (inline CSS, no scripts, no external fonts) with a
-header (title and ``meta`` such as seed, command, date, elapsed time), a table of contents
-and nested sections. Figures (PNG, GIF, JPEG) are *linked*, not embedded: each is referred
-to by its path relative to the report's folder, so the folder can be copied or zipped and
-still opens anywhere; a figure outside that folder is refused. Every piece of text is
+header (title and ``meta`` such as seed, command, date, elapsed time), a box of ``warnings``
+when there are any, a table of contents and nested sections. Figures (PNG, GIF, JPEG) are
+*embedded* as ``data:`` URIs, so the page opens anywhere on its own (copied, mailed, attached);
+a figure inside the report's folder also names its file there. Every piece of text is
 HTML-escaped (:func:`html.escape`), so captions and cell values are shown literally.
 
 Build a report from :class:`Section` objects holding :class:`Table` and :class:`Figure`
@@ -14,6 +14,7 @@ objects (re-exported here), the same that render result tables as Markdown for `
 
 from __future__ import annotations
 
+import base64
 import html
 import os
 import re
@@ -21,14 +22,14 @@ import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import quote
 
 from adr1.io.atomic import atomic_write_bytes
 from adr1.table import NOT_AVAILABLE, Cell, Column, Table, rows_from_results
 
 IMAGE_SUFFIXES = (".png", ".gif", ".jpg", ".jpeg")
+_MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg"}
 FIGURE_MAX_WIDTH_PX = 760
-"""The widest a figure is shown (it shrinks with the page; click it for full size)."""
+"""The widest a figure is shown (it shrinks with the page)."""
 _RESERVED_IDS = frozenset({"top", "contents"})
 __all__ = ["NOT_AVAILABLE", "Cell", "Column", "Figure", "Section", "Table", "render_html", "rows_from_results", "write_html_report"]
 
@@ -37,7 +38,7 @@ __all__ = ["NOT_AVAILABLE", "Cell", "Column", "Figure", "Section", "Table", "ren
 class Figure:
     """A picture file (PNG, GIF or JPEG) and its caption.
 
-    ``path`` is absolute or relative to the report's folder, and must lie inside that folder.
+    ``path`` is absolute or relative to the report's folder.
     """
 
     path: Path
@@ -86,20 +87,18 @@ def _image_size(path: Path) -> tuple[int, int] | None:
     return None
 
 
-def _figure_source(figure: Figure, folder: Path) -> tuple[str, tuple[int, int] | None]:
-    """The URL of a figure relative to the report folder and its pixel size; checks that it is there."""
-    path = figure.path if figure.path.is_absolute() else folder / figure.path
-    resolved = path.resolve()
+def _figure_source(figure: Figure, folder: Path) -> tuple[str, tuple[int, int] | None, str | None]:
+    """The figure as a ``data:`` URI, its pixel size, and its path relative to the report folder (``None`` outside it)."""
+    path = (figure.path if figure.path.is_absolute() else folder / figure.path).resolve()
+    if not path.is_file():
+        raise FileNotFoundError(f"figure {figure.path}: no such file ({path}) for the report in {folder}")
+    size = _image_size(path)
     try:
-        relative = resolved.relative_to(folder.resolve())
+        relative: str | None = path.relative_to(folder.resolve()).as_posix()
     except ValueError:
-        raise ValueError(
-            f"figure {figure.path}: lies outside the report folder {folder}; "
-            "copy or write it into that folder so the report stays self-contained"
-        ) from None
-    if not resolved.is_file():
-        raise FileNotFoundError(f"figure {figure.path}: no such file ({resolved}) for the report in {folder}")
-    return quote(relative.as_posix()), _image_size(resolved)
+        relative = None
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f"data:{_MIME[path.suffix.lower()]};base64,{data}", size, relative
 
 
 class _Anchors:
@@ -153,12 +152,18 @@ def _table_html(table: Table) -> str:
 
 
 def _figure_html(figure: Figure, folder: Path) -> str:
-    src, size = _figure_source(figure, folder)
+    src, size, relative = _figure_source(figure, folder)
     dims = f' width="{size[0]}" height="{size[1]}"' if size else ""
     caption = _esc(figure.caption)
-    return (
-        f'<figure><a href="{src}"><img src="{src}" alt="{caption}"{dims} loading="lazy"></a><figcaption>{caption}</figcaption></figure>\n'
-    )
+    where = f' <span class="file">({_esc(relative)})</span>' if relative else ""
+    return f'<figure><img src="{src}" alt="{caption}"{dims}><figcaption>{caption}{where}</figcaption></figure>\n'
+
+
+def _warnings_html(warnings: Sequence[str]) -> str:
+    if not warnings:
+        return ""
+    items = "".join(f"<li>{_esc(w)}</li>" for w in warnings)
+    return f'<div class="warnings" role="alert"><strong>Warnings ({len(warnings)})</strong><ul>{items}</ul></div>\n'
 
 
 def _section_html(section: Section, level: int, anchor: str, anchors: dict[int, str], folder: Path) -> str:
@@ -232,12 +237,18 @@ p.note {{ color: var(--muted); font-size: 0.85rem; margin-top: -4px; }}
 figure {{ margin: 0; border: 1px solid var(--line); border-radius: 6px; padding: 8px; background: #fff; }}
 figure img {{ display: block; width: 100%; max-width: {FIGURE_MAX_WIDTH_PX}px; height: auto; margin: 0 auto; }}
 figcaption {{ color: var(--muted); font-size: 0.88rem; margin-top: 6px; }}
+figcaption .file {{ font-family: ui-monospace, SFMono-Regular, Menlo, Consolas, monospace; font-size: 0.8rem; }}
+.warnings {{ background: #fff4e5; border: 1px solid #d4a72c; border-left: 6px solid #bf8700; border-radius: 6px;
+  padding: 10px 18px; margin: 0 0 16px; }}
+.warnings ul {{ margin: 6px 0 0; padding-left: 22px; }}
 footer {{ margin-top: 48px; color: var(--muted); font-size: 0.85rem; }}
 """
 
 
-def render_html(title: str, sections: Sequence[Section], folder: Path, meta: Mapping[str, str] | None = None) -> str:
-    """The report's HTML text; figures are checked and linked relative to ``folder`` (the report's)."""
+def render_html(
+    title: str, sections: Sequence[Section], folder: Path, meta: Mapping[str, str] | None = None, warnings: Sequence[str] = ()
+) -> str:
+    """The report's HTML text: figures embedded (paths relative to ``folder``, the report's), ``warnings`` boxed above the contents."""
     anchors: dict[int, str] = {}
     _assign_anchors(sections, _Anchors(), anchors)
     body = "".join(_section_html(s, 2, anchors[id(s)], anchors, folder) for s in sections)
@@ -249,22 +260,28 @@ def render_html(title: str, sections: Sequence[Section], folder: Path, meta: Map
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f'<title>{_esc(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n<main id="top">\n'
-        f"<header><h1>{_esc(title)}</h1>\n{meta_html}</header>\n{toc}{body}"
+        f"<header><h1>{_esc(title)}</h1>\n{meta_html}</header>\n{_warnings_html(warnings)}{toc}{body}"
         '<footer>Written by adr1 · <a href="#top">back to top</a></footer>\n</main>\n</body>\n</html>\n'
     )
 
 
-def write_html_report(path: str | os.PathLike[str], title: str, sections: Sequence[Section], meta: Mapping[str, str] | None = None) -> Path:
+def write_html_report(
+    path: str | os.PathLike[str],
+    title: str,
+    sections: Sequence[Section],
+    meta: Mapping[str, str] | None = None,
+    warnings: Sequence[str] = (),
+) -> Path:
     """Write the report to ``path`` (an ``.html`` file, usually ``<folder>/index.html``) atomically; returns it.
 
-    Every figure must already exist inside ``path``'s folder (errors name the file);
-    nothing is written if one does not.
+    Every figure must already exist (errors name the file); nothing is written if one does not.
+    ``warnings`` (plain text, one per item) are shown in a box at the top of the page.
     """
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"report {path}: the file name must end in .html")
     if path.is_dir():
         raise ValueError(f"report {path}: is a folder; give the file, for example {path / 'index.html'}")
-    text = render_html(title, sections, path.parent, meta)
+    text = render_html(title, sections, path.parent, meta, warnings)
     atomic_write_bytes(path, text.encode("utf-8"))
     return path
