@@ -222,6 +222,7 @@ def _rfb_row(f_iou: float, g_iou: float = 20.0, false_alarm: float | None = 5.0)
 
 def _results(**overrides) -> dict:
     """A hand-made results.json: every learned row above its references, every critic discriminating."""
+
     def interval(value: float, low: float, high: float) -> dict:
         return {"value": value, "low": low, "high": high}
 

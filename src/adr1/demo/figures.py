@@ -46,9 +46,7 @@ def tokenizer_reconstructions(demo: Demo, clips: int = 2) -> list[Figure]:
         with torch.no_grad():
             semantics = torch.from_numpy(clip.semantics[frame : frame + 1].astype(np.int64))
             class_logits, ego_logits, _, _ = model(semantics, torch.from_numpy(clip.ego[frame : frame + 1]))
-        truth = FrameView(
-            semantics=clip.semantics[frame], grid=clip.grid, ego=clip.ego[frame], valid=clip.valid[frame], route=clip.route
-        )
+        truth = FrameView(semantics=clip.semantics[frame], grid=clip.grid, ego=clip.ego[frame], valid=clip.valid[frame], route=clip.route)
         decoded = FrameView(
             semantics=class_logits.argmax(1)[0].numpy().astype(np.uint8),
             grid=clip.grid,
@@ -57,7 +55,9 @@ def tokenizer_reconstructions(demo: Demo, clips: int = 2) -> list[Figure]:
             route=clip.route,
         )
         path = side_by_side_png(
-            [truth, decoded], [f"tokenizer input: {clip.id} frame {frame}", "its reconstruction"], demo.pictures / "tokenizer" / f"{clip.id}.png"
+            [truth, decoded],
+            [f"tokenizer input: {clip.id} frame {frame}", "its reconstruction"],
+            demo.pictures / "tokenizer" / f"{clip.id}.png",
         )
         figures.append(Figure(path, f"Tokenizer: the input frame of {split} clip {clip.id} (left) and its reconstruction (right)"))
     return figures

@@ -12,8 +12,9 @@ full batch's; rank 0 writes. On a GPU the forward runs under bfloat16 autocast.
 
 The loop is :func:`adr1.train.loop.fit`: ``out_dir`` holds a checkpoint in the format of
 :mod:`adr1.train.checkpoint` (``config.json`` with ``world_model: "iwm"``, the weights of
-tokenizer and forecaster, and a train state of AdamW moments and RNG), ``metrics.jsonl`` and
-``loss_curve.png``. A rerun with the same settings and tokenizer weights resumes exactly; other
+tokenizer and forecaster, and a train state of AdamW moments and RNG), ``metrics.jsonl`` (at each
+checkpoint also ``val_total``, ``val_tokens``, ``val_fidelity`` and ``val_accuracy``: the same losses on every clip
+of the real store's ``val`` split, without scheduled sampling) and ``loss_curve.png``. A rerun with the same settings and tokenizer weights resumes exactly; other
 settings are refused naming the differing field. The training settings are a
 :class:`~adr1.train.settings.TrainSettings` (defaults :data:`~adr1.world_model.presets.WORLD_MODEL_TRAINING`:
 AdamW (0.9, 0.95), linear warm-up then cosine to 10 %, clipped gradients), the clip mix a
@@ -53,6 +54,10 @@ from adr1.world_model.tokens import TokenTable, tokenize_store
 from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, weights_sha256
 
 CURVE_FILE = "loss_curve.png"
+VALIDATION_SPLIT = "val"
+"""The split of the real store a world model is validated on at each checkpoint (skipped when the store has none)."""
+VALIDATION_KEYS = ("total", "tokens", "fidelity", "accuracy")
+"""The parts of :meth:`ImpartialWorldModel.training_losses` logged as ``val_<key>`` at each checkpoint."""
 FIDELITY_TOKENIZER_LIMIT_M = 2.0
 """Ego-centroid error (m) of the tokenizer's own reconstruction above which the fidelity loss is noise."""
 
@@ -109,8 +114,8 @@ def plot_losses(records: Sequence[dict[str, Any]], path: Path, title: str) -> Pa
     return plot_training_curves(
         records,
         {
-            "losses": ("total", "tokens", "fidelity"),
-            "future-token accuracy": ("accuracy",),
+            "losses": ("total", "tokens", "fidelity", "val_total"),
+            "future-token accuracy": ("accuracy", "val_accuracy"),
             "schedule": ("lr", "scheduled_sampling", "fidelity_weight"),
         },
         path,
@@ -156,9 +161,11 @@ class _ForecasterTrainer:
         ctx: DistributedContext,
         device: torch.device,
         name: str,
+        validation: TrainingData | None = None,
     ) -> None:
         self.generators: dict[str, torch.Generator] = {}
         self.model, self.config, self.settings, self.training, self.meta = model, config, settings, training, meta
+        self.validation = validation
         self.ctx, self.device, self.name = ctx, device, f"train-world-model {name}"
         self.rows = ctx.shard(settings.batch_size)
         self.forecaster: torch.nn.Module = model.forecaster
@@ -194,7 +201,33 @@ class _ForecasterTrainer:
         }
 
     def checkpoint_extra(self, step: int, record: dict[str, Any], final: bool) -> dict[str, Any]:
+        if self.validation is not None:
+            record.update(self.validate(step))
         return {"tokenizer_quality": self.meta["tokenizer_quality"]}
+
+    def validate(self, step: int) -> dict[str, float]:
+        """The losses and accuracy of this step's model on every validation clip (no scheduled sampling), keys ``val_*``."""
+        assert self.validation is not None
+        clips, size, sums = len(self.validation.real), self.settings.batch_size, dict.fromkeys(VALIDATION_KEYS, 0.0)
+        self.model.eval()
+        try:
+            with torch.no_grad():
+                for start in range(0, clips, size):
+                    rows = np.arange(start, min(start + size, clips))
+                    tokens, poses = (t.to(self.device) for t in self.validation.rows(rows, self.config.history, self.config.future))
+                    parts = self.model.training_losses(
+                        tokens,
+                        poses,
+                        0.0,
+                        _generators(self.settings.seed, step, range(start, start + len(rows))),
+                        self.model.forecaster,
+                        fidelity_weight_at(self.config, step, self.settings.steps),
+                    )
+                    for key in VALIDATION_KEYS:
+                        sums[key] += float(parts[key]) * len(rows)
+        finally:
+            self.model.train()
+        return {f"val_{key}": value / clips for key, value in sums.items()}
 
     def postfix(self, record: dict[str, Any]) -> dict[str, str]:
         return {"loss": f"{record['total']:.3f}", "acc": f"{record['accuracy']:.3f}", "fid": f"{record['fidelity']:.2f}"}
@@ -259,10 +292,13 @@ def _train(
         cf_store = counterfactual if isinstance(counterfactual, DatasetStore) else DatasetStore.open(counterfactual)
     real: TokenTable | None = None
     cf: TokenTable | None = None
+    val: TokenTable | None = None
     for turn in ("main", "others"):  # rank 0 fills the cache, the others then read it
         if (turn == "main") == ctx.is_main:
             real = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
             cf = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
+            if ctx.is_main and VALIDATION_SPLIT in store.splits():
+                val = tokenize_store(tokenizer, store, VALIDATION_SPLIT, cache, progress=progress)
         ctx.barrier()
     assert real is not None  # every rank took one of the two turns
     training = TrainingData(real, cf, mixing.real_ratio, settings.seed)
@@ -282,6 +318,7 @@ def _train(
     }
     torch.manual_seed(settings.seed)
     model = ImpartialWorldModel(tokenizer, config, name=out.name).to(device)
-    trainer = _ForecasterTrainer(model, config, settings, training, meta, ctx, device, out.name)
+    validation = None if val is None else TrainingData(val, None, 1.0, settings.seed)
+    trainer = _ForecasterTrainer(model, config, settings, training, meta, ctx, device, out.name, validation)
     result = fit(trainer, out, settings, ctx, stop=until, progress=progress)
     return {"step": result.step, "last": result.records[-1] if result.records else None, "out": str(out)}
