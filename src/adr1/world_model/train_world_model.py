@@ -13,9 +13,10 @@ full batch's; rank 0 writes. On a GPU the forward runs under bfloat16 autocast.
 The loop is :func:`adr1.train.loop.fit`: ``out_dir`` holds a checkpoint in the format of
 :mod:`adr1.train.checkpoint` (``config.json`` with ``world_model: "iwm"``, the weights of
 tokenizer and forecaster, and a train state of AdamW moments and RNG), ``metrics.jsonl`` (at each
-checkpoint also ``val_total``, ``val_tokens``, ``val_fidelity`` and ``val_accuracy``: the same losses on every clip
-of the real store's ``val`` split, without scheduled sampling) and ``loss_curve.png``. A rerun with the same settings and tokenizer weights resumes exactly; other
-settings are refused naming the differing field. The training settings are a
+checkpoint also ``val_total``, ``val_tokens``, ``val_fidelity`` and ``val_accuracy``: the same losses on
+every clip of the real store's ``val`` split, without scheduled sampling) and ``loss_curve.png``. A
+rerun with the same settings and tokenizer weights resumes exactly; other settings are refused
+naming the differing field. The training settings are a
 :class:`~adr1.train.settings.TrainSettings` (defaults :data:`~adr1.world_model.presets.WORLD_MODEL_TRAINING`:
 AdamW (0.9, 0.95), linear warm-up then cosine to 10 %, clipped gradients), the clip mix a
 :class:`~adr1.world_model.presets.MixingSettings`; ``config.json`` keeps them under ``training``
