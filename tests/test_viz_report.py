@@ -322,3 +322,31 @@ def test_learned_planners_below_constant_velocity_their_il_start_or_their_null_c
     # a null control below its IL start is no finding (it is not meant to beat it); the IL planner below constant velocity is
     found = result_warnings(_results(**{"pdm__diffusion-drive+null": {"pdms": 0.60}, "pdm__diffusion-drive": {"pdms": 0.45}}))
     assert [w["row"] for w in found] == ["diffusion-drive"]
+
+
+def test_log_panels_span_the_data_not_five_empty_decades() -> None:
+    from adr1.train.curves import log_axis
+
+    assert log_axis([1.5, 7.0]) == (pytest.approx(7e-3), 1.5)  # the axis starts at the smallest value
+    assert log_axis([1e-6, 0.0, 2.0]) == (pytest.approx(2e-3), pytest.approx(2e-3))  # a fidelity of 1e-6 sits on the floor
+    assert log_axis([0.0]) == (1e-6, 1e-6) and log_axis([]) == (1e-6, 1e-6)
+
+
+def test_imagination_gifs_show_the_shared_history_in_every_panel(tmp_path: Path) -> None:
+    from adr1.occupancy.classes import CLASS_ID, FREE
+    from adr1.occupancy.grid import TINY
+    from adr1.viz import FrameSequence, side_by_side_gif
+
+    frames, history = 5, 3
+    semantics = np.full((frames, *TINY.shape), FREE, dtype=np.uint8)
+    semantics[:, :, : TINY.shape[1] // 2, 0] = CLASS_ID["driveable_surface"]
+    truth = FrameSequence(semantics=semantics, grid=TINY, history=history, name="truth")
+    imagined = FrameSequence(semantics=semantics[history:].copy(), grid=TINY, start=history, history=history, name="imagined")
+    imagined.semantics[:, :, :, 0] = CLASS_ID["vegetation"]
+    gif = iio.imread(side_by_side_gif([truth, imagined], ["true future", "model imagines"], tmp_path / "pair.gif"), index=None)
+    assert gif.shape[0] == frames
+    width, below_title = gif.shape[2] // 2, gif.shape[1] // 5
+    for k in range(frames):
+        left, right = gif[k, below_title:, :width], gif[k, below_title:, width:]
+        # a history frame (up to t) is the same picture in both panels; a future frame is each sequence's own
+        assert np.array_equal(left, right) == (k < history), k

@@ -16,6 +16,14 @@ LOG_DECADES = 3.0
 """A log-scale panel spans at most this many decades below its largest value; smaller values sit on its bottom edge."""
 
 
+def log_axis(values: Sequence[float]) -> tuple[float, float]:
+    """``(floor, bottom)`` of a log-scale panel of ``values``: values below ``floor`` (:data:`LOG_DECADES` decades under the
+    largest; 1e-6 without a positive value) are drawn at it, and the axis starts at ``bottom``, the smallest value drawn."""
+    top = max(values, default=0.0)
+    floor = top * 10.0**-LOG_DECADES if top > 0 else 1e-6
+    return floor, max(floor, min(values, default=floor))
+
+
 def plot_training_curves(
     records: Sequence[Mapping[str, Any]],
     panels: Mapping[str, Sequence[str]],
@@ -38,12 +46,7 @@ def plot_training_curves(
     for ax, (title, keys) in zip(axes[0], panels.items()):
         series = {key: [(r["step"], float(r[key])) for r in records if r.get(key) is not None] for key in keys}
         series = {key: points for key, points in series.items() if points}
-        floor = None
-        if title in log_scale:
-            values = [v for points in series.values() for _, v in points]
-            top = max(values, default=0.0)
-            floor = top * 10.0**-LOG_DECADES if top > 0 else 1e-6
-            low = max(floor, min(values, default=floor))
+        floor, low = log_axis([v for points in series.values() for _, v in points]) if title in log_scale else (None, None)
         clipped = False
         for key, points in series.items():
             steps, values = zip(*points)
@@ -53,7 +56,7 @@ def plot_training_curves(
             ax.plot(steps, values, label=key, marker="o" if len(points) <= MARKER_POINTS else None, markersize=4)
         if floor is not None:
             ax.set_yscale("log")
-            if series:
+            if series and low is not None:
                 ax.set_ylim(bottom=low * 0.8)
             if clipped:
                 ax.text(0.01, 0.01, f"values below {floor:.1e} drawn at the bottom", transform=ax.transAxes, fontsize=7, color="grey")
