@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
+from html import escape as html_escape
 
 import pytest
 
 from adr1.benchmark.result import RFBResult
 from adr1.cli import main
+from adr1.data.store import DatasetStore
 from adr1.demo.config import DemoConfig
 from adr1.demo.pipeline import STAGES, DemoError, run_demo
+from adr1.demo.warning_rules import result_warnings
 from adr1.planning.evaluation_result import PDMEvaluation
+from adr1.provenance import provenance
 
 
 @pytest.fixture(scope="module")
@@ -21,14 +26,41 @@ def demo_dir(tmp_path_factory: pytest.TempPathFactory):
     return out
 
 
-def test_every_stage_runs_and_the_report_links_existing_files(demo_dir):
+def test_every_stage_runs_and_the_report_opens_from_a_copied_index_html_alone(demo_dir, tmp_path):
     state = json.loads((demo_dir / "demo.json").read_text())
     assert list(state["stages"]) == list(STAGES)
-    html = (demo_dir / "index.html").read_text()
-    for needle in ("Risk Foreseeing Benchmark", "PDM score", "diffusion-drive+iwm", "dit-ddim+oracle"):
+    copy = tmp_path / "index.html"
+    shutil.copy(demo_dir / "index.html", copy)
+    html = copy.read_text()
+    for needle in ("Risk Foreseeing Benchmark", "per failure type", "PDM score", "diffusion-drive+iwm", "dit-ddim+oracle", "git commit"):
         assert needle in html
-    for src in (part.split('"', 1)[0] for part in html.split('src="')[1:]):
-        assert (demo_dir / src).is_file(), src
+    sources = [part.split('"', 1)[0] for part in html.split('src="')[1:]]
+    assert sources and all(src.startswith(("data:image/png;base64,", "data:image/gif;base64,")) for src in sources)
+    assert all(href.startswith("#") for href in (part.split('"', 1)[0] for part in html.split('href="')[1:]))
+    # the pictures added for issue 15: tokenizer reconstructions, both world models on one plot, every critic of a planner on one
+    for picture in ("tokenizer", "world_models.png", "grpo-diffusion-drive.png", "grpo-dit-ddim.png"):
+        assert (demo_dir / "pictures" / picture).exists(), picture
+
+
+def test_the_report_shows_its_warnings(demo_dir):
+    results = json.loads((demo_dir / "results.json").read_text())
+    assert results["warnings"] == result_warnings(results)
+    # two training steps make a world model far worse than warp-last, which keeps the ground exact
+    assert ("below-reference", "iwm") in {(w["rule"], w["row"]) for w in results["warnings"]}
+    html = (demo_dir / "index.html").read_text()
+    box = html[html.index('<div class="warnings"') : html.index('<nav class="toc"')]
+    assert f"Warnings ({len(results['warnings'])})" in box
+    assert all(html_escape(w["message"]) in box for w in results["warnings"])
+
+
+def test_results_and_every_checkpoint_say_what_made_them(demo_dir):
+    results = json.loads((demo_dir / "results.json").read_text())
+    assert results["provenance"] == json.loads(json.dumps(provenance()))
+    for folder in ("world_models/tokenizer", "world_models/iwm", "policies/dit-ddim", "refined/diffusion-drive-iwm"):
+        assert json.loads((demo_dir / folder / "config.json").read_text())["provenance"] == results["provenance"], folder
+    if "val" in DatasetStore.open(demo_dir / "data").splits():
+        last = json.loads((demo_dir / "world_models" / "iwm" / "metrics.jsonl").read_text().splitlines()[-1])
+        assert {"val_total", "val_accuracy"} <= set(last)
 
 
 def test_results_json_holds_every_rfb_and_pdm_row(demo_dir):
@@ -120,6 +152,17 @@ def test_a_rerun_skips_finished_stages_and_other_settings_are_refused(demo_dir):
         run_demo(demo_dir, seed=4, config=DemoConfig.minimal(), progress=False, say=said.append)
     with pytest.raises(DemoError, match=r"\['refine'\].*refine_steps"):
         run_demo(demo_dir, seed=3, config=replace(DemoConfig.minimal(), refine_steps=2), progress=False, say=said.append)
+
+
+def test_a_minimal_folder_rerun_without_minimal_says_what_the_folder_holds(demo_dir, capsys):
+    with pytest.raises(
+        DemoError, match=r"made by `adr1 demo --minimal` \(preset minimal\), this run asks for preset main; rerun with --minimal"
+    ):
+        run_demo(demo_dir, seed=3, config=DemoConfig(), progress=False, say=lambda _: None)
+    capsys.readouterr()
+    assert main(["demo", "--seed", "3", "--out", str(demo_dir), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("adr1 demo: error: ") and "rerun with --minimal, or use a new --out" in err
 
 
 def test_config_checks_its_refinements():

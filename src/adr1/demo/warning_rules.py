@@ -132,11 +132,11 @@ def critic_warnings(results: Mapping[str, Any]) -> list[dict[str, str]]:
         share = run.get("collision_share")
         if not share or share.get("min") is None:
             continue
-        steps = run.get("steps")
+        steps = f"{run.get('steps')} step{'' if run.get('steps') == 1 else 's'}"
         if share["min"] >= DEGENERATE_SHARE:
-            verdict = f"at least {DEGENERATE_SHARE:.2f} at every one of its {steps} steps: it calls (nearly) every candidate a collision"
+            verdict = f"at least {DEGENERATE_SHARE:.2f} at every one of its {steps}: it calls (nearly) every candidate a collision"
         elif share["max"] <= 1 - DEGENERATE_SHARE:
-            verdict = f"at most {1 - DEGENERATE_SHARE:.2f} at every one of its {steps} steps: it calls (nearly) no candidate a collision"
+            verdict = f"at most {1 - DEGENERATE_SHARE:.2f} at every one of its {steps}: it calls (nearly) no candidate a collision"
         else:
             continue
         out.append(
