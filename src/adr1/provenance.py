@@ -45,14 +45,20 @@ def _device() -> str:
 
 
 @functools.cache
-def provenance() -> dict[str, Any]:
-    """``git_commit`` (``None`` outside a checkout) and ``git_dirty`` (uncommitted changes to tracked files; ``None`` likewise),
-    ``adr1``, ``python``, ``torch`` and ``numpy`` versions (``None`` when not installed), ``device`` and ``platform``."""
+def _code() -> tuple[str | None, bool | None]:
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return commit, None if status is None else bool(status)
+
+
+def provenance() -> dict[str, Any]:
+    """``git_commit`` (``None`` outside a checkout) and ``git_dirty`` (uncommitted changes to tracked files; ``None`` likewise),
+    ``adr1``, ``python``, ``torch`` and ``numpy`` versions (``None`` when not installed), ``device`` and ``platform``.
+    The git state is read once per process."""
+    commit, dirty = _code()
     return {
         "git_commit": commit,
-        "git_dirty": None if status is None else bool(status),
+        "git_dirty": dirty,
         "adr1": __version__,
         "python": platform.python_version(),
         "torch": _version("torch"),
