@@ -16,6 +16,7 @@ from adr1.cli import main
 from adr1.counterfactual import FAILURE_MODES, SynthesisConfig, failure_frames, judge, synthesize
 from adr1.counterfactual.gallery import future_gif, gallery_figure, pool_examples
 from adr1.data import DatasetStore, StoreError
+from adr1.data.store_lock import LOCK_FILE
 from adr1.occupancy import GridMismatchError
 from adr1.viz import save_figure_png
 
@@ -56,7 +57,8 @@ def test_cli_writes_both_stores_with_summaries(pools) -> None:
     assert s["accepted"] == {"dynamic": 2, "static": 2, "offroad": 2} and s["accepted_total"] == TRAIN
     assert s["mix"] == pytest.approx({"dynamic": 1 / 3, "static": 1 / 3, "offroad": 1 / 3}, abs=1e-3)
     assert set(s["rejected"]) == {"no_target", "limits", "leaves_grid", "not_reached", "wrong_failure_first"}
-    assert s["candidates_tried"] >= TRAIN and sum(s["step_share"].values()) == pytest.approx(1.0, abs=1e-3)
+    assert s["candidates_tried"] >= TRAIN and "step_share" not in s and "seconds" not in s  # one run's timings are printed, not stored
+    assert "time share: load" in printed
     assert len(train.entries()) == TRAIN and train.splits()["train"] == TRAIN
     assert [e for e in train.entries() if e["failure"] == "none"] == []
     assert "pool train" in printed and "pool rfb" in printed and "rejected candidates" in printed
@@ -107,14 +109,14 @@ def test_every_stored_failure_verifies(pools) -> None:
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file() and p.name != "dataset.json"}
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file() and p.name != LOCK_FILE}
 
 
 def test_same_seed_same_bytes_and_resume(tiny_dataset, tmp_path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
     synthesize(tiny_dataset.root, a, train_clips=3, rfb_clips=0, seed=9, progress=False)
     synthesize(tiny_dataset.root, b, train_clips=3, rfb_clips=0, seed=9, progress=False)
-    assert _files(a / "train") == _files(b / "train") and len(_files(a / "train")) == 4  # 3 clips + manifest
+    assert _files(a / "train") == _files(b / "train") and len(_files(a / "train")) == 5  # 3 clips, manifest, dataset.json
     # Interrupt: lose the last manifest line and its file, then rerun with the same arguments.
     manifest = b / "train" / "manifest.jsonl"
     lines = manifest.read_text().splitlines(keepends=True)

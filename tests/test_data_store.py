@@ -78,7 +78,7 @@ def test_orphan_file_from_an_interrupted_add_is_rewritten(tmp_path: Path) -> Non
     store.add(make_clip("a"), "train")
     orphan = store.root / "clips/b.npz"
     orphan.write_bytes(b"half a file")  # crashed after writing, before the manifest line
-    store = DatasetStore.open(store.root)
+    store = DatasetStore.open(store.root, writable=True)
     assert not store.has("b")
     store.add(make_clip("b"), "train")
     assert store.verify() == []
@@ -94,7 +94,7 @@ def test_truncated_last_manifest_line_is_dropped(tmp_path: Path) -> None:
     cut = data[: data.rindex(b"\n", 0, len(data) - 1) + 1 + 25]  # line 2 cut after 25 bytes
     manifest.write_bytes(cut)
     with pytest.warns(UserWarning, match=r"manifest\.jsonl: dropping a partial last line \(line 2"):
-        store = DatasetStore.open(store.root)
+        store = DatasetStore.open(store.root, writable=True)
     assert [e["id"] for e in store.entries()] == ["a"]
     store.add(make_clip("b"), "train")  # the resumed run adds it again
     store.add(make_clip("c"), "val")
@@ -189,9 +189,13 @@ def test_load_checks_the_grid_of_the_file(tmp_path: Path) -> None:
     store = _store(tmp_path)
     store.add(make_clip("a"), "train")
     other = GridSpec(shape=(8, 8, 4), voxel=(2.0, 2.0, 2.0), range_min=(-8.0, -8.0, -1.0))
-    save_clip(store.root / "clips/a.npz", make_clip("a", grid=other))  # replaced behind the store's back
-    with pytest.raises(GridMismatchError, match=r"clips/a\.npz"):
+    digest = save_clip(store.root / "clips/a.npz", make_clip("a", grid=other))  # replaced behind the store's back
+    with pytest.raises(StoreError, match=r"clips/a\.npz: does not match its sha256"):
         store.load("a")
+    manifest = store.root / "manifest.jsonl"
+    manifest.write_text(json.dumps(_manifest_lines(store)[0] | {"sha256": digest}) + "\n")  # ... and its manifest line too
+    with pytest.raises(GridMismatchError, match=r"clips/a\.npz"):
+        DatasetStore.open(store.root).load("a")
 
 
 def test_summary_update_is_persisted(tmp_path: Path) -> None:
@@ -201,4 +205,4 @@ def test_summary_update_is_persisted(tmp_path: Path) -> None:
     reopened = DatasetStore.open(store.root)
     assert reopened.summary == {"clips": 3, "failures": {"offroad": 1}}
     assert reopened.config == CONFIG and reopened.name == "unit" and reopened.grid == GRID
-    assert sorted(p.name for p in store.root.iterdir()) == ["dataset.json", "manifest.jsonl"]
+    assert sorted(p.name for p in store.root.iterdir()) == [".writer.lock", "dataset.json", "manifest.jsonl"]

@@ -25,7 +25,10 @@ writes identical files; growing ``--train-clips`` or ``--rfb-clips`` extends a p
 Manifest lines of failure clips carry ``log``, ``source_id``, ``role`` (failure / safe),
 ``planned_frame`` (k* as a clip frame index), ``target_label``, ``agent_id``,
 ``offroad_frame`` (first off-road frame or -1) and the candidates rejected before it
-(``rejected``, ``limit_violations``), so the summary of a resumed run counts them too.
+(``rejected``, ``limit_violations``), so the summary of a resumed run counts them too. The
+summary stored in ``dataset.json`` holds only what the pool is (recomputed on every run, the
+same for a resumed run as for an uninterrupted one); this run's new clips and timings
+(:data:`RUN_KEYS`) are returned and printed, not stored.
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ DEFAULT_SPLITS: dict[str, tuple[str, ...]] = {"train": ("train",), "rfb": ("val"
 PAPER_TRAIN_CLIPS = 1800
 PAPER_RFB_CLIPS = 450
 _POOL_CODE = {"train": 1, "rfb": 2}
+RUN_KEYS: tuple[str, ...] = ("new_clips", "seconds", "clips_per_second", "step_seconds", "step_share")
+"""Summary keys that describe one run rather than the pool: returned by :func:`synthesize`, not stored."""
 PathLike = str | os.PathLike[str]
 
 
@@ -107,14 +112,17 @@ def _open_pool(root: Path, source: DatasetStore, settings: dict[str, Any]) -> Da
     """Create the pool store, or reopen it to resume if it was made with the same settings."""
     name = f"counterfactual-{settings['pool']}"
     if (root / "dataset.json").is_file():
-        store = DatasetStore.open(root)
-        store.grid.require_same(source.grid, f"pool {root} (dataset.json) against source {source.root}")
-        stored = store.config.get("settings")
-        if stored != settings:
-            raise StoreError(
-                f"{root}: was synthesised with different settings ({root / 'dataset.json'} key 'config.settings');"
-                " rerun with the same seed, mix and config, or choose a new --out"
-            )
+        store = DatasetStore.open(root, writable=True)
+        try:
+            store.grid.require_same(source.grid, f"pool {root} (dataset.json) against source {source.root}")
+            if store.config.get("settings") != settings:
+                raise StoreError(
+                    f"{root}: was synthesised with different settings ({root / 'dataset.json'} key 'config.settings');"
+                    " rerun with the same seed, mix and config, or choose a new --out"
+                )
+        except BaseException:
+            store.close()
+            raise
         return store
     return DatasetStore.create(root, source.grid, name, {"settings": settings, "source_path": str(Path(source.root).resolve())})
 
@@ -314,9 +322,9 @@ def synthesize(
         if sizes[pool] == 0:
             continue
         settings = _settings(pool, source, seed, mix, config, splits[pool], spec)
-        store = _open_pool(Path(out) / pool, source, settings)
-        summary = _PoolFiller(pool, store, source, groups[pool], sizes[pool], mix, seed, config, spec, progress).run()
-        store.update_summary(summary)
+        with _open_pool(Path(out) / pool, source, settings) as store:
+            summary = _PoolFiller(pool, store, source, groups[pool], sizes[pool], mix, seed, config, spec, progress).run()
+            store.update_summary({k: v for k, v in summary.items() if k not in RUN_KEYS})
         summaries[pool] = summary
     return summaries
 

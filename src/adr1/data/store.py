@@ -6,6 +6,7 @@ Layout of a store folder::
     manifest.jsonl    one JSON object per stored item, appended as items are added
     clips/<id>.npz    clip files          (adr1.data.clip_io format)
     scenarios/<id>.npz scenario files
+    .writer.lock      the writer lock (empty; see :mod:`adr1.data.store_lock`)
 
 A manifest line holds ``id``, ``split`` (train / val / test), ``source``, ``failure``
 (none / offroad / static / dynamic), ``file`` (path relative to the store), ``sha256`` (of
@@ -16,23 +17,34 @@ Crash safety: an item's file is written atomically *before* its manifest line, a
 is appended with one write followed by flush and fsync. An item is stored once its line is
 complete, so a run interrupted at any point resumes by adding the same items again: the
 ones in the manifest are skipped, an orphaned file is simply rewritten, and a partial final
-manifest line (a crash mid-append) is dropped with a warning when the store is opened.
-``dataset.json`` is only ever replaced atomically. One process writes to a store at a time.
+manifest line (a crash mid-append) is cut off with a warning when a writer reopens the store
+(a reader ignores it, with a warning). ``dataset.json`` is written last when a store is
+created and only ever replaced atomically, so a folder without it holds at most the empty
+manifest and temporary files of a creation that was cut short, and is taken over again.
+
+One writer per store: :meth:`DatasetStore.create` and ``open(writable=True)`` take the
+store's writer lock, and a second process is refused. Nothing in the manifest is trusted:
+a ``file`` must be a relative path inside the store (no ``..``, no absolute path, no
+symbolic link on the way), and every load checks the file's sha256 against the manifest.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
 import re
+import stat
 import warnings
 from collections import Counter
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
+from adr1.data.store_lock import LOCK_FILE, WriterLock
 from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import read_json_object
@@ -46,6 +58,11 @@ DATASET_FILE = "dataset.json"
 MANIFEST_FILE = "manifest.jsonl"
 REQUIRED_ENTRY_KEYS: tuple[str, ...] = ("id", "split", "source", "failure", "file", "sha256", "kind")
 _ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}")
+_PATH_PART = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,254}")
+"""One component of a path inside a store: no empty, hidden, ``.`` or ``..`` part."""
+_TEMPORARY = re.compile(r"\..+\.tmp")
+"""Names of the temporary files :func:`adr1.io.atomic.atomic_write_bytes` leaves if killed."""
+_CREATION_LEFTOVERS = re.compile(rf"\.({re.escape(DATASET_FILE)}|{re.escape(MANIFEST_FILE)})\..+\.tmp")
 
 PathLike = str | os.PathLike[str]
 
@@ -61,12 +78,51 @@ def _json_bytes(obj: Any, where: str) -> bytes:
         raise StoreError(f"{where}: not JSON-serialisable: {err}") from None
 
 
+def _open_regular(path: Path, flags: int = os.O_RDONLY) -> int:
+    """A descriptor of the regular file ``path``, refusing a symbolic link or anything but a plain file."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise StoreError(f"{path}: is a symbolic link; a dataset store's files must be its own (copy the file instead)") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise StoreError(f"{path}: is not a regular file")
+    return fd
+
+
+def _read_regular(path: Path) -> bytes:
+    with os.fdopen(_open_regular(path), "rb") as f:
+        return f.read()
+
+
 def _sha256_file(path: Path) -> str:
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
+    with os.fdopen(_open_regular(path), "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def check_relative_path(relative: Any, where: str) -> str:
+    """``relative`` if it is a path inside a store: ``/``-separated names, not absolute, no ``..``, ``.``, hidden or empty part."""
+    if not isinstance(relative, str) or not all(_PATH_PART.fullmatch(part) for part in relative.split("/")):
+        raise StoreError(
+            f"{where}: {relative!r} is not a path inside the store (a relative, '/'-separated path of plain names: no '..', no absolute path)"
+        )
+    return relative
+
+
+def confined_path(root: Path, relative: Any, where: str) -> Path:
+    """The path of ``relative`` inside store folder ``root``, refused if it leaves the store or passes a symbolic link.
+
+    The file need not exist yet (the check also guards writes).
+    """
+    path = root / check_relative_path(relative, where)
+    if os.path.realpath(path) != os.path.join(os.path.realpath(root), *relative.split("/")):
+        raise StoreError(f"{where}: {path} passes through a symbolic link; a dataset store's files must be its own (no links out of the store)")
+    return path
 
 
 def _check_entry(entry: Any, where: str) -> dict[str, Any]:
@@ -83,6 +139,7 @@ def _check_entry(entry: Any, where: str) -> dict[str, Any]:
             raise StoreError(f"{where}: key {key!r} must be one of {allowed}, got {entry[key]!r}")
     if not _ID_PATTERN.fullmatch(entry["id"]):
         raise StoreError(f"{where}: id {entry['id']!r} is not a valid item id")
+    check_relative_path(entry["file"], f"{where}: key 'file'")
     return entry
 
 
@@ -90,7 +147,7 @@ def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str
     """Validate ``item`` and write its file atomically under store folder ``root``.
 
     Returns the manifest entry to pass to :meth:`DatasetStore.commit`. Safe to call from
-    several processes at once for different ids.
+    several processes at once for different ids (the process that commits holds the lock).
     """
     root = Path(root)
     clip = item.clip if isinstance(item, Scenario) else item
@@ -124,18 +181,25 @@ def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str
         **extra,
     }
     _json_bytes(entry, f"store {root}: manifest entry for {clip.id!r}")
-    entry["sha256"] = save_scenario(root / relative, item) if isinstance(item, Scenario) else save_clip(root / relative, item)
+    path = confined_path(root, relative, f"store {root}: clip {clip.id!r}")
+    entry["sha256"] = save_scenario(path, item) if isinstance(item, Scenario) else save_clip(path, item)
     return entry
 
 
 class DatasetStore:
-    """A dataset folder of clips and scenarios; build with :meth:`create` or :meth:`open`."""
+    """A dataset folder of clips and scenarios; build with :meth:`create` or :meth:`open`.
 
-    def __init__(self, root: Path, info: dict[str, Any], entries: list[dict[str, Any]], manifest_size: int) -> None:
+    A store opened for writing holds the store's writer lock until :meth:`close` (or the end
+    of a ``with`` block, or of the process).
+    """
+
+    def __init__(
+        self, root: Path, info: dict[str, Any], entries: list[dict[str, Any]], manifest_size: int, lock: WriterLock | None
+    ) -> None:
         """Internal: use :meth:`create` or :meth:`open`.
 
-        ``manifest_size`` is the byte length of the complete manifest lines; anything after
-        it (a partial line) is cut off before the next append.
+        ``manifest_size`` is the byte length of the complete manifest lines; ``lock`` is the
+        writer lock of a store opened for writing (``None``: read only).
         """
         self.root = root
         self._info = info
@@ -143,40 +207,111 @@ class DatasetStore:
         self._entries = entries
         self._index = {e["id"]: i for i, e in enumerate(entries)}
         self._manifest_size = manifest_size
+        self._lock = lock
 
     # -- construction -----------------------------------------------------------------------
 
     @classmethod
     def create(cls, root: PathLike, grid: GridSpec, name: str, config: dict[str, Any] | None = None) -> DatasetStore:
-        """Create a store at ``root``, or reopen the one already there to resume adding to it.
+        """Create a store at ``root`` and open it for writing, or reopen the one already there to resume adding to it.
 
         An existing store must have the same grid (else :class:`GridMismatchError`); if its
         name or config differ, a warning says so and the stored ones are kept. A non-empty
-        folder that is not a store is refused (:class:`StoreError`).
+        folder that is not a store is refused (:class:`StoreError`); one that holds only what
+        an interrupted creation leaves (an empty manifest, temporary files) is taken over.
+        Another process writing to the store raises :class:`~adr1.data.store_lock.StoreBusyError`.
         """
         root = Path(root)
-        if (root / DATASET_FILE).is_file():
-            store = cls.open(root)
-            store.grid.require_same(grid, f"store {root} ({DATASET_FILE})")
-            if store.name != name or store.config != json.loads(_json_bytes(config or {}, f"store {root}: config")):
-                warnings.warn(f"store {root}: reopened with a different name or config; keeping the stored ones", stacklevel=2)
-            return store
-        if root.exists() and (not root.is_dir() or any(root.iterdir())):
-            raise StoreError(f"{root}: exists and is not an empty folder or a dataset store (no {DATASET_FILE}); refusing to write there")
         info = {"schema_version": STORE_SCHEMA_VERSION, "name": name, "grid": grid.to_dict(), "config": config or {}, "summary": {}}
         data = _json_bytes(info, f"store {root}: config")
-        root.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(root / MANIFEST_FILE, b"")
-        atomic_write_bytes(root / DATASET_FILE, data)
-        return cls.open(root)
+        if not (root / DATASET_FILE).is_file():
+            cls._require_unused(root)
+            root.mkdir(parents=True, exist_ok=True)
+            lock = WriterLock(root)
+            try:
+                if not (root / DATASET_FILE).is_file():  # not created by another process meanwhile
+                    cls._require_unused(root)
+                    cls._remove_temporaries(root)
+                    atomic_write_bytes(root / MANIFEST_FILE, b"")
+                    atomic_write_bytes(root / DATASET_FILE, data)
+                return cls._create_or_resume(root, grid, info)
+            finally:
+                lock.release()
+        return cls._create_or_resume(root, grid, info)
 
     @classmethod
-    def open(cls, root: PathLike) -> DatasetStore:
-        """Open an existing store; errors name the file (and manifest line) that is wrong."""
+    def _create_or_resume(cls, root: Path, grid: GridSpec, info: dict[str, Any]) -> DatasetStore:
+        store = cls.open(root, writable=True)
+        try:
+            store.grid.require_same(grid, f"store {root} ({DATASET_FILE})")
+        except BaseException:
+            store.close()
+            raise
+        if store.name != info["name"] or store.config != json.loads(_json_bytes(info["config"], f"store {root}: config")):
+            warnings.warn(f"store {root}: reopened with a different name or config; keeping the stored ones", stacklevel=3)
+        return store
+
+    @staticmethod
+    def _require_unused(root: Path) -> None:
+        """Refuse ``root`` unless it is absent, empty, or holds only what an interrupted creation leaves."""
+        if not root.exists():
+            return
+        foreign = None if root.is_dir() else root
+        if foreign is None:
+            for path in root.iterdir():
+                ours = path.name == LOCK_FILE or _CREATION_LEFTOVERS.fullmatch(path.name)
+                empty_manifest = path.name == MANIFEST_FILE and not path.is_symlink() and path.is_file() and path.stat().st_size == 0
+                if not (ours or empty_manifest):
+                    foreign = path
+                    break
+        if foreign is not None:
+            raise StoreError(
+                f"{root}: exists and is not an empty folder or a dataset store (no {DATASET_FILE}; it holds {foreign.name});"
+                " refusing to write there"
+            )
+
+    @staticmethod
+    def _remove_temporaries(root: Path) -> None:
+        """Remove the temporary files of writes that a killed run left (the caller holds the writer lock)."""
+        for path in root.iterdir():
+            if _CREATION_LEFTOVERS.fullmatch(path.name):
+                path.unlink()
+            elif path.is_dir() and not path.is_symlink():
+                for inner in path.iterdir():
+                    if _TEMPORARY.fullmatch(inner.name) and not inner.is_dir():
+                        inner.unlink()
+
+    @classmethod
+    def open(cls, root: PathLike, writable: bool = False) -> DatasetStore:
+        """Open an existing store; errors name the file (and manifest line) that is wrong.
+
+        ``writable`` takes the writer lock (:class:`~adr1.data.store_lock.StoreBusyError` if
+        another process holds it), cuts off a partial last manifest line and removes temporary
+        files left by a killed run; a store opened without it can only be read.
+        """
         root = Path(root)
-        info_path, manifest_path = root / DATASET_FILE, root / MANIFEST_FILE
-        if not info_path.is_file():
+        if not (root / DATASET_FILE).is_file():
             raise FileNotFoundError(2, f"not a dataset store (no {DATASET_FILE})", str(root))
+        lock = WriterLock(root) if writable else None
+        try:
+            info = cls._read_info(root)
+            manifest_path = root / MANIFEST_FILE
+            if not manifest_path.is_file():
+                raise FileNotFoundError(2, "dataset store has no manifest", str(manifest_path))
+            if lock is not None:
+                cls._remove_temporaries(root)
+            entries, good_size = cls._read_manifest(manifest_path, repair=lock is not None)
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            raise
+        return cls(root, info, entries, good_size, lock)
+
+    @staticmethod
+    def _read_info(root: Path) -> dict[str, Any]:
+        info_path = root / DATASET_FILE
+        if info_path.is_symlink():
+            raise StoreError(f"{info_path}: is a symbolic link; a dataset store's files must be its own (copy the file instead)")
         info = read_json_object(info_path, StoreError, f"not a dataset store (no {DATASET_FILE})")
         if info.get("schema_version") != STORE_SCHEMA_VERSION:
             raise StoreError(f"{info_path}: unknown schema_version {info.get('schema_version')!r} (this adr1 reads {STORE_SCHEMA_VERSION})")
@@ -187,23 +322,30 @@ class DatasetStore:
             GridSpec.from_dict(info["grid"])
         except (ValueError, TypeError) as err:
             raise StoreError(f"{info_path}: key 'grid' is not a grid spec: {err}") from None
-        if not manifest_path.is_file():
-            raise FileNotFoundError(2, "dataset store has no manifest", str(manifest_path))
-        entries, good_size = cls._read_manifest(manifest_path)
-        return cls(root, info, entries, good_size)
+        return info
 
     @staticmethod
-    def _read_manifest(path: Path) -> tuple[list[dict[str, Any]], int]:
-        """Parsed manifest lines and the byte length they span (a partial last line excluded)."""
-        data = path.read_bytes()
+    def _read_manifest(path: Path, repair: bool = False) -> tuple[list[dict[str, Any]], int]:
+        """Parsed manifest lines and the byte length they span (a partial last line excluded).
+
+        With ``repair`` (a writer), a partial last line is cut off the file; a reader leaves it.
+        """
+        data = _read_regular(path)
         good_size = data.rfind(b"\n") + 1
         if good_size < len(data):
             line = data.count(b"\n") + 1
-            warnings.warn(
-                f"{path}: dropping a partial last line (line {line}, {len(data) - good_size} bytes)"
-                " left by an interrupted write; that item will be rewritten when it is added again",
-                stacklevel=3,
-            )
+            what = f"{path}: dropping a partial last line (line {line}, {len(data) - good_size} bytes"
+            what += ", NUL bytes)" if data[good_size:].strip(b"\0") == b"" else ")"
+            if repair:
+                with os.fdopen(_open_regular(path, os.O_RDWR), "r+b") as f:
+                    f.truncate(good_size)
+                    os.fsync(f.fileno())
+                warnings.warn(f"{what} left by an interrupted write: cut off; that item is written again when it is added", stacklevel=3)
+            else:
+                warnings.warn(
+                    f"{what} left by an interrupted write (or by a writer still at work); rerunning the command that wrote the store repairs it",
+                    stacklevel=3,
+                )
         entries: list[dict[str, Any]] = []
         seen: dict[str, int] = {}
         for number, raw in enumerate(data[:good_size].split(b"\n")[:-1], start=1):
@@ -220,6 +362,30 @@ class DatasetStore:
             seen[entry["id"]] = number
             entries.append(entry)
         return entries, good_size
+
+    @property
+    def writable(self) -> bool:
+        """Whether this store was opened for writing (and holds the writer lock)."""
+        return self._lock is not None
+
+    def close(self) -> None:
+        """Release the writer lock (a no-op for a read-only store); the store can still be read."""
+        lock, self._lock = getattr(self, "_lock", None), None
+        if lock is not None:
+            lock.release()
+
+    def __enter__(self) -> DatasetStore:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
+
+    def _require_writable(self) -> None:
+        if self._lock is None:
+            raise StoreError(f"store {self.root}: opened read-only (or closed); open it with DatasetStore.create or open(writable=True) to write")
 
     # -- metadata -----------------------------------------------------------------------------
 
@@ -240,6 +406,7 @@ class DatasetStore:
 
     def update_summary(self, values: dict[str, Any]) -> None:
         """Merge ``values`` into the summary and replace ``dataset.json`` atomically."""
+        self._require_writable()
         info = dict(self._info, summary={**self._info["summary"], **values})
         atomic_write_bytes(self.root / DATASET_FILE, _json_bytes(info, f"{self.root / DATASET_FILE}: summary"))
         self._info = info
@@ -274,6 +441,7 @@ class DatasetStore:
         clip = item.clip if isinstance(item, Scenario) else item
         if isinstance(clip, Clip) and self.has(clip.id):
             return dict(self._entries[self._index[clip.id]])
+        self._require_writable()
         return self.commit(write_item(self.root, self.grid, item, split, extra))
 
     def commit(self, entry: dict[str, Any]) -> dict[str, Any]:
@@ -284,15 +452,27 @@ class DatasetStore:
         """
         if self.has(entry["id"]):
             return dict(self._entries[self._index[entry["id"]]])
+        self._require_writable()
         _check_entry(entry, f"store {self.root}: entry for {entry.get('id')!r}")
         self._append(entry)
         return dict(entry)
 
     def _append(self, entry: dict[str, Any]) -> None:
-        """Append one manifest line (one write, flush, fsync), cutting off any partial last line first."""
+        """Append one manifest line (one write, flush, fsync) at the end of the lines this store knows.
+
+        A partial line after them (this process's own write cut short) is cut off first;
+        complete lines this store does not know mean another writer: refused.
+        """
         line = (json.dumps(entry, sort_keys=True, allow_nan=False) + "\n").encode("utf-8")
         path = self.root / MANIFEST_FILE
-        with open(path, "r+b") as f:
+        with os.fdopen(_open_regular(path, os.O_RDWR), "r+b") as f:
+            size = os.fstat(f.fileno()).st_size
+            f.seek(self._manifest_size)
+            if size < self._manifest_size or b"\n" in f.read():
+                raise StoreError(
+                    f"{path}: changed since this store was opened ({size} bytes, {self._manifest_size} expected);"
+                    " another writer was at work: reopen the store"
+                )
             f.truncate(self._manifest_size)
             f.seek(self._manifest_size)
             f.write(line)
@@ -302,42 +482,75 @@ class DatasetStore:
         self._index[entry["id"]] = len(self._entries)
         self._entries.append(entry)
 
-    def path_of(self, item_id: str) -> Path:
-        """The file of a stored item."""
+    def _entry(self, item_id: str) -> dict[str, Any]:
         if not self.has(item_id):
             raise StoreError(f"store {self.root} has no item {item_id!r}")
-        return self.root / self._entries[self._index[item_id]]["file"]
+        return self._entries[self._index[item_id]]
+
+    def path_of(self, item_id: str) -> Path:
+        """The file of a stored item (checked to lie inside the store, not checked against its sha256)."""
+        return confined_path(self.root, self._entry(item_id)["file"], f"{self.root / MANIFEST_FILE}: item {item_id!r} key 'file'")
+
+    def file_path(self, relative: Any, where: str) -> Path:
+        """The path of another file a manifest line names (``relative`` to the store), confined like :meth:`path_of`."""
+        return confined_path(self.root, relative, where)
+
+    def _checked_path(self, item_id: str) -> Path:
+        """The file of a stored item, its sha256 checked against the manifest."""
+        path = self.path_of(item_id)
+        try:
+            digest = _sha256_file(path)
+        except FileNotFoundError:
+            raise FileNotFoundError(errno.ENOENT, f"listed in {self.root / MANIFEST_FILE} but missing", str(path)) from None
+        if digest != self._entry(item_id)["sha256"]:
+            raise StoreError(f"file {path}: does not match its sha256 in {self.root / MANIFEST_FILE} (altered or corrupt)")
+        return path
+
+    def _check_loaded(self, clip: Clip, item_id: str, path: Path) -> None:
+        if clip.id != item_id:
+            raise StoreError(f"file {path}: holds clip {clip.id!r}, but {self.root / MANIFEST_FILE} lists it as {item_id!r}")
+        self.grid.require_same(clip.grid, f"file {path}")
 
     def load(self, item_id: str) -> Clip | Scenario:
-        """Load a stored item (a :class:`Clip` or :class:`Scenario`, by its kind), checking its grid."""
-        path = self.path_of(item_id)
-        if self._entries[self._index[item_id]]["kind"] == "scenario":
+        """Load a stored item (a :class:`Clip` or :class:`Scenario`, by its kind), checking its sha256, id and grid."""
+        if self._entry(item_id)["kind"] == "scenario":
+            path = self._checked_path(item_id)
             scenario = load_scenario(path)
-            self.grid.require_same(scenario.clip.grid, f"file {path}")
+            self._check_loaded(scenario.clip, item_id, path)
             return scenario
         return self.load_clip(item_id)
 
     def load_scenario(self, item_id: str) -> Scenario:
-        """Load a stored :class:`Scenario` (grid checked); a :class:`StoreError` if the item is a bare clip."""
+        """Load a stored :class:`Scenario` (checked as in :meth:`load`); a :class:`StoreError` if the item is a bare clip."""
         item = self.load(item_id)
         if not isinstance(item, Scenario):
             raise StoreError(f"store {self.root}: item {item_id!r} is a clip, not a scenario (no map, futures or expert)")
         return item
 
     def load_clip(self, item_id: str) -> Clip:
-        """The clip of a stored item (for a scenario only its clip, without map and futures), grid checked."""
-        path = self.path_of(item_id)
+        """The clip of a stored item (for a scenario only its clip, without map and futures), checked as in :meth:`load`."""
+        path = self._checked_path(item_id)
         clip = load_clip(path)
-        self.grid.require_same(clip.grid, f"file {path}")
+        self._check_loaded(clip, item_id, path)
         return clip
 
     def verify(self) -> list[str]:
-        """Recompute every file's sha256; returns one message per missing or altered file (empty if all is well)."""
+        """Recompute every file's sha256; returns one message per missing, altered or unconfined file (empty if all is well)."""
         problems = []
         for entry in self._entries:
-            path = self.root / entry["file"]
+            try:
+                path = self.path_of(entry["id"])
+            except StoreError as err:
+                problems.append(f"{entry['id']}: {err}")
+                continue
             if not path.is_file():
                 problems.append(f"{entry['id']}: file {entry['file']} is missing")
-            elif _sha256_file(path) != entry["sha256"]:
+                continue
+            try:
+                altered = _sha256_file(path) != entry["sha256"]
+            except StoreError as err:
+                problems.append(f"{entry['id']}: {err}")
+                continue
+            if altered:
                 problems.append(f"{entry['id']}: file {entry['file']} does not match its sha256 (altered or corrupt)")
         return problems

@@ -51,12 +51,13 @@ from adr1.config import Config, ConfigError, choices, to_dict
 from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
+from adr1.data.store_summary import CLASS_COUNTS_KEY, class_fractions, current_frame_counts, stored_class_counts
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occ3d.layout import Occ3DScene, read_annotations
 from adr1.occ3d.nuscenes_instances import SampleBoxes, annotation_instances, open_nuscenes, sample_boxes
-from adr1.occupancy.classes import CLASS_NAMES, FREE, NUM_CLASSES
+from adr1.occupancy.classes import FREE
 from adr1.occupancy.convert import convert_mask, convert_semantics
 from adr1.occupancy.ego import FLAT_GROUND_TOP_Z, stamp_ego
 from adr1.occupancy.grid import GRID_PRESETS, OCC3D, GridSpec, grid_preset
@@ -313,7 +314,7 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
     frames = load_scene_frames(job.labels)
     world = np.stack([s.world_from_ego for s in job.scene.samples])
     stamps = np.array([s.timestamp_us for s in job.scene.samples], dtype=np.int64)
-    entries, hist = [], np.zeros(NUM_CLASSES, dtype=np.int64)
+    entries = []
     tags: Counter[str] = Counter()
     h, f = job.config.history, job.config.future
     for anchor in job.anchors:
@@ -330,11 +331,11 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
             "instances_from": "dbscan" if job.boxes is None else "nuscenes",
             "visibility": relative,
             "visibility_sha256": hashlib.sha256(data).hexdigest(),
+            CLASS_COUNTS_KEY: current_frame_counts(clip),
         }
         entries.append(write_item(root, job.grid, clip, job.split, extra))
         tags.update(clip.tags)
-        hist += np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES)
-    return {"entries": entries, "tags": tags, "histogram": hist}
+    return {"entries": entries, "tags": tags}
 
 
 def import_occ3d(
@@ -408,7 +409,7 @@ def import_occ3d(
 
     workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
     start = time.perf_counter()
-    hist, new = np.zeros(NUM_CLASSES, dtype=np.int64), 0
+    new = 0
     tags: Counter[str] = Counter()
     bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
     for result in ordered_map(_import_scene, jobs(), workers):
@@ -416,11 +417,11 @@ def import_occ3d(
             new += not store.has(entry["id"])
             store.commit(entry)
         tags.update(result["tags"])
-        hist += result["histogram"]
         bar.update(len(result["entries"]))
     bar.close()
     seconds = time.perf_counter() - start
-    summary = {
+    # stored: what the store holds, recomputed from the manifest (a resumed import writes the same dataset.json)
+    stored = {
         "scenes_in_annotations": len(index.scenes),
         "scenes_selected": len(chosen),
         "scenes_imported": len(plan),
@@ -429,16 +430,20 @@ def import_occ3d(
         "split_scenes_missing": len(index.split_scenes_missing),
         "windows": sum(len(p[2]) for p in plan),
         "clips": len(store.entries()),
-        "new_clips": new,
         "splits": store.splits(),
         "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan",
+        "tags": dict(sorted(Counter(t for e in store.entries() for t in e["tags"]).items())),
+        "class_fractions_current_frame": class_fractions(stored_class_counts(store)),
+    }
+    store.update_summary(stored)
+    store.close()
+    return {
+        **stored,
+        "new_clips": new,
         "tags_new_clips": dict(tags),
         "seconds": round(seconds, 2),
         "clips_per_second": round(new / seconds, 3) if new and seconds > 0 else None,
-        "class_fractions_current_frame": {CLASS_NAMES[c]: float(hist[c] / hist.sum()) for c in range(NUM_CLASSES)} if hist.sum() else {},
     }
-    store.update_summary(summary)
-    return summary
 
 
 def format_import_summary(summary: dict[str, Any], out: str | os.PathLike[str]) -> str:
@@ -454,7 +459,7 @@ def format_import_summary(summary: dict[str, Any], out: str | os.PathLike[str]) 
     if summary["tags_new_clips"]:
         lines.append("tags (new clips): " + ", ".join(f"{k} {v}" for k, v in sorted(summary["tags_new_clips"].items())))
     if summary["class_fractions_current_frame"]:
-        lines.append("class histogram of current frames (new clips), % of voxels:")
+        lines.append("class histogram of current frames (all clips), % of voxels:")
         lines.extend(f"  {name:<22s}{100 * v:8.3f}" for name, v in summary["class_fractions_current_frame"].items() if v > 0)
     return "\n".join(lines)
 
@@ -469,7 +474,7 @@ def load_visibility(store: DatasetStore, entry: dict[str, Any]) -> tuple[np.ndar
     """
     if "visibility" not in entry:
         return None
-    path = store.root / entry["visibility"]
+    path = store.file_path(entry["visibility"], f"{store.root / 'manifest.jsonl'}: item {entry['id']!r} key 'visibility'")
     if not path.is_file():
         raise FileNotFoundError(errno.ENOENT, f"visibility file of clip {entry['id']!r} is missing", str(path))
     if hashlib.sha256(path.read_bytes()).hexdigest() != entry.get("visibility_sha256"):

@@ -3,7 +3,8 @@
 Each log ``i`` of a run with seed ``S`` is drawn from ``SeedSequence([S, i, attempt])`` and
 is therefore independent of every other log, of the number of worker processes and of
 interruptions: a rerun with the same arguments skips logs already stored and writes the
-same bytes for the rest. Splits are assigned per log (never per window), 80/10/10; on top of
+same bytes for the rest; the summary in ``dataset.json`` is recomputed from the manifest, so
+it too is the same. Splits are assigned per log (never per window), 80/10/10; on top of
 those, ``test_logs`` held-out logs (drawn from ``SeedSequence([S, HELD_OUT, j, attempt])``)
 go to the test split. Every test log is cut at ``test_stride`` keyframes (default 12, 6 s), so
 that its windows share no keyframe; train and val logs at ``stride``.
@@ -24,7 +25,7 @@ from tqdm import tqdm
 from adr1.data.clip import HISTORY, PLAN_POSES
 from adr1.data.parallel import ordered_map
 from adr1.data.store import DatasetStore, write_item
-from adr1.occupancy.classes import CLASS_NAMES, NUM_CLASSES
+from adr1.data.store_summary import CLASS_COUNTS_KEY, class_fractions, current_frame_counts, stored_class_counts
 from adr1.occupancy.grid import GridSpec, grid_preset
 from adr1.train.run import require_same_run
 from adr1.world.clips import anchor_keyframes, anchors_for, clip_id, cut_scenario, lane_polygons
@@ -98,13 +99,26 @@ def _one_log(job: tuple[str, GridSpec, str, str, tuple[int, ...], WorldConfig, i
         "long_tail": log.families[0] if log.families else "none",
         "rejected_draws": attempts - 1,
     }
-    entries, histograms = [], []
+    entries = []
     for a in anchor_keyframes(log, stride):
         scenario = cut_scenario(log, name, a, grid, lanes, tree)
-        clip = scenario.clip
-        histograms.append(np.bincount(clip.semantics[clip.history - 1].ravel(), minlength=NUM_CLASSES))
-        entries.append(write_item(root, grid, scenario, split, extra))
-    return {"entries": entries, "histograms": histograms}
+        entries.append(write_item(root, grid, scenario, split, {**extra, CLASS_COUNTS_KEY: current_frame_counts(scenario.clip)}))
+    return {"entries": entries}
+
+
+def _open_store(root: Path, grid: GridSpec, preset: str, run_config: dict[str, Any]) -> DatasetStore:
+    """The dataset at ``root`` opened for writing: created, or reopened if made with the same settings."""
+    if not (root / "dataset.json").exists():
+        return DatasetStore.create(root, grid, f"procedural-{preset}", run_config)
+    store = DatasetStore.open(root, writable=True)
+    try:
+        grid.require_same(store.grid, f"dataset {root}")
+        # the number of logs may grow between runs; everything else must match
+        require_same_run(store.config, run_config, root / "dataset.json", "a dataset")
+    except BaseException:
+        store.close()
+        raise
+    return store
 
 
 def generate(
@@ -120,6 +134,9 @@ def generate(
     test_stride: int = TEST_STRIDE,
 ) -> dict[str, Any]:
     """Generate (or resume) a procedural dataset at ``out``; returns the run summary.
+
+    The summary stored in ``dataset.json`` describes the whole dataset (recomputed from the
+    manifest); the returned one adds this run's ``new_logs``, ``new_clips`` and timing.
 
     ``logs`` block logs are split 8 / 1 / 1 (train / val / test) per block of ten and
     ``test_logs`` more go to the test split; test logs are cut every ``test_stride``
@@ -142,53 +159,45 @@ def generate(
         "world": config.to_dict(),
     }
     root = Path(out)
-    if (root / "dataset.json").exists():
-        store = DatasetStore.open(root)
-        grid.require_same(store.grid, f"dataset {root}")
-        # the number of logs may grow between runs; everything else must match
-        require_same_run(store.config, run_config, root / "dataset.json", "a dataset")
-    else:
-        store = DatasetStore.create(root, grid, f"procedural-{preset}", run_config)
-    jobs = []
-    for name, split, entropy in planned_logs(seed, logs, test_logs):
-        log_stride = test_stride if split == "test" else stride
-        if not all(store.has(x) for x in expected_ids(name, config, log_stride)):
-            jobs.append((str(root), grid, name, split, entropy, config, log_stride))
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
-    start = time.perf_counter()
-    hist = np.asarray(store.summary.get("class_counts_current_frame", np.zeros(NUM_CLASSES)), dtype=np.int64)
-    new_clips = 0
-    bar = tqdm(total=len(jobs), desc=f"generate {preset}", unit="log", disable=not progress)
-    for result in ordered_map(_one_log, jobs, workers):
-        for entry, counts in zip(result["entries"], result["histograms"]):
-            if not store.has(entry["id"]):
-                new_clips += 1
-                hist += counts
-            store.commit(entry)
-        bar.update(1)
-        bar.set_postfix(clips=len(store.entries()))
-    bar.close()
-    seconds = time.perf_counter() - start
-    per_log = {e["log"]: e for e in store.entries()}.values()
-    stored = {
-        "logs": len(per_log),
-        "clips": len(store.entries()),
-        "splits": store.splits(),
-        "logs_per_split": dict(Counter(e["split"] for e in per_log)),
-        "rejected_expert_draws": sum(e["rejected_draws"] for e in per_log),
-        "topologies": dict(sorted(Counter(e["topology"] for e in per_log).items())),
-        "long_tail": dict(sorted(Counter(e["long_tail"] for e in per_log).items())),
-        "class_counts_current_frame": hist.tolist(),
-        "class_fractions_current_frame": {CLASS_NAMES[c]: float(hist[c] / hist.sum()) for c in range(NUM_CLASSES)} if hist.sum() else {},
-    }
-    store.update_summary(stored)
-    return {
-        **stored,
-        "new_logs": len(jobs),
-        "new_clips": new_clips,
-        "seconds": round(seconds, 2),
-        "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None,
-    }
+    with _open_store(root, grid, preset, run_config) as store:
+        jobs = []
+        for name, split, entropy in planned_logs(seed, logs, test_logs):
+            log_stride = test_stride if split == "test" else stride
+            if not all(store.has(x) for x in expected_ids(name, config, log_stride)):
+                jobs.append((str(root), grid, name, split, entropy, config, log_stride))
+        workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
+        start = time.perf_counter()
+        new_clips = 0
+        bar = tqdm(total=len(jobs), desc=f"generate {preset}", unit="log", disable=not progress)
+        for result in ordered_map(_one_log, jobs, workers):
+            for entry in result["entries"]:
+                new_clips += not store.has(entry["id"])
+                store.commit(entry)
+            bar.update(1)
+            bar.set_postfix(clips=len(store.entries()))
+        bar.close()
+        seconds = time.perf_counter() - start
+        per_log = {e["log"]: e for e in store.entries()}.values()
+        hist = stored_class_counts(store)
+        stored = {
+            "logs": len(per_log),
+            "clips": len(store.entries()),
+            "splits": store.splits(),
+            "logs_per_split": dict(Counter(e["split"] for e in per_log)),
+            "rejected_expert_draws": sum(e["rejected_draws"] for e in per_log),
+            "topologies": dict(sorted(Counter(e["topology"] for e in per_log).items())),
+            "long_tail": dict(sorted(Counter(e["long_tail"] for e in per_log).items())),
+            "class_counts_current_frame": hist.tolist(),
+            "class_fractions_current_frame": class_fractions(hist),
+        }
+        store.update_summary(stored)
+        return {
+            **stored,
+            "new_logs": len(jobs),
+            "new_clips": new_clips,
+            "seconds": round(seconds, 2),
+            "clips_per_second": round(new_clips / seconds, 3) if seconds > 0 and new_clips else None,
+        }
 
 
 def format_summary(summary: dict[str, Any], root: str | os.PathLike[str]) -> str:
