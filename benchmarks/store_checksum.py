@@ -53,8 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         hash_s, load_s, bare_s = (sum(t[k] for t in per_item) for k in range(3))
     n = len(ids)
     body = [
-        f"{n} scenario files of the `{args.preset}` preset ({args.logs} logs of {WorldConfig().duration:g} s, stride 2), {size / 1024:.0f} KiB each on average;",
-        f"per item the median of {args.repeats} timings (after a warm-up, so the file is in the page cache), summed over the items; one process.",
+        f"{n} scenario files of the `{args.preset}` preset ({args.logs} logs of {WorldConfig().duration:g} s, stride 2),"
+        f" {size / 1024:.0f} KiB each on average; per item the median of {args.repeats} timings (after a warm-up, so the",
+        "file is in the page cache), summed over the items; one process.",
         "",
         "| what | ms per item |",
         "|---|---|",

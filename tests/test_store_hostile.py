@@ -27,7 +27,7 @@ import adr1
 import adr1.io.atomic
 import adr1.world.generate as generate_module
 from adr1.cli import main
-from adr1.data import DatasetStore, StoreError, save_clip
+from adr1.data import DatasetStore, StoreError
 from adr1.data.parallel import WorkerDiedError, ordered_map
 from adr1.data.store_lock import LOCK_FILE, StoreBusyError
 from adr1.world.generate import generate
@@ -91,6 +91,7 @@ def _error_line(capsys: pytest.CaptureFixture[str], command: str) -> str:
 
 # -- resume gives the same bytes at every kill point --------------------------------------------
 
+
 # One 1-log run renames: manifest.jsonl and dataset.json (creation), three window files, dataset.json (summary).
 @pytest.mark.parametrize("kill_at", range(6))
 def test_generate_killed_at_any_rename_resumes_to_the_same_bytes(
@@ -150,12 +151,12 @@ def test_a_real_sigkill_before_dataset_json_is_renamed_is_recovered(uninterrupte
     )
     src = str(Path(adr1.__file__).parents[1])
     env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1")
-    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, timeout=120)
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, timeout=120, check=False)
     assert done.returncode == -signal.SIGKILL, done.stderr.decode()
     assert not (root / "dataset.json").exists() and any(p.name.startswith(".dataset.json.") for p in root.iterdir())
     generate(root, **RUN)  # once refused forever ("exists and is not an empty folder or a dataset store")
     assert _snapshot(root) == uninterrupted
-    assert not [p for p in root.rglob("*.tmp")]
+    assert not list(root.rglob("*.tmp"))
 
 
 def test_a_folder_holding_anything_else_is_still_refused(tmp_path: Path) -> None:
@@ -195,7 +196,7 @@ def _die_on_second_log(job: tuple) -> dict:
 
 
 def test_a_killed_worker_fails_the_map_instead_of_hanging(no_hang: None) -> None:
-    with pytest.raises(WorkerDiedError, match="a worker process died .* rerun the same command to resume"):
+    with pytest.raises(WorkerDiedError, match=r"a worker process died .* rerun the same command to resume"):
         list(ordered_map(_die_on_two, range(6), workers=2))
     assert list(ordered_map(_die_on_two, [0, 1, 3], workers=2)) == [0, 10, 30]
 
@@ -257,14 +258,27 @@ def test_a_second_writer_process_is_refused_until_the_first_dies(tmp_path: Path,
     assert DatasetStore.open(root).has("a")
 
 
-def test_a_second_generate_on_a_busy_store_exits_2_and_writes_nothing(
-    tmp_path: Path, held, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_a_second_generate_on_a_busy_store_exits_2_and_writes_nothing(tmp_path: Path, held, capsys: pytest.CaptureFixture[str]) -> None:
     root = tmp_path / "ds"
     generate(root, **RUN)
     before = _snapshot(root)
     held(root)
-    argv = ["generate", "--out", str(root), "--preset", "tiny", "--logs", "2", "--seed", "8", "--workers", "1", "--duration", "8", "--quiet"]
+    argv = [
+        "generate",
+        "--out",
+        str(root),
+        "--preset",
+        "tiny",
+        "--logs",
+        "2",
+        "--seed",
+        "8",
+        "--workers",
+        "1",
+        "--duration",
+        "8",
+        "--quiet",
+    ]
     assert main(argv) == 2
     assert "another process is writing to this dataset store" in _error_line(capsys, "generate")
     assert _snapshot(root) == before
@@ -318,7 +332,9 @@ def _rewrite_entry(root: Path, item_id: str, **changes: str) -> None:
     manifest.write_text("".join(json.dumps(e | changes if e["id"] == item_id else e) + "\n" for e in lines))
 
 
-@pytest.mark.parametrize("file", ["../../etc/passwd", "/proc/self/environ", "../other-store/clips/a.npz", "clips/../../x.npz", "clips//a.npz", ""])
+@pytest.mark.parametrize(
+    "file", ["../../etc/passwd", "/proc/self/environ", "../other-store/clips/a.npz", "clips/../../x.npz", "clips//a.npz", ""]
+)
 def test_a_manifest_path_out_of_the_store_is_refused_on_open(tmp_path: Path, file: str) -> None:
     root = tmp_path / "ds"
     _two_clip_store(root)

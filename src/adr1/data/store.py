@@ -37,6 +37,7 @@ import os
 import re
 import stat
 import warnings
+import weakref
 from collections import Counter
 from pathlib import Path
 from types import TracebackType
@@ -109,7 +110,8 @@ def check_relative_path(relative: Any, where: str) -> str:
     """``relative`` if it is a path inside a store: ``/``-separated names, not absolute, no ``..``, ``.``, hidden or empty part."""
     if not isinstance(relative, str) or not all(_PATH_PART.fullmatch(part) for part in relative.split("/")):
         raise StoreError(
-            f"{where}: {relative!r} is not a path inside the store (a relative, '/'-separated path of plain names: no '..', no absolute path)"
+            f"{where}: {relative!r} is not a path inside the store"
+            " (a relative, '/'-separated path of plain names: no '..', no absolute path)"
         )
     return relative
 
@@ -121,7 +123,9 @@ def confined_path(root: Path, relative: Any, where: str) -> Path:
     """
     path = root / check_relative_path(relative, where)
     if os.path.realpath(path) != os.path.join(os.path.realpath(root), *relative.split("/")):
-        raise StoreError(f"{where}: {path} passes through a symbolic link; a dataset store's files must be its own (no links out of the store)")
+        raise StoreError(
+            f"{where}: {path} passes through a symbolic link; a dataset store's files must be its own (no links out of the store)"
+        )
     return path
 
 
@@ -189,8 +193,8 @@ def write_item(root: PathLike, grid: GridSpec, item: Clip | Scenario, split: str
 class DatasetStore:
     """A dataset folder of clips and scenarios; build with :meth:`create` or :meth:`open`.
 
-    A store opened for writing holds the store's writer lock until :meth:`close` (or the end
-    of a ``with`` block, or of the process).
+    A store opened for writing holds the store's writer lock until :meth:`close`, the end of a
+    ``with`` block, its garbage collection or the end of the process, whichever comes first.
     """
 
     def __init__(
@@ -208,6 +212,7 @@ class DatasetStore:
         self._index = {e["id"]: i for i, e in enumerate(entries)}
         self._manifest_size = manifest_size
         self._lock = lock
+        self._release = weakref.finalize(self, lock.release) if lock is not None else None
 
     # -- construction -----------------------------------------------------------------------
 
@@ -343,7 +348,8 @@ class DatasetStore:
                 warnings.warn(f"{what} left by an interrupted write: cut off; that item is written again when it is added", stacklevel=3)
             else:
                 warnings.warn(
-                    f"{what} left by an interrupted write (or by a writer still at work); rerunning the command that wrote the store repairs it",
+                    f"{what} left by an interrupted write (or by a writer still at work);"
+                    " rerunning the command that wrote the store repairs it",
                     stacklevel=3,
                 )
         entries: list[dict[str, Any]] = []
@@ -370,9 +376,9 @@ class DatasetStore:
 
     def close(self) -> None:
         """Release the writer lock (a no-op for a read-only store); the store can still be read."""
-        lock, self._lock = getattr(self, "_lock", None), None
-        if lock is not None:
-            lock.release()
+        if self._release is not None:
+            self._release()
+        self._lock = self._release = None
 
     def __enter__(self) -> DatasetStore:
         return self
@@ -380,12 +386,11 @@ class DatasetStore:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
 
-    def __del__(self) -> None:
-        self.close()
-
     def _require_writable(self) -> None:
         if self._lock is None:
-            raise StoreError(f"store {self.root}: opened read-only (or closed); open it with DatasetStore.create or open(writable=True) to write")
+            raise StoreError(
+                f"store {self.root}: opened read-only (or closed); open it with DatasetStore.create or open(writable=True) to write"
+            )
 
     # -- metadata -----------------------------------------------------------------------------
 

@@ -34,7 +34,9 @@ def stored_class_counts(store: DatasetStore) -> np.ndarray:
         if counts is None:
             counts = current_frame_counts(store.load_clip(entry["id"]))
         elif not (isinstance(counts, list) and len(counts) == NUM_CLASSES and all(isinstance(c, int) and c >= 0 for c in counts)):
-            raise ValueError(f"{store.root / 'manifest.jsonl'}: item {entry['id']!r} key {CLASS_COUNTS_KEY!r} must be {NUM_CLASSES} counts >= 0")
+            raise ValueError(
+                f"{store.root / 'manifest.jsonl'}: item {entry['id']!r} key {CLASS_COUNTS_KEY!r} must be {NUM_CLASSES} counts >= 0"
+            )
         total += np.asarray(counts, dtype=np.int64)
     return total
 
