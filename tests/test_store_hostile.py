@@ -27,12 +27,15 @@ import adr1
 import adr1.io.atomic
 import adr1.world.generate as generate_module
 from adr1.cli import main
+from adr1.counterfactual import synthesize
 from adr1.data import DatasetStore, StoreError
 from adr1.data.parallel import WorkerDiedError, ordered_map
 from adr1.data.store_lock import LOCK_FILE, StoreBusyError
+from adr1.occ3d.reader import ImportConfig, import_occ3d
 from adr1.world.generate import generate
 from adr1.world.simulate import WorldConfig
 from helpers.data_clips import GRID, make_clip
+from helpers.occ3d import occ3d_root, straight_poses
 
 FAST = WorldConfig(duration=8.0)
 RUN = {"preset": "tiny", "logs": 1, "seed": 8, "workers": 1, "config": FAST, "progress": False}
@@ -130,6 +133,39 @@ def test_generate_killed_mid_append_resumes_to_the_same_bytes(
     with pytest.warns(UserWarning, match=r"manifest\.jsonl: dropping a partial last line .* cut off"):
         generate(root, **RUN)
     assert _snapshot(root) == uninterrupted
+
+
+@pytest.mark.parametrize("kill_at", [3, 4])
+def test_synthesize_killed_between_a_failure_and_its_safe_source_resumes_to_the_same_bytes(
+    kill_at: int, tiny_dataset: DatasetStore, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An RFB pool of one clip renames: manifest, dataset.json, the failure clip, its safe source clip, dataset.json."""
+    run = {"train_clips": 0, "rfb_clips": 1, "seed": 3, "progress": False}
+    synthesize(tiny_dataset.root, tmp_path / "full", **run)
+    with monkeypatch.context() as patch:
+        calls = _crash_replace_at(patch, kill_at)
+        with pytest.raises(Crash):
+            synthesize(tiny_dataset.root, tmp_path / "part", **run)
+    assert calls[0] == kill_at + 1
+    synthesize(tiny_dataset.root, tmp_path / "part", **run)
+    assert _snapshot(tmp_path / "part") == _snapshot(tmp_path / "full")
+    assert {e["role"] for e in DatasetStore.open(tmp_path / "part" / "rfb").entries()} == {"failure", "safe"}
+
+
+def test_import_killed_between_a_visibility_file_and_its_clip_resumes_to_the_same_bytes(
+    tmp_path: Path, occ3d_sample: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    root = occ3d_root(tmp_path / "occ3d", {"scene-0001": (straight_poses(10), "train")}, occ3d_sample)
+    config = ImportConfig(preset="tiny")
+    import_occ3d(root, tmp_path / "full", config, workers=1, progress=False)
+    with monkeypatch.context() as patch:
+        calls = _crash_replace_at(patch, 3)  # manifest, dataset.json, the one window's visibility file, its clip file
+        with pytest.raises(Crash):
+            import_occ3d(root, tmp_path / "part", config, workers=1, progress=False)
+    assert calls[0] == 4
+    summary = import_occ3d(root, tmp_path / "part", config, workers=1, progress=False)
+    assert summary["new_clips"] == summary["clips"] == 1
+    assert _snapshot(tmp_path / "part") == _snapshot(tmp_path / "full")
 
 
 def test_a_real_sigkill_before_dataset_json_is_renamed_is_recovered(uninterrupted: dict[str, bytes], tmp_path: Path) -> None:
