@@ -216,6 +216,16 @@ def test_a_nul_tail_is_reported_to_a_reader_and_repaired_by_the_writer(uninterru
     assert _snapshot(root) == uninterrupted
 
 
+def test_nul_bytes_inside_the_manifest_are_named(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    _two_clip_store(root)
+    manifest = root / "manifest.jsonl"
+    first, second = manifest.read_bytes().splitlines(keepends=True)
+    manifest.write_bytes(first + b"\0" * 9525 + second)  # what two unlocked writers left
+    with pytest.raises(StoreError, match=r"manifest\.jsonl line 2: holds 9525 NUL bytes"):
+        DatasetStore.open(root)
+
+
 # -- a dead worker fails the run ---------------------------------------------------------------
 
 
@@ -223,6 +233,12 @@ def _die_on_two(job: int) -> int:
     if job == 2:
         os.kill(os.getpid(), signal.SIGKILL)
     return job * 10
+
+
+def _fail_on_two(job: int) -> int:
+    if job == 2:
+        raise ValueError("job 2: bad input")
+    return job
 
 
 def _die_on_second_log(job: tuple) -> dict:
@@ -235,6 +251,8 @@ def test_a_killed_worker_fails_the_map_instead_of_hanging(no_hang: None) -> None
     with pytest.raises(WorkerDiedError, match=r"a worker process died .* rerun the same command to resume"):
         list(ordered_map(_die_on_two, range(6), workers=2))
     assert list(ordered_map(_die_on_two, [0, 1, 3], workers=2)) == [0, 10, 30]
+    with pytest.raises(ValueError, match=r"^job 2: bad input$"):  # a worker's own error comes through as it is
+        list(ordered_map(_fail_on_two, range(6), workers=2))
 
 
 def test_generate_with_a_killed_worker_exits_2_with_one_line(

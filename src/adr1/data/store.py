@@ -358,6 +358,11 @@ class DatasetStore:
             where = f"{path} line {number}"
             if not raw.strip():
                 continue
+            if b"\0" in raw:
+                raise StoreError(
+                    f"{where}: holds {raw.count(0)} NUL bytes (two processes appended at once, without the writer lock);"
+                    " the lines from here on cannot be trusted"
+                )
             try:
                 entry = json.loads(raw.decode("utf-8"))
             except (ValueError, UnicodeDecodeError) as err:
