@@ -239,13 +239,14 @@ class DatasetStore:
                     cls._remove_temporaries(root)
                     atomic_write_bytes(root / MANIFEST_FILE, b"")
                     atomic_write_bytes(root / DATASET_FILE, data)
-                return cls._create_or_resume(root, grid, info)
+                return cls._open_to_write(root, grid, info)
             finally:
                 lock.release()
-        return cls._create_or_resume(root, grid, info)
+        return cls._open_to_write(root, grid, info)
 
     @classmethod
-    def _create_or_resume(cls, root: Path, grid: GridSpec, info: dict[str, Any]) -> DatasetStore:
+    def _open_to_write(cls, root: Path, grid: GridSpec, info: dict[str, Any]) -> DatasetStore:
+        """The store at ``root`` opened for writing, its grid checked against ``grid`` and its name and config compared with ``info``'s."""
         store = cls.open(root, writable=True)
         try:
             store.grid.require_same(grid, f"store {root} ({DATASET_FILE})")
