@@ -50,7 +50,7 @@ from tqdm import tqdm
 from adr1.config import Config, ConfigError, choices, to_dict
 from adr1.data.clip import FRAME_DT, FUTURE, HISTORY, PLAN_POSES, Clip, driving_command
 from adr1.data.parallel import ordered_map
-from adr1.data.store import DatasetStore, write_item
+from adr1.data.store import DatasetStore, confined_path, write_item
 from adr1.data.store_summary import CLASS_COUNTS_KEY, class_fractions, current_frame_counts, stored_class_counts
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
@@ -321,7 +321,7 @@ def _import_scene(job: _SceneJob) -> dict[str, Any]:
         clip, lidar, camera = window_clip(job.scene.name, anchor, frames, world, stamps, job.grid, job.config, job.boxes)
         relative = f"{VISIBILITY_DIR}/{clip.id}.npz"
         data = npz_bytes({"mask_lidar": lidar, "mask_camera": camera})
-        atomic_write_bytes(root / relative, data)
+        atomic_write_bytes(confined_path(root, relative, f"store {root}: visibility of clip {clip.id!r}"), data)
         samples = job.scene.samples[anchor - h + 1 : anchor + f + 1]
         extra = {
             "log": job.scene.name,
