@@ -164,7 +164,7 @@ def test_read_config_names_the_file(tmp_path):
     path.write_text('{"count": 2, "colour": "blue"}')
     assert read_config(Toy, path) == Toy(count=2, colour=Colour.BLUE)
     path.write_text("{not json")
-    with pytest.raises(ConfigError, match=f"{path}: not JSON"):
+    with pytest.raises(ConfigError, match=f"{path}: not valid JSON"):
         read_config(Toy, path)
 
 

@@ -39,6 +39,7 @@ from typing import Any, ClassVar, Literal, TypeVar, Union
 import numpy as np
 
 from adr1.errors import Adr1Error
+from adr1.io.json_file import parse_json, read_json_bytes
 
 _T = TypeVar("_T")
 
@@ -245,10 +246,7 @@ def _allowed(value: Any, allowed: tuple[Any, ...] | None, where: str) -> Any:
 def read_config(cls: type[_T], path: str | Path, *, base: _T | None = None) -> _T:
     """:func:`from_dict` of the JSON file ``path``; a file that is not JSON is a :class:`ConfigError` naming it."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"{path}: not JSON ({err})") from None
+    data = parse_json(read_json_bytes(path, ConfigError), str(path), ConfigError)
     return from_dict(cls, data, str(path), base=base)
 
 

@@ -46,6 +46,7 @@ import shapely
 from adr1.data.clip import AgentTable, Clip, Failure, Scenario
 from adr1.data.validation import validate_clip, validate_scenario
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import parse_json
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.occupancy.grid import grid_from_name_and_array
 
@@ -130,14 +131,12 @@ def save_scenario(path: PathLike, scenario: Scenario) -> str:
 def _read_meta(reader: NpzReader) -> dict[str, Any]:
     """The JSON metadata of an open clip / scenario file, with its schema version checked."""
     raw = reader.get("meta")
-    try:
-        if raw.dtype != np.uint8 or raw.ndim != 1:
-            raise ValueError(f"expected uint8[B], got {raw.dtype}{list(raw.shape)}")
-        meta = json.loads(raw.tobytes().decode("utf-8"))
-        if not isinstance(meta, dict):
-            raise ValueError("not a JSON object")
-    except ValueError as err:
-        raise ClipFileError(f"file {reader.path}: field 'meta' is not valid JSON metadata: {err}") from None
+    where = f"file {reader.path}: field 'meta'"
+    if raw.dtype != np.uint8 or raw.ndim != 1:
+        raise ClipFileError(f"{where} is not valid JSON metadata: expected uint8[B], got {raw.dtype}{list(raw.shape)}")
+    meta = parse_json(raw.tobytes(), where, ClipFileError)
+    if not isinstance(meta, dict):
+        raise ClipFileError(f"{where} is not valid JSON metadata: not a JSON object")
     version = meta.get("schema_version")
     if version != CLIP_SCHEMA_VERSION:
         raise ClipFileError(f"file {reader.path}: unknown schema_version {version!r} (this adr1 reads {CLIP_SCHEMA_VERSION})")

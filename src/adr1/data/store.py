@@ -35,7 +35,7 @@ from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
 from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
-from adr1.io.json_file import read_json_object
+from adr1.io.json_file import parse_json, read_json_object
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 
 STORE_SCHEMA_VERSION = 1
@@ -210,10 +210,7 @@ class DatasetStore:
             where = f"{path} line {number}"
             if not raw.strip():
                 continue
-            try:
-                entry = json.loads(raw.decode("utf-8"))
-            except (ValueError, UnicodeDecodeError) as err:
-                raise StoreError(f"{where}: not valid JSON: {err}") from None
+            entry = parse_json(raw, where, StoreError)
             _check_entry(entry, where)
             if entry["id"] in seen:
                 raise StoreError(f"{where}: id {entry['id']!r} already listed on line {seen[entry['id']]}")

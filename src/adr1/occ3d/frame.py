@@ -27,18 +27,20 @@ def load_occ3d_labels(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndar
     returned as bool[200, 200, 16] (True = voxel observed by the lidar / visible from a
     camera), converted from the file's 0/1 uint8. Raises ``FileNotFoundError`` for a missing
     file and :class:`ClipFileError` naming the file and the field for a truncated or corrupt
-    file, a missing field, a wrong dtype or shape, a class id >= 18 or a mask value other
-    than 0 / 1. Reads no pickles.
+    file, a missing field, a wrong dtype or shape (checked on the fields' headers, before any
+    data is read or decompressed), a class id >= 18 or a mask value other than 0 / 1. Reads no
+    pickles.
     """
     with NpzReader(path) as reader:
+        for key in OCC3D_LABEL_KEYS:
+            dtype, shape = reader.declared(key)
+            allowed = (np.uint8,) if key == "semantics" else (np.uint8, np.bool_)
+            if dtype not in allowed or shape != OCC3D.shape:
+                raise ClipFileError(
+                    f"file {path}: field {key!r} must be {' or '.join(np.dtype(d).name for d in allowed)}"
+                    f"{list(OCC3D.shape)} (the Occ3D grid), got {dtype.name}{list(shape)}"
+                )
         arrays = {key: reader.get(key) for key in OCC3D_LABEL_KEYS}
-    for key, array in arrays.items():
-        allowed = (np.uint8,) if key == "semantics" else (np.uint8, np.bool_)
-        if array.dtype not in allowed or array.shape != OCC3D.shape:
-            raise ClipFileError(
-                f"file {path}: field {key!r} must be {' or '.join(np.dtype(d).name for d in allowed)}"
-                f"{list(OCC3D.shape)} (the Occ3D grid), got {array.dtype.name}{list(array.shape)}"
-            )
     try:
         check_class_ids(arrays["semantics"], f"file {path}: field 'semantics'")
     except ValueError as err:

@@ -59,10 +59,7 @@ def _read(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such trajectory file")
     if path.suffix == ".json":
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
-            raise ValueError(f"{path}: not a JSON file ({err})") from None
+        data = parse_json(read_json_bytes(path, ValueError), str(path), ValueError)
         if not isinstance(data, dict) or not data:
             raise ValueError(f"{path}: must be a non-empty JSON object {{scenario id: [[x, y, yaw] x {PLAN_POSES}]}}")
         items = list(data.items())

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import torch
 from tqdm import tqdm
 
+from adr1.io.atomic import remove_leftover_temps
 from adr1.train.checkpoint import (
     CONFIG_FILE,
     MODEL,
@@ -162,6 +163,7 @@ def fit(
     records: list[dict[str, Any]] = []
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
+        remove_leftover_temps(out)
         records = read_metrics(out, start)
         write_metrics(out, records)
     ctx.broadcast_parameters(trainer.model)

@@ -12,9 +12,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import parse_json, read_json_bytes
 
 METRICS_FILE = "metrics.jsonl"
+MAX_METRICS_BYTES = 1024 * 2**20
+"""Largest metrics log read back (1 GiB: a million steps of records of about 1 kB)."""
+
+
+class MetricsFileError(Adr1Error, ValueError):
+    """A ``metrics.jsonl`` line (other than a torn last one) is not a metrics record; the message names file and line."""
 
 
 def read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
@@ -22,22 +30,23 @@ def read_metrics(out_dir: Path, up_to_step: int) -> list[dict[str, Any]]:
 
     Records after a checkpoint were written by a run that stopped before its next checkpoint;
     the resumed run writes them again. A torn last line (a run killed mid-write) is dropped;
-    any other unreadable line is an error naming the file and line.
+    any other unreadable line (not JSON, nested too deeply, no integer ``step``) is a
+    :class:`MetricsFileError` naming the file and line.
     """
     path = Path(out_dir) / METRICS_FILE
     if not path.is_file():
         return []
-    lines = path.read_text(encoding="utf-8").splitlines()
+    lines = read_json_bytes(path, MetricsFileError, MAX_METRICS_BYTES).splitlines()
     records = []
     for n, line in enumerate(lines, 1):
         try:
-            record = json.loads(line)
-        except json.JSONDecodeError as err:
+            record = parse_json(line, f"{path}: line {n}", MetricsFileError)
+        except MetricsFileError:
             if n == len(lines):
                 break
-            raise ValueError(f"{path}: line {n} is not JSON: {err}") from None
-        if not isinstance(record, dict) or not isinstance(record.get("step"), int):
-            raise ValueError(f"{path}: line {n} is not a metrics record with an integer 'step'")
+            raise
+        if not isinstance(record, dict) or isinstance(record.get("step"), bool) or not isinstance(record.get("step"), int):
+            raise MetricsFileError(f"{path}: line {n} is not a metrics record with an integer 'step'")
         if record["step"] <= up_to_step:
             records.append(record)
     return records

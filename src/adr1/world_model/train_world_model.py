@@ -125,10 +125,7 @@ def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> di
     path = tokenizer_dir / QUALITY_FILE
     quality = None
     if path.is_file():
-        try:
-            quality = json.loads(path.read_text())
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: not JSON: {err}") from None
+        quality = read_json_object(path, ValueError, f"no {QUALITY_FILE}")
     if fidelity_on:
         error = None if quality is None else quality.get("ego_centroid_m")
         if error is None or error > FIDELITY_TOKENIZER_LIMIT_M:
