@@ -26,7 +26,6 @@ import dataclasses
 import enum
 import functools
 import inspect
-import json
 import math
 import textwrap
 import types

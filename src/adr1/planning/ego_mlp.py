@@ -29,7 +29,7 @@ from adr1.data.store import DatasetStore
 from adr1.planning.interface import PlannerInput
 from adr1.planning.registry import pretraining
 from adr1.train.batches import draw_with_replacement
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config
+from adr1.train.checkpoint import CONFIG_FILE, CheckpointError, load_model, read_config
 from adr1.train.curves import plot_training_curves
 from adr1.train.loop import apply_update, fit
 from adr1.train.settings import TrainSettings
@@ -122,12 +122,7 @@ class EgoMLPPlanner:
         if meta["planner"] != KIND:
             raise CheckpointError(f"{Path(folder) / CONFIG_FILE}: key 'planner' is {meta['planner']!r}, not {KIND!r}")
         config = EgoMLPConfig.from_dict(meta.get("model"), f"{Path(folder) / CONFIG_FILE}: key 'model'")
-        model = EgoMLP(config)
-        try:
-            model.load_state_dict(load_tensors(folder, meta, MODEL))
-        except RuntimeError as err:
-            raise CheckpointError(f"{Path(folder) / meta['files'][MODEL]}: weights do not fit the config: {err}") from None
-        return cls(model, config)
+        return cls(load_model(folder, meta, lambda: EgoMLP(config)), config)
 
     @torch.no_grad()
     def plan_batch(self, inputs: Sequence[PlannerInput]) -> np.ndarray:

@@ -14,7 +14,6 @@ dataset is refused (ids of the dataset's other splits are allowed and not scored
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -22,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from adr1.data.clip import PLAN_POSES
+from adr1.io.json_file import parse_json, read_json_bytes
+from adr1.io.npz import NpzReader
 from adr1.planning.interface import PlannerInput, SequentialPlanner, check_trajectories
 
 
@@ -64,11 +65,8 @@ def _read(path: Path) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: must be a non-empty JSON object {{scenario id: [[x, y, yaw] x {PLAN_POSES}]}}")
         items = list(data.items())
     elif path.suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                arrays = {k: npz[k] for k in npz.files}
-        except (ValueError, OSError) as err:
-            raise ValueError(f"{path}: not a readable .npz of plain arrays ({err})") from None
+        with NpzReader(path) as npz:
+            arrays = {k: npz.get(k) for k in npz.keys}
         if set(arrays) != {"ids", "trajectories"}:
             raise ValueError(f"{path}: an .npz must hold exactly the arrays 'ids' and 'trajectories', got {sorted(arrays)}")
         ids, trajs = arrays["ids"], arrays["trajectories"]

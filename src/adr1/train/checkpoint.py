@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -69,8 +70,11 @@ def read_config(folder: str | os.PathLike[str], kind_key: str = "planner") -> di
     path = Path(folder) / CONFIG_FILE
     config = read_json_object(path, CheckpointError, f"not a {kind_key.replace('_', ' ')} checkpoint (no config.json)")
     for key, kind in ((kind_key, str), ("format", int), ("step", int), ("files", dict)):
-        if not isinstance(config.get(key), kind):
-            raise CheckpointError(f"{path}: key {key!r} must be a {kind.__name__}, got {config.get(key)!r}")
+        value = config.get(key)
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise CheckpointError(f"{path}: key {key!r} must be a {kind.__name__}, got {value!r}")
+    if config["step"] < 0:
+        raise CheckpointError(f"{path}: key 'step' must be a count of training steps (>= 0), got {config['step']}")
     if config["format"] != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: unknown checkpoint format {config['format']} (this adr1 reads {CHECKPOINT_FORMAT})")
     files = config["files"]
@@ -133,16 +137,22 @@ def _referenced_files(folder: Path, kind_key: str) -> set[str]:
         return set()
 
 
-def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: str) -> dict[str, Any]:
-    """The tensors of ``part`` (``MODEL`` or ``TRAIN_STATE``) of the checkpoint ``config`` (from :func:`read_config`)."""
-    from safetensors import SafetensorError, safe_open
-
+def _part_file(folder: str | os.PathLike[str], config: dict[str, Any], part: str) -> Path:
+    """The path of the tensor file ``part`` that checkpoint ``config`` names; it must exist."""
     where = Path(folder) / CONFIG_FILE
     if part not in config["files"]:
         raise CheckpointError(f"{where}: key 'files' names no {part!r} file (this checkpoint holds {sorted(config['files'])})")
     path = Path(folder) / config["files"][part]
     if not path.is_file():
         raise FileNotFoundError(2, f"checkpoint file named in {where} is missing", str(path))
+    return path
+
+
+def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: str) -> dict[str, Any]:
+    """The tensors of ``part`` (``MODEL`` or ``TRAIN_STATE``) of the checkpoint ``config`` (from :func:`read_config`)."""
+    from safetensors import SafetensorError, safe_open
+
+    path = _part_file(folder, config, part)
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
@@ -154,7 +164,58 @@ def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: s
             f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {config['step']}; "
             "the file does not belong to this checkpoint"
         )
+    for name, tensor in tensors.items():
+        if tensor.is_floating_point() and not bool(tensor.isfinite().all()):
+            bad = int((~tensor.isfinite()).sum())
+            raise CheckpointError(
+                f"{path}: tensor {name!r} holds {bad} NaN or infinite values of {tensor.numel()}; "
+                "the checkpoint is unusable (did its training diverge?)"
+            )
     return tensors
+
+
+def tensor_shapes(path: str | os.PathLike[str]) -> dict[str, tuple[int, ...]]:
+    """The name and shape of every tensor in the safetensors file ``path``, read from its header (no data read)."""
+    from safetensors import SafetensorError, safe_open
+
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            return {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}  # noqa: SIM118 (safe_open is no mapping)
+    except (SafetensorError, OSError, ValueError) as err:
+        raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from None
+
+
+def load_model(folder: str | os.PathLike[str], config: dict[str, Any], build: Callable[[], Any]) -> Any:
+    """``build()`` (a ``torch.nn.Module`` of the checkpoint's configuration) holding the weights of checkpoint ``config``.
+
+    The module is first built on torch's ``meta`` device, which allocates nothing, and its
+    ``state_dict`` compared with the shapes in the model file's header: a configuration that does
+    not fit its weights (a field edited, an absurd size) is refused naming the tensor before any
+    memory is allocated; then it is built for real and loaded (non-finite weights refused by
+    :func:`load_tensors`).
+    """
+    import torch
+
+    path = _part_file(folder, config, MODEL)
+    stored = tensor_shapes(path)
+    with torch.device("meta"):
+        wanted = {k: tuple(v.shape) for k, v in build().state_dict().items()}
+    if stored != wanted:
+        problems = [
+            f"tensor {k!r} is {list(stored[k])} there, {list(wanted[k])} by the config"
+            for k in wanted
+            if stored.get(k, wanted[k]) != wanted[k]
+        ]
+        missing, extra = sorted(set(wanted) - set(stored)), sorted(set(stored) - set(wanted))
+        problems += [f"tensors missing: {', '.join(missing[:3])}"] if missing else []
+        problems += [f"tensors the config has no place for: {', '.join(extra[:3])}"] if extra else []
+        raise CheckpointError(f"{path}: weights do not fit the config in {Path(folder) / CONFIG_FILE}: {'; '.join(problems[:2])}{f' (and {len(problems) - 2} more)' * (len(problems) > 2)}")
+    model = build()
+    try:
+        model.load_state_dict(load_tensors(folder, config, MODEL), strict=True)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: weights do not fit the config in {Path(folder) / CONFIG_FILE}: {err}") from None
+    return model
 
 
 def optimizer_tensors(optimizer: Any) -> dict[str, Any]:

@@ -15,7 +15,6 @@ the first.
 from __future__ import annotations
 
 import argparse
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +23,7 @@ import numpy as np
 from adr1.config import RawHelpFormatter
 from adr1.data.clip_io import load_clip
 from adr1.data.store import DatasetStore
+from adr1.io.npz import ClipFileError, NpzReader
 from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occupancy.grid import OCC3D
 from adr1.viz.clip_views import FrameSequence, side_by_side_gif, side_by_side_png
@@ -96,17 +96,10 @@ def load_source(path: Path, clip_id: str | None = None, camera_mask: bool = Fals
         seq.name = f"{path.name}/{name}"
         return seq
     try:
-        d = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        with NpzReader(path) as reader:
+            is_occ3d = set(reader.keys) >= OCC3D_KEYS and len(reader.declared("semantics")[1]) == 3
+    except ClipFileError as err:
         raise ValueError(f"cannot read {path} as an .npz file: {err}") from None
-    if not isinstance(d, np.lib.npyio.NpzFile):
-        raise ValueError(f"{path} holds a single array, not a clip or an Occ3D .npz archive")
-    try:
-        is_occ3d = set(d.files) >= OCC3D_KEYS and d["semantics"].ndim == 3
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise ValueError(f"cannot read {path} as an .npz file: {err}") from None
-    finally:
-        d.close()
     if is_occ3d:
         return _occ3d_sequence(path, camera_mask)
     try:

@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config
+from adr1.train.checkpoint import CONFIG_FILE, CheckpointError, load_model, read_config
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import ForecasterConfig, TokenizerConfig
 from adr1.world_model.tokenizer import SceneTokenizer
@@ -43,17 +43,6 @@ def read_iwm_config(folder: str | os.PathLike[str]) -> dict[str, Any]:
     return config
 
 
-def load_weights(folder: str | os.PathLike[str], config: dict[str, Any], model: ImpartialWorldModel) -> None:
-    """Copy the checkpoint's weights into ``model`` (which must have its architecture)."""
-    tensors = load_tensors(folder, config, MODEL)
-    try:
-        model.load_state_dict(tensors, strict=True)
-    except RuntimeError as err:
-        raise WorldModelCheckpointError(
-            f"{Path(folder) / config['files'][MODEL]}: weights do not fit the configs in {Path(folder) / CONFIG_FILE}: {err}"
-        ) from None
-
-
 def load_iwm(folder: str | os.PathLike[str], device: str | torch.device = "cpu", name: str | None = None) -> ImpartialWorldModel:
     """The world model saved in ``folder``, in eval mode on ``device``; ``name`` defaults to the folder's name."""
     folder = Path(folder)
@@ -64,8 +53,11 @@ def load_iwm(folder: str | os.PathLike[str], device: str | torch.device = "cpu",
         forecaster_config = ForecasterConfig.from_dict(config["forecaster"], where=f"{where}: field 'forecaster'")
     except ValueError as err:
         raise WorldModelCheckpointError(str(err)) from None
-    model = ImpartialWorldModel(SceneTokenizer(tokenizer_config), forecaster_config, name=name or folder.resolve().name)
-    load_weights(folder, config, model)
+    name = name or folder.resolve().name
+    try:
+        model = load_model(folder, config, lambda: ImpartialWorldModel(SceneTokenizer(tokenizer_config), forecaster_config, name=name))
+    except CheckpointError as err:
+        raise WorldModelCheckpointError(str(err)) from None
     return model.to(device).eval()
 
 

@@ -34,7 +34,7 @@ import torch
 from adr1.data.store import DatasetStore
 from adr1.io.atomic import atomic_write_bytes
 from adr1.train.batches import EpochBatches
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_model, read_config, save_checkpoint
 from adr1.train.curves import plot_training_curves
 from adr1.train.loop import apply_update, fit
 from adr1.train.run import differing_fields
@@ -151,12 +151,7 @@ def load_tokenizer(folder: str | os.PathLike[str], expected: TokenizerConfig | N
             f"{where}: tokenizer config (preset {config.name!r}) differs from the expected one "
             f"(preset {expected.name!r}): field {'; field '.join(differing_fields(config.to_dict(), expected.to_dict()))}"
         )
-    model = SceneTokenizer(config)
-    try:
-        model.load_state_dict(load_tensors(folder, meta, MODEL), strict=True)
-    except RuntimeError as err:
-        raise CheckpointError(f"{folder / meta['files'][MODEL]}: weights do not fit the config in {where}: {err}") from None
-    return model
+    return load_model(folder, meta, lambda: SceneTokenizer(config))
 
 
 def plot_loss_curve(records: Sequence[dict[str, Any]], path: Path) -> Path:

@@ -29,7 +29,6 @@ and the measurement is kept in ``config.json`` under ``tokenizer_quality``.
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from collections.abc import Sequence
@@ -41,6 +40,7 @@ import torch
 
 from adr1.counterfactual.sampler import MixedSampler
 from adr1.data.store import DatasetStore
+from adr1.io.json_file import read_json_object
 from adr1.train.batches import EpochBatches
 from adr1.train.curves import plot_training_curves
 from adr1.train.distributed import DistributedContext

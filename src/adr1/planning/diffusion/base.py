@@ -42,7 +42,7 @@ from adr1.planning.diffusion.scheduler import DDIMScheduler
 from adr1.planning.interface import PlannerInput
 from adr1.planning.observation import EGO_STATUS_SIZE, Observation, observations
 from adr1.planning.registry import planner_by_name
-from adr1.train.checkpoint import CONFIG_FILE, MODEL, TRAIN_STATE, CheckpointError, load_tensors, read_config, save_checkpoint
+from adr1.train.checkpoint import CONFIG_FILE, TRAIN_STATE, CheckpointError, load_model, load_tensors, read_config, save_checkpoint
 
 RESERVED_KEYS = ("planner", "step", "model", "format", "files")
 """``config.json`` keys :meth:`DiffusionPlanner.save` writes itself; ``extra`` may not set them."""
@@ -305,12 +305,8 @@ class DiffusionPlanner(nn.Module, ABC):
             return planner
         if meta["planner"] != cls.kind:
             raise CheckpointError(f"{where}: key 'planner' is {meta['planner']!r}, not {cls.kind!r}")
-        planner = cls(cls.config_class.from_dict(meta.get("model"), f"{where}: key 'model'"))
-        try:
-            planner.load_state_dict(load_tensors(folder, meta, MODEL))
-        except RuntimeError as err:
-            raise CheckpointError(f"{Path(folder) / meta['files'][MODEL]}: weights do not fit the config: {err}") from None
-        return planner.eval()
+        config = cls.config_class.from_dict(meta.get("model"), f"{where}: key 'model'")
+        return load_model(folder, meta, lambda: cls(config)).eval()
 
     @staticmethod
     def load_train_state(folder: str | os.PathLike[str]) -> dict[str, torch.Tensor] | None:
