@@ -24,8 +24,8 @@ import numpy as np
 from adr1.errors import Adr1Error
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-_UNREADABLE = (zipfile.BadZipFile, zlib.error, EOFError, ValueError)
-"""What numpy / zipfile raise for a truncated or corrupt archive or member."""
+_UNREADABLE = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError, RuntimeError)
+"""What numpy / zipfile raise for a truncated or corrupt archive or member (or one of an unsupported compression, or encrypted)."""
 
 
 class ClipFileError(Adr1Error, ValueError):

@@ -21,6 +21,11 @@ previous complete checkpoint readable and resumable, and the next save removes t
 Equal tensors give equal bytes (the safetensors metadata has a single key, as it writes
 metadata in no fixed order), so a resumed run can be compared to an uninterrupted one file
 by file.
+
+Loading trusts nothing in the folder: ``config.json`` is read by the bounded JSON reader, its
+``step`` must be a count, :func:`load_model` compares the shapes the model config implies (built
+on torch's ``meta`` device, which allocates nothing) with the weights file's header before the
+model is built, and :func:`load_tensors` refuses NaN or infinite values, naming the tensor.
 """
 
 from __future__ import annotations
