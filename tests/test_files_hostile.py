@@ -28,6 +28,7 @@ from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import MAX_JSON_DEPTH, json_depth, read_json_object
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.occ3d.frame import load_occ3d_labels
+from adr1.planning.diffusion.dit import DiTConfig, DiTPlanner
 from adr1.planning.ego_mlp import EgoMLP, EgoMLPConfig, EgoMLPPlanner
 from adr1.train.checkpoint import CONFIG_FILE, CheckpointError, read_config, save_checkpoint
 from adr1.train.loop import apply_update, fit
@@ -246,6 +247,16 @@ def test_an_absurd_size_is_refused_before_the_model_is_allocated(tmp_path):
     assert str(caught.value).startswith(
         f"{folder / 'model-000003.safetensors'}: weights do not fit the config in {folder / CONFIG_FILE}: "
         "tensor 'net.0.weight' is [8, 17] there, [262144, 17] by the config; tensor 'net.0.bias' is [8] there, [262144] by"
+    )
+
+
+def test_a_size_allocated_without_weights_is_bounded(tmp_path):
+    DiTPlanner(DiTConfig()).save(tmp_path, step=1)
+    edit_json(tmp_path / CONFIG_FILE, lambda c: c["model"].update(diffusion_timesteps=10**10))  # an 80 GB schedule
+    with pytest.raises(ConfigError) as caught:
+        DiTPlanner.from_checkpoint(tmp_path)
+    assert str(caught.value) == (
+        f"{tmp_path / CONFIG_FILE}: key 'model': DiTConfig.diffusion_timesteps must be at most 100,000, got 10000000000"
     )
 
 

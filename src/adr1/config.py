@@ -259,6 +259,12 @@ def require_non_negative(config: Any, *names: str) -> None:
     _require(config, names, lambda v: v >= 0, "a finite number >= 0")
 
 
+def require_at_most(config: Any, limit: int, *names: str) -> None:
+    """Raise :class:`ConfigError` unless every named field of ``config`` is a number <= ``limit`` (a bound on a size
+    that is allocated without weights to show for it, so that a file cannot ask for an absurd one)."""
+    _require(config, names, lambda v: v <= limit, f"at most {limit:,}")
+
+
 def _require(config: Any, names: tuple[str, ...], test: Any, wanted: str) -> None:
     for name in names:
         value = getattr(config, name)

@@ -13,9 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
-from adr1.config import Config, ConfigError, choices
+from adr1.config import Config, ConfigError, choices, require_at_most
 from adr1.occupancy.grid import TINY, GridSpec
 from adr1.planning.diffusion.scheduler import BETA_SCHEDULES
+
+MAX_TIMESTEPS = 100_000
+"""Most diffusion timesteps (and DDIM steps) a config may ask for: its schedule is built on load (the presets use 1000)."""
+MAX_NOISE_SAMPLES = 1024
+"""Most noise draws per observation: the imitation loss allocates a batch that many times larger."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +75,8 @@ class DiffusionConfig(Config):
         for name in ("patch_size", "d_model", "heads", "layers", "inference_steps", "noise_samples"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"{type(self).__name__}.{name} must be at least 1, got {getattr(self, name)}")
+        require_at_most(self, MAX_TIMESTEPS, "diffusion_timesteps", "inference_steps")
+        require_at_most(self, MAX_NOISE_SAMPLES, "noise_samples")
         if not self.encoder_widths or any(w < 8 or w % 8 for w in self.encoder_widths):
             raise ConfigError(
                 f"{type(self).__name__}.encoder_widths must be multiples of 8 (GroupNorm of 8 groups), got {self.encoder_widths}"
