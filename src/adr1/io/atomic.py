@@ -8,7 +8,6 @@ import re
 import tempfile
 from pathlib import Path
 
-_TEMP_PREFIX, _TEMP_SUFFIX = ".", ".tmp"
 _TEMP_FILE = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
 """The name of a temporary file of :func:`atomic_write_bytes` (``.<name>.<8 random characters>.tmp``)."""
 
@@ -33,7 +32,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{_TEMP_PREFIX}{path.name}.", suffix=_TEMP_SUFFIX)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -48,14 +47,12 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
-def remove_leftover_temps(folder: str | os.PathLike[str]) -> list[str]:
-    """Delete the temporary files of :func:`atomic_write_bytes` in ``folder`` and return their names, sorted.
+def remove_leftover_temps(folder: str | os.PathLike[str]) -> None:
+    """Delete the temporary files of :func:`atomic_write_bytes` in ``folder``.
 
     Such a file outlives its write only when the process was killed before the rename; call this
     where no other writer can be at work in ``folder`` (a run that owns it, at its start).
     """
-    folder = Path(folder)
-    names = sorted(p.name for p in folder.iterdir() if _TEMP_FILE.match(p.name) and p.is_file()) if folder.is_dir() else []
-    for name in names:
-        (folder / name).unlink(missing_ok=True)
-    return names
+    for path in Path(folder).iterdir():
+        if _TEMP_FILE.match(path.name) and path.is_file():
+            path.unlink(missing_ok=True)
