@@ -271,7 +271,7 @@ def test_a_world_model_of_absurd_width_is_refused_naming_the_tensor(tmp_path):
         load_iwm(tmp_path)
 
 
-def test_nan_or_infinite_weights_are_refused_naming_the_tensor(tmp_path):
+def test_nan_or_infinite_weights_are_refused_naming_the_tensor(tmp_path, tiny_dataset, capsys):
     folder = ego_checkpoint(tmp_path / "ego", lambda w: w["net.2.bias"].__setitem__(0, float("nan")))
     with pytest.raises(CheckpointError) as caught:
         EgoMLPPlanner.from_checkpoint(folder)
@@ -279,6 +279,8 @@ def test_nan_or_infinite_weights_are_refused_naming_the_tensor(tmp_path):
         f"{folder / 'model-000003.safetensors'}: tensor 'net.2.bias' holds 1 NaN or infinite values of 8; "
         "the checkpoint is unusable (did its training diverge?)"
     )
+    argv = ["evaluate", "--planner", str(folder), "--data", str(tiny_dataset.root), "--out", str(tmp_path / "eval")]
+    assert "tensor 'net.2.bias' holds 1 NaN" in one_line_error(argv, capsys)
     tokenizer = SceneTokenizer(SMALL)
     with torch.no_grad():
         next(tokenizer.parameters()).view(-1)[:2] = float("inf")
@@ -413,6 +415,11 @@ def test_train_tokenizer_killed_committing_or_rewriting_its_log_resumes_to_the_s
         "quality.json",
         "train_state-000002.safetensors",
     ]
+    first = tmp_path / "killed-first-commit"
+    run_killed_at(monkeypatch, renames.index(CONFIG_FILE) + 1, lambda: train(first))  # committing step 1: nothing committed
+    assert not (first / CONFIG_FILE).exists()
+    train(first)
+    assert folder_bytes(first) == expected
     out = tmp_path / "killed"
     run_killed_at(monkeypatch, len(renames) - 1, lambda: train(out))  # committing step 2: step 1 stays, the log holds steps 1, 2
     assert read_config(out, "tokenizer")["step"] == 1 and len(read_metrics(out, 10)) == 2
