@@ -120,6 +120,21 @@ def test_an_npy_header_declaring_800_tb_is_refused_before_anything_is_allocated(
     )
 
 
+def test_a_clip_field_of_another_shape_than_its_grid_is_refused_before_it_is_decompressed(tmp_path):
+    path = tmp_path / "c.npz"
+    save_clip(path, make_clip())
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, np.zeros((10, 8, 8, 40_000), np.uint8))  # 25.6 MB of zeros, deflated to about 25 kB
+    replace_member(path, "semantics", buffer.getvalue())
+    assert path.stat().st_size < 100_000
+    err, peak = peak_bytes(lambda: load_clip(path))
+    assert isinstance(err, ClipFileError) and peak < 2**20
+    assert str(err) == (
+        f"file {path}: field 'semantics' declares shape [10, 8, 8, 40000], not [10, 8, 8, 4] "
+        f"(the 10 frames of 'ego_poses' on grid {GRID.describe()}); not read"
+    )
+
+
 def test_an_occ3d_labels_file_declaring_6_tb_or_expanding_tenfold_is_refused_on_its_headers(tmp_path, capsys):
     path = tmp_path / "labels.npz"
     path.write_bytes(zip_of({k: npy_header((20_000, 20_000, 16_000)) for k in ("semantics", "mask_lidar", "mask_camera")}))

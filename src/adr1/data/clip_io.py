@@ -48,7 +48,7 @@ from adr1.data.validation import validate_clip, validate_scenario
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import parse_json
 from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
-from adr1.occupancy.grid import grid_from_name_and_array
+from adr1.occupancy.grid import GridSpec, grid_from_name_and_array
 
 CLIP_SCHEMA_VERSION = 1
 """Version of the clip / scenario file layout; bumped on any incompatible change."""
@@ -160,14 +160,17 @@ def _read_clip(reader: NpzReader, meta: dict[str, Any]) -> Clip:
             failure = Failure(type=failure["type"], frame=failure["frame"], target=tuple(failure["target"]))
         except (KeyError, TypeError) as err:
             raise ClipFileError(f"file {reader.path}: field 'meta' has a malformed failure {failure!r}: {err}") from None
+    ego_poses = reader.get("ego_poses")
+    if ego_poses.ndim != 2:
+        raise ClipFileError(
+            f"file {reader.path}: field 'ego_poses' must be float[T, 3] (x, y, yaw per frame), got shape {list(ego_poses.shape)}"
+        )
+    voxels = {key: _voxels(reader, key, len(ego_poses), grid) for key in ("semantics", "ego", "valid", "instances")}
     return Clip(
         id=meta["id"],
         grid=grid,
-        semantics=reader.get("semantics"),
-        ego=reader.get("ego"),
-        valid=reader.get("valid"),
-        instances=reader.get("instances"),
-        ego_poses=reader.get("ego_poses"),
+        **voxels,
+        ego_poses=ego_poses,
         ego_speed=reader.get("ego_speed"),
         ego_accel=reader.get("ego_accel"),
         command=meta["command"],
@@ -179,6 +182,17 @@ def _read_clip(reader: NpzReader, meta: dict[str, Any]) -> Clip:
         failure=failure,
         tags=tuple(meta["tags"]) if isinstance(meta["tags"], list) else meta["tags"],
     )
+
+
+def _voxels(reader: NpzReader, key: str, frames: int, grid: GridSpec) -> np.ndarray:
+    """Field ``key``, one voxel grid per frame; its declared shape must be ``[frames, X, Y, Z]`` before anything is read."""
+    shape = reader.declared(key)[1]
+    if shape != (frames, *grid.shape):
+        raise ClipFileError(
+            f"file {reader.path}: field {key!r} declares shape {list(shape)}, not {[frames, *grid.shape]} "
+            f"(the {frames} frames of 'ego_poses' on grid {grid.describe()}); not read"
+        )
+    return reader.get(key)
 
 
 def _split(reader: NpzReader, key: str, flat: np.ndarray) -> list[np.ndarray]:
