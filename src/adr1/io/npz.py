@@ -18,6 +18,7 @@ import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
+from typing import IO
 
 import numpy as np
 
@@ -95,7 +96,7 @@ class NpzReader:
         """Whether field ``key`` is present."""
         return key in self._members
 
-    def _open(self, key: str) -> tuple[zipfile.ZipExtFile, np.dtype, tuple[int, ...], bool]:
+    def _open(self, key: str) -> tuple[IO[bytes], np.dtype, tuple[int, ...], bool]:
         """The member of ``key`` opened after its header, and the header's dtype, shape and Fortran order, all checked."""
         if key not in self._members:
             raise ClipFileError(f"file {self.path}: missing field {key!r}")
@@ -151,7 +152,7 @@ class NpzReader:
             with member:
                 size = math.prod(shape) * dtype.itemsize
                 data = np.empty(size, np.uint8)
-                view, filled = memoryview(data), 0
+                view, filled = data.data, 0
                 while filled < size:
                     chunk = member.read(min(_CHUNK, size - filled))
                     if not chunk:

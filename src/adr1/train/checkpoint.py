@@ -214,7 +214,8 @@ def load_model(folder: str | os.PathLike[str], config: dict[str, Any], build: Ca
         missing, extra = sorted(set(wanted) - set(stored)), sorted(set(stored) - set(wanted))
         problems += [f"tensors missing: {', '.join(missing[:3])}"] if missing else []
         problems += [f"tensors the config has no place for: {', '.join(extra[:3])}"] if extra else []
-        raise CheckpointError(f"{path}: weights do not fit the config in {Path(folder) / CONFIG_FILE}: {'; '.join(problems[:2])}{f' (and {len(problems) - 2} more)' * (len(problems) > 2)}")
+        more = f" (and {len(problems) - 2} more)" if len(problems) > 2 else ""
+        raise CheckpointError(f"{path}: weights do not fit the config in {Path(folder) / CONFIG_FILE}: {'; '.join(problems[:2])}{more}")
     model = build()
     try:
         model.load_state_dict(load_tensors(folder, config, MODEL), strict=True)
