@@ -44,6 +44,8 @@ from adr1.occupancy.grid import OCC3D
 from adr1.occupancy.warp import matrix_from_quaternion
 
 ANNOTATIONS_FILE = "annotations.json"
+MAX_ANNOTATIONS_BYTES = 2**30
+"""Largest ``annotations.json`` read (1 GiB): it lists every sample of the dataset, so it may exceed an adr1 file's 64 MiB."""
 GTS_DIR = "gts"
 LABELS_FILE = "labels.npz"
 SPLIT_KEYS: tuple[tuple[str, str], ...] = (("train_split", "train"), ("val_split", "val"), ("test_split", "test"))
@@ -236,7 +238,10 @@ def read_annotations(root: PathLike) -> Occ3DIndex:
     root = Path(root)
     path = root / ANNOTATIONS_FILE
     doc = read_json_object(
-        path, Occ3DFormatError, f"no {ANNOTATIONS_FILE} (an Occ3D-nuScenes root holds {ANNOTATIONS_FILE} beside {GTS_DIR}/)"
+        path,
+        Occ3DFormatError,
+        f"no {ANNOTATIONS_FILE} (an Occ3D-nuScenes root holds {ANNOTATIONS_FILE} beside {GTS_DIR}/)",
+        max_bytes=MAX_ANNOTATIONS_BYTES,
     )
     if "scene_infos" not in doc:
         raise Occ3DFormatError(f"{path}: missing field 'scene_infos'")
