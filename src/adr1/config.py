@@ -26,7 +26,6 @@ import dataclasses
 import enum
 import functools
 import inspect
-import json
 import math
 import textwrap
 import types
@@ -39,6 +38,7 @@ from typing import Any, ClassVar, Literal, TypeVar, Union
 import numpy as np
 
 from adr1.errors import Adr1Error
+from adr1.io.json_file import parse_json, read_json_bytes
 
 _T = TypeVar("_T")
 
@@ -245,10 +245,7 @@ def _allowed(value: Any, allowed: tuple[Any, ...] | None, where: str) -> Any:
 def read_config(cls: type[_T], path: str | Path, *, base: _T | None = None) -> _T:
     """:func:`from_dict` of the JSON file ``path``; a file that is not JSON is a :class:`ConfigError` naming it."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"{path}: not JSON ({err})") from None
+    data = parse_json(read_json_bytes(path, ConfigError), str(path), ConfigError)
     return from_dict(cls, data, str(path), base=base)
 
 
@@ -260,6 +257,12 @@ def require_positive(config: Any, *names: str) -> None:
 def require_non_negative(config: Any, *names: str) -> None:
     """Raise :class:`ConfigError` unless every named field of ``config`` is a finite number >= 0."""
     _require(config, names, lambda v: v >= 0, "a finite number >= 0")
+
+
+def require_at_most(config: Any, limit: int, *names: str) -> None:
+    """Raise :class:`ConfigError` unless every named field of ``config`` is a number <= ``limit`` (a bound on a size
+    that is allocated without weights to show for it, so that a file cannot ask for an absurd one)."""
+    _require(config, names, lambda v: v <= limit, f"at most {limit:,}")
 
 
 def _require(config: Any, names: tuple[str, ...], test: Any, wanted: str) -> None:

@@ -48,7 +48,7 @@ from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
 from adr1.data.store_lock import LOCK_FILE, WriterLock
 from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
-from adr1.io.json_file import read_json_object
+from adr1.io.json_file import parse_json, read_json_object
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 
 STORE_SCHEMA_VERSION = 1
@@ -364,10 +364,7 @@ class DatasetStore:
                     f"{where}: holds {raw.count(0)} NUL bytes (two processes appended at once, without the writer lock);"
                     " the lines from here on cannot be trusted"
                 )
-            try:
-                entry = json.loads(raw.decode("utf-8"))
-            except (ValueError, UnicodeDecodeError) as err:
-                raise StoreError(f"{where}: not valid JSON: {err}") from None
+            entry = parse_json(raw, where, StoreError)
             _check_entry(entry, where)
             if entry["id"] in seen:
                 raise StoreError(f"{where}: id {entry['id']!r} already listed on line {seen[entry['id']]}")

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from pathlib import Path
+
+_TEMP_FILE = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
+"""The name of a temporary file of :func:`atomic_write_bytes` (``.<name>.<8 random characters>.tmp``)."""
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -41,3 +45,14 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
             os.unlink(tmp)
         raise
     _fsync_dir(path.parent)
+
+
+def remove_leftover_temps(folder: str | os.PathLike[str]) -> None:
+    """Delete the temporary files of :func:`atomic_write_bytes` in ``folder``.
+
+    Such a file outlives its write only when the process was killed before the rename; call this
+    where no other writer can be at work in ``folder`` (a run that owns it, at its start).
+    """
+    for path in Path(folder).iterdir():
+        if _TEMP_FILE.match(path.name) and path.is_file():
+            path.unlink(missing_ok=True)

@@ -32,7 +32,6 @@ and the measurement is kept in ``config.json`` under ``tokenizer_quality``.
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from collections.abc import Sequence
@@ -44,6 +43,7 @@ import torch
 
 from adr1.counterfactual.sampler import MixedSampler
 from adr1.data.store import DatasetStore
+from adr1.io.json_file import read_json_object
 from adr1.train.batches import EpochBatches
 from adr1.train.curves import plot_training_curves
 from adr1.train.device import DEFAULT_DEVICE, autocast
@@ -133,10 +133,7 @@ def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> di
     path = tokenizer_dir / QUALITY_FILE
     quality = None
     if path.is_file():
-        try:
-            quality = json.loads(path.read_text())
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: not JSON: {err}") from None
+        quality = read_json_object(path, ValueError, f"no {QUALITY_FILE}")
     if fidelity_on:
         error = None if quality is None else quality.get("ego_centroid_m")
         if error is None or error > FIDELITY_TOKENIZER_LIMIT_M:
