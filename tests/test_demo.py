@@ -13,7 +13,8 @@ from adr1.benchmark.result import RFBResult
 from adr1.cli import main
 from adr1.data.store import DatasetStore
 from adr1.demo.config import DemoConfig
-from adr1.demo.pipeline import STAGES, DemoError, run_demo
+from adr1.demo.folder import DemoError
+from adr1.demo.pipeline import STAGES, run_demo
 from adr1.demo.warning_rules import result_warnings
 from adr1.planning.evaluation_result import PDMEvaluation
 from adr1.provenance import provenance

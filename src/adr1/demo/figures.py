@@ -5,7 +5,7 @@ Each function writes PNGs under ``demo.pictures`` and returns them as report :cl
 
 from __future__ import annotations
 
-import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +16,7 @@ from adr1.data.store import DatasetStore
 from adr1.demo.folder import Demo
 from adr1.rl.metrics import SMOOTHING
 from adr1.train.curves import plot_training_curves
-from adr1.train.metrics import METRICS_FILE
+from adr1.train.metrics import read_metrics
 from adr1.viz import FrameView, side_by_side_png
 from adr1.viz.report import Figure
 from adr1.world_model.train_tokenizer import load_tokenizer
@@ -25,8 +25,7 @@ WORLD_MODELS = ("optimistic", "iwm")
 
 
 def _records(folder: Path) -> list[dict[str, Any]]:
-    path = folder / METRICS_FILE
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+    return read_metrics(folder, sys.maxsize)
 
 
 def _trailing_mean(values: list[float], window: int = SMOOTHING) -> list[float]:

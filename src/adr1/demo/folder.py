@@ -12,7 +12,16 @@ from pathlib import Path
 from typing import Any
 
 from adr1.demo.config import DEMO_PRESETS, REFINE_CRITICS, DemoConfig
+from adr1.errors import Adr1Error
 from adr1.planning.reference import ProgressReferences
+
+STATE_FILE = "demo.json"
+"""The demo's log: seed, config and every finished stage with its wall time."""
+
+
+class DemoError(Adr1Error, ValueError):
+    """The demo folder belongs to another configuration or a stage's inputs are missing."""
+
 
 RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
 BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")

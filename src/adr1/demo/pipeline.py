@@ -37,10 +37,10 @@ from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import synthesize
 from adr1.data.store import DatasetStore
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
-from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo, preset_flag, preset_of
+from adr1.demo.folder import RFB_MODELS, STATE_FILE, UNCURATED_ROWS, Demo, DemoError, preset_flag, preset_of
 from adr1.demo.results import write_results
-from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import read_json_object
 from adr1.planning.curate import curate
 from adr1.planning.evaluate import RESULT_FILE, evaluate
 from adr1.planning.registry import pretraining, trainer
@@ -52,13 +52,8 @@ from adr1.world_model.presets import TOKENIZER_TRAINING, WORLD_MODEL_TRAINING, M
 from adr1.world_model.train_tokenizer import train_tokenizer
 from adr1.world_model.train_world_model import train_world_model
 
-STATE_FILE = "demo.json"
 RFB_FRAME = "ego"
 """The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
-
-
-class DemoError(Adr1Error, RuntimeError):
-    """The demo folder belongs to another configuration or a stage's inputs are missing."""
 
 
 def generate_stage(demo: Demo) -> None:
@@ -228,10 +223,7 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
     path = out / STATE_FILE
     if not path.is_file():
         return {"config": config.to_dict(), "seed": seed, "stages": {}}
-    try:
-        state = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise DemoError(f"{path}: not JSON ({err}); delete it to start the demo afresh") from None
+    state = read_json_object(path, DemoError, f"{path}: missing")
     if state.get("seed") != seed:
         raise DemoError(f"{path}: field 'seed' is {state.get('seed')!r}, this run asks for {seed}; use another --out or the same seed")
     old, new = state.get("config", {}), config.to_dict()

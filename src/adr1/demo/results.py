@@ -20,6 +20,7 @@ collision penalty, over its steps. :func:`result_tables` makes every table of it
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Iterable
 from datetime import datetime
 from pathlib import Path
@@ -34,9 +35,10 @@ from adr1.data.clip import FAILURE_TYPES
 from adr1.data.store import DatasetStore
 from adr1.demo.config import NULL_VARIANTS
 from adr1.demo.figures import grpo_comparison, tokenizer_reconstructions, world_model_curves
-from adr1.demo.folder import RFB_MODELS, UNCURATED_ROWS, Demo
+from adr1.demo.folder import RFB_MODELS, STATE_FILE, UNCURATED_ROWS, Demo, DemoError
 from adr1.demo.warning_rules import result_warnings
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.json_file import read_json_object
 from adr1.planning.evaluation_result import PDM_COLUMNS, PDM_DIFFERENCE_COLUMNS, PDMEvaluation
 from adr1.planning.interface import PlannerInput
 from adr1.planning.pdm_summary import compare_pdm
@@ -45,7 +47,7 @@ from adr1.provenance import provenance
 from adr1.rl.metrics import REFINE_COLUMNS, run_summary
 from adr1.rl.refine import REFINE_FILE
 from adr1.table import Column, Table
-from adr1.train.metrics import METRICS_FILE
+from adr1.train.metrics import read_metrics
 from adr1.viz.plans import plan_comparison_png
 from adr1.viz.report import Figure, Section, write_html_report
 from adr1.world_model import load_world_model
@@ -56,7 +58,7 @@ RFB_PAIRS = (("iwm", "optimistic"), ("iwm", "copy-last"), ("iwm", "warp-last"), 
 
 def collect(demo: Demo) -> dict[str, Any]:
     """The contents of ``results.json`` (see the module docstring)."""
-    state = json.loads((demo.out / "demo.json").read_text())
+    state = read_json_object(demo.out / STATE_FILE, DemoError, f"{demo.out}: no {STATE_FILE}; run adr1 demo first")
     full_rfb = {name: RFBResult.from_json(demo.rfb(name) / "rfb.json").to_dict() for name in RFB_MODELS}
     full = {name: PDMEvaluation.from_json(demo.pdm(name) / "pdm.json").to_dict() for name in demo.evaluated_planners()}
     rfb = {name: {k: v for k, v in result.items() if k != "per_clip"} for name, result in full_rfb.items()}
@@ -68,8 +70,8 @@ def collect(demo: Demo) -> dict[str, Any]:
     refinements = {}
     for planner, variant in demo.config.refinements:
         folder = demo.refined(planner, variant)
-        settings = json.loads((folder / REFINE_FILE).read_text())
-        records = [json.loads(line) for line in (folder / METRICS_FILE).read_text().splitlines()]
+        settings = read_json_object(folder / REFINE_FILE, DemoError, f"{folder}: no {REFINE_FILE}; the refine stage has not run")
+        records = read_metrics(folder, sys.maxsize)
         config = settings["config"]
         shares = [float(r["collision_share"]) for r in records if r.get("collision_share") is not None]
         refinements[f"{planner}+{variant}"] = {
