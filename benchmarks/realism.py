@@ -32,6 +32,7 @@ from adr1.world.clips import anchor_keyframes, expert_trajectory
 from adr1.world.generate import generate, planned_logs, simulate_drawn_log
 from adr1.world.simulate import WorldConfig
 from report import command_line, write_report
+from sensor_coverage import kept_section
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -269,7 +270,7 @@ procedural mix.
 {_table(["windows", "left", "straight", "right", "turning"], mix_rows)}
 """
     print(text)
-    write_report(out / "realism.md", text)
+    write_report(out / "realism.md", text + kept_section(out / "realism.md"))
     return 0
 
 

@@ -59,7 +59,10 @@ def test_translation_round_trip_is_exact(tmp_path: Path, tiny_dataset: DatasetSt
         dst = slice(max(-shift, 0), 200 - max(shift, 0))
         expected[dst] = up[src]
         assert (semantics == expected).all()
-        assert lidar.sum() == camera.sum() == (200 - abs(shift)) * 200 * 16 and (lidar == camera).all()
+        covered = np.zeros(OCC3D.shape, bool)
+        covered[dst] = True
+        # the sensor model's masks (tests/test_world_sensor.py), inside the voxels the warp covers
+        assert lidar.any() and not (lidar & ~covered).any() and not (camera & ~lidar).any()
     import_occ3d(tmp_path / "occ3d", tmp_path / "back", ImportConfig(preset="tiny"), workers=1, progress=False)
     back = DatasetStore.open(tmp_path / "back").load_clip("hand-log-k003")
     for k in range(10):

@@ -24,16 +24,17 @@ from adr1.occupancy.visibility import (
     Camera,
     Lidar,
     SensorRig,
-    camera_view,
     clip_visibility,
+    frame_view,
     ground_heights,
     in_a_frustum,
-    lidar_sweep,
 )
 
 GRID = GridSpec((20, 20, 9), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0))
 SENSOR = np.array([2.5, 10.5, 4.5])
-POSE = np.array([2.5, 10.5, 0.0])  # the ego at the sensor's x, y, heading +x; sensors mount at (0, 0) in these tests
+POSE = np.array([2.5, 10.5, 0.0])  # the ego at the sensor's x, y, heading +x, on ground at z 0
+BEAM = Lidar(x=0.0, y=0.0, z=4.5, min_elevation_deg=0.0, max_elevation_deg=0.0, beams=1)  # one level beam at SENSOR
+FRONT = Camera("front", 0.0, 0.0, 4.5, 0.0, 60.0, 60.0)
 WALL = (10, slice(8, 13), slice(2, 7))
 BEFORE, FACE, BEHIND, OPEN = (6, 10, 4), (10, 10, 4), (14, 10, 4), (14, 2, 4)
 
@@ -74,8 +75,7 @@ def test_an_origin_outside_the_grid_sees_nothing() -> None:
 
 
 def test_a_lidar_beam_marks_its_voxels_up_to_the_wall_and_only_with_an_echo() -> None:
-    lidar = Lidar(x=0.0, y=0.0, z=4.5, min_elevation_deg=0.0, max_elevation_deg=0.0, beams=1)  # one level beam at z 4.5 m
-    seen = lidar_sweep(_wall(), GRID, POSE, 0.0, lidar)
+    seen, _ = frame_view(_wall(), GRID, POSE, 0.0, SensorRig(lidar=BEAM, cameras=(FRONT,)))
     assert seen[BEFORE] and seen[FACE] and not seen[BEHIND]
     assert not seen[6, 10, 8]  # in sight, but 4 m above the only beam
     assert not seen[OPEN] and not seen[6, 2, 4]  # beams that leave the grid return no echo
@@ -84,15 +84,15 @@ def test_a_lidar_beam_marks_its_voxels_up_to_the_wall_and_only_with_an_echo() ->
 
 
 def test_a_camera_sees_only_inside_its_frustum() -> None:
-    front = (Camera("front", 0.0, 0.0, 4.5, 0.0, 60.0, 60.0),)
-    view = camera_view(_wall(), GRID, POSE, 0.0, front)
+    front = (FRONT,)
+    _, view = frame_view(_wall(), GRID, POSE, 0.0, SensorRig(lidar=BEAM, cameras=front))
     assert view[BEFORE] and view[FACE] and not view[BEHIND]
     assert not view[1, 10, 4]  # behind the camera
     assert not view[3, 19, 4]  # 9 m to the left, 1 m ahead: outside the 30 deg half-angle
     assert not in_a_frustum(GRID, POSE, 0.0, front)[OPEN]  # 8 m to the right, 12 m ahead: outside (tan 30 deg * 12 = 6.9 m)
     assert view[14, 5, 4]  # 5 m to the right, 12 m ahead: inside, and clear of the wall's shadow
-    back = (Camera("back", 0.0, 0.0, 4.5, 180.0, 60.0, 60.0),)
-    assert camera_view(_wall(), GRID, POSE, 0.0, back)[1, 10, 4] and not camera_view(_wall(), GRID, POSE, 0.0, back)[BEFORE]
+    _, back = frame_view(_wall(), GRID, POSE, 0.0, SensorRig(lidar=BEAM, cameras=(Camera("back", 0.0, 0.0, 4.5, 180.0, 60.0, 60.0),)))
+    assert back[1, 10, 4] and not back[BEFORE]
 
 
 def test_the_ground_under_the_ego_comes_from_the_ego_channel() -> None:
@@ -132,7 +132,7 @@ def test_clip_visibility_names_the_shapes_it_needs() -> None:
 
 
 def test_the_rig_refuses_an_unknown_sweep_mode() -> None:
-    with pytest.raises(ValueError, match="SensorRig.lidar_poses must be one of"):
+    with pytest.raises(ValueError, match=r"SensorRig\.lidar_poses must be one of"):
         SensorRig(lidar_poses="all")
     assert len(NUSCENES_RIG.cameras) == 6 and NUSCENES_RIG.lidar.beams == 32
 

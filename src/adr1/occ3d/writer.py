@@ -20,8 +20,10 @@ inverse of the import's warp, nearest label) on the Occ3D grid; a coarser grid s
 ``tiny`` is first resampled up with :func:`~adr1.occupancy.convert.convert_semantics`
 (grids that do not divide the Occ3D grid are refused). Voxels the warp does not cover, or
 that were invalid in the clip, are written free with both masks 0. ``mask_lidar`` and
-``mask_camera`` are the clip's ``valid`` mask, ANDed with the stored Occ3D masks where the
-clip was imported with them (:func:`adr1.occ3d.reader.load_visibility`). The ego
+``mask_camera`` are the stored Occ3D masks where the clip was imported with them
+(:func:`adr1.occ3d.reader.load_visibility`), else what the nuScenes sensor rig on the ego
+sees of the frame through the clip's valid voxels (:mod:`adr1.occupancy.visibility`, on the
+clip's grid, resampled up with the semantics), ANDed with the clip's ``valid`` mask. The ego
 channel, instances and agents are not written: Occ3D has no field for them.
 
 Samples. Tokens are the manifest's ``tokens`` for imported Occ3D windows, else
@@ -62,6 +64,7 @@ from adr1.occ3d.reader import load_visibility
 from adr1.occupancy.classes import FREE
 from adr1.occupancy.convert import conversion_factors, convert_mask, convert_semantics
 from adr1.occupancy.grid import OCC3D, GridMismatchError
+from adr1.occupancy.visibility import clip_visibility
 from adr1.occupancy.warp import compose_poses, pose_to_matrix, relative_pose, warp_volume, wrap_angle
 
 EPOCH_US = 1_500_000_000_000_000
@@ -85,11 +88,17 @@ def _anchor_keyframe(entry: dict[str, Any]) -> int | None:
 
 
 def _packed_anchor_volumes(store: DatasetStore, entry: dict[str, Any], clip: Clip) -> np.ndarray:
-    """The clip's frames on the Occ3D grid as packed uint8[T, 200, 200, 16]: class | valid << 5 | lidar << 6 | camera << 7."""
+    """The clip's frames on the Occ3D grid as packed uint8[T, 200, 200, 16]: class | valid << 5 | lidar << 6 | camera << 7.
+
+    The masks are the stored Occ3D ones for an imported clip, else the sensor model's
+    (:func:`adr1.occupancy.visibility.clip_visibility`, on the clip's own grid).
+    """
     grid = clip.grid
     semantics, valid = clip.semantics, clip.valid
     masks = load_visibility(store, entry)
-    lidar, camera = masks if masks is not None else (valid, valid)
+    if masks is None:
+        masks = clip_visibility(np.where(valid, semantics, np.uint8(FREE)), clip.ego, clip.ego_poses, grid)
+    lidar, camera = masks
     if not grid.same_as(OCC3D):
         semantics = convert_semantics(semantics, grid, OCC3D)
         valid, lidar, camera = (convert_mask(m, grid, OCC3D) for m in (valid, lidar, camera))

@@ -7,7 +7,8 @@ after Occ3D's rule: a voxel is lidar-visible if a lidar beam passes through it o
 to, or ends in, the first occupied voxel it meets; camera-visible if it lies in some
 camera's frustum with nothing occupied between it and the camera, and is lidar-visible (in
 the real frame every camera-visible voxel is lidar-visible: Occ3D's camera rays walk the
-lidar-built occupancy).
+lidar-built occupancy). One set of sight lines per frame serves both
+(:func:`frame_view`).
 
 The rig is nuScenes' (``NUSCENES_RIG``; mounts and headings from nuScenes' calibrated_sensor
 records, in the ego frame: x forward from the rear axle, y left, z up):
@@ -20,14 +21,15 @@ records, in the ego frame: x forward from the rear axle, y left, z up):
   rays only to lidar points).
 - Six cameras about 1.5 m up (front, front-left/right at +-55 deg, back-left/right at
   +-110 deg: 64.6 x 39.1 deg fields of view; back: 89.3 x 58.2 deg), seeing every voxel
-  whose centre is in a frustum and in sight: the dense limit of Occ3D's one ray per pixel.
+  whose centre is in a frustum and in sight: the dense limit of Occ3D's one ray per pixel
+  (1600 x 900 pixels a camera, 0.05 deg apart).
 
 Approximations (also listed in ``docs/realism.md``): sensor heights are taken above the
 ground under the ego (the pose is the rear-axle centre on the ground), the ground's height
 read from the ego channel (flat unless the ego stands on a ramp or a curb); camera pitch
 (under 1 deg in nuScenes) and roll are ignored and each frustum is symmetric about its axis;
-sight lines to the cameras start from one point, the mean of the six mounts (each frustum
-from its own mount); the ego body does not occlude (Occ3D's semantics hold no ego either).
+the cameras' sight lines start at the lidar, 0.3 m above the cameras' mean mount (each
+frustum from its own mount); the ego body does not occlude (Occ3D's semantics hold no ego either).
 Occ3D aggregates the lidar sweeps of 21 keyframes around each frame, with moving objects
 re-aligned to the frame; here each frame's own sweep is cast through its own occupancy and,
 with ``lidar_poses="clip"``, a frame's lidar mask is the union of the sweeps of every frame
@@ -182,24 +184,23 @@ def in_a_frustum(grid: GridSpec, pose: np.ndarray, ground_z: float, cameras: tup
     return inside
 
 
-def lidar_sweep(occupied: np.ndarray, grid: GridSpec, pose: np.ndarray, ground_z: float, lidar: Lidar) -> np.ndarray:
-    """bool[X, Y, Z]: voxels one sweep of ``lidar`` on the ego at ``pose`` passes through, up to and including the first occupied one.
+def frame_view(occupied: np.ndarray, grid: GridSpec, pose: np.ndarray, ground_z: float, rig: SensorRig) -> tuple[np.ndarray, np.ndarray]:
+    """``(sweep, camera)`` bool[X, Y, Z]: one lidar sweep and the cameras' view from the ego at ``pose`` on ground ``ground_z``.
 
-    A voxel counts when it is on a beam, in sight of the sensor, and its beam ends on an
-    occupied voxel inside the grid (the voxel holding the sensor always counts).
+    ``sweep``: the voxels the lidar's beams pass through up to and including the first
+    occupied one, for beams that end on something (a voxel on a beam, in sight of the
+    sensor, its ray ending inside the grid; the voxel holding the sensor always counts).
+    ``camera``: the voxels inside some camera's frustum and in sight of the lidar, which
+    stands for the cameras (0.3 m above their mean mount).
     """
+    lidar = rig.lidar
     origin = _mount(pose, ground_z, lidar.x, lidar.y, lidar.z)
-    seen = on_a_beam(grid, origin, lidar, sight_lines(occupied, grid, origin))
+    lines = sight_lines(occupied, grid, origin)
+    sweep = on_a_beam(grid, origin, lidar, lines)
     index = tuple(int(i) for i in np.floor((origin - np.array(grid.range_min)) / np.array(grid.voxel)))
     if all(0 <= i < s for i, s in zip(index, grid.shape)):
-        seen[index] = True
-    return seen
-
-
-def camera_view(occupied: np.ndarray, grid: GridSpec, pose: np.ndarray, ground_z: float, cameras: tuple[Camera, ...]) -> np.ndarray:
-    """bool[X, Y, Z]: voxels inside a camera's frustum with no occupied voxel between them and the cameras' mean mount."""
-    centre = np.mean([_mount(pose, ground_z, c.x, c.y, c.z) for c in cameras], axis=0)
-    return sight_lines(occupied, grid, centre).seen & in_a_frustum(grid, pose, ground_z, cameras)
+        sweep[index] = True
+    return sweep, lines.seen & in_a_frustum(grid, pose, ground_z, rig.cameras)
 
 
 def ground_heights(ego: np.ndarray, grid: GridSpec) -> np.ndarray:
@@ -236,10 +237,11 @@ def clip_visibility(
         )
     grounds = ground_heights(ego, grid)
     occupied = semantics != FREE
-    lidar = np.stack([lidar_sweep(occupied[k], grid, poses[k], float(grounds[k]), rig.lidar) for k in range(len(poses))])
+    views = [frame_view(occupied[k], grid, poses[k], float(grounds[k]), rig) for k in range(len(poses))]
+    lidar = np.stack([sweep for sweep, _ in views])
+    camera = np.stack([view for _, view in views])
     if rig.lidar_poses == "clip":
         lidar[:] = lidar.any(axis=0)
-    camera = np.stack([camera_view(occupied[k], grid, poses[k], float(grounds[k]), rig.cameras) for k in range(len(poses))])
     if rig.camera_within_lidar:
         camera &= lidar
     return lidar, camera
