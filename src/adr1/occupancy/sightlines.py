@@ -7,13 +7,14 @@ nearer ``o`` along its dominant axis at one point, and the light reaching ``v`` 
 bilinear interpolation, at that point, of the light reaching the four voxels around it times
 their transparency (free 1, occupied 0), as the XDraw viewshed algorithm (Franklin & Ray
 1994) interpolates terrain sight lines. Going outward instead gives the share of each sight
-line that ends on an occupied voxel beyond ``v``. One pass over the shells (a NumPy step per
-shell, ~100 at the Occ3D grid) serves every voxel; the cost does not depend on how many rays
-a sensor has. A voxel is in sight when at least half of its light arrives.
+line that ends on an occupied voxel beyond ``v``. One pass over the shells (a few NumPy steps
+per shell and dominant axis, ~100 shells at the Occ3D grid) serves every voxel; the cost does
+not depend on how many rays a sensor has. A voxel is in sight when at least half of its light
+arrives.
 
 Approximations: the interpolation blurs shadow edges by about a voxel, and a voxel whose
-four neighbours include one of the same shell (possible only near a diagonal, with weight
-under 1/distance) reads that neighbour as lit.
+four neighbours include one of its own shell (possible only near a diagonal, with weight
+under 1/distance) reads that neighbour as it stands (lit, unless its group came first).
 """
 
 from __future__ import annotations
@@ -28,82 +29,92 @@ from adr1.occupancy.grid import GridSpec
 SEEN_LIGHT = 0.5
 """Share of a sight line's light (or of its rays that end on something) from which a voxel counts as reached."""
 
+Groups = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""Voxels grouped by shell and dominant axis (:func:`_groups`)."""
 
-def _stencil(grid: GridSpec, o: np.ndarray, outward: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """For every voxel, the four voxels around its sight line's crossing of the neighbouring shell's centre plane.
 
-    ``o`` is the origin in voxel units. Returns ``(order, starts, neighbours, weights)``:
-    voxels sorted by shell (outward: farthest first), where each shell starts in that order,
-    neighbours int32[N, 4] (``N`` for a point off the grid) and their bilinear weights
-    float32[N, 4]. Voxels within one step of the origin have no stencil: their neighbours
-    are all ``N``.
+def _groups(grid: GridSpec, o: np.ndarray) -> Groups:
+    """Voxels grouped by shell and dominant axis: ``(order, starts, shells, axes)``.
+
+    ``o`` is the origin in voxel units. ``order`` holds the flat voxel indices by shell
+    (floor of the L-infinity distance of the centre), then dominant axis; group ``g`` is
+    ``order[starts[g]:starts[g + 1]]``, its shell ``shells[g]`` and its axis ``axes[g]``.
+    """
+    rel = [np.abs(np.arange(n, dtype=np.float32) + np.float32(0.5 - o[i])) for i, n in enumerate(grid.shape)]
+    mx, my, mz = rel[0][:, None, None], rel[1][None, :, None], rel[2][None, None, :]
+    dist = np.maximum(np.maximum(mx, my), mz)
+    dominant = np.where((mx >= my) & (mx >= mz), 0, np.where(my >= mz, 1, 2))
+    key = (np.floor(dist).astype(np.int32) * 3 + dominant).astype(np.int16).reshape(-1)
+    order = np.argsort(key, kind="stable")
+    counts = np.bincount(key, minlength=3)
+    present = np.flatnonzero(counts)
+    starts = np.concatenate([[0], np.cumsum(counts[present])])
+    return order, starts, present // 3, present % 3
+
+
+def _stencil(grid: GridSpec, o: np.ndarray, sel: np.ndarray, axis: int, outward: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The four voxels around the crossing of the sight lines of voxels ``sel`` (dominant along ``axis``) with the next centre plane.
+
+    The plane is the one a step nearer the origin (``outward``: farther); returns the four
+    neighbours' flat indices (``N`` for a point off the grid) and their bilinear weights.
     """
     size = int(np.prod(grid.shape))
-    index = [i.reshape(-1) for i in np.indices(grid.shape, dtype=np.int32)]
-    rel = [index[i].astype(np.float32) + np.float32(0.5 - o[i]) for i in range(3)]
-    mag = [np.abs(r) for r in rel]
-    dist = np.maximum(np.maximum(mag[0], mag[1]), mag[2])
-    dominant = np.where((mag[0] >= mag[1]) & (mag[0] >= mag[2]), 0, np.where(mag[1] >= mag[2], 1, 2))
-    dominant[dist < 1.0] = -1
     strides = (grid.shape[1] * grid.shape[2], grid.shape[2], 1)
-    neighbours = np.full((size, 4), size, dtype=np.int32)
-    weights = np.zeros((size, 4), dtype=np.float32)
-    for a in range(3):
-        sel = np.flatnonzero(dominant == a)
-        scale = np.float32(1) + np.float32(1) / dist[sel] if outward else np.float32(1) - np.float32(1) / dist[sel]
-        step = np.where(rel[a][sel] > 0, 1, -1).astype(np.int32)
-        plane = index[a][sel] + (step if outward else -step)
-        flat = plane * np.int32(strides[a])
-        inside = (plane >= 0) & (plane < grid.shape[a])
-        parts = []
-        for m in ((a + 1) % 3, (a + 2) % 3):
-            point = rel[m][sel] * scale + np.float32(o[m] - 0.5)  # index units: voxel i's centre is at i
-            base = np.floor(point).astype(np.int32)
-            parts.append((m, base, point - base))
-        (b, base_b, f_b), (c, base_c, f_c) = parts
-        for k, (db, dc) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
-            cb, cc = base_b + db, base_c + dc
-            if outward:
-                ok = inside & (cb >= 0) & (cb < grid.shape[b]) & (cc >= 0) & (cc < grid.shape[c])
-            else:  # the crossing point lies between the origin and the voxel: clamp to the grid
-                cb, cc = np.clip(cb, 0, grid.shape[b] - 1), np.clip(cc, 0, grid.shape[c] - 1)
-                ok = np.ones(sel.size, dtype=bool)
-            neighbours[sel, k] = np.where(ok, flat + cb * np.int32(strides[b]) + cc * np.int32(strides[c]), size)
-            weights[sel, k] = (f_b if db else 1 - f_b) * (f_c if dc else 1 - f_c)
-    shell = np.floor(dist).astype(np.int64)
-    order = np.argsort(-shell if outward else shell, kind="stable")
-    counts = np.bincount(shell, minlength=int(shell.max()) + 1)
-    starts = np.concatenate([[0], np.cumsum(counts[::-1] if outward else counts)])
-    return order, starts, neighbours, weights
+    index = np.unravel_index(sel, grid.shape)
+    rel_a = index[axis].astype(np.float32) + np.float32(0.5 - o[axis])
+    scale = np.float32(1) + np.float32(1) / np.abs(rel_a) if outward else np.float32(1) - np.float32(1) / np.abs(rel_a)
+    plane = index[axis] + np.where((rel_a > 0) == outward, 1, -1)
+    inside = (plane >= 0) & (plane < grid.shape[axis])
+    flat = plane * strides[axis]
+    (b, c) = ((axis + 1) % 3, (axis + 2) % 3)
+    bases, fracs = [], []
+    for m in (b, c):
+        point = (index[m].astype(np.float32) + np.float32(0.5 - o[m])) * scale + np.float32(o[m] - 0.5)  # index units
+        base = np.floor(point).astype(np.int64)
+        bases.append(base)
+        fracs.append(point - base)
+    neighbours, weights = [], []
+    for db, dc in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        cb, cc = bases[0] + db, bases[1] + dc
+        if outward:
+            ok = inside & (cb >= 0) & (cb < grid.shape[b]) & (cc >= 0) & (cc < grid.shape[c])
+            neighbours.append(np.where(ok, flat + cb * strides[b] + cc * strides[c], size))
+        else:  # the crossing point lies between the origin and the voxel: clamp to the grid
+            cb, cc = np.clip(cb, 0, grid.shape[b] - 1), np.clip(cc, 0, grid.shape[c] - 1)
+            neighbours.append(flat + cb * strides[b] + cc * strides[c])
+        weights.append((fracs[0] if db else 1 - fracs[0]) * (fracs[1] if dc else 1 - fracs[1]))
+    return neighbours, weights
 
 
-def _light(occupied: np.ndarray, grid: GridSpec, o: np.ndarray, root: int) -> np.ndarray:
+def _light(occupied: np.ndarray, grid: GridSpec, o: np.ndarray, root: int, groups: Groups) -> np.ndarray:
     """float32[N]: the share of light from the origin reaching each voxel (1 in the open, 0 in shadow)."""
-    order, starts, neighbours, weights = _stencil(grid, o, outward=False)
+    order, starts, shells, axes = groups
     size = occupied.size
     light = np.ones(size + 1, dtype=np.float32)
     clear = np.append(~occupied, False).astype(np.float32)
-    near = neighbours[:, 0] == size
-    light[:size][near] = 0.0 if occupied[root] else 1.0
-    light[root] = 1.0
-    for lo, hi in pairwise(starts):
+    for (lo, hi), shell, axis in zip(pairwise(starts), shells, axes):
         sel = order[lo:hi]
-        sel = sel[~near[sel]]
-        nb = neighbours[sel]
-        light[sel] = (weights[sel] * light[nb] * clear[nb]).sum(axis=1)
+        if shell == 0:  # within one step of the origin: only the root's own voxel lies between
+            light[sel] = 0.0 if occupied[root] else 1.0
+            continue
+        neighbours, weights = _stencil(grid, o, sel, int(axis), outward=False)
+        light[sel] = sum(w * light[nb] * clear[nb] for nb, w in zip(neighbours, weights))
+    light[root] = 1.0
     return light[:size]
 
 
-def _ends(occupied: np.ndarray, grid: GridSpec, o: np.ndarray) -> np.ndarray:
+def _ends(occupied: np.ndarray, grid: GridSpec, o: np.ndarray, groups: Groups) -> np.ndarray:
     """float32[N]: the share of each voxel's sight line, continued beyond it, that ends on an occupied voxel inside the grid."""
-    order, starts, neighbours, weights = _stencil(grid, o, outward=True)
+    order, starts, shells, axes = groups
     size = occupied.size
     ahead = np.zeros(size + 1, dtype=np.float32)
     stop = np.append(occupied, False).astype(np.float32)
-    for lo, hi in pairwise(starts):
-        sel = order[lo:hi]
-        nb = neighbours[sel]
-        ahead[sel] = (weights[sel] * (stop[nb] + (1 - stop[nb]) * ahead[nb])).sum(axis=1)
+    for g in range(len(shells) - 1, -1, -1):
+        if shells[g] == 0:
+            continue
+        sel = order[starts[g] : starts[g + 1]]
+        neighbours, weights = _stencil(grid, o, sel, int(axes[g]), outward=True)
+        ahead[sel] = sum(w * (stop[nb] + (1 - stop[nb]) * ahead[nb]) for nb, w in zip(neighbours, weights))
     return ahead[:size]
 
 
@@ -162,7 +173,8 @@ def sight_lines(occupied: np.ndarray, grid: GridSpec, origin: np.ndarray) -> Sig
     root_index = tuple(int(i) for i in np.floor(o))
     root = int(np.ravel_multi_index(root_index, grid.shape))
     flat = occupied.reshape(-1)
-    clear = (_light(flat, grid, o, root) >= SEEN_LIGHT).reshape(grid.shape)
+    groups = _groups(grid, o)
+    clear = (_light(flat, grid, o, root, groups) >= SEEN_LIGHT).reshape(grid.shape)
     lit = _lit_faces(clear & ~occupied, root_index)  # type: ignore[arg-type]
-    returns = flat | (_ends(flat, grid, o) >= SEEN_LIGHT)
+    returns = flat | (_ends(flat, grid, o, groups) >= SEEN_LIGHT)
     return SightLines(clear, lit, returns.reshape(grid.shape))
