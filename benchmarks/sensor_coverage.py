@@ -129,7 +129,10 @@ lidar-visible, nearly all of them around the sensors' height (z4..z8); its occup
 points of the aggregated lidar sweeps, so nearly all of them are visible. The procedural world is
 solid (buildings, trees and cars are filled volumes, not lidar returns), so a smaller share of its
 occupied voxels can be seen, while the model marks every free voxel a beam crosses on the way to
-an echo. In the real frame every camera-visible voxel is lidar-visible; the model keeps that rule.
+an echo. The road layer (z0) is seen less: with 32 beams 1.33 deg apart, many road voxels beyond
+~10 m lie on no beam of a sweep, and the clip's 10 poses over 5 s fill fewer of those gaps than
+Occ3D's 21 keyframes (and their sweeps between) over 10 s. In the real frame every camera-visible
+voxel is lidar-visible; the model keeps that rule.
 
 Cost of `clip_visibility` (all frames of a clip, lidar and cameras), ms per frame, NumPy on one core:
 

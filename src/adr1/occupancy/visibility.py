@@ -24,7 +24,7 @@ records, in the ego frame: x forward from the rear axle, y left, z up):
   whose centre is in a frustum and in sight: the dense limit of Occ3D's one ray per pixel
   (1600 x 900 pixels a camera, 0.05 deg apart).
 
-Approximations (also listed in ``docs/realism.md``): sensor heights are taken above the
+Approximations (their effect on coverage: ``docs/realism.md``): sensor heights are taken above the
 ground under the ego (the pose is the rear-axle centre on the ground), the ground's height
 read from the ego channel (flat unless the ego stands on a ramp or a curb); camera pitch
 (under 1 deg in nuScenes) and roll are ignored and each frustum is symmetric about its axis;
