@@ -210,10 +210,9 @@ def ground_heights(ego: np.ndarray, grid: GridSpec) -> np.ndarray:
     the body's lowest voxel stands above where it stands on flat ground; flat where the
     channel is empty (the ego off the grid).
     """
-    ego = np.asarray(ego, dtype=bool)
     flat_bottom = int(surface_level(grid, FLAT_GROUND_TOP_Z)) + 1
-    levels = ego.any(axis=(1, 2))
-    lowest = np.where(levels.any(axis=1), levels.argmax(axis=1), flat_bottom)
+    levels = np.any(np.asarray(ego, dtype=bool), axis=(1, 2))
+    lowest = np.where(np.any(levels, axis=1), np.argmax(levels, axis=1), flat_bottom)
     return FLAT_GROUND_TOP_Z + (lowest - flat_bottom) * grid.voxel[2]
 
 
