@@ -236,7 +236,7 @@ def test_flags_build_the_config_over_a_base():
     base = Toy(count=9, ratio=0.1)
     assert config_from_args(Toy, parser.parse_args(["--ratio", "0.2"]), base) == Toy(count=9, ratio=0.2)
     assert config_from_args(Toy, parser.parse_args(["--loud", "false"]), Toy(loud=True)).loud is False
-    with pytest.raises(ConfigError, match=r"^command line: Toy.count must be at least 1, got 0"):
+    with pytest.raises(ConfigError, match=r"^command line: --count must be at least 1, got 0"):
         config_from_args(Toy, parser.parse_args(["--count", "0"]))
 
 

@@ -55,7 +55,7 @@ def test_flags_change_only_the_given_fields_of_the_trainers_defaults():
     args = build_parser().parse_args(["train-tokenizer", *COMMANDS["train-tokenizer"], "--steps", "7", "--seed", "2"])
     assert config_from_args(TrainSettings, args, base=TOKENIZER_TRAINING) == replace(TOKENIZER_TRAINING, steps=7, seed=2)
     args = build_parser().parse_args(["pretrain-policy", *COMMANDS["pretrain-policy"], "--batch-size", "0"])
-    with pytest.raises(ConfigError, match=r"batch_size must be >= 1, got 0"):
+    with pytest.raises(ConfigError, match=r"--batch-size must be >= 1, got 0"):
         config_from_args(TrainSettings, args, base=pretraining("dit-ddim"))
 
 

@@ -2,19 +2,29 @@
 
 Each stage package owns its sub-commands in its own ``cli.py`` with a
 ``register(subparsers)`` function; this module only gathers them. Every parser is an
-:class:`adr1.config.ArgumentParser` (no abbreviated flags, defaults in ``--help``), and a
-failure the user can fix (an :class:`~adr1.errors.Adr1Error`, a ``ValueError`` or an
-``OSError``) is printed as one line ``adr1 COMMAND: error: ...`` with exit status 2.
+:class:`adr1.config.ArgumentParser` (no abbreviated flags, defaults in ``--help``, one-line usage
+errors with "did you mean"). Every failure is one line on stderr, ``adr1 COMMAND: error: ...``:
+
+- a failure the user can fix (an :class:`~adr1.errors.Adr1Error`, a ``ValueError`` or an
+  ``OSError``, the latter without Python's ``[Errno N]`` framing): exit status 2, as argparse's;
+- Ctrl-C: ``interrupted``, and for the commands in :data:`RESUMABLE` that rerunning the same
+  command resumes; exit status 130;
+- running out of memory: ``out of memory``, exit status 1;
+- anything else (a bug): the exception's type, message and the line that raised it, exit status 1.
+
+``ADR1_TRACEBACK=1`` in the environment re-raises instead, for the full traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 
 from adr1.config import ArgumentParser
-from adr1.errors import Adr1Error
+from adr1.errors import Adr1Error, os_error_text
 
 STAGE_CLIS = (
     "adr1.world.cli",
@@ -29,6 +39,14 @@ STAGE_CLIS = (
     "adr1.compare.cli",
 )
 
+RESUMABLE = frozenset(
+    {"generate", "synthesize", "import-occ3d", "train-tokenizer", "train-world-model", "pretrain-policy", "refine", "demo"}
+)
+"""The sub-commands whose rerun with the same arguments resumes where an interrupted run stopped."""
+
+TRACEBACK_VARIABLE = "ADR1_TRACEBACK"
+"""Set to 1 in the environment, ``adr1`` re-raises every error for its traceback."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every stage's sub-commands."""
@@ -41,15 +59,39 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the process exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of the console script; returns the process exit code (see the module docstring)."""
+    command = "adr1"
     try:
+        args = build_parser().parse_args(argv)
+        command = f"adr1 {args.command}"
         return int(args.run(args) or 0)
-    except (Adr1Error, ValueError, OSError) as err:
-        message = " ".join(str(err).split()) or type(err).__name__
-        print(f"adr1 {args.command}: error: {message}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        if os.environ.get(TRACEBACK_VARIABLE) == "1":
+            raise
+        resume = "; rerun the same command to resume" if command.removeprefix("adr1 ") in RESUMABLE else ""
+        print(f"{command}: interrupted{resume}", file=sys.stderr)
+        return 130
+    except Exception as err:
+        if os.environ.get(TRACEBACK_VARIABLE) == "1":
+            raise
+        print(f"{command}: error: {error_line(err)}", file=sys.stderr)
+        return 2 if isinstance(err, (Adr1Error, ValueError, OSError)) else 1
+
+
+def error_line(err: BaseException) -> str:
+    """The one line ``adr1`` prints for ``err``: its message, or for an unexpected error its type, message and origin."""
+    text = os_error_text(err) if isinstance(err, OSError) else str(err)
+    message = " ".join(text.split())
+    if isinstance(err, (Adr1Error, ValueError, OSError)) and message:
+        return message
+    if isinstance(err, MemoryError):
+        return "out of memory" + (f" ({message})" if message else "")
+    where = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ is not None else None
+    origin = f" at {os.path.basename(where.filename)}:{where.lineno}" if where is not None else ""
+    return (
+        f"unexpected {type(err).__name__}{': ' + message if message else ''}{origin} "
+        f"(a bug in adr1; {TRACEBACK_VARIABLE}=1 shows the traceback)"
+    )
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ import functools
 import inspect
 import json
 import math
+import re
+import sys
 import textwrap
 import types
 import typing
@@ -38,7 +40,7 @@ from typing import Any, ClassVar, Literal, TypeVar, Union
 
 import numpy as np
 
-from adr1.errors import Adr1Error
+from adr1.errors import Adr1Error, did_you_mean
 
 _T = TypeVar("_T")
 
@@ -304,13 +306,35 @@ def field_docs(cls: type) -> dict[str, str]:
 # -- command-line flags ----------------------------------------------------------------------------------------
 
 
+_SPHINX_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`(~[\w.]*\.)?([^`]+)`")
+_DOUBLE_BACKTICKS = re.compile(r"``([^`]+)``")
+
+
+def plain_text(text: str) -> str:
+    """``text`` (a docstring) without Sphinx markup: a role's target alone (``~adr1.x.f`` as ``f``), double backticks dropped."""
+    text = _SPHINX_ROLE.sub(r"\2", text)
+    return _DOUBLE_BACKTICKS.sub(r"\1", text)
+
+
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Every flag's help ends with its default (unless the flag is required, off by default, or defaults to nothing)."""
+    """Every flag's help ends with its default (unless the flag is required, off by default, or defaults to nothing).
+
+    Descriptions and help texts are shown without Sphinx markup (:func:`plain_text`), so a module
+    docstring can serve as a command's description.
+    """
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         if action.required or action.default is None or action.default is False or "(default" in (action.help or ""):
             return action.help
+        if isinstance(action.default, (list, tuple)):
+            return f"{action.help} (default: {_show(action.default).replace('%', '%%')})" if action.help else action.help
         return super()._get_help_string(action)
+
+    def _format_text(self, text: str) -> str:
+        return super()._format_text(plain_text(text))
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        return plain_text(super()._expand_help(action))
 
 
 class RawHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -318,12 +342,68 @@ class RawHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """The parser of every ``adr1`` command: no abbreviated flags, defaults shown in ``--help``."""
+    """The parser of every ``adr1`` command: no abbreviated flags, defaults shown in ``--help``, one-line errors.
+
+    A usage error is one line on stderr, ``PROG: error: MESSAGE (see PROG --help)``, exit status 2;
+    an unknown flag, or a value outside a flag's choices (a sub-command too), names the closest known
+    ones ("did you mean").
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("allow_abbrev", False)
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
+
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
+        """argparse's, but a ``--flag`` this (leaf) parser does not have is refused first, with the closest flags."""
+        if self._subparsers is None:
+            for token in sys.argv[1:] if args is None else args:
+                if token == "--":
+                    break
+                flag = token.split("=", 1)[0]
+                if flag.startswith("--") and flag not in self._option_string_actions:
+                    self.error(f"unrecognized argument {flag}{did_you_mean(flag, self._option_string_actions)}")
+        return super().parse_known_args(args, namespace)
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        if action.choices is not None and value not in action.choices:
+            shown = ", ".join(map(repr, action.choices))
+            raise argparse.ArgumentError(action, f"invalid choice: {value!r}{did_you_mean(value, action.choices)}; choose from {shown}")
+
+    def error(self, message: str) -> typing.NoReturn:
+        """Print one line naming the problem (no usage block) and exit with status 2."""
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
+def _int_at_least(low: int, text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type``: an integer >= 1 (a count of steps, workers, logs), else a usage error naming the flag."""
+    return _int_at_least(1, text)
+
+
+def non_negative_int(text: str) -> int:
+    """argparse ``type``: an integer >= 0 (a count that may be zero, a seed), else a usage error naming the flag."""
+    return _int_at_least(0, text)
+
+
+def positive_float(text: str) -> float:
+    """argparse ``type``: a finite number > 0 (a rate, a frame rate), else a usage error naming the flag."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
 
 
 def flag_name(name: str) -> str:
@@ -434,7 +514,8 @@ def config_from_args(cls: type[_T], args: argparse.Namespace, base: _T | None = 
     """``base`` (default: the fields' defaults) with every field whose flag :func:`add_config_flags` added was given in ``args``.
 
     ``exclude`` must be the one given to :func:`add_config_flags`. The result is validated by
-    ``cls``; a bad value is a :class:`ConfigError` naming the flag.
+    ``cls``; a bad value is a :class:`ConfigError` naming the flag (``field 'steps'``, ``Class.steps``
+    or a bare ``steps`` before "must" in the message become ``--steps``).
     """
     given = {f.name: getattr(args, f.name) for f in flag_fields(cls, exclude) if hasattr(args, f.name)}
     try:
@@ -442,5 +523,5 @@ def config_from_args(cls: type[_T], args: argparse.Namespace, base: _T | None = 
     except ConfigError as err:
         text = str(err)
         for name in given:
-            text = text.replace(f"field {name!r}", flag_name(name))
+            text = re.sub(rf"field {re.escape(repr(name))}|(?<![\w.-])(?:\w+\.)?{re.escape(name)}(?= must)", flag_name(name), text)
         raise ConfigError(text) from None

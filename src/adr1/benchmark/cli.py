@@ -22,6 +22,7 @@ from adr1.benchmark.report import format_table, write_outputs
 from adr1.benchmark.runner import open_store, run_rfb
 from adr1.config import RawHelpFormatter, add_config_flags, config_from_args
 from adr1.data.store import SPLITS
+from adr1.io.paths import check_out_outside
 from adr1.world_model import load_world_model
 
 
@@ -50,6 +51,7 @@ def register(subparsers: Any) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     """Run RFB, write the outputs, print the table and where they went."""
     config = config_from_args(RFBConfig, args)
+    check_out_outside(args.out, world_model=args.world_model, data=args.data)
     store = open_store(args.data)
     model = load_world_model(args.world_model, data=store, frame=config.frame)
     result = run_rfb(model, store, split=args.split, config=config, progress=not args.quiet)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from adr1.compare.files import compare_files, format_comparison
 from adr1.io.atomic import atomic_write_bytes
+from adr1.io.paths import check_out_outside
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.out:
+        check_out_outside(args.out, A=args.a, B=args.b)
     comparison = compare_files(args.a, args.b)
     print(format_comparison(comparison))
     if args.out:

@@ -26,7 +26,7 @@ def result_kind(result: dict[str, Any], where: str) -> str:
 
 def compare_files(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> dict[str, Any]:
     """The paired comparison A − B of two result files of the same kind (see :mod:`adr1.compare`)."""
-    results = [read_json_object(Path(p), ResultFileError, f"no result file {p}") for p in (a, b)]
+    results = [read_json_object(Path(p), ResultFileError, "no such result file") for p in (a, b)]
     kinds = [result_kind(r, str(p)) for r, p in zip(results, (a, b))]
     if kinds[0] != kinds[1]:
         raise ValueError(f"{a} is a {kinds[0]} result and {b} a {kinds[1]} result; compare files of one kind")

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from adr1.config import add_config_flags, config_from_args
+from adr1.config import add_config_flags, config_from_args, non_negative_int
 from adr1.counterfactual.config import PAPER_MIX, SynthesisConfig
 from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import DEFAULT_SPLITS, PAPER_RFB_CLIPS, PAPER_TRAIN_CLIPS, format_summary, synthesize
 from adr1.data.store import SPLITS, DatasetStore
+from adr1.io.paths import check_out_outside
 from adr1.occupancy.grid import GRID_PRESETS
 
 
@@ -25,9 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--data", required=True, type=Path, help="source dataset store (adr1 generate or the Occ3D importer)")
     p.add_argument("--out", required=True, type=Path, help="output folder; gets train/ and rfb/ dataset stores")
-    p.add_argument("--train-clips", type=int, default=PAPER_TRAIN_CLIPS, help="training-pool size (the paper's)")
-    p.add_argument("--rfb-clips", type=int, default=PAPER_RFB_CLIPS, help="RFB failure clips (the paper's)")
-    p.add_argument("--seed", type=int, default=0, help="synthesis seed")
+    p.add_argument("--train-clips", type=non_negative_int, default=PAPER_TRAIN_CLIPS, metavar="N", help="training-pool size (the paper's)")
+    p.add_argument("--rfb-clips", type=non_negative_int, default=PAPER_RFB_CLIPS, metavar="N", help="RFB failure clips (the paper's)")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="N", help="synthesis seed")
     p.add_argument(
         "--mix",
         type=float,
@@ -55,6 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     config = config_from_args(SynthesisConfig, args)
     splits = {"train": tuple(args.train_splits), "rfb": tuple(args.rfb_splits)}
+    for pool in splits:
+        check_out_outside(args.out / pool, data=args.data)
+    if args.gallery is not None:
+        check_out_outside(args.gallery, "--gallery", data=args.data)
     summaries = synthesize(
         args.data,
         args.out,

@@ -88,6 +88,8 @@ class SynthesisConfig(Config):
         for name in ("max_targets", "max_candidates"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.min_boundary_spacing) and self.min_boundary_spacing > 0):
+            raise ConfigError(f"min_boundary_spacing must be > 0 m, got {self.min_boundary_spacing!r}")
         if not 0 < self.max_bearing <= math.pi:
             raise ConfigError(f"max_bearing must be in (0, pi] rad, got {self.max_bearing!r}")
 

@@ -302,6 +302,8 @@ def synthesize(
         raise StoreError(f"source store {data}: holds no clips ({source.root / 'manifest.jsonl'} is empty)")
     groups = source_groups(source, splits)
     sizes = {"train": train_clips, "rfb": rfb_clips}
+    if not any(sizes.values()):
+        raise ValueError("--train-clips and --rfb-clips are both 0: nothing to synthesise")
     for pool in POOLS:
         if sizes[pool] < 0:
             raise ValueError(f"--{pool}-clips must be >= 0, got {sizes[pool]}")

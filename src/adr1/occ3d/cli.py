@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from adr1.config import add_config_flags, config_from_args
+from adr1.config import add_config_flags, config_from_args, positive_int
 from adr1.data.store import DatasetStore
+from adr1.io.paths import check_out_outside
 from adr1.occ3d.nuscenes_instances import NUSCENES_VERSIONS
 from adr1.occ3d.reader import ImportConfig, format_import_summary, import_occ3d
 from adr1.occ3d.writer import export_occ3d, format_export_summary
@@ -31,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--nuscenes-version", default=None, choices=NUSCENES_VERSIONS, help="nuScenes table folder (default: the first of these present)"
     )
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help="worker processes (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_flags(p.add_argument_group("import settings (ImportConfig)"), ImportConfig)
     p.set_defaults(run=_run_import)
@@ -51,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run_import(args: argparse.Namespace) -> int:
     config = config_from_args(ImportConfig, args)
+    check_out_outside(args.out, root=args.root, nuscenes=args.nuscenes)
     summary = import_occ3d(
         args.root,
         args.out,
@@ -66,6 +68,7 @@ def _run_import(args: argparse.Namespace) -> int:
 
 
 def _run_export(args: argparse.Namespace) -> int:
+    check_out_outside(args.out, data=args.data)
     summary = export_occ3d(DatasetStore.open(args.data), args.out, progress=not args.quiet)
     print(format_export_summary(summary, args.out))
     print(f"wrote {args.out}")

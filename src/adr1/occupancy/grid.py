@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adr1.config import Config
-from adr1.errors import Adr1Error
+from adr1.errors import Adr1Error, did_you_mean
 
 
 class GridMismatchError(Adr1Error, ValueError):
@@ -140,7 +140,7 @@ def grid_preset(name: str) -> GridSpec:
     try:
         return GRID_PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown grid preset {name!r}; choose one of {sorted(GRID_PRESETS)}") from None
+        raise ValueError(f"unknown grid preset {name!r}{did_you_mean(name, GRID_PRESETS)}; choose one of {sorted(GRID_PRESETS)}") from None
 
 
 def grid_from_name_and_array(name: str, a: np.ndarray) -> GridSpec:

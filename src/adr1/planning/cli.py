@@ -6,8 +6,9 @@ import argparse
 import inspect
 from pathlib import Path
 
-from adr1.config import add_config_flags, config_from_args
+from adr1.config import add_config_flags, config_from_args, positive_int
 from adr1.data.store import DatasetStore
+from adr1.io.paths import check_out_outside
 from adr1.planning.curate import DEFAULT_SPLITS, curate, format_curation
 from adr1.planning.curation import CURATION_FILE, EVALUATION_SPLITS
 from adr1.planning.evaluate import EXPERT, RESULT_FILE, evaluate, format_table
@@ -49,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "test-uncurated: every test window; falls back to val when test is empty, and to the "
         "uncurated split, announced, when the dataset has no curation or it keeps nothing)",
     )
-    e.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
+    e.add_argument("--batch-size", type=positive_int, default=16, metavar="N", help="inputs per plan_batch call")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(run=_run_evaluate)
 
@@ -64,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     c.add_argument("--data", required=True, metavar="DATASET", help="dataset folder of Scenarios")
     c.add_argument("--splits", nargs="+", default=list(DEFAULT_SPLITS), choices=("train", "val", "test"), help="splits to curate")
-    c.add_argument("--batch-size", type=int, default=16, help="inputs per plan_batch call")
+    c.add_argument("--batch-size", type=positive_int, default=16, metavar="N", help="inputs per plan_batch call")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=_run_curate)
 
@@ -92,6 +93,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
+    check_out_outside(args.out, planner=args.planner, trajectories=args.trajectories, data=args.data)
     planner = TrajectoryFile(args.trajectories) if args.trajectories is not None else args.planner
     result = evaluate(planner, DatasetStore.open(args.data), args.out, args.split, args.batch_size, progress=not args.quiet)
     kind = "curated" if result["curated"] else "uncurated"
@@ -116,6 +118,7 @@ def _run_pretrain(args: argparse.Namespace) -> int:
     if unknown:
         raise ValueError(f"planner {args.planner} takes no {', '.join('--' + k for k in unknown)}")
     settings = config_from_args(TrainSettings, args, base=pretraining(args.planner, args.preset or "tiny"))
+    check_out_outside(args.out, data=args.data)
     summary = train(DatasetStore.open(args.data), args.out, settings=settings, progress=not args.quiet, **options)
     val = "n/a" if summary["val_l1"] is None else f"{summary['val_l1']:.3f}"
     print(

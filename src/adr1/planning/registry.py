@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from adr1.errors import did_you_mean
 from adr1.planning.interface import Planner
 from adr1.train.checkpoint import CheckpointError, read_config
 from adr1.train.settings import TrainSettings
@@ -63,9 +64,9 @@ def pretraining(kind: str, preset: str = "tiny") -> TrainSettings:
     """The training defaults of planner ``kind`` with model preset ``preset`` (:data:`PRETRAINING`)."""
     presets = PRETRAINING.get(kind)
     if presets is None:
-        raise ValueError(f"no trainer for planner {kind!r}; choose one of {sorted(PRETRAINING)}")
+        raise ValueError(f"no trainer for planner {kind!r}{did_you_mean(kind, PRETRAINING)}; choose one of {sorted(PRETRAINING)}")
     if preset not in presets:
-        raise ValueError(f"planner {kind!r} has no preset {preset!r}; choose one of {sorted(presets)}")
+        raise ValueError(f"planner {kind!r} has no preset {preset!r}{did_you_mean(preset, presets)}; choose one of {sorted(presets)}")
     return presets[preset]
 
 
@@ -77,7 +78,7 @@ def _resolve(target: str) -> Any:
 def trainer(kind: str) -> Callable[..., dict[str, Any]]:
     """The training function of a trained planner kind (a key of :data:`TRAINERS`)."""
     if kind not in TRAINERS:
-        raise ValueError(f"no trainer for planner {kind!r}; choose one of {sorted(TRAINERS)}")
+        raise ValueError(f"no trainer for planner {kind!r}{did_you_mean(kind, TRAINERS)}; choose one of {sorted(TRAINERS)}")
     return _resolve(TRAINERS[kind])
 
 
@@ -94,7 +95,9 @@ def planner_by_name(name_or_checkpoint: str) -> Planner:
     folder = Path(name)
     if not folder.is_dir():
         known = [*sorted(BUILTIN_PLANNERS), f"a checkpoint folder ({', '.join(sorted(CHECKPOINT_PLANNERS))})"]
-        raise ValueError(f"unknown planner {name!r}: not a built-in name and no such folder; use one of {known}")
+        raise ValueError(
+            f"unknown planner {name!r}{did_you_mean(name, BUILTIN_PLANNERS)}: not a built-in name and no such folder; use one of {known}"
+        )
     kind = read_config(folder)["planner"]
     if kind not in CHECKPOINT_PLANNERS:
         raise CheckpointError(f"{folder / 'config.json'}: key 'planner' is {kind!r}; known kinds: {sorted(CHECKPOINT_PLANNERS)}")

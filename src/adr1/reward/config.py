@@ -13,6 +13,7 @@ from typing import Any
 
 from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FRAME_DT
+from adr1.errors import did_you_mean
 from adr1.occupancy.classes import CLASS_ID, DRIVABLE, DYNAMIC, NON_DRIVABLE, NUM_CLASSES, STATIC_OBSTACLE
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.grid import GridSpec
@@ -201,7 +202,7 @@ class RewardConfig(Config):
     def preset(cls, name: str, **overrides: Any) -> RewardConfig:
         """The named reward of :data:`REWARD_PRESETS` (with ``overrides``)."""
         if name not in REWARD_PRESETS:
-            raise ConfigError(f"unknown reward preset {name!r}; choose one of {list(REWARD_PRESETS)}")
+            raise ConfigError(f"unknown reward preset {name!r}{did_you_mean(name, REWARD_PRESETS)}; choose one of {list(REWARD_PRESETS)}")
         return replace(REWARD_PRESETS[name](), **overrides)
 
 

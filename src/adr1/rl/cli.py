@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from adr1.config import add_config_flags, config_from_args
+from adr1.config import add_config_flags, config_from_args, positive_int
+from adr1.io.paths import check_out_outside
 from adr1.rl.config import RefineConfig
 from adr1.train.metrics import METRICS_FILE
 
@@ -39,8 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_flags(p.add_argument_group("GRPO settings (RefineConfig)"), RefineConfig)
     p.add_argument(
         "--threads",
-        type=int,
+        type=positive_int,
         default=1,
+        metavar="N",
         help="torch intra-op CPU threads (1: the tiny planner gains nothing from more, and on a busy "
         "2-core machine two threads made a step 4 to 20 times slower; docs/benchmarks/grpo_speed.md)",
     )
@@ -55,10 +57,9 @@ def _run(args: argparse.Namespace) -> int:
     from adr1.rl.metrics import CURVES_FILE
     from adr1.rl.refine import REFINE_FILE, refine
 
-    if args.threads < 1:
-        raise ValueError(f"--threads must be at least 1, got {args.threads}")
     torch.set_num_threads(args.threads)
     config = config_from_args(RefineConfig, args)
+    check_out_outside(args.out, policy=args.policy, world_model=args.world_model, data=args.data)
     result = refine(args.policy, args.world_model, args.data, args.out, config, progress=not args.quiet)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun rank 0 reports

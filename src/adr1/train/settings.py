@@ -52,8 +52,8 @@ class TrainSettings(Config):
 
     def __post_init__(self) -> None:
         problems = []
-        if self.steps < 0:
-            problems.append(f"steps must be >= 0, got {self.steps}")
+        if self.steps < 1:
+            problems.append(f"steps must be at least 1, got {self.steps}")
         if self.batch_size < 1:
             problems.append(f"batch_size must be >= 1, got {self.batch_size}")
         if not self.lr > 0:
@@ -70,6 +70,8 @@ class TrainSettings(Config):
             problems.append(f"weight_decay must be >= 0, got {self.weight_decay}")
         if len(self.betas) != 2 or not all(0 <= b < 1 for b in self.betas):
             problems.append(f"betas must be two numbers in [0, 1), got {self.betas}")
+        if self.seed < 0:
+            problems.append(f"seed must be >= 0, got {self.seed}")
         if self.checkpoint_every < 1:
             problems.append(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
         if problems:

@@ -21,9 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from adr1.config import RawHelpFormatter
+from adr1.config import RawHelpFormatter, non_negative_int, positive_float
 from adr1.data.clip_io import load_clip
 from adr1.data.store import DatasetStore
+from adr1.errors import os_error_text
+from adr1.io.paths import check_out_outside
 from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occupancy.grid import OCC3D
 from adr1.viz.clip_views import FrameSequence, side_by_side_gif, side_by_side_png
@@ -42,12 +44,14 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("path", type=Path, help="clip .npz, dataset folder, or Occ3D labels.npz")
     p.add_argument("--out", type=Path, required=True, help="output file: .png (one frame) or .gif (all frames)")
-    p.add_argument("--frame", type=int, default=None, help="frame index for a .png (default: the current frame, history - 1)")
+    p.add_argument(
+        "--frame", type=non_negative_int, default=None, metavar="K", help="frame index for a .png (default: the current frame, history - 1)"
+    )
     p.add_argument("--id", default=None, help="clip id inside a dataset folder (default: the first clip)")
     p.add_argument("--compare", type=Path, default=None, help="a second source to show side by side")
     p.add_argument("--compare-id", default=None, help="clip id inside the --compare dataset folder")
     p.add_argument("--camera-mask", action="store_true", help="Occ3D frames: grey out voxels the cameras do not see")
-    p.add_argument("--fps", type=float, default=2.0, help="GIF frames per second")
+    p.add_argument("--fps", type=positive_float, default=2.0, metavar="X", help="GIF frames per second")
     p.set_defaults(run=run_show)
 
 
@@ -97,8 +101,10 @@ def load_source(path: Path, clip_id: str | None = None, camera_mask: bool = Fals
         return seq
     try:
         d = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise ValueError(f"cannot read {path} as an .npz file: {err}") from None
+    except OSError as err:
+        raise ValueError(f"cannot read {path}: {os_error_text(err)}") from None
+    except (ValueError, EOFError, zipfile.BadZipFile):
+        raise ValueError(f"cannot read {path}: not an .npz archive (nor an .npy array)") from None
     if not isinstance(d, np.lib.npyio.NpzFile):
         raise ValueError(f"{path} holds a single array, not a clip or an Occ3D .npz archive")
     try:
@@ -122,6 +128,7 @@ def run_show(args: argparse.Namespace) -> int:
     suffix = out.suffix.lower()
     if suffix not in OUT_SUFFIXES:
         raise ValueError(f"--out {out}: unknown suffix {out.suffix!r}; use .png (one frame) or .gif (all frames)")
+    check_out_outside(out, PATH=args.path, compare=args.compare)
     sources = [load_source(args.path, args.id, args.camera_mask)]
     if args.compare is not None:
         sources.append(load_source(args.compare, args.compare_id, args.camera_mask))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from adr1.config import add_config_flags, config_from_args
+from adr1.config import add_config_flags, config_from_args, non_negative_int, positive_int
 from adr1.occupancy.grid import GRID_PRESETS
 from adr1.world.generate import TEST_STRIDE, format_summary, generate
 from adr1.world.simulate import WorldConfig
@@ -19,16 +19,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "window (H=4, F=6) as a Scenario. Reruns resume.",
     )
     p.add_argument("--preset", choices=sorted(GRID_PRESETS), default="tiny", help="voxel grid preset")
-    p.add_argument("--logs", type=int, required=True, help="number of logs to simulate")
-    p.add_argument("--seed", type=int, default=0, help="run seed; each log's seed derives from it")
+    p.add_argument("--logs", type=positive_int, required=True, metavar="N", help="number of logs to simulate")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="N", help="run seed; each log's seed derives from it")
     p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--stride", type=int, default=2, help="keyframes between window anchors of train and val logs")
-    p.add_argument("--test-logs", type=int, default=0, help="held-out test logs beyond the 1 in 10 of --logs")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--stride", type=positive_int, default=2, metavar="N", help="keyframes between window anchors of train and val logs")
+    p.add_argument("--test-logs", type=non_negative_int, default=0, metavar="N", help="held-out test logs beyond the 1 in 10 of --logs")
     p.add_argument(
         "--test-stride",
-        type=int,
+        type=positive_int,
         default=TEST_STRIDE,
+        metavar="N",
         help=f"keyframes between window anchors of test logs ({TEST_STRIDE}: windows share no keyframe)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")

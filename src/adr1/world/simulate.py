@@ -56,7 +56,7 @@ class WorldConfig(Config):
     def __post_init__(self) -> None:
         if not 0.0 <= self.long_tail_rate <= 1.0:
             raise ConfigError(f"long_tail_rate must be in [0, 1], got {self.long_tail_rate}")
-        if self.duration < 6.0:
+        if not (np.isfinite(self.duration) and self.duration >= 6.0):
             raise ConfigError(f"duration must be at least 6 s (history + a 4 s future), got {self.duration}")
         unknown = set(self.families) - set(FAMILIES)
         if unknown:

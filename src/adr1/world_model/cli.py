@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from adr1.config import add_config_flags, config_from_args
+from adr1.config import add_config_flags, config_from_args, non_negative_int
+from adr1.io.paths import check_out_outside
 from adr1.train.settings import TrainSettings
 from adr1.world_model.presets import (
     FORECASTER_PRESETS,
@@ -29,7 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", choices=sorted(TOKENIZER_PRESETS), default="tiny", help="tokenizer preset")
     add_config_flags(p.add_argument_group("training settings"), TrainSettings, TOKENIZER_TRAINING)
     p.add_argument(
-        "--validation-frames", type=int, default=16, help="val-split frames whose reconstruction is measured at every checkpoint (0: none)"
+        "--validation-frames",
+        type=non_negative_int,
+        default=16,
+        metavar="N",
+        help="val-split frames whose reconstruction is measured at every checkpoint (0: none)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_run)
@@ -59,6 +64,7 @@ def _run_world_model(args: argparse.Namespace) -> int:
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_world_model import train_world_model
 
+    check_out_outside(args.out, data=args.data, counterfactual=args.counterfactual, tokenizer=args.tokenizer)
     overrides = {**({"tag": False} if args.no_tag else {}), **({"fidelity_weight": 0.0} if args.no_fidelity else {})}
     config = forecaster_preset(args.preset, **overrides)
     summary = train_world_model(
@@ -85,6 +91,7 @@ def _run(args: argparse.Namespace) -> int:
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_tokenizer import train_tokenizer
 
+    check_out_outside(args.out, data=args.data)
     summary = train_tokenizer(
         args.data,
         args.out,

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from adr1.config import Config, ConfigError, choices
+from adr1.errors import did_you_mean
 from adr1.occupancy.grid import OCC3D, TINY, GridSpec
 from adr1.train.settings import TrainSettings
 
@@ -133,7 +134,9 @@ def tokenizer_preset(name: str, **overrides: Any) -> TokenizerConfig:
     try:
         config = TOKENIZER_PRESETS[name]
     except KeyError:
-        raise ConfigError(f"unknown tokenizer preset {name!r}; choose one of {sorted(TOKENIZER_PRESETS)}") from None
+        raise ConfigError(
+            f"unknown tokenizer preset {name!r}{did_you_mean(name, TOKENIZER_PRESETS)}; choose one of {sorted(TOKENIZER_PRESETS)}"
+        ) from None
     return replace(config, **overrides) if overrides else config
 
 
@@ -231,7 +234,9 @@ def forecaster_preset(name: str, **overrides: Any) -> ForecasterConfig:
     try:
         config = FORECASTER_PRESETS[name]
     except KeyError:
-        raise ConfigError(f"unknown forecaster preset {name!r}; choose one of {sorted(FORECASTER_PRESETS)}") from None
+        raise ConfigError(
+            f"unknown forecaster preset {name!r}{did_you_mean(name, FORECASTER_PRESETS)}; choose one of {sorted(FORECASTER_PRESETS)}"
+        ) from None
     return replace(config, **overrides) if overrides else config
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from adr1.data.clip import AgentTable, Clip
 from adr1.data.frames import FrameWindow
 from adr1.data.store import DatasetStore
+from adr1.errors import did_you_mean
 from adr1.occupancy.classes import NUM_CLASSES, check_class_ids
 from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec
 from adr1.occupancy.frames import check_frame
@@ -263,7 +264,9 @@ def world_model_by_name(name: str, data: DatasetStore | None = None, frame: str 
     try:
         factory = _FACTORIES[name]
     except KeyError:
-        raise ValueError(f"unknown world model {name!r}; registered names are {world_model_names()}") from None
+        raise ValueError(
+            f"unknown world model {name!r}{did_you_mean(name, _FACTORIES)}; registered names are {world_model_names()}"
+        ) from None
     return factory(data, check_frame(frame, f"world model {name!r}"))
 
 
@@ -280,7 +283,10 @@ def load_world_model(name_or_checkpoint: str | os.PathLike[str], data: DatasetSt
     path = Path(text)
     if not path.exists():
         raise FileNotFoundError(
-            2, f"not a registered world model name ({', '.join(world_model_names())}) and no checkpoint at that path", text
+            2,
+            f"not a registered world model name{did_you_mean(text, _FACTORIES)} ({', '.join(world_model_names())}) "
+            "and no checkpoint at that path",
+            text,
         )
     for loader in _CHECKPOINT_LOADERS:
         model = loader(path)

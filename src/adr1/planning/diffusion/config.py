@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 from adr1.config import Config, ConfigError, choices
+from adr1.errors import did_you_mean
 from adr1.occupancy.grid import TINY, GridSpec
 from adr1.planning.diffusion.scheduler import BETA_SCHEDULES
 
@@ -90,6 +91,8 @@ class DiffusionConfig(Config):
     def preset(cls, name: str, grid: GridSpec | None = None) -> DiffusionConfig:
         """The named preset, on ``grid`` if given (else the preset's own)."""
         if name not in cls.PRESETS:
-            raise ConfigError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")
+            raise ConfigError(
+                f"unknown {cls.__name__} preset {name!r}{did_you_mean(name, cls.PRESETS)}; choose one of {sorted(cls.PRESETS)}"
+            )
         config = cls(**cls.PRESETS[name])
         return config if grid is None else replace(config, grid=grid)
