@@ -295,6 +295,8 @@ def synthesize(
     mix = check_mix(mix)
     if seed < 0:
         raise ValueError(f"--seed must be >= 0, got {seed}")
+    if train_clips == 0 and rfb_clips == 0:
+        raise ValueError("--train-clips and --rfb-clips are both 0: nothing to synthesise")
     source = DatasetStore.open(data)
     if preset is not None:
         grid_preset(preset).require_same(source.grid, f"source store {data} (dataset.json)")
@@ -302,8 +304,6 @@ def synthesize(
         raise StoreError(f"source store {data}: holds no clips ({source.root / 'manifest.jsonl'} is empty)")
     groups = source_groups(source, splits)
     sizes = {"train": train_clips, "rfb": rfb_clips}
-    if not any(sizes.values()):
-        raise ValueError("--train-clips and --rfb-clips are both 0: nothing to synthesise")
     for pool in POOLS:
         if sizes[pool] < 0:
             raise ValueError(f"--{pool}-clips must be >= 0, got {sizes[pool]}")

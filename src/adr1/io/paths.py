@@ -35,12 +35,12 @@ def check_out_outside(out: PathLike, flag: str = "--out", **inputs: PathLike | N
     checks each of them (``flag`` names it in the message).
     """
     target = Path(out).resolve()
-    for name, path in inputs.items():
-        if path is None or not Path(path).exists():
-            continue
-        source = Path(path).resolve()
+    given = [(name, path, Path(path).resolve()) for name, path in inputs.items() if path is not None and Path(path).exists()]
+    for name, _path, source in given:
         if target == source:
             raise OutputPathError(f"{flag} {out} is the {flag_of(name)} input; writing there would overwrite it: choose another {flag}")
+    # The innermost input that holds the target is the one named.
+    for name, path, source in sorted(given, key=lambda g: -len(g[2].parts)):
         if target.is_relative_to(source):
             raise OutputPathError(f"{flag} {out} lies inside the {flag_of(name)} input {path}; choose an {flag} outside it")
     return target

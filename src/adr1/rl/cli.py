@@ -51,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    check_out_outside(args.out, policy=args.policy, world_model=args.world_model, data=args.data)
     # Imported here: they load torch, and `adr1` builds every sub-command's parser without torch.
     import torch
 
@@ -59,7 +60,6 @@ def _run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     config = config_from_args(RefineConfig, args)
-    check_out_outside(args.out, policy=args.policy, world_model=args.world_model, data=args.data)
     result = refine(args.policy, args.world_model, args.data, args.out, config, progress=not args.quiet)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun rank 0 reports

@@ -61,10 +61,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_world_model(args: argparse.Namespace) -> int:
+    check_out_outside(args.out, data=args.data, counterfactual=args.counterfactual, tokenizer=args.tokenizer)
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_world_model import train_world_model
 
-    check_out_outside(args.out, data=args.data, counterfactual=args.counterfactual, tokenizer=args.tokenizer)
     overrides = {**({"tag": False} if args.no_tag else {}), **({"fidelity_weight": 0.0} if args.no_fidelity else {})}
     config = forecaster_preset(args.preset, **overrides)
     summary = train_world_model(
@@ -88,10 +88,10 @@ def _run_world_model(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    check_out_outside(args.out, data=args.data)
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_tokenizer import train_tokenizer
 
-    check_out_outside(args.out, data=args.data)
     summary = train_tokenizer(
         args.data,
         args.out,
