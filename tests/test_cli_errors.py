@@ -16,6 +16,7 @@ import os
 import pkgutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import adr1
@@ -220,6 +221,7 @@ def test_out_never_overwrites_an_input(tmp_path, capsys):
 
 PROBES = {
     "show": lambda d: ["show", d, "--out", "x.png"],
+    "evaluate --trajectories": lambda d: ["evaluate", "--trajectories", d, "--data", d, "--out", "e"],
     "rfb": lambda d: ["rfb", "--world-model", "copy-last", "--data", d, "--out", "r"],
     "evaluate": lambda d: ["evaluate", "--planner", "rule-based", "--data", d, "--out", "e"],
     "curate": lambda d: ["curate", "--data", d],
@@ -234,18 +236,21 @@ PROBES = {
 }
 
 
-@pytest.mark.parametrize("kind", ["missing", "empty folder", "text file"])
+@pytest.mark.parametrize("kind", ["missing", "empty folder", "text file", "truncated npz"])
 def test_every_subcommand_refuses_a_bad_input_in_one_line(kind, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    path = Path({"missing": "nothing-here", "empty folder": "empty", "text file": "notes.txt"}[kind])
+    path = Path({"missing": "nothing-here", "empty folder": "empty", "text file": "notes.txt", "truncated npz": "cut.npz"}[kind])
     if kind == "empty folder":
         path.mkdir()
     elif kind == "text file":
         path.write_text("not data")
-    assert set(PROBES) | {"generate", "demo"} == set(subcommands())  # generate and demo read no input
+    elif kind == "truncated npz":
+        np.savez(path, trajectories=np.zeros((100, 8, 3)))
+        path.write_bytes(path.read_bytes()[:300])
+    assert {name.split()[0] for name in PROBES} | {"generate", "demo"} == set(subcommands())  # generate and demo read no input
     for name, argv in PROBES.items():
         code, err = run(argv(str(path)), capsys)
-        assert code == 2 and err.startswith(f"adr1 {name}: error: ") and str(path) in err, (name, err)
+        assert code == 2 and err.startswith(f"adr1 {name.split()[0]}: error: ") and str(path) in err, (name, err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ([path.name] if path.exists() else [])
 
 

@@ -149,7 +149,9 @@ def test_generate_cli_prints_a_summary(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["generate", "--preset", "tiny", "--logs", "1", "--seed", "2", "--out", str(out), "--duration", "8", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "windows" in text and "splits:" in text and "driveable_surface" in text and f"wrote {out}" in text
-    assert main(["generate", "--preset", "tiny", "--logs", "0", "--out", str(out)]) == 2
+    with pytest.raises(SystemExit) as exited:  # a usage error: argparse exits
+        main(["generate", "--preset", "tiny", "--logs", "0", "--out", str(out)])
+    assert exited.value.code == 2
 
 
 def test_generate_refuses_a_store_of_another_grid(tmp_path: Path) -> None:

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
 from adr1.data.clip import PLAN_POSES
+from adr1.errors import os_error_text
 from adr1.planning.interface import PlannerInput, SequentialPlanner, check_trajectories
 
 
@@ -70,8 +72,9 @@ def _read(path: Path) -> dict[str, np.ndarray]:
         try:
             with np.load(path, allow_pickle=False) as npz:
                 arrays = {k: npz[k] for k in npz.files}
-        except (ValueError, OSError) as err:
-            raise ValueError(f"{path}: not a readable .npz of plain arrays ({err})") from None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
+            reason = os_error_text(err) if isinstance(err, OSError) else err or type(err).__name__
+            raise ValueError(f"{path}: not a readable .npz of plain arrays ({reason})") from None
         if set(arrays) != {"ids", "trajectories"}:
             raise ValueError(f"{path}: an .npz must hold exactly the arrays 'ids' and 'trajectories', got {sorted(arrays)}")
         ids, trajs = arrays["ids"], arrays["trajectories"]

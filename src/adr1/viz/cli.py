@@ -109,8 +109,8 @@ def load_source(path: Path, clip_id: str | None = None, camera_mask: bool = Fals
         raise ValueError(f"{path} holds a single array, not a clip or an Occ3D .npz archive")
     try:
         is_occ3d = set(d.files) >= OCC3D_KEYS and d["semantics"].ndim == 3
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise ValueError(f"cannot read {path} as an .npz file: {err}") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+        raise ValueError(f"cannot read {path}: a damaged .npz archive") from None
     finally:
         d.close()
     if is_occ3d:
@@ -118,7 +118,8 @@ def load_source(path: Path, clip_id: str | None = None, camera_mask: bool = Fals
     try:
         clip = load_clip(path)
     except (KeyError, ValueError, OSError) as err:
-        raise ValueError(f"cannot read {path} as a clip or an Occ3D frame: {err}") from None
+        reason = os_error_text(err) if isinstance(err, OSError) else str(err)
+        raise ValueError(f"cannot read {path} as a clip or an Occ3D frame: {reason}") from None
     return FrameSequence.from_clip(getattr(clip, "clip", clip))
 
 
