@@ -14,6 +14,7 @@ import inspect
 import json
 import os
 import pkgutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -259,3 +260,16 @@ def test_a_demo_config_file_that_is_not_json_is_one_line(tmp_path, capsys):
     path.write_text(json.dumps({"logs": 0}))
     code, err = run(["demo", "--out", str(tmp_path / "run"), "--config", str(path)], capsys)
     assert code == 2 and err == f"adr1 demo: error: {path}: DemoConfig.logs must be at least 1, got 0"
+
+
+def test_a_warning_is_one_line_without_its_source(tmp_path, monkeypatch, capsys):
+    def warn_then_stop(*args, **kwargs):
+        warnings.warn("tok/quality.json: the ego is\nnot measured", UserWarning, stacklevel=1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(adr1.world.cli, "generate", warn_then_stop)
+    assert main(["generate", "--logs", "1", "--out", str(tmp_path / "g")]) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        "adr1 generate: warning: tok/quality.json: the ego is not measured",
+        "adr1 generate: interrupted; rerun the same command to resume",
+    ]

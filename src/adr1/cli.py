@@ -12,16 +12,20 @@ errors with "did you mean"). Every failure is one line on stderr, ``adr1 COMMAND
 - running out of memory: ``out of memory``, exit status 1;
 - anything else (a bug): the exception's type, message and the line that raised it, exit status 1.
 
+A warning while a command runs is one line too, ``adr1 COMMAND: warning: ...``.
+
 ``ADR1_TRACEBACK=1`` in the environment re-raises instead, for the full traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import os
 import sys
 import traceback
+import warnings
 
 from adr1.config import ArgumentParser
 from adr1.errors import Adr1Error, os_error_text
@@ -64,7 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         command = f"adr1 {args.command}"
-        return int(args.run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = functools.partial(_show_warning, command)
+            return int(args.run(args) or 0)
     except KeyboardInterrupt:
         if os.environ.get(TRACEBACK_VARIABLE) == "1":
             raise
@@ -76,6 +82,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"{command}: error: {error_line(err)}", file=sys.stderr)
         return 2 if isinstance(err, (Adr1Error, ValueError, OSError)) else 1
+
+
+def _show_warning(command: str, message: Warning | str, *args: object, **kwargs: object) -> None:
+    """A warning while a command runs: one line ``adr1 COMMAND: warning: MESSAGE`` on stderr (no source line)."""
+    print(f"{command}: warning: {' '.join(str(message).split())}", file=sys.stderr)
 
 
 def error_line(err: BaseException) -> str:
