@@ -79,6 +79,9 @@ def test_os_error_text_drops_the_errno_framing():
     ours = FileNotFoundError(errno.ENOENT, "not a dataset store (no dataset.json)", "d")
     assert os_error_text(ours) == "d: not a dataset store (no dataset.json)"
     assert os_error_text(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))) == "no space left on the device"
+    with pytest.raises(FileExistsError) as raised:
+        Path(__file__).mkdir(exist_ok=True)
+    assert os_error_text(raised.value) == f"already exists and is not a folder: {__file__}"
     assert os_error_text(FileNotFoundError("x does not exist")) == "x does not exist"
 
 

@@ -57,4 +57,6 @@ def os_error_text(err: OSError) -> str:
     if err.strerror != os.strerror(err.errno):
         return f"{files}: {err.strerror}" if files else err.strerror
     text = _OS_ERROR_TEXT.get(errno.errorcode.get(err.errno, ""), err.strerror.lower())
+    if err.errno == errno.EEXIST and err.filename is not None and not os.path.isdir(err.filename):
+        text += " and is not a folder"  # mkdir(exist_ok=True) on a file
     return f"{text}: {files}" if files else text
