@@ -303,6 +303,8 @@ def synthesize(
     mix = check_mix(mix)
     if seed < 0:
         raise ValueError(f"--seed must be >= 0, got {seed}")
+    if train_clips == 0 and rfb_clips == 0:
+        raise ValueError("--train-clips and --rfb-clips are both 0: nothing to synthesise")
     source = DatasetStore.open(data)
     if preset is not None:
         grid_preset(preset).require_same(source.grid, f"source store {data} (dataset.json)")
