@@ -276,3 +276,38 @@ def test_a_warning_is_one_line_without_its_source(tmp_path, monkeypatch, capsys)
         "adr1 generate: warning: tok/quality.json: the ego is not measured",
         "adr1 generate: interrupted; rerun the same command to resume",
     ]
+
+
+def test_a_single_process_command_refuses_to_run_under_torchrun(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    code, err = run(["generate", "--logs", "1", "--out", str(tmp_path / "d")], capsys)
+    assert code == 2 and "one of 2 torchrun processes" in err and "refine, train-tokenizer, train-world-model" in err
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize(
+    ("state", "field"),
+    [
+        ({"seed": 0, "config": {}}, "'stages'"),
+        ({"seed": 0, "config": {}, "stages": ["rfb"]}, "'stages'"),
+        ({"seed": 0, "stages": {}}, "'config'"),
+    ],
+)
+def test_a_damaged_demo_json_is_one_line_naming_its_field(state, field, tmp_path, capsys):
+    (tmp_path / "demo.json").write_text(json.dumps(state))
+    code, err = run(["demo", "--minimal", "--out", str(tmp_path)], capsys)
+    assert code == 2 and f"{tmp_path / 'demo.json'}: field {field}" in err
+
+
+def test_a_checkpoint_of_another_kind_is_named(tmp_path):
+    folder = tmp_path / "tok"
+    folder.mkdir()
+    (folder / "config.json").write_text(json.dumps({"tokenizer": "scene-tokenizer", "format": 1, "step": 0, "files": {}}))
+    with pytest.raises(Adr1Error, match=r"a tokenizer checkpoint \(scene-tokenizer\), not a planner checkpoint"):
+        planner_by_name(str(folder))
+
+
+@pytest.mark.parametrize("flag", ["--eps-m", "--gate-m"])
+def test_import_distances_must_be_positive(flag, tmp_path, capsys):
+    code, err = run(["import-occ3d", "--root", str(tmp_path), "--out", str(tmp_path / "o"), flag, "-1"], capsys)
+    assert code == 2 and f"{flag} must be a finite distance > 0" in err

@@ -7,6 +7,7 @@ errors with "did you mean"). Every failure is one line on stderr, ``adr1 COMMAND
 
 - a failure the user can fix (an :class:`~adr1.errors.Adr1Error`, a ``ValueError`` or an
   ``OSError``, the latter without Python's ``[Errno N]`` framing): exit status 2, as argparse's;
+- a sub-command outside :data:`DISTRIBUTED` started by ``torchrun`` with several processes: refused, exit status 2;
 - Ctrl-C: ``interrupted``, and for the commands in :data:`RESUMABLE` that rerunning the same
   command resumes; exit status 130;
 - running out of memory: ``out of memory``, exit status 1;
@@ -48,6 +49,9 @@ RESUMABLE = frozenset(
 )
 """The sub-commands whose rerun with the same arguments resumes where an interrupted run stopped."""
 
+DISTRIBUTED = frozenset({"train-tokenizer", "train-world-model", "refine"})
+"""The sub-commands that train with several processes under ``torchrun``; the others refuse to run there."""
+
 TRACEBACK_VARIABLE = "ADR1_TRACEBACK"
 """Set to 1 in the environment, ``adr1`` re-raises every error for its traceback."""
 
@@ -68,6 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         command = f"adr1 {args.command}"
+        world_size = os.environ.get("WORLD_SIZE", "1")
+        if world_size != "1" and args.command not in DISTRIBUTED:
+            raise Adr1Error(
+                f"runs in one process, but this is one of {world_size} torchrun processes (WORLD_SIZE); run it without "
+                f"torchrun (only {', '.join(sorted(DISTRIBUTED))} run under it)"
+            )
         with warnings.catch_warnings():
             warnings.showwarning = functools.partial(_show_warning, command)
             return int(args.run(args) or 0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -22,6 +23,11 @@ class WorkerDiedError(Adr1Error, RuntimeError):
     """A worker process died (killed, out of memory) before it finished its job."""
 
 
+def _ignore_interrupt() -> None:
+    """Worker initialiser: Ctrl-C reaches the parent, which stops the pool and reports once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def ordered_map(fn: Callable[[Job], Result], jobs: Iterable[Job], workers: int) -> Iterator[Result]:
     """``fn`` over ``jobs`` in ``workers`` processes (in this process when ``workers <= 1``), results in job order.
 
@@ -35,7 +41,7 @@ def ordered_map(fn: Callable[[Job], Result], jobs: Iterable[Job], workers: int) 
         return
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     todo = iter(jobs)
-    pool = ProcessPoolExecutor(workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_ignore_interrupt)
     try:
         pending: deque[Future[Result]] = deque(pool.submit(fn, job) for job in islice(todo, AHEAD * workers))
         while pending:

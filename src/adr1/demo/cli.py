@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from adr1.config import add_config_flags, config_from_args, read_config
+from adr1.config import add_config_flags, config_from_args, non_negative_int, read_config
 from adr1.demo.config import DEMO_PRESETS, DemoConfig, demo_preset
+from adr1.train.device import add_device_flag
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the demo settings below.",
     )
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="seed of every stage")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of every stage")
     p.add_argument(
         "--preset",
         choices=sorted(DEMO_PRESETS),
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="JSON object of DemoConfig fields (results.json's 'config' has that form) over the preset; an unknown key is an error",
     )
+    add_device_flag(p, "where every model of every stage trains, imagines and plans (not a setting of the folder)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_config_flags(p.add_argument_group("demo settings (DemoConfig; default: the main preset's)"), DemoConfig)
     p.set_defaults(run=_run)
@@ -52,7 +54,7 @@ def _run(args: argparse.Namespace) -> int:
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.demo.pipeline import run_demo
 
-    index = run_demo(args.out, seed=args.seed, config=config, progress=not args.quiet)
+    index = run_demo(args.out, seed=args.seed, config=config, progress=not args.quiet, device=args.device)
     print(f"wrote {args.out}/results.json")
     print(f"open the report: {index}")
     return 0

@@ -14,6 +14,7 @@ from typing import Any
 from adr1.demo.config import DEMO_PRESETS, REFINE_CRITICS, DemoConfig
 from adr1.errors import Adr1Error
 from adr1.planning.reference import ProgressReferences
+from adr1.train.device import DEFAULT_DEVICE
 
 STATE_FILE = "demo.json"
 """The demo's log: seed, config and every finished stage with its wall time."""
@@ -54,6 +55,7 @@ class Demo:
     progress: bool = True
     say: Callable[[str], None] = print
     references: ProgressReferences = field(default_factory=ProgressReferences)
+    device: str = DEFAULT_DEVICE
 
     data = property(lambda self: self.out / "data")
     counterfactual = property(lambda self: self.out / "counterfactual")

@@ -46,8 +46,10 @@ from adr1.planning.evaluate import RESULT_FILE, evaluate
 from adr1.planning.registry import pretraining, trainer
 from adr1.rl.config import RefineConfig
 from adr1.rl.refine import refine
+from adr1.train.device import DEFAULT_DEVICE, to_device
 from adr1.train.run import differing_fields
 from adr1.world.generate import generate
+from adr1.world_model import load_world_model
 from adr1.world_model.presets import TOKENIZER_TRAINING, WORLD_MODEL_TRAINING, MixingSettings, forecaster_preset
 from adr1.world_model.train_tokenizer import train_tokenizer
 from adr1.world_model.train_world_model import train_world_model
@@ -90,6 +92,7 @@ def tokenizer_stage(demo: Demo) -> None:
         "tiny",
         replace(TOKENIZER_TRAINING, steps=demo.config.tokenizer_steps, batch_size=demo.config.tokenizer_batch, seed=demo.seed),
         progress=demo.progress,
+        device=demo.device,
     )
 
 
@@ -114,6 +117,7 @@ def world_models_stage(demo: Demo) -> None:
             settings,
             mixing,
             progress=demo.progress,
+            device=demo.device,
         )
 
 
@@ -122,17 +126,19 @@ def rfb_stage(demo: Demo) -> None:
     for name in RFB_MODELS:
         if (demo.rfb(name) / "rfb.json").is_file():
             continue
-        model = str(demo.world_model(name)) if name in ("optimistic", "iwm") else name
-        result = run_rfb(model, demo.counterfactual / "rfb", config=config, progress=demo.progress)
+        data = DatasetStore.open(demo.counterfactual / "rfb")
+        source = str(demo.world_model(name)) if name in ("optimistic", "iwm") else name
+        model = to_device(load_world_model(source, data=data, frame=config.frame), demo.device)
+        result = run_rfb(model, data, config=config, progress=demo.progress)
         result["model"] = name
-        write_outputs(result, {"model": model, "data": str(demo.counterfactual / "rfb"), "rfb": result["config"]}, demo.rfb(name))
+        write_outputs(result, {"model": source, "data": str(data.root), "rfb": result["config"]}, demo.rfb(name))
 
 
 def pretrain_stage(demo: Demo) -> None:
     store = DatasetStore.open(demo.data)
     for kind, steps in (("ego-mlp", demo.config.mlp_steps), *((kind, demo.config.policy_steps) for kind in demo.config.planners)):
         settings = replace(pretraining(kind), steps=steps, seed=demo.seed)
-        trainer(kind)(store, demo.policy(kind), settings=settings, progress=demo.progress)
+        trainer(kind)(store, demo.policy(kind), settings=settings, progress=demo.progress, device=demo.device)
 
 
 def refine_config(demo: Demo, variant: str) -> RefineConfig:
@@ -148,6 +154,7 @@ def refine_config(demo: Demo, variant: str) -> RefineConfig:
         seed=demo.seed,
         checkpoint_every=max(1, steps // 2),
         train_scenarios=c.refine_scenarios,
+        device=demo.device,
         **switches,
     )
 
@@ -167,7 +174,16 @@ def evaluate_stage(demo: Demo) -> None:
     for name, planner, split, out in runs:
         if (out / RESULT_FILE).is_file():
             continue
-        result = evaluate(planner, store, out, split=split, progress=demo.progress, announce=lambda _: None, references=demo.references)
+        result = evaluate(
+            planner,
+            store,
+            out,
+            split=split,
+            progress=demo.progress,
+            announce=lambda _: None,
+            references=demo.references,
+            device=demo.device,
+        )
         iv = result["intervals"]["pdms"]
         ci = "" if iv["low"] is None else f" [{100 * iv['low']:.1f}, {100 * iv['high']:.1f}]"
         demo.say(
@@ -224,6 +240,13 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
     if not path.is_file():
         return {"config": config.to_dict(), "seed": seed, "stages": {}}
     state = read_json_object(path, DemoError, f"{path}: missing")
+    stages = state.get("stages")
+    if not isinstance(stages, dict) or not all(name in STAGES and isinstance(t, (int, float)) for name, t in stages.items()):
+        raise DemoError(
+            f"{path}: field 'stages' must map stage names ({', '.join(STAGES)}) to seconds; delete the file to rerun every stage"
+        )
+    if not isinstance(state.get("config"), dict):
+        raise DemoError(f"{path}: field 'config' must be a JSON object of DemoConfig fields; delete the file to rerun every stage")
     if state.get("seed") != seed:
         raise DemoError(f"{path}: field 'seed' is {state.get('seed')!r}, this run asks for {seed}; use another --out or the same seed")
     old, new = state.get("config", {}), config.to_dict()
@@ -248,10 +271,19 @@ def _read_state(out: Path, config: DemoConfig, seed: int) -> dict[str, Any]:
 
 
 def run_demo(
-    out: str | os.PathLike[str], seed: int = 0, config: DemoConfig = DemoConfig(), progress: bool = True, say: Callable[[str], None] = print
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    config: DemoConfig = DemoConfig(),
+    progress: bool = True,
+    say: Callable[[str], None] = print,
+    device: str = DEFAULT_DEVICE,
 ) -> Path:
-    """Run (or resume) every stage into ``out``; returns the path of the HTML report."""
-    demo = Demo(Path(out).resolve(), config, seed, progress, say)
+    """Run (or resume) every stage into ``out``; returns the path of the HTML report.
+
+    ``device`` is where every model trains, imagines and plans (:func:`~adr1.train.device.resolve_device`);
+    it is not a setting of the folder, so a run may resume on another device.
+    """
+    demo = Demo(Path(out).resolve(), config, seed, progress, say, device=device)
     demo.out.mkdir(parents=True, exist_ok=True)
     state = _read_state(demo.out, config, seed)
     for number, (name, stage) in enumerate(STAGES.items(), 1):

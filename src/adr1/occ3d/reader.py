@@ -137,6 +137,10 @@ class ImportConfig(Config):
             raise ConfigError(f"import-occ3d: speed_limit must be a finite number >= 0 (m/s), got {self.speed_limit!r}")
         if not 0.0 <= self.test_fraction <= 1.0:
             raise ConfigError(f"import-occ3d: test_fraction must lie in [0, 1], got {self.test_fraction!r}")
+        for name in ("eps_m", "gate_m"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"import-occ3d: {name} must be a finite distance > 0 (m), got {value!r}")
 
 
 def window_anchors(n_samples: int, history: int, future: int, stride: int) -> list[int]:

@@ -183,7 +183,7 @@ class _SceneWriter:
         """The finished scene, its samples linked by prev / next."""
         tokens = [s.token for s in self.samples]
         if len(set(tokens)) != len(tokens):
-            raise ValueError(f"export-occ3d: scene {self.name!r} would hold a sample token twice; the windows' 'tokens' disagree")
+            raise ValueError(f"scene {self.name!r} would hold a sample token twice; the windows' 'tokens' disagree")
         linked = tuple(
             Occ3DSample(
                 s.token,
@@ -229,14 +229,14 @@ def _chain(prev: _Window, clip: Clip, anchor: int) -> np.ndarray | None:
 
 def _check_out(out: Path, store: DatasetStore) -> None:
     if out.resolve() == store.root.resolve():
-        raise ValueError(f"export-occ3d: the output folder {out} is the dataset itself; choose another")
+        raise ValueError(f"the output folder {out} is the dataset itself; choose another")
     if out.exists():
         if not out.is_dir():
-            raise ValueError(f"export-occ3d: {out} exists and is not a folder")
+            raise ValueError(f"{out} exists and is not a folder")
         other = sorted(set(os.listdir(out)) - {GTS_DIR, ANNOTATIONS_FILE, *INFO_FILES})
         if other:
             raise ValueError(
-                f"export-occ3d: {out} holds {other[:3]}; refusing to write an Occ3D layout into a folder"
+                f"{out} holds {other[:3]}; refusing to write an Occ3D layout into a folder"
                 f" that is neither empty nor an earlier export ({ANNOTATIONS_FILE}, {GTS_DIR}/ and the peers' info files only)"
             )
 
@@ -253,7 +253,7 @@ def export_occ3d(store: DatasetStore, out_root: str | os.PathLike[str], *, progr
     try:
         conversion_factors(store.grid, OCC3D)
     except GridMismatchError as err:
-        raise GridMismatchError(f"export-occ3d: dataset {store.root} cannot be written on the Occ3D grid: {err}") from None
+        raise GridMismatchError(f"dataset {store.root} cannot be written on the Occ3D grid: {err}") from None
     _check_out(out, store)
     out.mkdir(parents=True, exist_ok=True)
     groups: dict[tuple[str, str], list[tuple[int, dict[str, Any]]]] = {}

@@ -72,10 +72,19 @@ def step_file(part: str, step: int) -> str:
     return f"{part}-{int(step):06d}.safetensors"
 
 
+KIND_KEYS = ("planner", "tokenizer", "world_model")
+"""The key naming what a checkpoint holds, one per kind of checkpoint (its value is the model's kind)."""
+
+
 def read_config(folder: str | os.PathLike[str], kind_key: str = "planner") -> dict[str, Any]:
     """The checkpoint's ``config.json``, checked for ``kind_key``, ``format``, ``step`` and ``files``."""
     path = Path(folder) / CONFIG_FILE
     config = read_json_object(path, CheckpointError, f"not a {kind_key.replace('_', ' ')} checkpoint (no config.json)")
+    other = next((k for k in KIND_KEYS if k != kind_key and isinstance(config.get(k), str)), None)
+    if kind_key not in config and other is not None:
+        raise CheckpointError(
+            f"{path}: a {other.replace('_', ' ')} checkpoint ({config[other]}), not a {kind_key.replace('_', ' ')} checkpoint"
+        )
     for key, kind in ((kind_key, str), ("format", int), ("step", int), ("files", dict)):
         value = config.get(key)
         if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
@@ -164,8 +173,8 @@ def load_tensors(folder: str | os.PathLike[str], config: dict[str, Any], part: s
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
             tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open is no mapping)
-    except (SafetensorError, OSError, ValueError) as err:
-        raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from None
+    except (SafetensorError, OSError, ValueError):
+        raise CheckpointError(f"{path}: not a readable safetensors file (truncated or not safetensors)") from None
     if meta.get("step") != str(config["step"]):
         raise CheckpointError(
             f"{path}: holds step {meta.get('step')!r} but {CONFIG_FILE} says step {config['step']}; "
@@ -188,8 +197,8 @@ def tensor_shapes(path: str | os.PathLike[str]) -> dict[str, tuple[int, ...]]:
     try:
         with safe_open(str(path), framework="pt") as f:
             return {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}  # noqa: SIM118 (safe_open is no mapping)
-    except (SafetensorError, OSError, ValueError) as err:
-        raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from None
+    except (SafetensorError, OSError, ValueError):
+        raise CheckpointError(f"{path}: not a readable safetensors file (truncated or not safetensors)") from None
 
 
 def load_model(folder: str | os.PathLike[str], config: dict[str, Any], build: Callable[[], Any]) -> Any:
