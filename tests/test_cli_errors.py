@@ -311,3 +311,15 @@ def test_a_checkpoint_of_another_kind_is_named(tmp_path):
 def test_import_distances_must_be_positive(flag, tmp_path, capsys):
     code, err = run(["import-occ3d", "--root", str(tmp_path), "--out", str(tmp_path / "o"), flag, "-1"], capsys)
     assert code == 2 and f"{flag} must be a finite distance > 0" in err
+
+
+def test_running_out_of_gpu_memory_is_one_line_not_a_bug(monkeypatch, capsys):
+    import torch
+
+    def oom(*args, **kwargs):
+        raise torch.OutOfMemoryError("CUDA out of memory. Tried to allocate 2.00 GiB. GPU 0 has a total capacity of 8 GiB")
+
+    monkeypatch.setattr(adr1.compare.cli, "compare_files", oom)
+    code, err = run(["compare", "a", "b"], capsys)
+    assert code == 1
+    assert err == "adr1 compare: error: out of GPU memory (CUDA out of memory); try a smaller batch or another --device"

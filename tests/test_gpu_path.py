@@ -71,8 +71,8 @@ def test_a_bad_device_name_is_refused_by_the_parser(capsys):
     assert "device must be auto, cpu, cuda or cuda:N (N a GPU index), got 'gpu'" in capsys.readouterr().err
 
 
-def test_resolve_device_without_a_gpu():
-    assert not torch.cuda.is_available()  # this machine; the next test stubs one
+def test_resolve_device_without_a_gpu(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert resolve_device("auto") == torch.device("cpu") == resolve_device("cpu")
     with pytest.raises(ValueError, match=r"device 'cuda:1': this torch .* sees no CUDA GPU; use --device cpu or auto"):
         resolve_device("cuda:1")
@@ -83,6 +83,7 @@ def test_resolve_device_without_a_gpu():
 def test_resolve_device_picks_the_local_rank_gpu(monkeypatch):
     current: list[torch.device] = []
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 6)
     monkeypatch.setattr(torch.cuda, "set_device", current.append)
     monkeypatch.delenv("LOCAL_RANK", raising=False)
     assert resolve_device("auto") == torch.device("cuda", 0)
@@ -91,6 +92,8 @@ def test_resolve_device_picks_the_local_rank_gpu(monkeypatch):
     assert resolve_device("auto", local_rank=1) == torch.device("cuda", 3)
     assert resolve_device("cuda:5") == torch.device("cuda", 5)  # an explicit index is kept
     assert current == [torch.device("cuda", i) for i in (0, 1, 3, 5)]
+    with pytest.raises(ValueError, match=r"device 'cuda:6': torch sees 6 CUDA GPU\(s\) here, cuda:0 .. cuda:5"):
+        resolve_device("cuda:6")
 
 
 def test_to_device_moves_modules_only():
@@ -132,7 +135,9 @@ def _spy_autocast(monkeypatch, module) -> list[tuple[str, bool]]:
 def test_cpu_training_steps_ask_for_autocast_and_never_enter_it(tiny_dataset: DatasetStore, tmp_path, monkeypatch):
     calls = _spy_autocast(monkeypatch, tokenizer_module)
     config = _decomposable_config(tiny_dataset)
-    train_tokenizer(tiny_dataset, tmp_path / "tok", config, replace(TOKENIZER_TRAINING, steps=2, batch_size=2), False, validation_frames=0)
+    train_tokenizer(
+        tiny_dataset, tmp_path / "tok", config, replace(TOKENIZER_TRAINING, steps=2, batch_size=2), False, validation_frames=0, device="cpu"
+    )
     assert calls == [("cpu", True), ("cpu", True)]
 
     import adr1.planning.ego_mlp as ego_module

@@ -107,6 +107,9 @@ def error_line(err: BaseException) -> str:
         return message
     if isinstance(err, MemoryError):
         return "out of memory" + (f" ({message})" if message else "")
+    torch = sys.modules.get("torch")
+    if torch is not None and isinstance(err, torch.OutOfMemoryError):
+        return "out of GPU memory (" + message.split(". ")[0] + "); try a smaller batch or another --device"
     where = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ is not None else None
     origin = f" at {os.path.basename(where.filename)}:{where.lineno}" if where is not None else ""
     return (

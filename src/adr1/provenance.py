@@ -46,6 +46,11 @@ def _device() -> str:
 
 @functools.cache
 def _code() -> tuple[str | None, bool | None]:
+    """adr1's own commit and dirty flag: only when its source folder is ``src/adr1`` of the checkout git reports (an
+    adr1 installed into some other repository's virtual environment must not record that repository's commit)."""
+    top = _git("rev-parse", "--show-toplevel")
+    if top is None or Path(top).resolve() != _SOURCE.parents[1]:
+        return None, None
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
     return commit, None if status is None else bool(status)

@@ -34,7 +34,8 @@ def ordered_map(fn: Callable[[Job], Result], jobs: Iterable[Job], workers: int) 
     ``fn`` must be a module-level function. Processes fork where the platform allows it. A
     worker that dies raises :class:`WorkerDiedError` here instead of leaving the map waiting;
     an exception raised by ``fn`` is raised here as it is. Either way the jobs not yet
-    started are cancelled.
+    started are cancelled. On Ctrl-C the workers are stopped at once and ``KeyboardInterrupt``
+    is raised here.
     """
     if workers <= 1:
         yield from map(fn, jobs)
@@ -50,9 +51,14 @@ def ordered_map(fn: Callable[[Job], Result], jobs: Iterable[Job], workers: int) 
                 pending.extend(pool.submit(fn, job) for job in islice(todo, 1))
             except BrokenProcessPool:
                 raise WorkerDiedError(
-                    f"a worker process died (killed, or out of memory?) with {len(pending) + 1} jobs unfinished;"
+                    "a worker process died (killed, or out of memory?) before every job finished;"
                     " everything finished before it is kept: rerun the same command to resume"
                 ) from None
             yield result
+    except KeyboardInterrupt:
+        # Workers ignore Ctrl-C and would finish their job (a whole log) first; the caller keeps what was finished.
+        for process in (getattr(pool, "_processes", None) or {}).values():
+            process.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)

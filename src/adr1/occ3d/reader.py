@@ -499,51 +499,53 @@ def import_occ3d(
     }
     nusc = open_nuscenes(nuscenes_root, nuscenes_version) if nuscenes_root is not None else None
     store = DatasetStore.create(out, grid, "occ3d-nuscenes", run_config)
-    pending = [(scene, split, [a for a in anchors if not store.has(clip_id_for(scene.name, a))]) for scene, split, anchors in plan]
-    pending = [p for p in pending if p[2]]
+    try:
+        pending = [(scene, split, [a for a in anchors if not store.has(clip_id_for(scene.name, a))]) for scene, split, anchors in plan]
+        pending = [p for p in pending if p[2]]
 
-    def jobs() -> Iterator[_SceneJob]:
-        for scene, split, anchors in pending:
-            boxes = None
-            if nusc is not None:
-                boxes = tuple(sample_boxes(nusc, s.token, f"{index.path} scene {scene.name!r}") for s in scene.samples)
-            labels = tuple(str(index.labels_path(s)) for s in scene.samples)
-            yield _SceneJob(str(out), grid, labels, scene, split, tuple(anchors), config, boxes)
+        def jobs() -> Iterator[_SceneJob]:
+            for scene, split, anchors in pending:
+                boxes = None
+                if nusc is not None:
+                    boxes = tuple(sample_boxes(nusc, s.token, f"{index.path} scene {scene.name!r}") for s in scene.samples)
+                labels = tuple(str(index.labels_path(s)) for s in scene.samples)
+                yield _SceneJob(str(out), grid, labels, scene, split, tuple(anchors), config, boxes)
 
-    workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
-    start = time.perf_counter()
-    new = 0
-    tags: Counter[str] = Counter()
-    kinds: Counter[str] = Counter()
-    bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
-    for result in ordered_map(_import_scene, jobs(), workers):
-        for entry in result["entries"]:
-            new += not store.has(entry["id"])
-            store.commit(entry)
-        tags.update(result["tags"])
-        kinds.update(result["kinds"])
-        bar.update(len(result["entries"]))
-    bar.close()
-    seconds = time.perf_counter() - start
-    # stored: what the store holds, recomputed from the manifest (a resumed import writes the same dataset.json)
-    stored = {
-        "scenes_in_annotations": len(index.scenes),
-        "scenes_selected": len(chosen),
-        "scenes_imported": len(plan),
-        "scenes_too_short": too_short,
-        "scenes_in_no_split": unsplit,
-        "split_scenes_missing": len(index.split_scenes_missing),
-        "windows": sum(len(p[2]) for p in plan),
-        "windows_without_scenario": sum(not has_scenario(len(p[0].samples), a) for p in plan for a in p[2]),
-        "clips": len(store.entries()),
-        "scenarios": sum(e["kind"] == "scenario" for e in store.entries()),
-        "splits": store.splits(),
-        "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan",
-        "tags": dict(sorted(Counter(t for e in store.entries() for t in e["tags"]).items())),
-        "class_fractions_current_frame": class_fractions(stored_class_counts(store)),
-    }
-    store.update_summary(stored)
-    store.close()
+        workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
+        start = time.perf_counter()
+        new = 0
+        tags: Counter[str] = Counter()
+        kinds: Counter[str] = Counter()
+        bar = tqdm(total=sum(len(p[2]) for p in pending), desc="import-occ3d", unit="clip", disable=not progress)
+        for result in ordered_map(_import_scene, jobs(), workers):
+            for entry in result["entries"]:
+                new += not store.has(entry["id"])
+                store.commit(entry)
+            tags.update(result["tags"])
+            kinds.update(result["kinds"])
+            bar.update(len(result["entries"]))
+        bar.close()
+        seconds = time.perf_counter() - start
+        # stored: what the store holds, recomputed from the manifest (a resumed import writes the same dataset.json)
+        stored = {
+            "scenes_in_annotations": len(index.scenes),
+            "scenes_selected": len(chosen),
+            "scenes_imported": len(plan),
+            "scenes_too_short": too_short,
+            "scenes_in_no_split": unsplit,
+            "split_scenes_missing": len(index.split_scenes_missing),
+            "windows": sum(len(p[2]) for p in plan),
+            "windows_without_scenario": sum(not has_scenario(len(p[0].samples), a) for p in plan for a in p[2]),
+            "clips": len(store.entries()),
+            "scenarios": sum(e["kind"] == "scenario" for e in store.entries()),
+            "splits": store.splits(),
+            "instances_from": "nuscenes" if nuscenes_root is not None else "dbscan",
+            "tags": dict(sorted(Counter(t for e in store.entries() for t in e["tags"]).items())),
+            "class_fractions_current_frame": class_fractions(stored_class_counts(store)),
+        }
+        store.update_summary(stored)
+    finally:
+        store.close()
     return {
         **stored,
         "new_clips": new,

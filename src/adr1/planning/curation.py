@@ -30,9 +30,11 @@ import json
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from adr1.data.store import SPLITS, DatasetStore
+from adr1.data.store_lock import WriterLock
 from adr1.errors import Adr1Error
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import read_json_object
@@ -122,9 +124,14 @@ def curation_document(
 
 
 def write_curation(store: DatasetStore, document: dict[str, Any]) -> None:
-    """Replace ``curation.json`` at the store root atomically."""
+    """Replace ``curation.json`` at the store root atomically, holding the store's writer lock (a store being written
+    by another process is refused with :class:`~adr1.data.store_lock.StoreBusyError`)."""
     data = (json.dumps(document, indent=1, allow_nan=False) + "\n").encode("utf-8")
-    atomic_write_bytes(store.root / CURATION_FILE, data)
+    lock = WriterLock(Path(store.root))
+    try:
+        atomic_write_bytes(store.root / CURATION_FILE, data)
+    finally:
+        lock.release()
 
 
 def read_curation(store: DatasetStore) -> dict[str, Any] | None:

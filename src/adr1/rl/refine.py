@@ -284,7 +284,7 @@ def refine(
     run; one of other settings is an error naming the field. Under torchrun (``WORLD_SIZE`` >
     1) every rank runs this with the same arguments; rank 0 writes.
     """
-    ctx = DistributedContext.setup()
+    ctx = DistributedContext.setup(device=config.device)
     try:
         return _refine(Path(policy), world_model, data, Path(out_dir), config, progress, ctx)
     finally:

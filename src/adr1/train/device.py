@@ -69,6 +69,9 @@ def resolve_device(name: str = DEFAULT_DEVICE, local_rank: int | None = None) ->
     index: int | None = device.index  # None for a bare "cuda" (torch's stubs say int)
     if index is None:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", local_rank if local_rank is not None else 0)))
+    count = torch.cuda.device_count()
+    if device.index >= count:
+        raise ValueError(f"device {str(device)!r}: torch sees {count} CUDA GPU(s) here, cuda:0 .. cuda:{count - 1}")
     torch.cuda.set_device(device)
     return device
 

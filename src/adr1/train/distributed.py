@@ -28,10 +28,11 @@ class DistributedContext:
     owns_group: bool = False
 
     @classmethod
-    def setup(cls, backend: str | None = None) -> DistributedContext:
+    def setup(cls, backend: str | None = None, device: str = DEFAULT_DEVICE) -> DistributedContext:
         """Join the process group: the one already initialised, else torchrun's (``WORLD_SIZE`` > 1), else none.
 
-        ``backend`` defaults to NCCL when CUDA is available, gloo otherwise.
+        ``backend`` defaults to NCCL when the run computes on CUDA (``device``, a name for
+        :func:`~adr1.train.device.resolve_device`), gloo when it computes on the CPU.
         """
         if dist.is_available() and dist.is_initialized():
             return cls(dist.get_rank(), dist.get_world_size(), False)
@@ -40,7 +41,7 @@ class DistributedContext:
             return cls()
         if not dist.is_available():
             raise RuntimeError(f"WORLD_SIZE is {world} but this torch build has no torch.distributed")
-        dist.init_process_group(backend or ("nccl" if torch.cuda.is_available() else "gloo"))
+        dist.init_process_group(backend or ("nccl" if resolve_device(device).type == "cuda" else "gloo"))
         return cls(dist.get_rank(), dist.get_world_size(), True)
 
     @property

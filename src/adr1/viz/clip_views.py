@@ -382,10 +382,10 @@ def side_by_side_gif(
     pictures = []
     for k in range(lo, hi):
         views: list[FrameView | None] = []
-        holder = next(s for s in seqs if s.start <= k < s.stop)
+        holder = next((s for s in seqs if s.start <= k < s.stop), None)
         for s, label in zip(seqs, labels):
-            if k < present:
-                shown = s if s.start <= k < s.stop else holder
+            shown = s if s.start <= k < s.stop else holder
+            if k < present and shown is not None:
                 views.append(shown.view(k, label="history", legend_classes=union))
             else:
                 views.append(s.view(k, label=label, legend_classes=union) if s.start <= k < s.stop else None)

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from adr1.data.store import DatasetStore
 from adr1.io.atomic import atomic_write_bytes
-from adr1.io.npz import npz_bytes
+from adr1.io.npz import ClipFileError, NpzReader, npz_bytes
 from adr1.world_model.tokenizer import SceneTokenizer
 
 
@@ -47,12 +47,16 @@ def cache_key(tokenizer: SceneTokenizer, store: DatasetStore, split: str | None)
     return digest.hexdigest()[:20]
 
 
+CACHE_MAX_BYTES = 1 << 40
+"""A token cache is as large as its dataset's token tables; only the consistency of each field's header and zip member is checked."""
+
+
 def _read_cache(path: Path) -> TokenTable:
-    with np.load(path, allow_pickle=False) as f:
-        try:
-            return TokenTable(ids=f["ids"], tokens=f["tokens"], poses=f["poses"])
-        except KeyError as err:
-            raise ValueError(f"{path}: token cache lacks array {err}; delete the file to rebuild it") from None
+    try:
+        with NpzReader(path, max_bytes=CACHE_MAX_BYTES) as f:
+            return TokenTable(ids=f.get("ids"), tokens=f.get("tokens"), poses=f.get("poses"))
+    except ClipFileError as err:
+        raise ClipFileError(f"token cache: {err}; delete the file to rebuild it") from None
 
 
 @torch.no_grad()

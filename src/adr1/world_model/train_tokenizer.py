@@ -289,7 +289,7 @@ def train_tokenizer(
     ``quality`` (the last measurement of this call or ``None``; rank 0's), ``out``. Under torchrun every rank
     calls this; the batch size must be divisible by the number of ranks.
     """
-    ctx = DistributedContext.setup()
+    ctx = DistributedContext.setup(device=device)
     try:
         return _train(ctx, store_or_path, Path(out_dir), preset, settings, progress, split, validation_frames, validation_split, device)
     finally:

@@ -258,7 +258,7 @@ def train_world_model(
     ``mixing`` (default ``MixingSettings()``) has a real ratio of 1), ``tokenizer_dir`` an ``adr1 train-tokenizer`` output.
     Token tables are cached in ``tokenizer_dir/tokens``.
     """
-    ctx = DistributedContext.setup()
+    ctx = DistributedContext.setup(device=device)
     try:
         mix = mixing or MixingSettings()
         return _train(ctx, data, tokenizer_dir, out_dir, counterfactual, preset, settings, mix, until, progress, device)
