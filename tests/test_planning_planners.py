@@ -201,7 +201,7 @@ def test_checkpoint_save_replaces_the_previous_step_and_cleans_leftovers(tmp_pat
     weights = {"w": torch.arange(4, dtype=torch.float32)}
     save_checkpoint(tmp_path, {"planner": "ego-mlp", "step": 1}, weights, {"s": torch.zeros(2)})
     (tmp_path / "model-000009.safetensors").write_bytes(b"half a file")
-    (tmp_path / ".model-000009.safetensors.abc123.tmp").write_bytes(b"killed mid-write")
+    (tmp_path / ".model-000009.safetensors.abc123de.tmp").write_bytes(b"killed mid-write")
     (tmp_path / "notes.txt").write_text("not ours")
     config = read_config(tmp_path)
     assert config["files"] == {"model": "model-000001.safetensors", "train_state": "train_state-000001.safetensors"}

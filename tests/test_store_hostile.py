@@ -106,7 +106,7 @@ def test_generate_killed_at_any_rename_resumes_to_the_same_bytes(
         with pytest.raises(Crash):
             generate(root, **RUN)
     assert calls[0] == kill_at + 1
-    (root / f".dataset.json.{kill_at}x.tmp").write_bytes(b"{")  # what a real kill leaves behind
+    (root / f".dataset.json.{kill_at:x<8}.tmp").write_bytes(b"{")  # what a real kill leaves behind
     generate(root, **RUN)
     assert _snapshot(root) == uninterrupted
 

@@ -47,7 +47,7 @@ from adr1.data.clip import FAILURE_TYPES, Clip, Scenario
 from adr1.data.clip_io import load_clip, load_scenario, save_clip, save_scenario
 from adr1.data.store_lock import LOCK_FILE, WriterLock
 from adr1.errors import Adr1Error
-from adr1.io.atomic import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes, remove_leftover_temps, temp_target
 from adr1.io.json_file import parse_json, read_json_object
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 
@@ -61,9 +61,6 @@ REQUIRED_ENTRY_KEYS: tuple[str, ...] = ("id", "split", "source", "failure", "fil
 _ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}")
 _PATH_PART = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,254}")
 """One component of a path inside a store: no empty, hidden, ``.`` or ``..`` part."""
-_TEMPORARY = re.compile(r"\..+\.tmp")
-"""Names of the temporary files :func:`adr1.io.atomic.atomic_write_bytes` leaves if killed."""
-_CREATION_LEFTOVERS = re.compile(rf"\.({re.escape(DATASET_FILE)}|{re.escape(MANIFEST_FILE)})\..+\.tmp")
 
 PathLike = str | os.PathLike[str]
 
@@ -265,7 +262,7 @@ class DatasetStore:
         foreign = None if root.is_dir() else root
         if foreign is None:
             for path in root.iterdir():
-                ours = path.name == LOCK_FILE or _CREATION_LEFTOVERS.fullmatch(path.name)
+                ours = path.name == LOCK_FILE or temp_target(path.name) in (DATASET_FILE, MANIFEST_FILE)
                 empty_manifest = path.name == MANIFEST_FILE and not path.is_symlink() and path.is_file() and path.stat().st_size == 0
                 if not (ours or empty_manifest):
                     foreign = path
@@ -280,12 +277,10 @@ class DatasetStore:
     def _remove_temporaries(root: Path) -> None:
         """Remove the temporary files of writes that a killed run left (the caller holds the writer lock)."""
         for path in root.iterdir():
-            if _CREATION_LEFTOVERS.fullmatch(path.name):
+            if temp_target(path.name) in (DATASET_FILE, MANIFEST_FILE):
                 path.unlink()
             elif path.is_dir() and not path.is_symlink():
-                for inner in path.iterdir():
-                    if _TEMPORARY.fullmatch(inner.name) and not inner.is_dir():
-                        inner.unlink()
+                remove_leftover_temps(path)
 
     @classmethod
     def open(cls, root: PathLike, writable: bool = False) -> DatasetStore:

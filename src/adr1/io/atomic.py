@@ -8,8 +8,14 @@ import re
 import tempfile
 from pathlib import Path
 
-_TEMP_FILE = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
+_TEMP_FILE = re.compile(r"^\.(?P<target>.+)\.[a-z0-9_]{8}\.tmp$")
 """The name of a temporary file of :func:`atomic_write_bytes` (``.<name>.<8 random characters>.tmp``)."""
+
+
+def temp_target(name: str) -> str | None:
+    """The name of the file that ``name`` was a temporary file of (:func:`atomic_write_bytes`), or ``None``."""
+    match = _TEMP_FILE.fullmatch(name)
+    return None if match is None else match["target"]
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -54,5 +60,5 @@ def remove_leftover_temps(folder: str | os.PathLike[str]) -> None:
     where no other writer can be at work in ``folder`` (a run that owns it, at its start).
     """
     for path in Path(folder).iterdir():
-        if _TEMP_FILE.match(path.name) and path.is_file():
+        if temp_target(path.name) is not None and path.is_file():
             path.unlink(missing_ok=True)

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from adr1.errors import Adr1Error
-from adr1.io.atomic import atomic_write_bytes
+from adr1.io.atomic import atomic_write_bytes, temp_target
 from adr1.io.json_file import read_json_object
 from adr1.provenance import provenance
 
@@ -50,8 +50,6 @@ TRAIN_STATE = "train_state"
 PARTS = (MODEL, TRAIN_STATE)
 """The tensor files a checkpoint may hold; ``model`` is required."""
 _STEP_FILE = re.compile(rf"^({'|'.join(PARTS)})-(\d{{6,}})\.safetensors$")
-_TEMP_FILE = re.compile(rf"^\.(?:(?:{'|'.join(PARTS)})-\d{{6,}}\.safetensors|{re.escape(CONFIG_FILE)})\..+\.tmp$")
-"""Temporary files ``atomic_write_bytes`` leaves behind when a process is killed mid-write."""
 
 
 OPTIMIZER_PREFIX = "optim"
@@ -140,7 +138,10 @@ def save_checkpoint(
     atomic_write_bytes(folder / CONFIG_FILE, (json.dumps(body, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8"))
     keep = set(files.values())
     for path in folder.iterdir():
-        if (_STEP_FILE.match(path.name) and path.name not in keep) or _TEMP_FILE.match(path.name):
+        leftover_of = temp_target(path.name)  # a write of a killed process
+        if (_STEP_FILE.match(path.name) and path.name not in keep) or (
+            leftover_of is not None and (leftover_of == CONFIG_FILE or _STEP_FILE.match(leftover_of))
+        ):
             path.unlink(missing_ok=True)
     return folder
 
