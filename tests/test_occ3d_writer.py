@@ -147,8 +147,10 @@ def test_export_refusals(tmp_path: Path, tiny_dataset: DatasetStore) -> None:
     (tmp_path / "busy" / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match=r"holds \['notes.txt'\]; refusing"):
         export_occ3d(tiny_dataset, tmp_path / "busy", progress=False)
-    with pytest.raises(ValueError, match="is the dataset itself"):
+    with pytest.raises(ValueError, match="is the --data input"):
         export_occ3d(tiny_dataset, tiny_dataset.root, progress=False)
+    with pytest.raises(ValueError, match="lies inside the --data input"):
+        export_occ3d(tiny_dataset, tiny_dataset.root / "occ3d", progress=False)
     odd = DatasetStore.create(tmp_path / "odd", GridSpec((100, 100, 8), (0.8, 0.8, 0.8), (-40.0, -40.0, -2.0)), "odd")
     with pytest.raises(GridMismatchError, match="cannot be written on the Occ3D grid"):
         export_occ3d(odd, tmp_path / "out", progress=False)

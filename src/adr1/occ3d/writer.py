@@ -50,6 +50,7 @@ from tqdm import tqdm
 
 from adr1.data.clip import FRAME_DT, Clip
 from adr1.data.store import DatasetStore
+from adr1.io.paths import check_out_outside
 from adr1.occ3d.infos import INFO_FILES, write_infos
 from adr1.occ3d.layout import (
     ANNOTATIONS_FILE,
@@ -228,8 +229,7 @@ def _chain(prev: _Window, clip: Clip, anchor: int) -> np.ndarray | None:
 
 
 def _check_out(out: Path, store: DatasetStore) -> None:
-    if out.resolve() == store.root.resolve():
-        raise ValueError(f"the output folder {out} is the dataset itself; choose another")
+    check_out_outside(out, data=store.root)
     if out.exists():
         if not out.is_dir():
             raise ValueError(f"{out} exists and is not a folder")
