@@ -202,21 +202,10 @@ def tensor_shapes(path: str | os.PathLike[str]) -> dict[str, tuple[int, ...]]:
         raise CheckpointError(f"{path}: not a readable safetensors file (truncated or not safetensors)") from None
 
 
-def load_model(folder: str | os.PathLike[str], config: dict[str, Any], build: Callable[[], Any]) -> Any:
-    """``build()`` (a ``torch.nn.Module`` of the checkpoint's configuration) holding the weights of checkpoint ``config``.
-
-    The module is first built on torch's ``meta`` device, which allocates nothing, and its
-    ``state_dict`` compared with the shapes in the model file's header: a configuration that does
-    not fit its weights (a field edited, an absurd size) is refused naming the tensor before any
-    memory is allocated; then it is built for real and loaded (non-finite weights refused by
-    :func:`load_tensors`).
-    """
-    import torch
-
+def _require_shapes(folder: str | os.PathLike[str], config: dict[str, Any], wanted: dict[str, tuple[int, ...]]) -> Path:
+    """The model file of checkpoint ``config``, whose header must give each tensor the shape ``wanted`` has for it."""
     path = _part_file(folder, config, MODEL)
     stored = tensor_shapes(path)
-    with torch.device("meta"):
-        wanted = {k: tuple(v.shape) for k, v in build().state_dict().items()}
     if stored != wanted:
         problems = [
             f"tensor {k!r} is {list(stored[k])} there, {list(wanted[k])} by the config"
@@ -228,11 +217,33 @@ def load_model(folder: str | os.PathLike[str], config: dict[str, Any], build: Ca
         problems += [f"tensors the config has no place for: {', '.join(extra[:3])}"] if extra else []
         more = f" (and {len(problems) - 2} more)" if len(problems) > 2 else ""
         raise CheckpointError(f"{path}: weights do not fit the config in {Path(folder) / CONFIG_FILE}: {'; '.join(problems[:2])}{more}")
-    model = build()
+    return path
+
+
+def load_weights(model: Any, folder: str | os.PathLike[str], config: dict[str, Any]) -> None:
+    """Load the weights of checkpoint ``config`` into ``model`` (a ``torch.nn.Module``): shapes are compared with the
+    model file's header before anything is read, and non-finite weights are refused (:func:`load_tensors`)."""
+    path = _require_shapes(folder, config, {k: tuple(v.shape) for k, v in model.state_dict().items()})
     try:
         model.load_state_dict(load_tensors(folder, config, MODEL), strict=True)
     except RuntimeError as err:
         raise CheckpointError(f"{path}: weights do not fit the config in {Path(folder) / CONFIG_FILE}: {err}") from None
+
+
+def load_model(folder: str | os.PathLike[str], config: dict[str, Any], build: Callable[[], Any]) -> Any:
+    """``build()`` (a ``torch.nn.Module`` of the checkpoint's configuration) holding the weights of checkpoint ``config``.
+
+    The module is first built on torch's ``meta`` device, which allocates nothing, and its
+    ``state_dict`` compared with the shapes in the model file's header: a configuration that does
+    not fit its weights (a field edited, an absurd size) is refused naming the tensor before any
+    memory is allocated; then it is built for real and loaded (:func:`load_weights`).
+    """
+    import torch
+
+    with torch.device("meta"):
+        _require_shapes(folder, config, {k: tuple(v.shape) for k, v in build().state_dict().items()})
+    model = build()
+    load_weights(model, folder, config)
     return model
 
 

@@ -31,10 +31,10 @@ from tqdm import tqdm
 from adr1.io.atomic import remove_leftover_temps
 from adr1.train.checkpoint import (
     CONFIG_FILE,
-    MODEL,
     TRAIN_STATE,
     CheckpointError,
     load_tensors,
+    load_weights,
     optimizer_tensors,
     read_config,
     restore_optimizer,
@@ -134,10 +134,7 @@ def resume(out: Path, trainer: Trainer, optimizer: torch.optim.Optimizer, settin
     require_same_run(
         {**config, "training": stored}, {trainer.kind_key: trainer.kind, **trainer.fingerprint(), "training": wanted}, where, "a checkpoint"
     )
-    try:
-        trainer.model.load_state_dict(load_tensors(out, config, MODEL), strict=True)
-    except RuntimeError as err:
-        raise CheckpointError(f"{out / config['files'][MODEL]}: weights do not fit the configs in {where}: {err}") from None
+    load_weights(trainer.model, out, config)
     if TRAIN_STATE not in config["files"]:
         raise CheckpointError(f"{where}: names no train_state file to resume from")
     state = load_tensors(out, config, TRAIN_STATE)
