@@ -302,11 +302,20 @@ def test_false_alarms_of_half_or_more_are_warned_for_world_models_and_critics() 
 def test_a_critic_whose_collision_share_never_moves_off_0_or_1_is_degenerate() -> None:
     from adr1.demo.warning_rules import result_warnings
 
-    for share, words in (({"min": 1.0, "max": 1.0}, "every candidate"), ({"min": 0.0, "max": 0.01}, "no candidate")):
-        found = result_warnings(_results(**{"refinements__diffusion-drive+iwm__collision_share": share}))
+    collided = {"collision_recall": 0.0, "collisions": 12}
+    for share, words in (({"min": 1.0, "max": 1.0}, "every candidate"), ({"min": 0.0, "max": 0.01}, "12 of its candidates collided")):
+        run = {"refinements__diffusion-drive+iwm__collision_share": share, "refinements__diffusion-drive+iwm__alignment": collided}
+        found = result_warnings(_results(**run))
         assert [(w["rule"], w["row"]) for w in found] == [("degenerate-critic", "diffusion-drive+iwm")]
         assert words in found[0]["message"] and "30 steps" in found[0]["message"]
     assert result_warnings(_results(**{"refinements__diffusion-drive+iwm__collision_share": {"min": 0.0, "max": 1.0}})) == []
+    # a critic that sees no collision where no candidate collided (the oracle on a safe set) is right, not degenerate
+    safe = {"collision_recall": None, "collisions": 0}
+    run = {
+        "refinements__diffusion-drive+iwm__collision_share": {"min": 0.0, "max": 0.0},
+        "refinements__diffusion-drive+iwm__alignment": safe,
+    }
+    assert result_warnings(_results(**run)) == []
 
 
 def test_learned_planners_below_constant_velocity_their_il_start_or_their_null_control_are_warned() -> None:

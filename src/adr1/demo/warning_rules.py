@@ -12,7 +12,8 @@ numbers). The rules:
   clips as risky (RFB), or a refinement's critic calling at least that share of the collision-free
   (on-road) candidates colliding (off-road).
 - ``degenerate-critic``: a refinement whose critic's collision share (candidates with a collision
-  term) is at least :data:`DEGENERATE_SHARE` at every GRPO step, or at most ``1 - DEGENERATE_SHARE``.
+  term) is at least :data:`DEGENERATE_SHARE` at every GRPO step, or at most ``1 - DEGENERATE_SHARE`` at every
+  step while PDM saw candidates collide and the critic's collision recall is below one half.
 """
 
 from __future__ import annotations
@@ -135,8 +136,12 @@ def critic_warnings(results: Mapping[str, Any]) -> list[dict[str, str]]:
         steps = f"{run.get('steps')} step{'' if run.get('steps') == 1 else 's'}"
         if share["min"] >= DEGENERATE_SHARE:
             verdict = f"at least {DEGENERATE_SHARE:.2f} at every one of its {steps}: it calls (nearly) every candidate a collision"
-        elif share["max"] <= 1 - DEGENERATE_SHARE:
-            verdict = f"at most {1 - DEGENERATE_SHARE:.2f} at every one of its {steps}: it calls (nearly) no candidate a collision"
+        elif share["max"] <= 1 - DEGENERATE_SHARE and (alignment.get("collision_recall") or 0.0) < 0.5 and alignment.get("collisions"):
+            # Only when the candidates did collide (PDM's judgement): a right critic on a collision-free set says 0 too.
+            verdict = (
+                f"at most {1 - DEGENERATE_SHARE:.2f} at every one of its {steps} while {alignment['collisions']} of its candidates"
+                " collided: it calls (nearly) no candidate a collision"
+            )
         else:
             continue
         out.append(
