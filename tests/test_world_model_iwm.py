@@ -14,6 +14,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from adr1.attention import Attention, KeyValueCache
 from adr1.cli import main
 from adr1.data.clip import AgentTable
 from adr1.data.store import DatasetStore
@@ -284,6 +285,94 @@ def test_imagine_follows_the_world_model_protocol():
     model.rollout_batch = 1
     c = model.imagine(_history(), trajectories)
     assert np.array_equal(a.semantics, c.semantics)
+
+
+def test_attention_with_a_cache_equals_one_causal_pass():
+    torch.manual_seed(0)
+    attention = Attention(8, 2)
+    x, memory = torch.randn(3, 5, 8), torch.randn(3, 4, 8)
+    with torch.no_grad():
+        full = attention(x, causal=True)
+        cache = KeyValueCache()
+        parts = [attention(x[:, :1], causal=True, cache=cache), attention(x[:, 1:3], causal=True, cache=cache)]
+        parts += [attention(x[:, i : i + 1], causal=True, cache=cache) for i in (3, 4)]
+        cross, cross_cache = attention(x, memory), KeyValueCache()
+        cross_steps = [attention(x[:, i : i + 1], memory, cache=cross_cache) for i in range(5)]
+    assert cache.length == 5 and cross_cache.length == 4
+    assert torch.allclose(torch.cat(parts, dim=1), full, atol=1e-6)
+    assert torch.allclose(torch.cat(cross_steps, dim=1), cross, atol=1e-6)
+
+
+def _two_observations_times_three_rollouts(model: ImpartialWorldModel) -> tuple[torch.Tensor, torch.Tensor]:
+    """History indices int64[6, 4, h, w] (B = 2 observations, G = 3 rollouts each) and poses float[6, 6, 3]."""
+    history = random_tokens(2, model, seed=3)[:, :4].repeat_interleave(3, dim=0)
+    poses = straight_poses(6)
+    poses[1::3, :, 1] = 3.0
+    poses[2::3, :, 0] *= 2.0
+    return history, poses
+
+
+def test_the_cached_rollout_gives_the_tokens_and_logits_of_the_uncached_one():
+    model = micro_model().eval()
+    history, poses = _two_observations_times_three_rollouts(model)
+    cached, uncached = model.rollout(history, poses, cached=True), model.rollout(history, poses, cached=False)
+    assert torch.equal(cached, uncached)
+    assert len(torch.unique(cached.flatten(1), dim=0)) > 1  # the six rollouts differ
+    with torch.no_grad():  # the logits of each step: one frame on a cache against all frames so far
+        memory = model.forecaster.encode(model.latents(history), poses)
+        inputs = model.latents(torch.cat([history[:, -1:], cached[:, :-1]], dim=1))
+        full = model.forecaster.decode(memory, inputs, poses)
+        cache = model.forecaster.new_cache()
+        steps = torch.cat([model.forecaster.decode(memory, inputs[:, k : k + 1], poses, cache) for k in range(6)], dim=1)
+    assert torch.allclose(steps, full, atol=1e-5)
+    assert torch.equal(full.argmax(-1), cached)
+    with pytest.raises(ValueError, match="after 6"):
+        model.forecaster.decode(memory, inputs[:, :1], poses, cache)
+
+
+def test_imagine_gives_the_same_futures_with_and_without_the_rollout_cache():
+    model = micro_model()
+    trajectories = straight_poses(3).numpy().astype(np.float64)
+    trajectories[1, :, 1] = 3.0
+    trajectories[2, :, 0] *= 2.0
+    a = model.imagine(_history(), trajectories)
+    model.cached_rollout = False
+    b = model.imagine(_history(), trajectories)
+    assert np.array_equal(a.semantics, b.semantics) and np.array_equal(a.ego, b.ego)
+
+
+def test_decode_takes_the_first_maximal_class_and_decodes_repeated_frames_once():
+    model = micro_model().eval()
+    indices = random_tokens(1, model, seed=5)[0, :4]
+    indices = indices[[0, 1, 0, 2, 1, 3, 3]]
+    calls = []
+    original = model.tokenizer.decode
+    model.tokenizer.decode = lambda latents: calls.append(len(latents)) or original(latents)
+    semantics, ego = model.decode(indices)
+    assert sum(calls) == 4
+    class_logits, ego_logits = original(model.latents(indices))
+    assert torch.equal(semantics, class_logits.argmax(dim=1).to(torch.uint8)) and torch.equal(ego, ego_logits > 0)
+    assert semantics.is_contiguous() and semantics.shape == (7, *GRID.shape)
+
+
+def test_scheduled_sampling_reuses_the_encoding_and_gives_the_two_pass_loss():
+    model = micro_model()
+    tokens, poses = random_tokens(2, model), straight_poses(2)
+    generators = [torch.Generator().manual_seed(i) for i in range(2)]
+    model.training_losses(tokens, poses, 0.5, generators, fidelity_weight=0.0)["total"].backward()
+    grads = [p.grad.clone() for p in model.forecaster.parameters()]
+    model.forecaster.zero_grad()
+    # The same loss as two full passes: the teacher-forced prediction, then the swapped inputs (the same draws).
+    history, inputs = model.latents(tokens[:, :4]), model.latents(tokens[:, 3:9])
+    swap = torch.stack([torch.rand(5, generator=torch.Generator().manual_seed(i)) < 0.5 for i in range(2)])
+    assert swap.any() and not swap.all()
+    with torch.no_grad():
+        predicted = model.forecaster(history, inputs, poses).argmax(dim=-1)
+    inputs = inputs.clone()
+    inputs[:, 1:][swap] = model.latents(predicted[:, :-1][swap])
+    logits = model.forecaster(history, inputs, poses)
+    torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), tokens[:, 4:].reshape(-1)).backward()
+    assert all(torch.allclose(a, p.grad, atol=1e-6) for a, p in zip(grads, model.forecaster.parameters()))
 
 
 def test_imagine_rejects_bad_trajectories_and_other_grids():

@@ -11,6 +11,23 @@ import torch.nn.functional as F
 from torch import nn
 
 
+class KeyValueCache:
+    """The keys and values ``float[N, heads, L, d / heads]`` one :class:`Attention` layer has computed.
+
+    It lets a sequence be decoded a few positions at a time with the same result as one causal
+    pass over all of it (a KV cache): see :meth:`Attention.forward`. Empty until first used.
+    """
+
+    def __init__(self) -> None:
+        self.keys: torch.Tensor | None = None
+        self.values: torch.Tensor | None = None
+
+    @property
+    def length(self) -> int:
+        """Positions held."""
+        return 0 if self.keys is None else int(self.keys.shape[2])
+
+
 class Attention(nn.Module):
     """Multi-head attention of queries ``x [N, L, d]`` over ``context [N, Lc, d]`` (``None``: self-attention).
 
@@ -26,12 +43,40 @@ class Attention(nn.Module):
         self.key_value = nn.Linear(d, 2 * d)
         self.out = nn.Linear(d, d)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None, causal: bool = False) -> torch.Tensor:
+    def _keys_values(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        k, v = self.key_value(context).view(context.shape[0], context.shape[1], 2, self.heads, -1).permute(2, 0, 3, 1, 4)
+        return k, v
+
+    def forward(
+        self, x: torch.Tensor, context: torch.Tensor | None = None, causal: bool = False, cache: KeyValueCache | None = None
+    ) -> torch.Tensor:
+        """The attended ``float[N, L, d]``.
+
+        With a ``cache``, self-attention treats ``x`` as the newest L positions of a longer
+        sequence: their keys and values are appended to the cache and the queries attend to
+        every cached position (and, with ``causal``, to the new ones up to their own), which is
+        what one call over the whole sequence gives them. Cross-attention computes the
+        context's keys and values at the first call and reuses them after (the context must
+        then stay the same).
+        """
         n, length, d = x.shape
-        context = x if context is None else context
         q = self.query(x).view(n, length, self.heads, -1).transpose(1, 2)
-        k, v = self.key_value(context).view(n, context.shape[1], 2, self.heads, -1).permute(2, 0, 3, 1, 4)
-        o = F.scaled_dot_product_attention(q, k, v, is_causal=causal)
+        mask = None
+        if cache is None:
+            k, v = self._keys_values(x if context is None else context)
+        elif context is not None:
+            if cache.keys is None or cache.values is None:
+                cache.keys, cache.values = self._keys_values(context)
+            k, v = cache.keys, cache.values
+        else:
+            k, v = self._keys_values(x)
+            if cache.keys is not None and cache.values is not None:
+                k, v = torch.cat([cache.keys, k], dim=2), torch.cat([cache.values, v], dim=2)
+            cache.keys, cache.values = k, v
+            if causal and length > 1:
+                mask = torch.ones(length, k.shape[2], dtype=torch.bool, device=x.device).tril(k.shape[2] - length)
+            causal = False
+        o = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=causal)
         return self.out(o.transpose(1, 2).reshape(n, length, d))
 
 

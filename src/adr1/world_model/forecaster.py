@@ -18,16 +18,21 @@ future frames 1..F. ``patch`` x ``patch`` latent cells merge into one token, so 
   ``float[B, F, h, w, K]``.
 
 Teacher forcing runs all F frames in one pass (causal in time); inference calls
-:meth:`Forecaster.decode` once per future frame.
+:meth:`Forecaster.decode` once per future frame, with a :class:`DecoderCache` so that each call
+computes the new frame only (the earlier frames' temporal keys and values and the memory's
+cross-attention keys and values are kept), or without one, re-running the decoder over every
+frame so far (the same logits up to float rounding, about F/2 times the decoder's work).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from adr1.attention import Attention, feed_forward
+from adr1.attention import Attention, KeyValueCache, feed_forward
 from adr1.occupancy.grid import GridSpec
 from adr1.world_model.presets import ForecasterConfig
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
@@ -55,16 +60,34 @@ class FactorisedBlock(nn.Module):
         b, t, s, d = x.shape
         return x.transpose(1, 2).reshape(b * s, t, d)
 
-    def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, memory: torch.Tensor | None = None, cache: tuple[KeyValueCache, KeyValueCache] | None = None
+    ) -> torch.Tensor:
+        """``x`` after the block; with ``cache`` (temporal, cross) ``x`` holds the newest frames (:class:`DecoderCache`)."""
         b, t, s, d = x.shape
+        temporal_cache, cross_cache = (None, None) if cache is None else cache
         x = x + self.spatial(self.spatial_norm(x).reshape(b * t, s, d)).view(b, t, s, d)
-        x = x + self.temporal(self._per_position(self.temporal_norm(x)), causal=self.causal).view(b, s, t, d).transpose(1, 2)
+        temporal = self.temporal(self._per_position(self.temporal_norm(x)), causal=self.causal, cache=temporal_cache)
+        x = x + temporal.view(b, s, t, d).transpose(1, 2)
         if self.cross is not None and self.cross_norm is not None:
             if memory is None:
                 raise ValueError("a cross-attending block needs the encoder memory")
             context = self._per_position(memory[:, :, :s])
-            x = x + self.cross(self._per_position(self.cross_norm(x)), context).view(b, s, t, d).transpose(1, 2)
+            x = x + self.cross(self._per_position(self.cross_norm(x)), context, cache=cross_cache).view(b, s, t, d).transpose(1, 2)
         return x + self.mlp(self.mlp_norm(x))
+
+
+class DecoderCache:
+    """What :meth:`Forecaster.decode` keeps between the calls of one rollout.
+
+    Per decoder layer the temporal self-attention's keys and values of the frames decoded so far
+    and the cross-attention's keys and values of the memory; ``frames`` counts the frames fed.
+    A cache belongs to one memory and one batch of poses.
+    """
+
+    def __init__(self, layers: int) -> None:
+        self.layers = [(KeyValueCache(), KeyValueCache()) for _ in range(layers)]
+        self.frames = 0
 
 
 def _pose_features(poses: torch.Tensor, scale: float) -> torch.Tensor:
@@ -165,25 +188,50 @@ class Forecaster(nn.Module):
             memory = memory * gate.reshape(b, 1, -1, 1)
         return memory
 
-    def decode(self, memory: torch.Tensor, inputs: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+    def new_cache(self) -> DecoderCache:
+        """An empty :class:`DecoderCache` for one rollout of :meth:`decode`."""
+        return DecoderCache(len(self.decoder))
+
+    def decode(self, memory: torch.Tensor, inputs: torch.Tensor, poses: torch.Tensor, cache: DecoderCache | None = None) -> torch.Tensor:
         """Logits ``[B, F', h, w, K]`` of future frames 1..F' from the latents of frames 0..F'-1 ``[B, F', D, h, w]``.
 
         ``inputs[:, 0]`` is the last history frame; ``inputs[:, k]`` future frame k (true in
         teacher forcing, predicted in a rollout). Output frame k depends on inputs ``0..k`` only.
+        With a ``cache`` (:meth:`new_cache`) that has seen frames ``0..j-1``, ``inputs`` are
+        frames ``j..j+F'-1`` and the logits are those of future frames ``j+1..j+F'``.
         """
         self._check("decoder inputs", inputs)
+        start = 0 if cache is None else cache.frames
         frames = inputs.shape[1]
-        if not 1 <= frames <= self.config.future:
-            raise ValueError(f"Forecaster.decode: 1..{self.config.future} input frames, got {frames}")
-        x = self._tokens(inputs) + self.spatial_position + self.future_time[:frames, None] + self._relative_pose(poses[:, :frames])
-        for block in self.decoder:
-            x = block(x, memory)
+        if not 1 <= frames <= self.config.future - start:
+            raise ValueError(f"Forecaster.decode: 1..{self.config.future - start} input frames after {start}, got {frames}")
+        steps = slice(start, start + frames)
+        x = self._tokens(inputs) + self.spatial_position + self.future_time[steps, None] + self._relative_pose(poses[:, steps])
+        for i, block in enumerate(self.decoder):
+            x = block(x, memory, None if cache is None else cache.layers[i])
+        if cache is not None:
+            cache.frames += frames
         b = x.shape[0]
         p, (th, tw), (h, w) = self.config.patch, self.token_shape, self.latent_shape
         logits = self.head(self.head_norm(x)).view(b, frames, th, tw, p, p, self.codebook_size)
         logits = logits.permute(0, 1, 2, 4, 3, 5, 6).reshape(b, frames, th * p, tw * p, self.codebook_size)
         return logits[:, :, :h, :w]
 
-    def forward(self, history: torch.Tensor, inputs: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
-        """Teacher-forced logits ``[B, F', h, w, K]``: :meth:`encode` then :meth:`decode` in one call (what DDP wraps)."""
-        return self.decode(self.encode(history, poses), inputs, poses)
+    def forward(
+        self,
+        history: torch.Tensor,
+        inputs: torch.Tensor,
+        poses: torch.Tensor,
+        resample: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    ) -> torch.Tensor:
+        """Teacher-forced logits ``[B, F', h, w, K]``: :meth:`encode` then :meth:`decode` in one call (what DDP wraps).
+
+        ``resample`` (scheduled sampling) maps the code indices ``int64[B, F', h, w]`` the
+        teacher-forced decoder predicts (computed without gradient) to the decoder inputs of
+        the pass that is returned; both passes share one encoding of the history.
+        """
+        memory = self.encode(history, poses)
+        if resample is not None:
+            with torch.no_grad():
+                inputs = resample(self.decode(memory, inputs, poses).argmax(dim=-1))
+        return self.decode(memory, inputs, poses)

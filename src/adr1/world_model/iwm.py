@@ -10,6 +10,8 @@ I²-World) plus λ times the ego-trajectory fidelity loss, with scheduled sampli
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -31,18 +33,28 @@ class ImpartialWorldModel(nn.Module):
 
     ``rollout_batch`` bounds how many rollouts are forecast at once and ``decode_batch`` how
     many frames the tokenizer decodes at once in :meth:`imagine` (memory, not results).
+    ``cached_rollout`` (default) decodes each imagined frame once, keeping the decoder's keys and
+    values (:class:`~adr1.world_model.forecaster.DecoderCache`); ``False`` re-runs the decoder
+    over every earlier frame at each step (the reference: the same tokens, logits equal up to
+    float rounding, about F/2 times the decoder's work).
     """
 
     frame = "anchor"
 
     def __init__(
-        self, tokenizer: SceneTokenizer, config: ForecasterConfig, name: str = "iwm", rollout_batch: int = 16, decode_batch: int = 16
+        self,
+        tokenizer: SceneTokenizer,
+        config: ForecasterConfig,
+        name: str = "iwm",
+        rollout_batch: int = 16,
+        decode_batch: int = 16,
+        cached_rollout: bool = True,
     ) -> None:
         super().__init__()
         if config.future != FUTURE:
             raise ValueError(f"ForecasterConfig.future is {config.future}; clips hold F = {FUTURE} future frames")
         self.name, self.config = name, config
-        self.rollout_batch, self.decode_batch = rollout_batch, decode_batch
+        self.rollout_batch, self.decode_batch, self.cached_rollout = rollout_batch, decode_batch, cached_rollout
         self.tokenizer = tokenizer.eval().requires_grad_(False)
         tc = tokenizer.config
         self.grid = tc.grid
@@ -96,13 +108,12 @@ class ImpartialWorldModel(nn.Module):
             )
         history, future = self.latents(tokens[:, :h]), tokens[:, h:]
         inputs = self.latents(tokens[:, h - 1 : h - 1 + c.future])
+        resample = None
         if scheduled_sampling > 0 and c.future > 1:
-            with torch.no_grad():
-                predicted = self.forecaster(history, inputs, poses).argmax(dim=-1)
             swap = torch.stack([torch.rand(c.future - 1, generator=g) < scheduled_sampling for g in generators]).to(tokens.device)
-            inputs = inputs.clone()
-            inputs[:, 1:][swap] = self.latents(predicted[:, :-1][swap])
-        logits = forecaster(history, inputs, poses)
+            if bool(swap.any()):  # with nothing to swap the teacher-forced pass alone gives the same logits
+                resample = partial(self._swap_in, inputs, swap)
+        logits = forecaster(history, inputs, poses, resample)
         ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), future.reshape(-1))
         parts = {"tokens": ce, "accuracy": (logits.detach().argmax(-1) == future).float().mean()}
         if c.fidelity:
@@ -117,31 +128,49 @@ class ImpartialWorldModel(nn.Module):
             parts["total"] = ce
         return parts
 
+    def _swap_in(self, inputs: torch.Tensor, swap: torch.Tensor, predicted: torch.Tensor) -> torch.Tensor:
+        """Decoder inputs ``[B, F, D, h, w]`` with future frame k+1 replaced by the prediction of it where ``swap[:, k]``."""
+        mixed = inputs.clone()
+        mixed[:, 1:][swap] = self.latents(predicted[:, :-1][swap])
+        return mixed
+
     @torch.no_grad()
-    def rollout(self, history: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+    def rollout(self, history: torch.Tensor, poses: torch.Tensor, cached: bool | None = None) -> torch.Tensor:
         """Predicted code indices int64[G, F, h, w] for history indices int[G, H, h, w] and poses float[G, F, 3].
 
         Frame k is the argmax of the forecast made from the predictions of frames 1..k-1.
+        ``cached`` (default ``cached_rollout``): decode each frame once with a decoder cache,
+        rather than re-decoding frames 0..k-1 for frame k.
         """
         latents = self.latents(history)
         memory = self.forecaster.encode(latents, poses)
+        cache = self.forecaster.new_cache() if (self.cached_rollout if cached is None else cached) else None
         inputs = latents[:, -1:]
         predicted = []
         for _ in range(self.config.future):
-            step = self.forecaster.decode(memory, inputs, poses)[:, -1].argmax(dim=-1)
+            step = self.forecaster.decode(memory, inputs, poses, cache)[:, -1].argmax(dim=-1)
             predicted.append(step)
-            inputs = torch.cat([inputs, self.latents(step)[:, None]], dim=1)
+            frame = self.latents(step)[:, None]
+            inputs = frame if cache is not None else torch.cat([inputs, frame], dim=1)
         return torch.stack(predicted, dim=1)
 
     @torch.no_grad()
     def decode(self, indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Class ids uint8[N, X, Y, Z] and ego bool[N, X, Y, Z] decoded from code indices int[N, h, w]."""
+        """Class ids uint8[N, X, Y, Z] and ego bool[N, X, Y, Z] decoded from code indices int[N, h, w].
+
+        Frames of identical codes (rollouts that agree on a frame) are decoded once.
+        """
+        unique, inverse = torch.unique(indices.flatten(1), dim=0, return_inverse=True)
         semantics, ego = [], []
-        for chunk in indices.split(self.decode_batch):
+        for chunk in unique.view(-1, *indices.shape[1:]).split(self.decode_batch):
             class_logits, ego_logits = self.tokenizer.decode(self.latents(chunk))
-            semantics.append(class_logits.argmax(dim=1).to(torch.uint8))
+            # The class axis is reduced with the voxel axes in the order of the decoder's memory
+            # (``[N, C, Z, X, Y]``), where ``max`` is several times faster than an argmax over the
+            # ``[N, C, X, Y, Z]`` view; both return the first maximal class.
+            ids = class_logits.permute(0, 1, 4, 2, 3).max(dim=1).indices.permute(0, 2, 3, 1)
+            semantics.append(ids.to(torch.uint8))
             ego.append(ego_logits > 0)
-        return torch.cat(semantics), torch.cat(ego)
+        return torch.cat(semantics)[inverse], torch.cat(ego)[inverse]
 
     @torch.no_grad()
     def encode_history(self, history: History) -> torch.Tensor:
