@@ -1,18 +1,25 @@
-"""Speed and size of the world model: imagined rollouts per second, training steps, parameter counts.
+"""Speed and size of the world model: imagination, training steps, parameter counts.
 
-    python benchmarks/world_model_speed.py --checkpoint runs/iwm/iwm --clips runs/main/counterfactual/rfb \
+    python benchmarks/world_model_speed.py --checkpoint runs/demo/world_models/iwm --clips runs/demo/counterfactual/rfb \
         --out docs/benchmarks/world_model_speed.md
 
-Rollouts per second are for ``imagine`` with G = 8 and G = 64 trajectories in one call, against
-the baseline of the same G rollouts imagined one call at a time (G = 1), in the same process.
-Training steps are timed for the tokenizer (batch 8) and the forecaster (batch 4 and 8, with
-scheduled sampling and the fidelity loss on) at ``tiny``. The ``paper`` presets are built and
-counted; ``--paper-step`` also times one forward/backward of each at batch 1 on this CPU.
+Imagination is ``imagine`` as the critic calls it (G trajectories in one call), timed with the
+KV-cached rollout (``ImpartialWorldModel.cached_rollout``, the default) against the reference
+rollout that re-decodes every earlier frame (``cached_rollout=False``), on the same inputs in
+the same process, taking turns; the table also says whether both gave the same futures and how
+many distinct frames the tokenizer decoded. The class reduction of the decoded logits is timed
+both ways (``argmax`` over the ``[N, C, X, Y, Z]`` view, ``max`` in the decoder's memory order) on
+the same logits. Training steps: the tokenizer (batch 8) and the forecaster's real step
+(``train-world-model``'s own step: its loss with scheduled sampling at its maximum and the
+fidelity loss at its full weight, clipped AdamW update) at batch 4 and 8. The ``paper`` presets
+are built and counted; ``--paper-step`` also times one forward/backward of each at batch 1.
+``--threads`` sets torch's intra-op threads.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,36 +27,78 @@ import torch
 
 from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import FREE
-from adr1.world_model import History
+from adr1.train.distributed import DistributedContext
+from adr1.world_model import History, Imagination
 from adr1.world_model.checkpoint import load_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
-from adr1.world_model.presets import forecaster_preset, tokenizer_preset
+from adr1.world_model.presets import WORLD_MODEL_TRAINING, forecaster_preset, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer, parameter_count
+from adr1.world_model.tokens import TokenTable
+from adr1.world_model.train_world_model import TrainingData, _ForecasterTrainer
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_time, median_times
 
 
+def _trajectories(g: int, rng: np.random.Generator) -> np.ndarray:
+    """float[G, 6, 3]: G plausible plans (forward speeds 2..12 m/s, gentle curves), anchor frame."""
+    t = 0.5 * np.arange(1, 7)
+    trajectories = np.zeros((g, 6, 3))
+    trajectories[..., 0] = rng.uniform(2, 12, (g, 1)) * t
+    trajectories[..., 1] = rng.uniform(-1, 1, (g, 1)) * t**2
+    return trajectories
+
+
+def _imagine(model: ImpartialWorldModel, history: History, trajectories: np.ndarray, cached: bool) -> Imagination:
+    model.cached_rollout = cached
+    try:
+        return model.imagine(history, trajectories)
+    finally:
+        model.cached_rollout = True
+
+
 def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[int, ...], repeats: int) -> list[str]:
+    """Rows of ``imagine`` with and without the rollout cache for each G, and the rollout (forecaster) alone."""
     lines = [
-        "| G | one call for all G (s) | G calls of one rollout (s) | rollouts/s batched | rollouts/s one by one | speed-up |",
-        "|---|---|---|---|---|---|",
+        "| G | imagine, cached (s) | imagine, `cached_rollout=False` (s) | speed-up | rollout alone, cached / uncached (s) "
+        "| same futures | frames decoded |",
+        "|---|---|---|---|---|---|---|",
     ]
     rng = np.random.default_rng(0)
+    tokens = model.encode_history(history)
     for g in groups:
-        t = 0.5 * np.arange(1, 7)
-        trajectories = np.zeros((g, 6, 3))
-        trajectories[..., 0] = rng.uniform(2, 12, (g, 1)) * t
-        trajectories[..., 1] = rng.uniform(-1, 1, (g, 1)) * t**2
-        batched, single = median_times(
-            [lambda: model.imagine(history, trajectories), lambda: [model.imagine(history, trajectories[i : i + 1]) for i in range(g)]],
-            repeats,
+        trajectories = _trajectories(g, rng)
+        new, old = median_times(
+            [lambda: _imagine(model, history, trajectories, True), lambda: _imagine(model, history, trajectories, False)], repeats
         )
-        lines.append(f"| {g} | {batched:.2f} | {single:.2f} | {g / batched:.2f} | {g / single:.2f} | {single / batched:.2f}× |")
+        poses = torch.from_numpy(trajectories).float()
+        batch = tokens[None].expand(g, -1, -1, -1)
+        roll_new, roll_old = median_times(
+            [lambda: model.rollout(batch, poses, cached=True), lambda: model.rollout(batch, poses, cached=False)], repeats
+        )
+        a, b = _imagine(model, history, trajectories, True), _imagine(model, history, trajectories, False)
+        same = np.array_equal(a.semantics, b.semantics) and np.array_equal(a.ego, b.ego)
+        frames = model.rollout(batch, poses).flatten(0, 1)
+        distinct = len(torch.unique(frames.flatten(1), dim=0))
+        lines.append(
+            f"| {g} | {new:.2f} | {old:.2f} | {old / new:.2f}× | {roll_new:.2f} / {roll_old:.2f} ({roll_old / roll_new:.2f}×) "
+            f"| {'yes' if same else 'NO'} | {distinct} of {len(frames)} |"
+        )
+    with torch.no_grad():
+        class_logits, _ = model.tokenizer.decode(model.latents(frames[: model.decode_batch]))
+    strided, ordered = median_times(
+        [lambda: class_logits.argmax(dim=1), lambda: class_logits.permute(0, 1, 4, 2, 3).max(dim=1).indices], repeats
+    )
+    lines += [
+        "",
+        f"Class ids of {len(class_logits)} decoded frames: `argmax` over the `[N, C, X, Y, Z]` view {1000 * strided:.0f} ms, "
+        f"`max` in the decoder's memory order `[N, C, Z, X, Y]` {1000 * ordered:.0f} ms ({strided / ordered:.1f}×; "
+        "`decode` uses the latter, the same first maximal class).",
+    ]
     return lines
 
 
-def training_steps(store: DatasetStore, repeats: int) -> list[str]:
-    """Seconds per training step of the tiny tokenizer and forecaster on real frames of ``store``."""
+def training_steps(store: DatasetStore, repeats: int, model: ImpartialWorldModel | None = None) -> list[str]:
+    """Seconds per training step of the tiny tokenizer and of ``model``'s forecaster (default: tiny at initialisation) on ``store``."""
     tokenizer = SceneTokenizer(tokenizer_preset("tiny"))
     clip = store.load_clip(store.entries()[0]["id"])
     sem = torch.from_numpy(clip.semantics[:8].astype(np.int64))
@@ -64,24 +113,40 @@ def training_steps(store: DatasetStore, repeats: int) -> list[str]:
         optimizer.step()
 
     lines = [f"- tokenizer, batch 8: {median_time(tokenizer_step, repeats):.2f} s per step"]
-    model = ImpartialWorldModel(tokenizer, forecaster_preset("tiny"))
-    fopt = torch.optim.AdamW(model.forecaster.parameters())
+    return lines + forecaster_steps(model or ImpartialWorldModel(tokenizer, forecaster_preset("tiny")), store, repeats)
+
+
+def forecaster_steps(model: ImpartialWorldModel, store: DatasetStore, repeats: int, clips: int = 8) -> list[str]:
+    """Seconds per real training step of ``model``'s forecaster (``train-world-model``'s step) on the first ``clips`` clips."""
     with torch.no_grad():
-        codes = model.tokenizer.encode(torch.from_numpy(clip.semantics.astype(np.int64)), torch.from_numpy(clip.ego))[1]
-    poses = torch.from_numpy(np.asarray(clip.ego_poses[clip.history :], dtype=np.float32))
+        rows = [store.load_clip(e["id"]) for e in store.entries()[:clips]]
+        tokens = [model.tokenizer.encode(torch.from_numpy(c.semantics.astype(np.int64)), torch.from_numpy(c.ego))[1] for c in rows]
+    table = TokenTable(
+        ids=np.array([c.id for c in rows]),
+        tokens=torch.stack(tokens).numpy().astype(np.int16),
+        poses=np.stack([np.asarray(c.ego_poses, dtype=np.float32) for c in rows]),
+    )
+    lines = []
     for batch in (4, 8):
-        tokens, future = codes[None].expand(batch, -1, -1, -1), poses[None].expand(batch, -1, -1)
-
-        def forecaster_step() -> None:
-            parts = model.training_losses(tokens, future, 0.5, [torch.Generator().manual_seed(i) for i in range(batch)])
-            fopt.zero_grad()
-            parts["total"].backward()
-            fopt.step()
-
-        lines.append(
-            f"- forecaster, batch {batch} (scheduled sampling 0.5, fidelity on 1 frame per clip): "
-            f"{median_time(forecaster_step, repeats):.2f} s per step"
+        settings = replace(WORLD_MODEL_TRAINING, batch_size=batch, steps=100)
+        trainer = _ForecasterTrainer(
+            model, model.config, settings, TrainingData(table, None, 1.0, 0), {}, DistributedContext(), torch.device("cpu"), "speed"
         )
+        trainer.begin(0)
+        optimizer = settings.make_optimizer(list(trainer.parameters()))
+        step = settings.steps - 1  # past both ramps: scheduled sampling at its maximum, the fidelity loss at full weight
+        seconds = median_time(lambda: trainer.train_step(step, optimizer), repeats)
+        with torch.no_grad():
+            history = model.latents(torch.from_numpy(table.tokens[:batch, : model.config.history].astype(np.int64)))
+            poses = torch.from_numpy(table.poses[:batch, model.config.history :])
+            encode = median_time(lambda: model.forecaster.encode(history, poses), repeats)
+        lines.append(
+            f"- forecaster, batch {batch} (scheduled sampling {model.config.scheduled_sampling_max}, fidelity on "
+            f"{model.config.fidelity_frames or model.config.future} frame(s) per clip): {seconds:.2f} s per step; "
+            f"the second encoding of the history that scheduled sampling no longer runs took {encode:.2f} s "
+            f"(without the shared encoding a step would take about {(seconds + encode) / seconds:.2f}× as long)"
+        )
+    model.eval()
     return lines
 
 
@@ -122,10 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", type=Path, help="a trained world model (default: a tiny model at initialisation)")
     parser.add_argument("--clips", type=Path, default=Path("runs/main/counterfactual/rfb"))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--groups", type=int, nargs="+", default=[8, 32], help="G, the trajectories of one imagine call")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--paper-step", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("docs/benchmarks/world_model_speed.md"))
     args = parser.parse_args(argv)
     load = load_average()
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     store = DatasetStore.open(args.clips)
     clip = store.load_clip(store.entries()[0]["id"])
@@ -137,13 +205,14 @@ def main(argv: list[str] | None = None) -> int:
     body = [
         "Rollouts of the tiny world model "
         + (f"`{args.checkpoint}`" if args.checkpoint else "(at initialisation)")
-        + f" on clip `{clip.id}` (H = 4 history frames → F = 6 imagined frames, decoded to the 100×100×8 grid):",
+        + f" on clip `{clip.id}` (H = 4 history frames → F = 6 imagined frames, decoded to the 100×100×8 grid), "
+        f"{args.threads} torch thread(s), median of {args.repeats} after a warm-up:",
         "",
-        *rollout_speed(model, History.from_clip(clip), (8, 64), args.repeats),
+        *rollout_speed(model, History.from_clip(clip).in_frame(model.frame), tuple(args.groups), args.repeats),
         "",
-        "Training steps (tiny):",
+        "Training steps (tiny" + (f"; the forecaster of `{args.checkpoint}`" if args.checkpoint else "") + "):",
         "",
-        *training_steps(store, args.repeats),
+        *training_steps(store, args.repeats, model if args.checkpoint else None),
         "",
         "Paper presets:",
         "",
