@@ -77,12 +77,17 @@ class PhaseClock:
 
 
 def measure(
-    policy_dir: Path, store: DatasetStore, world_model: str, config: RefineConfig, steps: int
+    policy_dir: Path, store: DatasetStore, world_model: str, config: RefineConfig, steps: int, cached: bool = True
 ) -> tuple[float, dict[str, float], float]:
-    """``(median seconds per step, share of each phase, median seconds of the plan_batch baseline)``."""
+    """``(median seconds per step, share of each phase, median seconds of the plan_batch baseline)``.
+
+    ``cached=False`` sets a learned critic's ``cached_rollout`` off (the reference rollout that re-decodes every earlier frame).
+    """
     policy = load_policy(policy_dir).eval()
     reference = load_policy(policy_dir).eval().requires_grad_(False)
     critic = refine_critic(world_model, store, config)
+    if not cached:
+        critic.world_model.cached_rollout = False  # type: ignore[attr-defined]  # only learned critics reach here
     optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sampler = ScenarioSampler(store, "train", config.seed)
     clock = PhaseClock()
@@ -129,6 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world-models", nargs="+", default=["oracle", "constant-velocity"], help="critics to time")
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2], help="torch intra-op thread counts to time")
     parser.add_argument("--steps", type=int, default=5, help="timed GRPO steps per row (after one warm-up)")
+    parser.add_argument(
+        "--uncached",
+        action="store_true",
+        help="also time each learned critic (a checkpoint path) with cached_rollout=False, the rollout without its decoder cache",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the generated data, the pre-training and the steps")
     parser.add_argument("--out", type=Path, default=None, help="write the table and the command to this markdown file")
     args = parser.parse_args(argv)
@@ -148,10 +158,13 @@ def main(argv: list[str] | None = None) -> int:
         rows = []
         for threads in args.threads:
             torch.set_num_threads(threads)
-            for world_model in args.world_models:
-                seconds, shares, baseline = measure(policy_dir, store, world_model, config, args.steps)
+            runs = [(w, True) for w in args.world_models]
+            runs += [(w, False) for w in args.world_models if args.uncached and Path(w).is_dir()]
+            for world_model, cached in runs:
+                seconds, shares, baseline = measure(policy_dir, store, world_model, config, args.steps, cached)
+                label = world_model if cached else f"{world_model} (`cached_rollout=False`)"
                 rows.append(
-                    f"| {world_model} | {threads} | {1 / seconds:.2f} | {seconds:.2f} | {seconds / baseline:.0f}x | "
+                    f"| {label} | {threads} | {1 / seconds:.2f} | {seconds:.2f} | {seconds / baseline:.0f}x | "
                     + " | ".join(f"{100 * shares[p]:.0f}" for p in PHASES)
                     + " |"
                 )
@@ -166,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
         f"planner {planner}, {train} train scenarios; median of {args.steps} steps "
         'after a warm-up. "x plan" is a step\'s time over one deterministic `plan_batch` of the same B inputs, measured '
         "in the same process. Phase columns are % of the step. A critic given as a path is a learned world-model "
-        "checkpoint (`load_world_model(path)`).",
+        'checkpoint (`load_world_model(path)`); "(`cached_rollout=False`)" is the same critic with the rollout that '
+        "re-decodes every earlier frame at each step (the reference the KV-cached default reproduces).",
         "",
         "| critic | torch threads | steps / s | s / step | x plan | " + " | ".join(PHASES) + " |",
         "|---|---|---|---|---|" + "---|" * len(PHASES),

@@ -65,6 +65,7 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
     ]
     rng = np.random.default_rng(0)
     tokens = model.encode_history(history)
+    decoded: list[torch.Tensor] = []
     for g in groups:
         trajectories = _trajectories(g, rng)
         new, old = median_times(
@@ -79,12 +80,13 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
         same = np.array_equal(a.semantics, b.semantics) and np.array_equal(a.ego, b.ego)
         frames = model.rollout(batch, poses).flatten(0, 1)
         distinct = len(torch.unique(frames.flatten(1), dim=0))
+        decoded.append(frames)
         lines.append(
             f"| {g} | {new:.2f} | {old:.2f} | {old / new:.2f}× | {roll_new:.2f} / {roll_old:.2f} ({roll_old / roll_new:.2f}×) "
             f"| {'yes' if same else 'NO'} | {distinct} of {len(frames)} |"
         )
     with torch.no_grad():
-        class_logits, _ = model.tokenizer.decode(model.latents(frames[: model.decode_batch]))
+        class_logits, _ = model.tokenizer.decode(model.latents(torch.cat(decoded)[: model.decode_batch]))
     strided, ordered = median_times(
         [lambda: class_logits.argmax(dim=1), lambda: class_logits.permute(0, 1, 4, 2, 3).max(dim=1).indices], repeats
     )
