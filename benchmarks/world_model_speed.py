@@ -56,6 +56,11 @@ def _imagine(model: ImpartialWorldModel, history: History, trajectories: np.ndar
         model.cached_rollout = True
 
 
+def _decode_in_chunks(model: ImpartialWorldModel, frames: torch.Tensor, size: int) -> None:
+    model.decode_batch = size
+    model.decode(frames)
+
+
 def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[int, ...], repeats: int) -> list[str]:
     """Rows of ``imagine`` with and without the rollout cache for each G, and the rollout (forecaster) alone."""
     lines = [
@@ -86,11 +91,18 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
             f"| {'yes' if same else 'NO'} | {distinct} of {len(frames)} |"
         )
     with torch.no_grad():
-        class_logits, _ = model.tokenizer.decode(model.latents(torch.cat(decoded)[: model.decode_batch]))
+        class_logits, _ = model.tokenizer.decode(model.latents(torch.cat(decoded)[:16]))
     strided, ordered = median_times(
         [lambda: class_logits.argmax(dim=1), lambda: class_logits.permute(0, 1, 4, 2, 3).max(dim=1).indices], repeats
     )
+    every = torch.cat(decoded)
+    default = model.decode_batch
+    small, large = median_times([lambda: _decode_in_chunks(model, every, default), lambda: _decode_in_chunks(model, every, 16)], repeats)
+    model.decode_batch = default
     lines += [
+        "",
+        f"Decoding those {len(every)} frames {default} at a time (`decode_batch`, the default) {small:.2f} s, "
+        f"16 at a time {large:.2f} s ({large / small:.2f}×).",
         "",
         f"Class ids of {len(class_logits)} decoded frames: `argmax` over the `[N, C, X, Y, Z]` view {1000 * strided:.0f} ms, "
         f"`max` in the decoder's memory order `[N, C, Z, X, Y]` {1000 * ordered:.0f} ms ({strided / ordered:.1f}×; "

@@ -32,7 +32,9 @@ class ImpartialWorldModel(nn.Module):
     it ego-centred by converting its imagination (:mod:`adr1.world_model.frames`).
 
     ``rollout_batch`` bounds how many rollouts are forecast at once and ``decode_batch`` how
-    many frames the tokenizer decodes at once in :meth:`imagine` (memory, not results).
+    many frames the tokenizer decodes at once in :meth:`imagine` (memory and speed, not results:
+    on a 2-core CPU 4 frames at a time decode faster than 16, whose activations overflow the caches;
+    ``benchmarks/world_model_speed.py`` times both).
     ``cached_rollout`` (default) decodes each imagined frame once, keeping the decoder's keys and
     values (:class:`~adr1.world_model.forecaster.DecoderCache`); ``False`` re-runs the decoder
     over every earlier frame at each step (the reference: the same tokens, logits equal up to
@@ -47,7 +49,7 @@ class ImpartialWorldModel(nn.Module):
         config: ForecasterConfig,
         name: str = "iwm",
         rollout_batch: int = 16,
-        decode_batch: int = 16,
+        decode_batch: int = 4,
         cached_rollout: bool = True,
     ) -> None:
         super().__init__()
