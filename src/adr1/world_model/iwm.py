@@ -37,8 +37,8 @@ class ImpartialWorldModel(nn.Module):
     ``benchmarks/world_model_speed.py`` times both).
     ``cached_rollout`` (default) decodes each imagined frame once, keeping the decoder's keys and
     values (:class:`~adr1.world_model.forecaster.DecoderCache`); ``False`` re-runs the decoder
-    over every earlier frame at each step (the reference: the same tokens, logits equal up to
-    float rounding, about F/2 times the decoder's work).
+    over every earlier frame at each step (the reference: logits equal up to float rounding, so
+    the same tokens unless two codes tie within it; about F/2 times the decoder's work).
     """
 
     frame = "anchor"
