@@ -19,7 +19,7 @@ import torch
 from adr1.occupancy.classes import DYNAMIC, OBSTACLE, class_mask
 from adr1.occupancy.iou import BinaryIoU, SemanticIoU
 from adr1.world_model.fidelity import ego_centroid
-from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.world_model.tokenizer import SceneTokenizer, class_ids
 
 _OBSTACLE = torch.from_numpy(class_mask(OBSTACLE))
 _DYNAMIC = torch.from_numpy(class_mask(DYNAMIC))
@@ -48,7 +48,7 @@ def reconstruction_quality(model: SceneTokenizer, batches: Iterable[dict[str, to
             semantics, ego, valid = batch["semantics"].long(), batch["ego"].bool(), batch["valid"].bool()
             class_logits, ego_logits, _, _ = model(semantics.to(device), ego.to(device))
             class_logits, ego_logits = class_logits.float().cpu(), ego_logits.float().cpu()
-            predicted = class_logits.argmax(1)
+            predicted = class_ids(class_logits)
             semantic.update(predicted.numpy(), semantics.numpy(), valid.numpy())
             obstacle.update(_OBSTACLE[predicted].numpy(), _OBSTACLE[semantics].numpy(), valid.numpy())
             dynamic.update(_DYNAMIC[predicted].numpy(), _DYNAMIC[semantics].numpy(), valid.numpy())

@@ -34,7 +34,6 @@ import hashlib
 import json
 import os
 from collections.abc import Sequence
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -51,9 +50,9 @@ from adr1.train.distributed import DistributedContext
 from adr1.train.loop import apply_update, fit
 from adr1.train.run import differing_fields
 from adr1.train.settings import TrainSettings
-from adr1.world_model.losses import codebook_usage, tokenizer_loss
+from adr1.world_model.losses import LOVASZ_BINS, LOVASZ_MODES, codebook_usage, tokenizer_loss
 from adr1.world_model.presets import TOKENIZER_TRAINING, TokenizerConfig, tokenizer_preset
-from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.world_model.tokenizer import SceneTokenizer, class_ids
 from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 
 KIND_KEY = "tokenizer"
@@ -71,27 +70,33 @@ class FrameSampler:
 
     ``batch(step, size)`` gives the frames of training step ``step`` (0-based): an epoch-wise
     permutation seeded by ``(seed, epoch)`` (:class:`~adr1.train.batches.EpochBatches`), so any
-    step's batch can be rebuilt without state.
+    step's batch can be rebuilt without state. Each clip is read from the store once, on first use,
+    and kept: class ids as bytes, ego body and valid mask as packed bits, 1.25 bytes a voxel
+    (a split of 360 ten-frame clips of the tiny grid: 360 MB), so no step waits for the disk.
     """
 
-    def __init__(self, store: DatasetStore, split: str, seed: int, cache_clips: int = 16) -> None:
+    def __init__(self, store: DatasetStore, split: str, seed: int) -> None:
         self.store = store
         self.ids = [e["id"] for e in store.entries(split=split)]
         if not self.ids:
             raise ValueError(f"store {store.root}: split {split!r} has no items (splits: {store.splits()})")
         self.frames = store.load_clip(self.ids[0]).num_frames
         self.seed = seed
-        self._load = lru_cache(maxsize=cache_clips)(self._clip_arrays)
+        self._clips: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.order = EpochBatches(len(self), self._epoch_order)
 
     def __len__(self) -> int:
         return len(self.ids) * self.frames
 
     def _clip_arrays(self, clip_index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        clip = self.store.load_clip(self.ids[clip_index])
-        if clip.num_frames != self.frames:
-            raise ValueError(f"store {self.store.root}: clip {clip.id!r} has {clip.num_frames} frames, the first has {self.frames}")
-        return clip.semantics, clip.ego, clip.valid
+        """``(semantics uint8[T, X, Y, Z], ego, valid)`` of one clip, ego and valid as ``np.packbits`` of each flat frame."""
+        if clip_index not in self._clips:
+            clip = self.store.load_clip(self.ids[clip_index])
+            if clip.num_frames != self.frames:
+                raise ValueError(f"store {self.store.root}: clip {clip.id!r} has {clip.num_frames} frames, the first has {self.frames}")
+            packed = [np.packbits(np.asarray(m, dtype=bool).reshape(self.frames, -1), axis=1) for m in (clip.ego, clip.valid)]
+            self._clips[clip_index] = (np.asarray(clip.semantics, dtype=np.uint8), *packed)
+        return self._clips[clip_index]
 
     def _epoch_order(self, epoch: int) -> torch.Tensor:
         return torch.randperm(len(self), generator=torch.Generator().manual_seed(self.seed * 1_000_003 + epoch))
@@ -102,12 +107,15 @@ class FrameSampler:
         items = self.order.indices(step, size)
         if rows is not None:
             items = items[rows.start : rows.stop]
-        arrays = [self._load(i // self.frames) for i in items]
+        arrays = [self._clip_arrays(i // self.frames) for i in items]
         frames = [i % self.frames for i in items]
-        return {
-            key: torch.from_numpy(np.stack([a[k][f] for a, f in zip(arrays, frames)]))
-            for k, key in enumerate(("semantics", "ego", "valid"))
-        }
+        semantics = np.stack([a[0][f] for a, f in zip(arrays, frames)])
+        voxels = semantics[0].size
+        masks = [
+            np.unpackbits(np.stack([a[k][f] for a, f in zip(arrays, frames)]), axis=1, count=voxels).view(bool).reshape(semantics.shape)
+            for k in (1, 2)
+        ]
+        return {"semantics": torch.from_numpy(semantics), "ego": torch.from_numpy(masks[0]), "valid": torch.from_numpy(masks[1])}
 
 
 def save_tokenizer(folder: str | os.PathLike[str], model: SceneTokenizer, step: int = 0) -> Path:
@@ -212,7 +220,9 @@ class _TokenizerTrainer:
         out: Path,
         ctx: DistributedContext,
         device: torch.device,
+        lovasz: str = "histogram",
     ) -> None:
+        self.lovasz = lovasz
         self.generators: dict[str, torch.Generator] = {}
         self.config, self.sampler, self.validation, self.settings = config, sampler, validation, settings
         self.split, self.out = split, out
@@ -243,12 +253,14 @@ class _TokenizerTrainer:
         with autocast(self.device, self.settings.bf16):
             class_logits, ego_logits, indices, vq_loss = self.forward(batch["semantics"], batch["ego"])
         class_logits, ego_logits, vq_loss = class_logits.float(), ego_logits.float(), vq_loss.float()
-        parts = tokenizer_loss(class_logits, ego_logits, vq_loss, batch["semantics"], batch["ego"], batch["valid"], self.config)
+        parts = tokenizer_loss(
+            class_logits, ego_logits, vq_loss, batch["semantics"], batch["ego"], batch["valid"], self.config, self.lovasz
+        )
         apply_update(parts["total"], optimizer, list(self.model.parameters()), self.settings.grad_clip)
         usage, perplexity = codebook_usage(self.ctx.gather_rows(indices, self.rows, self.batch_size), self.config.codebook_size)
         with torch.no_grad():
             valid = batch["valid"]
-            hits = self.ctx.sum(torch.stack([(class_logits.argmax(1) == batch["semantics"])[valid].sum(), valid.sum()]).double())
+            hits = self.ctx.sum(torch.stack([(class_ids(class_logits) == batch["semantics"])[valid].sum(), valid.sum()]).double())
             accuracy = float(hits[0] / hits[1]) if bool(hits[1] > 0) else 0.0
         logged = self.ctx.mean({k: float(v.detach()) for k, v in parts.items()}, self.device)
         return {**logged, "accuracy": accuracy, "codebook_usage": usage, "perplexity": perplexity}
@@ -258,7 +270,7 @@ class _TokenizerTrainer:
             self.quality = {"step": step, **reconstruction_quality(self.model, self.validation)}
             record.update({f"val_{key}": self.quality[key] for key in ("miou", "obstacle_iou", "dynamic_iou", "ego_iou", "ego_centroid_m")})
             atomic_write_bytes(self.out / QUALITY_FILE, (json.dumps(self.quality, indent=1) + "\n").encode())
-        return {}
+        return {"lovasz": {"mode": self.lovasz, "bins": LOVASZ_BINS}}
 
     def postfix(self, record: dict[str, Any]) -> dict[str, str]:
         return {"loss": f"{record['total']:.3f}", "acc": f"{record['accuracy']:.3f}", "codes": f"{record['codebook_usage']:.2f}"}
@@ -277,6 +289,7 @@ def train_tokenizer(
     validation_frames: int = 16,
     validation_split: str = "val",
     device: str = DEFAULT_DEVICE,
+    lovasz: str = "histogram",
 ) -> dict[str, Any]:
     """Train (or resume) a tokenizer to ``settings.steps`` total steps on ``device``; returns a summary dict.
 
@@ -285,13 +298,18 @@ def train_tokenizer(
     run's, else :class:`~adr1.train.run.RunMismatchError` naming the fields). A checkpoint is
     written every ``settings.checkpoint_every`` steps and at the end, each with the reconstruction
     quality on ``validation_frames`` frames of ``validation_split`` (skipped when 0 or the
-    store has no such split). Summary keys: ``step``, ``last`` (the final metrics record),
+    store has no such split). ``lovasz`` is the Lovász term's ``mode``
+    (:func:`~adr1.world_model.losses.lovasz_softmax`: ``"histogram"``, or the exact ``"sort"``); it is
+    recorded in ``config.json`` (``lovasz``) but not part of the resume key, so a checkpoint
+    made before the option, or with the other mode, resumes (the two agree to 2/K). Summary keys: ``step``, ``last`` (the final metrics record),
     ``quality`` (the last measurement of this call or ``None``; rank 0's), ``out``. Under torchrun every rank
     calls this; the batch size must be divisible by the number of ranks.
     """
     ctx = DistributedContext.setup()
     try:
-        return _train(ctx, store_or_path, Path(out_dir), preset, settings, progress, split, validation_frames, validation_split, device)
+        return _train(
+            ctx, store_or_path, Path(out_dir), preset, settings, progress, split, validation_frames, validation_split, device, lovasz
+        )
     finally:
         ctx.close()
 
@@ -307,7 +325,10 @@ def _train(
     validation_frames: int,
     validation_split: str,
     device: str,
+    lovasz: str,
 ) -> dict[str, Any]:
+    if lovasz not in LOVASZ_MODES:
+        raise ValueError(f"train_tokenizer: lovasz must be one of {LOVASZ_MODES}, got {lovasz!r}")
     if settings.batch_size % ctx.world:
         raise ValueError(f"batch size {settings.batch_size} must be divisible by the {ctx.world} processes")
     store = store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
@@ -316,6 +337,6 @@ def _train(
     refuse_old_format(out)
     sampler = FrameSampler(store, split, settings.seed)
     validation = _validation_batches(store, validation_split, validation_frames, settings.batch_size, settings.seed)
-    trainer = _TokenizerTrainer(config, sampler, validation, settings, split, out, ctx, ctx.device(device))
+    trainer = _TokenizerTrainer(config, sampler, validation, settings, split, out, ctx, ctx.device(device), lovasz)
     result = fit(trainer, out, settings, ctx, progress=progress)
     return {"step": result.step, "last": result.records[-1] if result.records else None, "quality": trainer.quality, "out": str(out)}
