@@ -85,8 +85,8 @@ def lovasz_grad(sorted_foreground: torch.Tensor) -> torch.Tensor:
 
 
 def _histogram_weights(errors: torch.Tensor, foreground: torch.Tensor, keep: torch.Tensor | None, bins: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The Lovász weights of the errors float[B, P, V] (P present classes) ordered by K = ``bins`` bins
-    instead of sorted: ``(signed float[B, P, V], offset float[])``, each voxel's weight with the sign
+    """The Lovász weights of the errors float[B, P, V] (P present classes; overwritten) ordered by K = ``bins``
+    bins instead of sorted: ``(signed float[B, P, V], offset float[])``, each voxel's weight with the sign
     of ``d error / d p`` (``-`` for the class's foreground, 0 for invalid voxels) and the sum of the
     foreground's weights, so that the summed weighted errors are ``(p * signed).sum() + offset``.
 
@@ -102,9 +102,10 @@ def _histogram_weights(errors: torch.Tensor, foreground: torch.Tensor, keep: tor
     the sorted Lovász-softmax.
     """
     p = errors.shape[1]
-    index = (errors * bins).long().clamp_(max=bins - 1)
-    index += torch.arange(0, p * bins, bins, device=errors.device)[None, :, None]
-    index = index.mul_(2).add_(foreground)
+    # float arithmetic in place (exact: indices stay far below 2**24), one conversion at the end
+    scaled = errors.mul_(bins).floor_().clamp_(max=bins - 1).mul_(2)
+    scaled += torch.arange(0, 2 * p * bins, 2 * bins, dtype=scaled.dtype, device=scaled.device)[None, :, None]
+    index = scaled.add_(foreground).long()
     if keep is not None:  # invalid voxels go to one more slot, of weight 0
         index.masked_fill_(~keep[:, None, :], 2 * p * bins)
     counts = torch.bincount(index.reshape(-1), minlength=2 * p * bins + 1)[: 2 * p * bins].double().reshape(p, bins, 2)

@@ -169,9 +169,17 @@ class SceneTokenizer(nn.Module):
     def decode(self, latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Decode latents float[B, D, h, w] into ``(class_logits float[B, C, X, Y, Z], ego_logits float[B, X, Y, Z])``."""
         x, y, z = self.config.grid.shape
-        out = self.decoder(latents)
-        out = out.reshape(out.shape[0], NUM_CLASSES + 1, z, x, y).permute(0, 1, 3, 4, 2)
-        return out[:, :NUM_CLASSES], out[:, NUM_CLASSES]
+        hidden = self.decoder[:-1](latents).flatten(2)
+        head = self.decoder[-1]
+        assert isinstance(head, nn.Conv2d) and head.bias is not None  # _decoder ends in a biased 1x1 convolution
+        # The 1x1 head as two matrix products, its class rows and its ego rows: each output is then
+        # contiguous (no slicing copy either way), and on CPUs this runs several times faster than
+        # the convolution (which takes torch's slow path there).
+        b, rows = hidden.shape[0], NUM_CLASSES * z
+        weight, bias = head.weight.flatten(1).expand(b, -1, -1), head.bias[None, :, None]
+        class_out = torch.baddbmm(bias[:, :rows], weight[:, :rows], hidden)
+        ego_out = torch.baddbmm(bias[:, rows:], weight[:, rows:], hidden)
+        return class_out.view(b, NUM_CLASSES, z, x, y).permute(0, 1, 3, 4, 2), ego_out.view(b, z, x, y).permute(0, 2, 3, 1)
 
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
         """The codes int64[B, h, w] as latents float[B, D, h, w] (what :meth:`decode` reads)."""
