@@ -114,8 +114,8 @@ def step_lines(revision: str, store: DatasetStore, split: str, repeats: int, bat
         "| variant | s per step (median) | / baseline |",
         "|---|---|---|",
         f"| baseline (`{revision}`) | {old:.2f} | 1.00 |",
-        f"| this tree, `lovasz=\"sort\"` (exact) | {exact:.2f} | {exact / old:.2f} |",
-        f"| this tree, `lovasz=\"histogram\"` (K = {LOVASZ_BINS}, default) | {fast:.2f} | {fast / old:.2f} |",
+        f'| this tree, `lovasz="sort"` (exact) | {exact:.2f} | {exact / old:.2f} |',
+        f'| this tree, `lovasz="histogram"` (K = {LOVASZ_BINS}, default) | {fast:.2f} | {fast / old:.2f} |',
         "",
         f"Speed-up of the default step over the baseline: {old / fast:.2f}×; of the histogram over the exact sort: {exact / fast:.2f}×.",
     ]
@@ -146,7 +146,7 @@ def histogram_error_lines(store: DatasetStore, split: str, batch: int, out: Path
         parts = tokenizer_loss(
             class_logits, ego_logits, vq, frames["semantics"], frames["ego"], frames["valid"], trainer.config, lovasz=mode
         )
-        grads = torch.autograd.grad(parts["total"], [p for p in trainer.model.parameters()], retain_graph=True, allow_unused=True)
+        grads = torch.autograd.grad(parts["total"], list(trainer.model.parameters()), retain_graph=True, allow_unused=True)
         flat = torch.cat([g.reshape(-1) for g in grads if g is not None])
         results[mode] = (float(parts["lovasz"]), flat)
     (exact, g_exact), (approx, g_approx) = results["sort"], results["histogram"]
@@ -200,7 +200,10 @@ def main(argv: list[str] | None = None) -> int:
         "",
         *error,
     ]
-    write_report(args.out, report_text("Tokenizer training speed", body, machine_line(load, {"torch": torch.__version__}), command_line(__file__, argv)))
+    write_report(
+        args.out,
+        report_text("Tokenizer training speed", body, machine_line(load, {"torch": torch.__version__}), command_line(__file__, argv)),
+    )
     return 0
 
 

@@ -27,6 +27,7 @@ from adr1.world_model.presets import forecaster_preset, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer, parameter_count
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_time, median_times
+from tokenizer_speed import step_seconds as tokenizer_step_seconds
 
 
 def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[int, ...], repeats: int) -> list[str]:
@@ -52,18 +53,11 @@ def training_steps(store: DatasetStore, repeats: int) -> list[str]:
     """Seconds per training step of the tiny tokenizer and forecaster on real frames of ``store``."""
     tokenizer = SceneTokenizer(tokenizer_preset("tiny"))
     clip = store.load_clip(store.entries()[0]["id"])
-    sem = torch.from_numpy(clip.semantics[:8].astype(np.int64))
-    ego = torch.from_numpy(clip.ego[:8])
-    optimizer = torch.optim.AdamW(tokenizer.parameters())
-
-    def tokenizer_step() -> None:
-        class_logits, ego_logits, _, vq = tokenizer(sem, ego)
-        loss = class_logits.float().logsumexp(1).mean() + ego_logits.mean() + vq
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-
-    lines = [f"- tokenizer, batch 8: {median_time(tokenizer_step, repeats):.2f} s per step"]
+    split = max(store.splits(), key=store.splits().get)
+    lines = [
+        f"- tokenizer, batch 8: {tokenizer_step_seconds(store, split, repeats):.2f} s per step "
+        "(the trainer's real step, loss and optimiser included; ratios: `benchmarks/tokenizer_speed.py`)"
+    ]
     model = ImpartialWorldModel(tokenizer, forecaster_preset("tiny"))
     fopt = torch.optim.AdamW(model.forecaster.parameters())
     with torch.no_grad():

@@ -15,13 +15,14 @@ from adr1.occupancy.grid import GridSpec
 from adr1.train.checkpoint import CONFIG_FILE, CheckpointError
 from adr1.train.metrics import METRICS_FILE
 from adr1.train.run import RunMismatchError
-from adr1.world_model.losses import codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
+from adr1.world_model.losses import LOVASZ_BINS, codebook_usage, focal_loss, lovasz_softmax, tokenizer_loss
 from adr1.world_model.presets import TOKENIZER_TRAINING, TokenizerConfig, tokenizer_preset
-from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.world_model.tokenizer import SceneTokenizer, class_ids
 from adr1.world_model.tokenizer_quality import class_frequencies, reconstruction_quality
 from adr1.world_model.train_tokenizer import (
     CURVE_FILE,
     QUALITY_FILE,
+    FrameSampler,
     load_tokenizer,
     save_tokenizer,
     train_tokenizer,
@@ -335,3 +336,121 @@ def test_a_tokenizer_folder_of_the_old_format_is_refused_with_the_way_out(tiny_d
             settings=replace(TOKENIZER_TRAINING, steps=1, batch_size=1),
             progress=False,
         )
+
+
+def _decoder_like(batch: int, grid: GridSpec = SMALL_GRID, seed: int = 0, scale: float = 3.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Leaf logits float[B, (C+1)*Z, X, Y] and their class part as the decoder's permuted view [B, C, X, Y, Z]."""
+    x, y, z = grid.shape
+    out = (scale * torch.randn(batch, (NUM_CLASSES + 1) * z, x, y, generator=torch.Generator().manual_seed(seed))).requires_grad_()
+    return out, out.reshape(batch, NUM_CLASSES + 1, z, x, y).permute(0, 1, 3, 4, 2)[:, :NUM_CLASSES]
+
+
+def _rows_reference(view: torch.Tensor, sem: torch.Tensor, valid: torch.Tensor, gamma: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Focal and sorted Lovász of the valid voxels only, copied into rows [N, C] (the layout before the memory-order change)."""
+    rows = view.movedim(1, -1)[valid]
+    target = sem[valid]
+    log_p = torch.log_softmax(rows, dim=-1).gather(1, target[:, None]).squeeze(1)
+    focal = (-((1.0 - log_p.exp()) ** gamma) * log_p).mean()
+    lovasz = lovasz_softmax(rows.T.reshape(1, NUM_CLASSES, -1, 1, 1), target.reshape(1, -1, 1, 1), mode="sort")
+    return focal, lovasz
+
+
+def test_shared_log_softmax_in_memory_order_gives_the_values_and_gradients_of_selected_rows():
+    config = small_config()
+    sem, ego, valid = frame()
+    valid[:, :5] = False
+    out, view = _decoder_like(2)
+    parts = tokenizer_loss(view, torch.zeros(2, 16, 16, 4), torch.tensor(0.0), sem, ego, valid, config, lovasz="sort")
+    grad = torch.autograd.grad(parts["class"] + parts["lovasz"], out)[0]
+    ref_out, ref_view = _decoder_like(2)
+    focal, lovasz = _rows_reference(ref_view, sem, valid, config.focal_gamma)
+    ref_grad = torch.autograd.grad(focal + lovasz, ref_out)[0]
+    assert float(parts["class"].detach()) == pytest.approx(float(focal.detach()), rel=1e-6)
+    assert float(parts["lovasz"].detach()) == pytest.approx(float(lovasz.detach()), rel=1e-6)
+    assert torch.allclose(grad, ref_grad, rtol=1e-4, atol=1e-9)
+    assert float(focal_loss(view, sem, valid).detach()) == pytest.approx(float(focal.detach()), rel=1e-6)
+
+
+def _errors_in_bins(bins_of: list[int], bins: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Two-class logits whose class-0 probability puts voxel i's class-0 error in bin ``bins_of[i]`` (labels alternate)."""
+    labels = torch.tensor([i % 2 for i in range(len(bins_of))])
+    error = (torch.tensor(bins_of, dtype=torch.float64) + 0.5) / bins
+    p0 = torch.where(labels == 0, 1.0 - error, error)
+    logits = torch.stack([p0.log(), (1.0 - p0).log()]).float()
+    return logits.reshape(1, 2, -1, 1, 1), labels.reshape(1, -1, 1, 1)
+
+
+def test_histogram_lovasz_is_exact_with_one_voxel_per_bin_and_within_2_over_k_otherwise():
+    # Two classes: a voxel's class-1 error equals its class-0 error, so one voxel per bin orders both exactly.
+    logits, labels = _errors_in_bins([7, 2, 5, 0, 3, 6], bins=8)
+    assert float(lovasz_softmax(logits, labels, bins=8)) == pytest.approx(float(lovasz_softmax(logits, labels, mode="sort")), abs=1e-6)
+    g = torch.Generator().manual_seed(4)
+    for bins in (1, 2, 4, 16, LOVASZ_BINS):
+        for seed in range(5):
+            logits = 2.0 * torch.randn(1, 5, 40, 1, 1, generator=g)
+            labels = torch.randint(0, 5, (1, 40, 1, 1), generator=g)
+            valid = torch.rand(1, 40, 1, 1, generator=g) > 0.2
+            exact = float(lovasz_softmax(logits, labels, valid, mode="sort"))
+            assert abs(float(lovasz_softmax(logits, labels, valid, bins=bins)) - exact) <= 2.0 / bins, (bins, seed)
+
+
+def test_histogram_lovasz_with_fine_bins_follows_the_sort_in_value_and_gradient():
+    sem, _, valid = frame(batch=2, seed=3)
+    valid[:, -3:] = False
+    out, view = _decoder_like(2, seed=2, scale=1.0)
+    exact = lovasz_softmax(view, sem, valid, mode="sort")
+    grad_exact = torch.autograd.grad(exact, out)[0]
+    approx = lovasz_softmax(view, sem, valid)
+    grad_approx = torch.autograd.grad(approx, out)[0]
+    assert abs(float(approx.detach()) - float(exact.detach())) <= 2.0 / LOVASZ_BINS
+    assert float((grad_approx - grad_exact).norm() / grad_exact.norm()) < 0.05
+    with pytest.raises(ValueError, match="mode must be one of"):
+        lovasz_softmax(view, sem, valid, mode="bucket")
+
+
+def test_class_ids_is_argmax_on_the_decoders_view_ties_to_the_lowest_class():
+    _, view = _decoder_like(2)
+    assert torch.equal(class_ids(view.detach()), view.detach().argmax(1))
+    tied = torch.zeros(1, NUM_CLASSES, 16, 4, 16).permute(0, 1, 2, 4, 3)
+    tied[:, 3] = tied[:, 9] = 1.0
+    assert torch.equal(class_ids(tied), torch.full((1, 16, 16, 4), 3))
+
+
+def test_decoder_head_as_products_equals_its_convolution():
+    model = SceneTokenizer(small_config())
+    latents = torch.randn(2, 16, 4, 4)
+    class_logits, ego_logits = model.decode(latents)
+    out = model.decoder(latents).reshape(2, NUM_CLASSES + 1, 4, 16, 16).permute(0, 1, 3, 4, 2)
+    assert torch.allclose(class_logits, out[:, :NUM_CLASSES], atol=1e-5) and torch.allclose(ego_logits, out[:, NUM_CLASSES], atol=1e-5)
+
+
+def test_frame_sampler_reads_each_clip_once_and_gives_its_frames(tiny_dataset, monkeypatch):
+    sampler = FrameSampler(tiny_dataset, "train", seed=2)
+    reads: list[str] = []
+    load = tiny_dataset.load_clip
+    monkeypatch.setattr(tiny_dataset, "load_clip", lambda item: reads.append(item) or load(item))
+    for step in range(-(-2 * len(sampler) // 4)):  # two epochs
+        batch = sampler.batch(step, 4)
+    assert sorted(reads) == sorted(set(reads)) and len(reads) <= len(sampler.ids)
+    item = int(sampler.order.indices(step, 4)[1])
+    clip = load(sampler.ids[item // sampler.frames])
+    frame_index = item % sampler.frames
+    assert torch.equal(batch["semantics"][1], torch.from_numpy(clip.semantics[frame_index]))
+    assert torch.equal(batch["ego"][1], torch.from_numpy(clip.ego[frame_index]).bool())
+    assert torch.equal(batch["valid"][1], torch.from_numpy(clip.valid[frame_index]).bool())
+    assert batch["ego"].dtype == torch.bool and batch["semantics"].dtype == torch.uint8
+
+
+def test_a_run_resumes_with_the_other_lovasz_mode_and_records_it(tiny_dataset, tmp_path):
+    config, out = _tiny_grid_config(tiny_dataset), tmp_path / "tok"
+    settings = replace(TOKENIZER_TRAINING, steps=1, batch_size=1)
+    train_tokenizer(tiny_dataset, out, config, settings=settings, progress=False, lovasz="sort")
+    assert json.loads((out / CONFIG_FILE).read_text())["lovasz"] == {"mode": "sort", "bins": LOVASZ_BINS}
+    # a checkpoint from before the option has no such key
+    info = json.loads((out / CONFIG_FILE).read_text())
+    del info["lovasz"]
+    (out / CONFIG_FILE).write_text(json.dumps(info))
+    summary = train_tokenizer(tiny_dataset, out, config, settings=replace(settings, steps=2), progress=False)
+    assert summary["step"] == 2 and json.loads((out / CONFIG_FILE).read_text())["lovasz"]["mode"] == "histogram"
+    with pytest.raises(ValueError, match="lovasz must be one of"):
+        train_tokenizer(tiny_dataset, tmp_path / "x", config, settings=settings, progress=False, lovasz="bucket")

@@ -13,7 +13,6 @@ import torch.nn.functional as F
 from adr1.world_model.presets import TokenizerConfig
 from adr1.world_model.tokenizer import voxel_memory_order
 
-
 LOVASZ_MODES = ("sort", "histogram")
 """How :func:`lovasz_softmax` orders the errors: an exact sort, or a K-bin histogram (within 2/K of exact)."""
 LOVASZ_BINS = 1024
@@ -38,7 +37,9 @@ def _log_probs(
     return log_p, target, None if keep is None or bool(keep.all()) else keep
 
 
-def _focal(log_p: torch.Tensor, target: torch.Tensor, keep: torch.Tensor | None, gamma: float, class_weights: torch.Tensor | None) -> torch.Tensor:
+def _focal(
+    log_p: torch.Tensor, target: torch.Tensor, keep: torch.Tensor | None, gamma: float, class_weights: torch.Tensor | None
+) -> torch.Tensor:
     """:func:`focal_loss` of prepared :func:`_log_probs` output."""
     log_pt = log_p.gather(1, target[:, None]).squeeze(1)
     loss = -log_pt if gamma == 0 else -((1.0 - log_pt.exp()) ** gamma) * log_pt
@@ -84,7 +85,9 @@ def lovasz_grad(sorted_foreground: torch.Tensor) -> torch.Tensor:
     return torch.cat([jaccard[..., :1], jaccard[..., 1:] - jaccard[..., :-1]], dim=-1)
 
 
-def _histogram_weights(errors: torch.Tensor, foreground: torch.Tensor, keep: torch.Tensor | None, bins: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _histogram_weights(
+    errors: torch.Tensor, foreground: torch.Tensor, keep: torch.Tensor | None, bins: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The Lovász weights of the errors float[B, P, V] (P present classes; overwritten) ordered by K = ``bins``
     bins instead of sorted: ``(signed float[B, P, V], offset float[])``, each voxel's weight with the sign
     of ``d error / d p`` (``-`` for the class's foreground, 0 for invalid voxels) and the sum of the

@@ -301,7 +301,8 @@ def train_tokenizer(
     store has no such split). ``lovasz`` is the Lovász term's ``mode``
     (:func:`~adr1.world_model.losses.lovasz_softmax`: ``"histogram"``, or the exact ``"sort"``); it is
     recorded in ``config.json`` (``lovasz``) but not part of the resume key, so a checkpoint
-    made before the option, or with the other mode, resumes (the two agree to 2/K). Summary keys: ``step``, ``last`` (the final metrics record),
+    made before the option, or with the other mode, resumes (the two agree to 2/K).
+    Summary keys: ``step``, ``last`` (the final metrics record),
     ``quality`` (the last measurement of this call or ``None``; rank 0's), ``out``. Under torchrun every rank
     calls this; the batch size must be divisible by the number of ranks.
     """
