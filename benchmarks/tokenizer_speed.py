@@ -7,8 +7,9 @@ sampling the batch, forward, the real loss, backward, AdamW step, codebook usage
 the ``tiny`` preset, batch 8, on the store's ``train`` frames; the variants start from the same
 weights and take turns on the same steps, so the batches are identical:
 
-- ``baseline``: the train step of the git revision ``--baseline`` (its ``train_tokenizer.py`` and
-  ``losses.py`` read from git and run here: its clip cache of 16, its loss, its strided argmax);
+- ``baseline``: the train step of the git revision ``--baseline`` (its ``train_tokenizer.py``,
+  ``losses.py`` and ``tokenizer.py`` read from git and run here: its clip cache of 16, its loss,
+  its convolution head, its strided argmax);
 - ``sort``: this tree with the exact Lovász option (``lovasz="sort"``);
 - ``histogram``: this tree as it trains by default (``lovasz="histogram"``, K bins).
 
@@ -16,7 +17,8 @@ The first steps of a run read clips (the demo's 120 steps draw 960 of 3600 frame
 batches hit a clip read before with this tree's cache and almost none with a cache of 16); the
 sampler alone is timed over ``--sampler-steps`` steps for both. The Lovász histogram's error is
 measured on one real batch: the loss value against the bound 2/K, and the gradient over every
-parameter against the sorted one.
+parameter against the sorted one; ``--quality-steps`` trains the three variants side by side and
+compares their reconstruction of validation frames.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from adr1.train.distributed import DistributedContext
 from adr1.world_model import train_tokenizer as current
 from adr1.world_model.losses import LOVASZ_BINS, tokenizer_loss
 from adr1.world_model.presets import TOKENIZER_TRAINING, tokenizer_preset
+from adr1.world_model.tokenizer_quality import reconstruction_quality
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_times
 
@@ -56,10 +59,11 @@ def module_at(revision: str, path: str, name: str) -> types.ModuleType:
 
 
 def baseline_module(revision: str) -> types.ModuleType:
-    """``train_tokenizer`` of ``revision`` with the ``tokenizer_loss`` of that revision's ``losses.py``."""
+    """``train_tokenizer`` of ``revision`` with the ``tokenizer_loss`` and ``SceneTokenizer`` of that revision."""
     losses = module_at(revision, "src/adr1/world_model/losses.py", "baseline_losses")
+    tokenizer = module_at(revision, "src/adr1/world_model/tokenizer.py", "baseline_tokenizer")
     module = module_at(revision, "src/adr1/world_model/train_tokenizer.py", "baseline_train_tokenizer")
-    module.tokenizer_loss = losses.tokenizer_loss
+    module.tokenizer_loss, module.SceneTokenizer = losses.tokenizer_loss, tokenizer.SceneTokenizer
     return module
 
 
@@ -78,6 +82,7 @@ class Variant:
         self.next = 0
 
     def step(self) -> None:
+        torch.manual_seed(self.next)  # every variant's step s draws the same random numbers (k-means, dead codes)
         self.trainer.train_step(self.next, self.optimizer)
         self.next += 1
 
@@ -148,7 +153,7 @@ def histogram_error_lines(store: DatasetStore, split: str, batch: int, out: Path
         )
         grads = torch.autograd.grad(parts["total"], list(trainer.model.parameters()), retain_graph=True, allow_unused=True)
         flat = torch.cat([g.reshape(-1) for g in grads if g is not None])
-        results[mode] = (float(parts["lovasz"]), flat)
+        results[mode] = (float(parts["lovasz"].detach()), flat)
     (exact, g_exact), (approx, g_approx) = results["sort"], results["histogram"]
     relative = float((g_approx - g_exact).norm() / g_exact.norm())
     cosine = float(torch.nn.functional.cosine_similarity(g_approx, g_exact, dim=0))
@@ -157,6 +162,31 @@ def histogram_error_lines(store: DatasetStore, split: str, batch: int, out: Path
         f"difference {abs(approx - exact):.2e} (bound 2/K = {2 / LOVASZ_BINS:.2e})",
         f"- gradient of the total loss over all {g_exact.numel():,} parameters: relative difference {relative:.2e}, cosine {cosine:.6f}",
     ]
+
+
+def quality_lines(revision: str, store: DatasetStore, split: str, steps: int, batch: int, frames: int, out: Path) -> list[str]:
+    """Reconstruction quality on ``frames`` validation frames after ``steps`` steps of the baseline and of both Lovász modes."""
+    validation = current._validation_batches(store, "val", frames, batch, TOKENIZER_TRAINING.seed)
+    variants = {
+        f"baseline (`{revision}`)": Variant(baseline_module(revision), store, split, batch, out / "q-baseline"),
+        '`lovasz="sort"`': Variant(current, store, split, batch, out / "q-sort", lovasz="sort"),
+        '`lovasz="histogram"`': Variant(current, store, split, batch, out / "q-histogram"),
+    }
+    seconds = dict.fromkeys(variants, 0.0)
+    for _ in range(steps):
+        for name, variant in variants.items():
+            start = time.perf_counter()
+            variant.step()
+            seconds[name] += time.perf_counter() - start
+    lines = [
+        f"| after {steps} steps | training s | mIoU | obstacle IoU | dynamic IoU | ego IoU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, variant in variants.items():
+        q = reconstruction_quality(variant.trainer.model, validation)
+        cells = [f"{q[k]:.1f}" if q[k] is not None else "–" for k in ("miou", "obstacle_iou", "dynamic_iou", "ego_iou")]
+        lines.append(f"| {name} | {seconds[name]:.0f} | {' | '.join(cells)} |")
+    return [*lines, "", f"(reconstruction of {frames} frames of the `val` split: `adr1.world_model.tokenizer_quality`, IoUs in %)"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -168,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads for the ratios")
     parser.add_argument("--sampler-steps", type=int, default=120)
     parser.add_argument("--warm-steps", type=int, default=20, help="training steps before the histogram's error is measured")
+    parser.add_argument("--quality-steps", type=int, default=40, help="training steps before the reconstruction is compared (0: skip)")
+    parser.add_argument("--quality-frames", type=int, default=16)
     parser.add_argument("--out", type=Path, default=Path("docs/benchmarks/tokenizer_speed.md"))
     args = parser.parse_args(argv)
     load = load_average()
@@ -180,6 +212,11 @@ def main(argv: list[str] | None = None) -> int:
         steps = step_lines(revision.strip(), store, "train", args.repeats, args.batch, out)
         sampler = sampler_lines(revision.strip(), store, "train", args.sampler_steps, args.batch)
         error = histogram_error_lines(store, "train", args.batch, out / "error", args.warm_steps)
+        quality = (
+            quality_lines(revision.strip(), store, "train", args.quality_steps, args.batch, args.quality_frames, out)
+            if args.quality_steps
+            else []
+        )
     body = [
         f"The tokenizer's real training step (`tiny`, batch {args.batch}) on the train frames of `{args.data}`, "
         f"medians of {args.repeats} steps after one warm-up step, the variants taking turns on the same steps.",
@@ -199,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         f"Histogram against sort (K = {LOVASZ_BINS}):",
         "",
         *error,
+        *(["", "Reconstruction at equal steps (same initial weights, same batches):", "", *quality] if quality else []),
     ]
     write_report(
         args.out,

@@ -94,8 +94,8 @@ class FrameSampler:
             clip = self.store.load_clip(self.ids[clip_index])
             if clip.num_frames != self.frames:
                 raise ValueError(f"store {self.store.root}: clip {clip.id!r} has {clip.num_frames} frames, the first has {self.frames}")
-            packed = [np.packbits(np.asarray(m, dtype=bool).reshape(self.frames, -1), axis=1) for m in (clip.ego, clip.valid)]
-            self._clips[clip_index] = (np.asarray(clip.semantics, dtype=np.uint8), *packed)
+            ego, valid = (np.packbits(np.asarray(m, dtype=bool).reshape(self.frames, -1), axis=1) for m in (clip.ego, clip.valid))
+            self._clips[clip_index] = (np.asarray(clip.semantics, dtype=np.uint8), ego, valid)
         return self._clips[clip_index]
 
     def _epoch_order(self, epoch: int) -> torch.Tensor:
