@@ -37,6 +37,7 @@ from adr1.world_model.tokens import TokenTable
 from adr1.world_model.train_world_model import TrainingData, _ForecasterTrainer
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_time, median_times
+from tokenizer_speed import step_seconds as tokenizer_step_seconds
 
 
 def _trajectories(g: int, rng: np.random.Generator) -> np.ndarray:
@@ -114,19 +115,11 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
 def training_steps(store: DatasetStore, repeats: int, model: ImpartialWorldModel | None = None) -> list[str]:
     """Seconds per training step of the tiny tokenizer and of ``model``'s forecaster (default: tiny at initialisation) on ``store``."""
     tokenizer = SceneTokenizer(tokenizer_preset("tiny"))
-    clip = store.load_clip(store.entries()[0]["id"])
-    sem = torch.from_numpy(clip.semantics[:8].astype(np.int64))
-    ego = torch.from_numpy(clip.ego[:8])
-    optimizer = torch.optim.AdamW(tokenizer.parameters())
-
-    def tokenizer_step() -> None:
-        class_logits, ego_logits, _, vq = tokenizer(sem, ego)
-        loss = class_logits.float().logsumexp(1).mean() + ego_logits.mean() + vq
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-
-    lines = [f"- tokenizer, batch 8: {median_time(tokenizer_step, repeats):.2f} s per step"]
+    split = max(store.splits(), key=store.splits().get)
+    lines = [
+        f"- tokenizer, batch 8: {tokenizer_step_seconds(store, split, repeats):.2f} s per step "
+        "(the trainer's real step, loss and optimiser included; ratios: `benchmarks/tokenizer_speed.py`)"
+    ]
     return lines + forecaster_steps(model or ImpartialWorldModel(tokenizer, forecaster_preset("tiny")), store, repeats)
 
 
