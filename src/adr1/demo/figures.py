@@ -19,6 +19,7 @@ from adr1.train.curves import plot_training_curves
 from adr1.train.metrics import read_metrics
 from adr1.viz import FrameView, side_by_side_png
 from adr1.viz.report import Figure
+from adr1.world_model.tokenizer import class_ids
 from adr1.world_model.train_tokenizer import load_tokenizer
 
 WORLD_MODELS = ("optimistic", "iwm")
@@ -47,7 +48,7 @@ def tokenizer_reconstructions(demo: Demo, clips: int = 2) -> list[Figure]:
             class_logits, ego_logits, _, _ = model(semantics, torch.from_numpy(clip.ego[frame : frame + 1]))
         truth = FrameView(semantics=clip.semantics[frame], grid=clip.grid, ego=clip.ego[frame], valid=clip.valid[frame], route=clip.route)
         decoded = FrameView(
-            semantics=class_logits.argmax(1)[0].numpy().astype(np.uint8),
+            semantics=class_ids(class_logits)[0].numpy().astype(np.uint8),
             grid=clip.grid,
             ego=(ego_logits[0] > 0).numpy(),
             valid=truth.valid,

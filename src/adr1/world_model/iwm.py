@@ -22,7 +22,7 @@ from adr1.world_model.fidelity import fidelity_loss
 from adr1.world_model.forecaster import Forecaster
 from adr1.world_model.presets import ForecasterConfig
 from adr1.world_model.protocol import History, Imagination, check_trajectories
-from adr1.world_model.tokenizer import SceneTokenizer
+from adr1.world_model.tokenizer import SceneTokenizer, class_ids
 
 
 class ImpartialWorldModel(nn.Module):
@@ -166,11 +166,7 @@ class ImpartialWorldModel(nn.Module):
         semantics, ego = [], []
         for chunk in unique.view(-1, *indices.shape[1:]).split(self.decode_batch):
             class_logits, ego_logits = self.tokenizer.decode(self.latents(chunk))
-            # The class axis is reduced with the voxel axes in the order of the decoder's memory
-            # (``[N, C, Z, X, Y]``), where ``max`` is several times faster than an argmax over the
-            # ``[N, C, X, Y, Z]`` view; both return the first maximal class.
-            ids = class_logits.permute(0, 1, 4, 2, 3).max(dim=1).indices.permute(0, 2, 3, 1)
-            semantics.append(ids.to(torch.uint8))
+            semantics.append(class_ids(class_logits).to(torch.uint8))
             ego.append(ego_logits > 0)
         return torch.cat(semantics)[inverse], torch.cat(ego)[inverse]
 
