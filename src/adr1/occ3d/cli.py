@@ -70,6 +70,7 @@ def _run_import(args: argparse.Namespace) -> int:
 
 
 def _run_export(args: argparse.Namespace) -> int:
+    check_out_outside(args.out, data=args.data)  # before the store is opened: a refused --out is named first
     summary = export_occ3d(DatasetStore.open(args.data), args.out, progress=not args.quiet)
     print(format_export_summary(summary, args.out))
     print(f"wrote {args.out}")
