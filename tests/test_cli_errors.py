@@ -75,7 +75,7 @@ def test_our_errors_and_os_errors_are_one_line_with_exit_2(tmp_path, monkeypatch
 
 
 def test_os_error_text_drops_the_errno_framing():
-    assert os_error_text(PermissionError(errno.EACCES, os.strerror(errno.EACCES), "/root/x")) == "permission denied: /root/x"
+    assert os_error_text(PermissionError(errno.EACCES, os.strerror(errno.EACCES), "logs/x")) == "permission denied: logs/x"
     ours = FileNotFoundError(errno.ENOENT, "not a dataset store (no dataset.json)", "d")
     assert os_error_text(ours) == "d: not a dataset store (no dataset.json)"
     assert os_error_text(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))) == "no space left on the device"
