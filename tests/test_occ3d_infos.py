@@ -20,12 +20,13 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 
-from adr1.data import AgentTable, Clip, DatasetStore, Failure
+from adr1.data import Clip, DatasetStore, Failure
 from adr1.data.clip import driving_command
 from adr1.occ3d.infos import I2WORLD_FILE, OCCWORLD_FILE, write_infos
 from adr1.occ3d.layout import Occ3DScene, chain_samples, read_annotations, yaw_quaternion
 from adr1.occ3d.writer import export_occ3d
-from adr1.occupancy import TINY, stamp_ego
+from adr1.occupancy import TINY
+from helpers.occ3d import static_world_clip
 
 LIDAR_AHEAD_M = 0.943713  # nuScenes' LIDAR_TOP ahead of the rear axle: the calibration the files declare
 
@@ -70,22 +71,7 @@ def _turning_clip(world: np.ndarray) -> tuple[Clip, np.ndarray]:
     for k in range(1, 10):
         xy[k] = xy[k - 1] + 2.0 * np.array([math.cos(yaws[k - 1]), math.sin(yaws[k - 1])])
     poses = np.column_stack([xy - xy[3], yaws]).astype(np.float32)
-    clip = Clip(
-        id="turn-log-k003",
-        grid=TINY,
-        semantics=np.broadcast_to(world, (10, *TINY.shape)).copy(),
-        ego=stamp_ego(TINY, poses),
-        valid=np.ones((10, *TINY.shape), bool),
-        instances=np.zeros((10, *TINY.shape), np.int32),
-        ego_poses=poses,
-        ego_speed=np.full(10, 4.0, np.float32),
-        ego_accel=np.zeros(10, np.float32),
-        command="left",
-        agents=AgentTable.empty(),
-        speed_limit=10.0,
-        route=poses[:, :2].copy(),
-        source="hand",
-    )
+    clip = static_world_clip("turn-log-k003", world, poses, 4.0, "left")
     return clip, poses.astype(np.float64)
 
 

@@ -8,35 +8,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adr1.data import AgentTable, Clip, DatasetStore, Failure
+from adr1.data import Clip, DatasetStore, Failure
 from adr1.data.clip import driving_command
 from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occ3d.layout import read_annotations, synthetic_token
 from adr1.occ3d.reader import SHORT_COMMAND_TAG, ImportConfig, import_occ3d
 from adr1.occ3d.writer import EPOCH_US, export_occ3d
-from adr1.occupancy import FREE, OCC3D, TINY, GridMismatchError, GridSpec, convert_semantics, stamp_ego
-from helpers.occ3d import occ3d_root, straight_poses
+from adr1.occupancy import FREE, OCC3D, TINY, GridMismatchError, GridSpec, convert_semantics
+from helpers.occ3d import occ3d_root, static_world_clip, straight_poses
 
 
 def _translating_clip(world: np.ndarray, step: float = 1.6) -> Clip:
     """A fully valid TINY clip of a static anchor-frame world, the ego moving ``step`` m along x per frame."""
     poses = np.array([[step * (k - 3), 0.0, 0.0] for k in range(10)], np.float32)
-    return Clip(
-        id="hand-log-k003",
-        grid=TINY,
-        semantics=np.broadcast_to(world, (10, *TINY.shape)).copy(),
-        ego=stamp_ego(TINY, poses),
-        valid=np.ones((10, *TINY.shape), bool),
-        instances=np.zeros((10, *TINY.shape), np.int32),
-        ego_poses=poses,
-        ego_speed=np.full(10, step / 0.5, np.float32),
-        ego_accel=np.zeros(10, np.float32),
-        command="straight",
-        agents=AgentTable.empty(),
-        speed_limit=10.0,
-        route=poses[:, :2].copy(),
-        source="hand",
-    )
+    return static_world_clip("hand-log-k003", world, poses, step / 0.5, "straight")
 
 
 def test_translation_round_trip_is_exact(tmp_path: Path, tiny_dataset: DatasetStore) -> None:

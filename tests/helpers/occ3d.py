@@ -10,12 +10,36 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
+from adr1.data import AgentTable, Clip
 from adr1.occ3d.frame import load_occ3d_labels
 from adr1.occ3d.layout import Occ3DScene, chain_samples, synthetic_token, write_annotations, write_labels, yaw_quaternion
-from adr1.occupancy import FREE, OCC3D, pose_to_matrix, warp_volume
+from adr1.occupancy import FREE, OCC3D, TINY, pose_to_matrix, stamp_ego, warp_volume
 
 T0_US = 1_533_151_603_547_590
 """The first keyframe's timestamp (µs); keyframes follow every 0.5 s."""
+
+
+def static_world_clip(clip_id: str, world: np.ndarray, poses: np.ndarray, speed: float, command: str) -> Clip:
+    """A fully valid TINY clip of 10 frames: the static anchor-frame ``world`` uint8[X, Y, Z], the ego at ``poses``
+    float32[10, 3] driving ``speed`` m/s, its route its own path."""
+    return Clip(
+        id=clip_id,
+        grid=TINY,
+        semantics=np.broadcast_to(world, (10, *TINY.shape)).copy(),
+        ego=stamp_ego(TINY, poses),
+        valid=np.ones((10, *TINY.shape), bool),
+        instances=np.zeros((10, *TINY.shape), np.int32),
+        ego_poses=poses,
+        ego_speed=np.full(10, speed, np.float32),
+        ego_accel=np.zeros(10, np.float32),
+        command=command,
+        agents=AgentTable.empty(),
+        speed_limit=10.0,
+        route=poses[:, :2].copy(),
+        source="hand",
+    )
 
 
 def straight_poses(n: int, anchor: int = 3, step: float = 1.2) -> list[tuple[float, float, float]]:
