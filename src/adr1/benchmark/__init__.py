@@ -30,7 +30,7 @@ from adr1.benchmark.regions import (
 )
 from adr1.benchmark.report import format_table, per_failure_type_figure, write_outputs
 from adr1.benchmark.result import RFBResult
-from adr1.benchmark.runner import open_store, run_rfb
+from adr1.benchmark.runner import run_rfb
 from adr1.occupancy.iou import SEMANTIC_CLASSES, BinaryIoU, SemanticIoU, percent
 
 __all__ = [
@@ -62,6 +62,5 @@ __all__ = [
     "per_failure_type_figure",
     "write_outputs",
     "RFBResult",
-    "open_store",
     "run_rfb",
 ]

@@ -19,9 +19,9 @@ from typing import Any
 import adr1
 from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.report import format_table, write_outputs
-from adr1.benchmark.runner import open_store, run_rfb
+from adr1.benchmark.runner import run_rfb
 from adr1.config import RawHelpFormatter, add_config_flags, config_from_args
-from adr1.data.store import SPLITS
+from adr1.data.store import SPLITS, open_store
 from adr1.io.paths import check_out_outside
 from adr1.train.device import add_device_flag, to_device
 from adr1.world_model import load_world_model

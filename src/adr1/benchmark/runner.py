@@ -25,14 +25,9 @@ from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.metrics import RFBMetrics
 from adr1.benchmark.result import RESULT_UNITS
 from adr1.counterfactual.pools import log_of
-from adr1.data.store import SPLITS, DatasetStore
+from adr1.data.store import SPLITS, DatasetStore, open_store
 from adr1.reward import compute_rewards
 from adr1.world_model import History, WorldModel, imagination_in_frame, imagine_in_frame, load_world_model
-
-
-def open_store(store_or_path: DatasetStore | str | os.PathLike[str]) -> DatasetStore:
-    """The store itself, or the one opened at the path."""
-    return store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
 
 
 def run_rfb(

@@ -557,3 +557,8 @@ class DatasetStore:
             if altered:
                 problems.append(f"{entry['id']}: file {entry['file']} does not match its sha256 (altered or corrupt)")
         return problems
+
+
+def open_store(store_or_path: DatasetStore | PathLike) -> DatasetStore:
+    """The store itself, or the one opened (read-only) at the path."""
+    return store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)

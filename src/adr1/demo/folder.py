@@ -60,7 +60,12 @@ class Demo:
     data = property(lambda self: self.out / "data")
     counterfactual = property(lambda self: self.out / "counterfactual")
     tokenizer = property(lambda self: self.out / "world_models" / "tokenizer")
+    """The IWM's tokenizer, trained on real and counterfactual frames."""
     pictures = property(lambda self: self.out / "pictures")
+
+    def tokenizer_for(self, counterfactual: bool) -> Path:
+        """The tokenizer trained on real and counterfactual frames (the IWM's), or on real frames only (the optimistic model's)."""
+        return self.tokenizer if counterfactual else self.out / "world_models" / "tokenizer-real"
 
     def world_model(self, name: str) -> Path:
         return self.out / "world_models" / name

@@ -5,8 +5,8 @@ The stages, each reading the previous ones' artefacts under ``out``:
 ==============  ==========================================================================
 generate        ``data/``: procedural logs cut into Scenarios (train / val / test by log), test curated (NAVSIM's rule)
 synthesize      ``counterfactual/{train,rfb}``: failure clips; ``pictures/counterfactual``
-tokenizer       ``world_models/tokenizer``: the VQ scene tokenizer
-world-models    ``world_models/{optimistic,iwm}``: the optimistic baseline and the IWM
+tokenizer       ``world_models/tokenizer`` (real + counterfactual frames) and ``world_models/tokenizer-real`` (real only), ego-centred
+world-models    ``world_models/{optimistic,iwm}``: the optimistic baseline and the IWM, ego-centred, each on its tokenizer
 rfb             ``rfb/<world model>/rfb.json`` for the reference rows and the learned models, ego-centred
 pretrain        ``policies/<kind>``: the ego-MLP and the diffusion planners by imitation
 refine          ``refined/<planner>-<variant>``: GRPO with each critic of the config
@@ -86,14 +86,17 @@ def synthesize_stage(demo: Demo) -> None:
 
 
 def tokenizer_stage(demo: Demo) -> None:
-    train_tokenizer(
-        demo.data,
-        demo.tokenizer,
-        "tiny",
-        replace(TOKENIZER_TRAINING, steps=demo.config.tokenizer_steps, batch_size=demo.config.tokenizer_batch, seed=demo.seed),
-        progress=demo.progress,
-        device=demo.device,
-    )
+    settings = replace(TOKENIZER_TRAINING, steps=demo.config.tokenizer_steps, batch_size=demo.config.tokenizer_batch, seed=demo.seed)
+    for counterfactual in (True, False):
+        train_tokenizer(
+            demo.data,
+            demo.tokenizer_for(counterfactual),
+            "tiny",
+            settings,
+            progress=demo.progress,
+            device=demo.device,
+            counterfactual=demo.counterfactual / "train" if counterfactual else None,
+        )
 
 
 def world_models_stage(demo: Demo) -> None:
@@ -110,7 +113,7 @@ def world_models_stage(demo: Demo) -> None:
         mixing = MixingSettings(no_counterfactual=not counterfactual)
         train_world_model(
             demo.data,
-            demo.tokenizer,
+            demo.tokenizer_for(counterfactual),
             demo.world_model(name),
             demo.counterfactual / "train",
             forecaster,

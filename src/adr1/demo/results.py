@@ -260,7 +260,8 @@ def write_results(demo: Demo) -> Path:
     imagined = imagination_figures(DatasetStore.open(demo.counterfactual / "rfb"), models, demo.pictures / "imagination")
     tables = result_tables(results)
     curves = [
-        Figure(demo.tokenizer / "loss_curve.png", "Tokenizer: training losses and, at its checkpoints, validation reconstruction"),
+        Figure(demo.tokenizer / "loss_curve.png", "IWM tokenizer (real + counterfactual frames): losses and validation reconstruction"),
+        Figure(demo.tokenizer_for(False) / "loss_curve.png", "Optimistic tokenizer (real frames): losses and validation reconstruction"),
         world_model_curves(demo),
         *(Figure(demo.world_model(n) / "loss_curve.png", f"World model {n}: every logged curve") for n in ("optimistic", "iwm")),
     ]

@@ -29,7 +29,7 @@ from typing import Any, cast
 import numpy as np
 import torch
 
-from adr1.data.store import DatasetStore
+from adr1.data.store import DatasetStore, open_store
 from adr1.io.atomic import atomic_write_bytes
 from adr1.planning.diffusion.base import DiffusionPlanner, Exploration
 from adr1.planning.diffusion.chains import Chains
@@ -371,7 +371,7 @@ def _refine(
         raise ValueError(f"--out {out} is the --policy checkpoint: refining would overwrite the pre-trained policy")
     if config.batch_size < ctx.world:
         raise ValueError(f"--batch-size {config.batch_size} is smaller than the {ctx.world} ranks: every rank needs an observation")
-    store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
+    store = open_store(data)
     sampler = ScenarioSampler(store, "train", config.seed, curated=config.train_scenarios == "curated")
     critic = refine_critic(world_model, store, config)
     settings = run_settings(pretrained, world_model, store, config)

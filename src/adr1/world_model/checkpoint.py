@@ -23,6 +23,8 @@ from adr1.world_model.tokenizer import SceneTokenizer
 
 KIND_KEY = "world_model"
 KIND = "iwm"
+LEGACY_FORECASTER = {"frame": "anchor", "prior": "none"}
+"""What a forecaster config written before these fields existed (issue 13) was: anchor frame, no prior."""
 
 
 class WorldModelCheckpointError(CheckpointError):
@@ -50,7 +52,7 @@ def load_iwm(folder: str | os.PathLike[str], device: str | torch.device = "cpu",
     where = folder / CONFIG_FILE
     try:
         tokenizer_config = TokenizerConfig.from_dict(config["tokenizer"], where=f"{where}: field 'tokenizer'")
-        forecaster_config = ForecasterConfig.from_dict(config["forecaster"], where=f"{where}: field 'forecaster'")
+        forecaster_config = ForecasterConfig.from_dict({**LEGACY_FORECASTER, **config["forecaster"]}, where=f"{where}: field 'forecaster'")
     except ValueError as err:
         raise WorldModelCheckpointError(str(err)) from None
     name = name or folder.resolve().name

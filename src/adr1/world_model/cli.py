@@ -10,6 +10,8 @@ from adr1.train.device import add_device_flag, is_main_process
 from adr1.train.settings import TrainSettings
 from adr1.world_model.presets import (
     FORECASTER_PRESETS,
+    FRAMES,
+    PRIORS,
     TOKENIZER_PRESETS,
     TOKENIZER_TRAINING,
     WORLD_MODEL_TRAINING,
@@ -24,12 +26,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         "train-tokenizer",
         help="train the VQ scene tokenizer on a dataset's train frames",
         description="Train the scene tokenizer (VQ-VAE over one occupancy frame) on every frame of the "
-        "train split. Runs under torchrun for several processes (docs/training.md); reruns with the same --out "
+        "train split (and of a counterfactual pool with --counterfactual), ego-centred unless --frame anchor. "
+        "Runs under torchrun for several processes (docs/training.md); reruns with the same --out "
         "resume from its checkpoint.",
     )
     p.add_argument("--data", required=True, help="dataset folder (a DatasetStore)")
     p.add_argument("--out", required=True, help="output folder: checkpoint, metrics.jsonl, loss_curve.png")
     p.add_argument("--preset", choices=sorted(TOKENIZER_PRESETS), default="tiny", help="tokenizer preset")
+    p.add_argument(
+        "--counterfactual",
+        metavar="DIR",
+        help="also train on every frame of this counterfactual pool (adr1 synthesize's OUT/train): "
+        "egos that overlap obstacles or leave the road",
+    )
+    p.add_argument(
+        "--frame",
+        choices=FRAMES,
+        default="ego",
+        help="frame the frames are seen in: ego (each ego-centred at its own pose, default) or anchor (as stored)",
+    )
     add_config_flags(p.add_argument_group("training settings"), TrainSettings, TOKENIZER_TRAINING)
     p.add_argument(
         "--validation-frames",
@@ -46,8 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "train-world-model",
         help="train the Impartial World Model's forecaster (or the optimistic baseline)",
         description="Train the trajectory-conditioned forecaster on the real clips of a dataset's train split "
-        "mixed with a counterfactual pool, over a frozen tokenizer. --no-counterfactual --no-tag "
-        "--no-fidelity gives the optimistic baseline. Runs under torchrun for several processes; "
+        "mixed with a counterfactual pool, over a frozen tokenizer, ego-centred unless --frame anchor. "
+        "--no-counterfactual --no-tag --no-fidelity gives the optimistic baseline. Runs under torchrun for several processes; "
         "reruns with the same --out resume from its checkpoint.",
     )
     w.add_argument("--data", required=True, help="dataset folder of real clips (its train split is used)")
@@ -57,6 +72,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--preset", choices=sorted(FORECASTER_PRESETS), default="tiny", help="forecaster preset")
     w.add_argument("--no-tag", action="store_true", help="switch Trajectory-Aware Gating off")
     w.add_argument("--no-fidelity", action="store_true", help="switch the ego-trajectory fidelity loss off")
+    w.add_argument(
+        "--frame",
+        choices=FRAMES,
+        default="ego",
+        help="frame the model reads and imagines in: ego (per-frame ego-centred, default) or anchor (the clip's storage frame)",
+    )
+    w.add_argument(
+        "--prior",
+        choices=PRIORS,
+        default="voxels",
+        help="the motion-compensated last frame as a prior: voxels (keep its voxels where the model keeps its code, default), "
+        "tokens (its codes only) or none",
+    )
     add_config_flags(w.add_argument_group("training settings"), TrainSettings, WORLD_MODEL_TRAINING)
     add_config_flags(w.add_argument_group("clip mix"), MixingSettings)
     add_device_flag(w, "where the world model trains")
@@ -69,7 +97,12 @@ def _run_world_model(args: argparse.Namespace) -> int:
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_world_model import train_world_model
 
-    overrides = {**({"tag": False} if args.no_tag else {}), **({"fidelity_weight": 0.0} if args.no_fidelity else {})}
+    overrides = {
+        "frame": args.frame,
+        "prior": args.prior,
+        **({"tag": False} if args.no_tag else {}),
+        **({"fidelity_weight": 0.0} if args.no_fidelity else {}),
+    }
     config = forecaster_preset(args.preset, **overrides)
     summary = train_world_model(
         args.data,
@@ -95,7 +128,7 @@ def _run_world_model(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    check_out_outside(args.out, data=args.data)
+    check_out_outside(args.out, data=args.data, counterfactual=args.counterfactual)
     # Imported here: it loads torch, and `adr1` builds every sub-command's parser without torch.
     from adr1.world_model.train_tokenizer import train_tokenizer
 
@@ -107,6 +140,8 @@ def _run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         validation_frames=args.validation_frames,
         device=args.device,
+        frame=args.frame,
+        counterfactual=args.counterfactual,
     )
     if not is_main_process():
         return 0  # under torchrun rank 0 reports

@@ -1,8 +1,9 @@
 """The trajectory-conditioned forecaster: an encoder–decoder transformer over scene tokens.
 
 Inputs are tokenizer latents (codebook vectors) ``float[B, T, D, h, w]`` on the latent grid of
-the anchor frame and commanded rear-axle poses ``float[B, F, 3]`` ``(x, y, yaw)`` (m, rad) at
-future frames 1..F. ``patch`` x ``patch`` latent cells merge into one token, so a frame is
+the model's frame (``ForecasterConfig.frame``: each frame ego-centred at its own pose, or all in
+the anchor frame) and commanded rear-axle poses ``float[B, F, 3]`` ``(x, y, yaw)`` (m, rad, anchor
+frame) at future frames 1..F. ``patch`` x ``patch`` latent cells merge into one token, so a frame is
 ``S = h' * w'`` tokens (``ForecasterConfig.token_shape``).
 
 * The **encoder** reads the H history frames plus F trajectory tokens (one pose embedding per
@@ -12,8 +13,15 @@ future frames 1..F. ``patch`` x ``patch`` latent cells merge into one token, so 
 * The **decoder** produces future frame k from the tokens of frame k - 1 (the last history
   frame for k = 1): spatial self-attention within the frame, causal temporal self-attention
   over the future frames, cross-attention to the encoded history at the same token position.
-  Each decoder token also gets an embedding of the commanded pose of step k as seen from that
-  token (its offset to the ego in the ego's frame at step k), so the command is spatial.
+  Each decoder token also gets an embedding of a pose as seen from that token (its offset to
+  the pose, in the pose's axes), so the command is spatial: in the anchor frame the commanded
+  pose of step k; ego-centred, where frame k's grid is centred on the commanded pose k, the
+  commanded pose of step k - 1 in frame k's coordinates (the step's motion).
+* **Prior** (``ForecasterConfig.prior`` other than ``"none"``): the codes of frame k's
+  motion-compensated last frame (:mod:`~adr1.world_model.priors`) enter the decoder tokens of
+  frame k through their own patch projection, and the learned ``copy_logit`` is added to each
+  cell's prior code, so that keeping the prior is the starting point and training learns what
+  changes.
 * The head gives logits over the codebook for every latent cell of every future frame,
   ``float[B, F, h, w, K]``.
 
@@ -27,6 +35,7 @@ frame so far (the same logits up to float rounding, about F/2 times the decoder'
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -99,11 +108,24 @@ def _mlp(d_in: int, d_model: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, d_model), nn.GELU(), nn.Linear(d_model, d_model))
 
 
+@dataclass(frozen=True)
+class Prior:
+    """The prior of future frames: ``latents`` float[B, F', D, h, w] and ``codes`` int64[B, F', h, w]."""
+
+    latents: torch.Tensor
+    codes: torch.Tensor
+
+    def frames(self, steps: slice) -> Prior:
+        """The prior of future frames ``steps`` (0-based)."""
+        return Prior(self.latents[:, steps], self.codes[:, steps])
+
+
 class Forecaster(nn.Module):
     """Future codebook logits ``[B, F', h, w, K]`` from history latents, decoder inputs and commanded poses.
 
     ``latent_dim`` (D), ``latent_shape`` (h, w) and ``codebook_size`` (K) are the tokenizer's;
-    ``grid`` is the anchor-frame grid the latents cover (for the token positions in metres).
+    ``grid`` is the grid the latents cover (for the token positions in metres, relative to the
+    frame's ego at t (anchor) or at its own pose (ego-centred)).
     """
 
     token_centres: torch.Tensor
@@ -118,6 +140,8 @@ class Forecaster(nn.Module):
         self.token_shape = config.token_shape(self.latent_shape)
         tokens = self.token_shape[0] * self.token_shape[1]
         self.patch_in = nn.Linear(p * p * latent_dim, d)
+        self.prior_in = nn.Linear(p * p * latent_dim, d) if config.prior != "none" else None
+        self.copy_logit = nn.Parameter(torch.tensor(float(config.copy_logit))) if config.prior != "none" else None
         self.spatial_position = nn.Parameter(0.02 * torch.randn(tokens, d))
         self.history_time = nn.Parameter(0.02 * torch.randn(config.history, d))
         self.future_time = nn.Parameter(0.02 * torch.randn(config.future, d))
@@ -149,17 +173,30 @@ class Forecaster(nn.Module):
         if latents.ndim != 5 or tuple(latents.shape[2:]) != want:
             raise ValueError(f"Forecaster: {name} must be [B, T, {', '.join(map(str, want))}] latents, got {list(latents.shape)}")
 
-    def _tokens(self, latents: torch.Tensor) -> torch.Tensor:
-        """Latents ``[B, T, D, h, w]`` → tokens ``[B, T, S, d]`` (zero-padded to whole patches)."""
+    def _tokens(self, latents: torch.Tensor, projection: nn.Linear | None = None) -> torch.Tensor:
+        """Latents ``[B, T, D, h, w]`` → tokens ``[B, T, S, d]`` (zero-padded to whole patches; ``projection`` default ``patch_in``)."""
         b, t, dim, h, w = latents.shape
         p = self.config.patch
         th, tw = self.token_shape
         x = F.pad(latents.reshape(b * t, dim, h, w), (0, tw * p - w, 0, th * p - h))
         x = x.view(b * t, dim, th, p, tw, p).permute(0, 2, 4, 3, 5, 1).reshape(b, t, th * tw, p * p * dim)
-        return self.patch_in(x)
+        return (self.patch_in if projection is None else projection)(x)
+
+    def decoder_poses(self, poses: torch.Tensor) -> torch.Tensor:
+        """``[B, F, 3]``: the pose each future frame's decoder tokens are embedded against, in that frame's grid coordinates.
+
+        Anchor frame: the commanded poses themselves. Ego-centred: the commanded pose of the step
+        before (the origin, the ego at t, for step 1) seen from the commanded pose of the step.
+        """
+        if self.config.frame == "anchor":
+            return poses
+        previous = torch.cat([torch.zeros_like(poses[:, :1]), poses[:, :-1]], dim=1)
+        dx, dy = previous[..., 0] - poses[..., 0], previous[..., 1] - poses[..., 1]
+        cos, sin = torch.cos(poses[..., 2]), torch.sin(poses[..., 2])
+        return torch.stack([cos * dx + sin * dy, cos * dy - sin * dx, previous[..., 2] - poses[..., 2]], dim=-1)
 
     def _relative_pose(self, poses: torch.Tensor) -> torch.Tensor:
-        """``[B, F', S, d]``: each token's offset to the commanded pose of each step, in that pose's frame, embedded."""
+        """``[B, F', S, d]``: each token's offset to the pose of each step (:meth:`decoder_poses`), in that pose's axes, embedded."""
         x, y, yaw = (poses[..., i, None] for i in range(3))
         dx, dy = self.token_centres[:, 0] - x, self.token_centres[:, 1] - y
         cos, sin = torch.cos(yaw), torch.sin(yaw)
@@ -192,13 +229,22 @@ class Forecaster(nn.Module):
         """An empty :class:`DecoderCache` for one rollout of :meth:`decode`."""
         return DecoderCache(len(self.decoder))
 
-    def decode(self, memory: torch.Tensor, inputs: torch.Tensor, poses: torch.Tensor, cache: DecoderCache | None = None) -> torch.Tensor:
+    def decode(
+        self,
+        memory: torch.Tensor,
+        inputs: torch.Tensor,
+        poses: torch.Tensor,
+        cache: DecoderCache | None = None,
+        prior: Prior | None = None,
+    ) -> torch.Tensor:
         """Logits ``[B, F', h, w, K]`` of future frames 1..F' from the latents of frames 0..F'-1 ``[B, F', D, h, w]``.
 
         ``inputs[:, 0]`` is the last history frame; ``inputs[:, k]`` future frame k (true in
         teacher forcing, predicted in a rollout). Output frame k depends on inputs ``0..k`` only.
         With a ``cache`` (:meth:`new_cache`) that has seen frames ``0..j-1``, ``inputs`` are
         frames ``j..j+F'-1`` and the logits are those of future frames ``j+1..j+F'``.
+        ``prior`` (all F future frames; required unless ``config.prior`` is ``"none"``) is the
+        motion-compensated last frame of each future frame.
         """
         self._check("decoder inputs", inputs)
         start = 0 if cache is None else cache.frames
@@ -206,7 +252,13 @@ class Forecaster(nn.Module):
         if not 1 <= frames <= self.config.future - start:
             raise ValueError(f"Forecaster.decode: 1..{self.config.future - start} input frames after {start}, got {frames}")
         steps = slice(start, start + frames)
-        x = self._tokens(inputs) + self.spatial_position + self.future_time[steps, None] + self._relative_pose(poses[:, steps])
+        x = self._tokens(inputs) + self.spatial_position + self.future_time[steps, None]
+        x = x + self._relative_pose(self.decoder_poses(poses)[:, steps])
+        if self.prior_in is not None:
+            if prior is None:
+                raise ValueError(f"Forecaster.decode: a forecaster with prior {self.config.prior!r} needs the prior of its future frames")
+            prior = prior.frames(steps)
+            x = x + self._tokens(prior.latents, self.prior_in)
         for i, block in enumerate(self.decoder):
             x = block(x, memory, None if cache is None else cache.layers[i])
         if cache is not None:
@@ -214,8 +266,11 @@ class Forecaster(nn.Module):
         b = x.shape[0]
         p, (th, tw), (h, w) = self.config.patch, self.token_shape, self.latent_shape
         logits = self.head(self.head_norm(x)).view(b, frames, th, tw, p, p, self.codebook_size)
-        logits = logits.permute(0, 1, 2, 4, 3, 5, 6).reshape(b, frames, th * p, tw * p, self.codebook_size)
-        return logits[:, :, :h, :w]
+        logits = logits.permute(0, 1, 2, 4, 3, 5, 6).reshape(b, frames, th * p, tw * p, self.codebook_size)[:, :, :h, :w]
+        if self.copy_logit is None or prior is None:
+            return logits
+        bonus = self.copy_logit.to(logits.dtype).expand(prior.codes.shape)[..., None]
+        return logits.scatter_add(-1, prior.codes[..., None], bonus)
 
     def forward(
         self,
@@ -223,15 +278,16 @@ class Forecaster(nn.Module):
         inputs: torch.Tensor,
         poses: torch.Tensor,
         resample: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        prior: Prior | None = None,
     ) -> torch.Tensor:
         """Teacher-forced logits ``[B, F', h, w, K]``: :meth:`encode` then :meth:`decode` in one call (what DDP wraps).
 
         ``resample`` (scheduled sampling) maps the code indices ``int64[B, F', h, w]`` the
         teacher-forced decoder predicts (computed without gradient) to the decoder inputs of
-        the pass that is returned; both passes share one encoding of the history.
+        the pass that is returned; both passes share one encoding of the history. ``prior`` as in :meth:`decode`.
         """
         memory = self.encode(history, poses)
         if resample is not None:
             with torch.no_grad():
-                inputs = resample(self.decode(memory, inputs, poses).argmax(dim=-1))
-        return self.decode(memory, inputs, poses)
+                inputs = resample(self.decode(memory, inputs, poses, prior=prior).argmax(dim=-1))
+        return self.decode(memory, inputs, poses, prior=prior)

@@ -3,9 +3,16 @@
 :class:`ImpartialWorldModel` is a :class:`~adr1.world_model.protocol.WorldModel`: ``imagine``
 tokenizes the H history frames, rolls the forecaster out frame by frame for each of the G
 commanded trajectories (anchor-frame rear-axle poses at future frames 1..F) and decodes the
-predicted tokens into class ids and the ego channel. :meth:`ImpartialWorldModel.training_losses`
-is the training objective: cross-entropy on the future tokens (the baseline objective of
-I²-World) plus λ times the ego-trajectory fidelity loss, with scheduled sampling.
+predicted tokens into class ids and the ego channel. It reads and imagines in
+``ForecasterConfig.frame`` (ego-centred by default). With a prior (``ForecasterConfig.prior``)
+it also builds each future frame's motion-compensated last frame (:mod:`~adr1.world_model.priors`)
+and tokenizes it; with ``prior = "voxels"`` every latent cell whose predicted code is the prior's
+keeps the prior's voxels (world and ego, the cell's ``downsample`` x ``downsample`` columns at all
+heights) and only the other cells are decoded: the model says what changes, the prior supplies the rest.
+:meth:`ImpartialWorldModel.training_losses` is the training objective: cross-entropy on the
+future tokens (the baseline objective of I²-World) plus λ times the ego-trajectory fidelity loss,
+with scheduled sampling. Ego-centred, the commanded pose of future frame k in its own frame is the
+origin, so the fidelity loss pulls the decoded ego to the grid centre (the commanded stamp).
 """
 
 from __future__ import annotations
@@ -19,8 +26,9 @@ from torch import nn
 
 from adr1.data.clip import FUTURE
 from adr1.world_model.fidelity import fidelity_loss
-from adr1.world_model.forecaster import Forecaster
+from adr1.world_model.forecaster import Forecaster, Prior
 from adr1.world_model.presets import ForecasterConfig
+from adr1.world_model.priors import motion_compensated_last
 from adr1.world_model.protocol import History, Imagination, check_trajectories
 from adr1.world_model.tokenizer import SceneTokenizer, class_ids
 
@@ -28,8 +36,8 @@ from adr1.world_model.tokenizer import SceneTokenizer, class_ids
 class ImpartialWorldModel(nn.Module):
     """Tokenizer (frozen, eval mode) + :class:`Forecaster`; ``name`` labels it in benchmark tables.
 
-    It is trained and imagines in the anchor frame (``frame = "anchor"``); the benchmark scores
-    it ego-centred by converting its imagination (:mod:`adr1.world_model.frames`).
+    It is trained and imagines in ``frame`` (``config.frame``); a caller working in another frame
+    converts its history and imagination (:mod:`adr1.world_model.frames`).
 
     ``rollout_batch`` bounds how many rollouts are forecast at once and ``decode_batch`` how
     many frames the tokenizer decodes at once in :meth:`imagine` (memory and speed, not results:
@@ -40,8 +48,6 @@ class ImpartialWorldModel(nn.Module):
     over every earlier frame at each step (the reference: logits equal up to float rounding, so
     the same tokens unless two codes tie within it; about F/2 times the decoder's work).
     """
-
-    frame = "anchor"
 
     def __init__(
         self,
@@ -56,11 +62,20 @@ class ImpartialWorldModel(nn.Module):
         if config.future != FUTURE:
             raise ValueError(f"ForecasterConfig.future is {config.future}; clips hold F = {FUTURE} future frames")
         self.name, self.config = name, config
+        self.frame = config.frame
         self.rollout_batch, self.decode_batch, self.cached_rollout = rollout_batch, decode_batch, cached_rollout
         self.tokenizer = tokenizer.eval().requires_grad_(False)
         tc = tokenizer.config
         self.grid = tc.grid
         self.forecaster = Forecaster(config, tc.latent_dim, tc.latent_shape, tc.codebook_size, tc.grid)
+
+    def prior(self, codes: torch.Tensor | None) -> Prior | None:
+        """The forecaster's :class:`Prior` from prior code indices int[B, F, h, w] (``None`` for a model without a prior)."""
+        if self.config.prior == "none":
+            return None
+        if codes is None:
+            raise ValueError(f"world model {self.name!r} forecasts with prior {self.config.prior!r}: give the prior's codes")
+        return Prior(self.latents(codes), codes.long())
 
     def train(self, mode: bool = True) -> ImpartialWorldModel:
         """Train the forecaster only: the tokenizer stays in eval mode (its EMA codebook must not move)."""
@@ -86,6 +101,7 @@ class ImpartialWorldModel(nn.Module):
         generators: list[torch.Generator],
         forecaster: nn.Module | None = None,
         fidelity_weight: float | None = None,
+        prior_codes: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """The loss of one batch and its parts.
 
@@ -96,7 +112,8 @@ class ImpartialWorldModel(nn.Module):
         ``generators``: one per sample, for the scheduled-sampling draws and the frames decoded
         for the fidelity loss (so a sample's draws do not depend on how the batch is sharded);
         ``forecaster``: the module to call (a DDP wrapper of ``self.forecaster``; default itself);
-        ``fidelity_weight``: λ of this step (default ``config.fidelity_weight``; the trainer ramps it).
+        ``fidelity_weight``: λ of this step (default ``config.fidelity_weight``; the trainer ramps it);
+        ``prior_codes`` int64[B, F, h, w]: the codes of each future frame's prior (required with a prior).
         Returns ``total``, ``tokens`` (cross-entropy), ``fidelity`` (m², 0 when off) and
         ``accuracy`` (share of future tokens predicted exactly, detached).
         """
@@ -115,7 +132,7 @@ class ImpartialWorldModel(nn.Module):
             swap = torch.stack([torch.rand(c.future - 1, generator=g) < scheduled_sampling for g in generators]).to(tokens.device)
             if bool(swap.any()):  # with nothing to swap the teacher-forced pass alone gives the same logits
                 resample = partial(self._swap_in, inputs, swap)
-        logits = forecaster(history, inputs, poses, resample)
+        logits = forecaster(history, inputs, poses, resample, self.prior(prior_codes))
         ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), future.reshape(-1))
         parts = {"tokens": ce, "accuracy": (logits.detach().argmax(-1) == future).float().mean()}
         if c.fidelity:
@@ -123,7 +140,10 @@ class ImpartialWorldModel(nn.Module):
             frames = torch.stack([torch.randperm(c.future, generator=g)[:count] for g in generators]).to(tokens.device)
             rows = torch.arange(tokens.shape[0], device=tokens.device)[:, None].expand_as(frames)
             _, ego_logits = self.tokenizer.decode(self.soft_latents(logits[rows, frames].flatten(0, 1)))
-            parts["fidelity"] = fidelity_loss(ego_logits.float(), poses[rows, frames].flatten(0, 1), self.grid)
+            commanded = poses[rows, frames].flatten(0, 1)
+            if self.frame == "ego":
+                commanded = torch.zeros_like(commanded)
+            parts["fidelity"] = fidelity_loss(ego_logits.float(), commanded, self.grid)
             parts["total"] = ce + (c.fidelity_weight if fidelity_weight is None else fidelity_weight) * parts["fidelity"]
         else:
             parts["fidelity"] = torch.zeros((), device=tokens.device)
@@ -137,20 +157,24 @@ class ImpartialWorldModel(nn.Module):
         return mixed
 
     @torch.no_grad()
-    def rollout(self, history: torch.Tensor, poses: torch.Tensor, cached: bool | None = None) -> torch.Tensor:
+    def rollout(
+        self, history: torch.Tensor, poses: torch.Tensor, cached: bool | None = None, prior_codes: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Predicted code indices int64[G, F, h, w] for history indices int[G, H, h, w] and poses float[G, F, 3].
 
         Frame k is the argmax of the forecast made from the predictions of frames 1..k-1.
         ``cached`` (default ``cached_rollout``): decode each frame once with a decoder cache,
-        rather than re-decoding frames 0..k-1 for frame k.
+        rather than re-decoding frames 0..k-1 for frame k. ``prior_codes`` int[G, F, h, w]: the
+        prior's codes (required with a prior).
         """
         latents = self.latents(history)
         memory = self.forecaster.encode(latents, poses)
+        prior = self.prior(prior_codes)
         cache = self.forecaster.new_cache() if (self.cached_rollout if cached is None else cached) else None
         inputs = latents[:, -1:]
         predicted = []
         for _ in range(self.config.future):
-            step = self.forecaster.decode(memory, inputs, poses, cache)[:, -1].argmax(dim=-1)
+            step = self.forecaster.decode(memory, inputs, poses, cache, prior)[:, -1].argmax(dim=-1)
             predicted.append(step)
             frame = self.latents(step)[:, None]
             inputs = frame if cache is not None else torch.cat([inputs, frame], dim=1)
@@ -178,31 +202,43 @@ class ImpartialWorldModel(nn.Module):
             raise ValueError(
                 f"world model {self.name!r} reads {self.config.history} history frames; clip {history.clip_id!r} has {history.num_frames}"
             )
-        device = self.forecaster.head.weight.device
-        semantics = torch.from_numpy(np.array(history.semantics)).to(device)
-        ego = torch.from_numpy(np.array(history.ego)).to(device)
-        return self.tokenizer.encode(semantics, ego)[1]
+        return self.tokenizer.codes(history.semantics, history.ego, 4 * self.decode_batch)
+
+    def keep_prior(self, decoded: tuple[np.ndarray, ...], prior: tuple[np.ndarray, ...], kept: np.ndarray) -> list[np.ndarray]:
+        """Decoded ``(semantics, ego)`` [G, F, X, Y, Z] with the prior's in the latent cells where ``kept`` bool[G, F, h, w]."""
+        d = self.tokenizer.config.downsample
+        columns = kept.repeat(d, axis=2).repeat(d, axis=3)[..., None]
+        return [np.where(columns, p, v) for v, p in zip(decoded, prior)]
 
     def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
         """G imagined futures (class ids and ego) for trajectories float[G, F, 3]; see the module docstring."""
         poses_np = check_trajectories(trajectories, self.config.future, f"world model {self.name!r} trajectories")
         if history.frame != self.frame:
             raise ValueError(
-                f"world model {self.name!r} reads anchor-frame histories; clip {history.clip_id!r} came "
+                f"world model {self.name!r} reads {self.frame}-frame histories; clip {history.clip_id!r} came "
                 f"in the {history.frame} frame (use imagine_in_frame)"
             )
         was_training = self.training
         self.eval()
         try:
             tokens = self.encode_history(history)
-            device = tokens.device
-            poses = torch.from_numpy(poses_np).float().to(device)
+            prior = None if self.config.prior == "none" else motion_compensated_last(history, poses_np)
+            prior_codes = None
+            if prior is not None:
+                shape = (-1, *self.grid.shape)
+                prior_codes = self.tokenizer.codes(prior.semantics.reshape(shape), prior.ego.reshape(shape), 4 * self.decode_batch)
+                prior_codes = prior_codes.view(*poses_np.shape[:2], *prior_codes.shape[1:])
+            poses = torch.from_numpy(poses_np).float().to(tokens.device)
             semantics, ego = [], []
-            for chunk in poses.split(self.rollout_batch):
-                predicted = self.rollout(tokens[None].expand(len(chunk), -1, -1, -1), chunk)
-                sem, eg = self.decode(predicted.flatten(0, 1))
-                semantics.append(sem.view(*predicted.shape[:2], *sem.shape[1:]))
-                ego.append(eg.view(*predicted.shape[:2], *eg.shape[1:]))
+            for start in range(0, len(poses), self.rollout_batch):
+                chunk = slice(start, start + self.rollout_batch)
+                codes = None if prior_codes is None else prior_codes[chunk]
+                predicted = self.rollout(tokens[None].expand(len(poses[chunk]), -1, -1, -1), poses[chunk], prior_codes=codes)
+                sem, eg = (a.view(*predicted.shape[:2], *a.shape[1:]).cpu().numpy() for a in self.decode(predicted.flatten(0, 1)))
+                if prior is not None and codes is not None and self.config.prior == "voxels":
+                    sem, eg = self.keep_prior((sem, eg), (prior.semantics[chunk], prior.ego[chunk]), (predicted == codes).cpu().numpy())
+                semantics.append(sem)
+                ego.append(eg)
         finally:
             self.train(was_training)
-        return Imagination(torch.cat(semantics).cpu().numpy(), torch.cat(ego).cpu().numpy())
+        return Imagination(np.concatenate(semantics), np.concatenate(ego))

@@ -33,6 +33,10 @@ from adr1.occupancy.grid import OCC3D, TINY, GridSpec
 from adr1.train.settings import TrainSettings
 
 CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
+FRAMES: tuple[str, ...] = ("ego", "anchor")
+"""Frame conventions a learned world model can be trained and imagine in (:mod:`adr1.occupancy.frames`)."""
+PRIORS: tuple[str, ...] = ("voxels", "tokens", "none")
+"""How a forecaster uses the motion-compensated last frame (:mod:`adr1.world_model.priors`)."""
 """Per-voxel class losses :func:`adr1.world_model.losses.tokenizer_loss` knows."""
 
 
@@ -150,10 +154,24 @@ class ForecasterConfig(Config):
     future frame the model's own prediction of the previous one with a probability that grows
     linearly from 0 to ``scheduled_sampling_max`` over the first ``scheduled_sampling_ramp``
     share of training.
+
+    ``frame`` is the convention the model reads its history in and imagines in (``"ego"``: each
+    frame in the ego frame at its own pose, the commanded one for the future; ``"anchor"``: the
+    clip's storage frame). ``prior`` is how it uses the motion-compensated last frame
+    (:mod:`adr1.world_model.priors`): ``"tokens"`` feeds the prior's codes to the decoder and adds
+    ``copy_logit`` to each cell's prior code; ``"voxels"`` does that and, where the predicted code
+    is the prior's, keeps the prior's voxels instead of decoding the code; ``"none"`` forecasts
+    without it (the model as it was before issue 13).
     """
 
     name: str
     """Preset name."""
+    frame: str = field(default="ego", metadata=choices(FRAMES))
+    """Frame the model reads and imagines in: ego (per-frame ego-centred) or anchor."""
+    prior: str = field(default="voxels", metadata=choices(PRIORS))
+    """Motion-compensated last frame as a prior: voxels (copy its voxels where the code is kept), tokens, or none."""
+    copy_logit: float = 4.0
+    """Initial bonus added to the logit of each cell's prior code (learned; with prior none unused)."""
     history: int = 4
     """H: history frames read."""
     future: int = 6
@@ -195,6 +213,12 @@ class ForecasterConfig(Config):
         for name in ("history", "future", "patch", "d_model", "heads", "encoder_layers", "decoder_layers", "mlp_ratio", "tag_channels"):
             if int(getattr(self, name)) <= 0:
                 raise ConfigError(f"ForecasterConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.frame not in FRAMES:
+            raise ConfigError(f"ForecasterConfig.frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.prior not in PRIORS:
+            raise ConfigError(f"ForecasterConfig.prior must be one of {PRIORS}, got {self.prior!r}")
+        if not math.isfinite(self.copy_logit):
+            raise ConfigError(f"ForecasterConfig.copy_logit must be a finite number, got {self.copy_logit}")
         if self.d_model % self.heads:
             raise ConfigError(f"ForecasterConfig.d_model={self.d_model} must be divisible by heads={self.heads}")
         if not (math.isfinite(self.pose_scale) and self.pose_scale > 0):

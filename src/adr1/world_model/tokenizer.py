@@ -11,6 +11,7 @@ decoder upsamples back to ``(C+1)*Z`` channels: class logits ``[B, C, X, Y, Z]``
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 from vector_quantize_pytorch import VectorQuantize
@@ -165,6 +166,16 @@ class SceneTokenizer(nn.Module):
         bev = voxels.permute(0, 4, 3, 1, 2).reshape(b, -1, x, y)
         quantised, indices, vq_loss = self.quantizer(self.encoder(bev))
         return quantised, indices, vq_loss
+
+    @torch.no_grad()
+    def codes(self, semantics: np.ndarray, ego: np.ndarray, batch_frames: int = 32) -> torch.Tensor:
+        """Code indices int64[N, h, w] of frames uint8/bool[N, X, Y, Z], ``batch_frames`` at a time, on the tokenizer's device.
+
+        Call it in eval mode: in training mode it moves the codebook.
+        """
+        device = next(self.parameters()).device
+        sem, body = (torch.from_numpy(np.array(a, copy=True)).to(device) for a in (semantics, ego))
+        return torch.cat([self.encode(s, e)[1] for s, e in zip(sem.split(batch_frames), body.split(batch_frames))])
 
     def decode(self, latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Decode latents float[B, D, h, w] into ``(class_logits float[B, C, X, Y, Z], ego_logits float[B, X, Y, Z])``."""

@@ -40,8 +40,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from adr1.data.store import DatasetStore
+from adr1.data.frames import FrameWindow
+from adr1.data.store import DatasetStore, open_store
 from adr1.io.atomic import atomic_write_bytes
+from adr1.occupancy.frames import check_frame
 from adr1.train.batches import EpochBatches
 from adr1.train.checkpoint import CONFIG_FILE, MODEL, CheckpointError, load_model, read_config, save_checkpoint
 from adr1.train.curves import plot_training_curves
@@ -66,7 +68,13 @@ PRIOR_BATCHES = 4
 
 
 class FrameSampler:
-    """Every frame of every clip of one split; item ``i`` is frame ``i % T`` of clip ``i // T``.
+    """Every frame of every clip of one split (and of every clip of ``extra`` stores), in convention ``frame``;
+    item ``i`` is frame ``i % T`` of clip ``i // T``.
+
+    Ego-centred (``frame = "ego"``) frame k of a clip is seen from the clip's pose k: for a
+    counterfactual clip the future frames are the logged world warped into the counterfactual
+    ego frames, where the ego may overlap an obstacle or stand off the road
+    (:meth:`~adr1.data.frames.FrameWindow.in_frame`).
 
     ``batch(step, size)`` gives the frames of training step ``step`` (0-based): an epoch-wise
     permutation seeded by ``(seed, epoch)`` (:class:`~adr1.train.batches.EpochBatches`), so any
@@ -75,27 +83,32 @@ class FrameSampler:
     (a split of 360 ten-frame clips of the tiny grid: 360 MB), so no step waits for the disk.
     """
 
-    def __init__(self, store: DatasetStore, split: str, seed: int) -> None:
-        self.store = store
-        self.ids = [e["id"] for e in store.entries(split=split)]
-        if not self.ids:
+    def __init__(self, store: DatasetStore, split: str, seed: int, frame: str = "ego", extra: Sequence[DatasetStore] = ()) -> None:
+        self.frame = check_frame(frame, "tokenizer frame")
+        self.clips = [(store, e["id"]) for e in store.entries(split=split)]
+        if not self.clips:
             raise ValueError(f"store {store.root}: split {split!r} has no items (splits: {store.splits()})")
-        self.frames = store.load_clip(self.ids[0]).num_frames
+        for other in extra:
+            store.grid.require_same(other.grid, f"store {other.root} against store {store.root}")
+            self.clips += [(other, e["id"]) for e in other.entries()]
+        self.frames = store.load_clip(self.clips[0][1]).num_frames
         self.seed = seed
         self._clips: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.order = EpochBatches(len(self), self._epoch_order)
 
     def __len__(self) -> int:
-        return len(self.ids) * self.frames
+        return len(self.clips) * self.frames
 
     def _clip_arrays(self, clip_index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(semantics uint8[T, X, Y, Z], ego, valid)`` of one clip, ego and valid as ``np.packbits`` of each flat frame."""
         if clip_index not in self._clips:
-            clip = self.store.load_clip(self.ids[clip_index])
+            store, clip_id = self.clips[clip_index]
+            clip = store.load_clip(clip_id)
             if clip.num_frames != self.frames:
-                raise ValueError(f"store {self.store.root}: clip {clip.id!r} has {clip.num_frames} frames, the first has {self.frames}")
-            ego, valid = (np.packbits(np.asarray(m, dtype=bool).reshape(self.frames, -1), axis=1) for m in (clip.ego, clip.valid))
-            self._clips[clip_index] = (np.asarray(clip.semantics, dtype=np.uint8), ego, valid)
+                raise ValueError(f"store {store.root}: clip {clip.id!r} has {clip.num_frames} frames, the first has {self.frames}")
+            window = FrameWindow.of_clip(clip, 0, clip.num_frames).in_frame(self.frame)
+            ego, valid = (np.packbits(np.asarray(m, dtype=bool).reshape(self.frames, -1), axis=1) for m in (window.ego, window.valid))
+            self._clips[clip_index] = (np.asarray(window.semantics, dtype=np.uint8), ego, valid)
         return self._clips[clip_index]
 
     def _epoch_order(self, epoch: int) -> torch.Tensor:
@@ -192,11 +205,13 @@ def plot_loss_curve(records: Sequence[dict[str, Any]], path: Path) -> Path:
     )
 
 
-def _validation_batches(store: DatasetStore, split: str, frames: int, batch_size: int, seed: int) -> list[dict[str, torch.Tensor]]:
-    """The first ``frames`` frames (in the seeded order) of the store's ``split``, or none without that split."""
+def _validation_batches(
+    store: DatasetStore, split: str, frames: int, batch_size: int, seed: int, frame: str
+) -> list[dict[str, torch.Tensor]]:
+    """The first ``frames`` frames (in the seeded order, convention ``frame``) of the store's ``split``, or none without that split."""
     if frames <= 0 or split not in store.splits():
         return []
-    sampler = FrameSampler(store, split, seed)
+    sampler = FrameSampler(store, split, seed, frame)
     size = min(batch_size, frames)
     batches = [sampler.batch(step, size) for step in range(-(-frames // size))]
     left = frames - size * (len(batches) - 1)
@@ -221,8 +236,9 @@ class _TokenizerTrainer:
         ctx: DistributedContext,
         device: torch.device,
         lovasz: str = "histogram",
+        data: dict[str, Any] | None = None,
     ) -> None:
-        self.lovasz = lovasz
+        self.lovasz, self.data = lovasz, data or {}
         self.generators: dict[str, torch.Generator] = {}
         self.config, self.sampler, self.validation, self.settings = config, sampler, validation, settings
         self.split, self.out = split, out
@@ -242,7 +258,7 @@ class _TokenizerTrainer:
         return self.model.parameters()
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"config": self.config.to_dict(), "split": self.split}
+        return {"config": self.config.to_dict(), "split": self.split, "data": self.data}
 
     def begin(self, start: int) -> None:
         self.forward = self.ctx.wrap(self.model, self.device)
@@ -290,8 +306,15 @@ def train_tokenizer(
     validation_split: str = "val",
     device: str = DEFAULT_DEVICE,
     lovasz: str = "histogram",
+    frame: str = "ego",
+    counterfactual: DatasetStore | str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) a tokenizer to ``settings.steps`` total steps on ``device``; returns a summary dict.
+
+    It reads every frame of the store's ``split`` and, with ``counterfactual`` (a pool of
+    ``adr1 synthesize``), every frame of that pool too, in convention ``frame`` (``"ego"``:
+    each frame ego-centred at its own pose; ``"anchor"``: as stored); validation frames are seen
+    in the same convention. Both are recorded in ``config.json`` (``data``) and are part of the resume key.
 
     ``preset`` is a preset name or a :class:`TokenizerConfig`; its grid must be the store's.
     A checkpoint already in ``out_dir`` is resumed (its config and settings must equal this
@@ -309,7 +332,17 @@ def train_tokenizer(
     ctx = DistributedContext.setup(device=device)
     try:
         return _train(
-            ctx, store_or_path, Path(out_dir), preset, settings, progress, split, validation_frames, validation_split, device, lovasz
+            ctx,
+            store_or_path,
+            Path(out_dir),
+            preset,
+            settings,
+            progress,
+            (split, validation_frames, validation_split),
+            device,
+            lovasz,
+            frame,
+            counterfactual,
         )
     finally:
         ctx.close()
@@ -322,22 +355,25 @@ def _train(
     preset: str | TokenizerConfig,
     settings: TrainSettings,
     progress: bool,
-    split: str,
-    validation_frames: int,
-    validation_split: str,
+    splits: tuple[str, int, str],
     device: str,
     lovasz: str,
+    frame: str,
+    counterfactual: DatasetStore | str | os.PathLike[str] | None,
 ) -> dict[str, Any]:
+    split, validation_frames, validation_split = splits
     if lovasz not in LOVASZ_MODES:
         raise ValueError(f"train_tokenizer: lovasz must be one of {LOVASZ_MODES}, got {lovasz!r}")
     if settings.batch_size % ctx.world:
         raise ValueError(f"batch size {settings.batch_size} must be divisible by the {ctx.world} processes")
-    store = store_or_path if isinstance(store_or_path, DatasetStore) else DatasetStore.open(store_or_path)
+    store = open_store(store_or_path)
     config = tokenizer_preset(preset) if isinstance(preset, str) else preset
     store.grid.require_same(config.grid, f"tokenizer preset {config.name!r} vs store {store.root}")
     refuse_old_format(out)
-    sampler = FrameSampler(store, split, settings.seed)
-    validation = _validation_batches(store, validation_split, validation_frames, settings.batch_size, settings.seed)
-    trainer = _TokenizerTrainer(config, sampler, validation, settings, split, out, ctx, ctx.device(device), lovasz)
+    extra = [] if counterfactual is None else [open_store(counterfactual)]
+    sampler = FrameSampler(store, split, settings.seed, frame, extra)
+    validation = _validation_batches(store, validation_split, validation_frames, settings.batch_size, settings.seed, frame)
+    data = {"frame": sampler.frame, "counterfactual": None if not extra else str(Path(extra[0].root).resolve())}
+    trainer = _TokenizerTrainer(config, sampler, validation, settings, split, out, ctx, ctx.device(device), lovasz, data)
     result = fit(trainer, out, settings, ctx, progress=progress)
     return {"step": result.step, "last": result.records[-1] if result.records else None, "quality": trainer.quality, "out": str(out)}

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from adr1.counterfactual.sampler import MixedSampler
-from adr1.data.store import DatasetStore
+from adr1.data.store import DatasetStore, open_store
 from adr1.io.json_file import read_json_object
 from adr1.train.batches import EpochBatches
 from adr1.train.curves import plot_training_curves
@@ -82,15 +82,17 @@ class TrainingData:
         """The B dataset indices of ``step``."""
         return np.array(self.order.indices(step, batch_size), dtype=np.int64)
 
-    def rows(self, indices: np.ndarray, history: int, future: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """``tokens`` int64[N, H + F, h, w] and future ``poses`` float32[N, F, 3] of dataset indices."""
-        tokens, poses = [], []
+    def rows(self, indices: np.ndarray, history: int, future: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``tokens`` int64[N, H + F, h, w], future ``poses`` float32[N, F, 3] and ``prior`` codes int64[N, F, h, w] of dataset indices."""
+        tokens, poses, prior = [], [], []
         for i in indices:
             table, row = (self.real, i) if i < len(self.real) else (self.counterfactual, i - len(self.real))
             assert table is not None  # indices past the real clips exist only with a counterfactual table
             tokens.append(table.tokens[row, : history + future])
             poses.append(table.poses[row, history : history + future])
-        return torch.from_numpy(np.stack(tokens).astype(np.int64)), torch.from_numpy(np.stack(poses))
+            prior.append(table.prior[row, :future])
+        codes, prior_codes = (torch.from_numpy(np.stack(a).astype(np.int64)) for a in (tokens, prior))
+        return codes, torch.from_numpy(np.stack(poses)), prior_codes
 
 
 def _ramp(share: float, step: int, steps: int) -> float:
@@ -183,12 +185,12 @@ class _ForecasterTrainer:
     def train_step(self, step: int, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
         steps, mine = self.settings.steps, self.rows
         draws = self.training.draws(step, self.settings.batch_size)[mine.start : mine.stop]
-        tokens, poses = (t.to(self.device) for t in self.training.rows(draws, self.config.history, self.config.future))
+        tokens, poses, prior = (t.to(self.device) for t in self.training.rows(draws, self.config.history, self.config.future))
         ss = scheduled_sampling_probability(self.config, step, steps)
         fidelity_weight = fidelity_weight_at(self.config, step, steps)
         with autocast(self.device, self.settings.bf16):
             parts = self.model.training_losses(
-                tokens, poses, ss, _generators(self.settings.seed, step, mine), self.forecaster, fidelity_weight
+                tokens, poses, ss, _generators(self.settings.seed, step, mine), self.forecaster, fidelity_weight, prior
             )
         apply_update(parts["total"], optimizer, list(self.model.forecaster.parameters()), self.settings.grad_clip)
         logged = self.ctx.mean({k: float(v.detach()) for k, v in parts.items()}, self.device)
@@ -214,7 +216,7 @@ class _ForecasterTrainer:
             with torch.no_grad():
                 for start in range(0, clips, size):
                     rows = np.arange(start, min(start + size, clips))
-                    tokens, poses = (t.to(self.device) for t in self.validation.rows(rows, self.config.history, self.config.future))
+                    tokens, poses, prior = (t.to(self.device) for t in self.validation.rows(rows, self.config.history, self.config.future))
                     parts = self.model.training_losses(
                         tokens,
                         poses,
@@ -222,6 +224,7 @@ class _ForecasterTrainer:
                         _generators(self.settings.seed, step, range(start, start + len(rows))),
                         self.model.forecaster,
                         fidelity_weight_at(self.config, step, self.settings.steps),
+                        prior,
                     )
                     for key in VALIDATION_KEYS:
                         sums[key] += float(parts[key]) * len(rows)
@@ -281,7 +284,7 @@ def _train(
 ) -> dict[str, Any]:
     device = ctx.device(device_name)
     config = forecaster_preset(preset) if isinstance(preset, str) else preset
-    store = data if isinstance(data, DatasetStore) else DatasetStore.open(data)
+    store = open_store(data)
     if mixing.real_ratio < 1.0 and counterfactual is None:
         raise ValueError("a counterfactual pool is needed for a real ratio below 1 (pass --counterfactual DIR, or --no-counterfactual)")
     if settings.batch_size % ctx.world:
@@ -292,16 +295,17 @@ def _train(
     cache = Path(tokenizer_dir) / "tokens"
     cf_store = None
     if mixing.real_ratio < 1.0 and counterfactual is not None:
-        cf_store = counterfactual if isinstance(counterfactual, DatasetStore) else DatasetStore.open(counterfactual)
+        cf_store = open_store(counterfactual)
     real: TokenTable | None = None
     cf: TokenTable | None = None
     val: TokenTable | None = None
     for turn in ("main", "others"):  # rank 0 fills the cache, the others then read it
         if (turn == "main") == ctx.is_main:
-            real = tokenize_store(tokenizer, store, "train", cache, progress=progress and ctx.is_main)
-            cf = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, progress=progress and ctx.is_main)
+            show = progress and ctx.is_main
+            real = tokenize_store(tokenizer, store, "train", cache, config.frame, progress=show)
+            cf = None if cf_store is None else tokenize_store(tokenizer, cf_store, None, cache, config.frame, progress=show)
             if ctx.is_main and VALIDATION_SPLIT in store.splits():
-                val = tokenize_store(tokenizer, store, VALIDATION_SPLIT, cache, progress=progress)
+                val = tokenize_store(tokenizer, store, VALIDATION_SPLIT, cache, config.frame, progress=progress)
         ctx.barrier()
     assert real is not None  # every rank took one of the two turns
     training = TrainingData(real, cf, mixing.real_ratio, settings.seed)
