@@ -25,7 +25,7 @@ import torch
 
 from adr1.benchmark import run_rfb
 from adr1.benchmark.checks import CHECK_COLUMNS, rfb_checks, risk_check
-from adr1.benchmark.optimism import failure_pairs, path_clearing
+from adr1.benchmark.optimism import command_probe, failure_pairs
 from adr1.benchmark.qualitative import FAILURES, imagination_figures
 from adr1.benchmark.result import RFB_COLUMNS, RFBResult
 from adr1.data.store import DatasetStore
@@ -86,8 +86,11 @@ def ceiling(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
 
 
 def clearing(folder: Path, rfb: DatasetStore) -> dict[str, Any] | None:
-    """Path clearing of the checkpoint in ``folder`` on the pool's failure/original pairs (cached in ``folder/path_clearing.json``)."""
-    return _cached_by_step(folder, "path_clearing.json", lambda: path_clearing(load_world_model(str(folder)), failure_pairs(rfb)))
+    """The command probe (path clearing among it) of the checkpoint in ``folder`` on the pool's failure/original pairs.
+
+    Cached in ``folder/path_clearing.json``.
+    """
+    return _cached_by_step(folder, "path_clearing.json", lambda: command_probe(load_world_model(str(folder)), failure_pairs(rfb)))
 
 
 def _share(value: float | None) -> str:
@@ -101,7 +104,7 @@ def clearing_table(results: dict[str, dict[str, Any] | None]) -> list[str]:
         "## Does the model clear the path it is told to drive? (path clearing)",
         "",
         "Each failure clip is imagined twice from its history: under its unsafe trajectory and under its safe original's "
-        "logged one. Counted inside the unsafe path's V_crit: `path clearing = 1 − obstacles(unsafe) / obstacles(logged)`, "
+        "logged one. Counted inside the unsafe path's V_crit: `path clearing = 1 − Σ obstacles(unsafe) / Σ obstacles(logged)`, "
         "the share of the obstacles the model puts in that path that vanish once it is told to drive there "
         "(0: the command does not move obstacles; 1: every commanded path is emptied). Recall: share of the true "
         "obstacle voxels there that each imagination holds.",
