@@ -8,11 +8,14 @@ conversion exact, so warp-last's numbers are those of copy-last in the anchor fr
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from adr1.benchmark.optimism import COUNT_KEYS, RATIOS, FailurePair, command_probe, failure_pairs, summarize_probe
 from adr1.benchmark.regions import critical_columns
+from adr1.cli import main
 from adr1.data import DatasetStore
 from adr1.occupancy.classes import FREE, OBSTACLE, class_mask
 from adr1.world_model import CopyLastWorldModel, History, Imagination, WarpLastWorldModel
@@ -141,3 +144,26 @@ def test_pairs_come_from_the_source_ids_of_a_pool(tmp_path):
     store.add(crash_clip(), "val", extra={"role": "failure", "source_id": "stop", "log": "log-7"})
     assert [(p.failure.id, p.original.id, p.log) for p in failure_pairs(store)] == [("crash", "stop", "log-7")]
     assert [p.failure.id for p in failure_pairs(store, "val")] == ["crash"] and not list(failure_pairs(store, "test"))
+
+
+def test_rfb_probe_writes_probe_json_and_prints_its_tables(tmp_path, capsys):
+    store = DatasetStore.create(tmp_path / "pool", ROAD_GRID, "pool")
+    store.add(stop_whole(), "test", extra={"role": "safe", "log": "log-1"})
+    store.add(crash_clip(), "test", extra={"role": "failure", "source_id": "stop-whole", "log": "log-1"})
+    out = tmp_path / "rfb"
+    assert main(["rfb", "--world-model", "warp-last", "--data", str(store.root), "--out", str(out), "--probe", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "command probe  model warp-last (imagines in the ego frame)" in printed and f"wrote {out / 'probe.json'}" in printed
+    probe = json.loads((out / "probe.json").read_text())
+    assert probe["model"] == "warp-last" and probe["pairs"] == 1 and probe["per_pair"][0]["log"] == "log-1"
+    assert probe["world_change"] == 0.0 and probe["ego_iou"] == 1.0 and probe["path_clearing"] == 0.0
+    assert json.loads((out / "config.json").read_text())["probe"] is True and not list(out.glob(".*tmp*"))
+
+
+def test_rfb_probe_refuses_a_store_without_pairs_before_any_work(tmp_path, capsys):
+    store = DatasetStore.create(tmp_path / "logs", ROAD_GRID, "logs")
+    store.add(stop_clip(), "test")
+    out = tmp_path / "rfb"
+    assert main(["rfb", "--world-model", "copy-last", "--data", str(store.root), "--out", str(out), "--probe"]) == 2
+    err = capsys.readouterr().err
+    assert "--probe: " in err and "needs an RFB pool" in err and not out.exists()

@@ -73,7 +73,14 @@ def failure_pairs(store: DatasetStore, split: str | None = None) -> Iterator[Fai
         yield FailurePair(store.load_clip(entry["id"]), store.load_clip(entry["source_id"]), log_of(entry))
 
 
-EGO_KEYS: tuple[str, ...] = ("ego_intersection", "ego_union", "ego_frames", "ego_missing_frames", "ego_located_frames", "ego_centroid_error_sum_m")
+EGO_KEYS: tuple[str, ...] = (
+    "ego_intersection",
+    "ego_union",
+    "ego_frames",
+    "ego_missing_frames",
+    "ego_located_frames",
+    "ego_centroid_error_sum_m",
+)
 """The ego counts of one command: voxels of ∩ and ∪ with the stamp, frames with the stamp on the grid, of them those with no
 imagined ego voxel and those with one, and the summed centroid distance (m) over the latter."""
 COUNT_KEYS: tuple[str, ...] = (
@@ -199,8 +206,8 @@ def summarize_probe(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         out[name] = _ratio(totals[num], totals[den])
         ci = None
         if out[name] is not None:
-            per_log = [np.bincount(index, np.array([float(r[key]) for r in records]), len(logs)) for key in (num, den)]
-            interval = ratio_interval(*per_log)
+            numerators, denominators = (np.bincount(index, [float(r[key]) for r in records], len(logs)) for key in (num, den))
+            interval = ratio_interval(numerators, denominators)
             ci = None if not (np.isfinite(interval.low) and np.isfinite(interval.high)) else [interval.low, interval.high]
         out[f"{name}_ci"] = ci
     out.update(totals)

@@ -9,12 +9,13 @@ from adr1.benchmark.result import RFB_TYPE_COLUMNS, RFBResult
 from adr1.data.clip import FAILURE_TYPES
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.fields import json_bytes
-from adr1.table import Table
+from adr1.table import Table, interval_text
 from adr1.viz.clip_views import save_figure_png
 
 RESULT_FILE = "rfb.json"
 CONFIG_FILE = "config.json"
 CHART_FILE = "rfb_per_failure_type.png"
+PROBE_FILE = "probe.json"
 BAR_METRICS: tuple[tuple[str, str, str], ...] = (
     ("g_iou", "G-IoU", "#4c72b0"),
     ("f_iou", "f-IoU", "#dd8452"),
@@ -107,3 +108,63 @@ def write_outputs(result: dict[str, Any], resolved_config: dict[str, Any], out: 
     atomic_write_bytes(paths["config"], json_bytes(resolved_config))
     save_figure_png(per_failure_type_figure(result), paths["chart"])
     return paths
+
+
+def _scaled(value: float | None, scale: float = 100.0) -> float | None:
+    return None if value is None else scale * value
+
+
+def format_probe(probe: dict[str, Any]) -> str:
+    """The command probe (``probe.json``, :func:`~adr1.benchmark.optimism.command_probe`) as text tables, shares in percent."""
+    ds = probe["dataset"]
+    head = (
+        f"command probe  model {probe['model']} (imagines in the {probe['model_frame']} frame)  on {ds['path']}"
+        f" ({probe['pairs']} failure/original pairs from {probe['logs']} logs, {ds['split'] or 'all splits'}); anchor frame;"
+        " percent, 95 % log-bootstrap intervals"
+    )
+    between = Table(
+        ["between the two commands", "value", "95 % interval", "ideal"],
+        [
+            [label, _scaled(probe[key]), interval_text(probe[f"{key}_ci"], 100.0, digits), "0"]
+            for label, key, digits in (
+                ("path clearing (obstacles erased in V_crit)", "path_clearing", 1),
+                ("world change (covered voxels)", "world_change", 3),
+                ("world change in V_crit", "world_change_critical", 3),
+            )
+        ],
+        digits=[0, 3, 0, 0],
+    )
+    ego = Table(
+        ["imagined ego vs the commanded stamp", "IoU", "95 % interval", "centroid error m", "95 % interval", "frames without ego"],
+        [
+            [
+                f"{label} command",
+                _scaled(probe[f"ego_iou{s}"]),
+                interval_text(probe[f"ego_iou{s}_ci"], 100.0),
+                probe[f"ego_centroid_error_m{s}"],
+                interval_text(probe[f"ego_centroid_error_m{s}_ci"], 1.0, 2),
+                f"{probe[f'ego_missing_frames{s}']} of {probe[f'ego_frames{s}']}",
+            ]
+            for label, s in (("unsafe", ""), ("logged", "_logged"))
+        ],
+        digits=[0, 1, 0, 2, 0, 0],
+    )
+    kinds = Table(
+        ["failure type", "pairs", "path clearing", "world change", "ego IoU"],
+        [
+            [kind, row["pairs"], _scaled(row["path_clearing"]), _scaled(row["world_change"]), _scaled(row["ego_iou"])]
+            for kind, row in probe["per_failure_type"].items()
+        ],
+        digits=[0, 0, 1, 3, 1],
+    )
+    ideal = "  ideal: ego IoU 100 and centroid error 0 for the command given, 0 missing frames"
+    caveat = "  a model that ignores the command also scores 0 on path clearing and world change: read them beside the ego rows"
+    blocks = ["\n".join("  " + line for line in t.to_text().splitlines()) for t in (between, ego, kinds)]
+    return "\n\n".join([head, *blocks, f"{ideal}\n{caveat}"])
+
+
+def write_probe(probe: dict[str, Any], out: str | Path) -> Path:
+    """Write ``probe.json`` into folder ``out`` atomically; returns its path."""
+    path = Path(out) / PROBE_FILE
+    atomic_write_bytes(path, json_bytes(probe))
+    return path
