@@ -167,3 +167,11 @@ def test_rfb_probe_refuses_a_store_without_pairs_before_any_work(tmp_path, capsy
     assert main(["rfb", "--world-model", "copy-last", "--data", str(store.root), "--out", str(out), "--probe"]) == 2
     err = capsys.readouterr().err
     assert "--probe: " in err and "needs an RFB pool" in err and not out.exists()
+
+
+def test_an_ego_centred_model_ignoring_the_command_shows_it_in_the_world() -> None:
+    result = command_probe(CopyLastWorldModel(frame="ego"), [(crash_clip(), stop_whole())], progress=False)
+    # Its ego sits at the centre of every frame, as the commanded stamp does there ...
+    assert result["ego_iou"] == result["ego_iou_logged"] == 1.0 and result["ego_centroid_error_m"] == pytest.approx(0.0)
+    # ... but its world travels with the commanded poses: the car drives off ahead of the crash.
+    assert result["world_change"] > 0 and result["world_change_critical"] > 0 and result["path_clearing"] > 0

@@ -191,3 +191,22 @@ def test_iwm_results_checks_include_the_risk_bar() -> None:
         .splitlines()[2]
         .startswith("| iwm | **19.00** | n/a | **15.00** | [20.00, 30.00] | **10.00** | n/a |")
     )
+
+
+def test_probe_reference_tables_each_row_with_its_intervals() -> None:
+    from adr1.benchmark.optimism import COUNT_KEYS, summarize_probe
+
+    probe_reference = load("probe_reference")
+    ego = {"ego_intersection": 10, "ego_union": 10, "ego_frames": 6, "ego_located_frames": 6}
+    records = [
+        {"log": log, "failure_type": "static", **dict.fromkeys(COUNT_KEYS, 0), "world_changed": 1, "world_compared": 100}
+        | ego
+        | {f"{k}_logged": v for k, v in ego.items()}
+        for log in ("a", "b")
+    ]
+    results = {("warp-last", "ego"): summarize_probe(records)}
+    text = "\n".join(probe_reference.tables(results, "pool", "python benchmarks/probe_reference.py", "Machine: test.", 1.0))
+    assert "Pool `pool`: 2 failure/original pairs (2 static) from 2 logs." in text
+    # 1 changed voxel of 100 in either log; nothing in V_crit or in the path, so those are n/a
+    assert "| warp-last | ego | n/a | 1.000 [1.000, 1.000] | n/a | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] |" in text
+    assert "| 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] | 0 / 0 of 12 |\n\nMachine: test. The 1 runs took 1 s." in text

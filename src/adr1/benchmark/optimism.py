@@ -5,8 +5,8 @@ what it misses is missed *because* of the command. :func:`command_probe` asks th
 each failure clip of an RFB pool whose safe original is in the pool too (:func:`failure_pairs`),
 the model imagines the future twice from the failure clip's history, in one call (G = 2): under
 the failure's unsafe trajectory and under the original's logged one. Everything is measured in
-the anchor frame over the future frames 1..F; an ego-centred model's imagination is converted
-into it (:func:`~adr1.world_model.frames.imagine_in_frame`), and the conversion's coverage (the
+the anchor frame over the future frames 1..F (the ego in the model's own frame, below); an
+ego-centred model's imagination is converted into it (:func:`~adr1.world_model.frames.imagine_in_frame`), and the conversion's coverage (the
 anchor voxels whose source lies on the ego-centred grid) says which voxels it can speak for.
 
 - **Path clearing.** Inside the unsafe trajectory's V_crit (the f-IoU region: the ego footprint
@@ -27,7 +27,13 @@ anchor voxels whose source lies on the ego-centred grid) says which voxels it ca
   of the distance (m, BEV) between the centroid of the imagined ego's columns and that of the
   stamp's columns. Frames whose stamp lies off the grid are left out; frames with no imagined ego
   voxel are counted apart (``ego_missing_frames``, ``ego_missing_share``) and left out of the mean.
-  Keys without a suffix are the unsafe command, ``..._logged`` the logged one.
+  Keys without a suffix are the unsafe command, ``..._logged`` the logged one. The ego is measured
+  in the frame the model imagines in, where the commanded stamp stands at the commanded poses
+  (anchor) or at the origin of every frame (ego-centred): the distance is the same in either frame,
+  and the conversion's nearest-label resampling, which would cost a perfect ego-centred stamp much
+  of its IoU, stays out. Ego-centred, these numbers only say the ego is drawn at the centre; there
+  a model that ignores the command shows it in the world change instead, its world travelling with
+  the commanded poses it is converted along.
 
 Every ratio is a ratio of sums over pairs, reported with its 95 % log-bootstrap interval
 (``<name>_ci``, clips of one log resampled together, :func:`adr1.stats.ratio_interval`).
@@ -50,7 +56,7 @@ from adr1.occupancy.ego import NAVSIM_EGO, EgoSpec, stamp_ego
 from adr1.occupancy.frames import to_anchor_frame
 from adr1.occupancy.grid import GridSpec
 from adr1.stats import ratio_interval, unit_index
-from adr1.world_model.frames import imagine_in_frame
+from adr1.world_model.frames import imagination_in_frame, imagine_in_frame
 from adr1.world_model.protocol import History, WorldModel
 
 
@@ -158,9 +164,10 @@ def probe_pair(
     if original.ego_poses.shape != failure.ego_poses.shape:
         raise ValueError(f"command probe: clip {failure.id!r} and its original {original.id!r} differ in length")
     trajectories = np.stack([failure.ego_poses[h:], original.ego_poses[h:]]).astype(np.float64)
-    history = History.from_clip(failure, getattr(model, "frame", "anchor"), spec)
-    imagined = imagine_in_frame(model, history, trajectories, "anchor")
     grid = failure.grid
+    history = History.from_clip(failure, getattr(model, "frame", "anchor"), spec)
+    native = imagine_in_frame(model, history, trajectories, getattr(model, "frame", "anchor"))
+    imagined = imagination_in_frame(native, grid, trajectories, model.frame, "anchor")
     columns = critical_columns(grid, trajectories[0], None, spec, margin)
     unsafe, logged = (OBSTACLE_TABLE[imagined.semantics[g][:, columns]] for g in (0, 1))
     truth = OBSTACLE_TABLE[failure.semantics[h:][:, columns]]
@@ -179,7 +186,8 @@ def probe_pair(
         "world_compared_critical": int(compared[:, columns].sum()),
     }
     for g, suffix in ((0, ""), (1, "_logged")):
-        counts.update({f"{k}{suffix}": v for k, v in ego_counts(grid, imagined.ego[g], trajectories[g], spec).items()})
+        poses = trajectories[g] if model.frame == "anchor" else np.zeros_like(trajectories[g])
+        counts.update({f"{k}{suffix}": v for k, v in ego_counts(grid, native.ego[g], poses, spec).items()})
     return counts
 
 
