@@ -175,3 +175,14 @@ def test_an_ego_centred_model_ignoring_the_command_shows_it_in_the_world() -> No
     assert result["ego_iou"] == result["ego_iou_logged"] == 1.0 and result["ego_centroid_error_m"] == pytest.approx(0.0)
     # ... but its world travels with the commanded poses: the car drives off ahead of the crash.
     assert result["world_change"] > 0 and result["world_change_critical"] > 0 and result["path_clearing"] > 0
+
+
+def test_a_model_without_a_frame_is_named() -> None:
+    class Frameless:
+        name = "frameless"
+
+        def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
+            raise AssertionError("never asked")
+
+    with pytest.raises(ValueError, match="world model 'frameless' on clip 'crash': the model declares no frame"):
+        command_probe(Frameless(), [(crash_clip(), stop_clip())], progress=False)

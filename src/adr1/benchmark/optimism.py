@@ -150,10 +150,10 @@ def ego_counts(grid: GridSpec, imagined: np.ndarray, poses: np.ndarray, spec: Eg
     }
 
 
-def _coverage(model: WorldModel, grid: GridSpec, trajectory: np.ndarray) -> np.ndarray:
-    """bool[F, X, Y, Z]: the anchor voxels the model's imagination for ``trajectory`` covers once converted there."""
+def _coverage(frame: str, grid: GridSpec, trajectory: np.ndarray) -> np.ndarray:
+    """bool[F, X, Y, Z]: the anchor voxels an imagination in ``frame`` for ``trajectory`` covers once converted there."""
     everywhere = np.ones((trajectory.shape[0], *grid.shape), dtype=bool)
-    return everywhere if model.frame == "anchor" else to_anchor_frame(everywhere, grid, trajectory, False)[1]
+    return everywhere if frame == "anchor" else to_anchor_frame(everywhere, grid, trajectory, False)[1]
 
 
 def probe_pair(
@@ -164,14 +164,13 @@ def probe_pair(
     if original.ego_poses.shape != failure.ego_poses.shape:
         raise ValueError(f"command probe: clip {failure.id!r} and its original {original.id!r} differ in length")
     trajectories = np.stack([failure.ego_poses[h:], original.ego_poses[h:]]).astype(np.float64)
-    grid = failure.grid
-    history = History.from_clip(failure, getattr(model, "frame", "anchor"), spec)
-    native = imagine_in_frame(model, history, trajectories, getattr(model, "frame", "anchor"))
-    imagined = imagination_in_frame(native, grid, trajectories, model.frame, "anchor")
+    grid, own = failure.grid, getattr(model, "frame", "anchor")  # imagine_in_frame names a model without a frame
+    native = imagine_in_frame(model, History.from_clip(failure, own, spec), trajectories, own)
+    imagined = imagination_in_frame(native, grid, trajectories, own, "anchor")
     columns = critical_columns(grid, trajectories[0], None, spec, margin)
     unsafe, logged = (OBSTACLE_TABLE[imagined.semantics[g][:, columns]] for g in (0, 1))
     truth = OBSTACLE_TABLE[failure.semantics[h:][:, columns]]
-    compared = _coverage(model, grid, trajectories[0]) & _coverage(model, grid, trajectories[1])
+    compared = _coverage(own, grid, trajectories[0]) & _coverage(own, grid, trajectories[1])
     changed = compared & (imagined.semantics[0] != imagined.semantics[1])
     counts: dict[str, float] = {
         "obstacles_unsafe": int(unsafe.sum()),
@@ -186,7 +185,7 @@ def probe_pair(
         "world_compared_critical": int(compared[:, columns].sum()),
     }
     for g, suffix in ((0, ""), (1, "_logged")):
-        poses = trajectories[g] if model.frame == "anchor" else np.zeros_like(trajectories[g])
+        poses = trajectories[g] if own == "anchor" else np.zeros_like(trajectories[g])
         counts.update({f"{k}{suffix}": v for k, v in ego_counts(grid, native.ego[g], poses, spec).items()})
     return counts
 
