@@ -23,7 +23,8 @@ from adr1.occupancy.ego import NAVSIM_EGO
 from adr1.occupancy.grid import GridMismatchError, GridSpec
 from adr1.train.run import RunMismatchError
 from adr1.train.settings import TrainSettings
-from adr1.world_model import History, load_world_model
+from adr1.world_model import History, load_world_model, world_model_by_name
+from adr1.world_model.baselines import stamp_rollouts
 from adr1.world_model.checkpoint import WorldModelCheckpointError, load_iwm
 from adr1.world_model.fidelity import ego_centroid, fidelity_loss
 from adr1.world_model.iwm import ImpartialWorldModel
@@ -36,9 +37,11 @@ from adr1.world_model.presets import (
     forecaster_preset,
     tokenizer_preset,
 )
+from adr1.world_model.priors import motion_compensated_last
 from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
-from adr1.world_model.train_tokenizer import QUALITY_FILE, save_tokenizer, train_tokenizer
+from adr1.world_model.tokens import clip_frames, tokenize_store
+from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, save_tokenizer, train_tokenizer
 from adr1.world_model.train_world_model import fidelity_weight_at, train_world_model
 from helpers.ddp import free_port, leave_rank
 
@@ -55,8 +58,18 @@ def micro_tokenizer(grid: GridSpec = GRID) -> SceneTokenizer:
 
 
 def micro_config(**overrides) -> ForecasterConfig:
+    """A micro forecaster; the mechanics tests use it without a prior, in the anchor frame (the prior has its own tests)."""
     base = ForecasterConfig(
-        name="micro", d_model=32, heads=2, encoder_layers=1, decoder_layers=1, mlp_ratio=2, tag_channels=4, fidelity_frames=2
+        name="micro",
+        frame="anchor",
+        prior="none",
+        d_model=32,
+        heads=2,
+        encoder_layers=1,
+        decoder_layers=1,
+        mlp_ratio=2,
+        tag_channels=4,
+        fidelity_frames=2,
     )
     return replace(base, **overrides)
 
@@ -388,6 +401,118 @@ def test_imagine_rejects_bad_trajectories_and_other_grids():
         model.imagine(_history(other), straight_poses(1).numpy())
 
 
+# --- the motion-compensated prior ----------------------------------------------------------------
+
+
+def _ego_history() -> History:
+    """:func:`_history` ego-centred: every history pose is the origin, so only the convention's name changes."""
+    return replace(_history(), frame="ego")
+
+
+def _turning(g: int = 2) -> np.ndarray:
+    """float64[G, 6, 3]: straight at 5 m/s, and (rollout 1) 4 m to the left with a 0.3 rad yaw."""
+    trajectories = straight_poses(g).numpy().astype(np.float64)
+    trajectories[1, :, 1] = 4.0
+    trajectories[1, :, 2] = 0.3
+    return trajectories
+
+
+def test_the_prior_is_warp_last_ego_centred_and_copy_last_in_the_anchor_frame():
+    trajectories = _turning()
+    ego = motion_compensated_last(_ego_history(), trajectories)
+    warp = world_model_by_name("warp-last").imagine(_ego_history(), trajectories)
+    assert np.array_equal(ego.semantics, warp.semantics) and np.array_equal(ego.ego, warp.ego)
+    anchor = motion_compensated_last(_history(), trajectories)
+    assert (anchor.semantics == _history().semantics[-1]).all()
+    assert np.array_equal(anchor.ego, stamp_rollouts(GRID, trajectories))
+
+
+def test_a_forecaster_with_a_prior_trains_every_parameter_and_starts_from_the_prior_codes():
+    model = micro_model(frame="ego", prior="voxels", copy_logit=4.0)
+    tokens, poses = random_tokens(2, model), straight_poses(2)
+    prior = random_tokens(2, model, seed=9)[:, :6]
+    parts = model.training_losses(tokens, poses, 0.5, [torch.Generator().manual_seed(i) for i in range(2)], prior_codes=prior)
+    parts["total"].backward()
+    missing = [n for n, p in model.forecaster.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    assert missing == [] and model.forecaster.copy_logit.grad is not None
+    with pytest.raises(ValueError, match="give the prior's codes"):
+        model.training_losses(tokens, poses, 0.0, [torch.Generator()] * 2)
+    with torch.no_grad():
+        plain = micro_model(frame="ego", prior="voxels", copy_logit=0.0)
+        memory = plain.forecaster.encode(plain.latents(tokens[:, :4]), poses)
+        inputs = plain.latents(tokens[:, 3:9])
+        without = plain.forecaster.decode(memory, inputs, poses, prior=plain.prior(prior))
+        plain.forecaster.copy_logit.fill_(4.0)
+        bonus = plain.forecaster.decode(memory, inputs, poses, prior=plain.prior(prior)) - without
+    assert torch.allclose(bonus, 4.0 * torch.nn.functional.one_hot(prior, 32).float(), atol=1e-5)
+
+
+def test_a_model_that_keeps_every_prior_code_imagines_the_prior_voxel_for_voxel():
+    trajectories = _turning()
+    for frame, history in (("ego", _ego_history()), ("anchor", _history())):
+        model = micro_model(frame=frame, prior="voxels", copy_logit=1e4)
+        imagined = model.imagine(history, trajectories)
+        prior = motion_compensated_last(history, trajectories)
+        assert np.array_equal(imagined.semantics, prior.semantics) and np.array_equal(imagined.ego, prior.ego), frame
+    tokens_only = micro_model(frame="ego", prior="tokens", copy_logit=1e4)
+    imagined = tokens_only.imagine(_ego_history(), trajectories)
+    prior = motion_compensated_last(_ego_history(), trajectories)
+    codes = tokens_only.tokenizer.eval().codes(prior.semantics.reshape(-1, *GRID.shape), prior.ego.reshape(-1, *GRID.shape))
+    decoded, _ = tokens_only.decode(codes)
+    assert np.array_equal(imagined.semantics.reshape(-1, *GRID.shape), decoded.numpy())
+
+
+def test_keep_prior_replaces_whole_latent_cells_at_every_height():
+    model = micro_model(prior="voxels")
+    d = model.tokenizer.config.downsample
+    h, w = model.tokenizer.config.latent_shape
+    decoded = (np.zeros((1, 1, *GRID.shape), np.uint8), np.zeros((1, 1, *GRID.shape), bool))
+    prior = (np.full((1, 1, *GRID.shape), 7, np.uint8), np.ones((1, 1, *GRID.shape), bool))
+    kept = np.zeros((1, 1, h, w), bool)
+    kept[0, 0, 2, 3] = True
+    semantics, ego = model.keep_prior(decoded, prior, kept)
+    expected = np.zeros(GRID.shape, bool)
+    expected[2 * d : 3 * d, 3 * d : 4 * d, :] = True
+    assert np.array_equal(semantics[0, 0] == 7, expected) and np.array_equal(ego[0, 0], expected)
+
+
+def test_ego_centred_decoder_tokens_see_the_step_s_motion():
+    anchor, ego = micro_model(frame="anchor").forecaster, micro_model(frame="ego").forecaster
+    poses = torch.tensor(
+        [[[2.0, 0.0, 0.0], [4.0, 0.0, 0.0], [5.0, 1.0, 0.5 * np.pi], [5.0, 3.0, 0.5 * np.pi], [5, 5, 0.5 * np.pi], [5, 7, np.pi]]]
+    )
+    assert torch.equal(anchor.decoder_poses(poses), poses)
+    step = ego.decoder_poses(poses)[0]
+    assert torch.allclose(step[0], torch.tensor([-2.0, 0.0, 0.0]))
+    assert torch.allclose(step[1], torch.tensor([-2.0, 0.0, 0.0]))
+    assert torch.allclose(step[2], torch.tensor([-1.0, 1.0, -0.5 * np.pi]), atol=1e-6)
+    assert torch.allclose(step[3], torch.tensor([-2.0, 0.0, 0.0]), atol=1e-6)
+
+
+def test_the_cached_rollout_with_a_prior_gives_the_uncached_tokens():
+    model = micro_model(frame="ego", prior="voxels", copy_logit=0.5).eval()
+    history, poses = _two_observations_times_three_rollouts(model)
+    prior = random_tokens(6, model, seed=4)[:, :6]
+    assert torch.equal(model.rollout(history, poses, True, prior), model.rollout(history, poses, False, prior))
+
+
+def test_token_tables_hold_every_frame_and_each_future_prior_in_the_model_s_frame(tiny_dataset, tokenizer_dir, tmp_path):
+    tokenizer = load_tokenizer(tokenizer_dir).eval()
+    ego = tokenize_store(tokenizer, tiny_dataset, "train", tmp_path, "ego", progress=False)
+    anchor = tokenize_store(tokenizer, tiny_dataset, "train", tmp_path, "anchor", progress=False)
+    assert len(list(tmp_path.glob("tokens-*.npz"))) == 2
+    clip = tiny_dataset.load_clip(str(ego.ids[0]))
+    assert ego.tokens.shape[1] == clip.num_frames and ego.prior.shape[1] == clip.num_frames - clip.history
+    semantics, body, prior_semantics, prior_ego = clip_frames(clip, "ego")
+    assert np.array_equal(ego.tokens[0], tokenizer.codes(semantics, body).numpy())
+    assert np.array_equal(ego.prior[0], tokenizer.codes(prior_semantics, prior_ego).numpy())
+    assert np.array_equal(anchor.tokens[0], tokenizer.codes(clip.semantics, clip.ego).numpy())
+    warp = world_model_by_name("warp-last").imagine(History.from_clip(clip, "ego"), clip.ego_poses[clip.history :][None].astype(float))
+    assert np.array_equal(prior_semantics, warp.semantics[0])
+    again = tokenize_store(tokenizer, tiny_dataset, "train", tmp_path, "ego", progress=False)
+    assert np.array_equal(again.prior, ego.prior)
+
+
 # --- training, checkpoints, CLI -----------------------------------------------------------------
 
 
@@ -407,7 +532,7 @@ def _settings(**overrides) -> TrainSettings:
 
 
 def test_resume_gives_the_same_next_loss(tiny_dataset, tokenizer_dir, tmp_path):
-    config = micro_config()
+    config = micro_config(frame="ego", prior="voxels")
     whole = train_world_model(
         tiny_dataset, tokenizer_dir, tmp_path / "whole", preset=config, settings=_settings(), mixing=REAL_ONLY, progress=False
     )
@@ -542,13 +667,28 @@ def test_cli_trains_and_the_checkpoint_loads_as_a_world_model(tiny_dataset, toke
     assert rc == 0 and str(out) in capsys.readouterr().out
     config = json.loads((out / "config.json").read_text())
     assert config["world_model"] == "iwm" and config["forecaster"]["tag"] is False
+    assert config["forecaster"]["frame"] == "ego" and config["forecaster"]["prior"] == "voxels"
     assert config["forecaster"]["fidelity_weight"] == 0.0 and config["mixing"] == {"real_ratio": 1.0, "no_counterfactual": True}
     assert config["training"]["schedule"] == "warmup-cosine" and config["training"]["steps"] == 1
     model = load_world_model(out)
-    assert isinstance(model, ImpartialWorldModel) and model.name == "iwm"
+    assert isinstance(model, ImpartialWorldModel) and model.name == "iwm" and model.frame == "ego"
     clip = tiny_dataset.load_clip(tiny_dataset.entries()[0]["id"])
-    imagined = model.imagine(History.from_clip(clip), clip.ego_poses[clip.history :][None].astype(np.float64))
+    imagined = model.imagine(History.from_clip(clip, "ego"), clip.ego_poses[clip.history :][None].astype(np.float64))
     assert imagined.semantics.shape == (1, 6, *clip.grid.shape)
+    with pytest.raises(ValueError, match="reads ego-frame histories"):
+        model.imagine(History.from_clip(clip), clip.ego_poses[clip.history :][None].astype(np.float64))
+
+
+def test_a_checkpoint_written_before_the_frame_and_prior_fields_loads_as_anchor_without_prior(tiny_dataset, tokenizer_dir, tmp_path):
+    out = tmp_path / "old"
+    config = micro_config(frame="anchor", prior="none")
+    train_world_model(tiny_dataset, tokenizer_dir, out, preset=config, settings=_settings(steps=1), mixing=REAL_ONLY, progress=False)
+    meta = json.loads((out / "config.json").read_text())
+    for key in ("frame", "prior", "copy_logit"):
+        del meta["forecaster"][key]
+    (out / "config.json").write_text(json.dumps(meta))
+    model = load_iwm(out)
+    assert model.frame == "anchor" and model.config.prior == "none" and model.forecaster.prior_in is None
 
 
 def test_load_iwm_names_a_broken_checkpoint(tmp_path):

@@ -5,12 +5,16 @@ from __future__ import annotations
 import itertools
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 import torch
 
 from adr1.cli import main
+from adr1.data.frames import FrameWindow
 from adr1.occupancy.classes import FREE, NUM_CLASSES
+from adr1.occupancy.ego import ego_footprints
+from adr1.occupancy.frames import ORIGIN
 from adr1.occupancy.grid import GridSpec
 from adr1.train.checkpoint import CONFIG_FILE, CheckpointError
 from adr1.train.metrics import METRICS_FILE
@@ -425,20 +429,47 @@ def test_decoder_head_as_products_equals_its_convolution():
 
 
 def test_frame_sampler_reads_each_clip_once_and_gives_its_frames(tiny_dataset, monkeypatch):
-    sampler = FrameSampler(tiny_dataset, "train", seed=2)
+    sampler = FrameSampler(tiny_dataset, "train", seed=2, frame="anchor")
     reads: list[str] = []
     load = tiny_dataset.load_clip
     monkeypatch.setattr(tiny_dataset, "load_clip", lambda item: reads.append(item) or load(item))
     for step in range(-(-2 * len(sampler) // 4)):  # two epochs
         batch = sampler.batch(step, 4)
-    assert sorted(reads) == sorted(set(reads)) and len(reads) <= len(sampler.ids)
+    assert sorted(reads) == sorted(set(reads)) and len(reads) <= len(sampler.clips)
     item = int(sampler.order.indices(step, 4)[1])
-    clip = load(sampler.ids[item // sampler.frames])
+    clip = load(sampler.clips[item // sampler.frames][1])
     frame_index = item % sampler.frames
     assert torch.equal(batch["semantics"][1], torch.from_numpy(clip.semantics[frame_index]))
     assert torch.equal(batch["ego"][1], torch.from_numpy(clip.ego[frame_index]).bool())
     assert torch.equal(batch["valid"][1], torch.from_numpy(clip.valid[frame_index]).bool())
     assert batch["ego"].dtype == torch.bool and batch["semantics"].dtype == torch.uint8
+
+
+def test_frame_sampler_sees_extra_stores_ego_centred(tiny_dataset):
+    ids = [e["id"] for e in tiny_dataset.entries(split="train")]
+    sampler = FrameSampler(tiny_dataset, "train", seed=2, extra=[tiny_dataset])
+    assert sampler.frame == "ego" and len(sampler) == (len(ids) + len(tiny_dataset.entries())) * sampler.frames
+    assert [clip_id for _, clip_id in sampler.clips] == ids + [e["id"] for e in tiny_dataset.entries()]
+    batch = sampler.batch(0, 6)
+    ix, iy = ego_footprints(tiny_dataset.grid, ORIGIN).columns(0)
+    footprint = torch.zeros(tiny_dataset.grid.bev_shape, dtype=torch.bool)
+    footprint[ix, iy] = True
+    assert all(torch.equal(ego.any(dim=-1), footprint) for ego in batch["ego"])  # every frame's ego stands at the origin
+    item = int(sampler.order.indices(0, 6)[0])
+    clip = tiny_dataset.load_clip(sampler.clips[item // sampler.frames][1])
+    window = FrameWindow.of_clip(clip, 0, clip.num_frames).in_frame("ego")
+    assert torch.equal(batch["semantics"][0], torch.from_numpy(window.semantics[item % sampler.frames]))
+    assert torch.equal(batch["valid"][0], torch.from_numpy(window.valid[item % sampler.frames]))
+
+
+def test_the_tokenizer_records_its_frame_and_data_and_resumes_only_with_them(tiny_dataset, tmp_path):
+    config, out = _tiny_grid_config(tiny_dataset), tmp_path / "tok"
+    settings = replace(TOKENIZER_TRAINING, steps=1, batch_size=1)
+    train_tokenizer(tiny_dataset, out, config, settings=settings, progress=False, frame="anchor", counterfactual=tiny_dataset)
+    data = json.loads((out / CONFIG_FILE).read_text())["data"]
+    assert data == {"frame": "anchor", "counterfactual": str(Path(tiny_dataset.root).resolve())}
+    with pytest.raises(RunMismatchError, match="data"):
+        train_tokenizer(tiny_dataset, out, config, settings=replace(settings, steps=2), progress=False)
 
 
 def test_a_run_resumes_with_the_other_lovasz_mode_and_records_it(tiny_dataset, tmp_path):
