@@ -33,7 +33,7 @@ from adr1.world_model.checkpoint import load_iwm
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import WORLD_MODEL_TRAINING, forecaster_preset, tokenizer_preset
 from adr1.world_model.tokenizer import SceneTokenizer, parameter_count
-from adr1.world_model.tokens import TokenTable
+from adr1.world_model.tokens import TokenTable, clip_frames
 from adr1.world_model.train_world_model import TrainingData, _ForecasterTrainer
 from report import command_line, load_average, machine_line, report_text, write_report
 from timing import median_time, median_times
@@ -79,12 +79,13 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
         )
         poses = torch.from_numpy(trajectories).float()
         batch = tokens[None].expand(g, -1, -1, -1)
+        codes = (model.motion_prior(history, trajectories) or (None, None))[1]
         roll_new, roll_old = median_times(
-            [lambda: model.rollout(batch, poses, cached=True), lambda: model.rollout(batch, poses, cached=False)], repeats
+            [lambda: model.rollout(batch, poses, True, codes), lambda: model.rollout(batch, poses, False, codes)], repeats
         )
         a, b = _imagine(model, history, trajectories, True), _imagine(model, history, trajectories, False)
         same = np.array_equal(a.semantics, b.semantics) and np.array_equal(a.ego, b.ego)
-        frames = model.rollout(batch, poses).flatten(0, 1)
+        frames = model.rollout(batch, poses, prior_codes=codes).flatten(0, 1)
         distinct = len(torch.unique(frames.flatten(1), dim=0))
         decoded.append(frames)
         lines.append(
@@ -125,12 +126,13 @@ def training_steps(store: DatasetStore, repeats: int, model: ImpartialWorldModel
 
 def forecaster_steps(model: ImpartialWorldModel, store: DatasetStore, repeats: int, clips: int = 8) -> list[str]:
     """Seconds per real training step of ``model``'s forecaster (``train-world-model``'s step) on the first ``clips`` clips."""
-    with torch.no_grad():
-        rows = [store.load_clip(e["id"]) for e in store.entries()[:clips]]
-        tokens = [model.tokenizer.encode(torch.from_numpy(c.semantics.astype(np.int64)), torch.from_numpy(c.ego))[1] for c in rows]
+    rows = [store.load_clip(e["id"]) for e in store.entries()[:clips]]
+    frames = [clip_frames(c, model.frame) for c in rows]
+    codes = [[model.tokenizer.codes(s, e).numpy().astype(np.int16) for s, e in ((f[0], f[1]), (f[2], f[3]))] for f in frames]
     table = TokenTable(
         ids=np.array([c.id for c in rows]),
-        tokens=torch.stack(tokens).numpy().astype(np.int16),
+        tokens=np.stack([c[0] for c in codes]),
+        prior=np.stack([c[1] for c in codes]),
         poses=np.stack([np.asarray(c.ego_poses, dtype=np.float32) for c in rows]),
     )
     lines = []

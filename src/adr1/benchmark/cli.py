@@ -22,9 +22,9 @@ from typing import Any
 
 import adr1
 from adr1.benchmark.config import RFBConfig
-from adr1.benchmark.optimism import command_probe, failure_entries, failure_pairs
+from adr1.benchmark.optimism import failure_entries
 from adr1.benchmark.report import format_probe, format_table, write_outputs, write_probe
-from adr1.benchmark.runner import run_rfb
+from adr1.benchmark.runner import run_probe, run_rfb
 from adr1.config import RawHelpFormatter, add_config_flags, config_from_args
 from adr1.data.store import SPLITS, open_store
 from adr1.io.paths import check_out_outside
@@ -88,17 +88,7 @@ def run_cli(args: argparse.Namespace) -> int:
     print(format_table(result))
     print(f"wrote {paths['result']}, {paths['config']} and {paths['chart']}")
     if args.probe:
-        measured = command_probe(
-            model, failure_pairs(store, args.split), spec=config.reward.ego, margin=config.crit_margin_m, progress=not args.quiet
-        )
-        probe = {
-            "model": model.name,
-            "model_frame": model.frame,
-            "dataset": result["dataset"],
-            "crit_margin_m": config.crit_margin_m,
-            "units": "shares (0..1), metres",
-            **measured,
-        }
+        probe = run_probe(model, store, args.split, config, progress=not args.quiet)
         print(format_probe(probe))
         print(f"wrote {write_probe(probe, args.out)}")
     return 0

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from adr1.benchmark.config import RFBConfig
 from adr1.benchmark.metrics import RFBMetrics
+from adr1.benchmark.optimism import command_probe, failure_pairs
 from adr1.benchmark.result import RESULT_UNITS
 from adr1.counterfactual.pools import log_of
 from adr1.data.store import SPLITS, DatasetStore, open_store
@@ -66,8 +67,29 @@ def run_rfb(
     return {
         "model": model.name,
         "model_frame": model.frame,
-        "dataset": {"path": str(Path(store.root).resolve()), "name": store.name, "split": split},
+        "dataset": dataset_record(store, split),
         "units": RESULT_UNITS,
         **metrics.result(),
         "config": config.to_dict(),
+    }
+
+
+def dataset_record(store: DatasetStore, split: str | None) -> dict[str, Any]:
+    """``{path, name, split}`` of the store a result was measured on."""
+    return {"path": str(Path(store.root).resolve()), "name": store.name, "split": split}
+
+
+def run_probe(
+    model: WorldModel, store: DatasetStore, split: str | None = None, config: RFBConfig = RFBConfig(), progress: bool = True
+) -> dict[str, Any]:
+    """The command probe (:func:`~adr1.benchmark.optimism.command_probe`) of ``model`` on the failure/original pairs of ``store``
+    (``split``: only those), with the ego and V_crit margin of ``config``; the record ``probe.json`` holds."""
+    measured = command_probe(model, failure_pairs(store, split), spec=config.reward.ego, margin=config.crit_margin_m, progress=progress)
+    return {
+        "model": model.name,
+        "model_frame": model.frame,
+        "dataset": dataset_record(store, split),
+        "crit_margin_m": config.crit_margin_m,
+        "units": "shares (0..1), metres",
+        **measured,
     }

@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from adr1.benchmark.config import RFBConfig
-from adr1.benchmark.report import write_outputs
-from adr1.benchmark.runner import run_rfb
+from adr1.benchmark.report import write_outputs, write_probe
+from adr1.benchmark.runner import run_probe, run_rfb
 from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import synthesize
 from adr1.data.store import DatasetStore
@@ -56,6 +56,8 @@ from adr1.world_model.train_world_model import train_world_model
 
 RFB_FRAME = "ego"
 """The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
+PROBED_MODELS = ("copy-last", "warp-last", "optimistic", "iwm")
+"""The RFB rows that also get the command probe (``rfb/<name>/probe.json``): the learned models and the trivial ones beside them."""
 
 
 def generate_stage(demo: Demo) -> None:
@@ -134,6 +136,8 @@ def rfb_stage(demo: Demo) -> None:
         model = to_device(load_world_model(source, data=data, frame=config.frame), demo.device)
         result = run_rfb(model, data, config=config, progress=demo.progress)
         result["model"] = name
+        if name in PROBED_MODELS:
+            write_probe(run_probe(model, data, config=config, progress=demo.progress), demo.rfb(name))
         write_outputs(result, {"model": source, "data": str(data.root), "rfb": result["config"]}, demo.rfb(name))
 
 

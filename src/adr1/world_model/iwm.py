@@ -210,6 +210,15 @@ class ImpartialWorldModel(nn.Module):
         columns = kept.repeat(d, axis=2).repeat(d, axis=3)[..., None]
         return [np.where(columns, p, v) for v, p in zip(decoded, prior)]
 
+    def motion_prior(self, history: History, trajectories: np.ndarray) -> tuple[Imagination, torch.Tensor] | None:
+        """The prior of each future frame of trajectories float[G, F, 3] and its codes int64[G, F, h, w]; ``None`` without a prior."""
+        if self.config.prior == "none":
+            return None
+        prior = motion_compensated_last(history, trajectories)
+        shape = (-1, *self.grid.shape)
+        codes = self.tokenizer.codes(prior.semantics.reshape(shape), prior.ego.reshape(shape), 4 * self.decode_batch)
+        return prior, codes.view(*prior.semantics.shape[:2], *codes.shape[1:])
+
     def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
         """G imagined futures (class ids and ego) for trajectories float[G, F, 3]; see the module docstring."""
         poses_np = check_trajectories(trajectories, self.config.future, f"world model {self.name!r} trajectories")
@@ -222,12 +231,7 @@ class ImpartialWorldModel(nn.Module):
         self.eval()
         try:
             tokens = self.encode_history(history)
-            prior = None if self.config.prior == "none" else motion_compensated_last(history, poses_np)
-            prior_codes = None
-            if prior is not None:
-                shape = (-1, *self.grid.shape)
-                prior_codes = self.tokenizer.codes(prior.semantics.reshape(shape), prior.ego.reshape(shape), 4 * self.decode_batch)
-                prior_codes = prior_codes.view(*poses_np.shape[:2], *prior_codes.shape[1:])
+            prior, prior_codes = self.motion_prior(history, poses_np) or (None, None)
             poses = torch.from_numpy(poses_np).float().to(tokens.device)
             semantics, ego = [], []
             for start in range(0, len(poses), self.rollout_batch):
