@@ -64,6 +64,10 @@ def page(results: dict[str, Any], run: Path, command: str, kept_reading: str) ->
         "",
         tables["rfb_paired"],
         "",
+        "Command probe (the same models imagined under the unsafe and the logged command; percent, anchor frame):",
+        "",
+        tables["probe"],
+        "",
         "## PDM score",
         "",
         f"The curated test split: {curation_text(next(iter(results['pdm'].values())))}. ×100 as in NAVSIM tables; "

@@ -9,7 +9,7 @@ from adr1.benchmark.result import RFB_TYPE_COLUMNS, RFBResult
 from adr1.data.clip import FAILURE_TYPES
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.fields import json_bytes
-from adr1.table import Table, interval_text
+from adr1.table import Column, Table, interval_text
 from adr1.viz.clip_views import save_figure_png
 
 RESULT_FILE = "rfb.json"
@@ -161,6 +161,20 @@ def format_probe(probe: dict[str, Any]) -> str:
     caveat = "  a model that ignores the command also scores 0 on path clearing and world change: read them beside the ego rows"
     blocks = ["\n".join("  " + line for line in t.to_text().splitlines()) for t in (between, ego, kinds)]
     return "\n\n".join([head, *blocks, f"{ideal}\n{caveat}"])
+
+
+PROBE_COLUMNS: tuple[Column, ...] = (
+    Column("pairs", "pairs", digits=0),
+    Column("path clearing", "path_clearing", 100.0),
+    Column("95 % CI", "path_clearing_ci", 100.0, shown="interval"),
+    Column("world change", "world_change", 100.0, digits=2),
+    Column("95 % CI", "world_change_ci", 100.0, digits=2, shown="interval"),
+    Column("world change in V_crit", "world_change_critical", 100.0, digits=2),
+    Column("ego IoU (unsafe)", "ego_iou", 100.0),
+    Column("ego centroid error m (unsafe)", "ego_centroid_error_m", digits=2),
+    Column("ego IoU (logged)", "ego_iou_logged", 100.0),
+)
+"""The command probe's headline numbers as a table row (percent, metres); ``probe.json`` holds the rest."""
 
 
 def write_probe(probe: dict[str, Any], out: str | Path) -> Path:

@@ -25,6 +25,8 @@ class DemoError(Adr1Error, ValueError):
 
 
 RFB_MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle", "optimistic", "iwm")
+PROBED_MODELS = ("copy-last", "warp-last", "optimistic", "iwm")
+"""The RFB rows that also get the command probe (``rfb/<name>/probe.json``): the learned models and the trivial ones beside them."""
 BASELINE_PLANNERS = ("constant-velocity", "rule-based", "expert")
 UNCURATED_ROWS = ("constant-velocity", "ego-mlp", "rule-based", "expert")
 """Rows also scored on every test window, to show what curation changes (docs/pdm.md has NAVSIM's navtest beside them)."""

@@ -37,7 +37,7 @@ from adr1.counterfactual.gallery import render_gallery
 from adr1.counterfactual.pools import synthesize
 from adr1.data.store import DatasetStore
 from adr1.demo.config import REFINE_CRITICS, DemoConfig
-from adr1.demo.folder import RFB_MODELS, STATE_FILE, UNCURATED_ROWS, Demo, DemoError, preset_flag, preset_of
+from adr1.demo.folder import PROBED_MODELS, RFB_MODELS, STATE_FILE, UNCURATED_ROWS, Demo, DemoError, preset_flag, preset_of
 from adr1.demo.results import write_results
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import read_json_object
@@ -56,8 +56,6 @@ from adr1.world_model.train_world_model import train_world_model
 
 RFB_FRAME = "ego"
 """The demo scores the RFB in per-frame ego-centred grids (the paper's frame); ``adr1 rfb --frame anchor`` gives the other."""
-PROBED_MODELS = ("copy-last", "warp-last", "optimistic", "iwm")
-"""The RFB rows that also get the command probe (``rfb/<name>/probe.json``): the learned models and the trivial ones beside them."""
 
 
 def generate_stage(demo: Demo) -> None:

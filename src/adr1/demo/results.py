@@ -29,13 +29,13 @@ from typing import Any
 from adr1.benchmark import compare_rfb
 from adr1.benchmark.checks import CHECK_COLUMNS, planner_checks, rfb_checks
 from adr1.benchmark.qualitative import imagination_figures
-from adr1.benchmark.report import CHART_FILE
+from adr1.benchmark.report import CHART_FILE, PROBE_COLUMNS, PROBE_FILE
 from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFB_HEADLINE, RFB_SAFE_COLUMNS, RFBResult
 from adr1.data.clip import FAILURE_TYPES
 from adr1.data.store import DatasetStore
 from adr1.demo.config import NULL_VARIANTS
 from adr1.demo.figures import grpo_comparison, tokenizer_reconstructions, world_model_curves
-from adr1.demo.folder import RFB_MODELS, STATE_FILE, UNCURATED_ROWS, Demo, DemoError
+from adr1.demo.folder import PROBED_MODELS, RFB_MODELS, STATE_FILE, UNCURATED_ROWS, Demo, DemoError
 from adr1.demo.warning_rules import result_warnings
 from adr1.io.atomic import atomic_write_bytes
 from adr1.io.json_file import read_json_object
@@ -62,6 +62,11 @@ def collect(demo: Demo) -> dict[str, Any]:
     full_rfb = {name: RFBResult.from_json(demo.rfb(name) / "rfb.json").to_dict() for name in RFB_MODELS}
     full = {name: PDMEvaluation.from_json(demo.pdm(name) / "pdm.json").to_dict() for name in demo.evaluated_planners()}
     rfb = {name: {k: v for k, v in result.items() if k != "per_clip"} for name, result in full_rfb.items()}
+    probes = {
+        name: {k: v for k, v in read_json_object(demo.rfb(name) / PROBE_FILE, DemoError, "no probe").items() if k != "per_pair"}
+        for name in PROBED_MODELS
+        if (demo.rfb(name) / PROBE_FILE).is_file()
+    }
     pdm = {name: {k: v for k, v in result.items() if k != "per_scenario"} for name, result in full.items()}
     uncurated = {
         name: PDMEvaluation.from_json(demo.pdm_uncurated(name) / "pdm.json", rows=False).to_dict(rows=False) for name in UNCURATED_ROWS
@@ -85,6 +90,7 @@ def collect(demo: Demo) -> dict[str, Any]:
         "config": demo.config.to_dict(),
         "stages": state["stages"],
         "rfb": rfb,
+        "probe": probes,
         "pdm": pdm,
         "rfb_comparisons": [compare_rfb(full_rfb[a], full_rfb[b], (a, b)) for a, b in RFB_PAIRS],
         "pdm_uncurated": uncurated,
@@ -176,6 +182,14 @@ def result_tables(results: dict[str, Any]) -> dict[str, Table]:
             RFB_SAFE_COLUMNS,
             "world model",
             "The same models on the safe originals of the failure clips (reported apart from the headline)",
+        ),
+        "probe": Table.of(
+            results.get("probe", {}),
+            PROBE_COLUMNS,
+            "world model",
+            "Command probe on the failure/original pairs (percent; anchor frame): imagined under the unsafe and under the logged "
+            "command, how much of the world changes (the truth: 0, the world is non-reactive), how many obstacles in the unsafe "
+            "path vanish, and where the imagined ego stands against the commanded stamp (in the model's frame)",
         ),
         "rfb_paired": Table.of(
             _pairs(results["rfb_comparisons"]),
@@ -287,7 +301,7 @@ def write_results(demo: Demo) -> Path:
             "fidelity loss; the IWM adds counterfactual data (80:20), TAG and the fidelity loss. Copy-last and "
             "warp-last (the last history frame, kept or moved with the ego) are the trivial references a learned "
             "model must beat.",
-            tables=[tables["rfb"], tables["rfb_types"], tables["rfb_safe"], tables["rfb_paired"]],
+            tables=[tables["rfb"], tables["rfb_types"], tables["rfb_safe"], tables["rfb_paired"], tables["probe"]],
             figures=_captioned(imagined, IMAGINATION_CAPTIONS)
             + [Figure(demo.rfb(n) / CHART_FILE, f"RFB per failure type: {n}") for n in RFB_MODELS]
             + tokenizer_reconstructions(demo)
