@@ -172,22 +172,23 @@ def test_rfb_reference_tables_every_model_in_both_frames() -> None:
     assert text.count("\n| ") >= 4 * len(results)
 
 
-def test_iwm_results_checks_include_the_risk_bar() -> None:
-    iwm_results = load("iwm_results")
-    optimistic, iwm = (
-        _rfb("optimistic", [1, 1, 0], f_iou=10.0, daf=5.0, g_iou=20.0),
-        _rfb("iwm", [3, 2, 0], f_iou=15.0, daf=10.0, g_iou=19.0),
-    )
-    iwm["risk"].update(recall=90.0, false_alarm=5.0)
-    rows = iwm_results.checks_table(optimistic, iwm).splitlines()
-    assert rows[2:5] == [
-        "| IWM f-IoU >= 2x optimistic | 1.50 | n/a | no |",
-        "| IWM DAF >= 1.5x optimistic | 2.00 | n/a | yes |",
-        "| IWM G-IoU not below optimistic | -1.00 | n/a | no |",
+def test_world_model_study_pools_seeds_clip_by_clip_and_calls_a_difference_holding_0_noise() -> None:
+    study = load("world_model_study")
+    # f-IoU hits of 10 per failure clip: seed 0 scores f1 1 and f2 3, seed 1 the reverse, so pooled each clip holds 4 of 20
+    pooled = study.pooled([_rfb("ego-real", [1, 3, 0]), _rfb("ego-real", [3, 1, 0])], "ego-real, seeds pooled")
+    assert [(c["id"], c["f_iou"]) for c in pooled["per_clip"]] == [
+        ("f1", {"intersection": 4, "union": 20}),
+        ("f2", {"intersection": 4, "union": 20}),
+        ("s1", {"intersection": 0, "union": 20}),
     ]
-    assert rows[5].endswith("(false alarms 5.0 %) | 90.00 | n/a | yes |")
-    assert (
-        iwm_results.rfb_table({"none": None, "iwm": iwm})
-        .splitlines()[2]
-        .startswith("| iwm | **19.00** | n/a | **15.00** | [20.00, 30.00] | **10.00** | n/a |")
-    )
+    assert pooled["f_iou"] == pytest.approx(20.0)
+    copy_last = study.pooled([_rfb("copy-last", [0, 0, 0])], "copy-last")
+    # 20 % on every resample of the two failure logs against 0 %: the difference is 20 points, its interval [20, 20]
+    table = study.difference_table([("ego-real − copy-last", pooled, copy_last)])
+    assert "| ego-real − copy-last | 2 | n/a | +20.00 [+20.00, +20.00] | n/a | n/a |" in table
+    assert study.difference_text({"value": 1.5, "low": -0.5, "high": 3.0}) == "+1.50 [-0.50, +3.00] noise"
+    assert study.difference_text({"value": 1.5, "low": 0.5, "high": 3.0}) == "+1.50 [+0.50, +3.00]"
+    learned = {key: pooled for key in ("ego-real", "ego-real+cf", "anchor-real", "anchor-real+cf")}
+    labels = [label for label, _, _ in study.comparisons(learned, {"copy-last": copy_last})]
+    assert labels[:4] == ["IWM − optimistic, ego", "IWM − optimistic, anchor", "ego − anchor, real", "ego − anchor, real+cf"]
+    assert labels[4:] == [f"{key} − copy-last" for key in learned]
