@@ -512,8 +512,8 @@ def tokenizer_table(folders: dict[str, Path | None]) -> list[str]:
         q = json.loads((folder / QUALITY_FILE).read_text())
         config = read_tokenizer_config(folder)
         lines.append(
-            f"| {label} | `{folder}` | {q['step']} | {config.get('frame', 'n/a (before --frame)')} | "
-            f"{config.get('counterfactual') or 'none'} | "
+            f"| {label} | `{folder}` | {q['step']} | {config.get('data', {}).get('frame', 'anchor (before --frame)')} | "
+            f"{config.get('data', {}).get('counterfactual') or 'none'} | "
             f"{_number(q['miou'])} | {_number(q['obstacle_iou'])} | {_number(q['dynamic_iou'])} | {_number(q['ego_iou'])} | "
             f"{_number(q['ego_centroid_m'])} |"
         )
