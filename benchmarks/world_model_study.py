@@ -1,8 +1,10 @@
 """The frame × data study of the learned world models on the Risk Foreseeing Benchmark (issue 13, item 4).
 
     python benchmarks/world_model_study.py --runs runs/study --seeds 0 1 --reuse seed0=runs/demo \
-        --data runs/demo/data --counterfactual runs/demo/counterfactual/train \
-        --rfb runs/demo/counterfactual/rfb --baselines runs/demo/rfb --out docs/world_model_results.md
+        --baselines runs/demo/rfb --out docs/world_model_results.md
+
+(the real store, the counterfactual training pool and the RFB pool default to the demo's:
+``runs/demo/data``, ``runs/demo/counterfactual/train``, ``runs/demo/counterfactual/rfb``).
 
 Rows: the frame a learned model reads and imagines in (``ego``: per-frame ego-centred grids;
 ``anchor``: the clip's anchor frame) × its training data (``real``: real clips only, a tokenizer
@@ -43,7 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from adr1.benchmark import compare_rfb, headline_intervals, run_rfb
+from adr1.benchmark import RFBConfig, compare_rfb, headline_intervals, run_rfb
 from adr1.benchmark.optimism import failure_pairs
 from adr1.benchmark.qualitative import FAILURES, imagination_figures
 from adr1.benchmark.result import RFB_HEADLINE
@@ -159,11 +161,16 @@ def ensure_tokenizer(folder: Path, data: str, frame: str, seed: int, args: argpa
 
 def ensure_world_model(row: Row, args: argparse.Namespace) -> None:
     """Train (or resume) the world model of ``row`` unless it is finished (or reused)."""
-    if row.reused or finished(row.folder, args.steps_world_model, args.batch, row.seed):
+    if row.reused:
         say(f"reusing world model {row.folder}")
         return
     if row.tokenizer is None:
         raise ValueError(f"{row.folder}: no tokenizer for the {row.data} rows of seed {row.seed} (see the --reuse message above)")
+    if finished(row.folder, args.steps_world_model, args.batch, row.seed) and read_iwm_config(row.folder)["data"].get(
+        "tokenizer_weights_sha256"
+    ) == weights_sha256(row.tokenizer):
+        say(f"reusing world model {row.folder}")
+        return
     counterfactual = row.data == "real+cf"
     forecaster = forecaster_preset("tiny", frame=row.frame, **({} if counterfactual else {"tag": False, "fidelity_weight": 0.0}))
     steps = args.steps_world_model
@@ -247,6 +254,9 @@ def reused_rows(seed: int, demo: Path, runs: Path) -> tuple[list[Row], dict[str,
 def plan(args: argparse.Namespace) -> list[Row]:
     """Every learned row, trained (tokenizers first) where it is missing or unfinished."""
     reuse = parse_reuse(args.reuse)
+    unknown = sorted(set(reuse) - set(args.seeds))
+    if unknown:
+        raise ValueError(f"--reuse names seeds {unknown} that --seeds {args.seeds} does not hold")
     rows: list[Row] = []
     for seed in args.seeds:
         base = args.runs / f"seed{seed}"
@@ -302,12 +312,13 @@ def cached(folder: Path, name: str, key: dict[str, Any], measure: Callable[[], d
     return result
 
 
-def _pool_key(pool: DatasetStore) -> str:
-    return str(Path(pool.root).resolve())
+def _pool_key(pool: DatasetStore) -> dict[str, Any]:
+    """What an RFB result depends on besides the model: the pool's folder and the RFB configuration (the default one)."""
+    return json.loads(json.dumps({"pool": str(Path(pool.root).resolve()), "rfb_config": RFBConfig().to_dict()}))
 
 
 def row_key(row: Row, pool: DatasetStore) -> dict[str, Any]:
-    return {"checkpoint": str(row.folder.resolve()), "checkpoint_step": _config(row.folder)["step"], "pool": _pool_key(pool)}
+    return {"checkpoint": str(row.folder.resolve()), "checkpoint_step": _config(row.folder)["step"], **_pool_key(pool)}
 
 
 class TokenizerCeiling:
@@ -347,7 +358,7 @@ def measure_row(row: Row, pool: DatasetStore) -> dict[str, dict[str, Any]]:
     ceiling = cached(
         row.cache,
         "rfb_tokenizer_ceiling.json",
-        {"tokenizer_weights_sha256": sha, "frame": row.frame, "pool": _pool_key(pool)},
+        {"tokenizer_weights_sha256": sha, "frame": row.frame, **_pool_key(pool)},
         lambda: {**run_rfb(TokenizerCeiling(model.tokenizer, pool, row.frame, name), pool), "model": name},
     )
     return {"rfb": rfb, "probe": found, "ceiling": ceiling}
@@ -356,10 +367,11 @@ def measure_row(row: Row, pool: DatasetStore) -> dict[str, dict[str, Any]]:
 def reference(name: str, pool: DatasetStore, runs: Path, baselines: Path | None) -> dict[str, dict[str, Any]]:
     """``rfb`` and ``probe`` of a non-learned model: its ``rfb.json`` from ``baselines`` where measured on ``pool``, else run here."""
     given = None if baselines is None else baselines / name / "rfb.json"
-    key = {"model": name, "pool": _pool_key(pool)}
+    key = {"model": name, **_pool_key(pool)}
     folder = runs / "references" / name
-    if given is not None and given.is_file() and json.loads(given.read_text())["dataset"]["path"] == _pool_key(pool):
-        rfb = json.loads(given.read_text())
+    rfb = json.loads(given.read_text()) if given is not None and given.is_file() else None
+    if rfb is not None and {"pool": rfb["dataset"]["path"], "rfb_config": rfb["config"]} == _pool_key(pool):
+        say(f"reference {name}: {given}")
     else:
         say(f"benchmarking reference {name}")
         rfb = cached(folder, "rfb.json", key, lambda: {**run_rfb(name, pool), "model": name})
@@ -576,9 +588,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/world_model_results.md"))
     parser.add_argument("--figures", type=Path, default=None, help="figures folder (default: world_model/ beside --out)")
     args = parser.parse_args(argv)
-    rfb = DatasetStore.open(args.rfb)
-    pool = rfb if args.limit_clips is None else limited_pool(rfb, args.limit_clips, args.runs)
-    rows = plan(args)
+    try:  # a missing store, a bad --reuse folder, a run folder of other settings: one line naming it
+        rfb = DatasetStore.open(args.rfb)
+        pool = rfb if args.limit_clips is None else limited_pool(rfb, args.limit_clips, args.runs)
+        rows = plan(args)
+    except (OSError, ValueError) as err:
+        parser.exit(2, f"{parser.prog}: error: {err}\n")
     measured = {(row.seed, row.key): measure_row(row, pool) for row in rows}
     refs = {name: reference(name, pool, args.runs, args.baselines) for name in REFERENCES}
     ref_rfb = {name: r["rfb"] for name, r in refs.items()}
@@ -636,7 +651,7 @@ def main(argv: list[str] | None = None) -> int:
             "Each clip's counts summed over the seeds, then scored and resampled by log as above (the interval holds the logs' "
             "variation, not the seeds'; the per-seed tables show that). Risk detection is not pooled.",
             "",
-            rfb_table(pooled_rows),
+            rfb_table({**{f"{name} (non-learned)": r for name, r in ref_rfb.items()}, **pooled_rows}),
             "",
             difference_table(comparisons(pooled_rows, {name: pooled([r], name) for name, r in ref_rfb.items()})),
         ]
