@@ -75,6 +75,8 @@ except ImportError:
 FRAMES = ("ego", "anchor")
 DATA = ("real", "real+cf")
 DATA_LABELS = {"real": "real (optimistic baseline)", "real+cf": "real + cf (IWM)"}
+LABELS = {f"{frame}-{data}": f"{frame}, {DATA_LABELS[data]}" for data in DATA for frame in FRAMES}
+"""The table label of each learned row (``<frame>-<data>``)."""
 TOKENIZER_OF = {"real": "tokenizer-real", "real+cf": "tokenizer-cf"}
 """The tokenizer folder of each data condition (real frames only; real and counterfactual frames)."""
 DEMO_ROWS = {"optimistic": "real", "iwm": "real+cf"}
@@ -116,7 +118,7 @@ class Row:
 
     @property
     def label(self) -> str:
-        return f"{self.frame}, {DATA_LABELS[self.data]}"
+        return LABELS[self.key]
 
 
 def say(text: str) -> None:
@@ -142,7 +144,7 @@ def finished(folder: Path, steps: int, batch: int, seed: int) -> bool:
 
 def ensure_tokenizer(folder: Path, data: str, frame: str, seed: int, args: argparse.Namespace) -> None:
     """Train (or resume) the tokenizer of ``data`` in ``frame`` into ``folder`` unless it is finished."""
-    if finished(folder, args.steps_tokenizer, args.batch_tokenizer, seed):
+    if finished(folder, args.steps_tokenizer, args.batch_tokenizer, seed) and _config(folder).get("data", {}).get("frame") == frame:
         say(f"reusing tokenizer {folder}")
         return
     say(f"training tokenizer {folder} ({data} frames, {frame} frame, {args.steps_tokenizer} steps of {args.batch_tokenizer})")
@@ -620,6 +622,14 @@ def main(argv: list[str] | None = None) -> int:
             "the ego-trained tokenizer."
         ),
     ]
+    lines += [
+        "",
+        "Where each question is read: does the optimistic bias appear in the ego-centred frame (the ego, real row against "
+        "warp-last and the IWM: `IWM − optimistic, ego`, and its path clearing and world change in the probe); does "
+        "counterfactual synthesis remove it (`IWM − optimistic` in each frame, and the IWM rows' probe); does the anchor frame "
+        "avoid it by construction (`ego − anchor` per data condition, and the anchor rows' probe: there the target does not "
+        "depend on the command).",
+    ]
     for seed in args.seeds:
         learned = {row.key: measured[(row.seed, row.key)]["rfb"] for row in rows if row.seed == seed}
         labelled = {f"{name} (non-learned)": r for name, r in ref_rfb.items()}
@@ -641,9 +651,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
     if len(args.seeds) > 1:
         keys = list(dict.fromkeys(row.key for row in rows))
-        pooled_rows = {
-            key: pooled([measured[(s, key)]["rfb"] for s in args.seeds if (s, key) in measured], f"{key}, seeds pooled") for key in keys
-        }
+        pooled_rows = {key: pooled([measured[(s, key)]["rfb"] for s in args.seeds if (s, key) in measured], key) for key in keys}
         lines += [
             "",
             f"## Pooled over seeds {', '.join(map(str, args.seeds))}",
@@ -651,7 +659,7 @@ def main(argv: list[str] | None = None) -> int:
             "Each clip's counts summed over the seeds, then scored and resampled by log as above (the interval holds the logs' "
             "variation, not the seeds'; the per-seed tables show that). Risk detection is not pooled.",
             "",
-            rfb_table({**{f"{name} (non-learned)": r for name, r in ref_rfb.items()}, **pooled_rows}),
+            rfb_table({**{f"{name} (non-learned)": r for name, r in ref_rfb.items()}, **{LABELS[k]: r for k, r in pooled_rows.items()}}),
             "",
             difference_table(comparisons(pooled_rows, {name: pooled([r], name) for name, r in ref_rfb.items()})),
         ]
