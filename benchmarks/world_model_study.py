@@ -64,7 +64,6 @@ from adr1.world_model.train_tokenizer import QUALITY_FILE, read_tokenizer_config
 from adr1.world_model.train_world_model import train_world_model
 from report import command_line, marked, write_report
 
-
 FRAMES = ("ego", "anchor")
 DATA = ("real", "real+cf")
 DATA_LABELS = {"real": "real (optimistic baseline)", "real+cf": "real + cf (IWM)"}
