@@ -25,6 +25,7 @@ from adr1.reward import (
     reference_rewards,
     touching_components,
 )
+from adr1.reward.collision import box_voxels
 from adr1.reward.membership import class_runs, in_classes
 
 SMALL = GridSpec((48, 40, 8), (0.5, 0.5, 0.4), (-8.0, -10.0, -1.0), name="small")
@@ -93,7 +94,7 @@ def test_touching_components_are_whole_whatever_the_margin():
     want = sorted(zip(inter[inter > 0].tolist(), sizes[inter > 0].tolist()))
     k = np.nonzero(ego.any(axis=(0, 1)))[0]
     for margin in (0, 1, 3, 100):
-        got_inter, got_sizes = touching_components(frozenset({4}), frame, ix, iy, int(k[0]), int(k[-1]) + 1, (margin, margin))
+        got_inter, got_sizes = touching_components(frozenset({4}), frame, *box_voxels(ix, iy, int(k[0]), int(k[-1]) + 1), (margin, margin))
         assert sorted(zip(got_inter.tolist(), got_sizes.tolist())) == want
 
 

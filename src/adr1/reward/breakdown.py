@@ -16,6 +16,7 @@ FRAME_DETAIL: tuple[str, ...] = (
     "ttc_frames",
     "collision_hits",
     "footprint_columns",
+    "ego_fallback",
 )
 """Per-frame arrays [G, F] kept for logging."""
 
@@ -34,7 +35,9 @@ class RewardBreakdown:
     RFB ranks clips by). ``*_frames`` float64[G, F]: the per-frame terms that sum to the first
     four (``ttc_frames``: 1 where the frame flags); ``collision_hits`` int64[G, F]: obstacle components touching the
     ego box per frame; ``footprint_columns`` int64[G, F]: footprint columns inside the grid
-    (0: the pose is off the grid and its frame's safety terms are 0, nothing being known).
+    (0: the pose is off the grid and its frame's safety terms are 0, nothing being known);
+    ``ego_fallback`` bool[G, F]: an imagined ego was given but is empty in that frame, so its
+    collision and off-road terms read the commanded box (:mod:`adr1.reward.imagined`).
     """
 
     collision: np.ndarray
@@ -54,6 +57,7 @@ class RewardBreakdown:
     ttc_frames: np.ndarray
     collision_hits: np.ndarray
     footprint_columns: np.ndarray
+    ego_fallback: np.ndarray
 
     @classmethod
     def assemble(
@@ -61,9 +65,11 @@ class RewardBreakdown:
     ) -> RewardBreakdown:
         """Sum the per-frame terms over frames (``ttc``: their maximum) and aggregate everything with ``config``.
 
-        ``frames`` holds the five ``*_frames`` arrays float64[G, F], ``collision_hits`` and ``footprint_columns``;
-        ``comfort``, ``progress``, ``velocity`` are float64[G].
+        ``frames`` holds the five ``*_frames`` arrays float64[G, F], ``collision_hits``, ``footprint_columns`` and
+        optionally ``ego_fallback`` (absent: no imagined ego was read, all false); ``comfort``, ``progress``, ``velocity``
+        are float64[G].
         """
+        frames = {"ego_fallback": np.zeros(frames["collision_frames"].shape, dtype=bool), **frames}
         values = {name: frames[f"{name}_frames"].sum(axis=1) for name in ("collision", "offroad", "clearance", "stability")}
         values["ttc"] = frames["ttc_frames"].max(axis=1)
         values["comfort"] = np.asarray(comfort, dtype=np.float64)

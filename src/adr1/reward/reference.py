@@ -2,9 +2,10 @@
 
 One rollout and one frame at a time: the ego is stamped into the whole grid with
 :func:`adr1.occupancy.stamp_ego`, every frame's obstacle voxels are labelled over the
-whole grid, and the footprint columns come from :func:`adr1.occupancy.ego_columns`. Slow
-and straightforward on purpose; the tests and ``benchmarks/reward_speed.py`` use it as the
-baseline.
+whole grid, and the footprint columns come from :func:`adr1.occupancy.ego_columns`; an
+imagined ego replaces the stamp in the collision and off-road terms where it is neither empty
+nor the commanded stamp (:mod:`adr1.reward.imagined`). Slow and straightforward on purpose;
+the tests and ``benchmarks/reward_speed.py`` use it as the baseline.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from adr1.occupancy.grid import GridSpec
 from adr1.reward.breakdown import RewardBreakdown
 from adr1.reward.collision import collision_penalty
 from adr1.reward.config import TTC_STOPPED_SPEED, RewardConfig
+from adr1.reward.imagined import check_ego
 from adr1.reward.inputs import check_inputs
 from adr1.reward.levels import ego_levels
 from adr1.reward.task import pose_speeds, progress_reward, velocity_reward
@@ -34,9 +36,12 @@ def reference_rewards(
     config: RewardConfig = RewardConfig(),
     ego_base_z: float | np.ndarray | None = None,
     comfort: np.ndarray | None = None,
+    *,
+    ego: np.ndarray | None = None,
 ) -> RewardBreakdown:
     """The same reward as :func:`adr1.reward.compute_rewards` (same arguments), computed on full grids."""
     inp = check_inputs("reference_rewards", future_semantics, trajectories, grid, route, speed_limit, ego_base_z, comfort)
+    imagined = np.zeros((inp.rollouts, 0, *grid.shape), dtype=bool) if ego is None else check_ego("reference_rewards", ego, inp.semantics)
     G, F = inp.rollouts, inp.frames
     spec = config.footprint(grid)
     obstacle_of = class_mask(config.collision_classes)
@@ -50,17 +55,27 @@ def reference_rewards(
     moving = pose_speeds(inp.trajectories, config.frame_dt) > TTC_STOPPED_SPEED
     out["collision_hits"] = np.zeros((G, F), dtype=np.int64)
     out["footprint_columns"] = np.zeros((G, F), dtype=np.int64)
+    out["ego_fallback"] = np.zeros((G, F), dtype=bool)
     for g in range(G):
         poses = inp.trajectories[g]
-        ego = stamp_ego(grid, poses, spec, inp.base_z[g])
+        box = stamp_ego(grid, poses, spec, inp.base_z[g])
         out["offroad_frames"][g] = offroad_fraction(inp.semantics[g], grid, poses, spec, config.non_drivable)
         for k in range(F):
             world = inp.semantics[g, k]
+            body = box[k]
+            if k < imagined.shape[1] and not np.array_equal(
+                imagined[g, k], stamp_ego(grid, poses[k : k + 1], config.ego, inp.base_z[g, k : k + 1])[0]
+            ):
+                out["ego_fallback"][g, k] = not imagined[g, k].any()
+                if imagined[g, k].any():
+                    body = imagined[g, k]
+                    under = body.any(axis=2)
+                    out["offroad_frames"][g, k] = float(class_mask(config.non_drivable)[surface_class(world)[under]].mean())
             labels, count = connected_components(obstacle_of[world])
-            inter = np.bincount(labels[ego[k]], minlength=count + 1)[1:]
+            inter = np.bincount(labels[body], minlength=count + 1)[1:]
             touching = inter > 0
             out["collision_frames"][g, k] = collision_penalty(
-                inter[touching], component_sizes(labels, count)[touching], int(ego[k].sum()), config.c_base, config.c_iou
+                inter[touching], component_sizes(labels, count)[touching], int(body.sum()), config.c_base, config.c_iou
             )
             out["collision_hits"][g, k] = int(touching.sum())
 
