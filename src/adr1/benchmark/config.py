@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FRAME_DT
 from adr1.occupancy.frames import FRAMES, check_frame
-from adr1.reward import RewardConfig
+from adr1.reward import EGO_SOURCES, RewardConfig
 
 DEFAULT_RISK_THRESHOLD = 1.0
 """Safety penalty above which a clip counts as flagged: one whole frame with 10 % of the
@@ -34,9 +34,14 @@ class RFBConfig(Config):
     frame: str = field(default="ego", metadata=choices(FRAMES))
     """Frame the future is scored in: ego (each future frame in the ego frame at its commanded pose) or anchor (the clip's storage
     frame)."""
+    ego_source: str = field(default="imagined", metadata=choices(EGO_SOURCES))
+    """Which ego the risk score's collision and off-road terms read: imagined (the model's imagined ego, the commanded box in frames
+    where it imagines none) or commanded (the commanded box everywhere); docs/reward.md."""
 
     def __post_init__(self) -> None:
         check_frame(self.frame, "RFBConfig.frame")
+        if self.ego_source not in EGO_SOURCES:
+            raise ConfigError(f"RFBConfig.ego_source must be one of {EGO_SOURCES}, got {self.ego_source!r}")
         for name in ("crit_margin_m", "daf_margin_m", "risk_threshold"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):

@@ -7,9 +7,13 @@ world, read in ``RFBConfig.frame`` (converted if the model imagines in the other
 :func:`~adr1.world_model.frames.imagination_in_frame`), is compared with the clip's true future
 in that frame. The reward's safety penalty on the imagination is the clip's risk score; the
 reward is computed in the anchor frame, on the imagination converted into it when the model
-imagines ego-centred. On a counterfactual pool the commanded trajectory is the unsafe one and
-``clip.failure`` says how it fails; on a store of expert logs every clip is safe. Each clip is
-tagged with its source log (the manifest's ``log``, else its id), the unit of the intervals.
+imagines ego-centred; with ``RFBConfig.ego_source = "imagined"`` its collision and off-road terms
+read the imagined ego (an ego-centred exact stamp re-stamped at the commanded pose,
+:func:`~adr1.occupancy.frames.restamp_at_poses`), and ``risk.ego_fallback`` is the percentage
+of future frames where the model imagined no ego and the commanded box was read. On a
+counterfactual pool the commanded trajectory is the unsafe one and ``clip.failure`` says how it
+fails; on a store of expert logs every clip is safe. Each clip is tagged with its source log (the
+manifest's ``log``, else its id), the unit of the intervals.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from adr1.benchmark.optimism import command_probe, failure_pairs
 from adr1.benchmark.result import RESULT_UNITS
 from adr1.counterfactual.pools import log_of
 from adr1.data.store import SPLITS, DatasetStore, open_store
+from adr1.occupancy.frames import restamp_at_poses
 from adr1.reward import compute_rewards
 from adr1.world_model import History, WorldModel, imagination_in_frame, imagine_in_frame, load_world_model
 
@@ -54,6 +59,7 @@ def run_rfb(
     if not entries:
         raise ValueError(f"dataset {store.root} holds no clips" + (f" in split {split!r}" if split else ""))
     metrics = RFBMetrics(config)
+    fallback = frames = 0
     for entry in tqdm(entries, desc=f"RFB {model.name}", unit="clip", disable=not progress):
         clip = store.load_clip(entry["id"])
         h = clip.history
@@ -61,15 +67,24 @@ def run_rfb(
         own = model.frame
         imagination = imagine_in_frame(model, History.from_clip(clip, own, config.reward.ego), trajectories, own)
         anchor = imagination_in_frame(imagination, clip.grid, trajectories, own, "anchor")
-        reward = compute_rewards(anchor.semantics, trajectories, clip.grid, clip.route, clip.speed_limit, config.reward)
+        ego = None
+        if config.ego_source == "imagined":
+            ego = (
+                anchor.ego if own == "anchor" else restamp_at_poses(imagination.ego, anchor.ego, clip.grid, trajectories, config.reward.ego)
+            )
+        reward = compute_rewards(anchor.semantics, trajectories, clip.grid, clip.route, clip.speed_limit, config.reward, ego=ego)
+        fallback, frames = fallback + int(reward.ego_fallback.sum()), frames + reward.ego_fallback.size
         scored = imagination_in_frame(imagination, clip.grid, trajectories, own, config.frame)
         metrics.update(clip, scored.semantics[0], trajectories[0], float(reward.safety_penalty[0]), log_of(entry))
+    result = metrics.result()
+    risk = {**result.pop("risk"), "ego_source": config.ego_source, "ego_fallback": 100.0 * fallback / frames}
     return {
         "model": model.name,
         "model_frame": model.frame,
         "dataset": dataset_record(store, split),
         "units": RESULT_UNITS,
-        **metrics.result(),
+        **result,
+        "risk": risk,
         "config": config.to_dict(),
     }
 

@@ -89,6 +89,38 @@ def ego_at_origin(grid: GridSpec, ego: np.ndarray, spec: EgoSpec = NAVSIM_EGO) -
     return out
 
 
+def restamp_at_poses(
+    ego_centred: np.ndarray, anchor: np.ndarray, grid: GridSpec, poses: np.ndarray, spec: EgoSpec = NAVSIM_EGO
+) -> np.ndarray:
+    """``anchor`` (the ego channel ``ego_centred`` bool[..., X, Y, Z] warped into the anchor frame) with its origin stamps re-stamped.
+
+    ``poses`` float[..., 3] are the frames' poses (anchor frame). A frame of ``ego_centred`` that is
+    exactly a stamp at the origin (the footprint columns of ``spec`` at pose ``(0, 0, 0)``, every
+    one holding the same z levels, and nothing else: what :func:`ego_at_origin` and the reference
+    world models write) becomes the stamp at its pose with those levels, as a logged frame's ego
+    channel is re-stamped rather than warped (module docstring); every other frame keeps its warp.
+    """
+    lead = ego_centred.shape[:-3]
+    grid.check_array(ego_centred, "restamp_at_poses ego_centred", leading=len(lead))
+    if anchor.shape != ego_centred.shape:
+        raise ValueError(f"restamp_at_poses: anchor has shape {list(anchor.shape)}, expected {list(ego_centred.shape)}")
+    count = int(np.prod(lead))
+    ego = ego_centred.reshape(count, *grid.shape)
+    p = _poses(np.reshape(poses, (-1, 3)), count, "restamp_at_poses")
+    levels = np.any(ego, axis=(1, 2))
+    ix, iy = ego_footprints(grid, ORIGIN, spec).columns(0)
+    filled = np.count_nonzero(ego.reshape(count, -1), axis=1)
+    stamped = (filled > 0) & (filled == ix.size * levels.sum(axis=1)) & (ego[:, ix, iy, :] == levels[:, None, :]).all(axis=(1, 2))
+    if not stamped.any():
+        return anchor
+    rows = np.nonzero(stamped)[0]
+    out = anchor.reshape(count, *grid.shape).copy()
+    out[rows] = False
+    fp = ego_footprints(grid, p[rows], spec)
+    out[rows[fp.box], fp.ix, fp.iy, :] = levels[rows[fp.box]]
+    return out.reshape(anchor.shape)
+
+
 def poses_in_ego_frame(poses: np.ndarray, frame_pose: np.ndarray) -> np.ndarray:
     """Anchor-frame poses float[..., 3] expressed in the ego frame at anchor-frame pose ``frame_pose`` float[3]."""
     return relative_pose(np.asarray(frame_pose, dtype=np.float64), np.asarray(poses, dtype=np.float64))

@@ -31,6 +31,9 @@ from adr1.reward.config import RewardConfig
 from adr1.reward.membership import in_classes
 from adr1.reward.surface import column_surfaces
 
+EGO_SOURCES: tuple[str, ...] = ("imagined", "commanded")
+"""Which ego a caller hands the reward: the one the world model imagined (``ego=``), or none (the commanded box everywhere)."""
+
 
 def check_ego(where: str, ego: np.ndarray, semantics: np.ndarray) -> np.ndarray:
     """``ego`` bool[G, F', X, Y, Z] with ``F' <= F`` of ``semantics`` [G, F, X, Y, Z], or a ``ValueError`` naming it."""

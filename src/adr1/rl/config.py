@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 from adr1.config import Config, ConfigError, choices
 from adr1.data.clip import FUTURE, PLAN_POSES
-from adr1.reward import GROUPS
+from adr1.reward import EGO_SOURCES, GROUPS
 from adr1.reward.config import AGGREGATIONS, REWARD_PRESETS
 from adr1.train.device import DEFAULT_DEVICE, device_name
 
@@ -99,6 +99,10 @@ class RefineConfig(Config):
     velocity)."""
     no_4d: bool = False
     """Switch off the two terms only 3D/4D occupancy can see (clearance, stability)."""
+    ego_source: str = field(default="imagined", metadata=choices(EGO_SOURCES))
+    """Which ego the critic's collision and off-road terms read: imagined (the world model's imagined ego, the commanded box where
+    it imagines none and past its F frames; the paper's VC-IoU) or commanded (the commanded box everywhere). Models that stamp the
+    commanded ego (copy-last, warp-last, constant-velocity, oracle) score the same either way (docs/reward.md)."""
     seed: int = 0
     """Seed of the scenario order and every sampled chain."""
     checkpoint_every: int = 10
@@ -124,6 +128,8 @@ class RefineConfig(Config):
             raise ConfigError(f"refine config: field 'reward' must be one of {tuple(REWARD_PRESETS)}, got {self.reward!r}")
         if self.aggregation not in AGGREGATIONS:
             raise ConfigError(f"refine config: field 'aggregation' must be one of {AGGREGATIONS}, got {self.aggregation!r}")
+        if self.ego_source not in EGO_SOURCES:
+            raise ConfigError(f"refine config: field 'ego_source' must be one of {EGO_SOURCES}, got {self.ego_source!r}")
         if self.train_scenarios not in TRAIN_SCENARIOS:
             raise ConfigError(f"refine config: field 'train_scenarios' must be one of {TRAIN_SCENARIOS}, got {self.train_scenarios!r}")
         for name in ("lr", "max_grad_norm", "anchor_temperature"):

@@ -14,7 +14,13 @@ judges it as the PDM score does, over the whole 4 s:
 3. **Extended** to ``horizon`` = 8 frames: the last imagined second is extrapolated at constant
    velocity (:func:`~adr1.world_model.horizon.extend_horizon`), so poses 7 and 8 (3.5 s, 4 s) are
    scored too, against a world the model did not imagine.
-4. **Rewarded** by :func:`~adr1.reward.compute_rewards` on the ``horizon`` poses.
+4. **Rewarded** by :func:`~adr1.reward.compute_rewards` on the ``horizon`` poses. With
+   ``ego_source = "imagined"`` (default) the collision and off-road terms read the ego the model
+   imagined (the paper's VC-IoU uses the predicted ego voxels), the commanded box where it imagined
+   none and in the extrapolated frames 7 and 8, which have no imagined ego
+   (:mod:`adr1.reward.imagined`); ``"commanded"`` stamps the commanded box everywhere. Models that
+   stamp the commanded ego themselves (copy-last, warp-last, constant velocity, the oracle) score
+   the same either way.
 
 ``tracked=False, horizon=6`` with the ``six-terms`` reward (:data:`adr1.reward.config.REWARD_PRESETS`) is
 the critic as this project had it before issue 12: the plan's own first six poses, no TTC or comfort term.
@@ -30,13 +36,14 @@ import numpy as np
 
 from adr1.data.clip import FUTURE, PLAN_POSES
 from adr1.data.store import DatasetStore
+from adr1.occupancy.frames import restamp_at_poses
 from adr1.planning.comfort import comfort_checks
 from adr1.planning.interface import check_trajectories
 from adr1.planning.tracking import TrackerConfig, track_trajectories
 from adr1.planning.trajectory import NUM_STATES
-from adr1.reward import GROUPS, RewardBreakdown, RewardConfig, compute_rewards
+from adr1.reward import EGO_SOURCES, GROUPS, RewardBreakdown, RewardConfig, compute_rewards
 from adr1.rl.config import RefineConfig
-from adr1.world_model.frames import imagine_in_frame
+from adr1.world_model.frames import imagination_in_frame, imagine_in_frame
 from adr1.world_model.horizon import extend_horizon
 from adr1.world_model.protocol import History, WorldModel, load_world_model
 
@@ -72,9 +79,12 @@ class WorldModelCritic:
     components; ``frames`` is F, the poses imagined (1 .. 8); ``horizon`` the poses scored
     (``frames`` .. 8; those past ``frames`` against extrapolated frames); ``tracked`` whether the
     tracked plan is scored (and comfort measured) rather than the plan's own poses; ``tracker``
-    the LQR tracker's settings (the PDM scorer's by default). The reward works in the anchor
-    frame: a model that imagines ego-centred gets its history converted and its imagination
-    converted back (:func:`~adr1.world_model.frames.imagine_in_frame`).
+    the LQR tracker's settings (the PDM scorer's by default); ``ego_source`` which ego the
+    collision and off-road terms read (:data:`~adr1.reward.EGO_SOURCES`: the imagined one, or the
+    commanded box). The reward works in the anchor frame: a model that imagines ego-centred gets
+    its history converted and its imagination converted back
+    (:func:`~adr1.world_model.frames.imagine_in_frame`), its ego warped, except that an exact stamp
+    at the origin is re-stamped at the commanded pose (:func:`~adr1.occupancy.frames.restamp_at_poses`).
     """
 
     world_model: WorldModel
@@ -83,8 +93,11 @@ class WorldModelCritic:
     horizon: int = PLAN_POSES
     tracked: bool = True
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    ego_source: str = "imagined"
 
     def __post_init__(self) -> None:
+        if self.ego_source not in EGO_SOURCES:
+            raise ValueError(f"critic ego_source must be one of {list(EGO_SOURCES)}, got {self.ego_source!r}")
         if not 1 <= self.frames <= PLAN_POSES:
             raise ValueError(f"critic frames must lie in 1..{PLAN_POSES}, got {self.frames}")
         if not self.frames <= self.horizon <= PLAN_POSES:
@@ -111,11 +124,17 @@ class WorldModelCritic:
             plans = states.poses[:, STATES_PER_POSE::STATES_PER_POSE]
             comfort = np.asarray(~comfort_checks(states).all(axis=1), dtype=np.float64)
         scored = np.ascontiguousarray(plans[:, : self.horizon])
-        imagination = imagine_in_frame(self.world_model, history, np.ascontiguousarray(scored[:, : self.frames]), "anchor", where)
-        semantics = extend_horizon(imagination.semantics, self.horizon, history.grid, self.reward.frame_dt)
+        commanded = np.ascontiguousarray(scored[:, : self.frames])
+        own = self.world_model.frame
+        imagination = imagine_in_frame(self.world_model, history, commanded, own, where)
+        anchor = imagination_in_frame(imagination, history.grid, commanded, own, "anchor")
+        semantics = extend_horizon(anchor.semantics, self.horizon, history.grid, self.reward.frame_dt)
+        ego = None
+        if self.ego_source == "imagined":
+            ego = anchor.ego if own == "anchor" else restamp_at_poses(imagination.ego, anchor.ego, history.grid, commanded, self.reward.ego)
         # Imagination validated every class id when it was built, so compute_rewards need not scan them again.
         return compute_rewards(
-            semantics, scored, history.grid, history.route, history.speed_limit, self.reward, comfort=comfort, check_ids=False
+            semantics, scored, history.grid, history.route, history.speed_limit, self.reward, comfort=comfort, ego=ego, check_ids=False
         )
 
 
@@ -128,6 +147,7 @@ def load_critic(
     horizon: int = PLAN_POSES,
     tracked: bool = True,
     base: RewardConfig = RewardConfig(),
+    ego_source: str = "imagined",
 ) -> WorldModelCritic:
     """A critic from a world-model name (``oracle``, ``constant-velocity``, ``copy-last``) or checkpoint path.
 
@@ -137,10 +157,12 @@ def load_critic(
     :class:`WorldModelCritic`'s.
     """
     model = load_world_model(world_model, data=data, frame="anchor")
-    return WorldModelCritic(model, critic_reward_config(without, no_4d, base), frames, horizon, tracked)
+    return WorldModelCritic(model, critic_reward_config(without, no_4d, base), frames, horizon, tracked, ego_source=ego_source)
 
 
 def refine_critic(world_model: str | os.PathLike[str], data: DatasetStore, config: RefineConfig) -> WorldModelCritic:
-    """The critic a GRPO run with ``config`` uses: its world model, reward preset, aggregation, switches, frames and horizon."""
+    """The critic a GRPO run with ``config`` uses: its world model, reward preset, aggregation, switches, frames, horizon and ego source."""
     base = RewardConfig.preset(config.reward, aggregation=config.aggregation)
-    return load_critic(world_model, data, config.without, config.no_4d, config.frames, config.horizon, config.tracked, base)
+    return load_critic(
+        world_model, data, config.without, config.no_4d, config.frames, config.horizon, config.tracked, base, config.ego_source
+    )
