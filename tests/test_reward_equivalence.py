@@ -67,6 +67,27 @@ def test_fast_path_equals_reference_on_random_scenes(seed):
         assert_same(compute_rewards(sem, traj, SMALL, ROUTE, 4.0, config, base, crop_margin_m=margin), ref)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_fast_path_equals_reference_with_imagined_egos(seed):
+    rng = np.random.default_rng(10 + seed)
+    sem, traj = random_scene(rng, rollouts=3, frames=3)
+    base = rng.choice([-0.6, -0.3, 0.2], size=(3, 3))
+    config = [RewardConfig(), RewardConfig.paper(), RewardConfig(non_drivable=PAPER_NON_DRIVABLE | {FREE})][seed]
+    # per frame: the commanded stamp, a stamp at another pose, a ragged blob of it, or nothing
+    stamps = np.stack([stamp_ego(SMALL, poses, config.ego, b) for poses, b in zip(traj, base)])
+    _, elsewhere = random_scene(rng, rollouts=3, frames=3)
+    other = np.stack([stamp_ego(SMALL, poses, config.ego) for poses in elsewhere])
+    ragged = other & (rng.random(other.shape) < 0.7)
+    pick = rng.integers(0, 4, size=(3, 3))[..., None, None, None]
+    ego = np.where(pick == 0, stamps, np.where(pick == 1, other, np.where(pick == 2, ragged, False)))
+    ref = reference_rewards(sem, traj, SMALL, ROUTE, 4.0, config, base, ego=ego)
+    assert_same(compute_rewards(sem, traj, SMALL, ROUTE, 4.0, config, base, ego=ego), ref)
+    assert_same(
+        compute_rewards(sem, traj, SMALL, ROUTE, 4.0, config, base, ego=ego[:, :2]),
+        reference_rewards(sem, traj, SMALL, ROUTE, 4.0, config, base, ego=ego[:, :2]),
+    )
+
+
 def test_long_obstacles_reaching_beyond_any_crop():
     rng = np.random.default_rng(7)
     sem, _ = random_scene(rng, rollouts=2, frames=2)
