@@ -12,7 +12,8 @@ from adr1.benchmark import RFBConfig, run_rfb
 from adr1.benchmark.result import RFBResult
 from adr1.cli import main
 from adr1.data import DatasetStore
-from adr1.world_model import CopyLastWorldModel, History, Imagination
+from adr1.world_model import CopyLastWorldModel, History, Imagination, load_world_model
+from adr1.world_model.baselines import stamp_rollouts
 from helpers.road_clips import ROAD_GRID, crash_clip, stop_clip
 
 RESULT_KEYS = {
@@ -107,6 +108,42 @@ def test_a_model_answering_the_wrong_question_is_refused(crash_store: DatasetSto
         run_rfb(_TwoFutures(), crash_store, progress=False)
 
 
+@pytest.mark.parametrize(
+    ("name", "frame"),
+    [("oracle", "ego"), ("copy-last", "ego"), ("copy-last", "anchor"), ("warp-last", "ego"), ("constant-velocity", "ego")],
+)
+def test_models_that_stamp_the_commanded_ego_score_the_same_from_either_ego(crash_store: DatasetStore, name: str, frame: str) -> None:
+    imagined = run_rfb(name, crash_store, config=RFBConfig(frame=frame), progress=False)
+    commanded = run_rfb(name, crash_store, config=RFBConfig(frame=frame, ego_source="commanded"), progress=False)
+    assert imagined["risk"].pop("ego_source") == "imagined" and commanded["risk"].pop("ego_source") == "commanded"
+    assert imagined["risk"] == commanded["risk"] and imagined["risk"]["ego_fallback"] == 0.0
+    assert [c["safety_penalty"] for c in imagined["per_clip"]] == [c["safety_penalty"] for c in commanded["per_clip"]]
+
+
+class _EgoStaysHome:
+    """The oracle's world with the ego imagined standing where it was at t: it never reaches the parked car."""
+
+    name = "ego-stays-home"
+    frame = "anchor"
+
+    def __init__(self, store: DatasetStore, empty: bool = False) -> None:
+        self.oracle, self.empty = load_world_model("oracle", data=store), empty
+
+    def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
+        world = self.oracle.imagine(history, trajectories)
+        ego = np.zeros_like(world.ego) if self.empty else stamp_rollouts(history.grid, np.zeros_like(trajectories))
+        return Imagination(world.semantics, ego)
+
+
+def test_the_risk_score_reads_the_imagined_ego_or_the_commanded_one(crash_store: DatasetStore) -> None:
+    home = _EgoStaysHome(crash_store)
+    assert run_rfb(home, crash_store, config=RFBConfig(ego_source="commanded"), progress=False)["risk"]["recall"] == 100.0
+    imagined = run_rfb(home, crash_store, progress=False)
+    assert imagined["risk"]["recall"] == 0.0 and imagined["risk"]["ego_fallback"] == 0.0
+    nowhere = run_rfb(_EgoStaysHome(crash_store, empty=True), crash_store, progress=False)  # no ego at all: the commanded box
+    assert nowhere["risk"]["recall"] == 100.0 and nowhere["risk"]["ego_fallback"] == 100.0
+
+
 def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "rfb-oracle"
     assert main(["rfb", "--world-model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out), "--quiet"]) == 0
@@ -132,6 +169,7 @@ def test_cli_writes_rfb_json_config_and_chart(tiny_dataset: DatasetStore, tmp_pa
     config = json.loads((out / "config.json").read_text())
     assert config["model"] == "oracle" and config["rfb"]["risk_threshold"] == 1.0 and config["rfb"]["crit_margin_m"] == 1.0
     assert config["rfb"]["frame"] == "ego" and config["model_frame"] == "anchor"
+    assert config["rfb"]["ego_source"] == "imagined" and result["risk"]["ego_source"] == "imagined"
     assert (out / "rfb_per_failure_type.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.glob(".*tmp*"))
 

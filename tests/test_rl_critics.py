@@ -7,11 +7,12 @@ import pytest
 
 from adr1.data import DatasetStore, Scenario
 from adr1.data.clip import FUTURE, PLAN_POSES
+from adr1.occupancy import stamp_ego
 from adr1.planning.comfort import comfort_checks
 from adr1.planning.tracking import track_trajectories
 from adr1.reward import RewardConfig, compute_rewards
 from adr1.rl import NO_4D_COMPONENTS, WorldModelCritic, critic_reward_config, load_critic
-from adr1.world_model import History
+from adr1.world_model import CopyLastWorldModel, History, Imagination, WarpLastWorldModel
 from adr1.world_model.horizon import extend_horizon
 
 
@@ -121,3 +122,55 @@ def test_critic_refuses_bad_input(tiny_dataset: DatasetStore, tmp_path) -> None:
         critic.score(History.from_clip(scenario.clip), plans)
     with pytest.raises(ValueError, match=r"frames must lie in 1\.\.8"):
         WorldModelCritic(critic.world_model, frames=9)
+
+
+@pytest.mark.parametrize(
+    "model",
+    ["oracle", "copy-last", "constant-velocity", CopyLastWorldModel(frame="ego"), WarpLastWorldModel()],
+    ids=["oracle", "copy-last", "constant-velocity", "copy-last-ego", "warp-last"],
+)
+def test_models_that_stamp_the_commanded_ego_score_the_same_from_either_ego(tiny_dataset: DatasetStore, model) -> None:
+    scenario = _scenario(tiny_dataset)
+    plans = _candidates(scenario)
+    world = load_critic(model, tiny_dataset).world_model if isinstance(model, str) else model
+    imagined = WorldModelCritic(world).score(History.from_clip(scenario.clip), plans)
+    commanded = WorldModelCritic(world, ego_source="commanded").score(History.from_clip(scenario.clip), plans)
+    for name, value in commanded.as_dict().items():
+        np.testing.assert_array_equal(getattr(imagined, name), value, err_msg=name)
+    assert not imagined.ego_fallback.any()  # poses 7 and 8 have no imagined ego: they read the commanded box, no fallback
+
+
+class _EgoStaysHome:
+    """The oracle's world with the ego imagined standing where it was at t, whatever the candidate."""
+
+    name = "ego-stays-home"
+    frame = "anchor"
+
+    def __init__(self, store: DatasetStore) -> None:
+        self.oracle = load_critic("oracle", store).world_model
+
+    def imagine(self, history: History, trajectories: np.ndarray) -> Imagination:
+        world = self.oracle.imagine(history, trajectories)
+        return Imagination(world.semantics, np.stack([stamp_ego(history.grid, np.zeros((trajectories.shape[1], 3)))] * len(trajectories)))
+
+
+def test_the_critic_reads_the_imagined_ego_in_the_imagined_frames_only(tiny_dataset: DatasetStore) -> None:
+    scenario = _scenario(tiny_dataset)
+    clip = scenario.clip
+    plans = _candidates(scenario)
+    box = RewardConfig(contact_margin=0.0)
+    model = _EgoStaysHome(tiny_dataset)
+    commanded = WorldModelCritic(model, box, ego_source="commanded").score(History.from_clip(clip), plans)
+    assert commanded.offroad_frames[:, :FUTURE].sum() > 0  # the shifted plans leave the road in the imagined frames
+    got = WorldModelCritic(model, box).score(History.from_clip(clip), plans)
+    # frames 1..6 read the ego at home: the terms of a candidate standing still; 7 and 8 the commanded box
+    future = np.broadcast_to(clip.semantics[clip.history : clip.history + FUTURE], (5, FUTURE, *clip.grid.shape))
+    home = compute_rewards(future, np.zeros((5, FUTURE, 3)), clip.grid, clip.route, clip.speed_limit, box)
+    np.testing.assert_array_equal(got.offroad_frames[:, :FUTURE], home.offroad_frames)
+    np.testing.assert_array_equal(got.collision_frames[:, :FUTURE], home.collision_frames)
+    np.testing.assert_array_equal(got.offroad_frames[:, FUTURE:], commanded.offroad_frames[:, FUTURE:])
+    for name in ("clearance_frames", "stability_frames", "ttc_frames", "progress", "velocity", "comfort"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(commanded, name), err_msg=name)
+    assert not got.ego_fallback.any() and np.any(got.offroad != commanded.offroad)
+    with pytest.raises(ValueError, match="ego_source"):
+        WorldModelCritic(model, ego_source="predicted")
