@@ -67,6 +67,19 @@ def test_renamed_flags_are_taken_and_the_old_ones_refused(capsys):
     capsys.readouterr()
 
 
+def test_the_ego_source_reaches_refine_and_rfb(capsys):
+    refine = ("refine", "--policy", "p", "--world-model", "w", "--data", "d", "--out", "o")
+    assert config_from_args(RefineConfig, parse(*refine)).ego_source == "imagined"
+    assert config_from_args(RefineConfig, parse(*refine, "--ego-source", "commanded")) == RefineConfig(ego_source="commanded")
+    args = parse("rfb", "--world-model", "oracle", "--data", "d", "--out", "o", "--ego-source", "commanded")
+    assert config_from_args(RFBConfig, args) == RFBConfig(ego_source="commanded")
+    with pytest.raises(SystemExit):
+        parse(*refine, "--ego-source", "predicted")
+    capsys.readouterr()
+    with pytest.raises(ConfigError, match="ego_source"):
+        RefineConfig(ego_source="predicted")
+
+
 def test_config_backed_flags_of_generate_synthesize_and_import():
     args = parse("generate", "--logs", "1", "--out", "o", "--duration", "8", "--families", "cut_in")
     assert config_from_args(WorldConfig, args) == WorldConfig(duration=8.0, families=("cut_in",))

@@ -319,7 +319,18 @@ def test_refine_runs_from_the_command_line(
 
     out = tmp_path / "cli"
     common = ["--policy", str(pretrained), "--world-model", "oracle", "--data", str(tiny_dataset.root), "--out", str(out)]
-    small = ["--group", "2", "--batch-size", "1", "--anchor-temperature", "2", "--shuffle-advantages", "--quiet"]
+    small = [
+        "--group",
+        "2",
+        "--batch-size",
+        "1",
+        "--anchor-temperature",
+        "2",
+        "--shuffle-advantages",
+        "--ego-source",
+        "commanded",
+        "--quiet",
+    ]
     assert main(["refine", *common, "--steps", "2", *small]) == 0
     printed = capsys.readouterr().out
     assert f"wrote refined planner checkpoint {out}" in printed and str(out / METRICS_FILE) in printed
@@ -330,6 +341,7 @@ def test_refine_runs_from_the_command_line(
     assert [r["step"] for r in records] == [1, 2] and all("deterministic_reward" in r and "anchor_entropy" in r for r in records)
     settings = json.loads((out / REFINE_FILE).read_text())["config"]
     assert settings["anchor_temperature"] == 2.0 and settings["shuffle_advantages"] is True and settings["eta"] is None
+    assert settings["ego_source"] == "commanded" == json.loads((out / "config.json").read_text())["refine"]["config"]["ego_source"]
 
     assert main(["refine", *common, "--steps", "3", *small]) == 0
     printed = capsys.readouterr().out
