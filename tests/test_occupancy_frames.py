@@ -8,7 +8,7 @@ import pytest
 from adr1.data import AgentTable
 from adr1.data.frames import FrameWindow, agents_in_frame
 from adr1.occupancy import FREE, GridSpec, stamp_ego
-from adr1.occupancy.frames import check_frame, ego_at_origin, to_anchor_frame, to_ego_frames
+from adr1.occupancy.frames import check_frame, ego_at_origin, restamp_at_poses, to_anchor_frame, to_ego_frames
 from adr1.world_model import History, Imagination, imagination_in_frame
 from helpers.road_clips import HISTORY, ROAD_GRID, crash_clip
 
@@ -57,6 +57,22 @@ def test_the_ego_is_restamped_at_the_origin_at_its_own_levels() -> None:
     at_origin = stamp_ego(SMALL, np.zeros((2, 3)), base_z=np.array([-0.6, 0.4]))
     np.testing.assert_array_equal(origin, at_origin)
     np.testing.assert_array_equal(origin.any(axis=(1, 2)), stored.any(axis=(1, 2)))
+
+
+def test_an_imagined_origin_stamp_comes_back_as_the_stamp_at_its_pose() -> None:
+    poses = np.array([[[1.0, 0.5, 0.4], [-1.0, 1.0, 2.0]]])
+    centred = stamp_ego(SMALL, np.zeros((2, 3)), base_z=np.array([-0.6, 0.4]))[None]
+    warped = np.stack([to_anchor_frame(centred[0], SMALL, poses[0], False)[0]])
+    want = stamp_ego(SMALL, poses[0], base_z=np.array([-0.6, 0.4]))[None]
+    assert not np.array_equal(warped, want)  # a rotated box warped voxel by voxel is jagged
+    np.testing.assert_array_equal(restamp_at_poses(centred, warped, SMALL, poses), want)
+    ragged = centred.copy()
+    ragged[0, 1, 5, 5, 2] = False  # not a stamp: it keeps its warp, and the other frame is still re-stamped
+    got = restamp_at_poses(ragged, warped, SMALL, poses)
+    np.testing.assert_array_equal(got[0, 1], warped[0, 1])
+    np.testing.assert_array_equal(got[0, 0], want[0, 0])
+    empty = np.zeros_like(centred)
+    np.testing.assert_array_equal(restamp_at_poses(empty, empty, SMALL, poses), empty)
 
 
 def test_a_clip_window_in_ego_frames_moves_volumes_valid_and_boxes() -> None:
