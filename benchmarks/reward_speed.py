@@ -8,8 +8,12 @@ counterfactual blend), headings along the new path, so that some rollouts hit ca
 sidewalks or roadside scenery. Every rollout is scored against the scenario's true future
 semantics (G copies, as a world model would return them). The two implementations run in one
 process on the same input and must agree exactly; timings are medians of ``--repeats`` runs
-after one warm-up, the two ``compute_rewards`` variants taking turns, and of
-``--reference-repeats`` runs of the reference. Run from the repository root:
+after one warm-up, the ``compute_rewards`` variants taking turns, and of
+``--reference-repeats`` runs of the reference. Two more variants read an imagined ego
+(``ego=``, :mod:`adr1.reward.imagined`): the commanded stamp itself (read as the commanded box:
+must equal the stamped result bit for bit) and the stamp 1 m to the left of every pose (every
+frame read from the imagined voxels: must equal the reference given the same ego). Run from the
+repository root:
 
     python benchmarks/reward_speed.py --out docs/benchmarks/reward.md
 """
@@ -29,6 +33,7 @@ import scipy
 from adr1.data.clip import FUTURE, Scenario
 from adr1.data.store import DatasetStore
 from adr1.occupancy.classes import DYNAMIC
+from adr1.occupancy.ego import stamp_ego
 from adr1.occupancy.grid import grid_preset
 from adr1.reward import RewardBreakdown, compute_rewards, reference_rewards
 from adr1.world.generate import generate
@@ -92,14 +97,27 @@ def run(preset: str, data_root: Path, seed: int, repeats: int, reference_repeats
         reference_times.append(time.perf_counter() - start)
     t_ref = 1e3 * statistics.median(reference_times)
     ok = agree(fast, reference)
-    t_fast, t_fast_nocheck = (
-        1e3 * t for t in median_times([lambda: compute_rewards(*args), lambda: compute_rewards(*args, check_ids=False)], repeats)
+    stamp = np.stack([stamp_ego(grid, poses) for poses in trajectories])
+    beside = np.stack([stamp_ego(grid, poses + np.array([0.0, 1.0, 0.0])) for poses in trajectories])
+    ok = ok and agree(compute_rewards(*args, ego=stamp), fast)
+    ok = ok and agree(compute_rewards(*args, ego=beside), reference_rewards(*args, ego=beside))
+    t_fast, t_fast_nocheck, t_stamp, t_beside = (
+        1e3 * t
+        for t in median_times(
+            [
+                lambda: compute_rewards(*args),
+                lambda: compute_rewards(*args, check_ids=False),
+                lambda: compute_rewards(*args, ego=stamp, check_ids=False),
+                lambda: compute_rewards(*args, ego=beside, check_ids=False),
+            ],
+            repeats,
+        )
     )
     contact = fast.collision_hits > 0
     row = (
-        f"| {grid.name} {'x'.join(map(str, grid.shape))} | {ROLLOUTS}x{FUTURE} | {t_fast:.1f} | {t_fast_nocheck:.1f} | {t_ref:.0f}"
-        f" | {t_ref / t_fast:.0f}x | {t_ref / t_fast_nocheck:.0f}x | {int((fast.collision > 0).sum())} / {int(contact.sum())}"
-        f" | {int((fast.offroad > 0).sum())} | {'exact' if ok else 'DIFFER'} |"
+        f"| {grid.name} {'x'.join(map(str, grid.shape))} | {ROLLOUTS}x{FUTURE} | {t_fast:.1f} | {t_fast_nocheck:.1f} | {t_stamp:.1f}"
+        f" | {t_beside:.1f} | {t_ref:.0f} | {t_ref / t_fast:.0f}x | {t_ref / t_fast_nocheck:.0f}x"
+        f" | {int((fast.collision > 0).sum())} / {int(contact.sum())} | {int((fast.offroad > 0).sum())} | {'exact' if ok else 'DIFFER'} |"
     )
     desc = (
         f"- {preset}: scenario `{clip.id}` ({', '.join(clip.tags)}), speed limit {clip.speed_limit:.1f} m/s;"
@@ -125,9 +143,10 @@ def main(argv: list[str] | None = None) -> int:
         results = [run(preset, data_root, args.seed, args.repeats, args.reference_repeats) for preset in ("occ3d", "tiny")]
     table = "\n".join(
         [
-            "| grid | rollouts x frames | compute_rewards (ms) | compute_rewards, check_ids=False (ms) | reference_rewards (ms)"
+            "| grid | rollouts x frames | compute_rewards (ms) | compute_rewards, check_ids=False (ms)"
+            " | ego = the stamp, no id scan (ms) | ego 1 m to the left, no id scan (ms) | reference_rewards (ms)"
             " | speed-up | speed-up, no id scan | rollouts colliding / frames labelled | rollouts off-road | agreement |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
             *(r[0] for r in results),
         ]
     )
@@ -144,10 +163,13 @@ def main(argv: list[str] | None = None) -> int:
             f" {NEAR_M:.0f} m), trajectories fanned out from the expert ({len(SCALES)} longitudinal scales"
             f" {SCALES[0]:.1f}x..{SCALES[-1]:.1f}x times {len(LATERAL_M)} lateral offsets {LATERAL_M[0]:.0f}..{LATERAL_M[-1]:+.0f} m"
             " at 3 s). One process; medians of"
-            f" {args.repeats} runs after a warm-up for `compute_rewards` (the two variants taking turns),"
+            f" {args.repeats} runs after a warm-up for `compute_rewards` (the four variants taking turns),"
             f" of {args.reference_repeats} runs for `reference_rewards`. `compute_rewards` by default scans every voxel for class ids"
-            " above 17 (one `max` over the whole input); `check_ids=False` skips that scan. Agreement: every output array"
-            " bit-identical.",
+            " above 17 (one `max` over the whole input); `check_ids=False` skips that scan. The two `ego` columns hand it an"
+            " imagined ego bool[G, F, X, Y, Z] (docs/reward.md): the commanded stamp itself (read as the commanded box, one"
+            " count over the ego volume more) and the stamp 1 m to the left of every pose (every frame's collision and"
+            " off-road read from the imagined voxels, found by scanning each frame). Agreement: every output array"
+            " bit-identical (the stamped ego with the stamped result, the shifted one with `reference_rewards` given it).",
             "",
             table,
             "",
