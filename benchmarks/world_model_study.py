@@ -345,8 +345,10 @@ def ceiling_label(row: Row) -> str:
     return f"tokenizer ceiling: {name}, {row.frame} frame"
 
 
-def measure_row(row: Row, pool: DatasetStore) -> dict[str, dict[str, Any]]:
-    """``rfb`` (``adr1 rfb``'s result), ``probe`` and ``ceiling`` (the RFB of its tokenizer's ceiling in its frame) of ``row``."""
+def measure_row(row: Row, pool: DatasetStore, runs: Path) -> dict[str, dict[str, Any]]:
+    """``rfb`` (``adr1 rfb``'s result), ``probe`` and ``ceiling`` (the RFB of its tokenizer's ceiling in its frame) of ``row``.
+
+    The ceiling depends on the tokenizer and the frame only, so rows sharing both share it (``runs/ceilings``)."""
     key = row_key(row, pool)
     say(f"benchmarking seed {row.seed} {row.key} ({row.folder})")
     model = load_iwm(row.folder, name=row.key)
@@ -355,7 +357,7 @@ def measure_row(row: Row, pool: DatasetStore) -> dict[str, dict[str, Any]]:
     sha = read_iwm_config(row.folder)["data"].get("tokenizer_weights_sha256")
     name = f"ceiling of {row.key}'s tokenizer"
     ceiling = cached(
-        row.cache,
+        runs / "ceilings" / f"{str(sha)[:16]}-{row.frame}",
         "rfb_tokenizer_ceiling.json",
         {"tokenizer_weights_sha256": sha, "frame": row.frame, **_pool_key(pool)},
         lambda: {**run_rfb(TokenizerCeiling(model.tokenizer, pool, row.frame, name), pool), "model": name},
@@ -598,7 +600,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = plan(args)
     except (OSError, ValueError) as err:
         parser.exit(2, f"{parser.prog}: error: {err}\n")
-    measured = {(row.seed, row.key): measure_row(row, pool) for row in rows}
+    measured = {(row.seed, row.key): measure_row(row, pool, args.runs) for row in rows}
     refs = {name: reference(name, pool, args.runs, args.baselines) for name in REFERENCES}
     ref_rfb = {name: r["rfb"] for name, r in refs.items()}
     first = next(iter(measured.values()))["rfb"] if measured else next(iter(ref_rfb.values()))
