@@ -66,8 +66,8 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
     """Rows of ``imagine`` with and without the rollout cache for each G, and the rollout (forecaster) alone."""
     lines = [
         "| G | imagine, cached (s) | imagine, `cached_rollout=False` (s) | speed-up | rollout alone, cached / uncached (s) "
-        "| same futures | frames decoded |",
-        "|---|---|---|---|---|---|---|",
+        f"| the prior ({model.config.prior}): warp + encode (s) | same futures | frames decoded |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     rng = np.random.default_rng(0)
     tokens = model.encode_history(history)
@@ -80,6 +80,7 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
         poses = torch.from_numpy(trajectories).float()
         batch = tokens[None].expand(g, -1, -1, -1)
         codes = (model.motion_prior(history, trajectories) or (None, None))[1]
+        (prior_s,) = median_times([lambda: model.motion_prior(history, trajectories)], repeats)
         roll_new, roll_old = median_times(
             [lambda: model.rollout(batch, poses, True, codes), lambda: model.rollout(batch, poses, False, codes)], repeats
         )
@@ -90,7 +91,7 @@ def rollout_speed(model: ImpartialWorldModel, history: History, groups: tuple[in
         decoded.append(frames)
         lines.append(
             f"| {g} | {new:.2f} | {old:.2f} | {old / new:.2f}× | {roll_new:.2f} / {roll_old:.2f} ({roll_old / roll_new:.2f}×) "
-            f"| {'yes' if same else 'NO'} | {distinct} of {len(frames)} |"
+            f"| {prior_s if codes is not None else 0:.2f} | {'yes' if same else 'NO'} | {distinct} of {len(frames)} |"
         )
     with torch.no_grad():
         class_logits, _ = model.tokenizer.decode(model.latents(torch.cat(decoded)[:16]))
