@@ -158,7 +158,8 @@ def test_bf16_is_a_training_setting_a_resumed_run_may_change():
 
 
 def _decomposable_config(store: DatasetStore) -> TokenizerConfig:
-    """A small tokenizer whose loss decomposes over frames: no Lovász term, no k-means start, no dead-code re-seeding."""
+    """A small tokenizer whose loss decomposes over frames: no Lovász term, no k-means start, no dead-code re-seeding (and, trained
+    in the anchor frame, every procedural frame fully valid; ego-centred frames differ in their valid voxels)."""
     return TokenizerConfig(
         name="small",
         grid=store.grid,
@@ -178,7 +179,7 @@ def _tokenizer_rank(rank: int, world: int, port: int, data: str, out: str, steps
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     store = DatasetStore.open(data)
     settings = replace(TOKENIZER_TRAINING, steps=steps, batch_size=4, checkpoint_every=steps)
-    train_tokenizer(store, out, _decomposable_config(store), settings, progress=False, validation_frames=0, device="cpu")
+    train_tokenizer(store, out, _decomposable_config(store), settings, progress=False, validation_frames=0, device="cpu", frame="anchor")
     leave_rank()
 
 
@@ -187,7 +188,16 @@ def test_two_gloo_ranks_train_the_tokenizer_as_one_process_on_the_whole_batch(ti
     mp.spawn(_tokenizer_rank, args=(2, free_port(), str(tiny_dataset.root), str(tmp_path / "ddp"), steps), nprocs=2)
     single = tmp_path / "single"
     settings = replace(TOKENIZER_TRAINING, steps=steps, batch_size=4, checkpoint_every=steps)
-    train_tokenizer(tiny_dataset, single, _decomposable_config(tiny_dataset), settings, progress=False, validation_frames=0, device="cpu")
+    train_tokenizer(
+        tiny_dataset,
+        single,
+        _decomposable_config(tiny_dataset),
+        settings,
+        progress=False,
+        validation_frames=0,
+        device="cpu",
+        frame="anchor",
+    )
     ddp, one = (load_file(folder / f"model-{steps:06d}.safetensors") for folder in (tmp_path / "ddp", single))
     assert ddp.keys() == one.keys()
     for name in one:

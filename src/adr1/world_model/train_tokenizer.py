@@ -20,7 +20,8 @@ there is one), its forward under bfloat16 autocast on a GPU (``TrainSettings.bf1
 every batch inside ``DistributedDataParallel`` (gloo on CPUs, NCCL on GPUs), the codebook's EMA sums
 its statistics over the ranks, and the logged metrics are those of the whole batch; rank 0 writes.
 Equal to one process on the whole batch up to float rounding when the loss's parts decompose over
-frames: the focal, ego and VQ terms do when every frame has as many valid voxels (procedural data);
+frames: the focal, ego and VQ terms do when every frame has as many valid voxels (procedural data in the
+anchor frame; ego-centred frames lose the voxels their warp does not cover);
 the Lovász term, computed over all valid voxels of a batch, and the k-means initialisation of the
 codebook (sampled per rank) do not (docs/training.md).
 
