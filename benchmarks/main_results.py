@@ -46,9 +46,11 @@ def page(results: dict[str, Any], run: Path, command: str, kept_reading: str) ->
         "",
         f"Held-out RFB pool: {first_rfb['failure_clips']} failure clips and {first_rfb['safe_clips']} safe originals from "
         f"{first_rfb['logs']} logs, scored in {first_rfb['frame']}-centred frames; the headline is the failure clips. "
-        f"Percent. Learned models: tokenizer {c['tokenizer_steps']} steps, each world model {c['world_model_steps']} "
-        f"steps of {c['world_model_batch']} clips (both imagine in the anchor frame; their imagination is warped "
-        "into the ego frames).",
+        f"Percent. Learned models: one tokenizer each ({c['tokenizer_steps']} steps of {c['tokenizer_batch']} frames; the IWM's on "
+        f"real and counterfactual frames, the optimistic model's on real frames), each world model {c['world_model_steps']} "
+        f"steps of {c['world_model_batch']} clips; they imagine in the "
+        + " and ".join(sorted({results["rfb"][m]["model_frame"] for m in ("optimistic", "iwm")}))
+        + " frame (an imagination in another frame than the scoring one is warped into it).",
         "",
         tables["rfb"],
         "",
