@@ -8,7 +8,7 @@ pairs of an RFB pool (``adr1 synthesize ... --out CF``, then ``CF/rfb``), keeps 
 change is the floor the conversion alone leaves and their ego numbers are what a model that
 stamps the commanded ego gets. Run from the repository root:
 
-    python benchmarks/probe_reference.py --data /tmp/rfb_cf2/rfb --runs /tmp/probe_reference --doc docs/benchmark.md
+    python benchmarks/probe_reference.py --data runs/demo/counterfactual/rfb --runs runs/probe_reference --doc docs/benchmark.md
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from adr1.benchmark.optimism import command_probe, failure_pairs
 from adr1.benchmark.report import write_probe
+from adr1.benchmark.runner import run_probe
 from adr1.data import DatasetStore
 from adr1.table import interval_text
 from adr1.world_model import load_world_model
@@ -86,8 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for name, frame in ROWS:
         model = load_world_model(name, data=store, frame=frame)
-        probe = command_probe(model, failure_pairs(store), progress=not args.quiet)
-        write_probe({"model": model.name, "model_frame": model.frame, "data": str(args.data), **probe}, args.runs / f"{name}-{frame}")
+        probe = run_probe(model, store, progress=not args.quiet)
+        write_probe(probe, args.runs / f"{name}-{frame}")
         results[(name, frame)] = probe
         print(f"{name:<18} {frame:<6} world change {cell(probe, 'world_change', 100.0, 3)} %  ego IoU {cell(probe, 'ego_iou', 100.0, 1)} %")
     seconds = time.perf_counter() - start

@@ -70,6 +70,7 @@ def _results() -> dict:
             "logs": 3,
             "test_logs": 2,
             "tokenizer_steps": 1,
+            "tokenizer_batch": 2,
             "world_model_steps": 2,
             "world_model_batch": 4,
             "policy_steps": 5,
