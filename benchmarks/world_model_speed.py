@@ -183,7 +183,7 @@ def paper_presets(step: bool) -> list[str]:
             (class_logits.float().logsumexp(1).mean() + ego_logits.mean() + vq).backward()
 
         def forecaster_step() -> None:
-            model.training_losses(codes, poses, 0.0, [torch.Generator()])["total"].backward()
+            model.training_losses(codes, poses, 0.0, [torch.Generator()], prior_codes=codes[:, 4:])["total"].backward()
 
         lines += [
             f"- paper tokenizer, one forward/backward at batch 1 on this CPU: {median_time(tokenizer_step, 1):.1f} s",

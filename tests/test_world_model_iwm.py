@@ -42,7 +42,7 @@ from adr1.world_model.tag import TrajectoryAwareGate, trajectory_mask
 from adr1.world_model.tokenizer import SceneTokenizer
 from adr1.world_model.tokens import clip_frames, tokenize_store
 from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, save_tokenizer, train_tokenizer
-from adr1.world_model.train_world_model import fidelity_weight_at, train_world_model
+from adr1.world_model.train_world_model import check_tokenizer_frame, fidelity_weight_at, train_world_model
 from helpers.ddp import free_port, leave_rank
 
 GRID = GridSpec(shape=(32, 32, 4), voxel=(2.5, 2.5, 1.6), range_min=(-40.0, -40.0, -1.0), name="micro")
@@ -677,6 +677,14 @@ def test_cli_trains_and_the_checkpoint_loads_as_a_world_model(tiny_dataset, toke
     assert imagined.semantics.shape == (1, 6, *clip.grid.shape)
     with pytest.raises(ValueError, match="reads ego-frame histories"):
         model.imagine(History.from_clip(clip), clip.ego_poses[clip.history :][None].astype(np.float64))
+
+
+def test_a_world_model_in_another_frame_than_its_tokenizer_draws_a_warning(tokenizer_dir):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert check_tokenizer_frame(tokenizer_dir, "ego", warn=True) == "ego"
+    with pytest.warns(UserWarning, match="trained on ego-frame frames and this world model forecasts in the anchor frame"):
+        check_tokenizer_frame(tokenizer_dir, "anchor", warn=True)
 
 
 def test_a_checkpoint_written_before_the_frame_and_prior_fields_loads_as_anchor_without_prior(tiny_dataset, tokenizer_dir, tmp_path):

@@ -46,6 +46,7 @@ from adr1.planning.evaluate import RESULT_FILE, evaluate
 from adr1.planning.registry import pretraining, trainer
 from adr1.rl.config import RefineConfig
 from adr1.rl.refine import refine
+from adr1.train.checkpoint import CONFIG_FILE
 from adr1.train.device import DEFAULT_DEVICE, to_device
 from adr1.train.run import differing_fields
 from adr1.world.generate import generate
@@ -100,6 +101,13 @@ def tokenizer_stage(demo: Demo) -> None:
 
 
 def world_models_stage(demo: Demo) -> None:
+    for counterfactual in (True, False):
+        if not (demo.tokenizer_for(counterfactual) / CONFIG_FILE).is_file():
+            raise DemoError(
+                f"{demo.tokenizer_for(counterfactual)}: no tokenizer; this folder's tokenizer stage ran before adr1 trained one "
+                "tokenizer per world model (issue 13): delete 'tokenizer' and the later stages from demo.json's 'stages', "
+                "or use a new --out"
+            )
     c = demo.config
     variants = {"optimistic": (forecaster_preset("tiny", tag=False, fidelity_weight=0.0), False), "iwm": (forecaster_preset("tiny"), True)}
     settings = replace(

@@ -160,7 +160,8 @@ class Forecaster(nn.Module):
         self.register_buffer("token_centres", self._token_centres(), persistent=False)
 
     def _token_centres(self) -> torch.Tensor:
-        """float32[S, 2]: centre (m, anchor frame) of each token's p x p block of latent cells (padding cells extend the grid)."""
+        """float32[S, 2]: centre (m, in the frame's grid: relative to the ego at t, or at the frame's own pose) of each token's
+        p x p block of latent cells (padding cells extend the grid)."""
         p, axes = self.config.patch, []
         for axis, (cells, tokens) in enumerate(zip(self.latent_shape, self.token_shape)):
             size = self.grid.shape[axis] * self.grid.voxel[axis] / cells
@@ -267,7 +268,7 @@ class Forecaster(nn.Module):
         p, (th, tw), (h, w) = self.config.patch, self.token_shape, self.latent_shape
         logits = self.head(self.head_norm(x)).view(b, frames, th, tw, p, p, self.codebook_size)
         logits = logits.permute(0, 1, 2, 4, 3, 5, 6).reshape(b, frames, th * p, tw * p, self.codebook_size)[:, :, :h, :w]
-        if self.copy_logit is None or prior is None:
+        if self.copy_logit is None or prior is None:  # no prior configured (prior_in, copy_logit and prior come together)
             return logits
         bonus = self.copy_logit.to(logits.dtype).expand(prior.codes.shape)[..., None]
         return logits.scatter_add(-1, prior.codes[..., None], bonus)

@@ -239,7 +239,8 @@ class ImpartialWorldModel(nn.Module):
                 codes = None if prior_codes is None else prior_codes[chunk]
                 predicted = self.rollout(tokens[None].expand(len(poses[chunk]), -1, -1, -1), poses[chunk], prior_codes=codes)
                 sem, eg = (a.view(*predicted.shape[:2], *a.shape[1:]).cpu().numpy() for a in self.decode(predicted.flatten(0, 1)))
-                if prior is not None and codes is not None and self.config.prior == "voxels":
+                if self.config.prior == "voxels":
+                    assert prior is not None and codes is not None  # motion_prior gives both for a model with a prior
                     sem, eg = self.keep_prior((sem, eg), (prior.semantics[chunk], prior.ego[chunk]), (predicted == codes).cpu().numpy())
                 semantics.append(sem)
                 ego.append(eg)

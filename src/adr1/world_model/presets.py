@@ -33,11 +33,11 @@ from adr1.occupancy.grid import OCC3D, TINY, GridSpec
 from adr1.train.settings import TrainSettings
 
 CLASS_LOSSES: tuple[str, ...] = ("focal", "cross_entropy")
+"""Per-voxel class losses :func:`adr1.world_model.losses.tokenizer_loss` knows."""
 FRAMES: tuple[str, ...] = ("ego", "anchor")
 """Frame conventions a learned world model can be trained and imagine in (:mod:`adr1.occupancy.frames`)."""
 PRIORS: tuple[str, ...] = ("voxels", "tokens", "none")
 """How a forecaster uses the motion-compensated last frame (:mod:`adr1.world_model.priors`)."""
-"""Per-voxel class losses :func:`adr1.world_model.losses.tokenizer_loss` knows."""
 
 
 @dataclass(frozen=True)

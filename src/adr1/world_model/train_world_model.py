@@ -54,7 +54,7 @@ from adr1.world_model.checkpoint import KIND, KIND_KEY
 from adr1.world_model.iwm import ImpartialWorldModel
 from adr1.world_model.presets import WORLD_MODEL_TRAINING, ForecasterConfig, MixingSettings, forecaster_preset
 from adr1.world_model.tokens import TokenTable, tokenize_store
-from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, weights_sha256
+from adr1.world_model.train_tokenizer import QUALITY_FILE, load_tokenizer, read_tokenizer_config, weights_sha256
 
 CURVE_FILE = "loss_curve.png"
 VALIDATION_SPLIT = "val"
@@ -127,6 +127,18 @@ def plot_losses(records: Sequence[dict[str, Any]], path: Path, title: str) -> Pa
         log_scale=("losses",),
         suptitle=title,
     )
+
+
+def check_tokenizer_frame(tokenizer_dir: Path, frame: str, warn: bool) -> str:
+    """The frame the tokenizer was trained in (``anchor`` for one trained before the option); warns when it is not ``frame``."""
+    trained = read_tokenizer_config(tokenizer_dir).get("data", {}).get("frame", "anchor")
+    if warn and trained != frame:
+        warnings.warn(
+            f"{tokenizer_dir}: the tokenizer was trained on {trained}-frame frames and this world model forecasts in the "
+            f"{frame} frame; its codes will describe frames it has not seen (train-tokenizer --frame {frame})",
+            stacklevel=3,
+        )
+    return str(trained)
 
 
 def tokenizer_quality_for_fidelity(tokenizer_dir: Path, fidelity_on: bool) -> dict[str, Any] | None:
@@ -291,6 +303,13 @@ def _train(
         raise ValueError(f"batch size {settings.batch_size} must be divisible by the {ctx.world} processes")
     tokenizer = load_tokenizer(tokenizer_dir)
     tokenizer.to(device)
+    check_tokenizer_frame(Path(tokenizer_dir), config.frame, ctx.is_main)
+    first = store.load_clip(store.entries(split="train")[0]["id"]) if store.entries(split="train") else None
+    if first is not None and first.history != config.history:
+        raise ValueError(
+            f"store {store.root}: clips hold {first.history} history frames, the forecaster reads {config.history} "
+            "(the prior of future frame k is built from the clip's last history frame)"
+        )
     store.grid.require_same(tokenizer.config.grid, f"tokenizer {tokenizer_dir} against store {store.root}")
     cache = Path(tokenizer_dir) / "tokens"
     cf_store = None
