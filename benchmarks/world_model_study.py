@@ -526,7 +526,7 @@ def tokenizer_table(folders: dict[str, Path | None]) -> list[str]:
         config = read_tokenizer_config(folder)
         lines.append(
             f"| {label} | `{folder}` | {q['step']} | {config.get('data', {}).get('frame', 'anchor (before --frame)')} | "
-            f"{config.get('data', {}).get('counterfactual') or 'none'} | "
+            f"{_from_here(config.get('data', {}).get('counterfactual'))} | "
             f"{_number(q['miou'])} | {_number(q['obstacle_iou'])} | {_number(q['dynamic_iou'])} | {_number(q['ego_iou'])} | "
             f"{_number(q['ego_centroid_m'])} |"
         )
@@ -561,6 +561,13 @@ def training_table(rows: Sequence[Row]) -> list[str]:
 
 
 # -- the page ----------------------------------------------------------------------------------
+
+
+def _from_here(path: str | None) -> str:
+    """A recorded absolute path as seen from the working directory (the repository root), or ``none``."""
+    if path is None:
+        return "none"
+    return f"`{_relative(Path(path), Path.cwd())}`"
 
 
 def _relative(path: Path, base: Path) -> str:
