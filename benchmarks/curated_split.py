@@ -29,7 +29,7 @@ from adr1.planning.pdm_summary import compare_pdm
 from adr1.planning.registry import pretraining, trainer
 from adr1.table import Column, Table
 from adr1.world.generate import generate
-from report import ROOT, command_line, load_average, machine_line, splice, write_report
+from report import ROOT, command_block, command_line, load_average, machine_line, splice, write_report
 
 NAVSIM_NAVTEST = {"constant-velocity": 20.6, "ego-mlp": 65.6, "rule-based": 89.1, "expert": 94.8}
 """PDMS on NAVSIM navtest (AD-R1's table, NAVSIM's paper): constant velocity, ego-status MLP, PDM-Closed, human."""
@@ -202,11 +202,7 @@ def main(argv: list[str] | None = None) -> int:
             "",
             machine_line(load),
             "",
-            "Command (from the repository root):",
-            "",
-            "```",
-            command,
-            "```",
+            *command_block(command),
             "",
         ]
     )

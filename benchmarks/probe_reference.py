@@ -24,7 +24,7 @@ from adr1.benchmark.runner import run_probe
 from adr1.data import DatasetStore
 from adr1.table import interval_text
 from adr1.world_model import load_world_model
-from report import command_line, load_average, machine_line, splice, write_report
+from report import command_block, command_line, load_average, machine_line, splice, write_report
 
 ROWS = (("copy-last", "anchor"), ("copy-last", "ego"), ("warp-last", "ego"), ("constant-velocity", "anchor"), ("oracle", "anchor"))
 MARKERS = ("<!-- probe-reference:start -->", "<!-- probe-reference:end -->")
@@ -65,11 +65,7 @@ def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: s
         "",
         f"{machine} The {len(results)} runs took {seconds:.0f} s.",
         "",
-        "Command (from the repository root):",
-        "",
-        "```",
-        command,
-        "```",
+        *command_block(command),
     ]
 
 

@@ -44,9 +44,14 @@ def machine_line(load_before: float, libraries: dict[str, str] | None = None) ->
     )
 
 
+def command_block(command: str) -> list[str]:
+    """The lines that end every report: the command that produced it, as a code block."""
+    return ["Command (from the repository root):", "", "```", command, "```"]
+
+
 def report_text(title: str, body: list[str], machine: str, command: str) -> str:
     """A Markdown report: ``# title``, the body lines, the machine line and the command that produced it."""
-    return "\n".join([f"# {title}", "", *body, "", machine, "", "Command (from the repository root):", "", "```", command, "```", ""])
+    return "\n".join([f"# {title}", "", *body, "", machine, "", *command_block(command), ""])
 
 
 def write_report(path: Path | str, text: str) -> None:

@@ -23,7 +23,7 @@ from adr1.benchmark import RFBConfig, compare_rfb, run_rfb, write_outputs
 from adr1.benchmark.result import RFB_COLUMNS, RFB_DIFFERENCE_COLUMNS, RFBResult
 from adr1.data import DatasetStore
 from adr1.table import Column, Table, interval_text
-from report import command_line, load_average, machine_line, splice, write_report
+from report import command_block, command_line, load_average, machine_line, splice, write_report
 
 MODELS = ("copy-last", "warp-last", "constant-velocity", "oracle")
 FRAMES = ("ego", "anchor")
@@ -90,11 +90,7 @@ def tables(results: dict[tuple[str, str], dict[str, Any]], pool: str, command: s
         "",
         f"{machine} The {len(results)} runs took {seconds:.0f} s.",
         "",
-        "Command (from the repository root):",
-        "",
-        "```",
-        command,
-        "```",
+        *command_block(command),
     ]
     return lines
 
